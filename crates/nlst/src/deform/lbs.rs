@@ -1,0 +1,120 @@
+//! Linear blend skinning over space: `D(x̂) = Σⱼ wⱼ(x̂) Mⱼ x̂` with a continuous
+//! weight field, so the map is defined everywhere, not only at mesh vertices.
+
+use glam::{DAffine3, DMat3, DVec3};
+use serde::{Deserialize, Serialize};
+
+use super::Deformation;
+use super::error::{DeformError, require};
+use crate::math::outer;
+
+/// One bone: its rest-space segment (for the weight field) and its joint
+/// matrix `Mⱼ = world(joint) · inverse_bind_pose`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SkinJoint {
+    /// Rest-space start of the bone.
+    pub head: DVec3,
+    /// Rest-space end of the bone (may equal `head` for a point joint).
+    pub tail: DVec3,
+    /// Joint matrix: rest space to deformed space for points bound to this bone.
+    pub matrix: DAffine3,
+}
+
+/// Skinning with automatic weights from the bone segments: bone `j` has
+/// influence `φⱼ = (1 − dⱼ²/R²)₊³`, `dⱼ` the distance to its segment, and
+/// `wⱼ = φⱼ / Σφ`. Only bones within `support` of a point are evaluated; far
+/// from every bone the nearest one moves the point rigidly, which is the
+/// continuous limit of the weights.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinearBlendSkin {
+    /// The bones.
+    pub joints: Vec<SkinJoint>,
+    /// The falloff radius `R` > 0: how far a bone's influence reaches, and so
+    /// how wide the blend at a joint is.
+    pub support: f64,
+}
+
+impl SkinJoint {
+    /// Squared distance from `x` to the segment and the closest point on it.
+    fn closest(&self, x: DVec3) -> (f64, DVec3) {
+        let ba = self.tail - self.head;
+        let len2 = ba.length_squared();
+        let h = if len2 > 0.0 { ((x - self.head).dot(ba) / len2).clamp(0.0, 1.0) } else { 0.0 };
+        let c = self.head + ba * h;
+        ((x - c).length_squared(), c)
+    }
+}
+
+impl LinearBlendSkin {
+    /// Checks the parameters; `path` prefixes the error location.
+    pub fn validate(&self, path: &str) -> Result<(), DeformError> {
+        require(!self.joints.is_empty(), path, "joints", || "needs at least one joint".to_string())?;
+        require(self.support.is_finite() && self.support > 0.0, path, "support", || format!("must be a finite number > 0, got {}", self.support))?;
+        for (i, j) in self.joints.iter().enumerate() {
+            let at = format!("{path}.joints[{i}]");
+            require(j.head.is_finite(), &at, "head", || format!("must be finite, got {}", j.head))?;
+            require(j.tail.is_finite(), &at, "tail", || format!("must be finite, got {}", j.tail))?;
+            require(j.matrix.is_finite(), &at, "matrix", || "must be finite".to_string())?;
+            require(j.matrix.matrix3.determinant() > 0.0, &at, "matrix", || "must not mirror or collapse space (det > 0)".to_string())?;
+        }
+        Ok(())
+    }
+
+    /// The weights at `x` as `(joint, wⱼ, ∇wⱼ)` for the joints that influence it.
+    pub fn weights(&self, x: DVec3) -> Vec<(usize, f64, DVec3)> {
+        let r2 = self.support * self.support;
+        let mut active: Vec<(usize, f64, DVec3)> = Vec::new();
+        let mut sum = 0.0;
+        let mut sum_grad = DVec3::ZERO;
+        let mut nearest = (usize::MAX, f64::INFINITY);
+        for (i, j) in self.joints.iter().enumerate() {
+            let (d2, c) = j.closest(x);
+            if d2 < nearest.1 {
+                nearest = (i, d2);
+            }
+            if d2 < r2 {
+                let g = 1.0 - d2 / r2;
+                let phi = g * g * g;
+                // ∇(d²) = 2(x − c) is continuous, even where c moves along the segment.
+                let grad = (x - c) * (-6.0 * g * g / r2);
+                sum += phi;
+                sum_grad += grad;
+                active.push((i, phi, grad));
+            }
+        }
+        if sum <= 1e-300 {
+            return if nearest.0 == usize::MAX { Vec::new() } else { vec![(nearest.0, 1.0, DVec3::ZERO)] };
+        }
+        for (_, phi, grad) in active.iter_mut() {
+            let w = *phi / sum;
+            *grad = (*grad - sum_grad * w) / sum;
+            *phi = w;
+        }
+        active
+    }
+}
+
+impl Deformation for LinearBlendSkin {
+    fn apply_with_jacobian(&self, x: DVec3) -> (DVec3, DMat3) {
+        let mut p = DVec3::ZERO;
+        let mut j = DMat3::ZERO;
+        let weights = self.weights(x);
+        if weights.is_empty() {
+            return (x, DMat3::IDENTITY);
+        }
+        for (i, w, grad) in weights {
+            let m = &self.joints[i].matrix;
+            let mx = m.transform_point3(x);
+            p += mx * w;
+            j += m.matrix3 * w + outer(mx, grad);
+        }
+        (p, j)
+    }
+}
+
+/// A rigid joint matrix: rotate by `rotation` about `pivot`, then translate.
+pub fn rotation_about(pivot: DVec3, rotation: glam::DQuat, translation: DVec3) -> DAffine3 {
+    DAffine3::from_translation(pivot + translation) * DAffine3::from_quat(rotation) * DAffine3::from_translation(-pivot)
+}

@@ -1,0 +1,92 @@
+//! Layering: any deformers in any order, composed by the chain rule.
+
+use glam::{DMat3, DVec3};
+use serde::{Deserialize, Serialize};
+
+use super::{BendWarp, DeformError, Deformation, FfdLattice, Kelvinlet, LinearBlendSkin, TwistWarp};
+
+/// One layer of a deformation stack: the closed set both the CPU and the GPU
+/// interpret.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Deformer {
+    /// A regularized Kelvinlet brush.
+    Kelvinlet(Kelvinlet),
+    /// Linear blend skinning over space.
+    Skin(LinearBlendSkin),
+    /// A free-form deformation lattice.
+    Lattice(FfdLattice),
+    /// Barr's twist.
+    Twist(TwistWarp),
+    /// Barr's bend.
+    Bend(BendWarp),
+}
+
+impl Deformer {
+    /// The variant's name as written in RON.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Deformer::Kelvinlet(_) => "Kelvinlet",
+            Deformer::Skin(_) => "Skin",
+            Deformer::Lattice(_) => "Lattice",
+            Deformer::Twist(_) => "Twist",
+            Deformer::Bend(_) => "Bend",
+        }
+    }
+
+    /// Checks the parameters; `path` prefixes the error location.
+    pub fn validate(&self, path: &str) -> Result<(), DeformError> {
+        let path = format!("{path}.{}", self.kind());
+        match self {
+            Deformer::Kelvinlet(d) => d.validate(&path),
+            Deformer::Skin(d) => d.validate(&path),
+            Deformer::Lattice(d) => d.validate(&path),
+            Deformer::Twist(d) => d.validate(&path),
+            Deformer::Bend(d) => d.validate(&path),
+        }
+    }
+}
+
+impl Deformation for Deformer {
+    fn apply_with_jacobian(&self, x: DVec3) -> (DVec3, DMat3) {
+        match self {
+            Deformer::Kelvinlet(d) => d.apply_with_jacobian(x),
+            Deformer::Skin(d) => d.apply_with_jacobian(x),
+            Deformer::Lattice(d) => d.apply_with_jacobian(x),
+            Deformer::Twist(d) => d.apply_with_jacobian(x),
+            Deformer::Bend(d) => d.apply_with_jacobian(x),
+        }
+    }
+}
+
+/// `D = Dₙ ∘ … ∘ D₁`: layers applied first to last; empty is the identity.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct DeformStack {
+    /// The layers, first applied first.
+    pub layers: Vec<Deformer>,
+}
+
+impl DeformStack {
+    /// A stack of these layers.
+    pub fn new(layers: Vec<Deformer>) -> Self {
+        DeformStack { layers }
+    }
+
+    /// Checks every layer; errors name `deformations[i].Kind.field`.
+    pub fn validate(&self) -> Result<(), DeformError> {
+        self.layers.iter().enumerate().try_for_each(|(i, l)| l.validate(&format!("deformations[{i}]")))
+    }
+}
+
+impl Deformation for DeformStack {
+    fn apply_with_jacobian(&self, x: DVec3) -> (DVec3, DMat3) {
+        self.layers.iter().fold((x, DMat3::IDENTITY), |(p, j), layer| {
+            let (q, jl) = layer.apply_with_jacobian(p);
+            (q, jl * j)
+        })
+    }
+
+    fn apply(&self, x: DVec3) -> DVec3 {
+        self.layers.iter().fold(x, |p, layer| layer.apply(p))
+    }
+}

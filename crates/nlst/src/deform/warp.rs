@@ -1,0 +1,110 @@
+//! Barr's (1984) twist and bend: analytic warps with closed-form Jacobians.
+
+use glam::{DMat3, DQuat, DVec3};
+use serde::{Deserialize, Serialize};
+
+use super::Deformation;
+use super::error::{DeformError, require};
+use crate::math::outer;
+
+/// Rotates space about an axis by an angle growing linearly along it:
+/// `θ = rate · ((x̂ − origin)·axis)`. Volume preserving (`det J = 1`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TwistWarp {
+    /// A point on the axis.
+    pub origin: DVec3,
+    /// Axis direction (normalised on use), non-zero.
+    pub axis: DVec3,
+    /// Radians of twist per unit length along the axis.
+    pub rate: f64,
+}
+
+impl TwistWarp {
+    /// Checks the parameters; `path` prefixes the error location.
+    pub fn validate(&self, path: &str) -> Result<(), DeformError> {
+        require(self.origin.is_finite(), path, "origin", || format!("must be finite, got {}", self.origin))?;
+        require(self.axis.is_finite() && self.axis.length() > 1e-12, path, "axis", || format!("must be a finite non-zero vector, got {}", self.axis))?;
+        require(self.rate.is_finite(), path, "rate", || format!("must be finite, got {}", self.rate))
+    }
+}
+
+impl Deformation for TwistWarp {
+    fn apply_with_jacobian(&self, x: DVec3) -> (DVec3, DMat3) {
+        let a = self.axis.normalize();
+        let r = x - self.origin;
+        let theta = self.rate * r.dot(a);
+        let rot = DMat3::from_quat(DQuat::from_axis_angle(a, theta));
+        let rr = rot * r;
+        // ∂(R(θ) r)/∂x̂ = R + (dR/dθ · r) ∇θᵀ, with dR/dθ · r = a × (R r).
+        let j = rot + outer(a.cross(rr), a * self.rate);
+        (self.origin + rr, j)
+    }
+}
+
+/// Bends space about an axis: the line through `origin` along `axis` becomes a
+/// circular arc of `curvature` bending toward `toward`. In the frame
+/// `(e₁ = toward, e₂ = axis, e₃ = e₁ × e₂)`, with `θ = κ y`:
+/// `X = x cos θ + (1 − cos θ)/κ`, `Y = (1/κ − x) sin θ`, `Z = z`.
+/// `det J = 1 − κx`: space folds where `x ≥ 1/κ` (the centre of curvature).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BendWarp {
+    /// A point on the bent line (it stays fixed).
+    pub origin: DVec3,
+    /// Direction of the line, non-zero.
+    pub axis: DVec3,
+    /// Direction the line bends toward; non-parallel to `axis` (made
+    /// perpendicular on use).
+    pub toward: DVec3,
+    /// Curvature `κ = 1/radius`, finite; 0 is the identity.
+    pub curvature: f64,
+}
+
+impl BendWarp {
+    /// Checks the parameters; `path` prefixes the error location.
+    pub fn validate(&self, path: &str) -> Result<(), DeformError> {
+        require(self.origin.is_finite(), path, "origin", || format!("must be finite, got {}", self.origin))?;
+        require(self.axis.is_finite() && self.axis.length() > 1e-12, path, "axis", || format!("must be a finite non-zero vector, got {}", self.axis))?;
+        let a = self.axis.normalize_or_zero();
+        require(
+            self.toward.is_finite() && (self.toward - a * self.toward.dot(a)).length() > 1e-9,
+            path,
+            "toward",
+            || format!("must be finite and not parallel to axis, got {}", self.toward),
+        )?;
+        require(self.curvature.is_finite(), path, "curvature", || format!("must be finite, got {}", self.curvature))
+    }
+
+    fn frame(&self) -> DMat3 {
+        let e2 = self.axis.normalize();
+        let e1 = (self.toward - e2 * self.toward.dot(e2)).normalize();
+        DMat3::from_cols(e1, e2, e1.cross(e2))
+    }
+}
+
+/// `sin θ / θ` and `(1 − cos θ)/θ`, stable at `θ → 0`.
+fn sinc_pair(theta: f64) -> (f64, f64) {
+    if theta.abs() < 1e-4 {
+        let t2 = theta * theta;
+        (1.0 - t2 / 6.0, theta * (0.5 - t2 / 24.0))
+    } else {
+        (theta.sin() / theta, (1.0 - theta.cos()) / theta)
+    }
+}
+
+impl Deformation for BendWarp {
+    fn apply_with_jacobian(&self, p: DVec3) -> (DVec3, DMat3) {
+        let e = self.frame();
+        let l = e.transpose() * (p - self.origin);
+        let k = self.curvature;
+        let theta = k * l.y;
+        let (s, c) = theta.sin_cos();
+        let (sinc, cosc) = sinc_pair(theta);
+        // (1 − cos θ)/κ = y·cosc and sin θ/κ = y·sinc keep κ = 0 exact.
+        let local = DVec3::new(l.x * c + l.y * cosc, l.y * sinc - l.x * s, l.z);
+        let g = 1.0 - k * l.x;
+        let jl = DMat3::from_cols(DVec3::new(c, -s, 0.0), DVec3::new(g * s, g * c, 0.0), DVec3::Z);
+        (self.origin + e * local, e * jl * e.transpose())
+    }
+}

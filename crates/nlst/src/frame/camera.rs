@@ -1,0 +1,68 @@
+//! A pinhole camera.
+
+use glam::DVec3;
+use serde::{Deserialize, Serialize};
+
+use crate::trace::Ray;
+
+fn default_up() -> DVec3 {
+    DVec3::Y
+}
+
+fn default_fov() -> f64 {
+    45.0
+}
+
+/// A pinhole camera looking from `eye` at `target`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Camera {
+    /// Position.
+    pub eye: DVec3,
+    /// The point looked at (the image centre).
+    pub target: DVec3,
+    /// Up direction, not parallel to the view direction.
+    #[serde(default = "default_up")]
+    pub up: DVec3,
+    /// Vertical field of view in degrees, in (0, 180).
+    #[serde(default = "default_fov")]
+    pub fov_y_degrees: f64,
+}
+
+impl Camera {
+    /// A camera at `eye` looking at `target`, Y up, 45° field of view.
+    pub fn look_at(eye: DVec3, target: DVec3) -> Self {
+        Camera { eye, target, up: DVec3::Y, fov_y_degrees: default_fov() }
+    }
+
+    /// Checks the parameters; the error names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        if !self.eye.is_finite() || !self.target.is_finite() || !self.up.is_finite() {
+            return Err("camera: eye, target and up must be finite".to_string());
+        }
+        let forward = self.target - self.eye;
+        if forward.length() < 1e-12 {
+            return Err("camera.target must differ from camera.eye".to_string());
+        }
+        if forward.normalize().cross(self.up.normalize_or_zero()).length() < 1e-9 {
+            return Err("camera.up must not be parallel to the view direction".to_string());
+        }
+        if !(self.fov_y_degrees > 0.0 && self.fov_y_degrees < 180.0) {
+            return Err(format!("camera.fov_y_degrees must be in (0, 180), got {}", self.fov_y_degrees));
+        }
+        Ok(())
+    }
+
+    /// The ray through the centre of pixel `(x, y)` (from the top-left) of a
+    /// `width × height` image.
+    pub fn ray(&self, x: u32, y: u32, width: u32, height: u32) -> Ray {
+        let forward = (self.target - self.eye).normalize();
+        let right = forward.cross(self.up).normalize();
+        let up = right.cross(forward);
+        let (w, h) = (width.max(1) as f64, height.max(1) as f64);
+        let half = (self.fov_y_degrees.to_radians() * 0.5).tan();
+        let u = ((x as f64 + 0.5) / w * 2.0 - 1.0) * half * (w / h);
+        let v = (1.0 - (y as f64 + 0.5) / h * 2.0) * half;
+        Ray { origin: self.eye, dir: (forward + right * u + up * v).normalize(), pixel_angle: self.fov_y_degrees.to_radians() / h }
+    }
+}

@@ -1,0 +1,46 @@
+//! The deformation hull: a coarse closed mesh around the shape in rest space
+//! that, deformed each frame, gives every ray its start points.
+//!
+//! - [`RestHull::build`]: the offset surface `f = δ`, meshed by surface nets at
+//!   cell size `c` with `δ ≥ c·√3`, checked to enclose the shape.
+//! - [`DeformedHull::new`]: deforms the hull's vertices and subdivides edges
+//!   where the deformation bends more than the margin allows.
+//! - [`DeformedHull::segments`]: the ordered intervals in which a ray is inside
+//!   the deformed hull, each with its rest-space entry point.
+
+mod build;
+mod entries;
+mod subdivide;
+
+pub use build::{HullError, RestHull};
+pub use entries::{Crossing, Segment};
+pub use subdivide::{DeformedHull, SubdivisionStats};
+
+use serde::{Deserialize, Serialize};
+
+/// How the hull is built and refined. `None` fields are derived from the shape.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HullSettings {
+    /// Surface-nets cell size; default: the shape's bounds diagonal / 32.
+    pub cell_size: Option<f64>,
+    /// Offset of the hull from the surface, ≥ `cell_size·√3`; default
+    /// `1.1·cell_size·√3`.
+    pub margin: Option<f64>,
+    /// Subdivision rounds at most (each can halve an edge).
+    pub max_levels: u32,
+    /// An edge is split when its linearisation error exceeds this fraction of the
+    /// world-space margin `δ·σ_min(J)`.
+    pub error_fraction: f64,
+    /// Subdivision stops adding triangles beyond this many.
+    pub max_triangles: usize,
+}
+
+impl Default for HullSettings {
+    fn default() -> Self {
+        HullSettings { cell_size: None, margin: None, max_levels: 5, error_fraction: 0.5, max_triangles: 1 << 20 }
+    }
+}
+
+/// Largest surface-nets grid accepted (cells per axis).
+pub const MAX_GRID: usize = 256;

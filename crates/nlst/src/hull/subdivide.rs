@@ -1,0 +1,172 @@
+//! Deforming the hull and subdividing it where the deformation bends.
+
+use std::collections::HashMap;
+
+use glam::DVec3;
+use rayon::prelude::*;
+
+use super::entries::HullBvh;
+use super::{HullSettings, RestHull};
+use crate::deform::Deformation;
+use crate::math::{Aabb, singular_values};
+
+/// What subdivision did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SubdivisionStats {
+    /// Rounds that split at least one edge.
+    pub levels: u32,
+    /// Edges split in all rounds.
+    pub split_edges: usize,
+    /// Whether `max_triangles` stopped it early.
+    pub truncated: bool,
+    /// The largest linearisation error left, relative to its edge's threshold
+    /// (≤ 1 when every edge is fine enough).
+    pub worst_error_ratio: f64,
+}
+
+/// The hull deformed into world space: rest and world positions per vertex, the
+/// same triangles, and a BVH over the world triangles.
+pub struct DeformedHull {
+    /// Rest-space positions (the start guesses rays interpolate).
+    pub rest: Vec<DVec3>,
+    /// `D(rest)`.
+    pub world: Vec<DVec3>,
+    /// Triangles, outward-oriented.
+    pub triangles: Vec<[u32; 3]>,
+    /// The rest hull's margin `δ`.
+    pub margin: f64,
+    /// What subdivision did.
+    pub stats: SubdivisionStats,
+    pub(super) bvh: HullBvh,
+    pub(super) bounds: Aabb,
+}
+
+/// Interpolation points along an edge for its linearisation error.
+const EDGE_SAMPLES: [f64; 3] = [0.25, 0.5, 0.75];
+
+/// `max_λ |D(lerp(a, b, λ)) − lerp(D(a), D(b), λ)|` over [`EDGE_SAMPLES`], and the
+/// edge's threshold `error_fraction·δ·σ_min(J(midpoint))`.
+fn edge_error(d: &(impl Deformation + Sync), ra: DVec3, rb: DVec3, wa: DVec3, wb: DVec3, margin: f64, fraction: f64) -> (f64, f64) {
+    let mut err: f64 = 0.0;
+    let mut threshold = 0.0;
+    for &l in &EDGE_SAMPLES {
+        let (p, j) = d.apply_with_jacobian(ra.lerp(rb, l));
+        err = err.max((p - wa.lerp(wb, l)).length());
+        if l == 0.5 {
+            threshold = fraction * margin * singular_values(&j)[2];
+        }
+    }
+    (err, threshold)
+}
+
+impl DeformedHull {
+    /// Deforms `hull` by `d`, subdividing adaptively per `settings`.
+    pub fn new(hull: &RestHull, d: &(impl Deformation + Sync), settings: &HullSettings) -> Self {
+        Self::refine(hull, d, settings, |e, t| e > t)
+    }
+
+    /// Deforms `hull` by `d` with `levels` rounds of uniform subdivision (every
+    /// edge split): the baseline adaptive subdivision is measured against.
+    pub fn uniform(hull: &RestHull, d: &(impl Deformation + Sync), levels: u32) -> Self {
+        let settings = HullSettings { max_levels: levels, ..HullSettings::default() };
+        Self::refine(hull, d, &settings, |_, _| true)
+    }
+
+    fn refine(hull: &RestHull, d: &(impl Deformation + Sync), settings: &HullSettings, split: impl Fn(f64, f64) -> bool + Sync) -> Self {
+        let mut rest = hull.positions.clone();
+        let mut world: Vec<DVec3> = rest.par_iter().map(|&p| d.apply(p)).collect();
+        let mut triangles = hull.triangles.clone();
+        let mut stats = SubdivisionStats::default();
+        let margin = hull.margin;
+        for _ in 0..settings.max_levels {
+            if triangles.len() * 4 > settings.max_triangles {
+                stats.truncated = true;
+                break;
+            }
+            let mut edges: Vec<(u32, u32)> = triangles.iter().flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])]).map(|(a, b)| (a.min(b), a.max(b))).collect();
+            edges.sort_unstable();
+            edges.dedup();
+            let decisions: Vec<bool> = edges
+                .par_iter()
+                .map(|&(a, b)| {
+                    let (a, b) = (a as usize, b as usize);
+                    let (e, t) = edge_error(d, rest[a], rest[b], world[a], world[b], margin, settings.error_fraction);
+                    split(e, t)
+                })
+                .collect();
+            let mut midpoint: HashMap<(u32, u32), u32> = HashMap::new();
+            let new_rest: Vec<DVec3> = edges.iter().zip(&decisions).filter(|(_, s)| **s).map(|(&(a, b), _)| (rest[a as usize] + rest[b as usize]) * 0.5).collect();
+            if new_rest.is_empty() {
+                break;
+            }
+            for (&(a, b), _) in edges.iter().zip(&decisions).filter(|(_, s)| **s) {
+                midpoint.insert((a, b), (rest.len() + midpoint.len()) as u32);
+            }
+            world.extend(new_rest.par_iter().map(|&p| d.apply(p)).collect::<Vec<_>>());
+            rest.extend(new_rest);
+            stats.levels += 1;
+            stats.split_edges += midpoint.len();
+            let mid = |a: u32, b: u32| midpoint.get(&(a.min(b), a.max(b))).copied();
+            let mut next = Vec::with_capacity(triangles.len() * 2);
+            for t in &triangles {
+                split_triangle(*t, [mid(t[0], t[1]), mid(t[1], t[2]), mid(t[2], t[0])], &mut next);
+            }
+            triangles = next;
+        }
+        // What is left: the worst error against its threshold, over all edges.
+        stats.worst_error_ratio = triangles
+            .par_iter()
+            .map(|t| {
+                (0..3)
+                    .map(|k| {
+                        let (a, b) = (t[k] as usize, t[(k + 1) % 3] as usize);
+                        let (e, th) = edge_error(d, rest[a], rest[b], world[a], world[b], margin, settings.error_fraction);
+                        if th > 0.0 { e / th } else if e > 0.0 { f64::INFINITY } else { 0.0 }
+                    })
+                    .fold(0.0, f64::max)
+            })
+            .reduce(|| 0.0, f64::max);
+        let bvh = HullBvh::build(&world, &triangles);
+        let bounds = Aabb::from_points(world.iter().copied());
+        DeformedHull { rest, world, triangles, margin, stats, bvh, bounds }
+    }
+
+    /// World-space bounds of the deformed hull's vertices.
+    pub fn bounds(&self) -> Aabb {
+        self.bounds
+    }
+}
+
+/// Splits one triangle by the midpoints present on its edges (`mids[k]` on the
+/// edge from vertex `k` to `k + 1`), keeping its winding. Shared edges decide
+/// alike in both neighbours, so the mesh stays free of cracks.
+fn split_triangle(v: [u32; 3], mids: [Option<u32>; 3], out: &mut Vec<[u32; 3]>) {
+    let count = mids.iter().filter(|m| m.is_some()).count();
+    // Rotate so that the pattern starts at edge 0.
+    let r = match count {
+        1 => mids.iter().position(|m| m.is_some()).unwrap_or(0),
+        2 => (mids.iter().position(|m| m.is_none()).unwrap_or(2) + 1) % 3,
+        _ => 0,
+    };
+    let v = [v[r], v[(r + 1) % 3], v[(r + 2) % 3]];
+    let m = [mids[r], mids[(r + 1) % 3], mids[(r + 2) % 3]];
+    match (count, m) {
+        (0, _) => out.push(v),
+        (1, [Some(m0), _, _]) => {
+            out.push([v[0], m0, v[2]]);
+            out.push([m0, v[1], v[2]]);
+        }
+        (2, [Some(m0), Some(m1), None]) => {
+            out.push([m0, v[1], m1]);
+            out.push([v[0], m0, m1]);
+            out.push([v[0], m1, v[2]]);
+        }
+        (3, [Some(m0), Some(m1), Some(m2)]) => {
+            out.push([v[0], m0, m2]);
+            out.push([m0, v[1], m1]);
+            out.push([m2, m1, v[2]]);
+            out.push([m0, m1, m2]);
+        }
+        _ => out.push(v),
+    }
+}

@@ -1,0 +1,31 @@
+//! # nlst: non-linear sphere tracing of deformed signed distance fields
+//!
+//! The engine-free math core of `bevy_nlst`. It renders the surface
+//! `D({x̂ : f(x̂) = 0})` of a signed distance field `f` bent by a forward
+//! deformation `D`, without meshing and without inverting `D`, by tracing the
+//! pre-image of each camera ray in rest space (Seyb et al. 2019).
+//!
+//! - [`sdf`]: SDF trees, their RON format, the flat program both the CPU and the
+//!   GPU interpret, and the CPU interpreter.
+//! - [`deform`]: forward maps with Jacobians (Kelvinlets, skinning, lattices,
+//!   warps) and their composition.
+//! - [`hull`]: the coarse mesh around a shape that gives each ray its start point.
+//! - [`trace`]: the tracers (NLST, the independent reference, the baselines),
+//!   sharing one statistics type.
+//! - [`frame`]: cameras, whole-frame renders and error metrics between frames.
+//! - [`scene`]: a shape, its deformation and a camera, loaded from RON.
+//!
+//! Everything is `f64`: the reference tracer and the finite-difference checks
+//! need it, and the GPU path is judged against this crate.
+
+#![warn(missing_docs)]
+
+pub mod deform;
+pub mod frame;
+pub mod hull;
+pub mod math;
+pub mod scene;
+pub mod sdf;
+pub mod trace;
+
+pub use glam;

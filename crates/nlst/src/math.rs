@@ -1,0 +1,195 @@
+//! Small linear-algebra helpers the deformations and tracers share.
+
+use glam::{DMat3, DVec3};
+
+/// The outer product `a bᵀ`.
+#[inline]
+pub fn outer(a: DVec3, b: DVec3) -> DMat3 {
+    DMat3::from_cols(a * b.x, a * b.y, a * b.z)
+}
+
+/// The cross-product matrix `[q]×`, so that `[q]× r = q × r`.
+#[inline]
+pub fn skew(q: DVec3) -> DMat3 {
+    DMat3::from_cols(
+        DVec3::new(0.0, q.z, -q.y),
+        DVec3::new(-q.z, 0.0, q.x),
+        DVec3::new(q.y, -q.x, 0.0),
+    )
+}
+
+/// The Frobenius norm `‖m‖_F`.
+#[inline]
+pub fn frobenius(m: &DMat3) -> f64 {
+    (m.x_axis.length_squared() + m.y_axis.length_squared() + m.z_axis.length_squared()).sqrt()
+}
+
+/// Eigenvalues of a symmetric 3×3 matrix, in descending order (closed form,
+/// the trigonometric solution of the characteristic cubic).
+pub fn symmetric_eigenvalues(m: &DMat3) -> [f64; 3] {
+    let (a00, a11, a22) = (m.x_axis.x, m.y_axis.y, m.z_axis.z);
+    let (a01, a02, a12) = (m.y_axis.x, m.z_axis.x, m.z_axis.y);
+    let off = a01 * a01 + a02 * a02 + a12 * a12;
+    let q = (a00 + a11 + a22) / 3.0;
+    if off <= 1e-30 * (q * q).max(1e-300) {
+        let mut e = [a00, a11, a22];
+        e.sort_by(|a, b| b.total_cmp(a));
+        return e;
+    }
+    let p2 = (a00 - q).powi(2) + (a11 - q).powi(2) + (a22 - q).powi(2) + 2.0 * off;
+    let p = (p2 / 6.0).sqrt();
+    let b = (*m - DMat3::from_diagonal(DVec3::splat(q))) * (1.0 / p);
+    let r = (b.determinant() / 2.0).clamp(-1.0, 1.0);
+    let phi = r.acos() / 3.0;
+    let e0 = q + 2.0 * p * phi.cos();
+    let e2 = q + 2.0 * p * (phi + 2.0 * std::f64::consts::PI / 3.0).cos();
+    let e1 = 3.0 * q - e0 - e2;
+    [e0, e1, e2]
+}
+
+/// Singular values of `m`, in descending order: `σ_max`, `σ_mid`, `σ_min`.
+pub fn singular_values(m: &DMat3) -> [f64; 3] {
+    let e = symmetric_eigenvalues(&(m.transpose() * *m));
+    [e[0].max(0.0).sqrt(), e[1].max(0.0).sqrt(), e[2].max(0.0).sqrt()]
+}
+
+/// Solves `m x = b`; `None` where `m` is singular (or nearly, relative to its size)
+/// or the input is not finite.
+#[inline]
+pub fn solve(m: &DMat3, b: DVec3) -> Option<DVec3> {
+    let det = m.determinant();
+    let scale = frobenius(m).powi(3);
+    if !det.is_finite() || det.abs() <= 1e-14 * scale || !b.is_finite() {
+        return None;
+    }
+    // Cramer's rule via the adjugate: cheaper than a general inverse.
+    let c0 = m.y_axis.cross(m.z_axis);
+    let c1 = m.z_axis.cross(m.x_axis);
+    let c2 = m.x_axis.cross(m.y_axis);
+    Some(DVec3::new(c0.dot(b), c1.dot(b), c2.dot(b)) / det)
+}
+
+/// An axis-aligned bounding box; empty when `min > max` on some axis.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Aabb {
+    /// The smallest corner.
+    pub min: DVec3,
+    /// The largest corner.
+    pub max: DVec3,
+}
+
+impl Aabb {
+    /// The box that holds nothing.
+    pub const EMPTY: Aabb = Aabb { min: DVec3::INFINITY, max: DVec3::NEG_INFINITY };
+    /// The box that holds everything.
+    pub const EVERYTHING: Aabb = Aabb { min: DVec3::NEG_INFINITY, max: DVec3::INFINITY };
+
+    /// The box of a set of points.
+    pub fn from_points(points: impl IntoIterator<Item = DVec3>) -> Aabb {
+        points.into_iter().fold(Aabb::EMPTY, |b, p| Aabb { min: b.min.min(p), max: b.max.max(p) })
+    }
+    /// Whether the box holds no point.
+    pub fn is_empty(&self) -> bool {
+        self.min.cmpgt(self.max).any()
+    }
+    /// Whether the box is non-empty and finite.
+    pub fn is_bounded(&self) -> bool {
+        !self.is_empty() && self.min.is_finite() && self.max.is_finite()
+    }
+    /// The smallest box holding both.
+    pub fn union(&self, o: &Aabb) -> Aabb {
+        Aabb { min: self.min.min(o.min), max: self.max.max(o.max) }
+    }
+    /// The overlap of both.
+    pub fn intersection(&self, o: &Aabb) -> Aabb {
+        Aabb { min: self.min.max(o.min), max: self.max.min(o.max) }
+    }
+    /// The box grown by `d` on every side.
+    pub fn expanded(&self, d: f64) -> Aabb {
+        if self.is_empty() {
+            return *self;
+        }
+        Aabb { min: self.min - DVec3::splat(d), max: self.max + DVec3::splat(d) }
+    }
+    /// The length of the diagonal: the object size errors are measured against.
+    pub fn diagonal(&self) -> f64 {
+        if self.is_empty() { 0.0 } else { (self.max - self.min).length() }
+    }
+    /// The centre.
+    pub fn center(&self) -> DVec3 {
+        (self.min + self.max) * 0.5
+    }
+    /// The eight corners.
+    pub fn corners(&self) -> [DVec3; 8] {
+        let (a, b) = (self.min, self.max);
+        [
+            DVec3::new(a.x, a.y, a.z),
+            DVec3::new(b.x, a.y, a.z),
+            DVec3::new(a.x, b.y, a.z),
+            DVec3::new(b.x, b.y, a.z),
+            DVec3::new(a.x, a.y, b.z),
+            DVec3::new(b.x, a.y, b.z),
+            DVec3::new(a.x, b.y, b.z),
+            DVec3::new(b.x, b.y, b.z),
+        ]
+    }
+    /// The parameter interval `[t0, t1]` in which the ray `o + t d` is inside the
+    /// box, or `None`.
+    pub fn ray_interval(&self, o: DVec3, d: DVec3) -> Option<(f64, f64)> {
+        let inv = d.recip();
+        let ta = (self.min - o) * inv;
+        let tb = (self.max - o) * inv;
+        // NaN from 0·∞ (ray in a slab's plane) must not shrink the interval.
+        let lo = ta.min(tb);
+        let hi = ta.max(tb);
+        let t0 = [lo.x, lo.y, lo.z].into_iter().filter(|v| !v.is_nan()).fold(f64::NEG_INFINITY, f64::max);
+        let t1 = [hi.x, hi.y, hi.z].into_iter().filter(|v| !v.is_nan()).fold(f64::INFINITY, f64::min);
+        (t0 <= t1).then_some((t0, t1))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn singular_values_of_known_matrices() {
+        let m = DMat3::from_diagonal(DVec3::new(3.0, -2.0, 0.5));
+        let s = singular_values(&m);
+        assert!((s[0] - 3.0).abs() < 1e-12 && (s[1] - 2.0).abs() < 1e-12 && (s[2] - 0.5).abs() < 1e-12);
+        // A rotation times a diagonal keeps the singular values.
+        let r = DMat3::from_axis_angle(DVec3::new(1.0, 2.0, 3.0).normalize(), 0.7);
+        let s = singular_values(&(r * DMat3::from_diagonal(DVec3::new(4.0, 1.0, 0.25)) * r.transpose()));
+        assert!((s[0] - 4.0).abs() < 1e-10 && (s[1] - 1.0).abs() < 1e-10 && (s[2] - 0.25).abs() < 1e-10, "{s:?}");
+        // A shear: σ_max σ_mid σ_min = |det|, σ_max² + σ_mid² + σ_min² = ‖m‖_F².
+        let m = DMat3::from_cols(DVec3::new(1.0, 0.3, -0.2), DVec3::new(2.0, 1.0, 0.1), DVec3::new(0.0, 0.5, 1.5));
+        let s = singular_values(&m);
+        assert!((s[0] * s[1] * s[2] - m.determinant().abs()).abs() < 1e-10);
+        assert!((s.iter().map(|v| v * v).sum::<f64>() - frobenius(&m).powi(2)).abs() < 1e-10);
+    }
+
+    #[test]
+    fn solve_matches_inverse_and_rejects_singular() {
+        let m = DMat3::from_cols(DVec3::new(2.0, 0.1, 0.0), DVec3::new(0.3, 1.0, 0.2), DVec3::new(0.0, -0.4, 3.0));
+        let b = DVec3::new(1.0, -2.0, 0.5);
+        let x = solve(&m, b).unwrap();
+        assert!((m * x - b).length() < 1e-12);
+        assert!(solve(&DMat3::from_cols(DVec3::X, DVec3::X, DVec3::Z), b).is_none());
+        assert!(solve(&m, DVec3::NAN).is_none());
+    }
+
+    #[test]
+    fn skew_is_the_cross_product() {
+        let q = DVec3::new(0.3, -1.0, 2.0);
+        let r = DVec3::new(1.5, 0.2, -0.7);
+        assert!((skew(q) * r - q.cross(r)).length() < 1e-15);
+    }
+
+    #[test]
+    fn ray_interval_of_a_box() {
+        let b = Aabb { min: DVec3::splat(-1.0), max: DVec3::splat(1.0) };
+        let (t0, t1) = b.ray_interval(DVec3::new(0.0, 0.0, -5.0), DVec3::Z).unwrap();
+        assert!((t0 - 4.0).abs() < 1e-12 && (t1 - 6.0).abs() < 1e-12);
+        assert!(b.ray_interval(DVec3::new(3.0, 0.0, -5.0), DVec3::Z).is_none());
+    }
+}

@@ -1,0 +1,262 @@
+//! Compiling an [`SdfNode`] tree into the flat program both interpreters run.
+
+use glam::{DAffine3, DMat3, DQuat, DVec3};
+
+use super::opcode::{MAX_STACK, Op, PRIMITIVE_HEADER_LEN};
+use super::{SdfError, SdfNode};
+use crate::math::Aabb;
+
+/// A compiled SDF: instruction words and an `f32` constant pool (see
+/// [`Op`] for the encoding), plus its rest-space bounds.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SdfProgram {
+    code: Vec<u32>,
+    constants: Vec<f32>,
+    stack_depth: usize,
+    bounds: Aabb,
+}
+
+/// Where a subtree sits: world-to-local affine map and accumulated uniform scale.
+#[derive(Clone, Copy)]
+struct Frame {
+    to_local: DAffine3,
+    scale: f64,
+}
+
+struct Compiler {
+    code: Vec<u32>,
+    constants: Vec<f32>,
+    depth: usize,
+    max_depth: usize,
+}
+
+impl Compiler {
+    fn emit(&mut self, op: Op, operands: &[f64]) {
+        debug_assert_eq!(operands.len(), op.operand_count(), "{op:?}");
+        self.code.push(op.encode(self.constants.len()));
+        self.constants.extend(operands.iter().map(|&v| v as f32));
+        self.depth = self.depth + 1 - op.pops();
+        self.max_depth = self.max_depth.max(self.depth);
+    }
+
+    fn primitive(&mut self, op: Op, frame: Frame, params: &[f64], local_bounds: Aabb) -> Aabb {
+        let m = frame.to_local.matrix3;
+        let c = frame.to_local.translation;
+        let mut operands = Vec::with_capacity(PRIMITIVE_HEADER_LEN + params.len());
+        operands.extend_from_slice(&m.to_cols_array());
+        operands.extend_from_slice(&c.to_array());
+        operands.push(frame.scale);
+        operands.extend_from_slice(params);
+        self.emit(op, &operands);
+        if !local_bounds.is_bounded() {
+            return Aabb::EVERYTHING;
+        }
+        let to_world = frame.to_local.inverse();
+        Aabb::from_points(local_bounds.corners().map(|p| to_world.transform_point3(p)))
+    }
+
+    /// Compiles `node`; returns its world-space bounds.
+    fn node(&mut self, node: &SdfNode, f: Frame) -> Aabb {
+        let sym = |v: DVec3| Aabb { min: -v, max: v };
+        match node {
+            SdfNode::Sphere { radius } => self.primitive(Op::Sphere, f, &[*radius], sym(DVec3::splat(*radius))),
+            SdfNode::Box { half_extents: b } => self.primitive(Op::Box, f, &b.to_array(), sym(*b)),
+            SdfNode::RoundedBox { half_extents: b, radius } => {
+                // A rounded box is the smaller box grown by the radius.
+                let inner = *b - DVec3::splat(*radius);
+                let bounds = self.primitive(Op::Box, f, &inner.to_array(), sym(*b));
+                self.emit(Op::Round, &[radius * f.scale]);
+                bounds
+            }
+            SdfNode::Capsule { a, b, radius } => {
+                let local = Aabb::from_points([*a, *b]).expanded(*radius);
+                self.primitive(Op::Capsule, f, &[a.x, a.y, a.z, b.x, b.y, b.z, *radius], local)
+            }
+            SdfNode::Cylinder { radius, half_height } => {
+                self.primitive(Op::Cylinder, f, &[*radius, *half_height], sym(DVec3::new(*radius, *half_height, *radius)))
+            }
+            SdfNode::Torus { major_radius: r0, minor_radius: r1 } => {
+                self.primitive(Op::Torus, f, &[*r0, *r1], sym(DVec3::new(r0 + r1, *r1, r0 + r1)))
+            }
+            SdfNode::Plane { normal, offset } => {
+                let n = normal.normalize();
+                self.primitive(Op::Plane, f, &[n.x, n.y, n.z, *offset], Aabb::EVERYTHING)
+            }
+            SdfNode::Cone { radius, height } => {
+                self.primitive(Op::Cone, f, &[*radius, *height], sym(DVec3::new(*radius, height / 2.0, *radius)))
+            }
+            SdfNode::Ellipsoid { radii } => self.primitive(Op::Ellipsoid, f, &radii.to_array(), sym(*radii)),
+            SdfNode::Union { children } => self.fold(children, f, Op::Union, &[], |a, b| a.union(&b)),
+            SdfNode::Intersection { children } => self.fold(children, f, Op::Intersection, &[], |a, b| a.intersection(&b)),
+            SdfNode::SmoothUnion { k, children } => {
+                // The smooth minimum lowers values by at most k/4: the surface grows by at most that.
+                let grow = k * f.scale / 4.0;
+                self.fold(children, f, Op::SmoothUnion, &[k * f.scale], |a, b| a.union(&b).expanded(grow))
+            }
+            SdfNode::SmoothIntersection { k, children } => {
+                self.fold(children, f, Op::SmoothIntersection, &[k * f.scale], |a, b| a.intersection(&b))
+            }
+            SdfNode::Subtraction { base, subtract } => {
+                let bounds = self.node(base, f);
+                self.node(subtract, f);
+                self.emit(Op::Subtraction, &[]);
+                bounds
+            }
+            SdfNode::SmoothSubtraction { k, base, subtract } => {
+                let bounds = self.node(base, f);
+                self.node(subtract, f);
+                self.emit(Op::SmoothSubtraction, &[k * f.scale]);
+                bounds
+            }
+            SdfNode::Translate { offset, child } => {
+                let to_local = DAffine3::from_translation(-*offset) * f.to_local;
+                self.node(child, Frame { to_local, ..f })
+            }
+            SdfNode::Rotate { axis, angle, child } => {
+                let r = DMat3::from_quat(DQuat::from_axis_angle(axis.normalize(), *angle));
+                let to_local = DAffine3::from_mat3(r.transpose()) * f.to_local;
+                self.node(child, Frame { to_local, ..f })
+            }
+            SdfNode::Scale { factor, child } => {
+                let to_local = DAffine3::from_scale(DVec3::splat(1.0 / factor)) * f.to_local;
+                self.node(child, Frame { to_local, scale: f.scale * factor })
+            }
+            SdfNode::Round { radius, child } => {
+                let bounds = self.node(child, f);
+                self.emit(Op::Round, &[radius * f.scale]);
+                bounds.expanded(radius * f.scale)
+            }
+            SdfNode::Onion { thickness, child } => {
+                let bounds = self.node(child, f);
+                self.emit(Op::Onion, &[thickness * f.scale]);
+                bounds.expanded(thickness * f.scale)
+            }
+        }
+    }
+
+    fn fold(&mut self, children: &[SdfNode], f: Frame, op: Op, operands: &[f64], merge: impl Fn(Aabb, Aabb) -> Aabb) -> Aabb {
+        let mut bounds = self.node(&children[0], f);
+        for c in &children[1..] {
+            let b = self.node(c, f);
+            self.emit(op, operands);
+            bounds = merge(bounds, b);
+        }
+        bounds
+    }
+}
+
+impl SdfProgram {
+    /// Validates and compiles a tree.
+    pub fn compile(node: &SdfNode) -> Result<Self, SdfError> {
+        node.validate()?;
+        let mut c = Compiler { code: Vec::new(), constants: Vec::new(), depth: 0, max_depth: 0 };
+        let bounds = c.node(node, Frame { to_local: DAffine3::IDENTITY, scale: 1.0 });
+        if c.max_depth > MAX_STACK {
+            return Err(SdfError::TooDeep { needed: c.max_depth, limit: MAX_STACK });
+        }
+        Ok(SdfProgram { code: c.code, constants: c.constants, stack_depth: c.max_depth, bounds })
+    }
+
+    /// Rebuilds a program from its encoding (e.g. read back from a GPU buffer),
+    /// checking every instruction: opcodes, operand ranges, stack balance.
+    pub fn from_encoding(code: Vec<u32>, constants: Vec<f32>, bounds: Aabb) -> Result<Self, SdfError> {
+        let bad = |i: usize, message: String| SdfError::Invalid { path: format!("code[{i}]"), message };
+        let mut depth = 0usize;
+        let mut max_depth = 0usize;
+        for (i, &word) in code.iter().enumerate() {
+            let (v, offset) = Op::decode(word);
+            let op = Op::from_u32(v).ok_or_else(|| bad(i, format!("unknown opcode {v}")))?;
+            if offset + op.operand_count() > constants.len() {
+                return Err(bad(i, format!("{op:?} reads constants {offset}.. past the pool of {}", constants.len())));
+            }
+            if let Some(c) = constants[offset..offset + op.operand_count()].iter().find(|c| !c.is_finite()) {
+                return Err(bad(i, format!("{op:?} has a non-finite constant {c}")));
+            }
+            if depth < op.pops() {
+                return Err(bad(i, format!("{op:?} pops {} values from a stack of {depth}", op.pops())));
+            }
+            depth = depth + 1 - op.pops();
+            max_depth = max_depth.max(depth);
+        }
+        if depth != 1 {
+            return Err(bad(code.len(), format!("the program leaves {depth} values, not 1")));
+        }
+        if max_depth > MAX_STACK {
+            return Err(SdfError::TooDeep { needed: max_depth, limit: MAX_STACK });
+        }
+        Ok(SdfProgram { code, constants, stack_depth: max_depth, bounds })
+    }
+
+    /// The instruction words.
+    pub fn code(&self) -> &[u32] {
+        &self.code
+    }
+    /// The constant pool.
+    pub fn constants(&self) -> &[f32] {
+        &self.constants
+    }
+    /// The deepest value stack the program uses (≤ [`MAX_STACK`]).
+    pub fn stack_depth(&self) -> usize {
+        self.stack_depth
+    }
+    /// Rest-space bounds of the surface; infinite for unbounded shapes.
+    pub fn bounds(&self) -> Aabb {
+        self.bounds
+    }
+    /// The diagonal of the bounds: the size errors are relative to.
+    pub fn size(&self) -> f64 {
+        self.bounds.diagonal()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn transforms_fold_into_the_primitive() {
+        let node = SdfNode::sphere(0.5).scale(2.0).translate(DVec3::new(3.0, 0.0, 0.0));
+        let p = SdfProgram::compile(&node).unwrap();
+        assert_eq!(p.code().len(), 1);
+        assert!((p.distance(DVec3::new(3.0, 2.0, 0.0)) - 1.0).abs() < 1e-6);
+        assert!((p.distance(DVec3::ZERO) - 2.0).abs() < 1e-6);
+        let b = p.bounds();
+        assert!((b.min - DVec3::new(2.0, -1.0, -1.0)).length() < 1e-9 && (b.max - DVec3::new(4.0, 1.0, 1.0)).length() < 1e-9);
+    }
+
+    #[test]
+    fn rounding_under_a_scale_is_scaled() {
+        // 2·(box(p/2) − 0.1): the surface is 0.2 outside the doubled box.
+        let node = SdfNode::cuboid(DVec3::splat(0.5)).round(0.1).scale(2.0);
+        let p = SdfProgram::compile(&node).unwrap();
+        assert!(p.distance(DVec3::new(1.2, 0.0, 0.0)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn encoding_round_trips_and_corruption_is_rejected() {
+        let node = SdfNode::sphere(1.0).smooth_union(SdfNode::cuboid(DVec3::ONE).translate(DVec3::X), 0.2).onion(0.05);
+        let p = SdfProgram::compile(&node).unwrap();
+        let q = SdfProgram::from_encoding(p.code().to_vec(), p.constants().to_vec(), p.bounds()).unwrap();
+        assert_eq!(p, q);
+        let mut code = p.code().to_vec();
+        code[0] = 99;
+        assert!(SdfProgram::from_encoding(code, p.constants().to_vec(), p.bounds()).is_err());
+        let code = p.code()[..1].to_vec();
+        assert!(SdfProgram::from_encoding(code.clone(), p.constants()[..3].to_vec(), p.bounds()).is_err());
+        let mut code = p.code().to_vec();
+        code.pop();
+        code.pop();
+        assert!(SdfProgram::from_encoding(code, p.constants().to_vec(), p.bounds()).is_err());
+    }
+
+    #[test]
+    fn too_deep_trees_are_refused() {
+        let mut node = SdfNode::sphere(1.0);
+        for i in 0..40 {
+            node = SdfNode::sphere(1.0).translate(DVec3::X * i as f64).union(node);
+            // Build right-deep so every level holds a value on the stack.
+            node = SdfNode::Union { children: vec![SdfNode::sphere(0.5), node] };
+        }
+        assert!(matches!(SdfProgram::compile(&node), Err(SdfError::TooDeep { .. })));
+    }
+}

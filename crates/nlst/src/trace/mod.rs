@@ -1,0 +1,340 @@
+//! Tracers of deformed SDFs, sharing one ray, settings and statistics type.
+//!
+//! - [`Method::Nlst`]: non-linear sphere tracing, the method of this crate.
+//! - [`Method::Reference`]: the independent ground truth (METHOD.md §6): tiny
+//!   world-space steps, continuation Newton for `D⁻¹`, bisection. Never uses the ODE.
+//! - [`Method::Sphere`]: ordinary sphere tracing of the *undeformed* shape, the
+//!   cost floor.
+//! - [`Method::Inverse`] / [`Method::Reduced`]: the baselines that march the
+//!   straight world ray and evaluate `f(D⁻¹(x))` (step `λ·f`, `λ = 1` or less).
+
+mod inverse;
+mod nlst;
+mod reference;
+mod sphere;
+
+use glam::{DMat3, DVec3};
+use serde::{Deserialize, Serialize};
+
+use crate::deform::{DeformStack, Deformation, InverseSettings, invert, invert_along, is_folded};
+use crate::hull::{DeformedHull, Segment};
+use crate::math::solve;
+use crate::sdf::SdfProgram;
+
+/// A camera ray. `pixel_angle` is the angle one pixel subtends: the pixel
+/// footprint at distance `t` is `t·pixel_angle`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Ray {
+    /// Origin (the eye).
+    pub origin: DVec3,
+    /// Unit direction.
+    pub dir: DVec3,
+    /// Radians per pixel.
+    pub pixel_angle: f64,
+}
+
+impl Ray {
+    /// The point at parameter `t`.
+    pub fn at(&self, t: f64) -> DVec3 {
+        self.origin + self.dir * t
+    }
+}
+
+/// Which tracer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Non-linear sphere tracing.
+    Nlst,
+    /// The independent reference.
+    Reference,
+    /// Sphere tracing of the undeformed shape (cost floor).
+    Sphere,
+    /// Inverse-mapping sphere tracing.
+    Inverse,
+    /// Inverse mapping with the step reduced by [`TraceSettings::step_factor`].
+    Reduced,
+}
+
+impl Method {
+    /// Every method.
+    pub const ALL: [Method; 5] = [Method::Nlst, Method::Reference, Method::Sphere, Method::Inverse, Method::Reduced];
+
+    /// The lower-case name used by the CLI and in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Nlst => "nlst",
+            Method::Reference => "reference",
+            Method::Sphere => "sphere",
+            Method::Inverse => "inverse",
+            Method::Reduced => "reduced",
+        }
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Method::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| {
+            format!("unknown method `{s}`; expected one of: {}", Method::ALL.map(|m| m.name()).join(", "))
+        })
+    }
+}
+
+/// The ODE integrator NLST uses inside each sphere step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Integrator {
+    /// One explicit Euler step per sphere step; no error control.
+    Euler,
+    /// Bogacki–Shampine 3(2) substeps with embedded error control (FSAL).
+    #[default]
+    BogackiShampine,
+    /// One classical Runge–Kutta step per sphere step; no error control.
+    Rk4,
+}
+
+/// Tracer controls. One number, `tolerance`, sets NLST's accuracy.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TraceSettings {
+    /// NLST error control: the allowed world-space drift of the traced curve per
+    /// unit of world distance, in pixel footprints (`τ = tolerance·pixel_angle`).
+    pub tolerance: f64,
+    /// Hit when the distance falls below this fraction of the pixel footprint.
+    pub hit_fraction: f64,
+    /// Sphere steps per ray, all segments together.
+    pub max_steps: u32,
+    /// Integration substeps per ray (NLST).
+    pub max_substeps: u32,
+    /// `det J` at or below this stops the ray as a fold-over.
+    pub fold_det: f64,
+    /// NLST's integrator.
+    pub integrator: Integrator,
+    /// NLST: after each sphere step, one Newton step pulling `x̂` back onto the
+    /// world ray (`x̂ ← x̂ − J⁻¹(D(x̂) − (o + tω))`).
+    pub newton_corrector: bool,
+    /// The reduced-step baseline's step factor `λ < 1`.
+    pub step_factor: f64,
+    /// The reference's world step, as a fraction of the object size.
+    pub reference_step: f64,
+}
+
+impl Default for TraceSettings {
+    fn default() -> Self {
+        TraceSettings {
+            tolerance: 0.1,
+            hit_fraction: 0.02,
+            max_steps: 512,
+            max_substeps: 4096,
+            fold_det: crate::deform::DEFAULT_FOLD_DET,
+            integrator: Integrator::BogackiShampine,
+            newton_corrector: false,
+            step_factor: 0.5,
+            reference_step: 1.0 / 1000.0,
+        }
+    }
+}
+
+impl TraceSettings {
+    /// Checks every field; the error names it.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = |name: &str, v: f64| if v.is_finite() && v > 0.0 { Ok(()) } else { Err(format!("trace.{name} must be a finite number > 0, got {v}")) };
+        positive("tolerance", self.tolerance)?;
+        positive("hit_fraction", self.hit_fraction)?;
+        positive("reference_step", self.reference_step)?;
+        if !(self.step_factor.is_finite() && self.step_factor > 0.0 && self.step_factor <= 1.0) {
+            return Err(format!("trace.step_factor must be in (0, 1], got {}", self.step_factor));
+        }
+        if !self.fold_det.is_finite() {
+            return Err(format!("trace.fold_det must be finite, got {}", self.fold_det));
+        }
+        if self.max_steps == 0 || self.max_substeps == 0 {
+            return Err("trace.max_steps and trace.max_substeps must be at least 1".to_string());
+        }
+        Ok(())
+    }
+}
+
+/// How a ray ended.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[repr(u8)]
+pub enum Outcome {
+    /// It left every hull segment without a hit.
+    #[default]
+    Miss = 0,
+    /// It found the surface.
+    Hit = 1,
+    /// It met `det J ≤ fold_det`: the deformation is not locally invertible.
+    FoldOver = 2,
+    /// It ran out of steps.
+    BudgetExhausted = 3,
+    /// A Newton solve (start point or inverse map) did not converge.
+    Failed = 4,
+}
+
+/// Work done and accuracy reached by one ray.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TraceStats {
+    /// Sphere steps (one SDF evaluation each) or march steps.
+    pub steps: u32,
+    /// Integration substeps (NLST).
+    pub substeps: u32,
+    /// SDF evaluations, normals' four included.
+    pub sdf_evals: u32,
+    /// Evaluations of `D` with its Jacobian.
+    pub jac_evals: u32,
+    /// Hull segments entered.
+    pub segments: u32,
+    /// `|D(x̂) − (o + tω)|` at the end, in world units.
+    pub residual: f64,
+}
+
+impl TraceStats {
+    /// Adds another ray's work (the residual keeps the larger).
+    pub fn accumulate(&mut self, o: &TraceStats) {
+        self.steps += o.steps;
+        self.substeps += o.substeps;
+        self.sdf_evals += o.sdf_evals;
+        self.jac_evals += o.jac_evals;
+        self.segments += o.segments;
+        self.residual = self.residual.max(o.residual);
+    }
+}
+
+/// The result of tracing one ray.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TraceResult {
+    /// How it ended.
+    pub outcome: Outcome,
+    /// Ray parameter (world distance from the origin) of the hit.
+    pub t: f64,
+    /// Unit world-space normal at the hit.
+    pub normal: DVec3,
+    /// Rest-space hit point.
+    pub rest: DVec3,
+    /// The hull segment (0-based) the hit was found in.
+    pub segment: u32,
+    /// The work done.
+    pub stats: TraceStats,
+}
+
+impl TraceResult {
+    fn ended(outcome: Outcome, stats: TraceStats) -> Self {
+        TraceResult { outcome, stats, ..Default::default() }
+    }
+}
+
+/// What is traced: a compiled shape, its deformation, and the hulls.
+#[derive(Clone, Copy)]
+pub struct TraceTarget<'a> {
+    /// The rest-space SDF.
+    pub sdf: &'a SdfProgram,
+    /// The forward deformation.
+    pub deformation: &'a DeformStack,
+    /// The deformed hull (start points for NLST and the inverse baselines).
+    pub hull: &'a DeformedHull,
+    /// The undeformed hull (start points for [`Method::Sphere`]).
+    pub rest_hull: &'a DeformedHull,
+}
+
+/// Traces one ray with `method`.
+pub fn trace(target: &TraceTarget, ray: &Ray, method: Method, settings: &TraceSettings) -> TraceResult {
+    if !ray.origin.is_finite() || !ray.dir.is_finite() || ray.dir.length_squared() < 1e-24 {
+        return TraceResult::ended(Outcome::Failed, TraceStats::default());
+    }
+    let ray = Ray { dir: ray.dir.normalize(), pixel_angle: ray.pixel_angle.max(0.0), ..*ray };
+    match method {
+        Method::Nlst => nlst::trace(target, &ray, settings),
+        Method::Reference => reference::trace(target, &ray, settings),
+        Method::Sphere => sphere::trace(target, &ray, settings),
+        Method::Inverse => inverse::trace(target, &ray, settings, 1.0),
+        Method::Reduced => inverse::trace(target, &ray, settings, settings.step_factor),
+    }
+}
+
+/// The world-space hit threshold at distance `t`: a fraction of the pixel
+/// footprint, never below a tiny fraction of the object (orthographic or `t → 0`).
+fn hit_epsilon(ray: &Ray, t: f64, settings: &TraceSettings, size: f64) -> f64 {
+    (settings.hit_fraction * t * ray.pixel_angle).max(1e-7 * size.max(1e-9))
+}
+
+/// World normal `n ∝ J⁻ᵀ ∇f(x̂)` from the rest gradient `g`.
+fn world_normal(g: DVec3, j: &DMat3) -> DVec3 {
+    solve(&j.transpose(), g).map_or(DVec3::ZERO, |n| n.normalize_or_zero())
+}
+
+/// The longest hit refinement, in multiples of the distance left.
+const MAX_REFINE: f64 = 16.0;
+
+/// A finished hit at `x̂` (distance `r`, ray parameter `t`): one Newton step
+/// along the traced curve onto the surface (the gradient is needed for the
+/// normal anyway, so it costs no SDF evaluation), then normal and residual.
+/// The step only moves forward, by at most [`MAX_REFINE`]`·r`: it removes the
+/// `ε/cos θ` depth error of stopping short at grazing angles.
+fn hit(target: &TraceTarget, ray: &Ray, mut x: DVec3, mut t: f64, r: f64, segment: u32, refine: bool, mut stats: TraceStats) -> TraceResult {
+    let g = target.sdf.gradient(x, target.sdf.gradient_step());
+    stats.sdf_evals += 4;
+    let (mut p, mut j) = target.deformation.apply_with_jacobian(x);
+    stats.jac_evals += 1;
+    if refine && r > 0.0
+        && let Some(v) = solve(&j, ray.dir)
+    {
+        let (len, slope) = (v.length(), g.dot(v.normalize_or_zero()));
+        if slope < -0.05 * g.length() && len > 0.0 {
+            let ds = (r / -slope).min(MAX_REFINE * r);
+            x += v / len * ds;
+            t += ds / len;
+            (p, j) = target.deformation.apply_with_jacobian(x);
+            stats.jac_evals += 1;
+        }
+    }
+    stats.residual = (p - ray.at(t)).length();
+    TraceResult { outcome: Outcome::Hit, t, normal: world_normal(g, &j), rest: x, segment, stats }
+}
+
+/// Rest-space start of a hull segment: the interpolated entry refined by up to
+/// three Newton steps on `D(x̂) = o + t₀ω`, or, for a ray starting inside the
+/// hull, `D⁻¹(o)` by continuation from the segment's exit.
+fn segment_start(target: &TraceTarget, ray: &Ray, seg: &Segment, settings: &TraceSettings, stats: &mut TraceStats) -> Result<(DVec3, f64), Outcome> {
+    let d = target.deformation;
+    let size = target.sdf.size();
+    if seg.starts_inside {
+        let inv = InverseSettings { tolerance: 1e-9 * size.max(1.0), max_iterations: 32, fold_det: settings.fold_det };
+        return invert_along(d, ray.at(seg.t_exit), seg.rest_exit, ray.origin, 16, &inv, &mut stats.jac_evals)
+            .map(|x| (x, 0.0))
+            .map_err(|e| if matches!(e, crate::deform::InverseError::Folded) { Outcome::FoldOver } else { Outcome::Failed });
+    }
+    let target_point = ray.at(seg.t_enter);
+    let mut x = seg.rest_guess;
+    for _ in 0..3 {
+        let (p, j) = d.apply_with_jacobian(x);
+        stats.jac_evals += 1;
+        let r = p - target_point;
+        if r.length() <= 1e-12 * size.max(1.0) {
+            break;
+        }
+        if is_folded(&j, settings.fold_det) {
+            return Err(Outcome::FoldOver);
+        }
+        match solve(&j, r) {
+            Some(dx) => x -= dx,
+            None => return Err(Outcome::FoldOver),
+        }
+    }
+    if !x.is_finite() {
+        return Err(Outcome::Failed);
+    }
+    Ok((x, seg.t_enter))
+}
+
+/// Continuation Newton for the inverse-mapping baselines and the reference.
+fn follow(d: &DeformStack, target_point: DVec3, guess: DVec3, tolerance: f64, settings: &TraceSettings, stats: &mut TraceStats) -> Result<(DVec3, DMat3), Outcome> {
+    let inv = InverseSettings { tolerance, max_iterations: 32, fold_det: settings.fold_det };
+    let x = invert(d, target_point, guess, &inv, &mut stats.jac_evals).map_err(|e| match e {
+        crate::deform::InverseError::Folded => Outcome::FoldOver,
+        _ => Outcome::Failed,
+    })?;
+    let j = d.jacobian(x);
+    stats.jac_evals += 1;
+    Ok((x, j))
+}

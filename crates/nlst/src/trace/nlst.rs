@@ -1,0 +1,159 @@
+//! Non-linear sphere tracing: integrate the pre-image of the world ray in rest
+//! space, `dx̂/ds = v̂/|v̂|`, `dt/ds = 1/|v̂|`, `v̂ = J(x̂)⁻¹ω`, where each sphere
+//! step of rest arc length `r = f(x̂)` is provably free of surface.
+
+use glam::{DMat3, DVec3};
+
+use super::{Integrator, Outcome, Ray, TraceResult, TraceSettings, TraceStats, TraceTarget, hit, hit_epsilon, segment_start};
+use crate::deform::{Deformation, is_folded};
+use crate::math::{singular_values, solve};
+
+/// The ODE's right-hand side at a point: unit rest direction and `dt/ds`.
+#[derive(Clone, Copy)]
+struct Slope {
+    dir: DVec3,
+    dt: f64,
+}
+
+/// `v̂ = J⁻¹ω`; `None` where `J` folds.
+fn slope(j: &DMat3, omega: DVec3, fold_det: f64) -> Option<Slope> {
+    if is_folded(j, fold_det) {
+        return None;
+    }
+    let v = solve(j, omega)?;
+    let len = v.length();
+    (len > 0.0 && len.is_finite()).then(|| Slope { dir: v / len, dt: 1.0 / len })
+}
+
+/// How integrating one sphere step ended.
+enum Advance {
+    Done(DVec3, f64),
+    FoldOver,
+    Budget,
+}
+
+/// The tracer state between sphere steps.
+struct Tracer<'a> {
+    target: &'a TraceTarget<'a>,
+    ray: &'a Ray,
+    settings: &'a TraceSettings,
+    stats: TraceStats,
+    /// The last accepted substep size, reused by the next sphere step.
+    h: Option<f64>,
+}
+
+impl Tracer<'_> {
+    fn eval_slope(&mut self, x: DVec3) -> Option<Slope> {
+        let j = self.target.deformation.jacobian(x);
+        self.stats.jac_evals += 1;
+        slope(&j, self.ray.dir, self.settings.fold_det)
+    }
+
+    /// Advances `(x̂, t)` by rest arc length `r` from slope `k1` at `x̂`.
+    fn advance(&mut self, x: DVec3, t: f64, r: f64, k1: Slope, sigma_max: f64, near: bool) -> Advance {
+        if near || self.settings.integrator == Integrator::Euler {
+            self.stats.substeps += 1;
+            return Advance::Done(x + k1.dir * r, t + k1.dt * r);
+        }
+        if self.settings.integrator == Integrator::Rk4 {
+            self.stats.substeps += 1;
+            let h = r;
+            let Some(k2) = self.eval_slope(x + k1.dir * (h / 2.0)) else { return Advance::FoldOver };
+            let Some(k3) = self.eval_slope(x + k2.dir * (h / 2.0)) else { return Advance::FoldOver };
+            let Some(k4) = self.eval_slope(x + k3.dir * h) else { return Advance::FoldOver };
+            let dx = (k1.dir + k2.dir * 2.0 + k3.dir * 2.0 + k4.dir) * (h / 6.0);
+            let dt = (k1.dt + 2.0 * k2.dt + 2.0 * k3.dt + k4.dt) * (h / 6.0);
+            return Advance::Done(x + dx, t + dt);
+        }
+        self.bogacki_shampine(x, t, r, k1, sigma_max)
+    }
+
+    /// Adaptive BS23 substeps over rest length `r`. A substep is accepted when
+    /// its world-space error per world distance, `σ_max|e|/(h·dt/ds)`, is at most
+    /// `τ = tolerance·pixel_angle`. The weights are positive and sum to one, so
+    /// every stage stays in the surface-free ball.
+    fn bogacki_shampine(&mut self, mut x: DVec3, mut t: f64, r: f64, mut k1: Slope, sigma_max: f64) -> Advance {
+        let tau = (self.settings.tolerance * self.ray.pixel_angle).max(1e-12);
+        let mut remaining = r;
+        let mut h = self.h.unwrap_or(r).min(r);
+        while remaining > 1e-12 * r {
+            if self.stats.substeps >= self.settings.max_substeps {
+                return Advance::Budget;
+            }
+            self.stats.substeps += 1;
+            h = h.min(remaining);
+            let Some(k2) = self.eval_slope(x + k1.dir * (0.5 * h)) else { return Advance::FoldOver };
+            let Some(k3) = self.eval_slope(x + k2.dir * (0.75 * h)) else { return Advance::FoldOver };
+            let xn = x + (k1.dir * (2.0 / 9.0) + k2.dir * (1.0 / 3.0) + k3.dir * (4.0 / 9.0)) * h;
+            let tn = t + (k1.dt * (2.0 / 9.0) + k2.dt / 3.0 + k3.dt * (4.0 / 9.0)) * h;
+            let Some(k4) = self.eval_slope(xn) else { return Advance::FoldOver };
+            let e = (k1.dir * -5.0 + k2.dir * 6.0 + k3.dir * 8.0 + k4.dir * -9.0) * (h / 72.0);
+            let world_step = (h * k1.dt).max(1e-300);
+            let rate = sigma_max * e.length() / world_step;
+            // Local error ∝ h³, so the rate ∝ h²: the exponent is 1/2.
+            let factor = if rate > 0.0 { (0.9 * (tau / rate).sqrt()).clamp(0.2, 5.0) } else { 5.0 };
+            if rate <= tau {
+                x = xn;
+                t = tn;
+                k1 = k4;
+                remaining -= h;
+                self.h = Some(h * factor);
+                h *= factor;
+            } else {
+                h *= factor;
+            }
+        }
+        Advance::Done(x, t)
+    }
+}
+
+pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -> TraceResult {
+    let mut tr = Tracer { target, ray, settings, stats: TraceStats::default(), h: None };
+    let size = target.sdf.size();
+    for (index, seg) in target.hull.segments(ray.origin, ray.dir).iter().enumerate() {
+        tr.stats.segments += 1;
+        let (mut x, mut t) = match segment_start(target, ray, seg, settings, &mut tr.stats) {
+            Ok(s) => s,
+            Err(outcome) => return TraceResult::ended(outcome, tr.stats),
+        };
+        tr.h = None;
+        loop {
+            if tr.stats.steps >= settings.max_steps {
+                return TraceResult::ended(Outcome::BudgetExhausted, tr.stats);
+            }
+            tr.stats.steps += 1;
+            let r = target.sdf.distance(x);
+            tr.stats.sdf_evals += 1;
+            let (p, j) = target.deformation.apply_with_jacobian(x);
+            tr.stats.jac_evals += 1;
+            if !r.is_finite() || !p.is_finite() {
+                return TraceResult::ended(Outcome::Failed, tr.stats);
+            }
+            let Some(k1) = slope(&j, ray.dir, settings.fold_det) else {
+                return TraceResult::ended(Outcome::FoldOver, tr.stats);
+            };
+            let sigma_max = singular_values(&j)[0];
+            let eps_world = hit_epsilon(ray, t, settings, size);
+            let eps = eps_world / sigma_max;
+            if r < eps {
+                return hit(target, ray, x, t, r, index as u32, true, tr.stats);
+            }
+            if t > seg.t_exit + eps_world {
+                break;
+            }
+            match tr.advance(x, t, r, k1, sigma_max, r < 3.0 * eps) {
+                Advance::Done(xn, tn) => (x, t) = (xn, tn),
+                Advance::FoldOver => return TraceResult::ended(Outcome::FoldOver, tr.stats),
+                Advance::Budget => return TraceResult::ended(Outcome::BudgetExhausted, tr.stats),
+            }
+            if settings.newton_corrector {
+                let (p, j) = target.deformation.apply_with_jacobian(x);
+                tr.stats.jac_evals += 1;
+                if let Some(dx) = solve(&j, p - ray.at(t)) {
+                    x -= dx;
+                }
+            }
+        }
+    }
+    TraceResult::ended(Outcome::Miss, tr.stats)
+}
