@@ -11,11 +11,7 @@ pub fn outer(a: DVec3, b: DVec3) -> DMat3 {
 /// The cross-product matrix `[q]×`, so that `[q]× r = q × r`.
 #[inline]
 pub fn skew(q: DVec3) -> DMat3 {
-    DMat3::from_cols(
-        DVec3::new(0.0, q.z, -q.y),
-        DVec3::new(-q.z, 0.0, q.x),
-        DVec3::new(q.y, -q.x, 0.0),
-    )
+    DMat3::from_cols(DVec3::new(0.0, q.z, -q.y), DVec3::new(-q.z, 0.0, q.x), DVec3::new(q.y, -q.x, 0.0))
 }
 
 /// The Frobenius norm `‖m‖_F`.

@@ -94,7 +94,8 @@ impl Scene {
     /// Reads and parses a scene file.
     pub fn load(path: impl AsRef<Path>) -> Result<Scene, SceneError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io { path: path.display().to_string(), source })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| SceneError::Io { path: path.display().to_string(), source })?;
         Scene::from_ron(&text, &path.display().to_string())
     }
 
@@ -124,7 +125,12 @@ impl Scene {
 impl PreparedScene {
     /// What the tracers need.
     pub fn target(&self) -> TraceTarget<'_> {
-        TraceTarget { sdf: &self.sdf, deformation: &self.scene.deformations, hull: &self.hull, rest_hull: &self.undeformed_hull }
+        TraceTarget {
+            sdf: &self.sdf,
+            deformation: &self.scene.deformations,
+            hull: &self.hull,
+            rest_hull: &self.undeformed_hull,
+        }
     }
 
     /// Renders the scene's camera at `size × size` with `method` and the scene's

@@ -56,7 +56,9 @@ impl TryFrom<FfdSpec> for FfdLattice {
         lattice.displacements = vec![DVec3::ZERO; lattice.len()];
         for (i, m) in s.moves.iter().enumerate() {
             let at = format!("Lattice.moves[{i}]");
-            require(m.index.cmplt(s.resolution).all(), &at, "index", || format!("must be below resolution {}, got {}", s.resolution, m.index))?;
+            require(m.index.cmplt(s.resolution).all(), &at, "index", || {
+                format!("must be below resolution {}, got {}", s.resolution, m.index)
+            })?;
             require(m.offset.is_finite(), &at, "offset", || format!("must be finite, got {}", m.offset))?;
             let k = lattice.index(m.index);
             lattice.displacements[k] += m.offset;
@@ -117,7 +119,8 @@ impl FfdLattice {
             format!("the box must be finite with max > min on every axis, got {} .. {}", self.min, self.max)
         })?;
         require(
-            self.resolution.cmpge(UVec3::splat(2)).all() && self.resolution.cmple(UVec3::splat(MAX_FFD_RESOLUTION)).all(),
+            self.resolution.cmpge(UVec3::splat(2)).all()
+                && self.resolution.cmple(UVec3::splat(MAX_FFD_RESOLUTION)).all(),
             path,
             "resolution",
             || format!("each axis needs 2..={MAX_FFD_RESOLUTION} control points, got {}", self.resolution),
@@ -130,7 +133,9 @@ impl FfdLattice {
         require(self.displacements.len() == self.len(), path, "displacements", || {
             format!("needs {} entries (one per control point), got {}", self.len(), self.displacements.len())
         })?;
-        require(self.displacements.iter().all(|d| d.is_finite()), path, "displacements", || "must be finite".to_string())
+        require(self.displacements.iter().all(|d| d.is_finite()), path, "displacements", || {
+            "must be finite".to_string()
+        })
     }
 }
 
@@ -152,10 +157,10 @@ fn basis(n: usize, s: f64, out: &mut [f64]) {
     out[0] = 1.0;
     for d in 1..=n {
         let mut prev = 0.0;
-        for i in 0..d {
-            let v = out[i];
-            out[i] = prev + (1.0 - s) * v;
-            prev = s * v;
+        for v in out.iter_mut().take(d) {
+            let old = *v;
+            *v = prev + (1.0 - s) * old;
+            prev = s * old;
         }
         out[d] = prev;
     }
@@ -187,7 +192,11 @@ impl Deformation for FfdLattice {
                     }
                     let w = b[0][ix] * b[1][iy] * b[2][iz];
                     u += d * w;
-                    let g = DVec3::new(db[0][ix] * b[1][iy] * b[2][iz], b[0][ix] * db[1][iy] * b[2][iz], b[0][ix] * b[1][iy] * db[2][iz]) * inside;
+                    let g = DVec3::new(
+                        db[0][ix] * b[1][iy] * b[2][iz],
+                        b[0][ix] * db[1][iy] * b[2][iz],
+                        b[0][ix] * b[1][iy] * db[2][iz],
+                    ) * inside;
                     du += crate::math::outer(d, g);
                 }
             }

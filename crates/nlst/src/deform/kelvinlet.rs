@@ -125,7 +125,14 @@ impl Kelvinlet {
     }
     /// A brush with default material (ν = 0.4), single falloff and one step.
     pub fn new(center: DVec3, radius: f64, brush: KelvinletBrush) -> Self {
-        Kelvinlet { center, radius, poisson_ratio: default_poisson(), falloff: KelvinletFalloff::Single, steps: 1, brush }
+        Kelvinlet {
+            center,
+            radius,
+            poisson_ratio: default_poisson(),
+            falloff: KelvinletFalloff::Single,
+            steps: 1,
+            brush,
+        }
     }
     /// The same brush with another falloff.
     pub fn with_falloff(mut self, falloff: KelvinletFalloff) -> Self {
@@ -162,25 +169,44 @@ impl Kelvinlet {
     /// Checks the parameters; `path` prefixes the error location.
     pub fn validate(&self, path: &str) -> Result<(), DeformError> {
         require(self.center.is_finite(), path, "center", || format!("must be finite, got {}", self.center))?;
-        require(self.radius.is_finite() && self.radius > 0.0, path, "radius", || format!("must be a finite number > 0, got {}", self.radius))?;
-        require((0.0..=0.5).contains(&self.poisson_ratio), path, "poisson_ratio", || format!("must be in [0, 0.5], got {}", self.poisson_ratio))?;
-        require((1..=MAX_KELVINLET_STEPS).contains(&self.steps), path, "steps", || format!("must be in 1..={MAX_KELVINLET_STEPS}, got {}", self.steps))?;
+        require(self.radius.is_finite() && self.radius > 0.0, path, "radius", || {
+            format!("must be a finite number > 0, got {}", self.radius)
+        })?;
+        require((0.0..=0.5).contains(&self.poisson_ratio), path, "poisson_ratio", || {
+            format!("must be in [0, 0.5], got {}", self.poisson_ratio)
+        })?;
+        require((1..=MAX_KELVINLET_STEPS).contains(&self.steps), path, "steps", || {
+            format!("must be in 1..={MAX_KELVINLET_STEPS}, got {}", self.steps)
+        })?;
         let brush = format!("{path}.brush");
         match &self.brush {
-            KelvinletBrush::Grab { displacement } => require(displacement.is_finite(), &brush, "Grab.displacement", || format!("must be finite, got {displacement}")),
-            KelvinletBrush::Twist { rotation } => require(rotation.is_finite(), &brush, "Twist.rotation", || format!("must be finite, got {rotation}")),
+            KelvinletBrush::Grab { displacement } => {
+                require(displacement.is_finite(), &brush, "Grab.displacement", || {
+                    format!("must be finite, got {displacement}")
+                })
+            }
+            KelvinletBrush::Twist { rotation } => {
+                require(rotation.is_finite(), &brush, "Twist.rotation", || format!("must be finite, got {rotation}"))
+            }
             KelvinletBrush::Scale { rate } => {
                 require(rate.is_finite(), &brush, "Scale.rate", || format!("must be finite, got {rate}"))?;
                 require(self.poisson_ratio < 0.499, path, "poisson_ratio", || {
-                    format!("a Scale brush needs a compressible medium (poisson_ratio < 0.499), got {}", self.poisson_ratio)
+                    format!(
+                        "a Scale brush needs a compressible medium (poisson_ratio < 0.499), got {}",
+                        self.poisson_ratio
+                    )
                 })
             }
             KelvinletBrush::Pinch { strain } => {
                 let n = frobenius(strain).max(1e-300);
                 require(strain.is_finite(), &brush, "Pinch.strain", || "must be finite".to_string())?;
-                require(frobenius(&(*strain - strain.transpose())) <= 1e-9 * n, &brush, "Pinch.strain", || "must be symmetric".to_string())?;
+                require(frobenius(&(*strain - strain.transpose())) <= 1e-9 * n, &brush, "Pinch.strain", || {
+                    "must be symmetric".to_string()
+                })?;
                 let trace = strain.x_axis.x + strain.y_axis.y + strain.z_axis.z;
-                require(trace.abs() <= 1e-9 * n, &brush, "Pinch.strain", || format!("must be traceless (trace {trace})"))
+                require(trace.abs() <= 1e-9 * n, &brush, "Pinch.strain", || {
+                    format!("must be traceless (trace {trace})")
+                })
             }
         }
     }
@@ -208,7 +234,9 @@ impl Kelvinlet {
                     let bb = b / re3;
                     let rf = r.dot(f);
                     u += f * aa + r * (bb * rf);
-                    du += outer(f, r) * (da / re) + (DMat3::from_diagonal(DVec3::splat(rf)) + outer(r, f)) * bb + outer(r, r) * (rf * (-3.0 * b / re5));
+                    du += outer(f, r) * (da / re)
+                        + (DMat3::from_diagonal(DVec3::splat(rf)) + outer(r, f)) * bb
+                        + outer(r, r) * (rf * (-3.0 * b / re5));
                 }
                 KelvinletBrush::Twist { rotation } => {
                     let q = *rotation * ws;

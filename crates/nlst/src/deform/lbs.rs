@@ -51,13 +51,17 @@ impl LinearBlendSkin {
     /// Checks the parameters; `path` prefixes the error location.
     pub fn validate(&self, path: &str) -> Result<(), DeformError> {
         require(!self.joints.is_empty(), path, "joints", || "needs at least one joint".to_string())?;
-        require(self.support.is_finite() && self.support > 0.0, path, "support", || format!("must be a finite number > 0, got {}", self.support))?;
+        require(self.support.is_finite() && self.support > 0.0, path, "support", || {
+            format!("must be a finite number > 0, got {}", self.support)
+        })?;
         for (i, j) in self.joints.iter().enumerate() {
             let at = format!("{path}.joints[{i}]");
             require(j.head.is_finite(), &at, "head", || format!("must be finite, got {}", j.head))?;
             require(j.tail.is_finite(), &at, "tail", || format!("must be finite, got {}", j.tail))?;
             require(j.matrix.is_finite(), &at, "matrix", || "must be finite".to_string())?;
-            require(j.matrix.matrix3.determinant() > 0.0, &at, "matrix", || "must not mirror or collapse space (det > 0)".to_string())?;
+            require(j.matrix.matrix3.determinant() > 0.0, &at, "matrix", || {
+                "must not mirror or collapse space (det > 0)".to_string()
+            })?;
         }
         Ok(())
     }

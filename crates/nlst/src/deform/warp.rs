@@ -24,7 +24,9 @@ impl TwistWarp {
     /// Checks the parameters; `path` prefixes the error location.
     pub fn validate(&self, path: &str) -> Result<(), DeformError> {
         require(self.origin.is_finite(), path, "origin", || format!("must be finite, got {}", self.origin))?;
-        require(self.axis.is_finite() && self.axis.length() > 1e-12, path, "axis", || format!("must be a finite non-zero vector, got {}", self.axis))?;
+        require(self.axis.is_finite() && self.axis.length() > 1e-12, path, "axis", || {
+            format!("must be a finite non-zero vector, got {}", self.axis)
+        })?;
         require(self.rate.is_finite(), path, "rate", || format!("must be finite, got {}", self.rate))
     }
 }
@@ -65,7 +67,9 @@ impl BendWarp {
     /// Checks the parameters; `path` prefixes the error location.
     pub fn validate(&self, path: &str) -> Result<(), DeformError> {
         require(self.origin.is_finite(), path, "origin", || format!("must be finite, got {}", self.origin))?;
-        require(self.axis.is_finite() && self.axis.length() > 1e-12, path, "axis", || format!("must be a finite non-zero vector, got {}", self.axis))?;
+        require(self.axis.is_finite() && self.axis.length() > 1e-12, path, "axis", || {
+            format!("must be a finite non-zero vector, got {}", self.axis)
+        })?;
         let a = self.axis.normalize_or_zero();
         require(
             self.toward.is_finite() && (self.toward - a * self.toward.dot(a)).length() > 1e-9,

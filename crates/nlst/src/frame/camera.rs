@@ -63,6 +63,10 @@ impl Camera {
         let half = (self.fov_y_degrees.to_radians() * 0.5).tan();
         let u = ((x as f64 + 0.5) / w * 2.0 - 1.0) * half * (w / h);
         let v = (1.0 - (y as f64 + 0.5) / h * 2.0) * half;
-        Ray { origin: self.eye, dir: (forward + right * u + up * v).normalize(), pixel_angle: self.fov_y_degrees.to_radians() / h }
+        Ray {
+            origin: self.eye,
+            dir: (forward + right * u + up * v).normalize(),
+            pixel_angle: self.fov_y_degrees.to_radians() / h,
+        }
     }
 }

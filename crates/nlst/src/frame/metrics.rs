@@ -54,7 +54,8 @@ pub fn compare(reference: &FrameImage, other: &FrameImage, object_size: f64) -> 
             (true, true) => {}
             (false, false) => {
                 depth_errors.push((a - b).abs() / size);
-                let c = reference.normal[i].normalize_or_zero().dot(other.normal[i].normalize_or_zero()).clamp(-1.0, 1.0);
+                let c =
+                    reference.normal[i].normalize_or_zero().dot(other.normal[i].normalize_or_zero()).clamp(-1.0, 1.0);
                 normal_errors.push(c.acos().to_degrees());
             }
             _ => hit_miss += 1,
@@ -63,7 +64,9 @@ pub fn compare(reference: &FrameImage, other: &FrameImage, object_size: f64) -> 
     let both_hit = depth_errors.len();
     depth_errors.sort_by(f64::total_cmp);
     normal_errors.sort_by(f64::total_cmp);
-    let pick = |v: &[f64], q: f64| if v.is_empty() { 0.0 } else { v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1] };
+    let pick = |v: &[f64], q: f64| {
+        if v.is_empty() { 0.0 } else { v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1] }
+    };
     ErrorMetrics {
         hit_miss_pct: 100.0 * hit_miss as f64 / n.max(1) as f64,
         depth_err_mean: if both_hit > 0 { depth_errors.iter().sum::<f64>() / both_hit as f64 } else { 0.0 },
@@ -84,7 +87,12 @@ mod tests {
     fn metrics_of_known_differences() {
         let a = FrameImage { width: 4, height: 1, depth: vec![1.0, 2.0, f64::NAN, 3.0], normal: vec![DVec3::Z; 4] };
         let tilted = DVec3::new(1.0f64.to_radians().sin(), 0.0, 1.0f64.to_radians().cos());
-        let b = FrameImage { width: 4, height: 1, depth: vec![1.1, 2.0, 5.0, f64::NAN], normal: vec![tilted, tilted, DVec3::Z, DVec3::Z] };
+        let b = FrameImage {
+            width: 4,
+            height: 1,
+            depth: vec![1.1, 2.0, 5.0, f64::NAN],
+            normal: vec![tilted, tilted, DVec3::Z, DVec3::Z],
+        };
         let m = compare(&a, &b, 2.0);
         assert_eq!((m.hit_miss, m.both_hit), (2, 2));
         assert!((m.hit_miss_pct - 50.0).abs() < 1e-12);

@@ -66,7 +66,14 @@ pub struct FrameSummary {
 impl Frame {
     /// Renders `target` seen by `camera` at `width × height` with `method`, rows in
     /// parallel. A zero-size frame is empty.
-    pub fn render(target: &TraceTarget, camera: &Camera, width: u32, height: u32, method: Method, settings: &TraceSettings) -> Frame {
+    pub fn render(
+        target: &TraceTarget,
+        camera: &Camera,
+        width: u32,
+        height: u32,
+        method: Method,
+        settings: &TraceSettings,
+    ) -> Frame {
         let start = Instant::now();
         let pixels: Vec<TraceResult> = (0..height)
             .into_par_iter()
@@ -80,7 +87,8 @@ impl Frame {
     pub fn summary(&self) -> FrameSummary {
         let n = self.pixels.len().max(1) as f64;
         let mut total = TraceStats::default();
-        let mut s = FrameSummary { pixels: self.pixels.len(), cpu_ms: self.elapsed.as_secs_f64() * 1e3, ..Default::default() };
+        let mut s =
+            FrameSummary { pixels: self.pixels.len(), cpu_ms: self.elapsed.as_secs_f64() * 1e3, ..Default::default() };
         let mut residual_sum = 0.0;
         for p in &self.pixels {
             total.accumulate(&p.stats);

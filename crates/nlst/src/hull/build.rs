@@ -63,14 +63,19 @@ impl RestHull {
         }
         let cell = settings.cell_size.unwrap_or(bounds.diagonal() / 32.0);
         if !(cell.is_finite() && cell > 0.0) {
-            return Err(HullError::InvalidSettings { field: "cell_size", message: format!("must be a finite number > 0, got {cell}") });
+            return Err(HullError::InvalidSettings {
+                field: "cell_size",
+                message: format!("must be a finite number > 0, got {cell}"),
+            });
         }
         let min_margin = cell * 3f64.sqrt();
         let margin = settings.margin.unwrap_or(1.1 * min_margin);
         if !(margin.is_finite() && margin >= min_margin) {
             return Err(HullError::InvalidSettings {
                 field: "margin",
-                message: format!("must be at least cell_size·√3 = {min_margin} so meshing cannot cut into the shape, got {margin}"),
+                message: format!(
+                    "must be at least cell_size·√3 = {min_margin} so meshing cannot cut into the shape, got {margin}"
+                ),
             });
         }
         // Pad by the margin plus two cells so the grid boundary is outside f = δ.
@@ -95,7 +100,11 @@ impl RestHull {
         if buffer.indices.is_empty() {
             return Err(HullError::Empty);
         }
-        let positions: Vec<DVec3> = buffer.positions.iter().map(|p| origin + DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) * cell).collect();
+        let positions: Vec<DVec3> = buffer
+            .positions
+            .iter()
+            .map(|p| origin + DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) * cell)
+            .collect();
         let mut triangles: Vec<[u32; 3]> = buffer.indices.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect();
         orient_outward(&positions, &mut triangles, sdf);
         let hull = RestHull { positions, triangles, margin, cell_size: cell };

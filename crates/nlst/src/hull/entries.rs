@@ -28,8 +28,13 @@ impl HullBvh {
             let p = world[i as usize].as_vec3();
             Vec3A::new(p.x, p.y, p.z)
         };
-        let tris: Vec<Triangle> = triangles.iter().map(|t| Triangle { v0: v(t[0]), v1: v(t[1]), v2: v(t[2]) }).collect();
-        let bvh = if tris.is_empty() { Bvh2::default() } else { build_bvh2_from_tris(&tris, BvhBuildParams::fast_build(), &mut Default::default()) };
+        let tris: Vec<Triangle> =
+            triangles.iter().map(|t| Triangle { v0: v(t[0]), v1: v(t[1]), v2: v(t[2]) }).collect();
+        let bvh = if tris.is_empty() {
+            Bvh2::default()
+        } else {
+            build_bvh2_from_tris(&tris, BvhBuildParams::fast_build(), &mut Default::default())
+        };
         HullBvh { bvh }
     }
 }
@@ -101,7 +106,7 @@ impl DeformedHull {
         let inv = 1.0 / det;
         let tv = o - a;
         let u = tv.dot(pv) * inv;
-        if u < -EDGE_SLACK || u > 1.0 + EDGE_SLACK {
+        if !(-EDGE_SLACK..=1.0 + EDGE_SLACK).contains(&u) {
             return None;
         }
         let qv = tv.cross(e1);
@@ -136,7 +141,13 @@ impl DeformedHull {
             } else {
                 if depth == 0 && out.is_empty() && open.is_none() {
                     // Leaving before entering: the ray starts inside.
-                    out.push(Segment { t_enter: 0.0, rest_guess: c.rest, starts_inside: true, t_exit: c.t, rest_exit: c.rest });
+                    out.push(Segment {
+                        t_enter: 0.0,
+                        rest_guess: c.rest,
+                        starts_inside: true,
+                        t_exit: c.t,
+                        rest_exit: c.rest,
+                    });
                     continue;
                 }
                 depth = (depth - 1).max(0);

@@ -22,6 +22,9 @@ pub struct SubdivisionStats {
     /// The largest linearisation error left, relative to its edge's threshold
     /// (≤ 1 when every edge is fine enough).
     pub worst_error_ratio: f64,
+    /// Triangles dropped because the deformation sent a vertex to NaN or
+    /// infinity (an invalid deformer): the object is incomplete, not broken.
+    pub dropped_triangles: usize,
 }
 
 /// The hull deformed into world space: rest and world positions per vertex, the
@@ -46,7 +49,15 @@ const EDGE_SAMPLES: [f64; 3] = [0.25, 0.5, 0.75];
 
 /// `max_λ |D(lerp(a, b, λ)) − lerp(D(a), D(b), λ)|` over [`EDGE_SAMPLES`], and the
 /// edge's threshold `error_fraction·δ·σ_min(J(midpoint))`.
-fn edge_error(d: &(impl Deformation + Sync), ra: DVec3, rb: DVec3, wa: DVec3, wb: DVec3, margin: f64, fraction: f64) -> (f64, f64) {
+fn edge_error(
+    d: &(impl Deformation + Sync),
+    ra: DVec3,
+    rb: DVec3,
+    wa: DVec3,
+    wb: DVec3,
+    margin: f64,
+    fraction: f64,
+) -> (f64, f64) {
     let mut err: f64 = 0.0;
     let mut threshold = 0.0;
     for &l in &EDGE_SAMPLES {
@@ -72,7 +83,12 @@ impl DeformedHull {
         Self::refine(hull, d, &settings, |_, _| true)
     }
 
-    fn refine(hull: &RestHull, d: &(impl Deformation + Sync), settings: &HullSettings, split: impl Fn(f64, f64) -> bool + Sync) -> Self {
+    fn refine(
+        hull: &RestHull,
+        d: &(impl Deformation + Sync),
+        settings: &HullSettings,
+        split: impl Fn(f64, f64) -> bool + Sync,
+    ) -> Self {
         let mut rest = hull.positions.clone();
         let mut world: Vec<DVec3> = rest.par_iter().map(|&p| d.apply(p)).collect();
         let mut triangles = hull.triangles.clone();
@@ -83,7 +99,11 @@ impl DeformedHull {
                 stats.truncated = true;
                 break;
             }
-            let mut edges: Vec<(u32, u32)> = triangles.iter().flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])]).map(|(a, b)| (a.min(b), a.max(b))).collect();
+            let mut edges: Vec<(u32, u32)> = triangles
+                .iter()
+                .flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])])
+                .map(|(a, b)| (a.min(b), a.max(b)))
+                .collect();
             edges.sort_unstable();
             edges.dedup();
             let decisions: Vec<bool> = edges
@@ -95,7 +115,12 @@ impl DeformedHull {
                 })
                 .collect();
             let mut midpoint: HashMap<(u32, u32), u32> = HashMap::new();
-            let new_rest: Vec<DVec3> = edges.iter().zip(&decisions).filter(|(_, s)| **s).map(|(&(a, b), _)| (rest[a as usize] + rest[b as usize]) * 0.5).collect();
+            let new_rest: Vec<DVec3> = edges
+                .iter()
+                .zip(&decisions)
+                .filter(|(_, s)| **s)
+                .map(|(&(a, b), _)| (rest[a as usize] + rest[b as usize]) * 0.5)
+                .collect();
             if new_rest.is_empty() {
                 break;
             }
@@ -120,14 +145,25 @@ impl DeformedHull {
                 (0..3)
                     .map(|k| {
                         let (a, b) = (t[k] as usize, t[(k + 1) % 3] as usize);
-                        let (e, th) = edge_error(d, rest[a], rest[b], world[a], world[b], margin, settings.error_fraction);
-                        if th > 0.0 { e / th } else if e > 0.0 { f64::INFINITY } else { 0.0 }
+                        let (e, th) =
+                            edge_error(d, rest[a], rest[b], world[a], world[b], margin, settings.error_fraction);
+                        if th > 0.0 {
+                            e / th
+                        } else if e > 0.0 {
+                            f64::INFINITY
+                        } else {
+                            0.0
+                        }
                     })
                     .fold(0.0, f64::max)
             })
             .reduce(|| 0.0, f64::max);
+        // A non-finite vertex (an invalid deformer) cannot be traced or bounded.
+        let before = triangles.len();
+        triangles.retain(|t| t.iter().all(|&i| world[i as usize].is_finite()));
+        stats.dropped_triangles = before - triangles.len();
         let bvh = HullBvh::build(&world, &triangles);
-        let bounds = Aabb::from_points(world.iter().copied());
+        let bounds = Aabb::from_points(world.iter().copied().filter(|p| p.is_finite()));
         DeformedHull { rest, world, triangles, margin, stats, bvh, bounds }
     }
 

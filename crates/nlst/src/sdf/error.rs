@@ -26,7 +26,9 @@ pub enum SdfError {
         message: String,
     },
     /// The tree is too deep for the interpreters' value stack.
-    #[error("the shape needs a value stack of {needed} entries; the interpreters hold {limit}: flatten nested operations")]
+    #[error(
+        "the shape needs a value stack of {needed} entries; the interpreters hold {limit}: flatten nested operations"
+    )]
     TooDeep {
         /// The depth the program needs.
         needed: usize,

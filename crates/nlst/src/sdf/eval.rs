@@ -28,7 +28,12 @@ impl SdfProgram {
                 let d = match op {
                     Op::Sphere => q.length() - c(a),
                     Op::Box => cuboid(q, DVec3::new(c(a), c(a + 1), c(a + 2))),
-                    Op::Capsule => capsule(q, DVec3::new(c(a), c(a + 1), c(a + 2)), DVec3::new(c(a + 3), c(a + 4), c(a + 5)), c(a + 6)),
+                    Op::Capsule => capsule(
+                        q,
+                        DVec3::new(c(a), c(a + 1), c(a + 2)),
+                        DVec3::new(c(a + 3), c(a + 4), c(a + 5)),
+                        c(a + 6),
+                    ),
                     Op::Cylinder => cylinder(q, c(a), c(a + 1)),
                     Op::Torus => DVec2::new(q.xz().length() - c(a), q.y).length() - c(a + 1),
                     Op::Plane => q.dot(DVec3::new(c(a), c(a + 1), c(a + 2))) - c(a + 3),
@@ -80,12 +85,8 @@ impl SdfProgram {
 }
 
 /// The tetrahedron stencil's directions.
-pub(crate) const TETRAHEDRON: [DVec3; 4] = [
-    DVec3::new(1.0, -1.0, -1.0),
-    DVec3::new(-1.0, -1.0, 1.0),
-    DVec3::new(-1.0, 1.0, -1.0),
-    DVec3::new(1.0, 1.0, 1.0),
-];
+pub(crate) const TETRAHEDRON: [DVec3; 4] =
+    [DVec3::new(1.0, -1.0, -1.0), DVec3::new(-1.0, -1.0, 1.0), DVec3::new(-1.0, 1.0, -1.0), DVec3::new(1.0, 1.0, 1.0)];
 
 /// Quadratic smooth minimum: `min(a, b) − h²k/4`, `h = max(k − |a − b|, 0)/k`.
 /// Its partial derivatives are a convex pair, so it keeps 1-Lipschitz inputs

@@ -298,12 +298,24 @@ impl SdfNode {
     fn validate_at(&self, parent: String) -> Result<(), SdfError> {
         let here = if parent.is_empty() { self.kind().to_string() } else { format!("{parent}.{}", self.kind()) };
         let field = |name: &str| format!("{here}.{name}");
-        let positive = |name: &str, v: f64| check(field(name), v.is_finite() && v > 0.0, || format!("must be a finite number > 0, got {v}"));
-        let non_negative = |name: &str, v: f64| check(field(name), v.is_finite() && v >= 0.0, || format!("must be a finite number >= 0, got {v}"));
+        let positive = |name: &str, v: f64| {
+            check(field(name), v.is_finite() && v > 0.0, || format!("must be a finite number > 0, got {v}"))
+        };
+        let non_negative = |name: &str, v: f64| {
+            check(field(name), v.is_finite() && v >= 0.0, || format!("must be a finite number >= 0, got {v}"))
+        };
         let finite = |name: &str, v: f64| check(field(name), v.is_finite(), || format!("must be finite, got {v}"));
-        let positive3 = |name: &str, v: DVec3| check(field(name), v.is_finite() && v.min_element() > 0.0, || format!("each component must be finite and > 0, got {v}"));
+        let positive3 = |name: &str, v: DVec3| {
+            check(field(name), v.is_finite() && v.min_element() > 0.0, || {
+                format!("each component must be finite and > 0, got {v}")
+            })
+        };
         let finite3 = |name: &str, v: DVec3| check(field(name), v.is_finite(), || format!("must be finite, got {v}"));
-        let nonzero3 = |name: &str, v: DVec3| check(field(name), v.is_finite() && v.length() > 1e-12, || format!("must be a finite non-zero vector, got {v}"));
+        let nonzero3 = |name: &str, v: DVec3| {
+            check(field(name), v.is_finite() && v.length() > 1e-12, || {
+                format!("must be a finite non-zero vector, got {v}")
+            })
+        };
         let children = |list: &Vec<SdfNode>| -> Result<(), SdfError> {
             check(field("children"), !list.is_empty(), || "needs at least one child".to_string())?;
             list.iter().enumerate().try_for_each(|(i, c)| c.validate_at(format!("{here}.children[{i}]")))
@@ -332,7 +344,9 @@ impl SdfNode {
                 positive("major_radius", *major_radius)?;
                 positive("minor_radius", *minor_radius)?;
                 check(field("minor_radius"), minor_radius <= major_radius, || {
-                    format!("must not exceed major_radius {major_radius} (a self-intersecting torus is no distance field), got {minor_radius}")
+                    format!(
+                        "must not exceed major_radius {major_radius} (a self-intersecting torus is no distance field), got {minor_radius}"
+                    )
                 })
             }
             SdfNode::Plane { normal, offset } => {

@@ -72,9 +72,12 @@ impl Compiler {
                 let local = Aabb::from_points([*a, *b]).expanded(*radius);
                 self.primitive(Op::Capsule, f, &[a.x, a.y, a.z, b.x, b.y, b.z, *radius], local)
             }
-            SdfNode::Cylinder { radius, half_height } => {
-                self.primitive(Op::Cylinder, f, &[*radius, *half_height], sym(DVec3::new(*radius, *half_height, *radius)))
-            }
+            SdfNode::Cylinder { radius, half_height } => self.primitive(
+                Op::Cylinder,
+                f,
+                &[*radius, *half_height],
+                sym(DVec3::new(*radius, *half_height, *radius)),
+            ),
             SdfNode::Torus { major_radius: r0, minor_radius: r1 } => {
                 self.primitive(Op::Torus, f, &[*r0, *r1], sym(DVec3::new(r0 + r1, *r1, r0 + r1)))
             }
@@ -87,7 +90,9 @@ impl Compiler {
             }
             SdfNode::Ellipsoid { radii } => self.primitive(Op::Ellipsoid, f, &radii.to_array(), sym(*radii)),
             SdfNode::Union { children } => self.fold(children, f, Op::Union, &[], |a, b| a.union(&b)),
-            SdfNode::Intersection { children } => self.fold(children, f, Op::Intersection, &[], |a, b| a.intersection(&b)),
+            SdfNode::Intersection { children } => {
+                self.fold(children, f, Op::Intersection, &[], |a, b| a.intersection(&b))
+            }
             SdfNode::SmoothUnion { k, children } => {
                 // The smooth minimum lowers values by at most k/4: the surface grows by at most that.
                 let grow = k * f.scale / 4.0;
@@ -134,7 +139,14 @@ impl Compiler {
         }
     }
 
-    fn fold(&mut self, children: &[SdfNode], f: Frame, op: Op, operands: &[f64], merge: impl Fn(Aabb, Aabb) -> Aabb) -> Aabb {
+    fn fold(
+        &mut self,
+        children: &[SdfNode],
+        f: Frame,
+        op: Op,
+        operands: &[f64],
+        merge: impl Fn(Aabb, Aabb) -> Aabb,
+    ) -> Aabb {
         let mut bounds = self.node(&children[0], f);
         for c in &children[1..] {
             let b = self.node(c, f);
@@ -221,7 +233,10 @@ mod tests {
         assert!((p.distance(DVec3::new(3.0, 2.0, 0.0)) - 1.0).abs() < 1e-6);
         assert!((p.distance(DVec3::ZERO) - 2.0).abs() < 1e-6);
         let b = p.bounds();
-        assert!((b.min - DVec3::new(2.0, -1.0, -1.0)).length() < 1e-9 && (b.max - DVec3::new(4.0, 1.0, 1.0)).length() < 1e-9);
+        assert!(
+            (b.min - DVec3::new(2.0, -1.0, -1.0)).length() < 1e-9
+                && (b.max - DVec3::new(4.0, 1.0, 1.0)).length() < 1e-9
+        );
     }
 
     #[test]

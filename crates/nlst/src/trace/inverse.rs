@@ -3,7 +3,9 @@
 //! distance. Stretching makes these steps overshoot (holes); `λ < 1` trades
 //! that for many more steps, with no guarantee.
 
-use super::{Outcome, Ray, TraceResult, TraceSettings, TraceStats, TraceTarget, follow, hit, hit_epsilon, segment_start};
+use super::{
+    Outcome, Ray, Sample, TraceResult, TraceSettings, TraceStats, TraceTarget, follow, hit, hit_epsilon, segment_start,
+};
 use crate::math::singular_values;
 
 pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings, lambda: f64) -> TraceResult {
@@ -34,7 +36,7 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings, l
             }
             // Overshooting into the shape (r < 0) also stops here: a wrong hit.
             if r < eps_world / singular_values(&j)[0] {
-                return hit(target, ray, x, t, r, index as u32, true, stats);
+                return hit(target, ray, Sample { t, rest: x, distance: r }, index as u32, true, stats);
             }
             if t > seg.t_exit + eps_world {
                 break;

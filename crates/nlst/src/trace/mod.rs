@@ -16,7 +16,7 @@ mod sphere;
 use glam::{DMat3, DVec3};
 use serde::{Deserialize, Serialize};
 
-use crate::deform::{DeformStack, Deformation, InverseSettings, invert, invert_along, is_folded};
+use crate::deform::{DeformStack, Deformation, InverseError, InverseSettings, invert, invert_along, is_folded};
 use crate::hull::{DeformedHull, Segment};
 use crate::math::solve;
 use crate::sdf::SdfProgram;
@@ -138,7 +138,13 @@ impl Default for TraceSettings {
 impl TraceSettings {
     /// Checks every field; the error names it.
     pub fn validate(&self) -> Result<(), String> {
-        let positive = |name: &str, v: f64| if v.is_finite() && v > 0.0 { Ok(()) } else { Err(format!("trace.{name} must be a finite number > 0, got {v}")) };
+        let positive = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("trace.{name} must be a finite number > 0, got {v}"))
+            }
+        };
         positive("tolerance", self.tolerance)?;
         positive("hit_fraction", self.hit_fraction)?;
         positive("reference_step", self.reference_step)?;
@@ -266,17 +272,27 @@ fn world_normal(g: DVec3, j: &DMat3) -> DVec3 {
 /// The longest hit refinement, in multiples of the distance left.
 const MAX_REFINE: f64 = 16.0;
 
-/// A finished hit at `x̂` (distance `r`, ray parameter `t`): one Newton step
+/// A point of the traced ray: ray parameter, rest-space pre-image, SDF there.
+#[derive(Clone, Copy, Debug)]
+struct Sample {
+    t: f64,
+    rest: DVec3,
+    distance: f64,
+}
+
+/// A finished hit at `at` (distance `r` left): one Newton step
 /// along the traced curve onto the surface (the gradient is needed for the
 /// normal anyway, so it costs no SDF evaluation), then normal and residual.
 /// The step only moves forward, by at most [`MAX_REFINE`]`·r`: it removes the
 /// `ε/cos θ` depth error of stopping short at grazing angles.
-fn hit(target: &TraceTarget, ray: &Ray, mut x: DVec3, mut t: f64, r: f64, segment: u32, refine: bool, mut stats: TraceStats) -> TraceResult {
+fn hit(target: &TraceTarget, ray: &Ray, at: Sample, segment: u32, refine: bool, mut stats: TraceStats) -> TraceResult {
+    let Sample { mut t, rest: mut x, distance: r } = at;
     let g = target.sdf.gradient(x, target.sdf.gradient_step());
     stats.sdf_evals += 4;
     let (mut p, mut j) = target.deformation.apply_with_jacobian(x);
     stats.jac_evals += 1;
-    if refine && r > 0.0
+    if refine
+        && r > 0.0
         && let Some(v) = solve(&j, ray.dir)
     {
         let (len, slope) = (v.length(), g.dot(v.normalize_or_zero()));
@@ -295,14 +311,20 @@ fn hit(target: &TraceTarget, ray: &Ray, mut x: DVec3, mut t: f64, r: f64, segmen
 /// Rest-space start of a hull segment: the interpolated entry refined by up to
 /// three Newton steps on `D(x̂) = o + t₀ω`, or, for a ray starting inside the
 /// hull, `D⁻¹(o)` by continuation from the segment's exit.
-fn segment_start(target: &TraceTarget, ray: &Ray, seg: &Segment, settings: &TraceSettings, stats: &mut TraceStats) -> Result<(DVec3, f64), Outcome> {
+fn segment_start(
+    target: &TraceTarget,
+    ray: &Ray,
+    seg: &Segment,
+    settings: &TraceSettings,
+    stats: &mut TraceStats,
+) -> Result<(DVec3, f64), Outcome> {
     let d = target.deformation;
     let size = target.sdf.size();
     if seg.starts_inside {
         let inv = InverseSettings { tolerance: 1e-9 * size.max(1.0), max_iterations: 32, fold_det: settings.fold_det };
         return invert_along(d, ray.at(seg.t_exit), seg.rest_exit, ray.origin, 16, &inv, &mut stats.jac_evals)
             .map(|x| (x, 0.0))
-            .map_err(|e| if matches!(e, crate::deform::InverseError::Folded) { Outcome::FoldOver } else { Outcome::Failed });
+            .map_err(inverse_outcome);
     }
     let target_point = ray.at(seg.t_enter);
     let mut x = seg.rest_guess;
@@ -327,13 +349,22 @@ fn segment_start(target: &TraceTarget, ray: &Ray, seg: &Segment, settings: &Trac
     Ok((x, seg.t_enter))
 }
 
+/// A failed inversion as a pixel outcome: fold-overs are flagged as such.
+fn inverse_outcome(e: InverseError) -> Outcome {
+    if e == InverseError::Folded { Outcome::FoldOver } else { Outcome::Failed }
+}
+
 /// Continuation Newton for the inverse-mapping baselines and the reference.
-fn follow(d: &DeformStack, target_point: DVec3, guess: DVec3, tolerance: f64, settings: &TraceSettings, stats: &mut TraceStats) -> Result<(DVec3, DMat3), Outcome> {
+fn follow(
+    d: &DeformStack,
+    target_point: DVec3,
+    guess: DVec3,
+    tolerance: f64,
+    settings: &TraceSettings,
+    stats: &mut TraceStats,
+) -> Result<(DVec3, DMat3), Outcome> {
     let inv = InverseSettings { tolerance, max_iterations: 32, fold_det: settings.fold_det };
-    let x = invert(d, target_point, guess, &inv, &mut stats.jac_evals).map_err(|e| match e {
-        crate::deform::InverseError::Folded => Outcome::FoldOver,
-        _ => Outcome::Failed,
-    })?;
+    let x = invert(d, target_point, guess, &inv, &mut stats.jac_evals).map_err(inverse_outcome)?;
     let j = d.jacobian(x);
     stats.jac_evals += 1;
     Ok((x, j))

@@ -4,7 +4,10 @@
 
 use glam::{DMat3, DVec3};
 
-use super::{Integrator, Outcome, Ray, TraceResult, TraceSettings, TraceStats, TraceTarget, hit, hit_epsilon, segment_start};
+use super::{
+    Integrator, Outcome, Ray, Sample, TraceResult, TraceSettings, TraceStats, TraceTarget, hit, hit_epsilon,
+    segment_start,
+};
 use crate::deform::{Deformation, is_folded};
 use crate::math::{singular_values, solve};
 
@@ -136,7 +139,7 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
             let eps_world = hit_epsilon(ray, t, settings, size);
             let eps = eps_world / sigma_max;
             if r < eps {
-                return hit(target, ray, x, t, r, index as u32, true, tr.stats);
+                return hit(target, ray, Sample { t, rest: x, distance: r }, index as u32, true, tr.stats);
             }
             if t > seg.t_exit + eps_world {
                 break;

@@ -34,7 +34,14 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
 }
 
 /// The same hit refinement as the deformed tracers', with `J = I`.
-fn undeformed_hit(target: &TraceTarget, ray: &Ray, mut t: f64, r: f64, segment: u32, mut stats: TraceStats) -> TraceResult {
+fn undeformed_hit(
+    target: &TraceTarget,
+    ray: &Ray,
+    mut t: f64,
+    r: f64,
+    segment: u32,
+    mut stats: TraceStats,
+) -> TraceResult {
     let g = target.sdf.gradient(ray.at(t), target.sdf.gradient_step());
     stats.sdf_evals += 4;
     let slope = g.dot(ray.dir);

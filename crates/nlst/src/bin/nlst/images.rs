@@ -26,7 +26,10 @@ struct Stats {
     hull_subdivision_levels: u32,
 }
 
-fn save<P: image::Pixel<Subpixel = S> + image::PixelWithColorType, S: image::Primitive>(img: ImageBuffer<P, Vec<S>>, path: &Path) -> Result<(), String>
+fn save<P: image::Pixel<Subpixel = S> + image::PixelWithColorType, S: image::Primitive>(
+    img: ImageBuffer<P, Vec<S>>,
+    path: &Path,
+) -> Result<(), String>
 where
     [S]: image::EncodableLayout,
 {
@@ -100,7 +103,8 @@ pub fn write_frame(dir: &Path, scene: &PreparedScene, frame: &Frame) -> Result<(
 
 /// Reads a render directory back; returns the frame and the object size.
 pub fn read_frame(dir: &Path) -> Result<(FrameImage, f64), String> {
-    let text = std::fs::read_to_string(dir.join("stats.json")).map_err(|e| format!("{}/stats.json: {e}", dir.display()))?;
+    let text =
+        std::fs::read_to_string(dir.join("stats.json")).map_err(|e| format!("{}/stats.json: {e}", dir.display()))?;
     let stats: Stats = serde_json::from_str(&text).map_err(|e| format!("{}/stats.json: {e}", dir.display()))?;
     let open = |name: &str| image::open(dir.join(name)).map_err(|e| format!("{}/{name}: {e}", dir.display()));
     let depth = open("depth.png")?.into_luma16();
@@ -109,7 +113,13 @@ pub fn read_frame(dir: &Path) -> Result<(FrameImage, f64), String> {
         return Err(format!("{}: image sizes disagree with stats.json", dir.display()));
     }
     let span = stats.depth_far - stats.depth_near;
-    let depth: Vec<f64> = depth.pixels().map(|p| if p[0] == 0 { f64::NAN } else { stats.depth_near + (p[0] - 1) as f64 / 65534.0 * span }).collect();
-    let normal: Vec<DVec3> = normal.pixels().map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) / 65535.0 * 2.0 - DVec3::ONE).collect();
+    let depth: Vec<f64> = depth
+        .pixels()
+        .map(|p| if p[0] == 0 { f64::NAN } else { stats.depth_near + (p[0] - 1) as f64 / 65534.0 * span })
+        .collect();
+    let normal: Vec<DVec3> = normal
+        .pixels()
+        .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) / 65535.0 * 2.0 - DVec3::ONE)
+        .collect();
     Ok((FrameImage { width: stats.width, height: stats.height, depth, normal }, stats.object_size))
 }

@@ -1,0 +1,178 @@
+//! Bad input gets a clear error naming the field and where it is, or a flagged
+//! and finite result; never a panic.
+
+use glam::DVec3;
+use nlst::deform::{BendWarp, DeformStack, Deformer, Kelvinlet};
+use nlst::frame::{Camera, Frame};
+use nlst::hull::{DeformedHull, HullError, HullSettings, RestHull};
+use nlst::scene::Scene;
+use nlst::sdf::{SdfError, SdfNode, SdfProgram};
+use nlst::trace::{Method, Outcome, Ray, TraceSettings, TraceTarget, trace};
+
+fn parse_error(text: &str) -> SdfError {
+    SdfNode::from_ron(text, "shape.sdf.ron").expect_err("must not parse")
+}
+
+#[test]
+fn syntax_errors_give_file_line_and_column() {
+    let e = parse_error("Union(children: [\n  Sphere(radius: 1.0),\n  Sphere(radius 2.0),\n])");
+    let SdfError::Parse { origin, line, column, .. } = &e else { panic!("{e}") };
+    assert_eq!((origin.as_str(), *line), ("shape.sdf.ron", 3));
+    assert!(*column > 1);
+    assert!(e.to_string().starts_with("shape.sdf.ron:3:"), "{e}");
+}
+
+#[test]
+fn unknown_primitive_is_named_with_the_choices() {
+    let e = parse_error("Union(children: [Sphere(radius: 1.0), Spere(radius: 1.0)])");
+    let text = e.to_string();
+    assert!(text.contains("Spere") && text.contains("Sphere") && text.starts_with("shape.sdf.ron:1:"), "{text}");
+}
+
+#[test]
+fn missing_and_unknown_fields_are_named() {
+    let e = parse_error("Torus(major_radius: 1.0)").to_string();
+    assert!(e.contains("minor_radius"), "{e}");
+    let e = parse_error("Sphere(radius: 1.0, colour: 3.0)").to_string();
+    assert!(e.contains("colour"), "{e}");
+}
+
+#[test]
+fn out_of_range_values_name_their_path() {
+    let cases = [
+        ("Sphere(radius: -1.0)", "Sphere.radius"),
+        (
+            "Union(children: [Sphere(radius: 1.0), Translate(offset: (0.0, 0.0, 0.0), child: Capsule(a: (0.0, 0.0, 0.0), b: (1.0, 0.0, 0.0), radius: NaN))])",
+            "Union.children[1].Translate.child.Capsule.radius",
+        ),
+        ("Box(half_extents: (1.0, inf, 1.0))", "Box.half_extents"),
+        ("RoundedBox(half_extents: (1.0, 0.5, 1.0), radius: 0.6)", "RoundedBox.radius"),
+        ("Torus(major_radius: 0.5, minor_radius: 0.6)", "Torus.minor_radius"),
+        ("Union(children: [])", "Union.children"),
+        ("Scale(factor: 0.0, child: Sphere(radius: 1.0))", "Scale.factor"),
+        ("Rotate(axis: (0.0, 0.0, 0.0), angle: 1.0, child: Sphere(radius: 1.0))", "Rotate.axis"),
+        ("Plane(normal: (0.0, 0.0, 0.0), offset: 0.0)", "Plane.normal"),
+    ];
+    for (text, path) in cases {
+        match parse_error(text) {
+            SdfError::Invalid { path: p, message } => assert_eq!(p, path, "{text}: {message}"),
+            e => panic!("{text}: expected a validation error, got {e}"),
+        }
+    }
+}
+
+#[test]
+fn scene_errors_name_the_deformer_field() {
+    let scene = |deformations: &str| {
+        format!(
+            "Scene(shape: Sphere(radius: 1.0), deformations: [{deformations}], camera: (eye: (0.0, 0.0, 4.0), target: (0.0, 0.0, 0.0)))"
+        )
+    };
+    let e = Scene::from_ron(
+        &scene("Kelvinlet((center: (0.0, 1.0, 0.0), radius: -0.5, brush: Grab(displacement: (0.0, 0.5, 0.0))))"),
+        "s.ron",
+    )
+    .unwrap_err();
+    assert_eq!(e.to_string().split(':').next().unwrap(), "deformations[0].Kelvinlet.radius", "{e}");
+    let e = Scene::from_ron(&scene("Twist((origin: (0.0, 0.0, 0.0), axis: (0.0, 1.0, 0.0), rate: 1.0)), Twist((origin: (0.0, 0.0, 0.0), axis: (0.0, 1.0, 0.0), rate: NaN))"), "s.ron").unwrap_err();
+    assert!(e.to_string().starts_with("deformations[1].Twist.rate"), "{e}");
+    let e = Scene::from_ron(&scene("Lattice((min: (-1.0, -1.0, -1.0), max: (1.0, 1.0, 1.0), resolution: (2, 2, 2), moves: [(index: (2, 0, 0), offset: (0.1, 0.0, 0.0))]))"), "s.ron").unwrap_err();
+    assert!(e.to_string().contains("moves[0].index"), "{e}");
+    let e = Scene::from_ron(&scene("Skin((support: 0.5, joints: []))"), "s.ron").unwrap_err();
+    assert!(e.to_string().starts_with("deformations[0].Skin.joints"), "{e}");
+    let e = Scene::from_ron(
+        "Scene(shape: Sphere(radius: -2.0), camera: (eye: (0.0, 0.0, 4.0), target: (0.0, 0.0, 0.0)))",
+        "s.ron",
+    )
+    .unwrap_err();
+    assert!(e.to_string().starts_with("shape.Sphere.radius"), "{e}");
+    let e = Scene::from_ron(
+        "Scene(shape: Sphere(radius: 1.0), camera: (eye: (0.0, 0.0, 0.0), target: (0.0, 0.0, 0.0)))",
+        "s.ron",
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("camera.target"), "{e}");
+    let e = Scene::from_ron("Scene(shape: Sphere(radius: 1.0), camera: (eye: (0.0, 0.0, 4.0), target: (0.0, 0.0, 0.0)), trace: (tolerance: -1.0))", "s.ron").unwrap_err();
+    assert!(e.to_string().contains("trace.tolerance"), "{e}");
+}
+
+#[test]
+fn unbounded_shapes_and_bad_hull_settings_are_refused() {
+    let plane = SdfProgram::compile(&SdfNode::plane(DVec3::Y, 0.0)).unwrap();
+    assert_eq!(RestHull::build(&plane, &HullSettings::default()).unwrap_err(), HullError::Unbounded);
+    let sphere = SdfProgram::compile(&SdfNode::sphere(1.0)).unwrap();
+    let thin = HullSettings { cell_size: Some(0.1), margin: Some(0.1), ..Default::default() };
+    assert!(matches!(RestHull::build(&sphere, &thin), Err(HullError::InvalidSettings { field: "margin", .. })));
+    let fine = HullSettings { cell_size: Some(1e-4), ..Default::default() };
+    assert!(matches!(RestHull::build(&sphere, &fine), Err(HullError::TooFine { .. })));
+    let nan = HullSettings { cell_size: Some(f64::NAN), ..Default::default() };
+    assert!(matches!(RestHull::build(&sphere, &nan), Err(HullError::InvalidSettings { field: "cell_size", .. })));
+}
+
+#[test]
+fn fold_over_pixels_are_flagged_finite_and_bounded() {
+    let scene = Scene::load(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/foldover.ron")).unwrap().prepare().unwrap();
+    for method in [Method::Nlst, Method::Inverse, Method::Reduced, Method::Reference] {
+        let frame = scene.render(method, 96);
+        let s = frame.summary();
+        assert!(s.fold_overs > 100, "{method:?}: only {} fold-over pixels flagged", s.fold_overs);
+        assert!(s.hits > 1000, "{method:?}: the unfolded part must still render ({} hits)", s.hits);
+        for p in &frame.pixels {
+            assert!(
+                p.t.is_finite() && p.normal.is_finite() && p.stats.residual.is_finite(),
+                "{method:?}: non-finite output {p:?}"
+            );
+            if method != Method::Reference {
+                assert!(p.stats.steps <= scene.scene.trace.max_steps, "{method:?}: {} steps", p.stats.steps);
+            }
+        }
+    }
+}
+
+#[test]
+fn degenerate_rays_and_frames_do_not_panic() {
+    let scene =
+        Scene::load(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/grabbed_sphere.ron")).unwrap().prepare().unwrap();
+    let target = scene.target();
+    let settings = TraceSettings::default();
+    for ray in [
+        Ray { origin: DVec3::NAN, dir: DVec3::Z, pixel_angle: 0.01 },
+        Ray { origin: DVec3::new(0.0, 0.0, 5.0), dir: DVec3::ZERO, pixel_angle: 0.01 },
+        Ray { origin: DVec3::new(0.0, 0.0, 5.0), dir: -DVec3::Z, pixel_angle: f64::NAN },
+        Ray { origin: DVec3::new(0.0, 0.0, 5.0), dir: -DVec3::Z, pixel_angle: 0.0 },
+    ] {
+        for method in Method::ALL {
+            let r = trace(&target, &ray, method, &settings);
+            assert!(r.t.is_finite() && r.normal.is_finite(), "{method:?} {ray:?}: {r:?}");
+            if !ray.origin.is_finite() || ray.dir == DVec3::ZERO {
+                assert_eq!(r.outcome, Outcome::Failed);
+            }
+        }
+    }
+    let camera = Camera::look_at(DVec3::new(0.0, 0.0, 4.0), DVec3::ZERO);
+    assert!(Frame::render(&target, &camera, 0, 0, Method::Nlst, &settings).pixels.is_empty());
+    assert_eq!(Frame::render(&target, &camera, 1, 1, Method::Nlst, &settings).pixels.len(), 1);
+}
+
+#[test]
+fn a_nan_deformation_built_in_code_is_caught() {
+    let stack =
+        DeformStack::new(vec![Deformer::Kelvinlet(Kelvinlet::grab(DVec3::ZERO, 0.5, DVec3::new(f64::NAN, 0.0, 0.0)))]);
+    assert!(stack.validate().unwrap_err().path.contains("displacement"));
+    // Even unvalidated, tracing through it is finite and flagged, not a hang.
+    let sdf = SdfProgram::compile(&SdfNode::sphere(1.0)).unwrap();
+    let rest = RestHull::build(&sdf, &HullSettings::default()).unwrap();
+    let hull = DeformedHull::new(&rest, &stack, &HullSettings::default());
+    let undeformed = DeformedHull::new(&rest, &DeformStack::default(), &HullSettings::default());
+    let target = TraceTarget { sdf: &sdf, deformation: &stack, hull: &hull, rest_hull: &undeformed };
+    let ray = Ray { origin: DVec3::new(0.0, 0.0, 4.0), dir: -DVec3::Z, pixel_angle: 0.01 };
+    for method in Method::ALL {
+        let r = trace(&target, &ray, method, &TraceSettings::default());
+        assert!(
+            r.t.is_finite() && r.normal.is_finite() && r.outcome != Outcome::Hit || method == Method::Sphere,
+            "{method:?}: {r:?}"
+        );
+    }
+    let bend = BendWarp { origin: DVec3::ZERO, axis: DVec3::Y, toward: DVec3::Y, curvature: 1.0 };
+    assert!(bend.validate("b").unwrap_err().path.ends_with("toward"));
+}

@@ -1,0 +1,196 @@
+//! Every deformation's Jacobian against central finite differences, in f64, at
+//! 1,000 random points: relative error below 1e-4.
+
+use glam::{DAffine3, DMat3, DQuat, DVec3, UVec3};
+use nlst::deform::*;
+use nlst::math::frobenius;
+use rand::rngs::SmallRng;
+use rand::{Rng, SeedableRng};
+
+const POINTS: usize = 1000;
+const H: f64 = 1e-6;
+
+fn finite_difference(d: &impl Deformation, x: DVec3) -> DMat3 {
+    let col = |e: DVec3| (d.apply(x + e * H) - d.apply(x - e * H)) / (2.0 * H);
+    DMat3::from_cols(col(DVec3::X), col(DVec3::Y), col(DVec3::Z))
+}
+
+/// Checks `d` at random points of the box `center ± half`; returns the worst error.
+fn check(name: &str, d: &impl Deformation, center: DVec3, half: f64) -> f64 {
+    let mut rng = SmallRng::seed_from_u64(7);
+    let mut worst: f64 = 0.0;
+    for _ in 0..POINTS {
+        let x = center
+            + DVec3::new(rng.random_range(-half..half), rng.random_range(-half..half), rng.random_range(-half..half));
+        let (p, j) = d.apply_with_jacobian(x);
+        assert!((p - d.apply(x)).length() < 1e-12, "{name}: apply and apply_with_jacobian disagree at {x}");
+        let fd = finite_difference(d, x);
+        let err = frobenius(&(j - fd)) / frobenius(&fd).max(1e-12);
+        assert!(err < 1e-4, "{name}: Jacobian relative error {err:.3e} at {x}\nanalytic {j}\nfinite difference {fd}");
+        worst = worst.max(err);
+    }
+    worst
+}
+
+fn kelvinlets() -> Vec<(String, Kelvinlet)> {
+    let c = DVec3::new(0.1, 0.3, -0.2);
+    let mut out = Vec::new();
+    for falloff in [KelvinletFalloff::Single, KelvinletFalloff::BiScale, KelvinletFalloff::TriScale] {
+        let brushes = [
+            ("grab", Kelvinlet::grab(c, 0.5, DVec3::new(0.4, 0.3, -0.2))),
+            ("twist", Kelvinlet::twist(c, 0.5, DVec3::new(0.2, 0.6, 0.1))),
+            ("scale", Kelvinlet::scale(c, 0.5, 0.3)),
+            ("pinch", Kelvinlet::pinch(c, 0.5, DVec3::new(1.0, 1.0, 0.0), -0.4)),
+        ];
+        for (name, k) in brushes {
+            out.push((format!("{name} {falloff:?}"), k.clone().with_falloff(falloff)));
+            out.push((format!("{name} {falloff:?} in 4 steps"), k.with_falloff(falloff).with_steps(4)));
+        }
+    }
+    out
+}
+
+#[test]
+fn kelvinlet_jacobians() {
+    for (name, k) in kelvinlets() {
+        k.validate("k").unwrap();
+        check(&name, &k, DVec3::ZERO, 1.5);
+    }
+}
+
+fn skin() -> LinearBlendSkin {
+    let r = |axis: DVec3, deg: f64| DQuat::from_axis_angle(axis.normalize(), deg.to_radians());
+    LinearBlendSkin {
+        support: 0.7,
+        joints: vec![
+            SkinJoint { head: DVec3::new(-1.0, 0.0, 0.0), tail: DVec3::ZERO, matrix: DAffine3::IDENTITY },
+            SkinJoint {
+                head: DVec3::ZERO,
+                tail: DVec3::new(1.0, 0.0, 0.0),
+                matrix: rotation_about(DVec3::ZERO, r(DVec3::Z, 70.0), DVec3::ZERO),
+            },
+            SkinJoint {
+                head: DVec3::new(1.0, 0.0, 0.0),
+                tail: DVec3::new(1.0, 1.0, 0.0),
+                matrix: rotation_about(DVec3::X, r(DVec3::new(1.0, 1.0, 0.0), 40.0), DVec3::new(0.0, 0.2, 0.1)),
+            },
+            // A point joint with a scaling matrix.
+            SkinJoint {
+                head: DVec3::new(0.0, 1.0, 0.5),
+                tail: DVec3::new(0.0, 1.0, 0.5),
+                matrix: DAffine3::from_scale(DVec3::splat(1.2)),
+            },
+        ],
+    }
+}
+
+#[test]
+fn skinning_jacobian_with_weight_gradients() {
+    let s = skin();
+    s.validate("skin").unwrap();
+    check("skin", &s, DVec3::new(0.0, 0.3, 0.0), 1.5);
+    // The weights are a partition of unity wherever any bone reaches.
+    let mut rng = SmallRng::seed_from_u64(3);
+    for _ in 0..200 {
+        let x = DVec3::new(rng.random_range(-1.5..1.5), rng.random_range(-1.0..1.5), rng.random_range(-1.0..1.0));
+        let w = s.weights(x);
+        let sum: f64 = w.iter().map(|(_, w, _)| w).sum();
+        let grad: DVec3 = w.iter().map(|(_, _, g)| *g).sum();
+        assert!((sum - 1.0).abs() < 1e-12 && grad.length() < 1e-9, "at {x}: Σw = {sum}, Σ∇w = {grad}");
+    }
+}
+
+fn lattice() -> FfdLattice {
+    let mut l = FfdLattice::new(DVec3::splat(-1.0), DVec3::new(1.0, 1.5, 1.0), UVec3::new(3, 4, 2));
+    let mut rng = SmallRng::seed_from_u64(11);
+    for z in 0..2 {
+        for y in 0..4 {
+            for x in 0..3 {
+                l.displace(
+                    UVec3::new(x, y, z),
+                    DVec3::new(rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2)),
+                );
+            }
+        }
+    }
+    l
+}
+
+#[test]
+fn lattice_jacobian_inside_and_outside() {
+    let l = lattice();
+    l.validate("lattice").unwrap();
+    // Inside the box, and well outside it (clamped coordinates).
+    check("lattice inside", &l, DVec3::new(0.0, 0.25, 0.0), 0.95);
+    check("lattice outside", &l, DVec3::new(3.0, 0.25, 0.0), 0.9);
+}
+
+#[test]
+fn lattice_with_no_moves_is_the_identity() {
+    let l = FfdLattice::new(DVec3::splat(-1.0), DVec3::ONE, UVec3::splat(4));
+    let x = DVec3::new(0.3, -0.7, 0.2);
+    let (p, j) = l.apply_with_jacobian(x);
+    assert!((p - x).length() < 1e-15 && frobenius(&(j - DMat3::IDENTITY)) < 1e-15);
+}
+
+fn twist() -> TwistWarp {
+    TwistWarp { origin: DVec3::new(0.1, 0.0, 0.2), axis: DVec3::new(0.2, 1.0, 0.1), rate: 1.7 }
+}
+
+fn bend() -> BendWarp {
+    BendWarp { origin: DVec3::new(0.0, -0.5, 0.0), axis: DVec3::Y, toward: DVec3::new(1.0, 0.2, 0.0), curvature: 0.6 }
+}
+
+#[test]
+fn warp_jacobians_and_closed_forms() {
+    check("twist", &twist(), DVec3::ZERO, 1.5);
+    check("bend", &bend(), DVec3::ZERO, 1.5);
+    let flat = BendWarp { curvature: 0.0, ..bend() };
+    check("bend with zero curvature", &flat, DVec3::ZERO, 1.0);
+    let x = DVec3::new(0.3, 0.8, -0.4);
+    assert!((flat.apply(x) - x).length() < 1e-15);
+    // det J = 1 for the twist and 1 − κx for the bend.
+    assert!((twist().jacobian(x).determinant() - 1.0).abs() < 1e-12);
+    let b = BendWarp { origin: DVec3::ZERO, axis: DVec3::Y, toward: DVec3::X, curvature: 0.6 };
+    assert!((b.jacobian(x).determinant() - (1.0 - 0.6 * x.x)).abs() < 1e-12);
+}
+
+#[test]
+fn stack_jacobian_is_the_chain_rule() {
+    let layers = vec![
+        Deformer::Twist(twist()),
+        Deformer::Kelvinlet(
+            Kelvinlet::grab(DVec3::new(0.0, 1.0, 0.0), 0.6, DVec3::new(0.3, 0.2, 0.0))
+                .with_falloff(KelvinletFalloff::BiScale),
+        ),
+        Deformer::Lattice(lattice()),
+        Deformer::Bend(bend()),
+        Deformer::Skin(skin()),
+    ];
+    let stack = DeformStack::new(layers.clone());
+    stack.validate().unwrap();
+    check("five-layer stack", &stack, DVec3::new(0.0, 0.3, 0.0), 1.2);
+    // Layer order matters, and the reversed stack is still differentiated right.
+    let reversed = DeformStack::new(layers.into_iter().rev().collect());
+    check("reversed stack", &reversed, DVec3::new(0.0, 0.3, 0.0), 1.2);
+    let x = DVec3::new(0.2, 0.4, 0.1);
+    assert!((stack.apply(x) - reversed.apply(x)).length() > 1e-3);
+}
+
+#[test]
+fn newton_inverts_a_stack_and_reports_fold_over() {
+    let stack = DeformStack::new(vec![Deformer::Twist(twist()), Deformer::Bend(bend())]);
+    let x = DVec3::new(0.3, 0.5, -0.2);
+    let target = stack.apply(x);
+    let mut evals = 0;
+    let y = invert(&stack, target, DVec3::ZERO, &InverseSettings::default(), &mut evals).unwrap();
+    assert!((stack.apply(y) - target).length() < 1e-9 && evals > 0);
+    // Past the centre of curvature the bend folds: Newton says so instead of looping.
+    let folding = BendWarp { origin: DVec3::ZERO, axis: DVec3::Y, toward: DVec3::X, curvature: 2.0 };
+    let mut evals = 0;
+    let r =
+        invert(&folding, DVec3::new(0.9, 0.1, 0.0), DVec3::new(0.5, 0.0, 0.0), &InverseSettings::default(), &mut evals);
+    assert!(matches!(r, Err(InverseError::Folded) | Err(InverseError::NotConverged { .. })), "{r:?}");
+    assert!(evals <= 32 * 8 + 1);
+    assert!(is_folded(&folding.jacobian(DVec3::new(0.6, 0.0, 0.0)), DEFAULT_FOLD_DET));
+}
