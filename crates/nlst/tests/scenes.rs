@@ -96,3 +96,24 @@ fn camera_inside_the_hull() {
     let m = compare(&reference, &nlst.image(), s.object_size());
     assert!(nlst.summary().hits > 2000 && m.hit_miss_pct <= 0.5 && m.depth_err_p99 <= 1e-3, "{m:?}");
 }
+
+#[test]
+fn one_tolerance_trades_work_for_accuracy() {
+    let s = scene("twisted_bar");
+    let run = |tolerance: f64| {
+        let settings = nlst::trace::TraceSettings { tolerance, ..s.scene.trace.clone() };
+        s.render_with(Method::Nlst, 128, &settings).summary()
+    };
+    let (loose, default, tight) = (run(10.0), run(0.1), run(0.01));
+    println!(
+        "tolerance 10 / 0.1 / 0.01: mean residual {:.2e} / {:.2e} / {:.2e}, substeps/px {:.2} / {:.2} / {:.2}",
+        loose.residual_mean,
+        default.residual_mean,
+        tight.residual_mean,
+        loose.substeps_per_px,
+        default.substeps_per_px,
+        tight.substeps_per_px
+    );
+    assert!(loose.residual_mean > 3.0 * default.residual_mean && default.residual_mean > 1.5 * tight.residual_mean);
+    assert!(loose.substeps_per_px < default.substeps_per_px && default.substeps_per_px < tight.substeps_per_px);
+}

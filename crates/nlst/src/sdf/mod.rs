@@ -19,5 +19,5 @@ mod program;
 
 pub use error::SdfError;
 pub use node::SdfNode;
-pub use opcode::{MAX_STACK, Op, PRIMITIVE_HEADER_LEN};
+pub use opcode::{MAX_STACK, Op, PRIMITIVE_HEADER_LEN, wgsl_definitions};
 pub use program::SdfProgram;
