@@ -31,6 +31,8 @@ pub enum InverseError {
     NotConverged {
         /// The last residual `|D(x̂) − x|`.
         residual: f64,
+        /// The last iterate, the best point found.
+        last: DVec3,
     },
     /// The Jacobian folds over (`det J ≤ fold_det`) on the way.
     #[error("the deformation folds over (det J ≤ threshold)")]
@@ -81,7 +83,7 @@ pub fn invert(
             lambda *= 0.5;
         }
     }
-    if residual <= settings.tolerance { Ok(x) } else { Err(InverseError::NotConverged { residual }) }
+    if residual <= settings.tolerance { Ok(x) } else { Err(InverseError::NotConverged { residual, last: x }) }
 }
 
 /// Solves `D(x̂) = to` by continuation from a known pair `D(from_rest) = from`:

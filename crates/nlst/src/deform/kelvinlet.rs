@@ -240,16 +240,14 @@ impl Kelvinlet {
                 }
                 KelvinletBrush::Twist { rotation } => {
                     let q = *rotation * ws;
-                    let alpha = 1.0 / re3 + 1.5 * e2 / re5;
-                    let beta = 3.0 / re5 + 7.5 * e2 / (re5 * re2);
+                    let (alpha, beta) = alpha_beta(re, e2);
                     let qr = q.cross(r);
                     u += qr * (-A * alpha);
                     du += (skew(q) * alpha - outer(qr, r) * beta) * (-A);
                 }
                 KelvinletBrush::Scale { rate } => {
                     let s = rate * ws;
-                    let alpha = 1.0 / re3 + 1.5 * e2 / re5;
-                    let beta = 3.0 / re5 + 7.5 * e2 / (re5 * re2);
+                    let (alpha, beta) = alpha_beta(re, e2);
                     let c = (2.0 * b - A) * s;
                     u += r * (c * alpha);
                     du += (DMat3::from_diagonal(DVec3::splat(alpha)) - outer(r, r) * beta) * c;
@@ -272,6 +270,13 @@ impl Kelvinlet {
         }
         (x + u, DMat3::IDENTITY + du)
     }
+}
+
+/// `α = 1/r_ε³ + 3ε²/(2r_ε⁵)` and `β = 3/r_ε⁵ + 15ε²/(2r_ε⁷)`, so that `∇α = −β r`.
+fn alpha_beta(re: f64, e2: f64) -> (f64, f64) {
+    let re2 = re * re;
+    let re5 = re2 * re2 * re;
+    (1.0 / (re2 * re) + 1.5 * e2 / re5, 3.0 / re5 + 7.5 * e2 / (re5 * re2))
 }
 
 impl Deformation for Kelvinlet {

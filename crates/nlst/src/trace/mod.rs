@@ -16,7 +16,7 @@ mod sphere;
 use glam::{DMat3, DVec3};
 use serde::{Deserialize, Serialize};
 
-use crate::deform::{DeformStack, Deformation, InverseError, InverseSettings, invert, invert_along, is_folded};
+use crate::deform::{DeformStack, Deformation, InverseError, InverseSettings, invert, invert_along};
 use crate::hull::{DeformedHull, Segment};
 use crate::math::solve;
 use crate::sdf::SdfProgram;
@@ -326,26 +326,13 @@ fn segment_start(
             .map(|x| (x, 0.0))
             .map_err(inverse_outcome);
     }
-    let target_point = ray.at(seg.t_enter);
-    let mut x = seg.rest_guess;
-    for _ in 0..3 {
-        let (p, j) = d.apply_with_jacobian(x);
-        stats.jac_evals += 1;
-        let r = p - target_point;
-        if r.length() <= 1e-12 * size.max(1.0) {
-            break;
-        }
-        if is_folded(&j, settings.fold_det) {
-            return Err(Outcome::FoldOver);
-        }
-        match solve(&j, r) {
-            Some(dx) => x -= dx,
-            None => return Err(Outcome::FoldOver),
-        }
-    }
-    if !x.is_finite() {
-        return Err(Outcome::Failed);
-    }
+    // A few Newton steps suffice: the hull point is already close, and the
+    // margin keeps a slightly-off start outside the surface.
+    let refine = InverseSettings { tolerance: 1e-12 * size.max(1.0), max_iterations: 3, fold_det: settings.fold_det };
+    let x = match invert(d, ray.at(seg.t_enter), seg.rest_guess, &refine, &mut stats.jac_evals) {
+        Ok(x) | Err(InverseError::NotConverged { last: x, .. }) => x,
+        Err(e) => return Err(inverse_outcome(e)),
+    };
     Ok((x, seg.t_enter))
 }
 
