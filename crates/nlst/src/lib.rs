@@ -15,6 +15,27 @@
 //! - [`frame`]: cameras, whole-frame renders and error metrics between frames.
 //! - [`scene`]: a shape, its deformation and a camera, loaded from RON.
 //!
+//! ```
+//! use nlst::frame::compare;
+//! use nlst::scene::Scene;
+//! use nlst::trace::Method;
+//!
+//! let scene = Scene::from_ron(
+//!     r#"Scene(
+//!         shape: Sphere(radius: 1.0),
+//!         deformations: [Kelvinlet((center: (0.0, 1.0, 0.0), radius: 0.5, brush: Grab(displacement: (0.3, 0.3, 0.0))))],
+//!         camera: (eye: (0.0, 0.5, 4.0), target: (0.0, 0.3, 0.0)),
+//!     )"#,
+//!     "example",
+//! )?
+//! .prepare()?;
+//! let nlst = scene.render(Method::Nlst, 48);
+//! let reference = scene.render(Method::Reference, 48);
+//! let error = compare(&reference.image(), &nlst.image(), scene.object_size());
+//! assert!(nlst.summary().hits > 300 && error.depth_err_p99 < 1e-3);
+//! # Ok::<(), nlst::scene::SceneError>(())
+//! ```
+//!
 //! Everything is `f64`: the reference tracer and the finite-difference checks
 //! need it, and the GPU path is judged against this crate.
 
