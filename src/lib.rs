@@ -5,7 +5,11 @@
 //! Nowrouzezahrai, Jarosz 2019).
 //!
 //! This crate will hold the Bevy plugin (components, deformation systems, the
-//! GPU tracer and compositing). Its engine-free math core, the CPU reference
-//! every GPU result is judged against, is the [`nlst`] crate, re-exported here.
+//! GPU tracer and compositing). So far it holds the GPU tracer's WGSL
+//! ([`shaders`]), which interprets the same encoding as the engine-free math
+//! core, the [`nlst`] crate, re-exported here; the core is the CPU reference
+//! every GPU result is judged against.
+
+pub mod shaders;
 
 pub use nlst;

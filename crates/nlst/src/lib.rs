@@ -14,6 +14,7 @@
 //!   sharing one statistics type.
 //! - [`frame`]: cameras, whole-frame renders and error metrics between frames.
 //! - [`scene`]: a shape, its deformation and a camera, loaded from RON.
+//! - [`gpu`]: the packed encoding of an object that the plugin's shaders read.
 //!
 //! ```
 //! use nlst::frame::compare;
@@ -43,6 +44,7 @@
 
 pub mod deform;
 pub mod frame;
+pub mod gpu;
 pub mod hull;
 pub mod math;
 pub mod scene;

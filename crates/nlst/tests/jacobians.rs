@@ -165,6 +165,11 @@ fn stack_jacobian_is_the_chain_rule() {
         ),
         Deformer::Lattice(lattice()),
         Deformer::Bend(bend()),
+        Deformer::Affine(DAffine3::from_scale_rotation_translation(
+            DVec3::new(1.5, 0.8, 1.1),
+            DQuat::from_rotation_y(0.4),
+            DVec3::new(0.3, -1.0, 2.0),
+        )),
         Deformer::Skin(skin()),
     ];
     let stack = DeformStack::new(layers.clone());

@@ -166,6 +166,21 @@ impl Kelvinlet {
         self.falloff.terms().iter().map(|&(m, w)| w * self.center_response(m * self.radius)).sum()
     }
 
+    /// `Σ wᵢ c(εᵢ)`, for the GPU encoding.
+    pub(crate) fn gpu_normalisation(&self) -> f64 {
+        self.normalisation()
+    }
+
+    /// `(εᵢ, wᵢ)` of the falloff, for the GPU encoding.
+    pub(crate) fn gpu_terms(&self) -> Vec<(f64, f64)> {
+        self.falloff.terms().iter().map(|&(m, w)| (m * self.radius, w)).collect()
+    }
+
+    /// `b = a / (4(1 − ν))` with `a = 1`, for the GPU encoding.
+    pub(crate) fn gpu_b(&self) -> f64 {
+        self.b()
+    }
+
     /// Checks the parameters; `path` prefixes the error location.
     pub fn validate(&self, path: &str) -> Result<(), DeformError> {
         require(self.center.is_finite(), path, "center", || format!("must be finite, got {}", self.center))?;

@@ -13,7 +13,7 @@ mod stack;
 mod warp;
 
 pub use error::DeformError;
-pub use ffd::FfdLattice;
+pub use ffd::{FfdLattice, MAX_FFD_RESOLUTION};
 pub use inverse::{InverseError, InverseSettings, invert, invert_along};
 pub use kelvinlet::{Kelvinlet, KelvinletBrush, KelvinletFalloff};
 pub use lbs::{LinearBlendSkin, SkinJoint, rotation_about};

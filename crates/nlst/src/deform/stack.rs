@@ -1,6 +1,6 @@
 //! Layering: any deformers in any order, composed by the chain rule.
 
-use glam::{DMat3, DVec3};
+use glam::{DAffine3, DMat3, DVec3};
 use serde::{Deserialize, Serialize};
 
 use super::{BendWarp, DeformError, Deformation, FfdLattice, Kelvinlet, LinearBlendSkin, TwistWarp};
@@ -19,6 +19,9 @@ pub enum Deformer {
     Twist(TwistWarp),
     /// Barr's bend.
     Bend(BendWarp),
+    /// An affine map, e.g. the object's transform as the last layer. Its linear
+    /// part must be invertible with positive determinant.
+    Affine(DAffine3),
 }
 
 impl Deformer {
@@ -30,6 +33,7 @@ impl Deformer {
             Deformer::Lattice(_) => "Lattice",
             Deformer::Twist(_) => "Twist",
             Deformer::Bend(_) => "Bend",
+            Deformer::Affine(_) => "Affine",
         }
     }
 
@@ -42,6 +46,12 @@ impl Deformer {
             Deformer::Lattice(d) => d.validate(&path),
             Deformer::Twist(d) => d.validate(&path),
             Deformer::Bend(d) => d.validate(&path),
+            Deformer::Affine(m) => {
+                if !m.is_finite() || m.matrix3.determinant() <= 0.0 {
+                    return Err(DeformError::at(path, "must be finite, invertible and not mirroring (det > 0)"));
+                }
+                Ok(())
+            }
         }
     }
 }
@@ -54,6 +64,7 @@ impl Deformation for Deformer {
             Deformer::Lattice(d) => d.apply_with_jacobian(x),
             Deformer::Twist(d) => d.apply_with_jacobian(x),
             Deformer::Bend(d) => d.apply_with_jacobian(x),
+            Deformer::Affine(m) => (m.transform_point3(x), m.matrix3),
         }
     }
 }

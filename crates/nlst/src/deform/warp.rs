@@ -80,7 +80,8 @@ impl BendWarp {
         require(self.curvature.is_finite(), path, "curvature", || format!("must be finite, got {}", self.curvature))
     }
 
-    fn frame(&self) -> DMat3 {
+    /// The bend's frame `(e₁ = toward ⊥ axis, e₂ = axis, e₃ = e₁ × e₂)`, as columns.
+    pub(crate) fn frame(&self) -> DMat3 {
         let e2 = self.axis.normalize();
         let e1 = (self.toward - e2 * self.toward.dot(e2)).normalize();
         DMat3::from_cols(e1, e2, e1.cross(e2))

@@ -39,6 +39,40 @@ impl HullBvh {
     }
 }
 
+/// A BVH node as the GPU reads it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BvhNode {
+    /// Triangles in a leaf; 0 for an inner node.
+    pub prim_count: u32,
+    /// An inner node's first child (the second follows it), or a leaf's first
+    /// entry in the primitive index list.
+    pub first_index: u32,
+    /// Lower corner of the node's box.
+    pub min: [f32; 3],
+    /// Upper corner.
+    pub max: [f32; 3],
+}
+
+impl DeformedHull {
+    /// The BVH for the GPU: its nodes (root first) and the primitive index list
+    /// that leaves point into.
+    pub fn bvh_arrays(&self) -> (Vec<BvhNode>, Vec<u32>) {
+        let nodes = self
+            .bvh
+            .bvh
+            .nodes
+            .iter()
+            .map(|n| BvhNode {
+                prim_count: n.prim_count,
+                first_index: n.first_index,
+                min: n.aabb.min.to_array(),
+                max: n.aabb.max.to_array(),
+            })
+            .collect();
+        (nodes, self.bvh.bvh.primitive_indices.clone())
+    }
+}
+
 /// A ray crossing the hull.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Crossing {

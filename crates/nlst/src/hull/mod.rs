@@ -13,7 +13,7 @@ mod entries;
 mod subdivide;
 
 pub use build::{HullError, RestHull};
-pub use entries::{Crossing, Segment};
+pub use entries::{BvhNode, Crossing, Segment};
 pub use subdivide::{DeformedHull, SubdivisionStats};
 
 use serde::{Deserialize, Serialize};

@@ -1,0 +1,444 @@
+//! The GPU encoding of one traced object: everything a shader reads, packed into
+//! one `u32` and one `f32` array with a [`GpuLayout`] of offsets, plus the WGSL
+//! declarations of every constant and of the layout struct. Generated here, once,
+//! so the WGSL interpreters never hold a hand-copied number.
+
+use crate::deform::{DeformStack, Deformer, KelvinletBrush};
+use crate::hull::DeformedHull;
+use crate::sdf::{SdfProgram, wgsl_definitions};
+use crate::trace::Outcome;
+
+/// Hull crossings a GPU ray keeps (the nearest ones); the CPU keeps all.
+pub const MAX_CROSSINGS: u32 = 16;
+/// Hull segments a GPU ray traces.
+pub const MAX_SEGMENTS: u32 = 8;
+/// Depth of the GPU's BVH traversal stack; deeper subtrees are skipped.
+pub const BVH_STACK: u32 = 64;
+
+/// Deformer kinds as the GPU sees them.
+pub mod deformer_kind {
+    /// [`crate::deform::Kelvinlet`].
+    pub const KELVINLET: u32 = 1;
+    /// [`crate::deform::LinearBlendSkin`].
+    pub const SKIN: u32 = 2;
+    /// [`crate::deform::FfdLattice`].
+    pub const LATTICE: u32 = 3;
+    /// [`crate::deform::TwistWarp`].
+    pub const TWIST: u32 = 4;
+    /// [`crate::deform::BendWarp`].
+    pub const BEND: u32 = 5;
+    /// An affine layer.
+    pub const AFFINE: u32 = 6;
+}
+
+/// Kelvinlet brush kinds as the GPU sees them.
+pub mod brush_kind {
+    /// Grab.
+    pub const GRAB: u32 = 0;
+    /// Twist.
+    pub const TWIST: u32 = 1;
+    /// Scale.
+    pub const SCALE: u32 = 2;
+    /// Pinch.
+    pub const PINCH: u32 = 3;
+}
+
+macro_rules! gpu_layout {
+    ($($(#[$doc:meta])* $field:ident,)*) => {
+        /// Offsets (in elements) and counts of each part of an object's arrays.
+        /// The WGSL struct `GpuLayout` has the same fields in the same order.
+        #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+        #[repr(C)]
+        pub struct GpuLayout {
+            $($(#[$doc])* pub $field: u32,)*
+        }
+
+        impl GpuLayout {
+            /// The fields as an array, in declaration order (for upload).
+            pub fn to_words(&self) -> Vec<u32> {
+                vec![$(self.$field,)*]
+            }
+
+            /// The WGSL declaration of the struct.
+            pub fn wgsl() -> String {
+                let mut s = String::from("struct GpuLayout {\n");
+                $(s.push_str(concat!("    ", stringify!($field), ": u32,\n"));)*
+                s.push_str("}\n");
+                s
+            }
+        }
+    };
+}
+
+gpu_layout! {
+    /// First SDF instruction in `words`.
+    sdf_code,
+    /// Number of SDF instructions.
+    sdf_code_len,
+    /// First SDF constant in `floats`.
+    sdf_consts,
+    /// First deformer header `(kind, float offset)` pair in `words`.
+    deform_layers,
+    /// Number of deformer layers.
+    deform_layer_count,
+    /// First hull world vertex (3 floats each) in `floats`.
+    hull_world,
+    /// First hull rest vertex (3 floats each) in `floats`.
+    hull_rest,
+    /// First triangle (3 indices each) in `words`.
+    hull_triangles,
+    /// Number of triangles.
+    hull_triangle_count,
+    /// First BVH node `(prim_count, first_index)` pair in `words`.
+    bvh_nodes,
+    /// First BVH node bounds (6 floats: min, max) in `floats`.
+    bvh_bounds,
+    /// Number of BVH nodes.
+    bvh_node_count,
+    /// First BVH primitive index in `words`.
+    bvh_prims,
+    /// Padding to a 16-byte multiple.
+    pad0,
+    /// Padding.
+    pad1,
+    /// Padding.
+    pad2,
+}
+
+/// One object, encoded.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct GpuObject {
+    /// Where each part starts.
+    pub layout: GpuLayout,
+    /// Instructions, deformer headers, triangles, BVH topology.
+    pub words: Vec<u32>,
+    /// Constants, deformer parameters, vertices, BVH bounds.
+    pub floats: Vec<f32>,
+}
+
+impl GpuObject {
+    /// Encodes a shape, its deformation stack and its deformed hull.
+    pub fn encode(sdf: &SdfProgram, stack: &DeformStack, hull: &DeformedHull) -> Self {
+        let mut o = GpuObject::default();
+        o.layout.sdf_code = o.words.len() as u32;
+        o.layout.sdf_code_len = sdf.code().len() as u32;
+        o.words.extend_from_slice(sdf.code());
+        o.layout.sdf_consts = o.floats.len() as u32;
+        o.floats.extend_from_slice(sdf.constants());
+        o.layout.deform_layers = o.words.len() as u32;
+        o.layout.deform_layer_count = stack.layers.len() as u32;
+        let mut headers = Vec::new();
+        for layer in &stack.layers {
+            headers.push(kind(layer));
+            headers.push(o.floats.len() as u32);
+            encode_layer(layer, &mut o.floats);
+        }
+        o.words.extend(headers);
+        let f = |v: glam::DVec3| [v.x as f32, v.y as f32, v.z as f32];
+        o.layout.hull_world = o.floats.len() as u32;
+        o.floats.extend(hull.world.iter().flat_map(|&v| f(v)));
+        o.layout.hull_rest = o.floats.len() as u32;
+        o.floats.extend(hull.rest.iter().flat_map(|&v| f(v)));
+        o.layout.hull_triangles = o.words.len() as u32;
+        o.layout.hull_triangle_count = hull.triangles.len() as u32;
+        o.words.extend(hull.triangles.iter().flatten());
+        let (nodes, prims) = hull.bvh_arrays();
+        o.layout.bvh_nodes = o.words.len() as u32;
+        o.layout.bvh_bounds = o.floats.len() as u32;
+        o.layout.bvh_node_count = nodes.len() as u32;
+        for n in nodes {
+            o.words.extend([n.prim_count, n.first_index]);
+            o.floats.extend(n.min.into_iter().chain(n.max));
+        }
+        o.layout.bvh_prims = o.words.len() as u32;
+        o.words.extend(prims);
+        // An empty storage buffer is an invalid binding.
+        o.words.push(0);
+        o.floats.push(0.0);
+        o
+    }
+}
+
+fn kind(layer: &Deformer) -> u32 {
+    use deformer_kind::*;
+    match layer {
+        Deformer::Kelvinlet(_) => KELVINLET,
+        Deformer::Skin(_) => SKIN,
+        Deformer::Lattice(_) => LATTICE,
+        Deformer::Twist(_) => TWIST,
+        Deformer::Bend(_) => BEND,
+        Deformer::Affine(_) => AFFINE,
+    }
+}
+
+fn push3(out: &mut Vec<f32>, v: glam::DVec3) {
+    out.extend([v.x as f32, v.y as f32, v.z as f32]);
+}
+
+fn push_mat3(out: &mut Vec<f32>, m: &glam::DMat3) {
+    out.extend(m.to_cols_array().map(|v| v as f32));
+}
+
+/// Each layer's floats; the WGSL readers in `deform.wgsl` mirror these layouts.
+fn encode_layer(layer: &Deformer, out: &mut Vec<f32>) {
+    match layer {
+        // origin, unit axis, rate.
+        Deformer::Twist(t) => {
+            push3(out, t.origin);
+            push3(out, t.axis.normalize());
+            out.push(t.rate as f32);
+        }
+        // origin, frame columns e1 e2 e3, curvature.
+        Deformer::Bend(b) => {
+            push3(out, b.origin);
+            push_mat3(out, &b.frame());
+            out.push(b.curvature as f32);
+        }
+        // linear part (columns), translation.
+        Deformer::Affine(m) => {
+            push_mat3(out, &m.matrix3);
+            push3(out, m.translation);
+        }
+        // brush kind, steps, term count, b, centre, raw parameter (9), grab
+        // centre shift (3), then (εᵢ, wᵢ) per term.
+        Deformer::Kelvinlet(k) => {
+            let (brush, raw, shift) = k.gpu_parameters();
+            let terms = k.gpu_terms();
+            out.extend([brush as f32, k.steps as f32, terms.len() as f32, k.gpu_b() as f32]);
+            push3(out, k.center);
+            out.extend(raw.map(|v| v as f32));
+            push3(out, shift);
+            out.extend(terms.iter().flat_map(|&(e, w)| [e as f32, w as f32]));
+        }
+        // joint count, support, then per joint head, tail, matrix (9), translation.
+        Deformer::Skin(s) => {
+            out.extend([s.joints.len() as f32, s.support as f32]);
+            for j in &s.joints {
+                push3(out, j.head);
+                push3(out, j.tail);
+                push_mat3(out, &j.matrix.matrix3);
+                push3(out, j.matrix.translation);
+            }
+        }
+        // min, max, resolution, displacements.
+        Deformer::Lattice(l) => {
+            push3(out, l.min);
+            push3(out, l.max);
+            out.extend([l.resolution.x as f32, l.resolution.y as f32, l.resolution.z as f32]);
+            for d in &l.displacements {
+                push3(out, *d);
+            }
+        }
+    }
+}
+
+impl crate::deform::Kelvinlet {
+    /// Brush kind, raw parameter (user number over the centre response, as a
+    /// column-major 3×3 block: vectors in the first column, the scale rate in
+    /// the first entry), and the grab centre shift.
+    fn gpu_parameters(&self) -> (u32, [f64; 9], glam::DVec3) {
+        let c = self.gpu_normalisation();
+        let mut raw = [0.0; 9];
+        let mut put3 = |v: glam::DVec3| raw[..3].copy_from_slice(&(v / c).to_array());
+        match &self.brush {
+            KelvinletBrush::Grab { displacement } => {
+                put3(*displacement);
+                (brush_kind::GRAB, raw, *displacement)
+            }
+            KelvinletBrush::Twist { rotation } => {
+                put3(*rotation);
+                (brush_kind::TWIST, raw, glam::DVec3::ZERO)
+            }
+            KelvinletBrush::Scale { rate } => {
+                raw[0] = rate / c;
+                (brush_kind::SCALE, raw, glam::DVec3::ZERO)
+            }
+            KelvinletBrush::Pinch { strain } => {
+                (brush_kind::PINCH, (*strain * (1.0 / c)).to_cols_array(), glam::DVec3::ZERO)
+            }
+        }
+    }
+}
+
+/// The tracer's per-dispatch parameters: camera basis (as [`crate::frame::Camera::ray`]
+/// builds rays), image size and [`crate::trace::TraceSettings`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GpuTraceParams {
+    /// Camera position.
+    pub eye: [f32; 3],
+    /// Radians per pixel.
+    pub pixel_angle: f32,
+    /// Unit view direction.
+    pub forward: [f32; 3],
+    /// `tan(fov_y / 2)`.
+    pub tan_half_fov: f32,
+    /// Unit right vector.
+    pub right: [f32; 3],
+    /// Width over height.
+    pub aspect: f32,
+    /// Unit up vector.
+    pub up: [f32; 3],
+    /// NLST tolerance.
+    pub tolerance: f32,
+    /// Image size in pixels.
+    pub size: [u32; 2],
+    /// Sphere steps per ray.
+    pub max_steps: u32,
+    /// Substeps per ray.
+    pub max_substeps: u32,
+    /// Hit threshold in pixel footprints.
+    pub hit_fraction: f32,
+    /// Fold-over threshold on `det J`.
+    pub fold_det: f32,
+    /// Object size (bounds diagonal).
+    pub object_size: f32,
+    /// Gradient stencil step.
+    pub gradient_step: f32,
+    /// 0: NLST, 1: undeformed sphere tracing.
+    pub method: u32,
+}
+
+/// [`GpuTraceParams::method`] values.
+pub mod trace_method {
+    /// Non-linear sphere tracing.
+    pub const NLST: u32 = 0;
+    /// Sphere tracing of the undeformed shape.
+    pub const SPHERE: u32 = 1;
+}
+
+impl GpuTraceParams {
+    /// Parameters for `camera` at `width × height` with `settings`.
+    pub fn new(
+        camera: &crate::frame::Camera,
+        width: u32,
+        height: u32,
+        settings: &crate::trace::TraceSettings,
+        sdf: &SdfProgram,
+        method: u32,
+    ) -> Self {
+        let forward = (camera.target - camera.eye).normalize();
+        let right = forward.cross(camera.up).normalize();
+        let up = right.cross(forward);
+        let f = |v: glam::DVec3| v.as_vec3().to_array();
+        GpuTraceParams {
+            eye: f(camera.eye),
+            pixel_angle: (camera.fov_y_degrees.to_radians() / height.max(1) as f64) as f32,
+            forward: f(forward),
+            tan_half_fov: (camera.fov_y_degrees.to_radians() * 0.5).tan() as f32,
+            right: f(right),
+            aspect: (width.max(1) as f64 / height.max(1) as f64) as f32,
+            up: f(up),
+            tolerance: settings.tolerance as f32,
+            size: [width, height],
+            max_steps: settings.max_steps,
+            max_substeps: settings.max_substeps,
+            hit_fraction: settings.hit_fraction as f32,
+            fold_det: settings.fold_det as f32,
+            object_size: sdf.size() as f32,
+            // f32 needs a coarser stencil than the CPU's f64 one.
+            gradient_step: (1e-4 * sdf.size()) as f32,
+            method,
+        }
+    }
+
+    /// The uniform's bytes as 28 words, in the WGSL layout of [`Self::wgsl`].
+    pub fn to_words(&self) -> [u32; 28] {
+        let b = |v: f32| v.to_bits();
+        let [ex, ey, ez] = self.eye.map(b);
+        let [fx, fy, fz] = self.forward.map(b);
+        let [rx, ry, rz] = self.right.map(b);
+        let [ux, uy, uz] = self.up.map(b);
+        [
+            ex,
+            ey,
+            ez,
+            b(self.pixel_angle),
+            fx,
+            fy,
+            fz,
+            b(self.tan_half_fov),
+            rx,
+            ry,
+            rz,
+            b(self.aspect),
+            ux,
+            uy,
+            uz,
+            b(self.tolerance),
+            self.size[0],
+            self.size[1],
+            self.max_steps,
+            self.max_substeps,
+            b(self.hit_fraction),
+            b(self.fold_det),
+            b(self.object_size),
+            b(self.gradient_step),
+            self.method,
+            0,
+            0,
+            0,
+        ]
+    }
+
+    /// The WGSL declaration matching [`Self::to_words`].
+    pub fn wgsl() -> &'static str {
+        "struct TraceParams {
+    eye: vec3<f32>,
+    pixel_angle: f32,
+    forward: vec3<f32>,
+    tan_half_fov: f32,
+    right: vec3<f32>,
+    aspect: f32,
+    up: vec3<f32>,
+    tolerance: f32,
+    size: vec2<u32>,
+    max_steps: u32,
+    max_substeps: u32,
+    hit_fraction: f32,
+    fold_det: f32,
+    object_size: f32,
+    gradient_step: f32,
+    method: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+"
+    }
+}
+
+/// The WGSL constants and structs every shader module of the plugin shares.
+pub fn wgsl_definitions_all() -> String {
+    let mut s = wgsl_definitions();
+    for (name, v) in [
+        ("DEFORM_KELVINLET", deformer_kind::KELVINLET),
+        ("DEFORM_SKIN", deformer_kind::SKIN),
+        ("DEFORM_LATTICE", deformer_kind::LATTICE),
+        ("DEFORM_TWIST", deformer_kind::TWIST),
+        ("DEFORM_BEND", deformer_kind::BEND),
+        ("DEFORM_AFFINE", deformer_kind::AFFINE),
+        ("BRUSH_GRAB", brush_kind::GRAB),
+        ("BRUSH_TWIST", brush_kind::TWIST),
+        ("BRUSH_SCALE", brush_kind::SCALE),
+        ("BRUSH_PINCH", brush_kind::PINCH),
+        ("FFD_MAX_RESOLUTION", crate::deform::MAX_FFD_RESOLUTION),
+        ("MAX_CROSSINGS", MAX_CROSSINGS),
+        ("MAX_SEGMENTS", MAX_SEGMENTS),
+        ("BVH_STACK", BVH_STACK),
+        ("OUTCOME_MISS", Outcome::Miss as u32),
+        ("OUTCOME_HIT", Outcome::Hit as u32),
+        ("OUTCOME_FOLD_OVER", Outcome::FoldOver as u32),
+        ("OUTCOME_BUDGET_EXHAUSTED", Outcome::BudgetExhausted as u32),
+        ("OUTCOME_FAILED", Outcome::Failed as u32),
+    ] {
+        s.push_str(&format!("const {name}: u32 = {v}u;\n"));
+    }
+    s.push_str(&format!(
+        "const TRACE_NLST: u32 = {}u;\nconst TRACE_SPHERE: u32 = {}u;\n",
+        trace_method::NLST,
+        trace_method::SPHERE
+    ));
+    s.push_str(&GpuLayout::wgsl());
+    s.push_str(GpuTraceParams::wgsl());
+    s
+}

@@ -1,0 +1,285 @@
+// The deformation stack interpreter: mirrors crates/nlst/src/deform/, layer for
+// layer; the float layouts are written by nlst::gpu::encode_layer.
+
+struct Deformed {
+    p: vec3<f32>,
+    j: mat3x3<f32>,
+}
+
+fn skew3(q: vec3<f32>) -> mat3x3<f32> {
+    return mat3x3<f32>(vec3<f32>(0.0, q.z, -q.y), vec3<f32>(-q.z, 0.0, q.x), vec3<f32>(q.y, -q.x, 0.0));
+}
+
+fn diag3(v: f32) -> mat3x3<f32> {
+    return IDENTITY3 * v;
+}
+
+// Rodrigues: rotation by `theta` about unit `a`.
+fn rotation3(a: vec3<f32>, theta: f32) -> mat3x3<f32> {
+    let c = cos(theta);
+    let s = sin(theta);
+    return diag3(c) + skew3(a) * s + outer3(a, a) * (1.0 - c);
+}
+
+// origin, unit axis, rate.
+fn twist_layer(x: vec3<f32>, o: u32) -> Deformed {
+    let origin = load_vec3(o);
+    let a = load_vec3(o + 3u);
+    let rate = floats[o + 6u];
+    let r = x - origin;
+    let rot = rotation3(a, rate * dot(r, a));
+    let rr = rot * r;
+    return Deformed(origin + rr, rot + outer3(cross(a, rr), a * rate));
+}
+
+// origin, frame (e1 e2 e3), curvature.
+fn bend_layer(x: vec3<f32>, o: u32) -> Deformed {
+    let origin = load_vec3(o);
+    let e = load_mat3(o + 3u);
+    let k = floats[o + 12u];
+    let l = transpose(e) * (x - origin);
+    let theta = k * l.y;
+    let s = sin(theta);
+    let c = cos(theta);
+    var sinc = 1.0 - theta * theta / 6.0;
+    var cosc = theta * (0.5 - theta * theta / 24.0);
+    if (abs(theta) >= 1e-2) {
+        sinc = s / theta;
+        cosc = (1.0 - c) / theta;
+    }
+    let local = vec3<f32>(l.x * c + l.y * cosc, l.y * sinc - l.x * s, l.z);
+    let g = 1.0 - k * l.x;
+    let jl = mat3x3<f32>(vec3<f32>(c, -s, 0.0), vec3<f32>(g * s, g * c, 0.0), vec3<f32>(0.0, 0.0, 1.0));
+    return Deformed(origin + e * local, e * jl * transpose(e));
+}
+
+// linear part, translation.
+fn affine_layer(x: vec3<f32>, o: u32) -> Deformed {
+    let m = load_mat3(o);
+    return Deformed(m * x + load_vec3(o + 9u), m);
+}
+
+// One Kelvinlet step x + u(x)/k about `center` (kelvinlet.rs `step`).
+fn kelvinlet_step(x: vec3<f32>, center: vec3<f32>, fraction: f32, o: u32) -> Deformed {
+    let brush = u32(floats[o]);
+    let n_terms = u32(floats[o + 2u]);
+    let b = floats[o + 3u];
+    let raw = load_mat3(o + 7u);
+    let r = x - center;
+    let r2 = dot(r, r);
+    var u = vec3<f32>(0.0);
+    var du = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
+    for (var i = 0u; i < n_terms; i++) {
+        let eps = floats[o + 19u + 2u * i];
+        let ws = floats[o + 20u + 2u * i] * fraction;
+        let e2 = eps * eps;
+        let re = sqrt(r2 + e2);
+        let re2 = re * re;
+        let re3 = re2 * re;
+        let re5 = re3 * re2;
+        let alpha = 1.0 / re3 + 1.5 * e2 / re5;
+        let beta = 3.0 / re5 + 7.5 * e2 / (re5 * re2);
+        switch brush {
+            case BRUSH_GRAB: {
+                let f = raw[0] * ws;
+                let aa = (1.0 - b) / re + e2 / (2.0 * re3);
+                let da = -(1.0 - b) / re2 - 1.5 * e2 / (re2 * re2);
+                let bb = b / re3;
+                let rf = dot(r, f);
+                u += f * aa + r * (bb * rf);
+                du += outer3(f, r) * (da / re) + (diag3(rf) + outer3(r, f)) * bb + outer3(r, r) * (rf * (-3.0 * b / re5));
+            }
+            case BRUSH_TWIST: {
+                let q = raw[0] * ws;
+                let qr = cross(q, r);
+                u += qr * (-alpha);
+                du += (skew3(q) * alpha - outer3(qr, r) * beta) * -1.0;
+            }
+            case BRUSH_SCALE: {
+                let c = (2.0 * b - 1.0) * raw[0].x * ws;
+                u += r * (c * alpha);
+                du += (diag3(alpha) - outer3(r, r) * beta) * c;
+            }
+            default: {
+                let f = raw * ws;
+                let fr = f * r;
+                let rfr = dot(r, fr);
+                let p = (2.0 * b - 1.0) / re3 - 1.5 * e2 / re5;
+                let dp = -3.0 * (2.0 * b - 1.0) / (re3 * re) + 7.5 * e2 / (re5 * re);
+                let qq = -3.0 * b / re5;
+                let dq = 15.0 * b / (re5 * re);
+                u += fr * p + r * (qq * rfr);
+                du += f * p + outer3(fr, r) * (dp / re) + (diag3(rfr) + outer3(r, fr * 2.0)) * qq + outer3(r, r) * (rfr * dq / re);
+            }
+        }
+    }
+    return Deformed(x + u, IDENTITY3 + du);
+}
+
+// brush, steps, terms, b, centre, raw (9), shift, (eps, w)...
+fn kelvinlet_layer(x: vec3<f32>, o: u32) -> Deformed {
+    let steps = max(u32(floats[o + 1u]), 1u);
+    let center = load_vec3(o + 4u);
+    let shift = load_vec3(o + 16u);
+    let fraction = 1.0 / f32(steps);
+    var d = Deformed(x, IDENTITY3);
+    for (var i = 0u; i < steps; i++) {
+        let s = kelvinlet_step(d.p, center + shift * (f32(i) * fraction), fraction, o);
+        d = Deformed(s.p, s.j * d.j);
+    }
+    return d;
+}
+
+struct Closest {
+    d2: f32,
+    c: vec3<f32>,
+}
+
+fn bone_closest(x: vec3<f32>, o: u32) -> Closest {
+    let head = load_vec3(o);
+    let ba = load_vec3(o + 3u) - head;
+    let len2 = dot(ba, ba);
+    var h = 0.0;
+    if (len2 > 0.0) {
+        h = clamp(dot(x - head, ba) / len2, 0.0, 1.0);
+    }
+    let c = head + ba * h;
+    return Closest(dot(x - c, x - c), c);
+}
+
+// joint count, support, then per joint head, tail, matrix, translation (18).
+fn skin_layer(x: vec3<f32>, o: u32) -> Deformed {
+    let n = u32(floats[o]);
+    let support = floats[o + 1u];
+    let r2 = support * support;
+    var sum = 0.0;
+    var sum_grad = vec3<f32>(0.0);
+    var nearest = 0u;
+    var nearest_d2 = 3.4e38;
+    for (var i = 0u; i < n; i++) {
+        let c = bone_closest(x, o + 2u + 18u * i);
+        if (c.d2 < nearest_d2) {
+            nearest = i;
+            nearest_d2 = c.d2;
+        }
+        if (c.d2 < r2) {
+            let g = 1.0 - c.d2 / r2;
+            sum += g * g * g;
+            sum_grad += (x - c.c) * (-6.0 * g * g / r2);
+        }
+    }
+    if (n == 0u) {
+        return Deformed(x, IDENTITY3);
+    }
+    if (sum <= 1e-30) {
+        let jo = o + 2u + 18u * nearest;
+        let m = load_mat3(jo + 6u);
+        return Deformed(m * x + load_vec3(jo + 15u), m);
+    }
+    var p = vec3<f32>(0.0);
+    var j = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
+    for (var i = 0u; i < n; i++) {
+        let jo = o + 2u + 18u * i;
+        let c = bone_closest(x, jo);
+        if (c.d2 < r2) {
+            let g = 1.0 - c.d2 / r2;
+            let w = g * g * g / sum;
+            let grad = ((x - c.c) * (-6.0 * g * g / r2) - sum_grad * w) / sum;
+            let m = load_mat3(jo + 6u);
+            let mx = m * x + load_vec3(jo + 15u);
+            p += mx * w;
+            j += m * w + outer3(mx, grad);
+        }
+    }
+    return Deformed(p, j);
+}
+
+// Bernstein values and derivatives of degree n at s (ffd.rs `bernstein`).
+struct Basis {
+    b: array<f32, FFD_MAX_RESOLUTION>,
+    db: array<f32, FFD_MAX_RESOLUTION>,
+}
+
+fn bernstein_values(n: u32, s: f32) -> array<f32, FFD_MAX_RESOLUTION> {
+    var out: array<f32, FFD_MAX_RESOLUTION>;
+    out[0] = 1.0;
+    for (var d = 1u; d <= n; d++) {
+        var prev = 0.0;
+        for (var i = 0u; i < d; i++) {
+            let v = out[i];
+            out[i] = prev + (1.0 - s) * v;
+            prev = s * v;
+        }
+        out[d] = prev;
+    }
+    return out;
+}
+
+fn bernstein(n: u32, s: f32) -> Basis {
+    var basis: Basis;
+    let lower = bernstein_values(n - 1u, s);
+    basis.b = bernstein_values(n, s);
+    for (var i = 0u; i <= n; i++) {
+        var left = 0.0;
+        var right = 0.0;
+        if (i > 0u) {
+            left = lower[i - 1u];
+        }
+        if (i < n) {
+            right = lower[i];
+        }
+        basis.db[i] = f32(n) * (left - right);
+    }
+    return basis;
+}
+
+// min, max, resolution, displacements.
+fn lattice_layer(x: vec3<f32>, o: u32) -> Deformed {
+    let lo = load_vec3(o);
+    let size = load_vec3(o + 3u) - lo;
+    let res = vec3<u32>(load_vec3(o + 6u));
+    let raw = (x - lo) / size;
+    let st = clamp(raw, vec3<f32>(0.0), vec3<f32>(1.0));
+    let inside = select(vec3<f32>(0.0), vec3<f32>(1.0), raw == st) / size;
+    let bx = bernstein(res.x - 1u, st.x);
+    let by = bernstein(res.y - 1u, st.y);
+    let bz = bernstein(res.z - 1u, st.z);
+    var u = vec3<f32>(0.0);
+    var du = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
+    var k = o + 9u;
+    for (var iz = 0u; iz < res.z; iz++) {
+        for (var iy = 0u; iy < res.y; iy++) {
+            for (var ix = 0u; ix < res.x; ix++) {
+                let d = load_vec3(k);
+                k += 3u;
+                u += d * (bx.b[ix] * by.b[iy] * bz.b[iz]);
+                let g = vec3<f32>(bx.db[ix] * by.b[iy] * bz.b[iz], bx.b[ix] * by.db[iy] * bz.b[iz], bx.b[ix] * by.b[iy] * bz.db[iz]);
+                du += outer3(d, g * inside);
+            }
+        }
+    }
+    return Deformed(x + u, IDENTITY3 + du);
+}
+
+fn deform_layer(kind: u32, x: vec3<f32>, o: u32) -> Deformed {
+    switch kind {
+        case DEFORM_KELVINLET: { return kelvinlet_layer(x, o); }
+        case DEFORM_SKIN: { return skin_layer(x, o); }
+        case DEFORM_LATTICE: { return lattice_layer(x, o); }
+        case DEFORM_TWIST: { return twist_layer(x, o); }
+        case DEFORM_BEND: { return bend_layer(x, o); }
+        case DEFORM_AFFINE: { return affine_layer(x, o); }
+        default: { return Deformed(x, IDENTITY3); }
+    }
+}
+
+// D(x̂) and J(x̂) of the whole stack, first layer first (stack.rs).
+fn deform(x: vec3<f32>) -> Deformed {
+    var d = Deformed(x, IDENTITY3);
+    for (var i = 0u; i < object_layout.deform_layer_count; i++) {
+        let h = object_layout.deform_layers + 2u * i;
+        let l = deform_layer(words[h], d.p, words[h + 1u]);
+        d = Deformed(l.p, l.j * d.j);
+    }
+    return d;
+}

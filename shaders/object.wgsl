@@ -1,0 +1,37 @@
+// One traced object's data (see nlst::gpu::GpuObject): all integers in `words`,
+// all floats in `floats`, and where each part starts in `object_layout`.
+@group(0) @binding(0) var<storage, read> words: array<u32>;
+@group(0) @binding(1) var<storage, read> floats: array<f32>;
+@group(0) @binding(2) var<uniform> object_layout: GpuLayout;
+
+fn load_vec3(i: u32) -> vec3<f32> {
+    return vec3<f32>(floats[i], floats[i + 1u], floats[i + 2u]);
+}
+
+fn load_mat3(i: u32) -> mat3x3<f32> {
+    return mat3x3<f32>(load_vec3(i), load_vec3(i + 3u), load_vec3(i + 6u));
+}
+
+fn outer3(a: vec3<f32>, b: vec3<f32>) -> mat3x3<f32> {
+    return mat3x3<f32>(a * b.x, a * b.y, a * b.z);
+}
+
+const IDENTITY3: mat3x3<f32> = mat3x3<f32>(vec3<f32>(1.0, 0.0, 0.0), vec3<f32>(0.0, 1.0, 0.0), vec3<f32>(0.0, 0.0, 1.0));
+
+// Solves m x = b by the adjugate; `ok` is false where m is (nearly) singular.
+struct Solved {
+    x: vec3<f32>,
+    ok: bool,
+}
+
+fn solve3(m: mat3x3<f32>, b: vec3<f32>) -> Solved {
+    let det = determinant(m);
+    let n = length(m[0]) * length(m[0]) + length(m[1]) * length(m[1]) + length(m[2]) * length(m[2]);
+    if (!(abs(det) > 1e-7 * n * sqrt(n))) {
+        return Solved(vec3<f32>(0.0), false);
+    }
+    let c0 = cross(m[1], m[2]);
+    let c1 = cross(m[2], m[0]);
+    let c2 = cross(m[0], m[1]);
+    return Solved(vec3<f32>(dot(c0, b), dot(c1, b), dot(c2, b)) / det, true);
+}

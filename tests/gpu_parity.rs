@@ -1,0 +1,128 @@
+//! GPU–CPU parity on lavapipe: the plugin's WGSL tracer against the core's CPU
+//! NLST on every test scene. GPU depth must lie within 1e-3 of the object size
+//! of the CPU's on ≥ 99.5% of the pixels both hit; hit masks may differ on
+//! ≤ 0.2% of the pixels.
+
+mod support;
+
+use bevy_nlst::nlst::deform::DeformStack;
+use bevy_nlst::nlst::gpu::{GpuObject, GpuTraceParams, trace_method};
+use bevy_nlst::nlst::scene::Scene;
+use bevy_nlst::nlst::trace::{Method, Outcome};
+use support::gpu::{Gpu, GpuPixel};
+
+const SIZE: u32 = 128;
+
+struct Parity {
+    hit_mask_differs_pct: f64,
+    depth_within_pct: f64,
+    both_hit: usize,
+    normal_median_deg: f64,
+}
+
+fn parity(cpu: &[bevy_nlst::nlst::trace::TraceResult], gpu: &[GpuPixel], size: f64) -> Parity {
+    let mut differ = 0;
+    let mut both = 0;
+    let mut within = 0;
+    let mut normal_errors = Vec::new();
+    for (c, g) in cpu.iter().zip(gpu) {
+        let (ch, gh) = (c.outcome == Outcome::Hit, g.outcome == Outcome::Hit as u32);
+        if ch != gh {
+            differ += 1;
+        } else if ch {
+            both += 1;
+            if ((g.t as f64) - c.t).abs() <= 1e-3 * size {
+                within += 1;
+            }
+            let n = bevy_nlst::nlst::glam::DVec3::new(g.normal[0] as f64, g.normal[1] as f64, g.normal[2] as f64);
+            normal_errors.push(n.dot(c.normal).clamp(-1.0, 1.0).acos().to_degrees());
+        }
+    }
+    normal_errors.sort_by(f64::total_cmp);
+    Parity {
+        hit_mask_differs_pct: 100.0 * differ as f64 / cpu.len() as f64,
+        depth_within_pct: 100.0 * within as f64 / both.max(1) as f64,
+        both_hit: both,
+        normal_median_deg: normal_errors.get(normal_errors.len() / 2).copied().unwrap_or(0.0),
+    }
+}
+
+#[test]
+fn gpu_nlst_matches_cpu_nlst_on_every_scene() {
+    let gpu = Gpu::shared();
+    println!("GPU adapter: {}", gpu.adapter);
+    for name in ["twisted_bar", "grabbed_sphere", "pinched_torus", "lbs_chain", "ffd_box", "layered_stack", "reentry"] {
+        let path = format!("{}/crates/nlst/scenes/{name}.ron", env!("CARGO_MANIFEST_DIR"));
+        let scene = Scene::load(path).unwrap().prepare().unwrap();
+        let cpu = scene.render(Method::Nlst, SIZE);
+        let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
+        let params =
+            GpuTraceParams::new(&scene.scene.camera, SIZE, SIZE, &scene.scene.trace, &scene.sdf, trace_method::NLST);
+        let start = std::time::Instant::now();
+        let pixels = gpu.trace(&object, &params);
+        println!("{name}: traced {SIZE}x{SIZE} in {:.2} s", start.elapsed().as_secs_f64());
+        let p = parity(&cpu.pixels, &pixels, scene.object_size());
+        let gpu_sdf = pixels.iter().map(|p| p.sdf_evals as f64).sum::<f64>() / pixels.len() as f64;
+        let later = pixels.iter().filter(|p| p.outcome == Outcome::Hit as u32 && p.segment > 0).count();
+        println!(
+            "{name}: hit masks differ on {:.3}% of pixels, depth within 1e-3 on {:.2}% of {} both-hit pixels, normal median {:.3}°, GPU SDF evals/px {:.2} (CPU {:.2}), GPU hits after re-entry {later}",
+            p.hit_mask_differs_pct,
+            p.depth_within_pct,
+            p.both_hit,
+            p.normal_median_deg,
+            gpu_sdf,
+            cpu.summary().sdf_evals_per_px
+        );
+        assert!(p.both_hit > 500, "{name}: the object must be on screen");
+        assert!(p.hit_mask_differs_pct <= 0.2, "{name}: hit masks differ on {}%", p.hit_mask_differs_pct);
+        assert!(p.depth_within_pct >= 99.5, "{name}: depth agrees on only {}%", p.depth_within_pct);
+        assert!(p.normal_median_deg <= 1.0, "{name}: normals differ by {}°", p.normal_median_deg);
+        assert!(pixels.iter().map(GpuPixel::evals).max() > Some(0));
+        for px in &pixels {
+            assert!(
+                px.t.is_finite() && px.normal.iter().all(|v| v.is_finite()),
+                "{name}: non-finite GPU output {px:?}"
+            );
+            assert!(px.steps <= scene.scene.trace.max_steps);
+        }
+        if name == "reentry" {
+            assert!(later > 50, "the GPU must restart at the second hull entry ({later} pixels)");
+        }
+    }
+}
+
+#[test]
+fn gpu_undeformed_sphere_tracing_matches_the_cpu() {
+    let gpu = Gpu::shared();
+    let path = format!("{}/crates/nlst/scenes/layered_stack.ron", env!("CARGO_MANIFEST_DIR"));
+    let scene = Scene::load(path).unwrap().prepare().unwrap();
+    let cpu = scene.render(Method::Sphere, SIZE);
+    let object = GpuObject::encode(&scene.sdf, &DeformStack::default(), &scene.undeformed_hull);
+    let params =
+        GpuTraceParams::new(&scene.scene.camera, SIZE, SIZE, &scene.scene.trace, &scene.sdf, trace_method::SPHERE);
+    let p = parity(&cpu.pixels, &gpu.trace(&object, &params), scene.object_size());
+    assert!(
+        p.both_hit > 500 && p.hit_mask_differs_pct <= 0.2 && p.depth_within_pct >= 99.5,
+        "{:.3}% / {:.2}%",
+        p.hit_mask_differs_pct,
+        p.depth_within_pct
+    );
+}
+
+#[test]
+fn gpu_flags_fold_over_and_stays_finite() {
+    let gpu = Gpu::shared();
+    let path = format!("{}/crates/nlst/scenes/foldover.ron", env!("CARGO_MANIFEST_DIR"));
+    let scene = Scene::load(path).unwrap().prepare().unwrap();
+    let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
+    let params = GpuTraceParams::new(&scene.scene.camera, 96, 96, &scene.scene.trace, &scene.sdf, trace_method::NLST);
+    let pixels = gpu.trace(&object, &params);
+    let folds = pixels.iter().filter(|p| p.outcome == Outcome::FoldOver as u32).count();
+    let hits = pixels.iter().filter(|p| p.outcome == Outcome::Hit as u32).count();
+    assert!(folds > 100 && hits > 1000, "{folds} fold-over pixels, {hits} hits");
+    assert!(
+        pixels.iter().all(|p| p.t.is_finite()
+            && p.normal.iter().all(|v| v.is_finite())
+            && p.steps <= scene.scene.trace.max_steps)
+    );
+}

@@ -1,0 +1,51 @@
+//! Every WGSL module parses and validates with naga (no GPU needed), each with
+//! the modules it depends on.
+
+use bevy_nlst::shaders::{MODULES, compose, trace_shader};
+
+fn validate(source: &str) -> Result<naga::Module, String> {
+    let module = naga::front::wgsl::parse_str(source).map_err(|e| e.emit_to_string(source))?;
+    naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())
+        .validate(&module)
+        .map_err(|e| e.emit_to_string(source))?;
+    Ok(module)
+}
+
+#[test]
+fn every_module_validates_with_its_dependencies() {
+    for count in 0..=MODULES.len() {
+        let name = if count == 0 { "generated definitions" } else { MODULES[count - 1].0 };
+        if let Err(e) = validate(&compose(count)) {
+            panic!("{name}.wgsl does not validate:\n{e}");
+        }
+    }
+}
+
+#[test]
+fn the_tracer_has_its_entry_point_and_the_rust_layouts() {
+    let module = validate(&trace_shader()).unwrap();
+    assert!(module.entry_points.iter().any(|e| e.name == "trace_main" && e.stage == naga::ShaderStage::Compute));
+    let size_of = |name: &str| {
+        let (_, ty) =
+            module.types.iter().find(|(_, t)| t.name.as_deref() == Some(name)).unwrap_or_else(|| panic!("{name}"));
+        match ty.inner {
+            naga::TypeInner::Struct { span, .. } => span as usize,
+            _ => panic!("{name} is no struct"),
+        }
+    };
+    // The uniforms the Rust side writes word by word have the sizes WGSL expects.
+    assert_eq!(
+        size_of("TraceParams"),
+        4 * nlst::gpu::GpuTraceParams::new(
+            &nlst::frame::Camera::look_at(nlst::glam::DVec3::Z, nlst::glam::DVec3::ZERO),
+            1,
+            1,
+            &Default::default(),
+            &nlst::sdf::SdfProgram::compile(&nlst::sdf::SdfNode::sphere(1.0)).unwrap(),
+            0
+        )
+        .to_words()
+        .len()
+    );
+    assert_eq!(size_of("GpuLayout"), 4 * nlst::gpu::GpuLayout::default().to_words().len());
+}
