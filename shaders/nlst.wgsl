@@ -296,8 +296,10 @@ fn trace_sphere() -> Result {
 }
 
 @compute @workgroup_size(8, 8, 1)
-fn trace_main(@builtin(global_invocation_id) id: vec3<u32>) {
-    if (id.x >= params.size.x || id.y >= params.size.y) {
+fn trace_main(@builtin(global_invocation_id) invocation: vec3<u32>) {
+    // Only the object's screen rectangle is dispatched.
+    let id = invocation.xy + params.origin;
+    if (invocation.x >= params.extent.x || invocation.y >= params.extent.y || id.x >= params.size.x || id.y >= params.size.y) {
         return;
     }
     // camera.rs `ray`: through the pixel centre, rows from the top.

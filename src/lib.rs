@@ -4,12 +4,73 @@
 //! without meshing by non-linear sphere tracing (Seyb, Jacobson,
 //! Nowrouzezahrai, Jarosz 2019).
 //!
-//! This crate will hold the Bevy plugin (components, deformation systems, the
-//! GPU tracer and compositing). So far it holds the GPU tracer's WGSL
-//! ([`shaders`]), which interprets the same encoding as the engine-free math
-//! core, the [`nlst`] crate, re-exported here; the core is the CPU reference
-//! every GPU result is judged against.
+//! ```no_run
+//! use bevy::prelude::*;
+//! use bevy_nlst::prelude::*;
+//!
+//! fn setup(mut commands: Commands, mut sdfs: ResMut<Assets<Sdf>>) {
+//!     let shape = sdfs.add(Sdf::new(SdfNode::capsule(Vec3::NEG_Y.as_dvec3(), Vec3::Y.as_dvec3(), 0.3)).unwrap());
+//!     let worm = commands.spawn((SdfShape(shape), Transform::default())).id();
+//!     let twist = TwistWarp { origin: nlst::glam::DVec3::ZERO, axis: nlst::glam::DVec3::Y, rate: 1.0 };
+//!     commands.spawn((SdfDeformer::new(Deformer::Twist(twist), 0), DeformerOf(worm)));
+//! }
+//! App::new().add_plugins((DefaultPlugins, NlstPlugin)).add_systems(Startup, setup).run();
+//! ```
+//!
+//! The math, the CPU reference every GPU result is judged against, is the
+//! engine-free [`nlst`] crate, re-exported here.
 
+pub mod asset;
+pub mod components;
+mod hull_update;
+pub mod render;
+pub mod settings;
 pub mod shaders;
 
 pub use nlst;
+
+use bevy::prelude::*;
+
+/// Everything a game needs to spawn and deform SDF objects.
+pub mod prelude {
+    pub use crate::asset::Sdf;
+    pub use crate::components::{DeformationHull, DeformerOf, SdfDeformer, SdfMaterial, SdfShape, ShapeDeformers};
+    pub use crate::settings::{NlstDebugView, NlstMethod, NlstSettings};
+    pub use crate::{NlstPlugin, NlstSystems};
+    pub use nlst;
+    pub use nlst::deform::{
+        BendWarp, Deformer, FfdLattice, Kelvinlet, KelvinletBrush, KelvinletFalloff, LinearBlendSkin, SkinJoint,
+        TwistWarp,
+    };
+    pub use nlst::sdf::SdfNode;
+}
+
+/// The plugin: the [`asset::Sdf`] asset and its `.sdf.ron` loader, the hull
+/// update systems, and the GPU tracer and composite.
+#[derive(Default)]
+pub struct NlstPlugin;
+
+/// The systems of [`NlstPlugin`] in the main world.
+#[derive(SystemSet, Debug, Clone, PartialEq, Eq, Hash)]
+pub enum NlstSystems {
+    /// Deformer stacks to hulls and GPU encodings, after transform propagation.
+    UpdateHulls,
+}
+
+impl Plugin for NlstPlugin {
+    fn build(&self, app: &mut App) {
+        app.init_asset::<asset::Sdf>()
+            .init_asset_loader::<asset::SdfLoader>()
+            .init_resource::<settings::NlstSettings>()
+            .register_type::<components::SdfShape>()
+            .register_type::<components::SdfMaterial>()
+            .register_type::<components::DeformationHull>()
+            .register_type::<components::SdfDeformer>()
+            .register_type::<components::DeformerOf>()
+            .register_type::<components::ShapeDeformers>()
+            .register_type::<settings::NlstSettings>()
+            .configure_sets(PostUpdate, NlstSystems::UpdateHulls.after(bevy::transform::TransformSystems::Propagate))
+            .add_systems(PostUpdate, hull_update::update_hulls.in_set(NlstSystems::UpdateHulls))
+            .add_plugins(render::NlstRenderPlugin);
+    }
+}

@@ -13,6 +13,10 @@ pub const HULL: &str = include_str!("../shaders/hull.wgsl");
 /// `nlst.wgsl`: the tracer and its compute entry point `trace_main` (`nlst::trace`).
 pub const NLST: &str = include_str!("../shaders/nlst.wgsl");
 
+/// `composite.wgsl`: colour and depth of one object into the view (needs only
+/// the generated definitions).
+pub const COMPOSITE: &str = include_str!("../shaders/composite.wgsl");
+
 /// The modules in dependency order, with their names.
 pub const MODULES: [(&str, &str); 5] =
     [("object", OBJECT), ("sdf", SDF), ("deform", DEFORM), ("hull", HULL), ("nlst", NLST)];
@@ -30,4 +34,12 @@ pub fn compose(count: usize) -> String {
 /// The complete tracing shader.
 pub fn trace_shader() -> String {
     compose(MODULES.len())
+}
+
+/// The composite shader.
+pub fn composite_shader() -> String {
+    let mut source = nlst::gpu::wgsl_definitions_all();
+    source.push_str("\n// ---- composite.wgsl ----\n");
+    source.push_str(COMPOSITE);
+    source
 }

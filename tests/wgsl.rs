@@ -1,7 +1,7 @@
 //! Every WGSL module parses and validates with naga (no GPU needed), each with
 //! the modules it depends on.
 
-use bevy_nlst::shaders::{MODULES, compose, trace_shader};
+use bevy_nlst::shaders::{MODULES, compose, composite_shader, trace_shader};
 
 fn validate(source: &str) -> Result<naga::Module, String> {
     let module = naga::front::wgsl::parse_str(source).map_err(|e| e.emit_to_string(source))?;
@@ -19,6 +19,19 @@ fn every_module_validates_with_its_dependencies() {
             panic!("{name}.wgsl does not validate:\n{e}");
         }
     }
+}
+
+#[test]
+fn the_composite_validates_and_matches_its_rust_uniform() {
+    let module = validate(&composite_shader()).unwrap_or_else(|e| panic!("composite.wgsl does not validate:\n{e}"));
+    for (name, stage) in
+        [("composite_vertex", naga::ShaderStage::Vertex), ("composite_fragment", naga::ShaderStage::Fragment)]
+    {
+        assert!(module.entry_points.iter().any(|e| e.name == name && e.stage == stage), "{name}");
+    }
+    let (_, ty) = module.types.iter().find(|(_, t)| t.name.as_deref() == Some("CompositeUniform")).unwrap();
+    let naga::TypeInner::Struct { span, .. } = ty.inner else { panic!() };
+    assert_eq!(span as u64, bevy_nlst::render::composite_uniform_size());
 }
 
 #[test]

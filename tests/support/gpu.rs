@@ -131,7 +131,7 @@ impl Gpu {
             pass.set_pipeline(&self.pipeline);
             pass.set_bind_group(0, &g0, &[]);
             pass.set_bind_group(1, &g1, &[]);
-            pass.dispatch_workgroups(params.size[0].div_ceil(8), params.size[1].div_ceil(8), 1);
+            pass.dispatch_workgroups(params.extent[0].div_ceil(8), params.extent[1].div_ceil(8), 1);
         }
         encoder.copy_buffer_to_buffer(&hit, 0, &hit_read, 0, n * 16);
         encoder.copy_buffer_to_buffer(&info, 0, &info_read, 0, n * 16);

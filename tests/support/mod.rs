@@ -1,2 +1,4 @@
-//! Helpers shared by the integration tests.
+//! Helpers shared by the integration tests (each test binary uses some).
+#![allow(dead_code)]
+pub mod app;
 pub mod gpu;

@@ -296,6 +296,10 @@ pub struct GpuTraceParams {
     pub gradient_step: f32,
     /// 0: NLST, 1: undeformed sphere tracing.
     pub method: u32,
+    /// First pixel of the traced rectangle (the object's screen bounds).
+    pub origin: [u32; 2],
+    /// Size of the traced rectangle.
+    pub extent: [u32; 2],
 }
 
 /// [`GpuTraceParams::method`] values.
@@ -338,11 +342,13 @@ impl GpuTraceParams {
             // f32 needs a coarser stencil than the CPU's f64 one.
             gradient_step: (1e-4 * sdf.size()) as f32,
             method,
+            origin: [0, 0],
+            extent: [width, height],
         }
     }
 
-    /// The uniform's bytes as 28 words, in the WGSL layout of [`Self::wgsl`].
-    pub fn to_words(&self) -> [u32; 28] {
+    /// The uniform's bytes as 32 words, in the WGSL layout of [`Self::wgsl`].
+    pub fn to_words(&self) -> [u32; 32] {
         let b = |v: f32| v.to_bits();
         let [ex, ey, ez] = self.eye.map(b);
         let [fx, fy, fz] = self.forward.map(b);
@@ -375,6 +381,10 @@ impl GpuTraceParams {
             b(self.gradient_step),
             self.method,
             0,
+            self.origin[0],
+            self.origin[1],
+            self.extent[0],
+            self.extent[1],
             0,
             0,
         ]
@@ -400,6 +410,8 @@ impl GpuTraceParams {
     gradient_step: f32,
     method: u32,
     _pad0: u32,
+    origin: vec2<u32>,
+    extent: vec2<u32>,
     _pad1: u32,
     _pad2: u32,
 }

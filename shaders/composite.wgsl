@@ -1,0 +1,144 @@
+// Composite: turns one object's traced pixels into colour and depth in the
+// view's main pass, depth-tested against Bevy's meshes (reverse-Z, GreaterEqual),
+// lit by the scene's lights the way StandardMaterial is (GGX specular, Lambert
+// diffuse, exposure).
+
+struct CompositeLight {
+    // xyz: direction towards the light (w = 0) or position (w = 1).
+    vector: vec4<f32>,
+    // rgb: colour × illuminance (lux) or × intensity / 4π (candela); w: range.
+    color: vec4<f32>,
+}
+
+struct CompositeUniform {
+    clip_from_world: mat4x4<f32>,
+    eye: vec3<f32>,
+    exposure: f32,
+    forward: vec3<f32>,
+    tan_half_fov: f32,
+    right: vec3<f32>,
+    aspect: f32,
+    up: vec3<f32>,
+    max_steps: f32,
+    base_color: vec4<f32>,
+    emissive: vec4<f32>,
+    ambient: vec4<f32>,
+    size: vec2<u32>,
+    origin: vec2<u32>,
+    extent: vec2<u32>,
+    light_count: u32,
+    flags: u32,
+    roughness: f32,
+    metallic: f32,
+    _pad0: f32,
+    _pad1: f32,
+    lights: array<CompositeLight, 8>,
+}
+
+const FLAG_UNLIT: u32 = 1u;
+const DEBUG_SHIFT: u32 = 8u;
+const DEBUG_NORMALS: u32 = 1u;
+const DEBUG_STEPS: u32 = 2u;
+const DEBUG_FLAGS: u32 = 3u;
+
+@group(0) @binding(0) var<uniform> u: CompositeUniform;
+@group(0) @binding(1) var<storage, read> hits: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> infos: array<vec4<u32>>;
+
+@vertex
+fn composite_vertex(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
+    let uv = vec2<f32>(f32((i << 1u) & 2u), f32(i & 2u));
+    return vec4<f32>(uv * 2.0 - 1.0, 0.0, 1.0);
+}
+
+struct FragmentOut {
+    @location(0) color: vec4<f32>,
+    @builtin(frag_depth) depth: f32,
+}
+
+const PI: f32 = 3.14159265;
+
+fn ggx_specular(n: vec3<f32>, v: vec3<f32>, l: vec3<f32>, roughness: f32, f0: vec3<f32>) -> vec3<f32> {
+    let h = normalize(l + v);
+    let a = roughness * roughness;
+    let a2 = a * a;
+    let nh = max(dot(n, h), 0.0);
+    let nv = max(dot(n, v), 1e-4);
+    let nl = max(dot(n, l), 0.0);
+    let d = a2 / (PI * (nh * nh * (a2 - 1.0) + 1.0) * (nh * nh * (a2 - 1.0) + 1.0));
+    let vis = 0.5 / (nl * sqrt(nv * nv * (1.0 - a2) + a2) + nv * sqrt(nl * nl * (1.0 - a2) + a2) + 1e-5);
+    let f = f0 + (vec3<f32>(1.0) - f0) * pow(1.0 - max(dot(v, h), 0.0), 5.0);
+    return d * vis * f;
+}
+
+fn shade(p: vec3<f32>, n_in: vec3<f32>) -> vec3<f32> {
+    let base = u.base_color.rgb;
+    if ((u.flags & FLAG_UNLIT) != 0u) {
+        return base;
+    }
+    let v = normalize(u.eye - p);
+    // Normals face the camera (a ray can end on a back-facing hit at silhouettes).
+    let n = select(n_in, -n_in, dot(n_in, v) < 0.0);
+    let roughness = clamp(u.roughness, 0.089, 1.0);
+    let f0 = mix(vec3<f32>(0.04), base, u.metallic);
+    let diffuse = base * (1.0 - u.metallic) / PI;
+    var color = u.ambient.rgb * base * (1.0 - u.metallic);
+    for (var i = 0u; i < min(u.light_count, 8u); i++) {
+        let light = u.lights[i];
+        var l = light.vector.xyz;
+        var radiance = light.color.rgb;
+        if (light.vector.w > 0.5) {
+            let to_light = light.vector.xyz - p;
+            let d2 = max(dot(to_light, to_light), 1e-4);
+            l = to_light / sqrt(d2);
+            let falloff = clamp(1.0 - (d2 * d2) / pow(light.color.w, 4.0), 0.0, 1.0);
+            radiance = radiance * falloff * falloff / d2;
+        }
+        let nl = max(dot(n, l), 0.0);
+        color += (diffuse + ggx_specular(n, v, l, roughness, f0)) * radiance * nl;
+    }
+    return color * u.exposure + u.emissive.rgb;
+}
+
+fn heat(x: f32) -> vec3<f32> {
+    return clamp(vec3<f32>(4.0 * x - 2.0, 2.0 - abs(4.0 * x - 2.0), 2.0 - 4.0 * x), vec3<f32>(0.0), vec3<f32>(1.0));
+}
+
+@fragment
+fn composite_fragment(@builtin(position) position: vec4<f32>) -> FragmentOut {
+    let px = vec2<u32>(position.xy);
+    if (any(px < u.origin) || any(px >= u.origin + u.extent) || any(px >= u.size)) {
+        discard;
+    }
+    let i = px.y * u.size.x + px.x;
+    let info = infos[i];
+    let outcome = info.x & 0xffu;
+    let debug = u.flags >> DEBUG_SHIFT;
+    var out: FragmentOut;
+    if (outcome != OUTCOME_HIT) {
+        // Flagged pixels show in the Flags view, at the near plane.
+        if (debug == DEBUG_FLAGS && (outcome == OUTCOME_FOLD_OVER || outcome == OUTCOME_BUDGET_EXHAUSTED)) {
+            out.color = select(vec4<f32>(0.1, 0.2, 1.0, 1.0), vec4<f32>(1.0, 0.1, 0.1, 1.0), outcome == OUTCOME_FOLD_OVER);
+            out.depth = 1.0;
+            return out;
+        }
+        discard;
+    }
+    let hit = hits[i];
+    let w = f32(u.size.x);
+    let h = f32(u.size.y);
+    let su = ((f32(px.x) + 0.5) / w * 2.0 - 1.0) * u.tan_half_fov * u.aspect;
+    let sv = (1.0 - (f32(px.y) + 0.5) / h * 2.0) * u.tan_half_fov;
+    let dir = normalize(u.forward + u.right * su + u.up * sv);
+    let p = u.eye + dir * hit.x;
+    let clip = u.clip_from_world * vec4<f32>(p, 1.0);
+    out.depth = clamp(clip.z / clip.w, 0.0, 1.0);
+    var color = shade(p, hit.yzw);
+    if (debug == DEBUG_NORMALS) {
+        color = hit.yzw * 0.5 + vec3<f32>(0.5);
+    } else if (debug == DEBUG_STEPS) {
+        color = heat(f32(info.y) / max(u.max_steps, 1.0));
+    }
+    out.color = vec4<f32>(color, 1.0);
+    return out;
+}

@@ -1,0 +1,122 @@
+//! What users spawn: a shape, its material, its hull, and deformers.
+
+use bevy::prelude::*;
+use nlst::deform::Deformer;
+
+use crate::asset::Sdf;
+use crate::hull_update::HullState;
+
+/// An SDF object: the shape to draw. Spawning it adds a [`DeformationHull`], an
+/// [`SdfMaterial`], a [`Transform`] and [`Visibility`]. The shape is drawn at its
+/// entity's transform, bent by every [`SdfDeformer`] whose [`DeformerOf`] points here.
+#[derive(Component, Reflect, Clone, Debug, Default)]
+#[reflect(Component, Default)]
+#[require(DeformationHull, SdfMaterial, Transform, Visibility)]
+pub struct SdfShape(pub Handle<Sdf>);
+
+/// How an SDF object is lit, with the meaning `StandardMaterial` gives these fields.
+#[derive(Component, Reflect, Clone, Debug)]
+#[reflect(Component, Default)]
+pub struct SdfMaterial {
+    /// Albedo.
+    pub base_color: Color,
+    /// Perceptual roughness in `[0.089, 1]`.
+    pub perceptual_roughness: f32,
+    /// Metalness in `[0, 1]`.
+    pub metallic: f32,
+    /// Emitted light, added unlit.
+    pub emissive: LinearRgba,
+    /// Skip lighting: the colour is `base_color` (for tests and flat looks).
+    pub unlit: bool,
+}
+
+impl Default for SdfMaterial {
+    fn default() -> Self {
+        SdfMaterial {
+            base_color: Color::srgb(0.8, 0.8, 0.8),
+            perceptual_roughness: 0.5,
+            metallic: 0.0,
+            emissive: LinearRgba::BLACK,
+            unlit: false,
+        }
+    }
+}
+
+/// The coarse mesh around the shape that carries the deformation and gives each
+/// ray its start points. Rebuilt only when the shape, its detail, its deformers or
+/// its transform change.
+#[derive(Component, Reflect, Clone, Debug)]
+#[reflect(Component, Default)]
+pub struct DeformationHull {
+    /// Surface-nets cells across the shape's bounds diagonal (the hull's detail).
+    pub cells: u32,
+    /// Adaptive subdivision rounds at most.
+    pub max_levels: u32,
+    /// Split an edge when its linearisation error exceeds this fraction of the
+    /// hull margin.
+    pub error_fraction: f32,
+    #[reflect(ignore)]
+    pub(crate) state: Option<HullState>,
+}
+
+impl Default for DeformationHull {
+    fn default() -> Self {
+        DeformationHull { cells: 32, max_levels: 5, error_fraction: 0.5, state: None }
+    }
+}
+
+impl DeformationHull {
+    /// Triangles of the deformed hull (0 until it is built).
+    pub fn triangle_count(&self) -> usize {
+        self.state.as_ref().map_or(0, |s| s.triangles)
+    }
+
+    /// Why the hull could not be built, if it could not (the object is skipped).
+    pub fn error(&self) -> Option<&str> {
+        self.state.as_ref().and_then(|s| s.error.as_deref())
+    }
+
+    /// How often the hull has been rebuilt (changes when its inputs change).
+    pub fn generation(&self) -> u64 {
+        self.state.as_ref().map_or(0, |s| s.generation)
+    }
+}
+
+/// One layer of a shape's deformation: a Kelvinlet brush, a lattice, a twist, a
+/// bend, skinning or an affine map, in the shape's local (rest) space. Layers
+/// apply in ascending `order` (ties: entity order).
+#[derive(Component, Reflect, Clone, Debug)]
+#[reflect(opaque)]
+#[reflect(Component, Clone, Debug)]
+pub struct SdfDeformer {
+    /// The deformation.
+    pub deformer: Deformer,
+    /// Where in the stack: lower first.
+    pub order: i32,
+}
+
+impl SdfDeformer {
+    /// A layer at `order`.
+    pub fn new(deformer: Deformer, order: i32) -> Self {
+        SdfDeformer { deformer, order }
+    }
+}
+
+/// Attaches an [`SdfDeformer`] entity to the [`SdfShape`] entity it bends.
+#[derive(Component, Reflect, Clone, Copy, Debug, PartialEq, Eq)]
+#[reflect(Component)]
+#[relationship(relationship_target = ShapeDeformers)]
+pub struct DeformerOf(pub Entity);
+
+/// The deformer entities of a shape (maintained by Bevy from [`DeformerOf`]).
+#[derive(Component, Reflect, Debug, Default)]
+#[reflect(Component)]
+#[relationship_target(relationship = DeformerOf)]
+pub struct ShapeDeformers(Vec<Entity>);
+
+impl ShapeDeformers {
+    /// The deformer entities, in no particular order.
+    pub fn entities(&self) -> &[Entity] {
+        &self.0
+    }
+}

@@ -1,0 +1,87 @@
+//! Main world to render world: each drawable object's encoding (shared, not
+//! copied), material, bounds; the lights; the settings.
+
+use std::sync::Arc;
+
+use bevy::light::{DirectionalLight, GlobalAmbientLight, PointLight};
+use bevy::prelude::*;
+use bevy::render::Extract;
+use nlst::gpu::GpuObject;
+use nlst::math::Aabb;
+
+use super::CompositeLight;
+use crate::components::{DeformationHull, SdfMaterial};
+use crate::settings::NlstSettings;
+
+/// Lights the composite takes, at most.
+pub(crate) const MAX_LIGHTS: usize = 8;
+
+pub(crate) struct ExtractedObject {
+    pub entity: Entity,
+    pub generation: u64,
+    pub gpu: Arc<GpuObject>,
+    pub bounds: Aabb,
+    pub object_size: f32,
+    pub material: SdfMaterial,
+}
+
+#[derive(Resource, Default)]
+pub(crate) struct ExtractedSdfObjects {
+    pub objects: Vec<ExtractedObject>,
+    pub settings: NlstSettings,
+    pub lights: Vec<CompositeLight>,
+    pub ambient: Vec4,
+}
+
+pub(crate) fn extract_sdf_objects(
+    mut out: ResMut<ExtractedSdfObjects>,
+    shapes: Extract<Query<(Entity, &DeformationHull, &SdfMaterial, &InheritedVisibility)>>,
+    settings: Extract<Option<Res<NlstSettings>>>,
+    directional: Extract<Query<(&DirectionalLight, &GlobalTransform, &InheritedVisibility)>>,
+    point: Extract<Query<(&PointLight, &GlobalTransform, &InheritedVisibility)>>,
+    ambient: Extract<Option<Res<GlobalAmbientLight>>>,
+) {
+    out.objects.clear();
+    for (entity, hull, material, visible) in &shapes {
+        let Some(state) = hull.state.as_ref() else { continue };
+        let Some(gpu) = state.gpu.as_ref() else { continue };
+        if !visible.get() {
+            continue;
+        }
+        out.objects.push(ExtractedObject {
+            entity,
+            generation: state.generation,
+            gpu: gpu.clone(),
+            bounds: state.bounds,
+            object_size: state.object_size,
+            material: material.clone(),
+        });
+    }
+    out.settings = settings.as_deref().cloned().unwrap_or_default();
+    out.lights.clear();
+    for (light, transform, visible) in &directional {
+        if visible.get() && out.lights.len() < MAX_LIGHTS {
+            let c = light.color.to_linear();
+            out.lights.push(CompositeLight {
+                vector: (-transform.forward().as_vec3()).extend(0.0),
+                color: Vec4::new(c.red, c.green, c.blue, 0.0) * light.illuminance,
+            });
+        }
+    }
+    for (light, transform, visible) in &point {
+        if visible.get() && out.lights.len() < MAX_LIGHTS {
+            let c = light.color.to_linear();
+            // Lumens to candela: an isotropic source spreads over 4π steradians.
+            let candela = light.intensity / (4.0 * std::f32::consts::PI);
+            let color = Vec3::new(c.red, c.green, c.blue) * candela;
+            out.lights.push(CompositeLight {
+                vector: transform.translation().extend(1.0),
+                color: color.extend(light.range.max(1e-3)),
+            });
+        }
+    }
+    out.ambient = ambient.as_deref().map_or(Vec4::ZERO, |a| {
+        let c = a.color.to_linear();
+        Vec4::new(c.red, c.green, c.blue, 1.0) * a.brightness
+    });
+}

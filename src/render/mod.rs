@@ -1,0 +1,67 @@
+//! The render world: extraction of traced objects and lights, GPU buffers that
+//! change only with their objects, and one system in Bevy's `Core3d` schedule
+//! that, after the opaque pass and before the transparent one, traces each
+//! object (compute) and composites it into the view's colour and depth.
+
+mod extract;
+mod pass;
+mod pipelines;
+mod prepare;
+
+use bevy::core_pipeline::core_3d::{main_opaque_pass_3d, main_transparent_pass_3d};
+use bevy::core_pipeline::schedule::Core3d;
+use bevy::prelude::*;
+use bevy::render::render_resource::{ShaderType, SpecializedRenderPipelines};
+use bevy::render::{ExtractSchedule, Render, RenderApp, RenderStartup, RenderSystems};
+use bevy::shader::Shader;
+
+pub use pipelines::composite_uniform_size;
+
+/// The shader handles, made from the composed sources at plugin build.
+#[derive(Resource, Clone)]
+pub(crate) struct NlstShaders {
+    pub trace: Handle<Shader>,
+    pub composite: Handle<Shader>,
+}
+
+/// Adds the render-world half of [`crate::NlstPlugin`].
+pub(crate) struct NlstRenderPlugin;
+
+impl Plugin for NlstRenderPlugin {
+    fn build(&self, app: &mut App) {
+        let Some(mut shaders) = app.world_mut().get_resource_mut::<Assets<Shader>>() else {
+            warn!("bevy_nlst: no renderer (Assets<Shader> is missing); SDF objects are updated but not drawn");
+            return;
+        };
+        let handles = NlstShaders {
+            trace: shaders.add(Shader::from_wgsl(crate::shaders::trace_shader(), "bevy_nlst/trace.wgsl")),
+            composite: shaders.add(Shader::from_wgsl(crate::shaders::composite_shader(), "bevy_nlst/composite.wgsl")),
+        };
+        let Some(render_app) = app.get_sub_app_mut(RenderApp) else { return };
+        render_app
+            .insert_resource(handles)
+            .init_resource::<extract::ExtractedSdfObjects>()
+            .init_resource::<prepare::GpuObjectCache>()
+            .init_resource::<prepare::ViewBufferCache>()
+            .init_resource::<SpecializedRenderPipelines<pipelines::NlstPipelines>>()
+            .add_systems(RenderStartup, pipelines::init_pipelines)
+            .add_systems(ExtractSchedule, extract::extract_sdf_objects)
+            .add_systems(
+                Render,
+                (
+                    prepare::prepare_objects.in_set(RenderSystems::PrepareResources),
+                    prepare::prepare_views.in_set(RenderSystems::PrepareBindGroups),
+                ),
+            )
+            .add_systems(Core3d, pass::nlst_pass.after(main_opaque_pass_3d).before(main_transparent_pass_3d));
+    }
+}
+
+/// A light as the composite reads it.
+#[derive(ShaderType, Clone, Copy, Debug, Default)]
+pub(crate) struct CompositeLight {
+    /// Direction towards the light (w = 0) or its position (w = 1).
+    pub vector: Vec4,
+    /// Colour × illuminance (lux) or × candela; w: range.
+    pub color: Vec4,
+}

@@ -1,0 +1,135 @@
+//! Bind group layouts and pipelines: the trace (compute) and the composite
+//! (fullscreen, specialised on the view's format and sample count).
+
+use bevy::prelude::*;
+use bevy::render::render_resource::binding_types::{
+    storage_buffer_read_only_sized, storage_buffer_sized, uniform_buffer_sized,
+};
+use bevy::render::render_resource::*;
+
+use super::NlstShaders;
+
+/// Fields as in `CompositeUniform` of `composite.wgsl`.
+#[derive(ShaderType, Clone, Debug, Default)]
+pub(crate) struct CompositeUniform {
+    pub clip_from_world: Mat4,
+    pub eye: Vec3,
+    pub exposure: f32,
+    pub forward: Vec3,
+    pub tan_half_fov: f32,
+    pub right: Vec3,
+    pub aspect: f32,
+    pub up: Vec3,
+    pub max_steps: f32,
+    pub base_color: Vec4,
+    pub emissive: Vec4,
+    pub ambient: Vec4,
+    pub size: UVec2,
+    pub origin: UVec2,
+    pub extent: UVec2,
+    pub light_count: u32,
+    pub flags: u32,
+    pub roughness: f32,
+    pub metallic: f32,
+    pub _pad0: f32,
+    pub _pad1: f32,
+    pub lights: [super::CompositeLight; super::extract::MAX_LIGHTS],
+}
+
+/// Bytes of the composite's uniform, for the layout test against the WGSL.
+pub fn composite_uniform_size() -> u64 {
+    CompositeUniform::min_size().get()
+}
+
+#[derive(Resource)]
+pub(crate) struct NlstPipelines {
+    pub object_layout: BindGroupLayoutDescriptor,
+    pub trace_layout: BindGroupLayoutDescriptor,
+    pub composite_layout: BindGroupLayoutDescriptor,
+    pub trace: CachedComputePipelineId,
+    composite_shader: Handle<Shader>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub(crate) struct CompositeKey {
+    pub format: TextureFormat,
+    pub samples: u32,
+}
+
+pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, pipeline_cache: Res<PipelineCache>) {
+    let object_layout = BindGroupLayoutDescriptor::new(
+        "nlst_object_layout",
+        &BindGroupLayoutEntries::sequential(
+            ShaderStages::COMPUTE,
+            (
+                storage_buffer_read_only_sized(false, None),
+                storage_buffer_read_only_sized(false, None),
+                uniform_buffer_sized(false, None),
+            ),
+        ),
+    );
+    let trace_layout = BindGroupLayoutDescriptor::new(
+        "nlst_trace_layout",
+        &BindGroupLayoutEntries::sequential(
+            ShaderStages::COMPUTE,
+            (uniform_buffer_sized(false, None), storage_buffer_sized(false, None), storage_buffer_sized(false, None)),
+        ),
+    );
+    let composite_layout = BindGroupLayoutDescriptor::new(
+        "nlst_composite_layout",
+        &BindGroupLayoutEntries::sequential(
+            ShaderStages::FRAGMENT,
+            (
+                uniform_buffer_sized(false, None),
+                storage_buffer_read_only_sized(false, None),
+                storage_buffer_read_only_sized(false, None),
+            ),
+        ),
+    );
+    let trace = pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
+        label: Some("nlst_trace".into()),
+        layout: vec![object_layout.clone(), trace_layout.clone()],
+        shader: shaders.trace.clone(),
+        entry_point: Some("trace_main".into()),
+        ..default()
+    });
+    commands.insert_resource(NlstPipelines {
+        object_layout,
+        trace_layout,
+        composite_layout,
+        trace,
+        composite_shader: shaders.composite.clone(),
+    });
+}
+
+impl SpecializedRenderPipeline for NlstPipelines {
+    type Key = CompositeKey;
+
+    fn specialize(&self, key: CompositeKey) -> RenderPipelineDescriptor {
+        RenderPipelineDescriptor {
+            label: Some("nlst_composite".into()),
+            layout: vec![self.composite_layout.clone()],
+            vertex: VertexState {
+                shader: self.composite_shader.clone(),
+                entry_point: Some("composite_vertex".into()),
+                ..default()
+            },
+            fragment: Some(FragmentState {
+                shader: self.composite_shader.clone(),
+                entry_point: Some("composite_fragment".into()),
+                targets: vec![Some(ColorTargetState { format: key.format, blend: None, write_mask: ColorWrites::ALL })],
+                ..default()
+            }),
+            // Reverse-Z: nearer is greater. Meshes and SDF objects occlude each other both ways.
+            depth_stencil: Some(DepthStencilState {
+                format: TextureFormat::Depth32Float,
+                depth_write_enabled: Some(true),
+                depth_compare: Some(CompareFunction::GreaterEqual),
+                stencil: default(),
+                bias: default(),
+            }),
+            multisample: MultisampleState { count: key.samples, ..default() },
+            ..default()
+        }
+    }
+}

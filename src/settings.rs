@@ -1,0 +1,79 @@
+//! Global tracer settings.
+
+use bevy::prelude::*;
+use nlst::trace::TraceSettings;
+
+/// Which tracer draws SDF objects.
+#[derive(Reflect, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum NlstMethod {
+    /// Non-linear sphere tracing of the deformed shape.
+    #[default]
+    Nlst,
+    /// Sphere tracing of the undeformed shape (for comparison: the cost floor).
+    Undeformed,
+}
+
+/// What the composite shows.
+#[derive(Reflect, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum NlstDebugView {
+    /// Lit colour.
+    #[default]
+    None,
+    /// World normals as colour.
+    Normals,
+    /// Steps per pixel as a heat map (blue few, red at the budget).
+    Steps,
+    /// Fold-over (red) and budget-exhausted (blue) pixels over the lit image.
+    Flags,
+}
+
+/// Settings of every SDF object's tracing.
+#[derive(Resource, Reflect, Clone, Debug)]
+#[reflect(Resource, Default)]
+pub struct NlstSettings {
+    /// The tracer.
+    pub method: NlstMethod,
+    /// Error control: allowed drift per unit distance, in pixel footprints.
+    pub tolerance: f32,
+    /// Hit threshold, in pixel footprints.
+    pub hit_fraction: f32,
+    /// Sphere steps per ray.
+    pub max_steps: u32,
+    /// Integration substeps per ray.
+    pub max_substeps: u32,
+    /// `det J` at or below this is a fold-over.
+    pub fold_det: f32,
+    /// What the composite shows.
+    pub debug_view: NlstDebugView,
+}
+
+impl Default for NlstSettings {
+    fn default() -> Self {
+        let t = TraceSettings::default();
+        NlstSettings {
+            method: NlstMethod::Nlst,
+            tolerance: t.tolerance as f32,
+            hit_fraction: t.hit_fraction as f32,
+            max_steps: t.max_steps,
+            max_substeps: t.max_substeps,
+            fold_det: t.fold_det as f32,
+            debug_view: NlstDebugView::None,
+        }
+    }
+}
+
+impl NlstSettings {
+    /// The core's settings with these values; non-finite or out-of-range values
+    /// fall back to the defaults (with a warning from the caller).
+    pub fn trace_settings(&self) -> Result<TraceSettings, String> {
+        let t = TraceSettings {
+            tolerance: self.tolerance as f64,
+            hit_fraction: self.hit_fraction as f64,
+            max_steps: self.max_steps,
+            max_substeps: self.max_substeps,
+            fold_det: self.fold_det as f64,
+            ..TraceSettings::default()
+        };
+        t.validate().map(|_| t)
+    }
+}

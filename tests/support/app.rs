@@ -1,0 +1,95 @@
+//! Headless Bevy apps that render to an image, driven by `update()`, with the
+//! image read back by a screenshot.
+
+use std::sync::{Arc, Mutex};
+
+use bevy::camera::RenderTarget;
+use bevy::core_pipeline::tonemapping::{DebandDither, Tonemapping};
+use bevy::prelude::*;
+use bevy::render::RenderPlugin;
+use bevy::render::render_resource::TextureFormat;
+use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured};
+use bevy::window::ExitCondition;
+use bevy_nlst::prelude::*;
+
+/// An app with the default plugins (no window, no log) and the NLST plugin.
+pub fn headless_app() -> App {
+    let mut app = App::new();
+    app.add_plugins(
+        DefaultPlugins
+            .build()
+            .disable::<bevy::log::LogPlugin>()
+            .set(WindowPlugin {
+                primary_window: None,
+                exit_condition: ExitCondition::DontExit,
+                close_when_requested: false,
+                ..default()
+            })
+            .set(RenderPlugin { synchronous_pipeline_compilation: true, ..default() }),
+    )
+    .add_plugins(NlstPlugin);
+    app.finish();
+    app.cleanup();
+    app
+}
+
+/// A render-target image and a camera looking at `target` from `eye`, with
+/// exact colours: no tonemapping, no dithering, no MSAA.
+pub fn spawn_camera(
+    app: &mut App,
+    width: u32,
+    height: u32,
+    eye: Vec3,
+    target: Vec3,
+    format: TextureFormat,
+) -> (Entity, Handle<Image>) {
+    let image = Image::new_target_texture(width, height, format, None);
+    let handle = app.world_mut().resource_mut::<Assets<Image>>().add(image);
+    let camera = app
+        .world_mut()
+        .spawn((
+            Camera3d::default(),
+            Camera { clear_color: ClearColorConfig::Custom(Color::srgb(0.0, 0.0, 1.0)), ..default() },
+            RenderTarget::Image(handle.clone().into()),
+            Transform::from_translation(eye).looking_at(target, Vec3::Y),
+            Tonemapping::None,
+            DebandDither::Disabled,
+            Msaa::Off,
+        ))
+        .id();
+    (camera, handle)
+}
+
+/// Renders until a screenshot of `image` arrives (at most `max_updates`).
+pub fn capture(app: &mut App, image: &Handle<Image>, warmup: usize) -> Image {
+    for _ in 0..warmup {
+        app.update();
+    }
+    let slot: Arc<Mutex<Option<Image>>> = Arc::default();
+    let sink = slot.clone();
+    app.world_mut().spawn(Screenshot::image(image.clone())).observe(move |captured: On<ScreenshotCaptured>| {
+        *sink.lock().unwrap() = Some(captured.image.clone());
+    });
+    for _ in 0..200 {
+        app.update();
+        if let Some(image) = slot.lock().unwrap().take() {
+            return image;
+        }
+    }
+    panic!("no screenshot after 200 updates");
+}
+
+/// The RGBA8 pixel at `(x, y)` of an sRGB 8-bit image.
+pub fn pixel(image: &Image, x: u32, y: u32) -> [u8; 4] {
+    let w = image.width();
+    let data = image.data.as_ref().expect("image data");
+    let i = ((y * w + x) * 4) as usize;
+    [data[i], data[i + 1], data[i + 2], data[i + 3]]
+}
+
+/// Saves an image as PNG for people to look at.
+pub fn save(image: &Image, path: &str) {
+    let dynamic = image.clone().try_into_dynamic().expect("convertible image");
+    let _ = std::fs::create_dir_all(std::path::Path::new(path).parent().unwrap());
+    dynamic.to_rgba8().save(path).expect("png");
+}
