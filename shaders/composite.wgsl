@@ -125,6 +125,9 @@ fn composite_fragment(@builtin(position) position: vec4<f32>) -> FragmentOut {
         discard;
     }
     let hit = hits[i];
+    if (!(hit.x >= 0.0 && hit.x < 3.0e38)) {
+        discard;
+    }
     let w = f32(u.size.x);
     let h = f32(u.size.y);
     let su = ((f32(px.x) + 0.5) / w * 2.0 - 1.0) * u.tan_half_fov * u.aspect;

@@ -25,6 +25,8 @@ pub enum NlstDebugView {
     Steps,
     /// Fold-over (red) and budget-exhausted (blue) pixels over the lit image.
     Flags,
+    /// SDF objects over everything else, ignoring depth (an x-ray view).
+    OnTop,
 }
 
 /// Settings of every SDF object's tracing.

@@ -24,3 +24,123 @@ fn an_sdf_sphere_appears_where_the_cpu_says() {
     assert_eq!(pixel(&shot, 32, 32)[..3], [0, 255, 0], "the centre shows the sphere");
     assert_eq!(pixel(&shot, 1, 1)[..3], [0, 0, 255], "the corner shows the clear colour");
 }
+
+/// The grabbed-sphere scene of the core, spawned in Bevy: shape and deformers.
+fn spawn_scene(app: &mut App, scene: &nlst::scene::Scene, material: SdfMaterial) -> Entity {
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(scene.shape.clone()).unwrap());
+    let shape = app.world_mut().spawn((SdfShape(sdf), material)).id();
+    for (order, layer) in scene.deformations.layers.iter().enumerate() {
+        app.world_mut().spawn((SdfDeformer::new(layer.clone(), order as i32), DeformerOf(shape)));
+    }
+    shape
+}
+
+fn load_scene(name: &str) -> nlst::scene::Scene {
+    nlst::scene::Scene::load(format!("{}/crates/nlst/scenes/{name}.ron", env!("CARGO_MANIFEST_DIR"))).unwrap()
+}
+
+/// Where the ray `o + t d` enters the box `center ± half`, if it does.
+fn ray_box(o: nlst::glam::DVec3, d: nlst::glam::DVec3, center: nlst::glam::DVec3, half: f64) -> Option<f64> {
+    let b =
+        nlst::math::Aabb { min: center - nlst::glam::DVec3::splat(half), max: center + nlst::glam::DVec3::splat(half) };
+    b.ray_interval(o, d).filter(|(t0, _)| *t0 > 0.0).map(|(t0, _)| t0)
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Seen {
+    Background,
+    Sdf,
+    Cube,
+}
+
+fn classify(p: [u8; 4]) -> Option<Seen> {
+    match p[..3] {
+        [0, 0, 255] => Some(Seen::Background),
+        [0, 255, 0] => Some(Seen::Sdf),
+        [255, 0, 0] => Some(Seen::Cube),
+        _ => None,
+    }
+}
+
+/// Renders the grabbed sphere cut by a red cube; returns (pixels judged,
+/// pixels wrong, pixels where the cube is in front, where the SDF is).
+fn composite_errors(debug_view: NlstDebugView) -> (usize, usize, usize, usize) {
+    const N: u32 = 96;
+    let scene = load_scene("grabbed_sphere");
+    let cam = scene.camera.clone();
+    let mut app = headless_app();
+    app.world_mut().resource_mut::<NlstSettings>().debug_view = debug_view;
+    spawn_scene(&mut app, &scene, unlit_sdf(Color::srgb(0.0, 1.0, 0.0)));
+    let (center, half) = (nlst::glam::DVec3::new(0.6, 0.2, 0.2), 0.55);
+    let cube = app.world_mut().resource_mut::<Assets<Mesh>>().add(Cuboid::from_length(2.0 * half as f32));
+    let red = app.world_mut().resource_mut::<Assets<StandardMaterial>>().add(StandardMaterial {
+        base_color: Color::srgb(1.0, 0.0, 0.0),
+        unlit: true,
+        ..default()
+    });
+    app.world_mut().spawn((Mesh3d(cube), MeshMaterial3d(red), Transform::from_translation(center.as_vec3())));
+    let (_, image) =
+        spawn_camera(&mut app, N, N, cam.eye.as_vec3(), cam.target.as_vec3(), TextureFormat::Rgba8UnormSrgb);
+    let shot = capture(&mut app, &image, 3);
+    save(&shot, &format!("{}/plugin_composite_{debug_view:?}.png", env!("CARGO_TARGET_TMPDIR")));
+    // The expected image: CPU NLST for the SDF, the analytic box for the cube.
+    let prepared = scene.prepare().unwrap();
+    let cpu = prepared.render(nlst::trace::Method::Nlst, N);
+    let expected: Vec<(Seen, f64)> = (0..N * N)
+        .map(|i| {
+            let (x, y) = (i % N, i / N);
+            let ray = cam.ray(x, y, N, N);
+            let sdf = (cpu.pixels[i as usize].outcome == nlst::trace::Outcome::Hit).then_some(cpu.pixels[i as usize].t);
+            match (sdf, ray_box(ray.origin, ray.dir, center, half)) {
+                (None, None) => (Seen::Background, f64::INFINITY),
+                (Some(_), None) => (Seen::Sdf, f64::INFINITY),
+                (None, Some(_)) => (Seen::Cube, f64::INFINITY),
+                (Some(s), Some(c)) => (if s < c { Seen::Sdf } else { Seen::Cube }, (s - c).abs()),
+            }
+        })
+        .collect();
+    let (mut judged, mut wrong, mut cube_front, mut sdf_front) = (0, 0, 0, 0);
+    for y in 1..N - 1 {
+        for x in 1..N - 1 {
+            let (want, gap) = expected[(y * N + x) as usize];
+            // Judge only pixels whose neighbours agree and whose surfaces are apart.
+            let uniform = (-1i32..=1).all(|dy| {
+                (-1i32..=1).all(|dx| expected[((y as i32 + dy) as u32 * N + (x as i32 + dx) as u32) as usize].0 == want)
+            });
+            if !uniform || gap < 0.02 {
+                continue;
+            }
+            judged += 1;
+            if gap.is_finite() {
+                if want == Seen::Cube { cube_front += 1 } else { sdf_front += 1 }
+            }
+            if classify(pixel(&shot, x, y)) != Some(want) {
+                wrong += 1;
+            }
+        }
+    }
+    (judged, wrong, cube_front, sdf_front)
+}
+
+#[test]
+fn meshes_and_sdf_objects_occlude_each_other_by_depth() {
+    let (judged, wrong, cube_front, sdf_front) = composite_errors(NlstDebugView::None);
+    println!("composite: {wrong} of {judged} pixels wrong; cube in front on {cube_front}, SDF in front on {sdf_front}");
+    assert!(cube_front > 100 && sdf_front > 100, "both orders must occur ({cube_front}, {sdf_front})");
+    assert!(composite_is_right(judged, wrong), "{wrong} of {judged} pixels show the farther surface");
+}
+
+/// At most 0.5% of the judged pixels may show the wrong surface.
+fn composite_is_right(judged: usize, wrong: usize) -> bool {
+    wrong * 200 <= judged
+}
+
+#[test]
+fn without_the_depth_test_the_composite_check_fails() {
+    // The negative control: drawing the SDF on top must be caught by the same check.
+    let (judged, wrong, cube_front, _) = composite_errors(NlstDebugView::OnTop);
+    assert!(
+        wrong * 2 >= cube_front && wrong * 20 > judged,
+        "{wrong} of {judged} wrong, but the cube is in front on {cube_front}"
+    );
+}

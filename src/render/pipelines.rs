@@ -54,6 +54,8 @@ pub(crate) struct NlstPipelines {
 pub(crate) struct CompositeKey {
     pub format: TextureFormat,
     pub samples: u32,
+    /// Off only for [`crate::settings::NlstDebugView::OnTop`].
+    pub depth_test: bool,
 }
 
 pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, pipeline_cache: Res<PipelineCache>) {
@@ -124,7 +126,11 @@ impl SpecializedRenderPipeline for NlstPipelines {
             depth_stencil: Some(DepthStencilState {
                 format: TextureFormat::Depth32Float,
                 depth_write_enabled: Some(true),
-                depth_compare: Some(CompareFunction::GreaterEqual),
+                depth_compare: Some(if key.depth_test {
+                    CompareFunction::GreaterEqual
+                } else {
+                    CompareFunction::Always
+                }),
                 stencil: default(),
                 bias: default(),
             }),

@@ -155,13 +155,14 @@ pub(crate) fn prepare_views(
         let tan_half_fov = 1.0 / projection.y_axis.y;
         let aspect = projection.y_axis.y / projection.x_axis.x;
         let clip_from_world = view.clip_from_world.unwrap_or(projection * view.world_from_view.to_matrix().inverse());
-        let composite_pipeline = specializer.specialize(
-            &pipeline_cache,
-            &pipelines,
-            CompositeKey { format: target.main_texture_format(), samples: msaa.samples() },
-        );
+        let key = CompositeKey {
+            format: target.main_texture_format(),
+            samples: msaa.samples(),
+            depth_test: objects.settings.debug_view != NlstDebugView::OnTop,
+        };
+        let composite_pipeline = specializer.specialize(&pipeline_cache, &pipelines, key);
         let debug = match objects.settings.debug_view {
-            NlstDebugView::None => 0,
+            NlstDebugView::None | NlstDebugView::OnTop => 0,
             NlstDebugView::Normals => 1,
             NlstDebugView::Steps => 2,
             NlstDebugView::Flags => 3,
