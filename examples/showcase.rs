@@ -44,12 +44,16 @@ fn main() {
     if windowed {
         app.add_plugins(DefaultPlugins);
     } else {
-        app.add_plugins(DefaultPlugins.set(WindowPlugin {
-            primary_window: None,
-            exit_condition: ExitCondition::DontExit,
-            close_when_requested: false,
-            ..default()
-        }))
+        app.add_plugins(
+            DefaultPlugins
+                .set(WindowPlugin {
+                    primary_window: None,
+                    exit_condition: ExitCondition::DontExit,
+                    close_when_requested: false,
+                    ..default()
+                })
+                .set(RenderPlugin { synchronous_pipeline_compilation: true, ..default() }),
+        )
         // Each frame advances the animation by a fixed step.
         .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_millis(250)));
     }

@@ -6,6 +6,7 @@ mod support;
 use bevy::prelude::*;
 use bevy::render::render_resource::TextureFormat;
 use bevy_nlst::prelude::*;
+use nlst::glam::DVec3;
 use support::app::{capture, headless_app, pixel, save, spawn_camera};
 
 fn unlit_sdf(color: Color) -> SdfMaterial {
@@ -140,7 +141,109 @@ fn without_the_depth_test_the_composite_check_fails() {
     // The negative control: drawing the SDF on top must be caught by the same check.
     let (judged, wrong, cube_front, _) = composite_errors(NlstDebugView::OnTop);
     assert!(
-        wrong * 2 >= cube_front && wrong * 20 > judged,
+        wrong * 2 >= cube_front && !composite_is_right(judged, wrong),
         "{wrong} of {judged} wrong, but the cube is in front on {cube_front}"
     );
+}
+
+fn green_pixels(image: &Image) -> usize {
+    (0..image.height())
+        .flat_map(|y| (0..image.width()).map(move |x| (x, y)))
+        .filter(|&(x, y)| pixel(image, x, y)[..3] == [0, 255, 0])
+        .count()
+}
+
+#[test]
+fn spawn_deform_swap_resize_and_despawn() {
+    let mut app = headless_app();
+    let sphere = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.6)).unwrap());
+    let shape = app.world_mut().spawn((SdfShape(sphere), unlit_sdf(Color::srgb(0.0, 1.0, 0.0)))).id();
+    let (camera, image) =
+        spawn_camera(&mut app, 64, 64, Vec3::new(0.0, 0.0, 4.0), Vec3::ZERO, TextureFormat::Rgba8UnormSrgb);
+    let first = green_pixels(&capture(&mut app, &image, 2));
+    assert!(first > 200, "the sphere covers {first} pixels");
+
+    // A grab that pulls the top up: more of the object on screen.
+    let grab = Deformer::Kelvinlet(Kelvinlet::grab(DVec3::new(0.0, 0.6, 0.0), 0.4, DVec3::new(0.0, 0.6, 0.0)));
+    let deformer = app.world_mut().spawn((SdfDeformer::new(grab, 0), DeformerOf(shape))).id();
+    let grabbed = capture(&mut app, &image, 1);
+    let pulled = green_pixels(&grabbed);
+    assert!(pulled > first + 20, "the grab must show: {pulled} vs {first} pixels");
+    assert_eq!(pixel(&grabbed, 32, 14)[..3], [0, 255, 0], "the pulled tip");
+    // Changing the deformer's parameters updates the image.
+    if let Some(mut d) = app.world_mut().get_mut::<SdfDeformer>(deformer) {
+        d.deformer = Deformer::Kelvinlet(Kelvinlet::grab(DVec3::new(0.0, 0.6, 0.0), 0.4, DVec3::new(0.6, 0.0, 0.0)));
+    }
+    let sideways = capture(&mut app, &image, 1);
+    assert_ne!(pixel(&sideways, 32, 14)[..3], [0, 255, 0], "the tip moved away");
+    app.world_mut().entity_mut(deformer).despawn();
+
+    // Another asset: a small box.
+    let small =
+        app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::cuboid(DVec3::splat(0.2))).unwrap());
+    app.world_mut().entity_mut(shape).insert(SdfShape(small));
+    let swapped = green_pixels(&capture(&mut app, &image, 1));
+    assert!(swapped > 10 && swapped * 3 < first, "the box covers {swapped} pixels");
+
+    // A new target size, then a 1×1 target.
+    for (w, h) in [(40, 24), (1, 1)] {
+        let resized = app.world_mut().resource_mut::<Assets<Image>>().add(Image::new_target_texture(
+            w,
+            h,
+            TextureFormat::Rgba8UnormSrgb,
+            None,
+        ));
+        app.world_mut().entity_mut(camera).insert(bevy::camera::RenderTarget::Image(resized.clone().into()));
+        let shot = capture(&mut app, &resized, 1);
+        assert_eq!((shot.width(), shot.height()), (w, h));
+        assert_eq!(pixel(&shot, w / 2, h / 2)[..3], [0, 255, 0], "{w}x{h}: the object is in the middle");
+    }
+
+    // Despawned: gone from the image.
+    app.world_mut().entity_mut(shape).despawn();
+    app.world_mut().entity_mut(camera).insert(bevy::camera::RenderTarget::Image(image.clone().into()));
+    assert_eq!(green_pixels(&capture(&mut app, &image, 1)), 0);
+}
+
+#[test]
+fn several_cameras_each_see_the_object() {
+    let mut app = headless_app();
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::torus(0.8, 0.3)).unwrap());
+    app.world_mut().spawn((SdfShape(sdf), unlit_sdf(Color::srgb(0.0, 1.0, 0.0))));
+    let (_, front) =
+        spawn_camera(&mut app, 48, 48, Vec3::new(0.0, 0.0, 4.0), Vec3::ZERO, TextureFormat::Rgba8UnormSrgb);
+    let (_, top) = spawn_camera(&mut app, 48, 48, Vec3::new(0.0, 4.0, 0.01), Vec3::ZERO, TextureFormat::Rgba8UnormSrgb);
+    let (a, b) = (capture(&mut app, &front, 2), capture(&mut app, &top, 0));
+    // Edge-on, the torus is a band; from above, a ring with a hole.
+    assert!(green_pixels(&a) > 50 && green_pixels(&b) > 200, "{} / {}", green_pixels(&a), green_pixels(&b));
+    assert_eq!(pixel(&a, 24, 24)[..3], [0, 255, 0]);
+    assert_eq!(pixel(&b, 24, 24)[..3], [0, 0, 255], "the hole");
+}
+
+fn f16_is_finite(bits: u16) -> bool {
+    bits & 0x7c00 != 0x7c00
+}
+
+#[test]
+fn hdr_lit_frames_with_fold_overs_have_no_nan_or_inf() {
+    let mut app = headless_app();
+    app.world_mut().resource_mut::<NlstSettings>().debug_view = NlstDebugView::Flags;
+    let scene = load_scene("foldover");
+    spawn_scene(&mut app, &scene, SdfMaterial::default());
+    app.world_mut()
+        .spawn((DirectionalLight::default(), Transform::from_xyz(1.0, 2.0, 3.0).looking_at(Vec3::ZERO, Vec3::Y)));
+    app.world_mut().spawn((PointLight { intensity: 1e6, ..default() }, Transform::from_xyz(-1.0, 1.0, 2.0)));
+    let cam = scene.camera.clone();
+    let (camera, image) =
+        spawn_camera(&mut app, 64, 64, cam.eye.as_vec3(), cam.target.as_vec3(), TextureFormat::Rgba16Float);
+    app.world_mut().entity_mut(camera).insert(bevy::camera::Hdr);
+    let shot = capture(&mut app, &image, 2);
+    let data = shot.data.as_ref().unwrap();
+    let values: Vec<u16> = data.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])).collect();
+    assert_eq!(values.len(), 64 * 64 * 4);
+    assert!(values.iter().all(|&v| f16_is_finite(v)), "NaN or Inf in the HDR frame");
+    // Fold-over pixels are flagged red in this view; lit pixels are not black.
+    let red = values.chunks_exact(4).filter(|p| p[0] > 0x3800 && p[1] < 0x3000 && p[2] < 0x3000).count();
+    let lit = values.chunks_exact(4).filter(|p| p[1] > 0x2000).count();
+    assert!(red > 20 && lit > 200, "{red} flagged, {lit} lit pixels");
 }
