@@ -13,6 +13,7 @@ use nlst::math::Aabb;
 
 use crate::asset::Sdf;
 use crate::components::{DeformationHull, SdfDeformer, SdfShape, ShapeDeformers};
+use crate::settings::{NlstMethod, NlstSettings};
 
 /// What the last build of a hull used and produced.
 #[derive(Clone, Debug)]
@@ -45,13 +46,15 @@ fn hull_settings(hull: &DeformationHull, sdf: &Sdf) -> HullSettings {
     }
 }
 
-/// The shape's layers in order, then its transform.
+/// The shape's layers in order (none for [`NlstMethod::Undeformed`]), then its transform.
 fn gather_stack(
     transform: &GlobalTransform,
     layers: Option<&ShapeDeformers>,
     deformers: &Query<&SdfDeformer>,
+    method: NlstMethod,
 ) -> DeformStack {
     let mut found: Vec<(i32, Entity, Deformer)> = layers
+        .filter(|_| method == NlstMethod::Nlst)
         .map(|l| {
             l.entities()
                 .iter()
@@ -72,7 +75,11 @@ pub fn update_hulls(
     mut asset_events: MessageReader<AssetEvent<Sdf>>,
     mut shapes: Query<(Entity, &SdfShape, &mut DeformationHull, &GlobalTransform, Option<&ShapeDeformers>)>,
     deformers: Query<&SdfDeformer>,
+    settings: Res<NlstSettings>,
+    mut diagnostics: ResMut<NlstDiagnostics>,
 ) {
+    let start = std::time::Instant::now();
+    let mut rebuilt = 0;
     let modified: HashSet<AssetId<Sdf>> = asset_events
         .read()
         .filter_map(|e| match e {
@@ -84,7 +91,7 @@ pub fn update_hulls(
         let Some(sdf) = sdfs.get(&shape.0) else { continue };
         let id = shape.0.id();
         let detail = (hull.cells, hull.max_levels, hull.error_fraction.to_bits());
-        let stack = gather_stack(transform, layers, &deformers);
+        let stack = gather_stack(transform, layers, &deformers, settings.method);
         let previous = hull.state.as_ref();
         let rest_stale = previous.is_none_or(|s| s.asset != id || s.detail != detail || modified.contains(&id));
         if !rest_stale && previous.is_some_and(|s| s.stack == stack) {
@@ -133,5 +140,18 @@ pub fn update_hulls(
             }
         }
         hull.state = Some(state);
+        rebuilt += 1;
     }
+    diagnostics.hulls_rebuilt = rebuilt;
+    diagnostics.hull_update_ms = start.elapsed().as_secs_f64() * 1e3;
+}
+
+/// What the last frame's hull update did, for benchmarks and inspectors.
+#[derive(Resource, Reflect, Clone, Debug, Default)]
+#[reflect(Resource, Default)]
+pub struct NlstDiagnostics {
+    /// Hulls rebuilt (inputs changed).
+    pub hulls_rebuilt: usize,
+    /// CPU time of the hull update system, milliseconds.
+    pub hull_update_ms: f64,
 }

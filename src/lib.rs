@@ -23,6 +23,8 @@
 pub mod asset;
 pub mod components;
 mod hull_update;
+
+pub use hull_update::NlstDiagnostics;
 pub mod render;
 pub mod settings;
 pub mod shaders;
@@ -36,7 +38,7 @@ pub mod prelude {
     pub use crate::asset::Sdf;
     pub use crate::components::{DeformationHull, DeformerOf, SdfDeformer, SdfMaterial, SdfShape, ShapeDeformers};
     pub use crate::settings::{NlstDebugView, NlstMethod, NlstSettings};
-    pub use crate::{NlstPlugin, NlstSystems};
+    pub use crate::{NlstDiagnostics, NlstPlugin, NlstSystems};
     pub use nlst;
     pub use nlst::deform::{
         BendWarp, Deformer, FfdLattice, Kelvinlet, KelvinletBrush, KelvinletFalloff, LinearBlendSkin, SkinJoint,
@@ -62,6 +64,7 @@ impl Plugin for NlstPlugin {
         app.init_asset::<asset::Sdf>()
             .init_asset_loader::<asset::SdfLoader>()
             .init_resource::<settings::NlstSettings>()
+            .init_resource::<NlstDiagnostics>()
             .register_type::<components::SdfShape>()
             .register_type::<components::SdfMaterial>()
             .register_type::<components::DeformationHull>()

@@ -9,7 +9,9 @@ pub enum NlstMethod {
     /// Non-linear sphere tracing of the deformed shape.
     #[default]
     Nlst,
-    /// Sphere tracing of the undeformed shape (for comparison: the cost floor).
+    /// The shape without its deformers (only its transform): the cost floor
+    /// for comparisons. It runs the same tracer, whose curved rays are straight
+    /// lines under an affine map.
     Undeformed,
 }
 

@@ -247,3 +247,53 @@ fn hdr_lit_frames_with_fold_overs_have_no_nan_or_inf() {
     let lit = values.chunks_exact(4).filter(|p| p[1] > 0x2000).count();
     assert!(red > 20 && lit > 200, "{red} flagged, {lit} lit pixels");
 }
+
+#[test]
+fn msaa_views_render_the_object() {
+    let mut app = headless_app();
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(1.0)).unwrap());
+    app.world_mut().spawn((SdfShape(sdf), unlit_sdf(Color::srgb(0.0, 1.0, 0.0))));
+    let (camera, image) =
+        spawn_camera(&mut app, 48, 48, Vec3::new(0.0, 0.0, 4.0), Vec3::ZERO, TextureFormat::Rgba8UnormSrgb);
+    app.world_mut().entity_mut(camera).insert(Msaa::Sample4);
+    let shot = capture(&mut app, &image, 2);
+    // Every sample of a pixel gets the pixel's traced colour: the centre is exact.
+    assert_eq!(pixel(&shot, 24, 24)[..3], [0, 255, 0]);
+    assert_eq!(pixel(&shot, 1, 1)[..3], [0, 0, 255]);
+}
+
+#[test]
+fn a_changed_asset_rebuilds_the_hull_and_the_image() {
+    // What hot reloading does: the asset changes in place and the object follows.
+    let mut app = headless_app();
+    let handle = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.3)).unwrap());
+    let shape = app.world_mut().spawn((SdfShape(handle.clone()), unlit_sdf(Color::srgb(0.0, 1.0, 0.0)))).id();
+    let (_, image) =
+        spawn_camera(&mut app, 48, 48, Vec3::new(0.0, 0.0, 4.0), Vec3::ZERO, TextureFormat::Rgba8UnormSrgb);
+    let before = green_pixels(&capture(&mut app, &image, 2));
+    let generation = app.world().get::<DeformationHull>(shape).unwrap().generation();
+    let _ = app.world_mut().resource_mut::<Assets<Sdf>>().insert(handle.id(), Sdf::new(SdfNode::sphere(0.9)).unwrap());
+    let after = green_pixels(&capture(&mut app, &image, 1));
+    assert!(app.world().get::<DeformationHull>(shape).unwrap().generation() > generation);
+    assert!(after > 4 * before, "{before} → {after} pixels");
+}
+
+#[test]
+fn sdf_files_load_and_bad_ones_fail_with_the_field_named() {
+    let mut app = headless_app();
+    let server = app.world().resource::<AssetServer>().clone();
+    let good: Handle<Sdf> = server.load("shapes/blob.sdf.ron");
+    let bad: Handle<Sdf> = server.load("tests/negative_radius.sdf.ron");
+    for _ in 0..100 {
+        app.update();
+        if server.is_loaded(&good) && server.load_state(&bad).is_failed() {
+            break;
+        }
+    }
+    assert!(app.world().resource::<Assets<Sdf>>().get(&good).is_some_and(|s| s.program().code().len() > 3));
+    let bevy::asset::LoadState::Failed(error) = server.load_state(&bad) else {
+        panic!("the bad file must fail to load")
+    };
+    let message = error.to_string();
+    assert!(message.contains("Sphere.radius"), "{message}");
+}

@@ -1,0 +1,88 @@
+//! The showcase scene, shared by the showcase and the frame-time benchmark.
+
+use bevy::prelude::*;
+use bevy_nlst::prelude::*;
+use nlst::glam::DVec3;
+
+#[derive(Component)]
+pub enum Animated {
+    Twist,
+    Grab,
+    Bend,
+}
+
+#[derive(Component)]
+pub struct Orbit;
+
+pub fn setup(
+    mut commands: Commands,
+    mut sdfs: ResMut<Assets<Sdf>>,
+    assets: Res<AssetServer>,
+    mut meshes: ResMut<Assets<Mesh>>,
+    mut materials: ResMut<Assets<StandardMaterial>>,
+) {
+    let column = sdfs.add(Sdf::new(SdfNode::rounded_box(DVec3::new(0.22, 1.0, 0.22), 0.04)).unwrap());
+    let worm =
+        sdfs.add(Sdf::new(SdfNode::capsule(DVec3::new(0.0, -0.9, 0.0), DVec3::new(0.0, 0.9, 0.0), 0.2)).unwrap());
+    let blob: Handle<Sdf> = assets.load("shapes/blob.sdf.ron");
+
+    let material = |r, g, b| SdfMaterial { base_color: Color::srgb(r, g, b), perceptual_roughness: 0.4, ..default() };
+    let column = commands.spawn((SdfShape(column), material(0.9, 0.55, 0.2), Transform::from_xyz(-1.4, 1.0, 0.0))).id();
+    commands.spawn((
+        SdfDeformer::new(Deformer::Twist(TwistWarp { origin: DVec3::ZERO, axis: DVec3::Y, rate: 1.5 }), 0),
+        DeformerOf(column),
+        Animated::Twist,
+    ));
+    let blob = commands.spawn((SdfShape(blob), material(0.3, 0.8, 0.4), Transform::from_xyz(0.0, 0.6, 0.3))).id();
+    commands.spawn((
+        SdfDeformer::new(Deformer::Kelvinlet(Kelvinlet::grab(DVec3::new(0.0, 0.5, 0.0), 0.4, DVec3::ZERO)), 0),
+        DeformerOf(blob),
+        Animated::Grab,
+    ));
+    let worm = commands.spawn((SdfShape(worm), material(0.8, 0.3, 0.5), Transform::from_xyz(1.4, 0.95, 0.0))).id();
+    let bend = BendWarp { origin: DVec3::new(0.0, -0.9, 0.0), axis: DVec3::Y, toward: DVec3::X, curvature: 0.0 };
+    commands.spawn((SdfDeformer::new(Deformer::Bend(bend), 0), DeformerOf(worm), Animated::Bend));
+
+    // Ordinary meshes: the SDF objects stand on and among them.
+    commands.spawn((
+        Mesh3d(meshes.add(Plane3d::default().mesh().size(8.0, 8.0))),
+        MeshMaterial3d(materials.add(Color::srgb(0.55, 0.55, 0.6))),
+        Transform::default(),
+    ));
+    commands.spawn((
+        Mesh3d(meshes.add(Cuboid::from_length(0.6))),
+        MeshMaterial3d(materials.add(Color::srgb(0.3, 0.4, 0.9))),
+        Transform::from_xyz(0.6, 0.3, 0.9),
+    ));
+    commands.spawn((
+        DirectionalLight { illuminance: 8_000.0, ..default() },
+        Transform::from_xyz(3.0, 6.0, 4.0).looking_at(Vec3::ZERO, Vec3::Y),
+    ));
+    commands
+        .spawn((PointLight { intensity: 400_000.0, range: 20.0, ..default() }, Transform::from_xyz(-2.5, 2.5, 2.0)));
+    commands.insert_resource(GlobalAmbientLight { brightness: 400.0, ..default() });
+}
+
+pub fn animate(time: Res<Time>, mut deformers: Query<(&mut SdfDeformer, &Animated)>) {
+    let t = time.elapsed_secs_f64();
+    for (mut d, kind) in &mut deformers {
+        match (&mut d.deformer, kind) {
+            (Deformer::Twist(w), Animated::Twist) => w.rate = 2.0 * (0.8 * t).sin(),
+            (Deformer::Kelvinlet(k), Animated::Grab) => {
+                k.brush = KelvinletBrush::Grab {
+                    displacement: DVec3::new(0.35 * (1.3 * t).sin(), 0.3 + 0.2 * (0.9 * t).cos(), 0.0),
+                }
+            }
+            (Deformer::Bend(b), Animated::Bend) => b.curvature = 1.2 * (0.7 * t).sin(),
+            _ => {}
+        }
+    }
+}
+
+pub fn orbit(time: Res<Time>, mut cameras: Query<&mut Transform, With<Orbit>>) {
+    let a = 0.25 * time.elapsed_secs();
+    for mut transform in &mut cameras {
+        *transform =
+            Transform::from_xyz(5.5 * a.sin(), 2.6, 5.5 * a.cos()).looking_at(Vec3::new(0.0, 0.8, 0.0), Vec3::Y);
+    }
+}
