@@ -3,7 +3,7 @@
 //! cost floor), and the meshes alone, measured in one run.
 //!
 //! ```sh
-//! cargo run --release --example frame_time
+//! cargo run --example frame_time
 //! ```
 
 #[path = "showcase/scene.rs"]
