@@ -13,10 +13,8 @@ use std::time::{Duration, Instant};
 
 use bevy::camera::RenderTarget;
 use bevy::prelude::*;
-use bevy::render::RenderPlugin;
 use bevy::render::render_resource::TextureFormat;
 use bevy::time::TimeUpdateStrategy;
-use bevy::window::ExitCondition;
 use bevy_nlst::prelude::*;
 
 const SIZE: u32 = 512;
@@ -32,26 +30,15 @@ enum Variant {
 /// Median frame time, median CPU time of the hull updates, hull triangles.
 fn median_ms(variant: Variant) -> (f64, f64, usize) {
     let mut app = App::new();
-    app.add_plugins(
-        DefaultPlugins
-            .build()
-            .disable::<bevy::log::LogPlugin>()
-            .set(WindowPlugin {
-                primary_window: None,
-                exit_condition: ExitCondition::DontExit,
-                close_when_requested: false,
-                ..default()
-            })
-            .set(RenderPlugin { synchronous_pipeline_compilation: true, ..default() }),
-    )
-    .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_millis(100)))
-    .add_plugins(NlstPlugin)
-    .insert_resource(NlstSettings {
-        method: if matches!(variant, Variant::Undeformed) { NlstMethod::Undeformed } else { NlstMethod::Nlst },
-        ..default()
-    })
-    .add_systems(Startup, scene::setup)
-    .add_systems(Update, (scene::animate, scene::orbit));
+    app.add_plugins(bevy_nlst::headless::headless_default_plugins().disable::<bevy::log::LogPlugin>())
+        .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_millis(100)))
+        .add_plugins(NlstPlugin)
+        .insert_resource(NlstSettings {
+            method: if matches!(variant, Variant::Undeformed) { NlstMethod::Undeformed } else { NlstMethod::Nlst },
+            ..default()
+        })
+        .add_systems(Startup, scene::setup)
+        .add_systems(Update, (scene::animate, scene::orbit));
     app.finish();
     app.cleanup();
     let image = app.world_mut().resource_mut::<Assets<Image>>().add(Image::new_target_texture(

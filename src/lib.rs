@@ -22,6 +22,7 @@
 
 pub mod asset;
 pub mod components;
+pub mod headless;
 mod hull_update;
 
 pub use hull_update::NlstDiagnostics;

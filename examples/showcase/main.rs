@@ -15,11 +15,9 @@ use std::time::Duration;
 
 use bevy::camera::RenderTarget;
 use bevy::prelude::*;
-use bevy::render::RenderPlugin;
 use bevy::render::render_resource::TextureFormat;
 use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured};
 use bevy::time::TimeUpdateStrategy;
-use bevy::window::ExitCondition;
 use bevy_nlst::prelude::*;
 
 /// Frames written when headless, and their size.
@@ -37,18 +35,9 @@ fn main() {
     if windowed {
         app.add_plugins(DefaultPlugins);
     } else {
-        app.add_plugins(
-            DefaultPlugins
-                .set(WindowPlugin {
-                    primary_window: None,
-                    exit_condition: ExitCondition::DontExit,
-                    close_when_requested: false,
-                    ..default()
-                })
-                .set(RenderPlugin { synchronous_pipeline_compilation: true, ..default() }),
-        )
-        // Each frame advances the animation by a fixed step.
-        .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_millis(250)));
+        app.add_plugins(bevy_nlst::headless::headless_default_plugins())
+            // Each frame advances the animation by a fixed step.
+            .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_millis(250)));
     }
     app.add_plugins(NlstPlugin).add_systems(Startup, setup).add_systems(Update, (animate, orbit));
     if windowed {
