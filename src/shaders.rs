@@ -36,6 +36,18 @@ pub fn trace_shader() -> String {
     compose(MODULES.len())
 }
 
+/// `deform_points.wgsl`: the stack applied to the hull's rest vertices (only for
+/// measuring a GPU hull update; the plugin deforms hulls on the CPU).
+pub const DEFORM_POINTS: &str = include_str!("../shaders/deform_points.wgsl");
+
+/// The point-deforming shader: definitions, object, SDF and deform modules, entry.
+pub fn deform_points_shader() -> String {
+    let mut source = compose(3);
+    source.push_str("\n// ---- deform_points.wgsl ----\n");
+    source.push_str(DEFORM_POINTS);
+    source
+}
+
 /// The composite shader.
 pub fn composite_shader() -> String {
     let mut source = nlst::gpu::wgsl_definitions_all();
