@@ -10,13 +10,16 @@ use bevy::window::ExitCondition;
 /// so the first rendered frame is complete. Render into an `Image` target and
 /// drive the app with `update()` (after `finish()` and `cleanup()`).
 pub fn headless_default_plugins() -> PluginGroupBuilder {
-    DefaultPlugins
-        .build()
-        .set(WindowPlugin {
-            primary_window: None,
-            exit_condition: ExitCondition::DontExit,
-            close_when_requested: false,
-            ..default()
-        })
-        .set(RenderPlugin { synchronous_pipeline_compilation: true, ..default() })
+    let window = WindowPlugin {
+        primary_window: None,
+        exit_condition: ExitCondition::DontExit,
+        close_when_requested: false,
+        ..default()
+    };
+    let plugins =
+        DefaultPlugins.build().set(window).set(RenderPlugin { synchronous_pipeline_compilation: true, ..default() });
+    // Winit needs a display even for an app without windows.
+    #[cfg(feature = "window")]
+    let plugins = plugins.disable::<bevy::winit::WinitPlugin>();
+    plugins
 }
