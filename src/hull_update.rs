@@ -19,7 +19,7 @@ use crate::settings::{NlstMethod, NlstSettings};
 #[derive(Clone, Debug)]
 pub(crate) struct HullState {
     asset: AssetId<Sdf>,
-    detail: (u32, u32, u32),
+    detail: (u32, u32, u32, u32),
     rest: Option<Arc<RestHull>>,
     stack: DeformStack,
     /// The encoded object; `None` when it could not be built.
@@ -33,9 +33,11 @@ pub(crate) struct HullState {
     pub(crate) error: Option<String>,
 }
 
-fn hull_settings(hull: &DeformationHull, sdf: &Sdf) -> HullSettings {
+fn hull_settings(hull: &DeformationHull, sdf: &Sdf, detail: f32) -> HullSettings {
+    let scale = if detail.is_finite() && detail > 0.0 { detail as f64 } else { 1.0 };
+    let cells = (hull.cells as f64 * scale).clamp(4.0, 200.0);
     HullSettings {
-        cell_size: Some(sdf.program().size() / hull.cells.clamp(4, 200) as f64),
+        cell_size: Some(sdf.program().size() / cells),
         max_levels: hull.max_levels.min(8),
         error_fraction: if hull.error_fraction.is_finite() && hull.error_fraction > 0.0 {
             hull.error_fraction as f64
@@ -90,17 +92,17 @@ pub fn update_hulls(
     for (entity, shape, mut hull, transform, layers) in &mut shapes {
         let Some(sdf) = sdfs.get(&shape.0) else { continue };
         let id = shape.0.id();
-        let detail = (hull.cells, hull.max_levels, hull.error_fraction.to_bits());
+        let detail = (hull.cells, hull.max_levels, hull.error_fraction.to_bits(), settings.hull_detail.to_bits());
         let stack = gather_stack(transform, layers, &deformers, settings.method);
         let previous = hull.state.as_ref();
         let rest_stale = previous.is_none_or(|s| s.asset != id || s.detail != detail || modified.contains(&id));
         if !rest_stale && previous.is_some_and(|s| s.stack == stack) {
             continue;
         }
-        let settings = hull_settings(&hull, sdf);
+        let hull_settings = hull_settings(&hull, sdf, settings.hull_detail);
         let generation = previous.map_or(0, |s| s.generation) + 1;
         let rest = if rest_stale {
-            match RestHull::build(sdf.program(), &settings) {
+            match RestHull::build(sdf.program(), &hull_settings) {
                 Ok(r) => Some(Arc::new(r)),
                 Err(e) => {
                     warn!("SDF object {entity}: no hull, so it is not drawn: {e}");
@@ -127,7 +129,7 @@ pub fn update_hulls(
                 warn!("SDF object {entity}: invalid deformer, so it is not drawn: {e}");
                 state.error = Some(e.to_string());
             } else {
-                let deformed = DeformedHull::new(&rest, &stack, &settings);
+                let deformed = DeformedHull::new(&rest, &stack, &hull_settings);
                 if deformed.stats.dropped_triangles > 0 {
                     warn!(
                         "SDF object {entity}: the deformation sent {} hull triangles to infinity; drawing the rest",

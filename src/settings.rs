@@ -49,6 +49,9 @@ pub struct NlstSettings {
     pub fold_det: f32,
     /// What the composite shows.
     pub debug_view: NlstDebugView,
+    /// Multiplies every hull's [`crate::components::DeformationHull::cells`]:
+    /// above 1 finer hulls (tighter start points, more triangles), below 1 coarser.
+    pub hull_detail: f32,
 }
 
 impl Default for NlstSettings {
@@ -62,6 +65,7 @@ impl Default for NlstSettings {
             max_substeps: t.max_substeps,
             fold_det: t.fold_det as f32,
             debug_view: NlstDebugView::None,
+            hull_detail: 1.0,
         }
     }
 }

@@ -297,3 +297,68 @@ fn sdf_files_load_and_bad_ones_fail_with_the_field_named() {
     let message = error.to_string();
     assert!(message.contains("Sphere.radius"), "{message}");
 }
+
+#[test]
+fn lit_sdf_looks_like_a_lit_standard_material_mesh() {
+    // A mesh sphere and an SDF sphere, mirror images under x → −x, in light
+    // without an x component: the same shading model gives mirrored pixels alike.
+    const N: u32 = 96;
+    let mut app = headless_app();
+    app.world_mut().insert_resource(GlobalAmbientLight { brightness: 0.0, ..default() });
+    let base = Color::srgb(0.6, 0.5, 0.4);
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.8)).unwrap());
+    app.world_mut().spawn((
+        SdfShape(sdf),
+        SdfMaterial { base_color: base, perceptual_roughness: 0.5, ..default() },
+        Transform::from_xyz(1.0, 0.0, 0.0),
+    ));
+    let mesh = app.world_mut().resource_mut::<Assets<Mesh>>().add(Sphere::new(0.8).mesh().uv(128, 64));
+    let material = app.world_mut().resource_mut::<Assets<StandardMaterial>>().add(StandardMaterial {
+        base_color: base,
+        perceptual_roughness: 0.5,
+        ..default()
+    });
+    app.world_mut().spawn((Mesh3d(mesh), MeshMaterial3d(material), Transform::from_xyz(-1.0, 0.0, 0.0)));
+    app.world_mut().spawn((
+        DirectionalLight { illuminance: 5_000.0, ..default() },
+        Transform::from_xyz(0.0, 2.0, 3.0).looking_at(Vec3::ZERO, Vec3::Y),
+    ));
+    let (_, image) = spawn_camera(&mut app, N, N, Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, TextureFormat::Rgba8UnormSrgb);
+    let shot = capture(&mut app, &image, 3);
+    save(&shot, concat!(env!("CARGO_TARGET_TMPDIR"), "/plugin_lit_vs_standard.png"));
+    let (mut total, mut count, mut worst) = (0.0, 0, 0.0f64);
+    for y in 0..N {
+        for x in N / 2..N {
+            let (sdf_px, mesh_px) = (pixel(&shot, x, y), pixel(&shot, N - 1 - x, y));
+            let background = |p: [u8; 4]| p[..3] == [0, 0, 255];
+            if background(sdf_px) || background(mesh_px) {
+                continue;
+            }
+            let d = (0..3).map(|c| (sdf_px[c] as f64 - mesh_px[c] as f64).abs()).sum::<f64>() / 3.0;
+            total += d;
+            worst = worst.max(d);
+            count += 1;
+        }
+    }
+    let mean = total / count as f64;
+    println!("lit SDF vs StandardMaterial mesh: {count} pixel pairs, mean |Δ| {mean:.2}/255, worst {worst:.0}/255");
+    assert!(count > 800, "both spheres must be on screen ({count} pairs)");
+    assert!(mean < 6.0, "the SDF is lit unlike StandardMaterial: mean difference {mean:.2}/255");
+}
+
+#[test]
+fn the_hull_detail_setting_refines_every_hull() {
+    let mut app = headless_app();
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::torus(0.8, 0.3)).unwrap());
+    let shape = app.world_mut().spawn(SdfShape(sdf)).id();
+    app.update();
+    let coarse = app.world().get::<DeformationHull>(shape).unwrap().triangle_count();
+    app.world_mut().resource_mut::<NlstSettings>().hull_detail = 2.0;
+    app.update();
+    let fine = app.world().get::<DeformationHull>(shape).unwrap().triangle_count();
+    assert!(coarse > 100 && fine > 3 * coarse, "{coarse} → {fine} triangles");
+    // Nothing changed: no rebuild.
+    let generation = app.world().get::<DeformationHull>(shape).unwrap().generation();
+    app.update();
+    assert_eq!(app.world().get::<DeformationHull>(shape).unwrap().generation(), generation);
+}
