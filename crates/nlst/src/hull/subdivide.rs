@@ -94,11 +94,8 @@ impl DeformedHull {
         let mut triangles = hull.triangles.clone();
         let mut stats = SubdivisionStats::default();
         let margin = hull.margin;
-        for _ in 0..settings.max_levels {
-            if triangles.len() * 4 > settings.max_triangles {
-                stats.truncated = true;
-                break;
-            }
+        // Every unique edge with its linearisation error over its threshold.
+        let evaluate = |triangles: &[[u32; 3]], rest: &[DVec3], world: &[DVec3]| {
             let mut edges: Vec<(u32, u32)> = triangles
                 .iter()
                 .flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])])
@@ -106,25 +103,44 @@ impl DeformedHull {
                 .collect();
             edges.sort_unstable();
             edges.dedup();
-            let decisions: Vec<bool> = edges
+            let judged: Vec<(bool, f64)> = edges
                 .par_iter()
                 .map(|&(a, b)| {
                     let (a, b) = (a as usize, b as usize);
                     let (e, t) = edge_error(d, rest[a], rest[b], world[a], world[b], margin, settings.error_fraction);
-                    split(e, t)
+                    let ratio = if t > 0.0 {
+                        e / t
+                    } else if e > 0.0 {
+                        f64::INFINITY
+                    } else {
+                        0.0
+                    };
+                    (split(e, t), ratio)
                 })
                 .collect();
-            let mut midpoint: HashMap<(u32, u32), u32> = HashMap::new();
+            (edges, judged)
+        };
+        let worst = |judged: &[(bool, f64)]| judged.iter().map(|j| j.1).fold(0.0, f64::max);
+        let mut settled = None;
+        for _ in 0..settings.max_levels {
+            if triangles.len() * 4 > settings.max_triangles {
+                stats.truncated = true;
+                break;
+            }
+            let (edges, judged) = evaluate(&triangles, &rest, &world);
             let new_rest: Vec<DVec3> = edges
                 .iter()
-                .zip(&decisions)
-                .filter(|(_, s)| **s)
+                .zip(&judged)
+                .filter(|(_, j)| j.0)
                 .map(|(&(a, b), _)| (rest[a as usize] + rest[b as usize]) * 0.5)
                 .collect();
             if new_rest.is_empty() {
+                // Every edge was just judged fine: that is the error left.
+                settled = Some(worst(&judged));
                 break;
             }
-            for (&(a, b), _) in edges.iter().zip(&decisions).filter(|(_, s)| **s) {
+            let mut midpoint: HashMap<(u32, u32), u32> = HashMap::new();
+            for (&(a, b), _) in edges.iter().zip(&judged).filter(|(_, j)| j.0) {
                 midpoint.insert((a, b), (rest.len() + midpoint.len()) as u32);
             }
             world.extend(new_rest.par_iter().map(|&p| d.apply(p)).collect::<Vec<_>>());
@@ -138,26 +154,8 @@ impl DeformedHull {
             }
             triangles = next;
         }
-        // What is left: the worst error against its threshold, over all edges.
-        stats.worst_error_ratio = triangles
-            .par_iter()
-            .map(|t| {
-                (0..3)
-                    .map(|k| {
-                        let (a, b) = (t[k] as usize, t[(k + 1) % 3] as usize);
-                        let (e, th) =
-                            edge_error(d, rest[a], rest[b], world[a], world[b], margin, settings.error_fraction);
-                        if th > 0.0 {
-                            e / th
-                        } else if e > 0.0 {
-                            f64::INFINITY
-                        } else {
-                            0.0
-                        }
-                    })
-                    .fold(0.0, f64::max)
-            })
-            .reduce(|| 0.0, f64::max);
+        // Stopped by a limit: judge the edges that are left once more.
+        stats.worst_error_ratio = settled.unwrap_or_else(|| worst(&evaluate(&triangles, &rest, &world).1));
         // A non-finite vertex (an invalid deformer) cannot be traced or bounded.
         let before = triangles.len();
         triangles.retain(|t| t.iter().all(|&i| world[i as usize].is_finite()));
