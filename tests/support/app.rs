@@ -47,9 +47,11 @@ pub fn spawn_camera(
     (camera, handle)
 }
 
-/// Renders until a screenshot of `image` arrives (at most `max_updates`).
+/// Renders `warmup` frames (at least 4: rendering is pipelined one frame behind
+/// and pipelines specialised in a frame are ready in the next), then until a
+/// screenshot of `image` arrives.
 pub fn capture(app: &mut App, image: &Handle<Image>, warmup: usize) -> Image {
-    for _ in 0..warmup {
+    for _ in 0..warmup.max(4) {
         app.update();
     }
     let slot: Arc<Mutex<Option<Image>>> = Arc::default();
