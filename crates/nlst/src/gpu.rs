@@ -8,10 +8,11 @@ use crate::hull::DeformedHull;
 use crate::sdf::{SdfProgram, wgsl_definitions};
 use crate::trace::Outcome;
 
-/// Hull crossings a GPU ray keeps (the nearest ones); the CPU keeps all.
-pub const MAX_CROSSINGS: u32 = 16;
+/// Hull crossings a GPU ray keeps (the nearest ones), so at most four segments;
+/// the CPU keeps all. Smaller per-pixel arrays made lavapipe about 1.5x faster.
+pub const MAX_CROSSINGS: u32 = 8;
 /// Hull segments a GPU ray traces.
-pub const MAX_SEGMENTS: u32 = 8;
+pub const MAX_SEGMENTS: u32 = 4;
 /// Depth of the GPU's BVH traversal stack; deeper subtrees are skipped.
 pub const BVH_STACK: u32 = 64;
 
