@@ -11,9 +11,7 @@ mod scene;
 
 use std::time::{Duration, Instant};
 
-use bevy::camera::RenderTarget;
 use bevy::prelude::*;
-use bevy::render::render_resource::TextureFormat;
 use bevy::time::TimeUpdateStrategy;
 use bevy_nlst::prelude::*;
 
@@ -39,22 +37,8 @@ fn median_ms(variant: Variant) -> (f64, f64, usize) {
         })
         .add_systems(Startup, scene::setup)
         .add_systems(Update, (scene::animate, scene::orbit));
-    app.finish();
-    app.cleanup();
-    let image = app.world_mut().resource_mut::<Assets<Image>>().add(Image::new_target_texture(
-        SIZE,
-        SIZE,
-        TextureFormat::Rgba8UnormSrgb,
-        None,
-    ));
-    app.world_mut().spawn((Camera3d::default(), scene::Orbit, RenderTarget::Image(image.into()), Transform::default()));
-    for _ in 0..50 {
-        app.update();
-        let mut hulls = app.world_mut().query::<&DeformationHull>();
-        if hulls.iter(app.world()).count() == 3 && hulls.iter(app.world()).all(|h| h.generation() > 0) {
-            break;
-        }
-    }
+    scene::headless_camera(&mut app, SIZE);
+    scene::wait_for_hulls(&mut app);
     if matches!(variant, Variant::MeshesOnly) {
         let shapes: Vec<Entity> =
             app.world_mut().query_filtered::<Entity, With<SdfShape>>().iter(app.world()).collect();

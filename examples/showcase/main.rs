@@ -13,9 +13,7 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use bevy::camera::RenderTarget;
 use bevy::prelude::*;
-use bevy::render::render_resource::TextureFormat;
 use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured};
 use bevy::time::TimeUpdateStrategy;
 use bevy_nlst::prelude::*;
@@ -42,7 +40,7 @@ fn main() {
     app.add_plugins(NlstPlugin).add_systems(Startup, setup).add_systems(Update, (animate, orbit));
     if windowed {
         app.add_systems(Startup, |mut commands: Commands| {
-            commands.queue(|world: &mut World| spawn_camera(world, None))
+            commands.spawn((Camera3d::default(), Orbit, Transform::default()));
         });
         app.run();
     } else {
@@ -50,38 +48,12 @@ fn main() {
     }
 }
 
-fn spawn_camera(world: &mut World, target: Option<Handle<Image>>) {
-    let mut camera = world.spawn((
-        Camera3d::default(),
-        Orbit,
-        Transform::from_xyz(0.0, 2.6, 5.5).looking_at(Vec3::new(0.0, 0.8, 0.0), Vec3::Y),
-    ));
-    if let Some(image) = target {
-        camera.insert(RenderTarget::Image(image.into()));
-    }
-}
-
 /// Renders `FRAMES` frames into an image and writes each to a PNG.
 fn run_headless(mut app: App) {
-    app.finish();
-    app.cleanup();
-    let image = app.world_mut().resource_mut::<Assets<Image>>().add(Image::new_target_texture(
-        SIZE,
-        SIZE,
-        TextureFormat::Rgba8UnormSrgb,
-        None,
-    ));
-    spawn_camera(app.world_mut(), Some(image.clone()));
+    let image = scene::headless_camera(&mut app, SIZE);
     let dir = std::path::Path::new("out/showcase");
     std::fs::create_dir_all(dir).expect("out/showcase");
-    // Let the blob load and every hull build (each update renders a frame).
-    for _ in 0..50 {
-        app.update();
-        let mut hulls = app.world_mut().query::<&DeformationHull>();
-        if hulls.iter(app.world()).count() == 3 && hulls.iter(app.world()).all(|h| h.generation() > 0) {
-            break;
-        }
-    }
+    scene::wait_for_hulls(&mut app);
     for frame in 0..FRAMES {
         let done: Arc<Mutex<bool>> = Arc::default();
         let flag = done.clone();

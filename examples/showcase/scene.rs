@@ -1,6 +1,8 @@
 //! The showcase scene, shared by the showcase and the frame-time benchmark.
 
+use bevy::camera::RenderTarget;
 use bevy::prelude::*;
+use bevy::render::render_resource::TextureFormat;
 use bevy_nlst::prelude::*;
 use nlst::glam::DVec3;
 
@@ -84,5 +86,33 @@ pub fn orbit(time: Res<Time>, mut cameras: Query<&mut Transform, With<Orbit>>) {
     for mut transform in &mut cameras {
         *transform =
             Transform::from_xyz(5.5 * a.sin(), 2.6, 5.5 * a.cos()).looking_at(Vec3::new(0.0, 0.8, 0.0), Vec3::Y);
+    }
+}
+
+/// Finishes a headless app and adds an orbiting camera rendering into a new
+/// `size × size` image, which it returns.
+pub fn headless_camera(app: &mut App, size: u32) -> Handle<Image> {
+    app.finish();
+    app.cleanup();
+    let target = Image::new_target_texture(size, size, TextureFormat::Rgba8UnormSrgb, None);
+    let image = app.world_mut().resource_mut::<Assets<Image>>().add(target);
+    app.world_mut().spawn((
+        Camera3d::default(),
+        Orbit,
+        RenderTarget::Image(image.clone().into()),
+        Transform::default(),
+    ));
+    image
+}
+
+/// Updates until the blob has loaded and all three hulls are built (each
+/// update renders a frame), at most 50 times.
+pub fn wait_for_hulls(app: &mut App) {
+    for _ in 0..50 {
+        app.update();
+        let mut hulls = app.world_mut().query::<&DeformationHull>();
+        if hulls.iter(app.world()).count() == 3 && hulls.iter(app.world()).all(|h| h.generation() > 0) {
+            break;
+        }
     }
 }
