@@ -362,3 +362,33 @@ fn the_hull_detail_setting_refines_every_hull() {
     app.update();
     assert_eq!(app.world().get::<DeformationHull>(shape).unwrap().generation(), generation);
 }
+
+#[test]
+fn several_sdf_objects_each_with_their_own_stack_occlude_each_other() {
+    let mut app = headless_app();
+    let sphere = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.6)).unwrap());
+    // Green in front (z = 1), red behind (z = −1) and to the right; the red one is twisted apart.
+    let green = app
+        .world_mut()
+        .spawn((SdfShape(sphere.clone()), unlit_sdf(Color::srgb(0.0, 1.0, 0.0)), Transform::from_xyz(0.0, 0.0, 1.0)))
+        .id();
+    let red = app
+        .world_mut()
+        .spawn((SdfShape(sphere), unlit_sdf(Color::srgb(1.0, 0.0, 0.0)), Transform::from_xyz(0.7, 0.0, -1.0)))
+        .id();
+    let grab = Kelvinlet::grab(DVec3::new(0.0, 0.6, 0.0), 0.4, DVec3::new(0.0, 0.5, 0.0));
+    app.world_mut().spawn((SdfDeformer::new(Deformer::Kelvinlet(grab), 0), DeformerOf(red)));
+    let (_, image) =
+        spawn_camera(&mut app, 64, 64, Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, TextureFormat::Rgba8UnormSrgb);
+    let shot = capture(&mut app, &image, 2);
+    save(&shot, concat!(env!("CARGO_TARGET_TMPDIR"), "/plugin_two_objects.png"));
+    let count = |c: [u8; 3]| {
+        (0..64).flat_map(|y| (0..64).map(move |x| (x, y))).filter(|&(x, y)| pixel(&shot, x, y)[..3] == c).count()
+    };
+    let (g, r) = (count([0, 255, 0]), count([255, 0, 0]));
+    assert!(g > 150 && r > 50, "green {g}, red {r} pixels");
+    // Where both project, the nearer (green) one shows.
+    assert_eq!(pixel(&shot, 34, 32)[..3], [0, 255, 0]);
+    assert_ne!(app.world().get::<DeformationHull>(green).unwrap().triangle_count(), 0);
+    assert!(app.world().get::<DeformationHull>(red).unwrap().generation() > 0);
+}
