@@ -12,7 +12,7 @@ use std::time::Instant;
 
 use futures_lite::future::block_on;
 use nlst::deform::Deformation;
-use nlst::gpu::GpuObject;
+use nlst::gpu::{GpuObject, f32_bytes, u32_bytes};
 use nlst::hull::DeformedHull;
 use nlst::scene::Scene;
 use rayon::prelude::*;
@@ -93,14 +93,13 @@ fn main() {
             &nlst::hull::HullSettings { max_levels: 0, ..Default::default() },
         );
         let object = GpuObject::encode(&scene.sdf, stack, &undivided);
-        let bytes = |w: &[u32]| w.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>();
-        let floats: Vec<u8> = object.floats.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let floats = f32_bytes(&object.floats);
         let init = |contents: &[u8], usage| {
             device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: None, contents, usage })
         };
-        let words = init(&bytes(&object.words), wgpu::BufferUsages::STORAGE);
+        let words = init(&u32_bytes(&object.words), wgpu::BufferUsages::STORAGE);
         let floats = init(&floats, wgpu::BufferUsages::STORAGE);
-        let layout = init(&bytes(&object.layout.to_words()), wgpu::BufferUsages::UNIFORM);
+        let layout = init(&u32_bytes(&object.layout.to_words()), wgpu::BufferUsages::UNIFORM);
         let size = (rest.len() * 16) as u64;
         let out = device.create_buffer(&wgpu::BufferDescriptor {
             label: None,

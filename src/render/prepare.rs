@@ -8,19 +8,11 @@ use bevy::render::camera::ExtractedCamera;
 use bevy::render::render_resource::*;
 use bevy::render::renderer::{RenderDevice, RenderQueue};
 use bevy::render::view::{ExtractedView, Msaa, ViewTarget};
-use nlst::gpu::{GpuTraceParams, trace_method};
+use nlst::gpu::{GpuTraceParams, f32_bytes, gpu_gradient_step, trace_method, u32_bytes};
 
 use super::extract::ExtractedSdfObjects;
 use super::pipelines::{CompositeKey, CompositeUniform, NlstPipelines};
 use crate::settings::NlstDebugView;
-
-fn u32_bytes(v: &[u32]) -> Vec<u8> {
-    v.iter().flat_map(|w| w.to_le_bytes()).collect()
-}
-
-fn f32_bytes(v: &[f32]) -> Vec<u8> {
-    v.iter().flat_map(|w| w.to_le_bytes()).collect()
-}
 
 pub(crate) struct CachedObject {
     generation: u64,
@@ -188,7 +180,7 @@ pub(crate) fn prepare_views(
                 hit_fraction: settings.hit_fraction as f32,
                 fold_det: settings.fold_det as f32,
                 object_size: o.object_size,
-                gradient_step: 1e-4 * o.object_size,
+                gradient_step: gpu_gradient_step(o.object_size as f64),
                 method: trace_method::NLST,
                 origin: origin.to_array(),
                 extent: extent.to_array(),

@@ -1,7 +1,7 @@
 //! A headless wgpu device (lavapipe in CI) running the plugin's tracing shader
 //! on an encoded object: the GPU side of the GPU–CPU parity tests.
 
-use bevy_nlst::nlst::gpu::{GpuObject, GpuTraceParams};
+use bevy_nlst::nlst::gpu::{GpuObject, GpuTraceParams, f32_bytes, u32_bytes};
 use futures_lite::future::block_on;
 use wgpu::util::DeviceExt;
 
@@ -29,14 +29,6 @@ impl GpuPixel {
     pub fn evals(&self) -> u32 {
         self.sdf_evals + self.jac_evals
     }
-}
-
-fn bytes_u32(v: &[u32]) -> Vec<u8> {
-    v.iter().flat_map(|w| w.to_le_bytes()).collect()
-}
-
-fn bytes_f32(v: &[f32]) -> Vec<u8> {
-    v.iter().flat_map(|w| w.to_le_bytes()).collect()
 }
 
 impl Gpu {
@@ -88,10 +80,10 @@ impl Gpu {
         let n = (params.size[0] * params.size[1]) as u64;
         let storage = wgpu::BufferUsages::STORAGE;
         let uniform = wgpu::BufferUsages::UNIFORM;
-        let words = self.buffer(&bytes_u32(&object.words), storage);
-        let floats = self.buffer(&bytes_f32(&object.floats), storage);
-        let layout = self.buffer(&bytes_u32(&object.layout.to_words()), uniform);
-        let uniforms = self.buffer(&bytes_u32(&params.to_words()), uniform);
+        let words = self.buffer(&u32_bytes(&object.words), storage);
+        let floats = self.buffer(&f32_bytes(&object.floats), storage);
+        let layout = self.buffer(&u32_bytes(&object.layout.to_words()), uniform);
+        let uniforms = self.buffer(&u32_bytes(&params.to_words()), uniform);
         let out_usage = storage | wgpu::BufferUsages::COPY_SRC;
         let make = |label| {
             self.device.create_buffer(&wgpu::BufferDescriptor {

@@ -16,6 +16,22 @@ pub const MAX_SEGMENTS: u32 = 4;
 /// Depth of the GPU's BVH traversal stack; deeper subtrees are skipped.
 pub const BVH_STACK: u32 = 64;
 
+/// The gradient stencil step on the GPU for a shape of `size`: f32 needs a
+/// coarser step than the CPU's f64 one.
+pub fn gpu_gradient_step(size: f64) -> f32 {
+    (1e-4 * size) as f32
+}
+
+/// Little-endian bytes of words, as buffers are uploaded.
+pub fn u32_bytes(words: &[u32]) -> Vec<u8> {
+    words.iter().flat_map(|w| w.to_le_bytes()).collect()
+}
+
+/// Little-endian bytes of floats, as buffers are uploaded.
+pub fn f32_bytes(floats: &[f32]) -> Vec<u8> {
+    floats.iter().flat_map(|w| w.to_le_bytes()).collect()
+}
+
 /// Deformer kinds as the GPU sees them.
 pub mod deformer_kind {
     /// [`crate::deform::Kelvinlet`].
@@ -340,8 +356,7 @@ impl GpuTraceParams {
             hit_fraction: settings.hit_fraction as f32,
             fold_det: settings.fold_det as f32,
             object_size: sdf.size() as f32,
-            // f32 needs a coarser stencil than the CPU's f64 one.
-            gradient_step: (1e-4 * sdf.size()) as f32,
+            gradient_step: gpu_gradient_step(sdf.size()),
             method,
             origin: [0, 0],
             extent: [width, height],
