@@ -56,7 +56,7 @@ fn gather_stack(
     method: NlstMethod,
 ) -> DeformStack {
     let mut found: Vec<(i32, Entity, Deformer)> = layers
-        .filter(|_| method == NlstMethod::Nlst)
+        .filter(|_| method != NlstMethod::Undeformed)
         .map(|l| {
             l.entities()
                 .iter()

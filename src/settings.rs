@@ -13,6 +13,24 @@ pub enum NlstMethod {
     /// for comparisons. It runs the same tracer, whose curved rays are straight
     /// lines under an affine map.
     Undeformed,
+    /// Baseline: inverse-mapping sphere tracing (straight world rays, `D⁻¹`
+    /// by Newton at every step). Overshoots where the deformation compresses.
+    Inverse,
+    /// Baseline: inverse mapping with steps shortened by
+    /// [`NlstSettings::step_factor`].
+    Reduced,
+}
+
+impl NlstMethod {
+    /// The core's tracer.
+    pub fn core(self) -> nlst::trace::Method {
+        use nlst::trace::Method;
+        match self {
+            NlstMethod::Nlst | NlstMethod::Undeformed => Method::Nlst,
+            NlstMethod::Inverse => Method::Inverse,
+            NlstMethod::Reduced => Method::Reduced,
+        }
+    }
 }
 
 /// What the composite shows.
@@ -47,6 +65,8 @@ pub struct NlstSettings {
     pub max_substeps: u32,
     /// `det J` at or below this is a fold-over.
     pub fold_det: f32,
+    /// The step factor `λ` in (0, 1] of [`NlstMethod::Reduced`].
+    pub step_factor: f32,
     /// What the composite shows.
     pub debug_view: NlstDebugView,
     /// Multiplies every hull's [`crate::components::DeformationHull::cells`]:
@@ -64,6 +84,7 @@ impl Default for NlstSettings {
             max_steps: t.max_steps,
             max_substeps: t.max_substeps,
             fold_det: t.fold_det as f32,
+            step_factor: t.step_factor as f32,
             debug_view: NlstDebugView::None,
             hull_detail: 1.0,
         }
@@ -80,6 +101,7 @@ impl NlstSettings {
             max_steps: self.max_steps,
             max_substeps: self.max_substeps,
             fold_det: self.fold_det as f64,
+            step_factor: self.step_factor as f64,
             ..TraceSettings::default()
         };
         t.validate().map(|_| t)

@@ -10,16 +10,22 @@ pub const SDF: &str = include_str!("../shaders/sdf.wgsl");
 pub const DEFORM: &str = include_str!("../shaders/deform.wgsl");
 /// `hull.wgsl`: BVH traversal, crossings and segments (`nlst::hull`).
 pub const HULL: &str = include_str!("../shaders/hull.wgsl");
-/// `nlst.wgsl`: the tracer and its compute entry point `trace_main` (`nlst::trace`).
+/// `trace.wgsl`: what every tracer shares: bindings, start points, hits (`nlst::trace`).
+pub const TRACE: &str = include_str!("../shaders/trace.wgsl");
+/// `nlst.wgsl`: NLST and undeformed sphere tracing, entry point `trace_main`
+/// (`nlst::trace::{nlst, sphere}`).
 pub const NLST: &str = include_str!("../shaders/nlst.wgsl");
+/// `inverse.wgsl`: the inverse-mapping baselines, entry point `trace_main`
+/// (`nlst::trace::inverse`).
+pub const INVERSE: &str = include_str!("../shaders/inverse.wgsl");
 
 /// `composite.wgsl`: colour and depth of one object into the view (needs only
 /// the generated definitions).
 pub const COMPOSITE: &str = include_str!("../shaders/composite.wgsl");
 
-/// The modules in dependency order, with their names.
+/// The shared modules in dependency order, with their names.
 pub const MODULES: [(&str, &str); 5] =
-    [("object", OBJECT), ("sdf", SDF), ("deform", DEFORM), ("hull", HULL), ("nlst", NLST)];
+    [("object", OBJECT), ("sdf", SDF), ("deform", DEFORM), ("hull", HULL), ("trace", TRACE)];
 
 /// The generated definitions followed by the first `count` modules.
 pub fn compose(count: usize) -> String {
@@ -31,9 +37,27 @@ pub fn compose(count: usize) -> String {
     source
 }
 
-/// The complete tracing shader.
+/// The tracing shader of [`nlst::gpu::trace_method::NLST`] and `SPHERE`.
 pub fn trace_shader() -> String {
-    compose(MODULES.len())
+    let mut source = compose(MODULES.len());
+    source.push_str("\n// ---- nlst.wgsl ----\n");
+    source.push_str(NLST);
+    source
+}
+
+/// The tracing shader of the baselines [`nlst::gpu::trace_method::INVERSE`]
+/// and `REDUCED`.
+pub fn baseline_trace_shader() -> String {
+    let mut source = compose(MODULES.len());
+    source.push_str("\n// ---- inverse.wgsl ----\n");
+    source.push_str(INVERSE);
+    source
+}
+
+/// The tracing shader for a [`nlst::gpu::trace_method`] value.
+pub fn trace_shader_for(method: u32) -> String {
+    use nlst::gpu::trace_method::{INVERSE, REDUCED};
+    if method == INVERSE || method == REDUCED { baseline_trace_shader() } else { trace_shader() }
 }
 
 /// `deform_points.wgsl`: the stack applied to the hull's rest vertices (only for

@@ -126,3 +126,32 @@ fn gpu_flags_fold_over_and_stays_finite() {
             && p.steps <= scene.scene.trace.max_steps)
     );
 }
+
+#[test]
+fn gpu_inverse_mapping_baselines_match_the_cpu() {
+    // The baselines run on the GPU too (for the GPU sweep): they must fail the
+    // way the CPU's do, so the comparison is of methods, not of ports.
+    let gpu = Gpu::shared();
+    let path = format!("{}/crates/nlst/scenes/twisted_bar.ron", env!("CARGO_MANIFEST_DIR"));
+    let scene = Scene::load(path).unwrap().prepare().unwrap();
+    let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
+    for method in [Method::Inverse, Method::Reduced] {
+        let cpu = scene.render(method, 96);
+        let code = trace_method::of(method).unwrap();
+        let params = GpuTraceParams::new(&scene.scene.camera, 96, 96, &scene.scene.trace, &scene.sdf, code);
+        let pixels = gpu.trace(&object, &params);
+        let p = parity(&cpu.pixels, &pixels, scene.object_size());
+        let gpu_sdf = pixels.iter().map(|p| p.sdf_evals as f64).sum::<f64>() / pixels.len() as f64;
+        println!(
+            "{}: hit masks differ on {:.3}%, depth within 1e-3 on {:.2}% of {}, GPU SDF evals/px {gpu_sdf:.2} (CPU {:.2})",
+            method.name(),
+            p.hit_mask_differs_pct,
+            p.depth_within_pct,
+            p.both_hit,
+            cpu.summary().sdf_evals_per_px
+        );
+        assert!(p.both_hit > 500 && p.hit_mask_differs_pct <= 0.2, "{}: {:.3}%", method.name(), p.hit_mask_differs_pct);
+        assert!(p.depth_within_pct >= 99.5, "{}: depth agrees on only {:.2}%", method.name(), p.depth_within_pct);
+        assert!(pixels.iter().all(|p| p.t.is_finite() && p.steps <= scene.scene.trace.max_steps));
+    }
+}

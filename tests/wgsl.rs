@@ -1,7 +1,9 @@
 //! Every WGSL module parses and validates with naga (no GPU needed), each with
 //! the modules it depends on.
 
-use bevy_nlst::shaders::{MODULES, compose, composite_shader, deform_points_shader, trace_shader};
+use bevy_nlst::shaders::{
+    MODULES, baseline_trace_shader, compose, composite_shader, deform_points_shader, trace_shader,
+};
 
 fn validate(source: &str) -> Result<naga::Module, String> {
     let module = naga::front::wgsl::parse_str(source).map_err(|e| e.emit_to_string(source))?;
@@ -19,6 +21,12 @@ fn every_module_validates_with_its_dependencies() {
             panic!("{name}.wgsl does not validate:\n{e}");
         }
     }
+}
+
+#[test]
+fn the_baseline_tracer_validates() {
+    let module = validate(&baseline_trace_shader()).unwrap_or_else(|e| panic!("inverse.wgsl does not validate:\n{e}"));
+    assert!(module.entry_points.iter().any(|e| e.name == "trace_main" && e.stage == naga::ShaderStage::Compute));
 }
 
 #[test]

@@ -21,6 +21,7 @@ pub use pipelines::composite_uniform_size;
 #[derive(Resource, Clone)]
 pub(crate) struct NlstShaders {
     pub trace: Handle<Shader>,
+    pub baseline_trace: Handle<Shader>,
     pub composite: Handle<Shader>,
 }
 
@@ -35,6 +36,8 @@ impl Plugin for NlstRenderPlugin {
         };
         let handles = NlstShaders {
             trace: shaders.add(Shader::from_wgsl(crate::shaders::trace_shader(), "bevy_nlst/trace.wgsl")),
+            baseline_trace: shaders
+                .add(Shader::from_wgsl(crate::shaders::baseline_trace_shader(), "bevy_nlst/baseline_trace.wgsl")),
             composite: shaders.add(Shader::from_wgsl(crate::shaders::composite_shader(), "bevy_nlst/composite.wgsl")),
         };
         let Some(render_app) = app.get_sub_app_mut(RenderApp) else { return };

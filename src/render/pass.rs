@@ -2,29 +2,32 @@
 //! into the view's main colour and depth, between the opaque and transparent passes.
 
 use bevy::prelude::*;
+use bevy::render::diagnostic::RecordDiagnostics;
 use bevy::render::render_resource::*;
 use bevy::render::renderer::{RenderContext, ViewQuery};
 use bevy::render::view::{ViewDepthTexture, ViewTarget};
 
-use super::pipelines::NlstPipelines;
 use super::prepare::{GpuObjectCache, NlstViewPasses};
 
 pub(crate) fn nlst_pass(
     view: ViewQuery<(&ViewTarget, &ViewDepthTexture, &NlstViewPasses)>,
-    pipelines: Option<Res<NlstPipelines>>,
     pipeline_cache: Res<PipelineCache>,
     objects: Res<GpuObjectCache>,
     mut ctx: RenderContext,
 ) {
-    let Some(pipelines) = pipelines else { return };
     let (target, depth, passes) = view.into_inner();
     // Pipelines compile asynchronously: skip frames until both exist.
     let (Some(trace), Some(composite)) = (
-        pipeline_cache.get_compute_pipeline(pipelines.trace),
+        pipeline_cache.get_compute_pipeline(passes.trace_pipeline),
         pipeline_cache.get_render_pipeline(passes.composite_pipeline),
     ) else {
         return;
     };
+    // GPU time of all SDF objects of the view, as `render/nlst/elapsed_gpu` in
+    // the `DiagnosticsStore` when `RenderDiagnosticsPlugin` is added (timestamp queries).
+    let diagnostics = ctx.diagnostic_recorder();
+    let diagnostics = diagnostics.as_deref();
+    let span = diagnostics.time_span(ctx.command_encoder(), "nlst");
     for p in &passes.passes {
         let Some(object) = objects.0.get(&p.object) else { continue };
         {
@@ -49,4 +52,5 @@ pub(crate) fn nlst_pass(
         pass.set_bind_group(0, &p.composite_bind_group, &[]);
         pass.draw(0..3, 0..1);
     }
+    span.end(ctx.command_encoder());
 }

@@ -47,7 +47,30 @@ pub(crate) struct NlstPipelines {
     pub trace_layout: BindGroupLayoutDescriptor,
     pub composite_layout: BindGroupLayoutDescriptor,
     pub trace: CachedComputePipelineId,
+    /// The inverse-mapping baselines' tracer, queued when first used (it is
+    /// only for comparisons, and lavapipe takes minutes to compile a tracer).
+    pub baseline_trace: Option<CachedComputePipelineId>,
+    baseline_shader: Handle<Shader>,
     composite_shader: Handle<Shader>,
+}
+
+impl NlstPipelines {
+    /// The tracing pipeline for a [`nlst::gpu::trace_method`] value, queued on first use.
+    pub fn trace_for(&mut self, method: u32, pipeline_cache: &PipelineCache) -> CachedComputePipelineId {
+        use nlst::gpu::trace_method::{INVERSE, REDUCED};
+        if method != INVERSE && method != REDUCED {
+            return self.trace;
+        }
+        *self.baseline_trace.get_or_insert_with(|| {
+            pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
+                label: Some("nlst_baseline_trace".into()),
+                layout: vec![self.object_layout.clone(), self.trace_layout.clone()],
+                shader: self.baseline_shader.clone(),
+                entry_point: Some("trace_main".into()),
+                ..default()
+            })
+        })
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -100,6 +123,8 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
         trace_layout,
         composite_layout,
         trace,
+        baseline_trace: None,
+        baseline_shader: shaders.baseline_trace.clone(),
         composite_shader: shaders.composite.clone(),
     });
 }

@@ -67,6 +67,7 @@ pub(crate) struct ObjectPass {
 #[derive(Component)]
 pub(crate) struct NlstViewPasses {
     pub passes: Vec<ObjectPass>,
+    pub trace_pipeline: CachedComputePipelineId,
     pub composite_pipeline: CachedRenderPipelineId,
 }
 
@@ -107,11 +108,13 @@ pub(crate) fn prepare_views(
     mut buffers: ResMut<ViewBufferCache>,
     device: Res<RenderDevice>,
     queue: Res<RenderQueue>,
-    pipelines: Option<Res<NlstPipelines>>,
+    pipelines: Option<ResMut<NlstPipelines>>,
     pipeline_cache: Res<PipelineCache>,
     mut specializer: ResMut<SpecializedRenderPipelines<NlstPipelines>>,
 ) {
-    let Some(pipelines) = pipelines else { return };
+    let Some(mut pipelines) = pipelines else { return };
+    let method = trace_method::of(objects.settings.method.core()).unwrap_or(trace_method::NLST);
+    let trace_pipeline = pipelines.trace_for(method, &pipeline_cache);
     buffers.0.retain(|e, _| views.contains(*e));
     let settings = match objects.settings.trace_settings() {
         Ok(s) => s,
@@ -181,7 +184,8 @@ pub(crate) fn prepare_views(
                 fold_det: settings.fold_det as f32,
                 object_size: o.object_size,
                 gradient_step: gpu_gradient_step(o.object_size as f64),
-                method: trace_method::NLST,
+                method,
+                step_factor: settings.step_factor as f32,
                 origin: origin.to_array(),
                 extent: extent.to_array(),
             };
@@ -243,7 +247,7 @@ pub(crate) fn prepare_views(
                 workgroups: UVec2::new(extent.x.div_ceil(8), extent.y.div_ceil(8)),
             });
         }
-        commands.entity(view_entity).insert(NlstViewPasses { passes, composite_pipeline });
+        commands.entity(view_entity).insert(NlstViewPasses { passes, trace_pipeline, composite_pipeline });
     }
 }
 

@@ -10,6 +10,7 @@ pub struct Gpu {
     pub queue: wgpu::Queue,
     pub adapter: String,
     pipeline: wgpu::ComputePipeline,
+    baseline: std::sync::OnceLock<wgpu::ComputePipeline>,
 }
 
 /// What the shader wrote for one pixel.
@@ -53,22 +54,19 @@ impl Gpu {
             ..Default::default()
         }))
         .expect("device");
-        let start = std::time::Instant::now();
-        let source = bevy_nlst::shaders::trace_shader();
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("nlst trace"),
-            source: wgpu::ShaderSource::Wgsl(source.into()),
-        });
-        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("nlst trace"),
-            layout: None,
-            module: &module,
-            entry_point: Some("trace_main"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
-        println!("tracing shader compiled in {:.1} s on {name}", start.elapsed().as_secs_f64());
-        Gpu { device, queue, adapter: name, pipeline }
+        let pipeline = compile(&device, bevy_nlst::shaders::trace_shader(), &name);
+        Gpu { device, queue, adapter: name, pipeline, baseline: Default::default() }
+    }
+
+    /// The pipeline of `params.method` (the baselines' compiled on first use).
+    fn pipeline(&self, params: &GpuTraceParams) -> &wgpu::ComputePipeline {
+        use bevy_nlst::nlst::gpu::trace_method::{INVERSE, REDUCED};
+        if params.method == INVERSE || params.method == REDUCED {
+            self.baseline
+                .get_or_init(|| compile(&self.device, bevy_nlst::shaders::baseline_trace_shader(), &self.adapter))
+        } else {
+            &self.pipeline
+        }
     }
 
     fn buffer(&self, contents: &[u8], usage: wgpu::BufferUsages) -> wgpu::Buffer {
@@ -102,6 +100,7 @@ impl Gpu {
                 mapped_at_creation: false,
             })
         };
+        let pipeline = self.pipeline(params);
         let (hit_read, info_read) = (read("hit read"), read("info read"));
         let group = |index: u32, buffers: &[&wgpu::Buffer]| {
             let entries: Vec<wgpu::BindGroupEntry> = buffers
@@ -111,7 +110,7 @@ impl Gpu {
                 .collect();
             self.device.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: None,
-                layout: &self.pipeline.get_bind_group_layout(index),
+                layout: &pipeline.get_bind_group_layout(index),
                 entries: &entries,
             })
         };
@@ -120,7 +119,7 @@ impl Gpu {
         let mut encoder = self.device.create_command_encoder(&Default::default());
         {
             let mut pass = encoder.begin_compute_pass(&Default::default());
-            pass.set_pipeline(&self.pipeline);
+            pass.set_pipeline(pipeline);
             pass.set_bind_group(0, &g0, &[]);
             pass.set_bind_group(1, &g1, &[]);
             pass.dispatch_workgroups(params.extent[0].div_ceil(8), params.extent[1].div_ceil(8), 1);
@@ -148,4 +147,23 @@ impl Gpu {
             })
             .collect()
     }
+}
+
+/// Compiles one tracing shader (lavapipe: minutes cold, then Mesa's disk cache).
+fn compile(device: &wgpu::Device, source: String, adapter: &str) -> wgpu::ComputePipeline {
+    let start = std::time::Instant::now();
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("nlst trace"),
+        source: wgpu::ShaderSource::Wgsl(source.into()),
+    });
+    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some("nlst trace"),
+        layout: None,
+        module: &module,
+        entry_point: Some("trace_main"),
+        compilation_options: Default::default(),
+        cache: None,
+    });
+    println!("tracing shader compiled in {:.1} s on {adapter}", start.elapsed().as_secs_f64());
+    pipeline
 }

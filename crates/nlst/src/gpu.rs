@@ -134,6 +134,11 @@ pub struct GpuObject {
 }
 
 impl GpuObject {
+    /// Bytes the object takes on the GPU: its words, floats and layout.
+    pub fn byte_size(&self) -> usize {
+        4 * (self.words.len() + self.floats.len() + self.layout.to_words().len())
+    }
+
     /// Encodes a shape, its deformation stack and its deformed hull.
     pub fn encode(sdf: &SdfProgram, stack: &DeformStack, hull: &DeformedHull) -> Self {
         let mut o = GpuObject::default();
@@ -311,8 +316,10 @@ pub struct GpuTraceParams {
     pub object_size: f32,
     /// Gradient stencil step.
     pub gradient_step: f32,
-    /// 0: NLST, 1: undeformed sphere tracing.
+    /// One of [`trace_method`].
     pub method: u32,
+    /// The reduced-step baseline's `λ` ([`trace_method::REDUCED`]).
+    pub step_factor: f32,
     /// First pixel of the traced rectangle (the object's screen bounds).
     pub origin: [u32; 2],
     /// Size of the traced rectangle.
@@ -325,6 +332,23 @@ pub mod trace_method {
     pub const NLST: u32 = 0;
     /// Sphere tracing of the undeformed shape.
     pub const SPHERE: u32 = 1;
+    /// Inverse-mapping sphere tracing.
+    pub const INVERSE: u32 = 2;
+    /// Inverse mapping with the step reduced by `step_factor`.
+    pub const REDUCED: u32 = 3;
+
+    /// The value for a core [`crate::trace::Method`]; the reference has no GPU
+    /// version and gets `None`.
+    pub fn of(method: crate::trace::Method) -> Option<u32> {
+        use crate::trace::Method;
+        match method {
+            Method::Nlst => Some(NLST),
+            Method::Sphere => Some(SPHERE),
+            Method::Inverse => Some(INVERSE),
+            Method::Reduced => Some(REDUCED),
+            Method::Reference => None,
+        }
+    }
 }
 
 impl GpuTraceParams {
@@ -358,6 +382,7 @@ impl GpuTraceParams {
             object_size: sdf.size() as f32,
             gradient_step: gpu_gradient_step(sdf.size()),
             method,
+            step_factor: settings.step_factor as f32,
             origin: [0, 0],
             extent: [width, height],
         }
@@ -396,7 +421,7 @@ impl GpuTraceParams {
             b(self.object_size),
             b(self.gradient_step),
             self.method,
-            0,
+            b(self.step_factor),
             self.origin[0],
             self.origin[1],
             self.extent[0],
@@ -425,7 +450,7 @@ impl GpuTraceParams {
     object_size: f32,
     gradient_step: f32,
     method: u32,
-    _pad0: u32,
+    step_factor: f32,
     origin: vec2<u32>,
     extent: vec2<u32>,
     _pad1: u32,
@@ -461,11 +486,14 @@ pub fn wgsl_definitions_all() -> String {
     ] {
         s.push_str(&format!("const {name}: u32 = {v}u;\n"));
     }
-    s.push_str(&format!(
-        "const TRACE_NLST: u32 = {}u;\nconst TRACE_SPHERE: u32 = {}u;\n",
-        trace_method::NLST,
-        trace_method::SPHERE
-    ));
+    for (name, v) in [
+        ("TRACE_NLST", trace_method::NLST),
+        ("TRACE_SPHERE", trace_method::SPHERE),
+        ("TRACE_INVERSE", trace_method::INVERSE),
+        ("TRACE_REDUCED", trace_method::REDUCED),
+    ] {
+        s.push_str(&format!("const {name}: u32 = {v}u;\n"));
+    }
     s.push_str(&GpuLayout::wgsl());
     s.push_str(GpuTraceParams::wgsl());
     s

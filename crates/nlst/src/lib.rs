@@ -7,6 +7,8 @@
 //!
 //! - [`sdf`]: SDF trees, their RON format, the flat program both the CPU and the
 //!   GPU interpret, and the CPU interpreter.
+//! - [`baseline`]: the mesh-then-deform renderer the tracers are measured against.
+//! - [`bench`]: speed against accuracy for every method, and the stability suite.
 //! - [`deform`]: forward maps with Jacobians (Kelvinlets, skinning, lattices,
 //!   warps) and their composition.
 //! - [`hull`]: the coarse mesh around a shape that gives each ray its start point.
@@ -42,6 +44,8 @@
 
 #![warn(missing_docs)]
 
+pub mod baseline;
+pub mod bench;
 pub mod deform;
 pub mod frame;
 pub mod gpu;

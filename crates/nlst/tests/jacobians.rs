@@ -60,9 +60,8 @@ fn kelvinlet_jacobians() {
 
 fn skin() -> LinearBlendSkin {
     let r = |axis: DVec3, deg: f64| DQuat::from_axis_angle(axis.normalize(), deg.to_radians());
-    LinearBlendSkin {
-        support: 0.7,
-        joints: vec![
+    LinearBlendSkin::from_bones(
+        vec![
             SkinJoint { head: DVec3::new(-1.0, 0.0, 0.0), tail: DVec3::ZERO, matrix: DAffine3::IDENTITY },
             SkinJoint {
                 head: DVec3::ZERO,
@@ -81,7 +80,17 @@ fn skin() -> LinearBlendSkin {
                 matrix: DAffine3::from_scale(DVec3::splat(1.2)),
             },
         ],
-    }
+        0.7,
+    )
+}
+
+/// The same skeleton with its bone weights baked into a volume.
+fn volume_skin() -> LinearBlendSkin {
+    let bones = skin();
+    let volume = WeightVolume::bake(DVec3::new(-1.6, -1.1, -1.1), DVec3::new(1.6, 1.6, 1.1), 23, |x| {
+        bones.bone_weights(x).into_iter().map(|(j, w, _)| (j as u32, w)).collect()
+    });
+    LinearBlendSkin { weights: SkinWeights::Volume(volume), ..bones }
 }
 
 #[test]
@@ -98,6 +107,75 @@ fn skinning_jacobian_with_weight_gradients() {
         let grad: DVec3 = w.iter().map(|(_, _, g)| *g).sum();
         assert!((sum - 1.0).abs() < 1e-12 && grad.length() < 1e-9, "at {x}: Σw = {sum}, Σ∇w = {grad}");
     }
+}
+
+#[test]
+fn skinning_jacobian_with_baked_weight_volume() {
+    let s = volume_skin();
+    s.validate("skin").unwrap();
+    let SkinWeights::Volume(v) = &s.weights else { unreachable!() };
+    // The trilinear field is smooth inside each cell: test points off the cell
+    // faces (central differences straddling a face see the kink), inside the box and out.
+    let mut rng = SmallRng::seed_from_u64(5);
+    let mut tested = 0;
+    let mut worst: f64 = 0.0;
+    while tested < POINTS {
+        let x = DVec3::new(rng.random_range(-2.0..2.0), rng.random_range(-1.5..2.0), rng.random_range(-1.5..1.5));
+        let q = (x - v.min) / v.cell;
+        if (q - q.round()).abs().min_element() < 1e-4 {
+            continue;
+        }
+        tested += 1;
+        let (p, j) = s.apply_with_jacobian(x);
+        assert!((p - s.apply(x)).length() < 1e-12);
+        let fd = finite_difference(&s, x);
+        let err = frobenius(&(j - fd)) / frobenius(&fd).max(1e-12);
+        assert!(err < 1e-4, "volume skin: Jacobian relative error {err:.3e} at {x}\nanalytic {j}\nfd {fd}");
+        worst = worst.max(err);
+        let w = s.weights(x);
+        let sum: f64 = w.iter().map(|(_, w, _)| w).sum();
+        let grad: DVec3 = w.iter().map(|(_, _, g)| *g).sum();
+        assert!((sum - 1.0).abs() < 1e-6 && grad.length() < 1e-5, "at {x}: Σw = {sum}, Σ∇w = {grad}");
+        assert!(w.len() <= 8 * VOLUME_JOINTS);
+    }
+    println!("volume skin: worst Jacobian error {worst:.2e} over {tested} points");
+    // The bake follows the bone weights it was baked from, up to the
+    // interpolation error of its cells (0.145 here).
+    let bones = skin();
+    let mut sum = 0.0;
+    for _ in 0..500 {
+        let x = DVec3::new(rng.random_range(-1.0..1.0), rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3));
+        let e = (s.apply(x) - bones.apply(x)).length();
+        assert!(e < 0.1, "at {x}: {e}");
+        sum += e;
+    }
+    assert!(sum / 500.0 < 0.02, "mean difference {}", sum / 500.0);
+}
+
+#[test]
+fn mesh_weights_bake_into_a_volume() {
+    // A bar of vertices along x, weighted to joint 0 on the left and 1 on the right.
+    let mut positions = Vec::new();
+    let mut joints = Vec::new();
+    let mut weights = Vec::new();
+    for i in 0..41 {
+        for (y, z) in [(-0.2, -0.2), (0.2, -0.2), (-0.2, 0.2), (0.2, 0.2)] {
+            let x = -1.0 + i as f64 * 0.05;
+            let w1 = ((x + 0.3) / 0.6).clamp(0.0, 1.0) as f32;
+            positions.push(DVec3::new(x, y, z));
+            joints.push([0, 1, 0, 0]);
+            weights.push([1.0 - w1, w1, 0.0, 0.0]);
+        }
+    }
+    let v = WeightVolume::from_mesh(&positions, &joints, &weights, 24, 0.3).unwrap();
+    v.validate("v", 2).unwrap();
+    let at = |x: f64, j: usize| v.weights_at(DVec3::new(x, 0.0, 0.0)).iter().find(|e| e.0 == j).map_or(0.0, |e| e.1);
+    assert!(at(-0.9, 0) > 0.99 && at(0.9, 1) > 0.99);
+    assert!((at(0.0, 0) - 0.5).abs() < 0.1 && (at(0.0, 1) - 0.5).abs() < 0.1);
+    assert!(WeightVolume::from_mesh(&positions, &joints[1..], &weights, 24, 0.3).is_none());
+    // A volume naming a joint the skeleton lacks is refused, with its path.
+    let e = v.validate("deformations[0].Skin.weights.Volume", 1).unwrap_err();
+    assert!(e.path.starts_with("deformations[0].Skin.weights.Volume.weights["), "{e}");
 }
 
 fn lattice() -> FfdLattice {
@@ -171,6 +249,7 @@ fn stack_jacobian_is_the_chain_rule() {
             DVec3::new(0.3, -1.0, 2.0),
         )),
         Deformer::Skin(skin()),
+        Deformer::Skin(volume_skin()),
     ];
     let stack = DeformStack::new(layers.clone());
     stack.validate().unwrap();

@@ -1,11 +1,13 @@
 //! Linear blend skinning over space: `D(x̂) = Σⱼ wⱼ(x̂) Mⱼ x̂` with a continuous
 //! weight field, so the map is defined everywhere, not only at mesh vertices.
+//! The field is automatic (from the bone segments) or a baked [`WeightVolume`].
 
 use glam::{DAffine3, DMat3, DVec3};
 use serde::{Deserialize, Serialize};
 
 use super::Deformation;
 use super::error::{DeformError, require};
+use super::weight_volume::WeightVolume;
 use crate::math::outer;
 
 /// One bone: its rest-space segment (for the weight field) and its joint
@@ -21,19 +23,33 @@ pub struct SkinJoint {
     pub matrix: DAffine3,
 }
 
-/// Skinning with automatic weights from the bone segments: bone `j` has
-/// influence `φⱼ = (1 − dⱼ²/R²)₊³`, `dⱼ` the distance to its segment, and
-/// `wⱼ = φⱼ / Σφ`. Only bones within `support` of a point are evaluated; far
-/// from every bone the nearest one moves the point rigidly, which is the
-/// continuous limit of the weights.
+/// Where a skin's weights come from.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub enum SkinWeights {
+    /// Automatic, from the bone segments: bone `j` has influence
+    /// `φⱼ = (1 − dⱼ²/R²)₊³`, `dⱼ` the distance to its segment, `R` the skin's
+    /// `support`, and `wⱼ = φⱼ / Σφ`. Only bones within `R` blend; far from every
+    /// bone the nearest one moves the point rigidly, which is the continuous
+    /// limit of the weights. Costs a distance test per bone per sample.
+    #[default]
+    Bones,
+    /// Baked into a grid (e.g. from a skinned mesh's vertex weights): a fixed
+    /// cost per sample whatever the skeleton's size.
+    Volume(WeightVolume),
+}
+
+/// Linear blend skinning with a weight field over space ([`SkinWeights`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LinearBlendSkin {
     /// The bones.
     pub joints: Vec<SkinJoint>,
-    /// The falloff radius `R` > 0: how far a bone's influence reaches, and so
-    /// how wide the blend at a joint is.
+    /// The falloff radius `R` > 0 of automatic weights: how far a bone's
+    /// influence reaches, and so how wide the blend at a joint is.
     pub support: f64,
+    /// The weight field.
+    #[serde(default)]
+    pub weights: SkinWeights,
 }
 
 impl SkinJoint {
@@ -63,11 +79,27 @@ impl LinearBlendSkin {
                 "must not mirror or collapse space (det > 0)".to_string()
             })?;
         }
+        if let SkinWeights::Volume(v) = &self.weights {
+            v.validate(&format!("{path}.weights.Volume"), self.joints.len())?;
+        }
         Ok(())
+    }
+
+    /// A skin of `joints` with automatic weights of falloff radius `support`.
+    pub fn from_bones(joints: Vec<SkinJoint>, support: f64) -> Self {
+        LinearBlendSkin { joints, support, weights: SkinWeights::Bones }
     }
 
     /// The weights at `x` as `(joint, wⱼ, ∇wⱼ)` for the joints that influence it.
     pub fn weights(&self, x: DVec3) -> Vec<(usize, f64, DVec3)> {
+        match &self.weights {
+            SkinWeights::Bones => self.bone_weights(x),
+            SkinWeights::Volume(v) => v.weights_at(x),
+        }
+    }
+
+    /// The automatic weights of the bone segments at `x`.
+    pub fn bone_weights(&self, x: DVec3) -> Vec<(usize, f64, DVec3)> {
         let r2 = self.support * self.support;
         let mut active: Vec<(usize, f64, DVec3)> = Vec::new();
         let mut sum = 0.0;
@@ -109,7 +141,8 @@ impl Deformation for LinearBlendSkin {
             return (x, DMat3::IDENTITY);
         }
         for (i, w, grad) in weights {
-            let m = &self.joints[i].matrix;
+            let Some(joint) = self.joints.get(i) else { continue };
+            let m = &joint.matrix;
             let mx = m.transform_point3(x);
             p += mx * w;
             j += m.matrix3 * w + outer(mx, grad);

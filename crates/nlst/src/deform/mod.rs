@@ -11,14 +11,16 @@ mod kelvinlet;
 mod lbs;
 mod stack;
 mod warp;
+mod weight_volume;
 
 pub use error::DeformError;
 pub use ffd::{FfdLattice, MAX_FFD_RESOLUTION};
 pub use inverse::{InverseError, InverseSettings, invert, invert_along};
 pub use kelvinlet::{Kelvinlet, KelvinletBrush, KelvinletFalloff};
-pub use lbs::{LinearBlendSkin, SkinJoint, rotation_about};
+pub use lbs::{LinearBlendSkin, SkinJoint, SkinWeights, rotation_about};
 pub use stack::{DeformStack, Deformer};
 pub use warp::{BendWarp, TwistWarp};
+pub use weight_volume::{MAX_VOLUME_RESOLUTION, VOLUME_JOINTS, VertexWeights, WeightVolume};
 
 use glam::{DMat3, DVec3};
 

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::trace::{Method, Outcome, TraceResult, TraceSettings, TraceStats, TraceTarget, trace};
+use crate::trace::{Method, Outcome, Ray, TraceResult, TraceSettings, TraceStats, TraceTarget, trace};
 
 /// One traced frame: a result per pixel, row-major from the top-left.
 #[derive(Clone, Debug)]
@@ -22,8 +22,8 @@ pub struct Frame {
     pub height: u32,
     /// Per pixel: outcome, depth `t`, normal, work.
     pub pixels: Vec<TraceResult>,
-    /// The tracer used.
-    pub method: Method,
+    /// The tracer's name (a [`Method::name`], or e.g. `mesh_256`).
+    pub method: String,
     /// Wall time of the render.
     pub elapsed: Duration,
 }
@@ -74,13 +74,24 @@ impl Frame {
         method: Method,
         settings: &TraceSettings,
     ) -> Frame {
+        Frame::render_each(camera, width, height, method.name(), |ray| trace(target, ray, method, settings))
+    }
+
+    /// Renders with any per-ray tracer (e.g. a mesh's), rows in parallel.
+    pub fn render_each(
+        camera: &Camera,
+        width: u32,
+        height: u32,
+        name: &str,
+        tracer: impl Fn(&Ray) -> TraceResult + Sync,
+    ) -> Frame {
         let start = Instant::now();
         let pixels: Vec<TraceResult> = (0..height)
             .into_par_iter()
             .flat_map_iter(|y| (0..width).map(move |x| (x, y)))
-            .map(|(x, y)| trace(target, &camera.ray(x, y, width, height), method, settings))
+            .map(|(x, y)| tracer(&camera.ray(x, y, width, height)))
             .collect();
-        Frame { width, height, pixels, method, elapsed: start.elapsed() }
+        Frame { width, height, pixels, method: name.to_string(), elapsed: start.elapsed() }
     }
 
     /// Totals and means.

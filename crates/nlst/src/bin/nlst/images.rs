@@ -86,7 +86,7 @@ pub fn write_frame(dir: &Path, scene: &PreparedScene, frame: &Frame) -> Result<(
     save(shaded, &dir.join("shaded.png"))?;
     let stats = Stats {
         scene: scene.scene.name.clone(),
-        method: frame.method.name().to_string(),
+        method: frame.method.clone(),
         width: w,
         height: h,
         depth_near: near,

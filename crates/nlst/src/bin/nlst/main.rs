@@ -4,8 +4,11 @@
 //! nlst render crates/nlst/scenes/twisted_bar.ron --method nlst --size 256 --out out/nlst
 //! nlst render crates/nlst/scenes/twisted_bar.ron --method reference --size 256 --out out/ref
 //! nlst compare out/ref out/nlst
+//! nlst bench --out out/bench --quick
 //! ```
 
+mod bench;
+mod chart;
 mod images;
 
 use std::path::PathBuf;
@@ -45,6 +48,20 @@ enum Command {
         /// (overrides the scene's).
         #[arg(long)]
         tolerance: Option<f64>,
+    },
+    /// Sweep every method's knob on the benchmark scenes against the reference:
+    /// writes pareto.csv, pareto.png/.svg (error against cost), hull.csv
+    /// (adaptive against uniform hulls), stability.md/.json and report.md.
+    Bench {
+        /// Output directory (created).
+        #[arg(long)]
+        out: PathBuf,
+        /// A smaller sweep at 96x96, about a minute on two cores.
+        #[arg(long)]
+        quick: bool,
+        /// Where the scene files are (default: the crate's scenes/).
+        #[arg(long)]
+        scenes: Option<PathBuf>,
     },
     /// Compare two render directories; prints JSON error metrics of B against A,
     /// depth errors relative to the object size.
@@ -94,6 +111,9 @@ fn run(cli: Cli) -> Result<(), String> {
                 out.display()
             );
             Ok(())
+        }
+        Command::Bench { out, quick, scenes } => {
+            bench::run(&out, &scenes.unwrap_or_else(bench::default_scene_dir), quick)
         }
         Command::Compare { a, b } => {
             let (ia, size) = images::read_frame(&a)?;

@@ -1,0 +1,196 @@
+// What every tracer shares, one invocation per pixel: mirrors
+// crates/nlst/src/trace/mod.rs. Writes per pixel the ray parameter and world
+// normal of the hit, and outcome and work counts. The tracers themselves are in
+// nlst.wgsl (NLST, undeformed) and inverse.wgsl (the inverse-mapping
+// baselines): two shaders, so neither inlines the other's deformer calls.
+
+@group(1) @binding(0) var<uniform> params: TraceParams;
+// Per pixel: (t, normal.xyz).
+@group(1) @binding(1) var<storage, read_write> out_hit: array<vec4<f32>>;
+// Per pixel: (outcome | segment << 8, steps, SDF evaluations, Jacobian evaluations).
+@group(1) @binding(2) var<storage, read_write> out_info: array<vec4<u32>>;
+
+struct Stats {
+    steps: u32,
+    substeps: u32,
+    sdf_evals: u32,
+    jac_evals: u32,
+}
+
+var<private> stats: Stats;
+var<private> ray_o: vec3<f32>;
+var<private> ray_d: vec3<f32>;
+
+struct Slope {
+    dir: vec3<f32>,
+    dt: f32,
+    ok: bool,
+}
+
+// v̂ = J⁻¹ω (nlst.rs `slope`); not ok where J folds.
+fn slope_of(j: mat3x3<f32>) -> Slope {
+    let det = determinant(j);
+    if (!(det > params.fold_det)) {
+        return Slope(vec3<f32>(0.0), 0.0, false);
+    }
+    let s = solve3(j, ray_d);
+    let len = length(s.x);
+    if (!s.ok || !(len > 0.0) || len > 3.0e38) {
+        return Slope(vec3<f32>(0.0), 0.0, false);
+    }
+    return Slope(s.x / len, 1.0 / len, true);
+}
+
+fn eval_slope(x: vec3<f32>) -> Slope {
+    stats.jac_evals += 1u;
+    return slope_of(deform(x).j);
+}
+
+// Largest singular value of j (math.rs `singular_values`, closed form).
+fn sigma_max(j: mat3x3<f32>) -> f32 {
+    let m = transpose(j) * j;
+    let q = (m[0].x + m[1].y + m[2].z) / 3.0;
+    let off = m[1].x * m[1].x + m[2].x * m[2].x + m[2].y * m[2].y;
+    let p2 = (m[0].x - q) * (m[0].x - q) + (m[1].y - q) * (m[1].y - q) + (m[2].z - q) * (m[2].z - q) + 2.0 * off;
+    if (p2 <= 1e-12 * q * q) {
+        return sqrt(max(max(m[0].x, m[1].y), m[2].z));
+    }
+    let p = sqrt(p2 / 6.0);
+    let b = (m - diag3(q)) * (1.0 / p);
+    let r = clamp(determinant(b) * 0.5, -1.0, 1.0);
+    return sqrt(max(q + 2.0 * p * cos(acos(r) / 3.0), 0.0));
+}
+
+fn hit_epsilon(t: f32) -> f32 {
+    return max(params.hit_fraction * t * params.pixel_angle, 1e-7 * params.object_size);
+}
+
+struct Result {
+    outcome: u32,
+    t: f32,
+    normal: vec3<f32>,
+    segment: u32,
+}
+
+fn ended(outcome: u32) -> Result {
+    return Result(outcome, 0.0, vec3<f32>(0.0), 0u);
+}
+
+// mod.rs `hit`: one forward Newton step along the curve, then the normal.
+fn finish_hit(x0: vec3<f32>, t0: f32, r: f32, segment: u32, refine: bool) -> Result {
+    var x = x0;
+    var t = t0;
+    let g = sdf_gradient(x, params.gradient_step);
+    stats.sdf_evals += 4u;
+    let deformed = params.method != TRACE_SPHERE;
+    var d = Deformed(x, IDENTITY3);
+    if (deformed) {
+        d = deform(x);
+        stats.jac_evals += 1u;
+    }
+    let v = solve3(d.j, ray_d);
+    if (refine && r > 0.0 && v.ok) {
+        let len = length(v.x);
+        let slope = dot(g, v.x / len);
+        if (slope < -0.05 * length(g) && len > 0.0) {
+            let ds = min(r / -slope, 16.0 * r);
+            x += v.x / len * ds;
+            t += ds / len;
+            if (deformed) {
+                d = deform(x);
+                stats.jac_evals += 1u;
+            }
+        }
+    }
+    let n = solve3(transpose(d.j), g);
+    var normal = vec3<f32>(0.0);
+    if (n.ok && length(n.x) > 0.0) {
+        normal = normalize(n.x);
+    }
+    return Result(OUTCOME_HIT, t, normal, segment);
+}
+
+struct Start {
+    x: vec3<f32>,
+    outcome: u32,
+}
+
+// Damped Newton on D(x̂) = target (inverse.rs `invert`).
+fn invert(goal: vec3<f32>, guess: vec3<f32>, tolerance: f32, iterations: u32) -> Start {
+    var x = guess;
+    var d = deform(x);
+    stats.jac_evals += 1u;
+    var residual = length(d.p - goal);
+    for (var i = 0u; i < iterations; i++) {
+        if (residual <= tolerance) {
+            break;
+        }
+        if (!(determinant(d.j) > params.fold_det)) {
+            return Start(x, OUTCOME_FOLD_OVER);
+        }
+        let s = solve3(d.j, d.p - goal);
+        if (!s.ok) {
+            return Start(x, OUTCOME_FOLD_OVER);
+        }
+        var lambda = 1.0;
+        loop {
+            let xn = x - s.x * lambda;
+            let dn = deform(xn);
+            stats.jac_evals += 1u;
+            let rn = length(dn.p - goal);
+            if (rn < residual || lambda < 1.0 / 64.0) {
+                x = xn;
+                d = dn;
+                residual = rn;
+                break;
+            }
+            lambda *= 0.5;
+        }
+    }
+    if (!(residual < 3.0e38)) {
+        return Start(x, OUTCOME_FAILED);
+    }
+    return Start(x, OUTCOME_MISS);
+}
+
+// mod.rs `segment_start`.
+fn segment_start(seg: Segment) -> Start {
+    if (seg.starts_inside) {
+        let exit_point = ray_o + ray_d * seg.t_exit;
+        var x = seg.rest_exit;
+        for (var i = 1u; i <= 16u; i++) {
+            let s = invert(mix(exit_point, ray_o, f32(i) / 16.0), x, 1e-6 * max(params.object_size, 1.0), 32u);
+            if (s.outcome != OUTCOME_MISS) {
+                return s;
+            }
+            x = s.x;
+        }
+        return Start(x, OUTCOME_MISS);
+    }
+    return invert(ray_o + ray_d * seg.t_enter, seg.rest_guess, 1e-7 * max(params.object_size, 1.0), 3u);
+}
+
+// camera.rs `ray` for this invocation's pixel; false outside the traced rectangle.
+fn begin_pixel(invocation: vec3<u32>) -> bool {
+    // Only the object's screen rectangle is dispatched.
+    let id = invocation.xy + params.origin;
+    if (invocation.x >= params.extent.x || invocation.y >= params.extent.y || id.x >= params.size.x || id.y >= params.size.y) {
+        return false;
+    }
+    // Through the pixel centre, rows from the top.
+    let w = f32(params.size.x);
+    let h = f32(params.size.y);
+    let u = ((f32(id.x) + 0.5) / w * 2.0 - 1.0) * params.tan_half_fov * params.aspect;
+    let v = (1.0 - (f32(id.y) + 0.5) / h * 2.0) * params.tan_half_fov;
+    ray_o = params.eye;
+    ray_d = normalize(params.forward + params.right * u + params.up * v);
+    stats = Stats(0u, 0u, 0u, 0u);
+    return true;
+}
+
+fn end_pixel(invocation: vec3<u32>, result: Result) {
+    let id = invocation.xy + params.origin;
+    let i = id.y * params.size.x + id.x;
+    out_hit[i] = vec4<f32>(result.t, result.normal);
+    out_info[i] = vec4<u32>(result.outcome | (result.segment << 8u), stats.steps, stats.sdf_evals, stats.jac_evals);
+}
