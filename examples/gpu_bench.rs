@@ -9,8 +9,12 @@
 //! cargo run --release --example gpu_bench -- --out out/bench --quick    # one scene, default knobs
 //! ```
 //!
-//! Writes `DIR/gpu.csv`. On lavapipe (no GPU) the "GPU" is the CPU running
-//! the shaders: its times are CPU times, as the `adapter` column says.
+//! Writes `DIR/gpu.csv`: `gpu_ms` from the timestamps, `frame_ms` the wall
+//! time of the whole frame. On lavapipe (no GPU) the "GPU" is the CPU running
+//! the shaders, and its timestamps do not bracket compute dispatches (llvmpipe
+//! resolves them in its rasteriser), so there `gpu_ms` is not the trace time:
+//! read `frame_ms`, a CPU time. `--sizes 512x512` and `--methods nlst,inverse`
+//! narrow the sweep.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -26,8 +30,9 @@ use bevy::render::settings::{RenderCreation, WgpuSettings};
 use bevy::time::TimeUpdateStrategy;
 use bevy_nlst::prelude::*;
 
-/// Frames rendered before timing (pipelines, hulls, buffers settle).
-const WARMUP: usize = 6;
+/// Frames rendered before timing (pipelines, hulls, buffers settle; timestamps
+/// arrive a frame or two late).
+const WARMUP: usize = 4;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -60,22 +65,28 @@ fn main() {
     if !quick {
         variants.extend([(NlstMethod::Reduced, "0.25", 0.25), (NlstMethod::Reduced, "0.1", 0.1)]);
     }
-    let sizes: &[(u32, u32)] = &[(512, 512), (1920, 1080)];
+    // `--sizes 512x512,1920x1080` (the default).
+    let sizes: Vec<(u32, u32)> = args
+        .iter()
+        .position(|a| a == "--sizes")
+        .and_then(|i| args.get(i + 1))
+        .map_or("512x512,1920x1080", |s| s.as_str())
+        .split(',')
+        .filter_map(|s| {
+            let (w, h) = s.split_once('x')?;
+            Some((w.parse().ok()?, h.parse().ok()?))
+        })
+        .collect();
 
     std::fs::create_dir_all(&out).expect("create the output directory");
     let path = out.join("gpu.csv");
     let mut csv = String::from("scene,method,knob,width,height,gpu_ms,frame_ms,adapter\n");
     for &name in scenes {
-        for &(width, height) in sizes {
+        for &(width, height) in &sizes {
             let mut bench = Bench::new(name, width, height);
             for &(method, knob, value) in &variants {
                 let (gpu_ms, frame_ms) = bench.measure(method, value, frames);
-                let method_name = match method {
-                    NlstMethod::Nlst => "nlst",
-                    NlstMethod::Undeformed => "undeformed",
-                    NlstMethod::Inverse => "inverse",
-                    NlstMethod::Reduced => "reduced",
-                };
+                let method_name = method_name(method);
                 let gpu = gpu_ms.map_or("".to_string(), |v| format!("{v:.3}"));
                 println!(
                     "{name} {width}x{height} {method_name} {knob}: GPU {gpu} ms, frame {frame_ms:.1} ms ({})",
@@ -87,6 +98,15 @@ fn main() {
         }
     }
     println!("wrote {}", path.display());
+}
+
+fn method_name(method: NlstMethod) -> &'static str {
+    match method {
+        NlstMethod::Nlst => "nlst",
+        NlstMethod::Undeformed => "undeformed",
+        NlstMethod::Inverse => "inverse",
+        NlstMethod::Reduced => "reduced",
+    }
 }
 
 struct Bench {
@@ -138,8 +158,9 @@ impl Bench {
         }
         app.update();
         let adapter = app
-            .get_sub_app(bevy::render::RenderApp)
-            .and_then(|r| r.world().get_resource::<RenderAdapterInfo>())
+            .world()
+            .get_resource::<RenderAdapterInfo>()
+            .or_else(|| app.get_sub_app(bevy::render::RenderApp)?.world().get_resource::<RenderAdapterInfo>())
             .map_or("unknown".to_string(), |info| format!("{} ({:?})", info.name, info.backend))
             .replace(',', ";");
         Bench { app, adapter }

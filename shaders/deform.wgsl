@@ -147,9 +147,13 @@ fn bone_closest(x: vec3<f32>, o: u32) -> Closest {
     return Closest(dot(x - c, x - c), c);
 }
 
-// joint count, support, then per joint head, tail, matrix, translation (18).
+// joint count, support, weight mode (0 bones, 1 volume), then per joint head,
+// tail, matrix, translation (18), then the volume if any.
 fn skin_layer(x: vec3<f32>, o: u32) -> Deformed {
     let n = u32(floats[o]);
+    if (floats[o + 2u] != 0.0 && n > 0u) {
+        return skin_volume(x, o, n);
+    }
     let support = floats[o + 1u];
     let r2 = support * support;
     var sum = 0.0;
@@ -157,7 +161,7 @@ fn skin_layer(x: vec3<f32>, o: u32) -> Deformed {
     var nearest = 0u;
     var nearest_d2 = 3.4e38;
     for (var i = 0u; i < n; i++) {
-        let c = bone_closest(x, o + 2u + 18u * i);
+        let c = bone_closest(x, o + 3u + 18u * i);
         if (c.d2 < nearest_d2) {
             nearest = i;
             nearest_d2 = c.d2;
@@ -171,15 +175,15 @@ fn skin_layer(x: vec3<f32>, o: u32) -> Deformed {
     if (n == 0u) {
         return Deformed(x, IDENTITY3);
     }
-    if (sum <= 1e-30) {
-        let jo = o + 2u + 18u * nearest;
+    if (sum <= SKIN_MIN_INFLUENCE) {
+        let jo = o + 3u + 18u * nearest;
         let m = load_mat3(jo + 6u);
         return Deformed(m * x + load_vec3(jo + 15u), m);
     }
     var p = vec3<f32>(0.0);
     var j = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
     for (var i = 0u; i < n; i++) {
-        let jo = o + 2u + 18u * i;
+        let jo = o + 3u + 18u * i;
         let c = bone_closest(x, jo);
         if (c.d2 < r2) {
             let g = 1.0 - c.d2 / r2;
@@ -189,6 +193,64 @@ fn skin_layer(x: vec3<f32>, o: u32) -> Deformed {
             let mx = m * x + load_vec3(jo + 15u);
             p += mx * w;
             j += m * w + outer3(mx, grad);
+        }
+    }
+    return Deformed(p, j);
+}
+
+// weight_volume.rs: D = Σ_v Σ_entries w·b_v(x)·M_j x, J = Σ w·(b_v A_j +
+// (M_j x) ∇b_vᵀ), b_v the quadratic B-spline of the 3×3×3 vertices nearest x
+// (clamped to the box). After the joints: min (3), cell, dims (3), then per
+// vertex SKIN_VOLUME_JOINTS (joint, weight) pairs.
+fn skin_volume(x: vec3<f32>, o: u32, n: u32) -> Deformed {
+    let v = o + 3u + 18u * n;
+    let lo = load_vec3(v);
+    let cell = floats[v + 3u];
+    let dims = vec3<u32>(u32(floats[v + 4u]), u32(floats[v + 5u]), u32(floats[v + 6u]));
+    let entries = v + 7u;
+    let q = (x - lo) / cell;
+    let hi = vec3<f32>(dims - vec3<u32>(1u));
+    let qc = clamp(q, vec3<f32>(0.0), hi);
+    // Outside the box along an axis the weights do not change along it.
+    let inside = select(vec3<f32>(0.0), vec3<f32>(1.0), q == qc);
+    let centre = round(qc);
+    let u = qc - centre;
+    // Weights and derivatives of the vertices at −1, 0, +1 per axis.
+    let b0 = 0.5 * (vec3<f32>(0.5) - u) * (vec3<f32>(0.5) - u);
+    let b1 = vec3<f32>(0.75) - u * u;
+    let b2 = 0.5 * (vec3<f32>(0.5) + u) * (vec3<f32>(0.5) + u);
+    let d0 = u - vec3<f32>(0.5);
+    let d1 = -2.0 * u;
+    let d2 = vec3<f32>(0.5) + u;
+    let c = vec3<i32>(centre);
+    let top = vec3<i32>(dims) - vec3<i32>(1);
+    var p = vec3<f32>(0.0);
+    var j = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
+    for (var t = 0u; t < 27u; t++) {
+        let d = vec3<u32>(t % 3u, (t / 3u) % 3u, t / 9u);
+        let bx = select(select(b2.x, b1.x, d.x == 1u), b0.x, d.x == 0u);
+        let by = select(select(b2.y, b1.y, d.y == 1u), b0.y, d.y == 0u);
+        let bz = select(select(b2.z, b1.z, d.z == 1u), b0.z, d.z == 0u);
+        let gx = select(select(d2.x, d1.x, d.x == 1u), d0.x, d.x == 0u);
+        let gy = select(select(d2.y, d1.y, d.y == 1u), d0.y, d.y == 0u);
+        let gz = select(select(d2.z, d1.z, d.z == 1u), d0.z, d.z == 0u);
+        let b = bx * by * bz;
+        let gb = vec3<f32>(gx * by * bz, bx * gy * bz, bx * by * gz) * inside / cell;
+        // Taps past the border repeat the border vertex.
+        let at = vec3<u32>(clamp(c + vec3<i32>(d) - vec3<i32>(1), vec3<i32>(0), top));
+        let vi = at.x + dims.x * (at.y + dims.y * at.z);
+        for (var e = 0u; e < SKIN_VOLUME_JOINTS; e++) {
+            let slot = entries + 2u * (vi * SKIN_VOLUME_JOINTS + e);
+            let w = floats[slot + 1u];
+            let joint = u32(floats[slot]);
+            if (w == 0.0 || joint >= n) {
+                continue;
+            }
+            let jo = o + 3u + 18u * joint;
+            let m = load_mat3(jo + 6u);
+            let mx = m * x + load_vec3(jo + 15u);
+            p += mx * (w * b);
+            j += m * (w * b) + outer3(mx, gb * w);
         }
     }
     return Deformed(p, j);

@@ -156,4 +156,6 @@ pub struct NlstDiagnostics {
     pub hulls_rebuilt: usize,
     /// CPU time of the hull update system, milliseconds.
     pub hull_update_ms: f64,
+    /// CPU time of posing the [`crate::skin::SdfSkin`] layers, milliseconds.
+    pub skin_update_ms: f64,
 }

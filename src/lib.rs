@@ -29,6 +29,7 @@ pub use hull_update::NlstDiagnostics;
 pub mod render;
 pub mod settings;
 pub mod shaders;
+pub mod skin;
 
 pub use nlst;
 
@@ -39,6 +40,7 @@ pub mod prelude {
     pub use crate::asset::Sdf;
     pub use crate::components::{DeformationHull, DeformerOf, SdfDeformer, SdfMaterial, SdfShape, ShapeDeformers};
     pub use crate::settings::{NlstDebugView, NlstMethod, NlstSettings};
+    pub use crate::skin::{SdfSkin, SdfSkinWeights};
     pub use crate::{NlstDiagnostics, NlstPlugin, NlstSystems};
     pub use nlst;
     pub use nlst::deform::{
@@ -56,7 +58,9 @@ pub struct NlstPlugin;
 /// The systems of [`NlstPlugin`] in the main world.
 #[derive(SystemSet, Debug, Clone, PartialEq, Eq, Hash)]
 pub enum NlstSystems {
-    /// Deformer stacks to hulls and GPU encodings, after transform propagation.
+    /// [`skin::SdfSkin`] layers posed from their joints, after transform propagation.
+    UpdateSkins,
+    /// Deformer stacks to hulls and GPU encodings, after the skins.
     UpdateHulls,
 }
 
@@ -73,7 +77,14 @@ impl Plugin for NlstPlugin {
             .register_type::<components::DeformerOf>()
             .register_type::<components::ShapeDeformers>()
             .register_type::<settings::NlstSettings>()
-            .configure_sets(PostUpdate, NlstSystems::UpdateHulls.after(bevy::transform::TransformSystems::Propagate))
+            .register_type::<skin::SdfSkin>()
+            .configure_sets(
+                PostUpdate,
+                (NlstSystems::UpdateSkins, NlstSystems::UpdateHulls)
+                    .chain()
+                    .after(bevy::transform::TransformSystems::Propagate),
+            )
+            .add_systems(PostUpdate, skin::update_skins.in_set(NlstSystems::UpdateSkins))
             .add_systems(PostUpdate, hull_update::update_hulls.in_set(NlstSystems::UpdateHulls))
             .add_plugins(render::NlstRenderPlugin);
     }

@@ -3,7 +3,7 @@
 //! declarations of every constant and of the layout struct. Generated here, once,
 //! so the WGSL interpreters never hold a hand-copied number.
 
-use crate::deform::{DeformStack, Deformer, KelvinletBrush};
+use crate::deform::{DeformStack, Deformer, KelvinletBrush, SkinWeights};
 use crate::hull::DeformedHull;
 use crate::sdf::{SdfProgram, wgsl_definitions};
 use crate::trace::Outcome;
@@ -233,13 +233,25 @@ fn encode_layer(layer: &Deformer, out: &mut Vec<f32>) {
             out.extend(terms.iter().flat_map(|&(e, w)| [e as f32, w as f32]));
         }
         // joint count, support, then per joint head, tail, matrix (9), translation.
+        // Joint count, support, weight mode, joints, then the volume if any.
         Deformer::Skin(s) => {
-            out.extend([s.joints.len() as f32, s.support as f32]);
+            let volume = match &s.weights {
+                SkinWeights::Bones => None,
+                SkinWeights::Volume(v) => Some(v),
+            };
+            out.extend([s.joints.len() as f32, s.support as f32, volume.is_some() as u32 as f32]);
             for j in &s.joints {
                 push3(out, j.head);
                 push3(out, j.tail);
                 push_mat3(out, &j.matrix.matrix3);
                 push3(out, j.matrix.translation);
+            }
+            if let Some(v) = volume {
+                push3(out, v.min);
+                out.push(v.cell as f32);
+                out.extend(v.dims.map(|d| d as f32));
+                // Joint indices as f32 are exact below 2²⁴.
+                out.extend(v.weights.iter().flatten().flat_map(|&(j, w)| [j as f32, w]));
             }
         }
         // min, max, resolution, displacements.
@@ -475,6 +487,7 @@ pub fn wgsl_definitions_all() -> String {
         ("BRUSH_SCALE", brush_kind::SCALE),
         ("BRUSH_PINCH", brush_kind::PINCH),
         ("FFD_MAX_RESOLUTION", crate::deform::MAX_FFD_RESOLUTION),
+        ("SKIN_VOLUME_JOINTS", crate::deform::VOLUME_JOINTS as u32),
         ("MAX_CROSSINGS", MAX_CROSSINGS),
         ("MAX_SEGMENTS", MAX_SEGMENTS),
         ("BVH_STACK", BVH_STACK),
@@ -486,6 +499,7 @@ pub fn wgsl_definitions_all() -> String {
     ] {
         s.push_str(&format!("const {name}: u32 = {v}u;\n"));
     }
+    s.push_str(&format!("const SKIN_MIN_INFLUENCE: f32 = {:e};\n", crate::deform::MIN_INFLUENCE as f32));
     for (name, v) in [
         ("TRACE_NLST", trace_method::NLST),
         ("TRACE_SPHERE", trace_method::SPHERE),

@@ -114,15 +114,16 @@ fn skinning_jacobian_with_baked_weight_volume() {
     let s = volume_skin();
     s.validate("skin").unwrap();
     let SkinWeights::Volume(v) = &s.weights else { unreachable!() };
-    // The trilinear field is smooth inside each cell: test points off the cell
-    // faces (central differences straddling a face see the kink), inside the box and out.
+    // The B-spline field is C¹ inside the box: test points everywhere but on
+    // its faces (outside, the weights are constant along the clamped axes).
     let mut rng = SmallRng::seed_from_u64(5);
     let mut tested = 0;
     let mut worst: f64 = 0.0;
     while tested < POINTS {
         let x = DVec3::new(rng.random_range(-2.0..2.0), rng.random_range(-1.5..2.0), rng.random_range(-1.5..1.5));
         let q = (x - v.min) / v.cell;
-        if (q - q.round()).abs().min_element() < 1e-4 {
+        let hi = UVec3::from_array(v.dims).as_dvec3() - 1.0;
+        if q.abs().min_element() < 1e-4 || (q - hi).abs().min_element() < 1e-4 {
             continue;
         }
         tested += 1;
@@ -136,7 +137,7 @@ fn skinning_jacobian_with_baked_weight_volume() {
         let sum: f64 = w.iter().map(|(_, w, _)| w).sum();
         let grad: DVec3 = w.iter().map(|(_, _, g)| *g).sum();
         assert!((sum - 1.0).abs() < 1e-6 && grad.length() < 1e-5, "at {x}: Σw = {sum}, Σ∇w = {grad}");
-        assert!(w.len() <= 8 * VOLUME_JOINTS);
+        assert!(w.len() <= 27 * VOLUME_JOINTS);
     }
     println!("volume skin: worst Jacobian error {worst:.2e} over {tested} points");
     // The bake follows the bone weights it was baked from, up to the

@@ -10,6 +10,11 @@ use super::error::{DeformError, require};
 use super::weight_volume::WeightVolume;
 use crate::math::outer;
 
+/// Below this total influence `Σφ` a point counts as out of every bone's
+/// reach and moves with the nearest bone (the same threshold on the GPU, where
+/// smaller sums are not representable in f32).
+pub const MIN_INFLUENCE: f64 = 1e-30;
+
 /// One bone: its rest-space segment (for the weight field) and its joint
 /// matrix `Mⱼ = world(joint) · inverse_bind_pose`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -31,6 +36,9 @@ pub enum SkinWeights {
     /// `support`, and `wⱼ = φⱼ / Σφ`. Only bones within `R` blend; far from every
     /// bone the nearest one moves the point rigidly, which is the continuous
     /// limit of the weights. Costs a distance test per bone per sample.
+    /// Choose `support` above the shape's distance from its bones plus the
+    /// hull margin: where several supports end together the weight gradients
+    /// grow steep, which f32 GPU tracing resolves worse than the CPU.
     #[default]
     Bones,
     /// Baked into a grid (e.g. from a skinned mesh's vertex weights): a fixed
@@ -120,7 +128,7 @@ impl LinearBlendSkin {
                 active.push((i, phi, grad));
             }
         }
-        if sum <= 1e-300 {
+        if sum <= MIN_INFLUENCE {
             return if nearest.0 == usize::MAX { Vec::new() } else { vec![(nearest.0, 1.0, DVec3::ZERO)] };
         }
         for (_, phi, grad) in active.iter_mut() {

@@ -1,10 +1,13 @@
 //! Skinning weights baked into a grid: at each grid vertex the few strongest
-//! joints, interpolated trilinearly. Per sample this costs 8 corners ×
-//! [`VOLUME_JOINTS`] entries whatever the skeleton's size, and the weights can
-//! come from anywhere: a skinned mesh's vertex weights, or the bone falloff.
+//! joints, blended by the quadratic B-spline of the 3×3×3 nearest vertices.
+//! Per sample this costs 27 vertices × [`VOLUME_JOINTS`] entries whatever the
+//! skeleton's size, and the weights can come from anywhere: a skinned mesh's
+//! vertex weights, or the bone falloff.
 //!
-//! With corner weights summing to one, `wⱼ(x) = Σ_c b_c(x)·w_{c,j}` sums to one
-//! too, and `∇wⱼ = Σ_c ∇b_c·w_{c,j}` is the exact derivative inside a cell.
+//! The B-spline basis `b_v` sums to one, so `wⱼ(x) = Σ_v b_v(x)·w_{v,j}` does
+//! too; `∇wⱼ = Σ_v ∇b_v·w_{v,j}` is exact, and continuous: trilinear weights
+//! would make `J` jump on every cell face, where NLST's error control cannot
+//! step across (the error per unit length of a jump does not shrink with the step).
 
 use glam::DVec3;
 use rayon::prelude::*;
@@ -135,38 +138,47 @@ impl WeightVolume {
         let qc = q.clamp(DVec3::ZERO, hi);
         // Outside the box along an axis the weights do not change along it.
         let inside = DVec3::select(q.cmpeq(qc), DVec3::ONE, DVec3::ZERO);
-        let i0 = qc.floor().min(hi - 1.0).max(DVec3::ZERO);
-        let f = qc - i0;
+        let centre = qc.round();
+        let basis: [[(f64, f64); 3]; 3] = std::array::from_fn(|k| quadratic_bspline(qc[k] - centre[k]));
         let mut out: Vec<(usize, f64, DVec3)> = Vec::with_capacity(8);
-        for c in 0..8 {
-            let bit = |k: usize| (c >> k) & 1 == 1;
-            let along = |k: usize| if bit(k) { f[k] } else { 1.0 - f[k] };
-            let slope = |k: usize| if bit(k) { 1.0 } else { -1.0 };
-            let b = along(0) * along(1) * along(2);
-            let gb = DVec3::new(
-                slope(0) * along(1) * along(2),
-                along(0) * slope(1) * along(2),
-                along(0) * along(1) * slope(2),
-            ) * inside
-                / self.cell;
-            let v = (i0.x as usize + bit(0) as usize)
-                + dims[0] * ((i0.y as usize + bit(1) as usize) + dims[1] * (i0.z as usize + bit(2) as usize));
-            for &(j, w) in &self.weights[v] {
-                if w == 0.0 {
-                    continue;
-                }
-                let (w, j) = (w as f64, j as usize);
-                match out.iter_mut().find(|e| e.0 == j) {
-                    Some(e) => {
-                        e.1 += b * w;
-                        e.2 += gb * w;
+        for dz in 0..3 {
+            for dy in 0..3 {
+                for dx in 0..3 {
+                    let d = [dx, dy, dz];
+                    let b = basis[0][dx].0 * basis[1][dy].0 * basis[2][dz].0;
+                    let gb = DVec3::new(
+                        basis[0][dx].1 * basis[1][dy].0 * basis[2][dz].0,
+                        basis[0][dx].0 * basis[1][dy].1 * basis[2][dz].0,
+                        basis[0][dx].0 * basis[1][dy].0 * basis[2][dz].1,
+                    ) * inside
+                        / self.cell;
+                    // Taps past the border repeat the border vertex.
+                    let index = |k: usize| (centre[k] as i64 + d[k] as i64 - 1).clamp(0, dims[k] as i64 - 1) as usize;
+                    let v = index(0) + dims[0] * (index(1) + dims[1] * index(2));
+                    for &(j, w) in &self.weights[v] {
+                        if w == 0.0 {
+                            continue;
+                        }
+                        let (w, j) = (w as f64, j as usize);
+                        match out.iter_mut().find(|e| e.0 == j) {
+                            Some(e) => {
+                                e.1 += b * w;
+                                e.2 += gb * w;
+                            }
+                            None => out.push((j, b * w, gb * w)),
+                        }
                     }
-                    None => out.push((j, b * w, gb * w)),
                 }
             }
         }
         out
     }
+}
+
+/// The quadratic B-spline's three weights and their derivatives at offset
+/// `u ∈ [−½, ½]` from the nearest vertex, for the vertices at −1, 0, +1.
+fn quadratic_bspline(u: f64) -> [(f64, f64); 3] {
+    [(0.5 * (0.5 - u) * (0.5 - u), u - 0.5), (0.75 - u * u, -2.0 * u), (0.5 * (0.5 + u) * (0.5 + u), 0.5 + u)]
 }
 
 /// The [`VOLUME_JOINTS`] largest weights (merged per joint), normalised.

@@ -1,0 +1,97 @@
+//! An SDF character animated by a glTF skeleton: on the left Bevy's skinned
+//! triangle mesh of `assets/character/worm.gltf`, on the right the same
+//! character's SDF body bound to that skeleton by [`SdfSkin`], its weights
+//! baked from the mesh's vertex weights, drawn by non-linear sphere tracing.
+//!
+//! With the `window` feature and a display it opens a window; otherwise it
+//! writes frames at four animation times to `out/skinned_character/`:
+//!
+//! ```sh
+//! cargo run --features window --example skinned_character
+//! ```
+
+mod character;
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use bevy::camera::RenderTarget;
+use bevy::prelude::*;
+use bevy::render::render_resource::TextureFormat;
+use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured};
+use bevy::time::TimeUpdateStrategy;
+use bevy_nlst::prelude::*;
+
+const SIZE: u32 = 512;
+/// Headless: frames written, each after this much animation time.
+const FRAMES: u32 = 4;
+const STEP: Duration = Duration::from_millis(125);
+
+fn camera() -> impl Bundle {
+    (Camera3d::default(), Transform::from_xyz(0.0, 1.8, 5.5).looking_at(Vec3::new(0.0, 1.3, 0.0), Vec3::Y))
+}
+
+fn main() {
+    let windowed = cfg!(feature = "window")
+        && (std::env::var_os("DISPLAY").is_some() || std::env::var_os("WAYLAND_DISPLAY").is_some());
+    let mut app = App::new();
+    if windowed {
+        app.add_plugins(DefaultPlugins);
+    } else {
+        app.add_plugins(bevy_nlst::headless::headless_default_plugins())
+            .insert_resource(TimeUpdateStrategy::ManualDuration(STEP));
+    }
+    app.add_plugins(NlstPlugin).add_systems(Startup, character::setup);
+    if windowed {
+        app.add_systems(Startup, |mut commands: Commands| {
+            commands.spawn(camera());
+        });
+        app.run();
+    } else {
+        run_headless(app);
+    }
+}
+
+fn run_headless(mut app: App) {
+    app.finish();
+    app.cleanup();
+    let target = Image::new_target_texture(SIZE, SIZE, TextureFormat::Rgba8UnormSrgb, None);
+    let image = app.world_mut().resource_mut::<Assets<Image>>().add(target);
+    app.world_mut().spawn((camera(), RenderTarget::Image(image.clone().into())));
+    // Until the glTF scene and the SDF asset have loaded and the skin is bound.
+    let mut ready = false;
+    for _ in 0..200 {
+        app.update();
+        let bound = app.world_mut().query::<&SdfSkin>().iter(app.world()).count() > 0;
+        let built = app.world_mut().query::<&DeformationHull>().iter(app.world()).any(|h| h.generation() > 0);
+        if bound && built {
+            ready = true;
+            break;
+        }
+    }
+    if !ready {
+        eprintln!("skinned_character: the character did not load (run it with `cargo run`, from the repository)");
+        std::process::exit(1);
+    }
+    let dir = std::path::Path::new("out/skinned_character");
+    std::fs::create_dir_all(dir).expect("out/skinned_character");
+    for frame in 0..FRAMES {
+        let done: Arc<Mutex<bool>> = Arc::default();
+        let flag = done.clone();
+        let path = dir.join(format!("frame_{frame:02}.png"));
+        let save_to = path.clone();
+        app.world_mut().spawn(Screenshot::image(image.clone())).observe(move |captured: On<ScreenshotCaptured>| {
+            let png = captured.image.clone().try_into_dynamic().expect("image").to_rgba8();
+            png.save(&save_to).expect("write PNG");
+            *flag.lock().unwrap() = true;
+        });
+        for _ in 0..100 {
+            app.update();
+            if *done.lock().unwrap() {
+                break;
+            }
+        }
+        println!("wrote {}", path.display());
+    }
+    println!("skinned_character: {FRAMES} headless frames ({SIZE}x{SIZE}) in {}", dir.display());
+}

@@ -1,0 +1,311 @@
+//! Skeletal animation (issue 4): an SDF bound to the glTF character's skeleton
+//! follows Bevy's own skinning, and the GPU traces the animated skin as the CPU
+//! does at three animation times, in both weight modes; an elbow at 150° (where
+//! linear blend skinning folds) is flagged, finite and ends.
+
+mod support;
+
+use bevy::camera::RenderTarget;
+use bevy::mesh::VertexAttributeValues;
+use bevy::mesh::skinning::{SkinnedMesh, SkinnedMeshInverseBindposes};
+use bevy::prelude::*;
+use bevy::render::render_resource::TextureFormat;
+use bevy::world_serialization::WorldInstanceReady;
+use bevy_nlst::nlst::deform::{DeformStack, Deformation, Deformer};
+use bevy_nlst::nlst::frame::Camera as CoreCamera;
+use bevy_nlst::nlst::glam::{DAffine3, DVec3};
+use bevy_nlst::nlst::gpu::{GpuObject, GpuTraceParams, trace_method};
+use bevy_nlst::nlst::scene::Scene;
+use bevy_nlst::nlst::trace::{Method, Outcome, TraceSettings};
+use bevy_nlst::prelude::*;
+use support::app::{capture, headless_app, pixel, save};
+use support::gpu::Gpu;
+
+const GLTF: &str = "character/worm.gltf";
+
+/// The glTF worm with its animation paused, and an SDF worm at the same place
+/// bound to its skeleton with `weights` (`None`: baked from the mesh).
+struct Character {
+    app: App,
+    shape: Entity,
+    skin: Entity,
+}
+
+#[derive(Resource, Default)]
+struct Ready(Option<Entity>);
+
+fn character(volume: bool) -> Character {
+    let mut app = headless_app();
+    app.init_resource::<Ready>();
+    let scene = app.world().resource::<AssetServer>().load(GltfAssetLabel::Scene(0).from_asset(GLTF));
+    app.world_mut().spawn(WorldAssetRoot(scene)).observe(|ready: On<WorldInstanceReady>, mut r: ResMut<Ready>| {
+        r.0 = Some(ready.entity);
+    });
+    let sdf = app.world().resource::<AssetServer>().load("character/worm.sdf.ron");
+    let shape = app.world_mut().spawn(SdfShape(sdf)).id();
+    let mut root = None;
+    for _ in 0..300 {
+        app.update();
+        root = app.world().resource::<Ready>().0;
+        if root.is_some() {
+            break;
+        }
+    }
+    let root = root.expect("worm.gltf spawned");
+    let world = app.world_mut();
+    let mut descendants = vec![root];
+    let mut i = 0;
+    while i < descendants.len() {
+        if let Some(children) = world.get::<Children>(descendants[i]) {
+            descendants.extend(children.iter());
+        }
+        i += 1;
+    }
+    let (mesh_entity, skinned, mesh) = descendants
+        .iter()
+        .find_map(|&e| {
+            let s = world.get::<SkinnedMesh>(e)?;
+            Some((e, s.clone(), world.get::<Mesh3d>(e)?.0.clone()))
+        })
+        .expect("a skinned mesh");
+    let ibms =
+        world.resource::<Assets<SkinnedMeshInverseBindposes>>().get(&skinned.inverse_bindposes).unwrap().to_vec();
+    let weights = if volume {
+        SdfSkinWeights::from_mesh(world.resource::<Assets<Mesh>>().get(&mesh).unwrap(), 24, 0.4).unwrap()
+    } else {
+        // Above the body's radius (0.33 at the head) plus the hull margin (0.19).
+        SdfSkinWeights::Bones { support: 0.6 }
+    };
+    let parents: Vec<Option<Entity>> =
+        skinned.joints.iter().map(|&j| world.get::<ChildOf>(j).map(|c| c.parent())).collect();
+    let mut skin = SdfSkin::from_skinned_mesh(
+        &skinned,
+        &ibms,
+        |e| skinned.joints.iter().position(|&j| j == e).and_then(|i| parents[i]),
+        weights,
+    );
+    skin.root = Some(mesh_entity);
+    let skin = world.spawn((skin, DeformerOf(shape))).id();
+    // The animation, paused, so each test picks its times.
+    let clip = world.resource::<AssetServer>().load(GltfAssetLabel::Animation(0).from_asset(GLTF));
+    let (graph, node) = AnimationGraph::from_clip(clip);
+    let graph = world.resource_mut::<Assets<AnimationGraph>>().add(graph);
+    let player = descendants.iter().copied().find(|&e| world.get::<AnimationPlayer>(e).is_some()).expect("a player");
+    let mut animation = AnimationPlayer::default();
+    animation.play(node).pause();
+    world.entity_mut(player).insert((animation, AnimationGraphHandle(graph)));
+    world.insert_resource(AnimationAt(node, player));
+    for _ in 0..30 {
+        app.update();
+    }
+    Character { app, shape, skin }
+}
+
+/// Bevy's skinning of the mesh: joint matrices, and the mesh's bind-pose
+/// vertices with their joints and weights.
+struct BevySkinning {
+    matrices: Vec<Mat4>,
+    positions: Vec<Vec3>,
+    joints: Vec<[u16; 4]>,
+    weights: Vec<[f32; 4]>,
+}
+
+#[derive(Resource)]
+struct AnimationAt(AnimationNodeIndex, Entity);
+
+impl Character {
+    /// Poses the skeleton at `t` seconds and returns the SDF's deformation stack.
+    fn at(&mut self, t: f32) -> DeformStack {
+        let AnimationAt(node, player) = *self.app.world().resource::<AnimationAt>();
+        self.app.world_mut().get_mut::<AnimationPlayer>(player).unwrap().animation_mut(node).unwrap().seek_to(t);
+        self.app.update();
+        self.app.update();
+        let layer = self.app.world().get::<SdfDeformer>(self.skin).unwrap().deformer.clone();
+        let g = self.app.world().get::<GlobalTransform>(self.shape).unwrap().affine();
+        let affine = DAffine3::from_cols_array(&g.to_cols_array().map(f64::from));
+        DeformStack::new(vec![layer, Deformer::Affine(affine)])
+    }
+
+    /// Every joint's matrix as Bevy's skinning makes it, `GlobalTransform · inverse bind pose`.
+    fn bevy_joint_matrices(&mut self) -> BevySkinning {
+        let world = self.app.world_mut();
+        let (skinned, mesh) = world.query::<(&SkinnedMesh, &Mesh3d)>().single(world).unwrap();
+        let (skinned, mesh) = (skinned.clone(), mesh.0.clone());
+        let ibms = world.resource::<Assets<SkinnedMeshInverseBindposes>>().get(&skinned.inverse_bindposes).unwrap();
+        let matrices = skinned
+            .joints
+            .iter()
+            .zip(ibms.iter())
+            .map(|(&j, ibm)| world.get::<GlobalTransform>(j).unwrap().to_matrix() * *ibm)
+            .collect();
+        let mesh = world.resource::<Assets<Mesh>>().get(&mesh).unwrap();
+        let Some(VertexAttributeValues::Float32x3(p)) = mesh.attribute(Mesh::ATTRIBUTE_POSITION) else { panic!() };
+        let Some(VertexAttributeValues::Uint16x4(j)) = mesh.attribute(Mesh::ATTRIBUTE_JOINT_INDEX) else { panic!() };
+        let Some(VertexAttributeValues::Float32x4(w)) = mesh.attribute(Mesh::ATTRIBUTE_JOINT_WEIGHT) else { panic!() };
+        BevySkinning {
+            matrices,
+            positions: p.iter().map(|v| Vec3::from_array(*v)).collect(),
+            joints: j.clone(),
+            weights: w.clone(),
+        }
+    }
+}
+
+#[test]
+fn sdf_skin_follows_bevys_skinning_of_the_gltf_character() {
+    for volume in [false, true] {
+        let mut c = character(volume);
+        for t in [0.3, 0.9, 1.5] {
+            let stack = c.at(t);
+            let BevySkinning { matrices, positions, joints, weights } = c.bevy_joint_matrices();
+            let Deformer::Skin(skin) = &stack.layers[0] else { panic!("the skin layer comes first") };
+            // The shape and the mesh share the glTF root's frame: the joint
+            // matrices are Bevy's, and D moves mesh vertices where Bevy's
+            // vertex skinning puts them (up to the weight field's difference
+            // from the per-vertex weights: bone falloff or the baked volume).
+            for (m, ours) in matrices.iter().zip(&skin.joints) {
+                let ours = Mat4::from(ours.matrix.as_affine3a());
+                assert!(m.abs_diff_eq(ours, 1e-4), "t = {t}: joint matrix {ours} != Bevy's {m}");
+            }
+            let mut worst: f64 = 0.0;
+            for ((p, j), w) in positions.iter().zip(&joints).zip(&weights) {
+                let bevy: Vec3 = (0..4).map(|k| matrices[j[k] as usize].transform_point3(*p) * w[k]).sum();
+                let sdf = stack.apply(p.as_dvec3());
+                worst = worst.max((sdf - bevy.as_dvec3()).length());
+            }
+            println!("volume {volume}, t = {t}: worst distance of D(vertex) from Bevy's skinned vertex {worst:.4}");
+            let bound = if volume { 0.02 } else { 0.08 };
+            assert!(worst < bound, "t = {t}: {worst}");
+        }
+    }
+}
+
+#[test]
+fn gpu_traces_the_animated_skin_as_the_cpu_does() {
+    let gpu = Gpu::shared();
+    let body =
+        std::fs::read_to_string(format!("{}/assets/character/worm.sdf.ron", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let shape = SdfNode::from_ron(&body, "worm.sdf.ron").unwrap();
+    let mut failures = 0;
+    for volume in [false, true] {
+        let mut c = character(volume);
+        let mut moved = Vec::new();
+        for t in [0.3, 0.9, 1.5] {
+            let stack = c.at(t);
+            moved.push(stack.apply(DVec3::new(0.0, 2.9, 0.0)));
+            let scene = Scene {
+                name: format!("worm at {t}"),
+                shape: shape.clone(),
+                deformations: stack,
+                camera: CoreCamera::look_at(DVec3::new(0.0, 1.5, 5.5), DVec3::new(0.0, 1.4, 0.0)),
+                hull: Default::default(),
+                trace: TraceSettings::default(),
+            }
+            .prepare()
+            .unwrap();
+            let cpu = scene.render(Method::Nlst, 96);
+            let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
+            let params =
+                GpuTraceParams::new(&scene.scene.camera, 96, 96, &scene.scene.trace, &scene.sdf, trace_method::NLST);
+            let pixels = gpu.trace(&object, &params);
+            let (nodes, _) = scene.hull.bvh_arrays();
+            let mut depth = vec![0usize; nodes.len()];
+            let mut deepest = 0;
+            for (i, n) in nodes.iter().enumerate() {
+                if n.prim_count == 0 {
+                    for c in [n.first_index as usize, n.first_index as usize + 1] {
+                        depth[c] = depth[i] + 1;
+                        deepest = deepest.max(depth[c]);
+                    }
+                }
+            }
+            println!("BVH: {} nodes, depth {deepest}, {} triangles", nodes.len(), scene.hull.triangles.len());
+            let (mut differ, mut both, mut within) = (0, 0, 0);
+            for (i, (a, b)) in cpu.pixels.iter().zip(&pixels).enumerate() {
+                let (ah, bh) = (a.outcome == Outcome::Hit, b.outcome == Outcome::Hit as u32);
+                if ah != bh {
+                    differ += 1;
+                    if differ < 3 {
+                        println!(
+                            "  differs at ({}, {}): CPU {:?} t {:.4} steps {}, GPU outcome {} t {:.4} steps {}",
+                            i % 96,
+                            i / 96,
+                            a.outcome,
+                            a.t,
+                            a.stats.steps,
+                            b.outcome,
+                            b.t,
+                            b.steps
+                        );
+                    }
+                } else if ah {
+                    both += 1;
+                    within += usize::from((b.t as f64 - a.t).abs() <= 1e-3 * scene.object_size());
+                }
+            }
+            let differ_pct = 100.0 * differ as f64 / pixels.len() as f64;
+            let within_pct = 100.0 * within as f64 / both.max(1) as f64;
+            println!(
+                "volume {volume}, t = {t}: masks differ on {differ_pct:.3}%, depth within 1e-3 on {within_pct:.2}% of {both}"
+            );
+            assert!(both > 300, "the worm is on screen");
+            failures += usize::from(!(differ_pct <= 0.2 && within_pct >= 99.5));
+            assert!(pixels.iter().all(|p| p.t.is_finite() && p.normal.iter().all(|v| v.is_finite())));
+        }
+        assert!(moved[0].distance(moved[2]) > 0.3, "the head moves between the three times: {moved:?}");
+    }
+    assert_eq!(failures, 0, "GPU and CPU differ beyond the thresholds");
+}
+
+#[test]
+fn elbow_at_150_degrees_is_flagged_and_finite() {
+    // A generated two-joint arm built in code: the forearm joint turned 150°.
+    let mut app = headless_app();
+    app.world_mut().resource_mut::<NlstSettings>().debug_view = NlstDebugView::Flags;
+    let upper = app.world_mut().spawn(Transform::from_xyz(-1.2, 0.0, 0.0)).id();
+    let fore = app
+        .world_mut()
+        .spawn((
+            Transform::from_xyz(1.2, 0.0, 0.0).with_rotation(Quat::from_rotation_z(150f32.to_radians())),
+            ChildOf(upper),
+        ))
+        .id();
+    let arm = SdfNode::capsule(DVec3::new(-1.2, 0.0, 0.0), DVec3::ZERO, 0.25)
+        .smooth_union(SdfNode::capsule(DVec3::ZERO, DVec3::new(1.2, 0.0, 0.0), 0.22), 0.1);
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(arm).unwrap());
+    let shape = app.world_mut().spawn((SdfShape(sdf), SdfMaterial::default())).id();
+    let ibms = vec![Mat4::from_translation(Vec3::new(1.2, 0.0, 0.0)), Mat4::IDENTITY];
+    let skin = SdfSkin::new(vec![upper, fore], ibms, &[None, Some(0)], SdfSkinWeights::Bones { support: 0.6 });
+    let layer = app.world_mut().spawn((skin, DeformerOf(shape))).id();
+    app.world_mut()
+        .spawn((DirectionalLight::default(), Transform::from_xyz(1.0, 2.0, 3.0).looking_at(Vec3::ZERO, Vec3::Y)));
+    let image = Image::new_target_texture(96, 96, TextureFormat::Rgba8UnormSrgb, None);
+    let handle = app.world_mut().resource_mut::<Assets<Image>>().add(image);
+    app.world_mut().spawn((
+        Camera3d::default(),
+        RenderTarget::Image(handle.clone().into()),
+        Transform::from_xyz(-0.4, 0.8, 4.0).looking_at(Vec3::new(-0.4, 0.2, 0.0), Vec3::Y),
+    ));
+    let shot = capture(&mut app, &handle, 4);
+    save(&shot, &format!("{}/tmp/elbow_150_flags.png", std::env::var("CARGO_TARGET_DIR").unwrap_or("target".into())));
+    // The layer is the 150° pose, and its Jacobian folds inside the elbow.
+    let Deformer::Skin(s) = &app.world().get::<SdfDeformer>(layer).unwrap().deformer else { panic!() };
+    let folded = (0..100 * 100).any(|i| {
+        let x = DVec3::new(-0.5 + (i % 100) as f64 * 0.01, -0.5 + (i / 100) as f64 * 0.01, 0.0);
+        s.jacobian(x).determinant() <= 0.0
+    });
+    assert!(folded, "150° must fold space inside the elbow");
+    // Flagged pixels are linear (1, 0.1, 0.1): sRGB (255, 89, 89).
+    let background = pixel(&shot, 0, 0);
+    let (mut red, mut lit) = (0, 0);
+    for y in 0..96 {
+        for x in 0..96 {
+            let [r, g, b, _] = pixel(&shot, x, y);
+            let flagged = r > 200 && r.abs_diff(g) > 100 && g.abs_diff(b) < 20;
+            red += usize::from(flagged);
+            lit += usize::from(!flagged && r.abs_diff(background[0]) > 30);
+        }
+    }
+    assert!(red > 0, "fold-over pixels are flagged red in the Flags view");
+    assert!(lit > 300, "the rest of the arm is drawn ({lit} pixels)");
+}
