@@ -190,9 +190,19 @@ fn gpu_traces_the_animated_skin_as_the_cpu_does() {
     for volume in [false, true] {
         let mut c = character(volume);
         let mut moved = Vec::new();
-        for t in [0.3, 0.9, 1.5] {
-            let stack = c.at(t);
-            moved.push(stack.apply(DVec3::new(0.0, 2.9, 0.0)));
+        for (t, layered) in [(0.3, false), (0.9, false), (1.5, false), (0.9, true)] {
+            let mut stack = c.at(t);
+            if layered {
+                // Skinning among other layers: a grab in rest space before it,
+                // a twist of the posed body after it.
+                let grab = Kelvinlet::grab(DVec3::new(0.0, 2.6, 0.3), 0.35, DVec3::new(0.0, 0.1, 0.25));
+                let twist = TwistWarp { origin: DVec3::ZERO, axis: DVec3::Y, rate: 0.4 };
+                stack.layers.insert(0, Deformer::Kelvinlet(grab));
+                stack.layers.insert(2, Deformer::Twist(twist));
+            }
+            if !layered {
+                moved.push(stack.apply(DVec3::new(0.0, 2.9, 0.0)));
+            }
             let scene = Scene {
                 name: format!("worm at {t}"),
                 shape: shape.clone(),

@@ -27,7 +27,9 @@ pub fn setup(
             Transform::from_translation(MESH_AT),
         ))
         .observe(bind_skeleton);
-    let material = SdfMaterial { base_color: Color::srgb(0.85, 0.45, 0.35), perceptual_roughness: 0.6, ..default() };
+    // The glTF material's base colour factor is linear.
+    let material =
+        SdfMaterial { base_color: Color::linear_rgb(0.85, 0.45, 0.35), perceptual_roughness: 0.6, ..default() };
     commands.spawn((
         SdfShape(assets.load("character/worm.sdf.ron")),
         material,

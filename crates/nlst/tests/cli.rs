@@ -70,3 +70,43 @@ fn bad_arguments_and_files_fail_with_a_message() {
     let out = nlst().args(["compare", "/nonexistent/a", "/nonexistent/b"]).output().unwrap();
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("stats.json"));
 }
+
+#[test]
+fn bench_writes_the_csv_the_chart_and_the_tables() {
+    let dir = out_dir("bench");
+    let out = nlst().args(["bench", "--quick", "--only", "twisted_bar", "--out"]).arg(&dir).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let csv = std::fs::read_to_string(dir.join("pareto.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some(
+            "scene,method,knob,hit_miss_pct,depth_err_p99,normal_err_median_deg,sdf_evals_per_px,jac_evals_per_px,cpu_ms,mesh_ms,triangles,bytes"
+        )
+    );
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    for method in ["nlst", "nlst_newton", "nlst_euler", "nlst_rk4", "reduced", "inverse", "mesh", "undeformed"] {
+        assert!(rows.iter().any(|r| r[1] == method), "no {method} row");
+    }
+    for r in &rows {
+        assert_eq!(r.len(), 12, "{r:?}");
+        assert!(r[3..9].iter().all(|v| v.parse::<f64>().is_ok_and(f64::is_finite)), "{r:?}");
+    }
+    // A mesh row has its mesh figures; NLST evaluates the SDF, a mesh does not.
+    let mesh = rows.iter().find(|r| r[1] == "mesh").unwrap();
+    assert!(mesh[9].parse::<f64>().unwrap() > 0.0 && mesh[10].parse::<usize>().unwrap() > 0);
+    let nlst_row = rows.iter().find(|r| r[1] == "nlst").unwrap();
+    assert!(nlst_row[6].parse::<f64>().unwrap() > 0.5 && mesh[6].parse::<f64>().unwrap() == 0.0);
+    // The chart is drawn: a PNG with more than a blank page, and an SVG.
+    let png = image::open(dir.join("pareto.png")).unwrap().to_rgb8();
+    let coloured = png.pixels().filter(|p| p.0.iter().max().unwrap() - p.0.iter().min().unwrap() > 80).count();
+    assert!(coloured > 500, "the chart has {coloured} coloured pixels");
+    assert!(std::fs::read_to_string(dir.join("pareto.svg")).unwrap().contains("<svg"));
+    assert!(std::fs::read_to_string(dir.join("hull.csv")).unwrap().lines().count() >= 3);
+    let stability = std::fs::read_to_string(dir.join("stability.md")).unwrap();
+    for scene in ["strong_twist", "large_grab", "elbow_150", "camera_inside", "grazing", "thin_feature"] {
+        assert!(stability.contains(scene), "stability table lacks {scene}");
+    }
+    let bad = nlst().args(["bench", "--quick", "--only", "teapot", "--out"]).arg(&dir).output().unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("unknown scene `teapot`"));
+}

@@ -29,16 +29,26 @@ fn write(path: &Path, text: &str) -> Result<(), String> {
     fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-pub fn run(out: &Path, scenes: &Path, quick: bool) -> Result<(), String> {
+pub fn run(out: &Path, scenes: &Path, quick: bool, only: Option<&str>) -> Result<(), String> {
     fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let config = if quick { BenchConfig::quick() } else { BenchConfig::full() };
+    let names: Vec<&str> = match only {
+        Some(list) => {
+            let names: Vec<&str> = list.split(',').collect();
+            if let Some(bad) = names.iter().find(|n| !SWEEP_SCENES.contains(n)) {
+                return Err(format!("--only: unknown scene `{bad}`; expected some of {}", SWEEP_SCENES.join(", ")));
+            }
+            names
+        }
+        None => SWEEP_SCENES.to_vec(),
+    };
     let started = std::time::Instant::now();
 
     let mut rows: Vec<BenchRow> = Vec::new();
     let mut report = String::from("# Targets, per scene\n\n");
     report += "| scene | NLST / undeformed SDF evals (≤ 1.5) | reduced / NLST SDF evals at NLST's p99 (≥ 5) \
 | coarsest mesh as accurate as NLST (≥ 256) | its time / NLST's per changed frame (≥ 10) |\n|---|---|---|---|---|\n";
-    for name in SWEEP_SCENES {
+    for &name in &names {
         let scene = load(&scenes.join(format!("{name}.ron")))?;
         eprintln!("sweeping {name} at {0}x{0} ...", config.size);
         let scene_rows = sweep(&scene, &config, |r| {
@@ -74,7 +84,7 @@ pub fn run(out: &Path, scenes: &Path, quick: bool) -> Result<(), String> {
     report += "\n# Hull detail: adaptive against uniform subdivision (coarse hull, cell = size/8)\n\n";
     report += "| scene | adaptive triangles | uniform triangles at equal accuracy | ratio | GPU bytes per object | 256³ mesh bytes |\n|---|---|---|---|---|---|\n";
     let mut hull_rows: Vec<HullRow> = Vec::new();
-    for name in SWEEP_SCENES {
+    for &name in &names {
         let scene = load(&scenes.join(format!("{name}.ron")))?;
         eprintln!("hull detail {name} ...");
         let detail = hull_detail(&scene, scene.object_size() / 8.0, config.size, true);

@@ -95,12 +95,17 @@ fn draw<DB: DrawingBackend>(
             .draw()
             .map_err(err)?;
         for (method, colour) in SERIES {
-            let mut series: Vec<(f64, f64)> =
-                points.iter().filter(|r| r.method == method).map(|r| (x(r), y(r))).collect();
-            if series.is_empty() {
+            // Joined in the order of the knob (tolerance, step factor, resolution).
+            let mut swept: Vec<(f64, (f64, f64))> = points
+                .iter()
+                .filter(|r| r.method == method)
+                .map(|r| (r.knob.parse().unwrap_or(0.0), (x(r), y(r))))
+                .collect();
+            if swept.is_empty() {
                 continue;
             }
-            series.sort_by(|a, b| a.0.total_cmp(&b.0));
+            swept.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let series: Vec<(f64, f64)> = swept.into_iter().map(|p| p.1).collect();
             let style = ShapeStyle::from(colour).stroke_width(2);
             chart
                 .draw_series(LineSeries::new(series.clone(), style))

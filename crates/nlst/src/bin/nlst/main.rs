@@ -62,6 +62,9 @@ enum Command {
         /// Where the scene files are (default: the crate's scenes/).
         #[arg(long)]
         scenes: Option<PathBuf>,
+        /// Sweep only these scenes (comma-separated names).
+        #[arg(long)]
+        only: Option<String>,
     },
     /// Compare two render directories; prints JSON error metrics of B against A,
     /// depth errors relative to the object size.
@@ -112,8 +115,8 @@ fn run(cli: Cli) -> Result<(), String> {
             );
             Ok(())
         }
-        Command::Bench { out, quick, scenes } => {
-            bench::run(&out, &scenes.unwrap_or_else(bench::default_scene_dir), quick)
+        Command::Bench { out, quick, scenes, only } => {
+            bench::run(&out, &scenes.unwrap_or_else(bench::default_scene_dir), quick, only.as_deref())
         }
         Command::Compare { a, b } => {
             let (ia, size) = images::read_frame(&a)?;
