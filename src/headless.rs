@@ -23,3 +23,30 @@ pub fn headless_default_plugins() -> PluginGroupBuilder {
     let plugins = plugins.disable::<bevy::winit::WinitPlugin>();
     plugins
 }
+
+/// Takes a screenshot of the render target `image`: updates the app until it
+/// arrives (at most `max_updates` times; rendering is pipelined, so it comes a
+/// frame or two after the request). `None` if it did not.
+pub fn capture(app: &mut App, image: &Handle<Image>, max_updates: usize) -> Option<Image> {
+    use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured};
+    let slot: std::sync::Arc<std::sync::Mutex<Option<Image>>> = Default::default();
+    let sink = slot.clone();
+    app.world_mut().spawn(Screenshot::image(image.clone())).observe(move |captured: On<ScreenshotCaptured>| {
+        *sink.lock().unwrap_or_else(|e| e.into_inner()) = Some(captured.image.clone());
+    });
+    for _ in 0..max_updates {
+        app.update();
+        if let Some(image) = slot.lock().unwrap_or_else(|e| e.into_inner()).take() {
+            return Some(image);
+        }
+    }
+    None
+}
+
+/// [`capture`]s `image` and writes it to `path` as an 8-bit RGBA PNG.
+pub fn save_frame(app: &mut App, image: &Handle<Image>, path: &std::path::Path) -> Result<(), String> {
+    let shot =
+        capture(app, image, 100).ok_or_else(|| format!("{}: no screenshot after 100 updates", path.display()))?;
+    let rgba = shot.try_into_dynamic().map_err(|e| format!("{}: {e}", path.display()))?.to_rgba8();
+    rgba.save(path).map_err(|e| format!("{}: {e}", path.display()))
+}

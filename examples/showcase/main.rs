@@ -10,11 +10,9 @@
 //! cargo run --release --features window --example showcase
 //! ```
 
-use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use bevy::prelude::*;
-use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured};
 use bevy::time::TimeUpdateStrategy;
 use bevy_nlst::prelude::*;
 
@@ -55,21 +53,8 @@ fn run_headless(mut app: App) {
     std::fs::create_dir_all(dir).expect("out/showcase");
     scene::wait_for_hulls(&mut app);
     for frame in 0..FRAMES {
-        let done: Arc<Mutex<bool>> = Arc::default();
-        let flag = done.clone();
         let path = dir.join(format!("frame_{frame:02}.png"));
-        let save_to = path.clone();
-        app.world_mut().spawn(Screenshot::image(image.clone())).observe(move |captured: On<ScreenshotCaptured>| {
-            let png = captured.image.clone().try_into_dynamic().expect("image").to_rgba8();
-            png.save(&save_to).expect("write PNG");
-            *flag.lock().unwrap() = true;
-        });
-        for _ in 0..100 {
-            app.update();
-            if *done.lock().unwrap() {
-                break;
-            }
-        }
+        bevy_nlst::headless::save_frame(&mut app, &image, &path).unwrap_or_else(|e| panic!("{e}"));
         println!("wrote {}", path.display());
     }
     println!("showcase: {FRAMES} headless frames ({SIZE}x{SIZE}) in {}", dir.display());

@@ -1,13 +1,10 @@
 //! Headless Bevy apps that render to an image, driven by `update()`, with the
 //! image read back by a screenshot.
 
-use std::sync::{Arc, Mutex};
-
 use bevy::camera::RenderTarget;
 use bevy::core_pipeline::tonemapping::{DebandDither, Tonemapping};
 use bevy::prelude::*;
 use bevy::render::render_resource::TextureFormat;
-use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured};
 use bevy_nlst::prelude::*;
 
 /// An app with the default plugins (no window, no log) and the NLST plugin.
@@ -54,18 +51,7 @@ pub fn capture(app: &mut App, image: &Handle<Image>, warmup: usize) -> Image {
     for _ in 0..warmup.max(4) {
         app.update();
     }
-    let slot: Arc<Mutex<Option<Image>>> = Arc::default();
-    let sink = slot.clone();
-    app.world_mut().spawn(Screenshot::image(image.clone())).observe(move |captured: On<ScreenshotCaptured>| {
-        *sink.lock().unwrap() = Some(captured.image.clone());
-    });
-    for _ in 0..200 {
-        app.update();
-        if let Some(image) = slot.lock().unwrap().take() {
-            return image;
-        }
-    }
-    panic!("no screenshot after 200 updates");
+    bevy_nlst::headless::capture(app, image, 200).expect("no screenshot after 200 updates")
 }
 
 /// The RGBA8 pixel at `(x, y)` of an sRGB 8-bit image.

@@ -49,6 +49,52 @@ pub fn singular_values(m: &DMat3) -> [f64; 3] {
     [e[0].max(0.0).sqrt(), e[1].max(0.0).sqrt(), e[2].max(0.0).sqrt()]
 }
 
+/// Where the ray `o + t·d` (`t > 0`) meets the triangle `abc`, by
+/// Möller–Trumbore in `f64`: its `t`, barycentrics `(u, v)` of `b` and `c`, and
+/// whether it meets the side `(b − a) × (c − a)` faces head-on (`det > 0`).
+/// Barycentrics may fall `slack` outside the triangle, so a ray along a shared
+/// edge meets a neighbour rather than neither.
+pub struct RayTriangleHit {
+    /// The ray parameter.
+    pub t: f64,
+    /// Barycentric coordinate of `b`.
+    pub u: f64,
+    /// Barycentric coordinate of `c`.
+    pub v: f64,
+    /// Whether the ray meets the triangle's front (counter-clockwise) side.
+    pub front: bool,
+}
+
+/// The barycentric slack the tracers' ray/triangle tests use.
+pub const EDGE_SLACK: f64 = 1e-9;
+
+/// See [`RayTriangleHit`].
+pub fn ray_triangle(o: DVec3, d: DVec3, [a, b, c]: [DVec3; 3], slack: f64) -> Option<RayTriangleHit> {
+    let (e1, e2) = (b - a, c - a);
+    let pv = d.cross(e2);
+    let det = e1.dot(pv);
+    if det.abs() < 1e-300 {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let tv = o - a;
+    let u = tv.dot(pv) * inv;
+    if !(-slack..=1.0 + slack).contains(&u) {
+        return None;
+    }
+    let qv = tv.cross(e1);
+    let v = d.dot(qv) * inv;
+    if v < -slack || u + v > 1.0 + slack {
+        return None;
+    }
+    let t = e2.dot(qv) * inv;
+    if t <= 0.0 || !t.is_finite() {
+        return None;
+    }
+    // det = −d·(e1 × e2): positive when the ray meets the front side head-on.
+    Some(RayTriangleHit { t, u, v, front: det > 0.0 })
+}
+
 /// Solves `m x = b`; `None` where `m` is singular (or nearly, relative to its size)
 /// or the input is not finite.
 #[inline]

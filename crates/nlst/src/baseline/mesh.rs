@@ -16,14 +16,12 @@ use rayon::prelude::*;
 use thiserror::Error;
 
 use crate::deform::Deformation;
+use crate::math::{EDGE_SLACK, ray_triangle};
 use crate::sdf::SdfProgram;
 use crate::trace::{Outcome, Ray, TraceResult, TraceStats};
 
 /// The finest grid accepted, cells along the longest axis of the bounds.
 pub const MAX_RESOLUTION: usize = 1024;
-
-/// Barycentric slack of the ray/triangle test.
-const EDGE_SLACK: f64 = 1e-9;
 
 /// Why no mesh was built.
 #[derive(Clone, Debug, PartialEq, Error)]
@@ -178,24 +176,10 @@ impl DeformedMesh {
         TraceResult { outcome: Outcome::Hit, t, normal, stats, ..Default::default() }
     }
 
-    /// Möller–Trumbore in `f64`, both windings: `(t, u, v)`.
+    /// `(t, u, v)` where the ray meets triangle `tri` from either side.
     fn intersect(&self, tri: u32, o: DVec3, d: DVec3) -> Option<(f64, f64, f64)> {
-        let [a, b, c] = self.triangles[tri as usize].map(|i| self.positions[i as usize]);
-        let (e1, e2) = (b - a, c - a);
-        let pv = d.cross(e2);
-        let det = e1.dot(pv);
-        if det.abs() < 1e-300 {
-            return None;
-        }
-        let inv = 1.0 / det;
-        let tv = o - a;
-        let u = tv.dot(pv) * inv;
-        let qv = tv.cross(e1);
-        let v = d.dot(qv) * inv;
-        let t = e2.dot(qv) * inv;
-        // A small slack so a ray along a shared edge meets a neighbour, not neither.
-        let inside = u >= -EDGE_SLACK && v >= -EDGE_SLACK && u + v <= 1.0 + EDGE_SLACK;
-        (inside && t > 0.0 && t.is_finite()).then_some((t, u, v))
+        let corners = self.triangles[tri as usize].map(|i| self.positions[i as usize]);
+        ray_triangle(o, d, corners, EDGE_SLACK).map(|h| (h.t, h.u, h.v))
     }
 }
 

@@ -226,8 +226,10 @@ pub struct Targets {
     /// The coarsest mesh resolution as accurate as NLST (p99 depth error and
     /// hit/miss no worse); `None` when none swept was.
     pub mesh_resolution_matching_nlst: Option<usize>,
-    /// That mesh's time per changed frame over NLST's (target ≥ 10).
-    pub mesh_over_nlst_time: Option<f64>,
+    /// The finest mesh swept: its resolution, its p99 depth error over NLST's,
+    /// and its time per geometry change (sampling, meshing, deforming, BVH)
+    /// over NLST's (the hull update) (target ≥ 10 where it matches NLST).
+    pub finest_mesh: Option<(usize, f64, f64)>,
 }
 
 /// Reads the targets off one scene's rows; `tolerance` picks NLST's default point.
@@ -241,16 +243,18 @@ pub fn targets(rows: &[BenchRow], tolerance: f64) -> Option<Targets> {
         .filter(|r| r.method == "reduced")
         .filter(as_accurate)
         .min_by(|a, b| a.sdf_evals_per_px.total_cmp(&b.sdf_evals_per_px));
-    let mesh = rows
-        .iter()
-        .filter(|r| r.method == "mesh")
-        .filter(as_accurate)
-        .min_by_key(|r| r.knob.parse::<usize>().unwrap_or(usize::MAX));
+    let resolution = |r: &BenchRow| r.knob.parse::<usize>().unwrap_or(0);
+    let meshes: Vec<&BenchRow> = rows.iter().filter(|r| r.method == "mesh").collect();
+    let matching = meshes.iter().copied().filter(as_accurate).map(resolution).min();
+    let finest = meshes.iter().max_by_key(|r| resolution(r)).map(|m| {
+        let update = nlst.mesh_ms.unwrap_or(0.0).max(1e-6);
+        (resolution(m), m.depth_err_p99 / nlst.depth_err_p99.max(1e-12), m.mesh_ms.unwrap_or(0.0) / update)
+    });
     Some(Targets {
         scene: nlst.scene.clone(),
         nlst_over_undeformed_evals: nlst.sdf_evals_per_px / undeformed.sdf_evals_per_px.max(1e-12),
         reduced_over_nlst_evals: reduced.map(|r| r.sdf_evals_per_px / nlst.sdf_evals_per_px.max(1e-12)),
-        mesh_resolution_matching_nlst: mesh.and_then(|m| m.knob.parse().ok()),
-        mesh_over_nlst_time: mesh.map(|m| m.changed_frame_ms() / nlst.changed_frame_ms().max(1e-12)),
+        mesh_resolution_matching_nlst: matching,
+        finest_mesh: finest,
     })
 }

@@ -10,17 +10,13 @@ use obvhs::triangle::Triangle;
 use obvhs_glam::Vec3A;
 
 use super::DeformedHull;
+use crate::math::{EDGE_SLACK, ray_triangle};
 
 /// A BVH over the deformed triangles (`f32`, used only to find candidates;
 /// every intersection is then computed in `f64`).
 pub(super) struct HullBvh {
     bvh: Bvh2,
 }
-
-/// How far outside a triangle's edges (in barycentric units) a ray still
-/// counts as crossing it: shared edges then report both neighbours rather
-/// than neither, and duplicates are merged.
-const EDGE_SLACK: f64 = 1e-9;
 
 impl HullBvh {
     pub(super) fn build(world: &[DVec3], triangles: &[[u32; 3]]) -> Self {
@@ -127,35 +123,14 @@ impl DeformedHull {
         out
     }
 
-    /// Möller–Trumbore in `f64` with a small edge slack.
+    /// The crossing of the ray with triangle `tri`, if any (with a small edge slack).
     fn intersect(&self, tri: u32, o: DVec3, d: DVec3) -> Option<Crossing> {
         let [i0, i1, i2] = self.triangles[tri as usize].map(|i| i as usize);
-        let (a, b, c) = (self.world[i0], self.world[i1], self.world[i2]);
-        let (e1, e2) = (b - a, c - a);
-        let pv = d.cross(e2);
-        let det = e1.dot(pv);
-        if det.abs() < 1e-300 {
-            return None;
-        }
-        let inv = 1.0 / det;
-        let tv = o - a;
-        let u = tv.dot(pv) * inv;
-        if !(-EDGE_SLACK..=1.0 + EDGE_SLACK).contains(&u) {
-            return None;
-        }
-        let qv = tv.cross(e1);
-        let v = d.dot(qv) * inv;
-        if v < -EDGE_SLACK || u + v > 1.0 + EDGE_SLACK {
-            return None;
-        }
-        let t = e2.dot(qv) * inv;
-        if t <= 0.0 || !t.is_finite() {
-            return None;
-        }
-        // det = −d·(e1 × e2): positive when the ray meets the outward normal head-on.
-        let front = det > 0.0;
+        let hit = ray_triangle(o, d, [self.world[i0], self.world[i1], self.world[i2]], EDGE_SLACK)?;
+        let (u, v) = (hit.u, hit.v);
         let rest = self.rest[i0] * (1.0 - u - v) + self.rest[i1] * u + self.rest[i2] * v;
-        Some(Crossing { t, front, triangle: tri, rest })
+        // The hull faces outward: its front side is an entry.
+        Some(Crossing { t: hit.t, front: hit.front, triangle: tri, rest })
     }
 
     /// The intervals in which the ray is inside the hull, in order. Nested

@@ -47,7 +47,7 @@ pub fn run(out: &Path, scenes: &Path, quick: bool, only: Option<&str>) -> Result
     let mut rows: Vec<BenchRow> = Vec::new();
     let mut report = String::from("# Targets, per scene\n\n");
     report += "| scene | NLST / undeformed SDF evals (≤ 1.5) | reduced / NLST SDF evals at NLST's p99 (≥ 5) \
-| coarsest mesh as accurate as NLST (≥ 256) | its time / NLST's per changed frame (≥ 10) |\n|---|---|---|---|---|\n";
+| coarsest mesh as accurate as NLST (≥ 256³) | finest mesh: p99 / NLST's, time per geometry change / NLST's (≥ 10) |\n|---|---|---|---|---|\n";
     for &name in &names {
         let scene = load(&scenes.join(format!("{name}.ron")))?;
         eprintln!("sweeping {name} at {0}x{0} ...", config.size);
@@ -71,7 +71,7 @@ pub fn run(out: &Path, scenes: &Path, quick: bool, only: Option<&str>) -> Result
                 t.nlst_over_undeformed_evals,
                 or_none(t.reduced_over_nlst_evals.map(|v| format!("{v:.1}")), "never as accurate"),
                 or_none(t.mesh_resolution_matching_nlst.map(|v| format!("{v}³")), "none swept"),
-                or_none(t.mesh_over_nlst_time.map(|v| format!("{v:.0}")), "-"),
+                or_none(t.finest_mesh.map(|(n, e, time)| format!("{n}³: {e:.1}× the error, {time:.0}× the time")), "-"),
             );
         }
         rows.extend(scene_rows);
