@@ -50,3 +50,20 @@ pub fn save_frame(app: &mut App, image: &Handle<Image>, path: &std::path::Path) 
     let rgba = shot.try_into_dynamic().map_err(|e| format!("{}: {e}", path.display()))?.to_rgba8();
     rgba.save(path).map_err(|e| format!("{}: {e}", path.display()))
 }
+
+/// For programs that open a window where they can and render headless frames
+/// elsewhere (the examples): with the `window` feature and a display, adds
+/// `DefaultPlugins` and returns `true`; otherwise adds
+/// [`headless_default_plugins`], makes each update advance time by `step`, and
+/// returns `false`.
+pub fn add_window_or_headless_plugins(app: &mut App, step: std::time::Duration) -> bool {
+    let windowed = cfg!(feature = "window")
+        && (std::env::var_os("DISPLAY").is_some() || std::env::var_os("WAYLAND_DISPLAY").is_some());
+    if windowed {
+        app.add_plugins(DefaultPlugins);
+    } else {
+        app.add_plugins(headless_default_plugins())
+            .insert_resource(bevy::time::TimeUpdateStrategy::ManualDuration(step));
+    }
+    windowed
+}

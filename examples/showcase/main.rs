@@ -13,7 +13,6 @@
 use std::time::Duration;
 
 use bevy::prelude::*;
-use bevy::time::TimeUpdateStrategy;
 use bevy_nlst::prelude::*;
 
 /// Frames written when headless, and their size.
@@ -25,16 +24,9 @@ mod scene;
 use scene::{Orbit, animate, orbit, setup};
 
 fn main() {
-    let windowed = cfg!(feature = "window")
-        && (std::env::var_os("DISPLAY").is_some() || std::env::var_os("WAYLAND_DISPLAY").is_some());
     let mut app = App::new();
-    if windowed {
-        app.add_plugins(DefaultPlugins);
-    } else {
-        app.add_plugins(bevy_nlst::headless::headless_default_plugins())
-            // Each frame advances the animation by a fixed step.
-            .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_millis(250)));
-    }
+    // Headless, each frame advances the animation by a fixed step.
+    let windowed = bevy_nlst::headless::add_window_or_headless_plugins(&mut app, Duration::from_millis(250));
     app.add_plugins(NlstPlugin).add_systems(Startup, setup).add_systems(Update, (animate, orbit));
     if windowed {
         app.add_systems(Startup, |mut commands: Commands| {

@@ -17,7 +17,6 @@ use std::time::Duration;
 use bevy::camera::RenderTarget;
 use bevy::prelude::*;
 use bevy::render::render_resource::TextureFormat;
-use bevy::time::TimeUpdateStrategy;
 use bevy_nlst::prelude::*;
 
 const SIZE: u32 = 512;
@@ -30,15 +29,8 @@ fn camera() -> impl Bundle {
 }
 
 fn main() {
-    let windowed = cfg!(feature = "window")
-        && (std::env::var_os("DISPLAY").is_some() || std::env::var_os("WAYLAND_DISPLAY").is_some());
     let mut app = App::new();
-    if windowed {
-        app.add_plugins(DefaultPlugins);
-    } else {
-        app.add_plugins(bevy_nlst::headless::headless_default_plugins())
-            .insert_resource(TimeUpdateStrategy::ManualDuration(STEP));
-    }
+    let windowed = bevy_nlst::headless::add_window_or_headless_plugins(&mut app, STEP);
     app.add_plugins(NlstPlugin).add_systems(Startup, character::setup);
     if windowed {
         app.add_systems(Startup, |mut commands: Commands| {
