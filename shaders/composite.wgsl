@@ -71,6 +71,24 @@ fn ggx_specular(n: vec3<f32>, v: vec3<f32>, l: vec3<f32>, roughness: f32, f0: ve
     return d * vis * f;
 }
 
+// Karis' analytic fit of the split-sum environment BRDF, as StandardMaterial
+// uses for ambient light: the (scale, bias) applied to a reflectance at
+// perceptual roughness `r` and view angle cosine `nv`.
+fn env_brdf_scale_bias(r: f32, nv: f32) -> vec2<f32> {
+    let c = vec4<f32>(-1.0, -0.0275, -0.572, 0.022) * r + vec4<f32>(1.0, 0.0425, 1.04, -0.04);
+    let a = min(c.x * c.x, exp2(-9.28 * nv)) * c.x + c.y;
+    return vec2<f32>(-1.04, 1.04) * a + c.zw;
+}
+
+// Ambient light reflected by the diffuse and specular lobes (StandardMaterial's
+// `ambient_light`, no occlusion): reflectances below 0.02 get no specular.
+fn ambient(nv: f32, diffuse_color: vec3<f32>, f0: vec3<f32>, r: f32) -> vec3<f32> {
+    let d = env_brdf_scale_bias(1.0, nv);
+    let s = env_brdf_scale_bias(r, nv);
+    let specular_occlusion = clamp(dot(f0, vec3<f32>(50.0 * 0.33)), 0.0, 1.0);
+    return (diffuse_color * d.x + d.y + (f0 * s.x + s.y) * specular_occlusion) * u.ambient.rgb;
+}
+
 fn shade(p: vec3<f32>, n_in: vec3<f32>) -> vec3<f32> {
     let base = u.base_color.rgb;
     if ((u.flags & FLAG_UNLIT) != 0u) {
@@ -82,7 +100,7 @@ fn shade(p: vec3<f32>, n_in: vec3<f32>) -> vec3<f32> {
     let roughness = clamp(u.roughness, 0.089, 1.0);
     let f0 = mix(vec3<f32>(0.04), base, u.metallic);
     let diffuse = base * (1.0 - u.metallic) / PI;
-    var color = u.ambient.rgb * base * (1.0 - u.metallic);
+    var color = ambient(max(dot(n, v), 1e-4), base * (1.0 - u.metallic), f0, roughness);
     for (var i = 0u; i < min(u.light_count, 8u); i++) {
         let light = u.lights[i];
         var l = light.vector.xyz;

@@ -300,11 +300,17 @@ fn sdf_files_load_and_bad_ones_fail_with_the_field_named() {
 
 #[test]
 fn lit_sdf_looks_like_a_lit_standard_material_mesh() {
+    for ambient in [0.0, 500.0] {
+        lit_comparison(ambient);
+    }
+}
+
+fn lit_comparison(ambient: f32) {
     // A mesh sphere and an SDF sphere, mirror images under x → −x, in light
     // without an x component: the same shading model gives mirrored pixels alike.
     const N: u32 = 96;
     let mut app = headless_app();
-    app.world_mut().insert_resource(GlobalAmbientLight { brightness: 0.0, ..default() });
+    app.world_mut().insert_resource(GlobalAmbientLight { brightness: ambient, ..default() });
     let base = Color::srgb(0.6, 0.5, 0.4);
     let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.8)).unwrap());
     app.world_mut().spawn((
@@ -325,7 +331,7 @@ fn lit_sdf_looks_like_a_lit_standard_material_mesh() {
     ));
     let (_, image) = spawn_camera(&mut app, N, N, Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, TextureFormat::Rgba8UnormSrgb);
     let shot = capture(&mut app, &image, 3);
-    save(&shot, concat!(env!("CARGO_TARGET_TMPDIR"), "/plugin_lit_vs_standard.png"));
+    save(&shot, &format!("{}/plugin_lit_vs_standard_{ambient}.png", env!("CARGO_TARGET_TMPDIR")));
     let (mut total, mut count, mut worst) = (0.0, 0, 0.0f64);
     for y in 0..N {
         for x in N / 2..N {
@@ -341,7 +347,9 @@ fn lit_sdf_looks_like_a_lit_standard_material_mesh() {
         }
     }
     let mean = total / count as f64;
-    println!("lit SDF vs StandardMaterial mesh: {count} pixel pairs, mean |Δ| {mean:.2}/255, worst {worst:.0}/255");
+    println!(
+        "ambient {ambient}: lit SDF vs StandardMaterial mesh: {count} pixel pairs, mean |Δ| {mean:.2}/255, worst {worst:.0}/255"
+    );
     assert!(count > 800, "both spheres must be on screen ({count} pairs)");
     assert!(mean < 6.0, "the SDF is lit unlike StandardMaterial: mean difference {mean:.2}/255");
 }

@@ -30,7 +30,7 @@ fn main() {
     app.add_plugins(NlstPlugin).add_systems(Startup, setup).add_systems(Update, (animate, orbit));
     if windowed {
         app.add_systems(Startup, |mut commands: Commands| {
-            commands.spawn((Camera3d::default(), Orbit, Transform::default()));
+            commands.spawn((Camera3d::default(), bevy::camera::Hdr, Orbit, Transform::default()));
         });
         app.run();
     } else {

@@ -98,6 +98,8 @@ pub fn headless_camera(app: &mut App, size: u32) -> Handle<Image> {
     let image = app.world_mut().resource_mut::<Assets<Image>>().add(target);
     app.world_mut().spawn((
         Camera3d::default(),
+        // HDR: tonemapping is then one pass over meshes and SDF objects alike.
+        bevy::camera::Hdr,
         Orbit,
         RenderTarget::Image(image.clone().into()),
         Transform::default(),

@@ -24,8 +24,15 @@ const SIZE: u32 = 512;
 const FRAMES: u32 = 4;
 const STEP: Duration = Duration::from_millis(125);
 
+/// An HDR camera: its tonemapping is a pass over the whole image, meshes and
+/// SDF objects alike (LDR views tonemap meshes in their own shaders, which the
+/// SDF composite does not yet).
 fn camera() -> impl Bundle {
-    (Camera3d::default(), Transform::from_xyz(0.0, 1.8, 5.5).looking_at(Vec3::new(0.0, 1.3, 0.0), Vec3::Y))
+    (
+        Camera3d::default(),
+        bevy::camera::Hdr,
+        Transform::from_xyz(0.0, 1.8, 5.5).looking_at(Vec3::new(0.0, 1.3, 0.0), Vec3::Y),
+    )
 }
 
 fn main() {
