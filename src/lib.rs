@@ -20,6 +20,8 @@
 //! The math, the CPU reference every GPU result is judged against, is the
 //! engine-free [`nlst`] crate, re-exported here.
 
+#![warn(missing_docs)]
+
 pub mod asset;
 pub mod components;
 pub mod headless;
