@@ -297,7 +297,7 @@ fn elbow_at_150_degrees_is_flagged_and_finite() {
         Transform::from_xyz(-0.4, 0.8, 4.0).looking_at(Vec3::new(-0.4, 0.2, 0.0), Vec3::Y),
     ));
     let shot = capture(&mut app, &handle, 4);
-    save(&shot, &format!("{}/tmp/elbow_150_flags.png", std::env::var("CARGO_TARGET_DIR").unwrap_or("target".into())));
+    save(&shot, concat!(env!("CARGO_TARGET_TMPDIR"), "/elbow_150_flags.png"));
     // The layer is the 150° pose, and its Jacobian folds inside the elbow.
     let Deformer::Skin(s) = &app.world().get::<SdfDeformer>(layer).unwrap().deformer else { panic!() };
     let folded = (0..100 * 100).any(|i| {
