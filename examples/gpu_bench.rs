@@ -29,6 +29,7 @@ use bevy::render::renderer::RenderAdapterInfo;
 use bevy::render::settings::{RenderCreation, WgpuSettings};
 use bevy::time::TimeUpdateStrategy;
 use bevy_nlst::prelude::*;
+use nlst::bench::median;
 
 /// Frames rendered before timing (pipelines, hulls, buffers settle; timestamps
 /// arrive a frame or two late).
@@ -196,11 +197,6 @@ impl Bench {
                 gpu.push(v);
             }
         }
-        (median(gpu), median(wall).unwrap_or(0.0))
+        ((!gpu.is_empty()).then(|| median(gpu)), median(wall))
     }
-}
-
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    v.sort_by(f64::total_cmp);
-    v.get(v.len() / 2).copied()
 }

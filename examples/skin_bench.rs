@@ -16,6 +16,7 @@ use std::time::Duration;
 use bevy::prelude::*;
 use bevy::time::TimeUpdateStrategy;
 use bevy_nlst::prelude::*;
+use nlst::bench::median;
 use nlst::deform::WeightVolume;
 use nlst::glam::DVec3;
 
@@ -58,11 +59,6 @@ fn spawn_snake(app: &mut App, joints: usize, volume: bool) -> Vec<Entity> {
     }
     world.spawn((skin, DeformerOf(shape)));
     chain
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 fn main() {

@@ -143,7 +143,7 @@ impl SdfSkin {
         Some(match &self.weights {
             SdfSkinWeights::Bones { support } => LinearBlendSkin::from_bones(joints, *support as f64),
             SdfSkinWeights::Volume(v) => {
-                LinearBlendSkin { joints, support: 1.0, weights: SkinWeights::Volume(WeightVolume::clone(v)) }
+                LinearBlendSkin { joints, support: 1.0, weights: SkinWeights::Volume(Arc::clone(v)) }
             }
         })
     }

@@ -90,7 +90,7 @@ fn volume_skin() -> LinearBlendSkin {
     let volume = WeightVolume::bake(DVec3::new(-1.6, -1.1, -1.1), DVec3::new(1.6, 1.6, 1.1), 23, |x| {
         bones.bone_weights(x).into_iter().map(|(j, w, _)| (j as u32, w)).collect()
     });
-    LinearBlendSkin { weights: SkinWeights::Volume(volume), ..bones }
+    LinearBlendSkin { weights: SkinWeights::Volume(std::sync::Arc::new(volume)), ..bones }
 }
 
 #[test]

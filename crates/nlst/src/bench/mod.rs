@@ -14,7 +14,7 @@ mod sweep;
 pub use sweep::{BenchConfig, BenchRow, Targets, sweep, targets};
 
 /// Median of some numbers (0 for none).
-pub(crate) fn median(mut v: Vec<f64>) -> f64 {
+pub fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {
         return 0.0;
     }

@@ -5,7 +5,7 @@
 use serde::Serialize;
 
 use crate::baseline::DeformedMesh;
-use crate::frame::Frame;
+use crate::frame::{Frame, percentile};
 use crate::scene::PreparedScene;
 use crate::trace::{Method, Outcome, TraceResult};
 
@@ -150,11 +150,7 @@ pub fn judge(reference: &Frame, frame: &Frame, object_size: f64) -> StabilityRow
     let pct = |n: usize| 100.0 * n as f64 / row.judged.max(1) as f64;
     (row.holes_pct, row.ghost_pct, row.overshoot_pct, row.short_pct) = (pct(holes), pct(ghosts), pct(over), pct(short));
     errors.sort_by(f64::total_cmp);
-    row.depth_err_p99 = if errors.is_empty() {
-        0.0
-    } else {
-        errors[((0.99 * errors.len() as f64).ceil() as usize).clamp(1, errors.len()) - 1]
-    };
+    row.depth_err_p99 = percentile(&errors, 0.99);
     row
 }
 

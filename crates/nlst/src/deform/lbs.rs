@@ -2,6 +2,8 @@
 //! weight field, so the map is defined everywhere, not only at mesh vertices.
 //! The field is automatic (from the bone segments) or a baked [`WeightVolume`].
 
+use std::sync::Arc;
+
 use glam::{DAffine3, DMat3, DVec3};
 use serde::{Deserialize, Serialize};
 
@@ -29,7 +31,7 @@ pub struct SkinJoint {
 }
 
 /// Where a skin's weights come from.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub enum SkinWeights {
     /// Automatic, from the bone segments: bone `j` has influence
     /// `φⱼ = (1 − dⱼ²/R²)₊³`, `dⱼ` the distance to its segment, `R` the skin's
@@ -42,8 +44,19 @@ pub enum SkinWeights {
     #[default]
     Bones,
     /// Baked into a grid (e.g. from a skinned mesh's vertex weights): a fixed
-    /// cost per sample whatever the skeleton's size.
-    Volume(WeightVolume),
+    /// cost per sample whatever the skeleton's size. Shared, so a skin posed
+    /// every frame neither copies nor (when unchanged) compares the grid.
+    Volume(Arc<WeightVolume>),
+}
+
+impl PartialEq for SkinWeights {
+    fn eq(&self, other: &Self) -> bool {
+        match (self, other) {
+            (SkinWeights::Bones, SkinWeights::Bones) => true,
+            (SkinWeights::Volume(a), SkinWeights::Volume(b)) => Arc::ptr_eq(a, b) || a == b,
+            _ => false,
+        }
+    }
 }
 
 /// Linear blend skinning with a weight field over space ([`SkinWeights`]).

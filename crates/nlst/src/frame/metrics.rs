@@ -37,6 +37,11 @@ pub struct ErrorMetrics {
     pub pixels: usize,
 }
 
+/// The `q`-quantile (nearest rank) of ascending `sorted` values; 0 for none.
+pub(crate) fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() { 0.0 } else { sorted[((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1] }
+}
+
 /// Compares `other` with `reference`; depth errors are divided by `object_size`.
 /// Frames of different sizes compare as entirely different.
 pub fn compare(reference: &FrameImage, other: &FrameImage, object_size: f64) -> ErrorMetrics {
@@ -64,9 +69,7 @@ pub fn compare(reference: &FrameImage, other: &FrameImage, object_size: f64) -> 
     let both_hit = depth_errors.len();
     depth_errors.sort_by(f64::total_cmp);
     normal_errors.sort_by(f64::total_cmp);
-    let pick = |v: &[f64], q: f64| {
-        if v.is_empty() { 0.0 } else { v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1] }
-    };
+    let pick = percentile;
     ErrorMetrics {
         hit_miss_pct: 100.0 * hit_miss as f64 / n.max(1) as f64,
         depth_err_mean: if both_hit > 0 { depth_errors.iter().sum::<f64>() / both_hit as f64 } else { 0.0 },

@@ -4,6 +4,7 @@ mod camera;
 mod metrics;
 
 pub use camera::Camera;
+pub(crate) use metrics::percentile;
 pub use metrics::{ErrorMetrics, FrameImage, compare};
 
 use std::time::{Duration, Instant};
