@@ -47,7 +47,7 @@ fn median_ms(variant: Variant) -> (f64, f64, usize) {
         }
     }
     app.update();
-    let triangles = app.world_mut().query::<&DeformationHull>().iter(app.world()).map(|h| h.triangle_count()).sum();
+    let triangles = app.world_mut().query::<&ComputedSdfHull>().iter(app.world()).map(|h| h.triangle_count()).sum();
     let mut times: Vec<(f64, f64)> = (0..FRAMES)
         .map(|_| {
             let start = Instant::now();

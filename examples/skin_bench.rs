@@ -104,7 +104,7 @@ fn main() {
             let blended = samples.iter().map(|x| skin.weights(*x).len() as f64).sum::<f64>() / samples.len() as f64;
             let distances = if volume { 0 } else { joints };
             let triangles: usize =
-                app.world_mut().query::<&DeformationHull>().iter(app.world()).map(|h| h.triangle_count()).sum();
+                app.world_mut().query::<&ComputedSdfHull>().iter(app.world()).map(|h| h.triangle_count()).sum();
             println!(
                 "{joints:>6} | {:<7} | {:>14.3} | {:>14.2} | {:>14} | {blended:>23.2} | {distances:>23}",
                 if volume { "volume" } else { "bones" },

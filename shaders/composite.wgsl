@@ -1,5 +1,5 @@
-// Composite: turns one object's traced pixels into colour and depth in the
-// view's main pass, depth-tested against Bevy's meshes (reverse-Z, GreaterEqual),
+// Composite: turns the view's traced pixels (every SDF object's, nearest
+// first) into colour and depth in the view's main pass, in one fullscreen draw, depth-tested against Bevy's meshes (reverse-Z, GreaterEqual),
 // lit by the scene's lights the way StandardMaterial is (GGX specular, Lambert
 // diffuse, exposure).
 
@@ -20,22 +20,25 @@ struct CompositeUniform {
     aspect: f32,
     up: vec3<f32>,
     max_steps: f32,
-    base_color: vec4<f32>,
-    emissive: vec4<f32>,
     ambient: vec4<f32>,
     size: vec2<u32>,
-    origin: vec2<u32>,
-    extent: vec2<u32>,
     light_count: u32,
     flags: u32,
-    roughness: f32,
-    metallic: f32,
-    _pad0: f32,
-    _pad1: f32,
+    stamp: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
     lights: array<CompositeLight, 8>,
 }
 
-const FLAG_UNLIT: u32 = 1u;
+// An object's material (SdfMaterial), by its slot in the view.
+struct CompositeMaterial {
+    base_color: vec4<f32>,
+    emissive: vec4<f32>,
+    // roughness, metallic, unlit (1 or 0), unused.
+    params: vec4<f32>,
+}
+
 const DEBUG_SHIFT: u32 = 8u;
 const DEBUG_NORMALS: u32 = 1u;
 const DEBUG_STEPS: u32 = 2u;
@@ -44,6 +47,8 @@ const DEBUG_FLAGS: u32 = 3u;
 @group(0) @binding(0) var<uniform> u: CompositeUniform;
 @group(0) @binding(1) var<storage, read> hits: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> infos: array<vec4<u32>>;
+@group(0) @binding(3) var<storage, read> owners: array<vec2<u32>>;
+@group(0) @binding(4) var<storage, read> materials: array<CompositeMaterial>;
 
 @vertex
 fn composite_vertex(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
@@ -89,18 +94,19 @@ fn ambient(nv: f32, diffuse_color: vec3<f32>, f0: vec3<f32>, r: f32) -> vec3<f32
     return (diffuse_color * d.x + d.y + (f0 * s.x + s.y) * specular_occlusion) * u.ambient.rgb;
 }
 
-fn shade(p: vec3<f32>, n_in: vec3<f32>) -> vec3<f32> {
-    let base = u.base_color.rgb;
-    if ((u.flags & FLAG_UNLIT) != 0u) {
+fn shade(p: vec3<f32>, n_in: vec3<f32>, m: CompositeMaterial) -> vec3<f32> {
+    let base = m.base_color.rgb;
+    if (m.params.z > 0.5) {
         return base;
     }
     let v = normalize(u.eye - p);
     // Normals face the camera (a ray can end on a back-facing hit at silhouettes).
     let n = select(n_in, -n_in, dot(n_in, v) < 0.0);
-    let roughness = clamp(u.roughness, 0.089, 1.0);
-    let f0 = mix(vec3<f32>(0.04), base, u.metallic);
-    let diffuse = base * (1.0 - u.metallic) / PI;
-    var color = ambient(max(dot(n, v), 1e-4), base * (1.0 - u.metallic), f0, roughness);
+    let roughness = clamp(m.params.x, 0.089, 1.0);
+    let metallic = m.params.y;
+    let f0 = mix(vec3<f32>(0.04), base, metallic);
+    let diffuse = base * (1.0 - metallic) / PI;
+    var color = ambient(max(dot(n, v), 1e-4), base * (1.0 - metallic), f0, roughness);
     for (var i = 0u; i < min(u.light_count, 8u); i++) {
         let light = u.lights[i];
         var l = light.vector.xyz;
@@ -115,7 +121,7 @@ fn shade(p: vec3<f32>, n_in: vec3<f32>) -> vec3<f32> {
         let nl = max(dot(n, l), 0.0);
         color += (diffuse + ggx_specular(n, v, l, roughness, f0)) * radiance * nl;
     }
-    return color * u.exposure + u.emissive.rgb;
+    return color * u.exposure + m.emissive.rgb;
 }
 
 fn heat(x: f32) -> vec3<f32> {
@@ -125,10 +131,15 @@ fn heat(x: f32) -> vec3<f32> {
 @fragment
 fn composite_fragment(@builtin(position) position: vec4<f32>) -> FragmentOut {
     let px = vec2<u32>(position.xy);
-    if (any(px < u.origin) || any(px >= u.origin + u.extent) || any(px >= u.size)) {
+    if (any(px >= u.size)) {
         discard;
     }
     let i = px.y * u.size.x + px.x;
+    let owner = owners[i];
+    // No object traced this pixel this frame.
+    if (owner.x != u.stamp) {
+        discard;
+    }
     let info = infos[i];
     let outcome = info.x & 0xffu;
     let debug = u.flags >> DEBUG_SHIFT;
@@ -154,7 +165,7 @@ fn composite_fragment(@builtin(position) position: vec4<f32>) -> FragmentOut {
     let p = u.eye + dir * hit.x;
     let clip = u.clip_from_world * vec4<f32>(p, 1.0);
     out.depth = clamp(clip.z / clip.w, 0.0, 1.0);
-    var color = shade(p, hit.yzw);
+    var color = shade(p, hit.yzw, materials[owner.y]);
     if (debug == DEBUG_NORMALS) {
         color = hit.yzw * 0.5 + vec3<f32>(0.5);
     } else if (debug == DEBUG_STEPS) {

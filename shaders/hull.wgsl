@@ -1,5 +1,6 @@
 // Ray crossings with the deformed hull and their pairing into segments:
-// mirrors crates/nlst/src/hull/entries.rs. The BVH is the CPU's, uploaded.
+// mirrors crates/nlst/src/hull/entries.rs and bvh.rs. The BVH's topology is the
+// CPU's, uploaded once; its boxes and the vertices are hull_update.wgsl's.
 
 struct Crossing {
     t: f32,
@@ -20,8 +21,17 @@ var<private> crossing_count: u32;
 var<private> segments: array<Segment, MAX_SEGMENTS>;
 var<private> segment_count: u32;
 
-fn hull_vertex(i: u32) -> vec3<f32> {
-    return load_vec3(object_layout.hull_world + 3u * i);
+fn hull_vertex(i: u32) -> vec4<f32> {
+    return deformed[i];
+}
+
+// A BVH node's box corners (an empty box has min > max).
+fn node_min(node: u32) -> vec3<f32> {
+    return deformed[object_layout.hull_vertex_count + 2u * node].xyz;
+}
+
+fn node_max(node: u32) -> vec3<f32> {
+    return deformed[object_layout.hull_vertex_count + 2u * node + 1u].xyz;
 }
 
 fn hull_rest_vertex(i: u32) -> vec3<f32> {
@@ -43,9 +53,16 @@ fn add_crossing(tri: u32, o: vec3<f32>, d: vec3<f32>) {
     let i0 = words[base];
     let i1 = words[base + 1u];
     let i2 = words[base + 2u];
-    let a = hull_vertex(i0);
-    let e1 = hull_vertex(i1) - a;
-    let e2 = hull_vertex(i2) - a;
+    let va = hull_vertex(i0);
+    let vb = hull_vertex(i1);
+    let vc = hull_vertex(i2);
+    // w = 0: the deformation sent the vertex to NaN or infinity.
+    if (va.w * vb.w * vc.w == 0.0) {
+        return;
+    }
+    let a = va.xyz;
+    let e1 = vb.xyz - a;
+    let e2 = vc.xyz - a;
     let pv = cross(d, e2);
     let det = dot(e1, pv);
     if (abs(det) < 1e-30) {
@@ -101,8 +118,7 @@ fn find_crossings(o: vec3<f32>, d: vec3<f32>) {
     while (top > 0u) {
         top -= 1u;
         let node = stack[top];
-        let b = object_layout.bvh_bounds + 6u * node;
-        let span = box_interval(load_vec3(b), load_vec3(b + 3u), o, inv);
+        let span = box_interval(node_min(node), node_max(node), o, inv);
         if (span.x > span.y || span.y <= 0.0) {
             continue;
         }
@@ -154,8 +170,7 @@ fn find_segments(o: vec3<f32>, d: vec3<f32>) {
         }
     }
     if (open && segment_count < MAX_SEGMENTS) {
-        let b = object_layout.bvh_bounds;
-        let span = box_interval(load_vec3(b), load_vec3(b + 3u), o, 1.0 / d);
+        let span = box_interval(node_min(0u), node_max(0u), o, 1.0 / d);
         segments[segment_count] = Segment(t_enter, rest_guess, false, max(span.y, t_enter), rest_guess);
         segment_count += 1u;
     }

@@ -50,5 +50,5 @@ fn trace_main(@builtin(global_invocation_id) invocation: vec3<u32>) {
     if (!begin_pixel(invocation)) {
         return;
     }
-    end_pixel(invocation, trace_inverse(select(1.0, params.step_factor, params.method == TRACE_REDUCED)));
+    end_pixel(trace_inverse(select(1.0, params.step_factor, params.method == TRACE_REDUCED)));
 }

@@ -135,8 +135,8 @@ fn trace_main(@builtin(global_invocation_id) invocation: vec3<u32>) {
         return;
     }
     if (params.method == TRACE_SPHERE) {
-        end_pixel(invocation, trace_sphere());
+        end_pixel(trace_sphere());
     } else {
-        end_pixel(invocation, trace_nlst());
+        end_pixel(trace_nlst());
     }
 }

@@ -1,8 +1,11 @@
 // One traced object's data (see nlst::gpu::GpuObject): all integers in `words`,
-// all floats in `floats`, and where each part starts in `object_layout`.
+// all floats in `floats`, and where each part starts in `object_layout`. The
+// deformed hull (vertices, then BVH boxes) is what hull_update.wgsl computes
+// from them whenever the deformation changes.
 @group(0) @binding(0) var<storage, read> words: array<u32>;
 @group(0) @binding(1) var<storage, read> floats: array<f32>;
 @group(0) @binding(2) var<uniform> object_layout: GpuLayout;
+@group(0) @binding(3) var<storage, read_write> deformed: array<vec4<f32>>;
 
 fn load_vec3(i: u32) -> vec3<f32> {
     return vec3<f32>(floats[i], floats[i + 1u], floats[i + 2u]);

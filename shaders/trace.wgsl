@@ -4,11 +4,17 @@
 // nlst.wgsl (NLST, undeformed) and inverse.wgsl (the inverse-mapping
 // baselines): two shaders, so neither inlines the other's deformer calls.
 
+// Every object of a view writes into the same per-pixel buffers; the nearest
+// hit wins, and a pixel stamped with an older frame is empty (no clearing).
 @group(1) @binding(0) var<uniform> params: TraceParams;
-// Per pixel: (t, normal.xyz).
+// Per pixel: (world t, world normal.xyz).
 @group(1) @binding(1) var<storage, read_write> out_hit: array<vec4<f32>>;
 // Per pixel: (outcome | segment << 8, steps, SDF evaluations, Jacobian evaluations).
 @group(1) @binding(2) var<storage, read_write> out_info: array<vec4<u32>>;
+// Per pixel: (frame stamp, the slot of the object that wrote it).
+@group(1) @binding(3) var<storage, read_write> out_owner: array<vec2<u32>>;
+// Per slot: the traced screen rectangle (origin.xy, extent.xy), from rects.wgsl.
+@group(1) @binding(4) var<storage, read> rects: array<vec4<u32>>;
 
 struct Stats {
     steps: u32,
@@ -18,8 +24,11 @@ struct Stats {
 }
 
 var<private> stats: Stats;
+// The ray in object space, and object units per world unit along it.
 var<private> ray_o: vec3<f32>;
 var<private> ray_d: vec3<f32>;
+var<private> ray_scale: f32;
+var<private> pixel: vec2<u32>;
 
 struct Slope {
     dir: vec3<f32>,
@@ -170,27 +179,48 @@ fn segment_start(seg: Segment) -> Start {
     return invert(ray_o + ray_d * seg.t_enter, seg.rest_guess, 1e-7 * max(params.object_size, 1.0), 3u);
 }
 
-// camera.rs `ray` for this invocation's pixel; false outside the traced rectangle.
+// camera.rs `ray` for this invocation's pixel, moved into object space
+// (trace/mod.rs `Placement`); false outside the traced rectangle.
 fn begin_pixel(invocation: vec3<u32>) -> bool {
     // Only the object's screen rectangle is dispatched.
-    let id = invocation.xy + params.origin;
-    if (invocation.x >= params.extent.x || invocation.y >= params.extent.y || id.x >= params.size.x || id.y >= params.size.y) {
+    let rect = rects[params.slot];
+    pixel = invocation.xy + rect.xy;
+    if (invocation.x >= rect.z || invocation.y >= rect.w || pixel.x >= params.size.x || pixel.y >= params.size.y) {
         return false;
     }
     // Through the pixel centre, rows from the top.
     let w = f32(params.size.x);
     let h = f32(params.size.y);
-    let u = ((f32(id.x) + 0.5) / w * 2.0 - 1.0) * params.tan_half_fov * params.aspect;
-    let v = (1.0 - (f32(id.y) + 0.5) / h * 2.0) * params.tan_half_fov;
-    ray_o = params.eye;
-    ray_d = normalize(params.forward + params.right * u + params.up * v);
+    let u = ((f32(pixel.x) + 0.5) / w * 2.0 - 1.0) * params.tan_half_fov * params.aspect;
+    let v = (1.0 - (f32(pixel.y) + 0.5) / h * 2.0) * params.tan_half_fov;
+    let dir = normalize(params.forward + params.right * u + params.up * v);
+    ray_o = (params.object_from_world * vec4<f32>(params.eye, 1.0)).xyz;
+    let d = (params.object_from_world * vec4<f32>(dir, 0.0)).xyz;
+    ray_scale = length(d);
+    ray_d = d / ray_scale;
     stats = Stats(0u, 0u, 0u, 0u);
-    return true;
+    return ray_scale > 0.0 && ray_scale < 3.0e38;
 }
 
-fn end_pixel(invocation: vec3<u32>, result: Result) {
-    let id = invocation.xy + params.origin;
-    let i = id.y * params.size.x + id.x;
-    out_hit[i] = vec4<f32>(result.t, result.normal);
+// Writes the pixel unless an earlier object of the view holds a nearer hit
+// (or this one missed where another was judged).
+fn end_pixel(result: Result) {
+    let i = pixel.y * params.size.x + pixel.x;
+    let owner = out_owner[i];
+    if (owner.x == params.stamp) {
+        let held = out_info[i].x & 0xffu;
+        let nearer = result.outcome == OUTCOME_HIT && (held != OUTCOME_HIT || result.t / ray_scale < out_hit[i].x);
+        let flagged = result.outcome != OUTCOME_MISS && result.outcome != OUTCOME_HIT && held == OUTCOME_MISS;
+        if (!nearer && !flagged) {
+            return;
+        }
+    }
+    var normal = vec3<f32>(0.0);
+    let n = transpose(mat3x3<f32>(params.object_from_world[0].xyz, params.object_from_world[1].xyz, params.object_from_world[2].xyz)) * result.normal;
+    if (length(n) > 0.0) {
+        normal = normalize(n);
+    }
+    out_hit[i] = vec4<f32>(result.t / ray_scale, normal);
     out_info[i] = vec4<u32>(result.outcome | (result.segment << 8u), stats.steps, stats.sdf_evals, stats.jac_evals);
+    out_owner[i] = vec2<u32>(params.stamp, params.slot);
 }

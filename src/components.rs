@@ -43,10 +43,16 @@ impl Default for SdfMaterial {
 }
 
 /// The coarse mesh around the shape that carries the deformation and gives each
-/// ray its start points. Rebuilt only when the shape, its detail, its deformers or
-/// its transform change.
-#[derive(Component, Reflect, Clone, Debug)]
+/// ray its start points: the user's settings. What is built from them lives in
+/// [`ComputedSdfHull`] (added with this component).
+///
+/// The hull's triangles are chosen (adaptively, where the deformation bends)
+/// only when the shape, these settings or the set of deformer layers change;
+/// a new pose of the same layers (a moving effector, an animated skin) moves
+/// the hull's vertices on the GPU, and a new transform moves nothing at all.
+#[derive(Component, Reflect, Clone, Debug, PartialEq)]
 #[reflect(Component, Default)]
+#[require(ComputedSdfHull)]
 pub struct DeformationHull {
     /// Surface-nets cells across the shape's bounds diagonal (the hull's detail).
     pub cells: u32,
@@ -55,18 +61,24 @@ pub struct DeformationHull {
     /// Split an edge when its linearisation error exceeds this fraction of the
     /// hull margin.
     pub error_fraction: f32,
-    #[reflect(ignore)]
-    pub(crate) state: Option<HullState>,
 }
 
 impl Default for DeformationHull {
     fn default() -> Self {
-        DeformationHull { cells: 32, max_levels: 5, error_fraction: 0.5, state: None }
+        DeformationHull { cells: 32, max_levels: 5, error_fraction: 0.5 }
     }
 }
 
-impl DeformationHull {
-    /// Triangles of the deformed hull (0 until it is built).
+/// What the plugin built from an object's [`SdfShape`], [`DeformationHull`] and
+/// deformers: the hull's topology and the GPU encoding, and the encoded stack.
+/// Maintained by [`crate::NlstSystems::UpdateHulls`]; read it, don't write it.
+#[derive(Component, Clone, Debug, Default)]
+pub struct ComputedSdfHull {
+    pub(crate) state: Option<HullState>,
+}
+
+impl ComputedSdfHull {
+    /// Triangles of the hull (0 until it is built).
     pub fn triangle_count(&self) -> usize {
         self.state.as_ref().map_or(0, |s| s.triangles)
     }
@@ -76,9 +88,16 @@ impl DeformationHull {
         self.state.as_ref().and_then(|s| s.error.as_deref())
     }
 
-    /// How often the hull has been rebuilt (changes when its inputs change).
+    /// How often the hull's triangles have been chosen anew (the shape, its
+    /// detail or its set of deformer layers changed).
     pub fn generation(&self) -> u64 {
         self.state.as_ref().map_or(0, |s| s.generation)
+    }
+
+    /// How often the deformer parameters have been encoded anew (each frame an
+    /// effector moves or a skin is posed; the GPU then re-deforms the hull).
+    pub fn stack_generation(&self) -> u64 {
+        self.state.as_ref().map_or(0, |s| s.stack_generation)
     }
 }
 

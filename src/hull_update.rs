@@ -1,35 +1,39 @@
-//! Main world, each frame: gather each shape's deformer stack (its transform as
-//! the last layer), and rebuild its hull and GPU encoding only when an input
-//! changed.
+//! Main world, each frame: for the objects whose inputs changed (Bevy's change
+//! detection, no comparing of stacks), either re-encode the deformer stack (a
+//! new pose of the same layers: a few hundred floats, the GPU re-deforms the
+//! hull) or choose the hull's triangles anew (the shape, its detail or the set
+//! of layers changed). A transform is not an input: rays are moved into the
+//! object's space on the GPU, so a rigid move costs nothing here.
 
 use std::collections::HashSet;
 use std::sync::Arc;
 
 use bevy::prelude::*;
 use nlst::deform::{DeformStack, Deformer};
-use nlst::gpu::GpuObject;
+use nlst::gpu::{GpuObject, GpuStack};
 use nlst::hull::{DeformedHull, HullSettings, RestHull};
-use nlst::math::Aabb;
 
 use crate::asset::Sdf;
-use crate::components::{DeformationHull, SdfDeformer, SdfShape, ShapeDeformers};
+use crate::components::{ComputedSdfHull, DeformationHull, DeformerOf, SdfDeformer, SdfShape, ShapeDeformers};
 use crate::settings::{NlstMethod, NlstSettings};
 
 /// What the last build of a hull used and produced.
 #[derive(Clone, Debug)]
 pub(crate) struct HullState {
     asset: AssetId<Sdf>,
-    detail: (u32, u32, u32, u32),
+    hull_detail: f32,
+    method: NlstMethod,
     rest: Option<Arc<RestHull>>,
-    stack: DeformStack,
-    /// The encoded object; `None` when it could not be built.
+    /// The encoded object (shape, hull topology, the stack at the last
+    /// topology build); `None` when it could not be built.
     pub(crate) gpu: Option<Arc<GpuObject>>,
-    /// World bounds of the deformed hull.
-    pub(crate) bounds: Aabb,
+    /// The current deformer parameters (they fit `gpu`'s stack layout).
+    pub(crate) stack: Arc<GpuStack>,
     /// Rest-space size of the shape (its bounds diagonal).
     pub(crate) object_size: f32,
     pub(crate) triangles: usize,
     pub(crate) generation: u64,
+    pub(crate) stack_generation: u64,
     pub(crate) error: Option<String>,
 }
 
@@ -48,40 +52,37 @@ fn hull_settings(hull: &DeformationHull, sdf: &Sdf, detail: f32) -> HullSettings
     }
 }
 
-/// The shape's layers in order (none for [`NlstMethod::Undeformed`]), then its transform.
-fn gather_stack(
-    transform: &GlobalTransform,
-    layers: Option<&ShapeDeformers>,
-    deformers: &Query<&SdfDeformer>,
-    method: NlstMethod,
-) -> DeformStack {
-    let mut found: Vec<(i32, Entity, Deformer)> = layers
+/// The shape's layers in order (none for [`NlstMethod::Undeformed`]), in the
+/// shape's own space: its transform is applied to rays, not to the hull.
+fn gather_stack(layers: Option<&ShapeDeformers>, deformers: &Query<&SdfDeformer>, method: NlstMethod) -> DeformStack {
+    let mut found: Vec<(i32, Entity, &Deformer)> = layers
         .filter(|_| method != NlstMethod::Undeformed)
-        .map(|l| {
-            l.entities()
-                .iter()
-                .filter_map(|&e| deformers.get(e).ok().map(|d| (d.order, e, d.deformer.clone())))
-                .collect()
-        })
+        .map(|l| l.entities().iter().filter_map(|&e| deformers.get(e).ok().map(|d| (d.order, e, &d.deformer))).collect())
         .unwrap_or_default();
     found.sort_by_key(|(order, e, _)| (*order, *e));
-    let mut stack: Vec<Deformer> = found.into_iter().map(|(_, _, d)| d).collect();
-    let a = transform.affine();
-    stack.push(Deformer::Affine(nlst::glam::DAffine3::from_cols_array(&a.to_cols_array().map(|v| v as f64))));
-    DeformStack::new(stack)
+    DeformStack::new(found.into_iter().map(|(_, _, d)| d.clone()).collect())
 }
 
-/// Rebuilds hulls whose shape, detail, deformers or transform changed.
+/// Updates the hulls and stacks of objects whose inputs changed.
+#[allow(clippy::too_many_arguments)]
 pub fn update_hulls(
     sdfs: Res<Assets<Sdf>>,
     mut asset_events: MessageReader<AssetEvent<Sdf>>,
-    mut shapes: Query<(Entity, &SdfShape, &mut DeformationHull, &GlobalTransform, Option<&ShapeDeformers>)>,
+    mut shapes: Query<(
+        Entity,
+        Ref<SdfShape>,
+        Ref<DeformationHull>,
+        &mut ComputedSdfHull,
+        Option<Ref<ShapeDeformers>>,
+    )>,
+    changed_deformers: Query<&DeformerOf, Changed<SdfDeformer>>,
+    mut detached: RemovedComponents<ShapeDeformers>,
     deformers: Query<&SdfDeformer>,
     settings: Res<NlstSettings>,
     mut diagnostics: ResMut<NlstDiagnostics>,
 ) {
     let start = std::time::Instant::now();
-    let mut rebuilt = 0;
+    let (mut rebuilt, mut restacked) = (0, 0);
     let modified: HashSet<AssetId<Sdf>> = asset_events
         .read()
         .filter_map(|e| match e {
@@ -89,39 +90,64 @@ pub fn update_hulls(
             _ => None,
         })
         .collect();
-    for (entity, shape, mut hull, transform, layers) in &mut shapes {
+    let mut moved: HashSet<Entity> = changed_deformers.iter().map(|d| d.0).collect();
+    moved.extend(detached.read());
+    for (entity, shape, hull, mut computed, layers) in &mut shapes {
         let Some(sdf) = sdfs.get(&shape.0) else { continue };
         let id = shape.0.id();
-        let detail = (hull.cells, hull.max_levels, hull.error_fraction.to_bits(), settings.hull_detail.to_bits());
-        let stack = gather_stack(transform, layers, &deformers, settings.method);
-        let previous = hull.state.as_ref();
-        let rest_stale = previous.is_none_or(|s| s.asset != id || s.detail != detail || modified.contains(&id));
-        if !rest_stale && previous.is_some_and(|s| s.stack == stack) {
+        let asset_changed = shape.is_changed() || modified.contains(&id);
+        let (rest_stale, method_changed) = match computed.state.as_ref() {
+            None => (true, true),
+            Some(s) => (
+                asset_changed || s.asset != id || s.hull_detail != settings.hull_detail || hull.is_changed(),
+                s.method != settings.method,
+            ),
+        };
+        let stack_stale =
+            rest_stale || method_changed || moved.contains(&entity) || layers.as_ref().is_some_and(|l| l.is_changed());
+        if !stack_stale {
+            continue;
+        }
+        let stack = gather_stack(layers.as_deref(), &deformers, settings.method);
+        let encoded = GpuStack::encode(&stack);
+        // The same layers in a new pose: only the parameters travel.
+        if !rest_stale
+            && let Some(state) = computed.state.as_mut()
+            && state.gpu.as_ref().is_some_and(|g| g.stack_fits(&encoded))
+            && stack.validate().is_ok()
+        {
+            state.stack = Arc::new(encoded);
+            state.stack_generation += 1;
+            state.method = settings.method;
+            restacked += 1;
             continue;
         }
         let hull_settings = hull_settings(&hull, sdf, settings.hull_detail);
-        let generation = previous.map_or(0, |s| s.generation) + 1;
-        let rest = if rest_stale {
-            match RestHull::build(sdf.program(), &hull_settings) {
+        let previous = computed.state.as_ref();
+        let (generation, stack_generation) = previous.map_or((0, 0), |s| (s.generation, s.stack_generation));
+        // The rest hull depends on the shape and the detail only.
+        let reusable = previous.filter(|s| !asset_changed && s.asset == id && s.hull_detail == settings.hull_detail && !hull.is_changed());
+        let rest = match reusable {
+            Some(s) => s.rest.clone(),
+            None => match RestHull::build(sdf.program(), &hull_settings) {
                 Ok(r) => Some(Arc::new(r)),
                 Err(e) => {
                     warn!("SDF object {entity}: no hull, so it is not drawn: {e}");
                     None
                 }
-            }
-        } else {
-            previous.and_then(|s| s.rest.clone())
+            },
         };
         let mut state = HullState {
             asset: id,
-            detail,
+            hull_detail: settings.hull_detail,
+            method: settings.method,
             rest: rest.clone(),
-            stack: stack.clone(),
             gpu: None,
-            bounds: Aabb::EMPTY,
+            stack: Arc::new(encoded),
             object_size: sdf.program().size() as f32,
             triangles: 0,
-            generation,
+            generation: generation + 1,
+            stack_generation: stack_generation + 1,
             error: rest.is_none().then(|| "the hull could not be built".to_string()),
         };
         if let Some(rest) = rest {
@@ -129,6 +155,8 @@ pub fn update_hulls(
                 warn!("SDF object {entity}: invalid deformer, so it is not drawn: {e}");
                 state.error = Some(e.to_string());
             } else {
+                // Triangles where the deformation bends now; later poses of the
+                // same layers keep them (the GPU moves the vertices).
                 let deformed = DeformedHull::new(&rest, &stack, &hull_settings);
                 if deformed.stats.dropped_triangles > 0 {
                     warn!(
@@ -136,15 +164,15 @@ pub fn update_hulls(
                         deformed.stats.dropped_triangles
                     );
                 }
-                state.bounds = deformed.bounds();
                 state.triangles = deformed.triangles.len();
                 state.gpu = Some(Arc::new(GpuObject::encode(sdf.program(), &stack, &deformed)));
             }
         }
-        hull.state = Some(state);
+        computed.state = Some(state);
         rebuilt += 1;
     }
     diagnostics.hulls_rebuilt = rebuilt;
+    diagnostics.stacks_updated = restacked;
     diagnostics.hull_update_ms = start.elapsed().as_secs_f64() * 1e3;
 }
 
@@ -152,8 +180,10 @@ pub fn update_hulls(
 #[derive(Resource, Reflect, Clone, Debug, Default)]
 #[reflect(Resource, Default)]
 pub struct NlstDiagnostics {
-    /// Hulls rebuilt (inputs changed).
+    /// Hulls whose triangles were chosen anew (shape, detail or layers changed).
     pub hulls_rebuilt: usize,
+    /// Objects whose deformer parameters were re-encoded (a new pose).
+    pub stacks_updated: usize,
     /// CPU time of the hull update system, milliseconds.
     pub hull_update_ms: f64,
     /// CPU time of posing the [`crate::skin::SdfSkin`] layers, milliseconds.

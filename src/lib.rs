@@ -40,7 +40,9 @@ use bevy::prelude::*;
 /// Everything a game needs to spawn and deform SDF objects.
 pub mod prelude {
     pub use crate::asset::Sdf;
-    pub use crate::components::{DeformationHull, DeformerOf, SdfDeformer, SdfMaterial, SdfShape, ShapeDeformers};
+    pub use crate::components::{
+        ComputedSdfHull, DeformationHull, DeformerOf, SdfDeformer, SdfMaterial, SdfShape, ShapeDeformers,
+    };
     pub use crate::settings::{NlstDebugView, NlstMethod, NlstSettings};
     pub use crate::skin::{SdfSkin, SdfSkinWeights};
     pub use crate::{NlstDiagnostics, NlstPlugin, NlstSystems};

@@ -60,15 +60,27 @@ pub fn trace_shader_for(method: u32) -> String {
     if method == INVERSE || method == REDUCED { baseline_trace_shader() } else { trace_shader() }
 }
 
-/// `deform_points.wgsl`: the stack applied to the hull's rest vertices (only for
-/// measuring a GPU hull update; the plugin deforms hulls on the CPU).
-pub const DEFORM_POINTS: &str = include_str!("../shaders/deform_points.wgsl");
+/// `hull_update.wgsl`: the stack applied to the hull's rest vertices and the
+/// BVH refit, entry points `deform_vertices` and `refit_nodes` (`nlst::hull`).
+pub const HULL_UPDATE: &str = include_str!("../shaders/hull_update.wgsl");
 
-/// The point-deforming shader: definitions, object, SDF and deform modules, entry.
-pub fn deform_points_shader() -> String {
+/// The GPU hull update: definitions, object, SDF and deform modules, entries.
+pub fn hull_update_shader() -> String {
     let mut source = compose(3);
-    source.push_str("\n// ---- deform_points.wgsl ----\n");
-    source.push_str(DEFORM_POINTS);
+    source.push_str("\n// ---- hull_update.wgsl ----\n");
+    source.push_str(HULL_UPDATE);
+    source
+}
+
+/// `rects.wgsl`: each object's screen rectangle and indirect trace dispatch in a
+/// view, entry point `object_rects`.
+pub const RECTS: &str = include_str!("../shaders/rects.wgsl");
+
+/// The screen-rectangle shader (needs only the generated definitions).
+pub fn rects_shader() -> String {
+    let mut source = nlst::gpu::wgsl_definitions_all();
+    source.push_str("\n// ---- rects.wgsl ----\n");
+    source.push_str(RECTS);
     source
 }
 

@@ -271,10 +271,10 @@ fn a_changed_asset_rebuilds_the_hull_and_the_image() {
     let (_, image) =
         spawn_camera(&mut app, 48, 48, Vec3::new(0.0, 0.0, 4.0), Vec3::ZERO, TextureFormat::Rgba8UnormSrgb);
     let before = green_pixels(&capture(&mut app, &image, 2));
-    let generation = app.world().get::<DeformationHull>(shape).unwrap().generation();
+    let generation = app.world().get::<ComputedSdfHull>(shape).unwrap().generation();
     let _ = app.world_mut().resource_mut::<Assets<Sdf>>().insert(handle.id(), Sdf::new(SdfNode::sphere(0.9)).unwrap());
     let after = green_pixels(&capture(&mut app, &image, 1));
-    assert!(app.world().get::<DeformationHull>(shape).unwrap().generation() > generation);
+    assert!(app.world().get::<ComputedSdfHull>(shape).unwrap().generation() > generation);
     assert!(after > 4 * before, "{before} → {after} pixels");
 }
 
@@ -360,15 +360,15 @@ fn the_hull_detail_setting_refines_every_hull() {
     let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::torus(0.8, 0.3)).unwrap());
     let shape = app.world_mut().spawn(SdfShape(sdf)).id();
     app.update();
-    let coarse = app.world().get::<DeformationHull>(shape).unwrap().triangle_count();
+    let coarse = app.world().get::<ComputedSdfHull>(shape).unwrap().triangle_count();
     app.world_mut().resource_mut::<NlstSettings>().hull_detail = 2.0;
     app.update();
-    let fine = app.world().get::<DeformationHull>(shape).unwrap().triangle_count();
+    let fine = app.world().get::<ComputedSdfHull>(shape).unwrap().triangle_count();
     assert!(coarse > 100 && fine > 3 * coarse, "{coarse} → {fine} triangles");
     // Nothing changed: no rebuild.
-    let generation = app.world().get::<DeformationHull>(shape).unwrap().generation();
+    let generation = app.world().get::<ComputedSdfHull>(shape).unwrap().generation();
     app.update();
-    assert_eq!(app.world().get::<DeformationHull>(shape).unwrap().generation(), generation);
+    assert_eq!(app.world().get::<ComputedSdfHull>(shape).unwrap().generation(), generation);
 }
 
 #[test]
@@ -397,6 +397,6 @@ fn several_sdf_objects_each_with_their_own_stack_occlude_each_other() {
     assert!(g > 150 && r > 50, "green {g}, red {r} pixels");
     // Where both project, the nearer (green) one shows.
     assert_eq!(pixel(&shot, 34, 32)[..3], [0, 255, 0]);
-    assert_ne!(app.world().get::<DeformationHull>(green).unwrap().triangle_count(), 0);
-    assert!(app.world().get::<DeformationHull>(red).unwrap().generation() > 0);
+    assert_ne!(app.world().get::<ComputedSdfHull>(green).unwrap().triangle_count(), 0);
+    assert!(app.world().get::<ComputedSdfHull>(red).unwrap().generation() > 0);
 }

@@ -14,7 +14,7 @@ use bevy::world_serialization::WorldInstanceReady;
 use bevy_nlst::nlst::deform::{DeformStack, Deformation, Deformer};
 use bevy_nlst::nlst::frame::Camera as CoreCamera;
 use bevy_nlst::nlst::glam::{DAffine3, DVec3};
-use bevy_nlst::nlst::gpu::{GpuObject, GpuTraceParams, trace_method};
+use bevy_nlst::nlst::gpu::{GpuObject, GpuStack, GpuTraceParams, trace_method};
 use bevy_nlst::nlst::scene::Scene;
 use bevy_nlst::nlst::trace::{Method, Outcome, TraceSettings};
 use bevy_nlst::prelude::*;
@@ -190,6 +190,10 @@ fn gpu_traces_the_animated_skin_as_the_cpu_does() {
     for volume in [false, true] {
         let mut c = character(volume);
         let mut moved = Vec::new();
+        // The plugin chooses hull triangles once per set of layers; later poses
+        // move the vertices on the GPU. The GPU draws every pose from the
+        // first pose's triangles, the CPU from a hull built for that pose.
+        let mut first: Option<GpuObject> = None;
         for (t, layered) in [(0.3, false), (0.9, false), (1.5, false), (0.9, true)] {
             let mut stack = c.at(t);
             if layered {
@@ -214,11 +218,16 @@ fn gpu_traces_the_animated_skin_as_the_cpu_does() {
             .prepare()
             .unwrap();
             let cpu = scene.render(Method::Nlst, 96);
-            let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
+            let stack = GpuStack::encode(&scene.scene.deformations);
+            let object = match &first {
+                Some(base) if base.stack_fits(&stack) => base.with_stack(&stack),
+                _ => GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull),
+            };
+            first.get_or_insert_with(|| object.clone());
             let params =
                 GpuTraceParams::new(&scene.scene.camera, 96, 96, &scene.scene.trace, &scene.sdf, trace_method::NLST);
             let pixels = gpu.trace(&object, &params);
-            let (nodes, _) = scene.hull.bvh_arrays();
+            let (nodes, _, _) = scene.hull.bvh_arrays();
             let mut depth = vec![0usize; nodes.len()];
             let mut deepest = 0;
             for (i, n) in nodes.iter().enumerate() {

@@ -2,7 +2,7 @@
 //! the modules it depends on.
 
 use bevy_nlst::shaders::{
-    MODULES, baseline_trace_shader, compose, composite_shader, deform_points_shader, trace_shader,
+    MODULES, baseline_trace_shader, compose, composite_shader, hull_update_shader, rects_shader, trace_shader,
 };
 
 fn validate(source: &str) -> Result<naga::Module, String> {
@@ -30,10 +30,19 @@ fn the_baseline_tracer_validates() {
 }
 
 #[test]
-fn the_point_deformer_validates() {
+fn the_hull_update_and_the_rectangles_validate() {
     let module =
-        validate(&deform_points_shader()).unwrap_or_else(|e| panic!("deform_points.wgsl does not validate:\n{e}"));
-    assert!(module.entry_points.iter().any(|e| e.name == "deform_points"));
+        validate(&hull_update_shader()).unwrap_or_else(|e| panic!("hull_update.wgsl does not validate:\n{e}"));
+    for name in ["deform_vertices", "refit_nodes"] {
+        assert!(module.entry_points.iter().any(|e| e.name == name), "{name}");
+    }
+    let module = validate(&rects_shader()).unwrap_or_else(|e| panic!("rects.wgsl does not validate:\n{e}"));
+    assert!(module.entry_points.iter().any(|e| e.name == "object_rects"));
+    // One params buffer is a uniform at dynamic offsets and a storage array:
+    // the struct's size must be the entry stride.
+    let (_, ty) = module.types.iter().find(|(_, t)| t.name.as_deref() == Some("TraceParams")).unwrap();
+    let naga::TypeInner::Struct { span, .. } = ty.inner else { panic!() };
+    assert_eq!(span as u64, nlst::gpu::TRACE_PARAMS_BYTES);
 }
 
 #[test]

@@ -112,7 +112,7 @@ pub fn headless_camera(app: &mut App, size: u32) -> Handle<Image> {
 pub fn wait_for_hulls(app: &mut App) {
     for _ in 0..50 {
         app.update();
-        let mut hulls = app.world_mut().query::<&DeformationHull>();
+        let mut hulls = app.world_mut().query::<&ComputedSdfHull>();
         if hulls.iter(app.world()).count() == 3 && hulls.iter(app.world()).all(|h| h.generation() > 0) {
             break;
         }

@@ -60,7 +60,7 @@ fn run_headless(mut app: App) {
     for _ in 0..200 {
         app.update();
         let bound = app.world_mut().query::<&SdfSkin>().iter(app.world()).count() > 0;
-        let built = app.world_mut().query::<&DeformationHull>().iter(app.world()).any(|h| h.generation() > 0);
+        let built = app.world_mut().query::<&ComputedSdfHull>().iter(app.world()).any(|h| h.generation() > 0);
         if bound && built {
             ready = true;
             break;

@@ -1,16 +1,16 @@
-//! Main world to render world: each drawable object's encoding (shared, not
-//! copied), material, bounds; the lights; the settings.
+//! Main world to render world: each drawable object's encoding and stack
+//! (shared, not copied), placement and material; the lights; the settings.
 
 use std::sync::Arc;
 
 use bevy::light::{DirectionalLight, GlobalAmbientLight, PointLight};
+use bevy::math::Affine3A;
 use bevy::prelude::*;
 use bevy::render::Extract;
-use nlst::gpu::GpuObject;
-use nlst::math::Aabb;
+use nlst::gpu::{GpuObject, GpuStack};
 
 use super::CompositeLight;
-use crate::components::{DeformationHull, SdfMaterial};
+use crate::components::{ComputedSdfHull, SdfMaterial};
 use crate::settings::NlstSettings;
 
 /// Lights the composite takes, at most.
@@ -18,9 +18,13 @@ pub(crate) const MAX_LIGHTS: usize = 8;
 
 pub(crate) struct ExtractedObject {
     pub entity: Entity,
+    /// Changes when `gpu` is new (new hull triangles).
     pub generation: u64,
+    /// Changes when `stack` is new (new deformer parameters).
+    pub stack_generation: u64,
     pub gpu: Arc<GpuObject>,
-    pub bounds: Aabb,
+    pub stack: Arc<GpuStack>,
+    pub world_from_object: Affine3A,
     pub object_size: f32,
     pub material: SdfMaterial,
 }
@@ -35,14 +39,14 @@ pub(crate) struct ExtractedSdfObjects {
 
 pub(crate) fn extract_sdf_objects(
     mut out: ResMut<ExtractedSdfObjects>,
-    shapes: Extract<Query<(Entity, &DeformationHull, &SdfMaterial, &InheritedVisibility)>>,
+    shapes: Extract<Query<(Entity, &ComputedSdfHull, &SdfMaterial, &GlobalTransform, &InheritedVisibility)>>,
     settings: Extract<Option<Res<NlstSettings>>>,
     directional: Extract<Query<(&DirectionalLight, &GlobalTransform, &InheritedVisibility)>>,
     point: Extract<Query<(&PointLight, &GlobalTransform, &InheritedVisibility)>>,
     ambient: Extract<Option<Res<GlobalAmbientLight>>>,
 ) {
     out.objects.clear();
-    for (entity, hull, material, visible) in &shapes {
+    for (entity, hull, material, transform, visible) in &shapes {
         let Some(state) = hull.state.as_ref() else { continue };
         let Some(gpu) = state.gpu.as_ref() else { continue };
         if !visible.get() {
@@ -51,8 +55,10 @@ pub(crate) fn extract_sdf_objects(
         out.objects.push(ExtractedObject {
             entity,
             generation: state.generation,
+            stack_generation: state.stack_generation,
             gpu: gpu.clone(),
-            bounds: state.bounds,
+            stack: state.stack.clone(),
+            world_from_object: transform.affine(),
             object_size: state.object_size,
             material: material.clone(),
         });

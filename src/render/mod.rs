@@ -1,7 +1,9 @@
-//! The render world: extraction of traced objects and lights, GPU buffers that
-//! change only with their objects, and one system in Bevy's `Core3d` schedule
-//! that, after the opaque pass and before the transparent one, traces each
-//! object (compute) and composites it into the view's colour and depth.
+//! The render world: extraction of traced objects and lights; GPU buffers that
+//! change only with their objects; the GPU hull update of objects whose
+//! deformation changed; and one system in Bevy's `Core3d` schedule that, after
+//! the opaque pass and before the transparent one, finds each object's screen
+//! rectangle, traces it (indirect compute dispatches, nearest hit wins) and
+//! composites the view's SDF pixels into its colour and depth in one draw.
 
 mod extract;
 mod pass;
@@ -22,6 +24,8 @@ pub use pipelines::composite_uniform_size;
 pub(crate) struct NlstShaders {
     pub trace: Handle<Shader>,
     pub baseline_trace: Handle<Shader>,
+    pub hull_update: Handle<Shader>,
+    pub rects: Handle<Shader>,
     pub composite: Handle<Shader>,
 }
 
@@ -38,6 +42,9 @@ impl Plugin for NlstRenderPlugin {
             trace: shaders.add(Shader::from_wgsl(crate::shaders::trace_shader(), "bevy_nlst/trace.wgsl")),
             baseline_trace: shaders
                 .add(Shader::from_wgsl(crate::shaders::baseline_trace_shader(), "bevy_nlst/baseline_trace.wgsl")),
+            hull_update: shaders
+                .add(Shader::from_wgsl(crate::shaders::hull_update_shader(), "bevy_nlst/hull_update.wgsl")),
+            rects: shaders.add(Shader::from_wgsl(crate::shaders::rects_shader(), "bevy_nlst/rects.wgsl")),
             composite: shaders.add(Shader::from_wgsl(crate::shaders::composite_shader(), "bevy_nlst/composite.wgsl")),
         };
         let Some(render_app) = app.get_sub_app_mut(RenderApp) else { return };
@@ -46,13 +53,16 @@ impl Plugin for NlstRenderPlugin {
             .init_resource::<extract::ExtractedSdfObjects>()
             .init_resource::<prepare::GpuObjectCache>()
             .init_resource::<prepare::ViewBufferCache>()
+            .init_resource::<prepare::ObjectBounds>()
             .init_resource::<SpecializedRenderPipelines<pipelines::NlstPipelines>>()
             .add_systems(RenderStartup, pipelines::init_pipelines)
             .add_systems(ExtractSchedule, extract::extract_sdf_objects)
             .add_systems(
                 Render,
                 (
-                    prepare::prepare_objects.in_set(RenderSystems::PrepareResources),
+                    (prepare::prepare_objects, prepare::update_hulls_on_gpu)
+                        .chain()
+                        .in_set(RenderSystems::PrepareResources),
                     prepare::prepare_views.in_set(RenderSystems::PrepareBindGroups),
                 ),
             )

@@ -1,23 +1,29 @@
-//! The `Core3d` system: per object, trace (compute) then composite (render)
-//! into the view's main colour and depth, between the opaque and transparent passes.
+//! The `Core3d` system, between the opaque and transparent passes: the
+//! objects' screen rectangles (one dispatch for the view), each object's trace
+//! over its rectangle (an indirect dispatch; the nearest hit wins), then one
+//! composite of the view's SDF pixels into its main colour and depth.
 
 use bevy::prelude::*;
 use bevy::render::diagnostic::RecordDiagnostics;
 use bevy::render::render_resource::*;
 use bevy::render::renderer::{RenderContext, ViewQuery};
 use bevy::render::view::{ViewDepthTexture, ViewTarget};
+use nlst::gpu::TRACE_PARAMS_BYTES;
 
+use super::pipelines::NlstPipelines;
 use super::prepare::{GpuObjectCache, NlstViewPasses};
 
 pub(crate) fn nlst_pass(
     view: ViewQuery<(&ViewTarget, &ViewDepthTexture, &NlstViewPasses)>,
     pipeline_cache: Res<PipelineCache>,
+    pipelines: Res<NlstPipelines>,
     objects: Res<GpuObjectCache>,
     mut ctx: RenderContext,
 ) {
     let (target, depth, passes) = view.into_inner();
-    // Pipelines compile asynchronously: skip frames until both exist.
-    let (Some(trace), Some(composite)) = (
+    // Pipelines compile asynchronously: skip frames until all exist.
+    let (Some(rects), Some(trace), Some(composite)) = (
+        pipeline_cache.get_compute_pipeline(pipelines.rects),
         pipeline_cache.get_compute_pipeline(passes.trace_pipeline),
         pipeline_cache.get_render_pipeline(passes.composite_pipeline),
     ) else {
@@ -28,29 +34,38 @@ pub(crate) fn nlst_pass(
     let diagnostics = ctx.diagnostic_recorder();
     let diagnostics = diagnostics.as_deref();
     let span = diagnostics.time_span(ctx.command_encoder(), "nlst");
-    for p in &passes.passes {
-        let Some(object) = objects.0.get(&p.object) else { continue };
-        {
-            let mut pass = ctx
-                .command_encoder()
-                .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_trace"), timestamp_writes: None });
-            pass.set_pipeline(trace);
-            pass.set_bind_group(0, &object.bind_group, &[]);
-            pass.set_bind_group(1, &p.trace_bind_group, &[]);
-            pass.dispatch_workgroups(p.workgroups.x, p.workgroups.y, 1);
-        }
-        let color = [Some(target.get_color_attachment())];
-        let mut pass = ctx.command_encoder().begin_render_pass(&RenderPassDescriptor {
-            label: Some("nlst_composite"),
-            color_attachments: &color,
-            depth_stencil_attachment: Some(depth.get_attachment(StoreOp::Store)),
-            timestamp_writes: None,
-            occlusion_query_set: None,
-            multiview_mask: None,
-        });
-        pass.set_pipeline(composite);
-        pass.set_bind_group(0, &p.composite_bind_group, &[]);
-        pass.draw(0..3, 0..1);
+    {
+        let mut pass = ctx
+            .command_encoder()
+            .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_rects"), timestamp_writes: None });
+        pass.set_pipeline(rects);
+        pass.set_bind_group(0, &passes.rects_bind_group, &[]);
+        pass.dispatch_workgroups((passes.objects.len() as u32).div_ceil(64), 1, 1);
     }
+    {
+        let mut pass = ctx
+            .command_encoder()
+            .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_trace"), timestamp_writes: None });
+        pass.set_pipeline(trace);
+        for (k, entity) in passes.objects.iter().enumerate() {
+            let Some(object) = objects.0.get(entity) else { continue };
+            pass.set_bind_group(0, &object.bind_group, &[]);
+            pass.set_bind_group(1, &passes.trace_bind_group, &[k as u32 * TRACE_PARAMS_BYTES as u32]);
+            pass.dispatch_workgroups_indirect(&passes.args, 12 * k as u64);
+        }
+    }
+    let color = [Some(target.get_color_attachment())];
+    let mut pass = ctx.command_encoder().begin_render_pass(&RenderPassDescriptor {
+        label: Some("nlst_composite"),
+        color_attachments: &color,
+        depth_stencil_attachment: Some(depth.get_attachment(StoreOp::Store)),
+        timestamp_writes: None,
+        occlusion_query_set: None,
+        multiview_mask: None,
+    });
+    pass.set_pipeline(composite);
+    pass.set_bind_group(0, &passes.composite_bind_group, &[]);
+    pass.draw(0..3, 0..1);
+    drop(pass);
     span.end(ctx.command_encoder());
 }

@@ -1,15 +1,20 @@
-//! Bind group layouts and pipelines: the trace (compute) and the composite
-//! (fullscreen, specialised on the view's format and sample count).
+//! Bind group layouts and pipelines: the GPU hull update (deform, refit), the
+//! screen rectangles, the trace (compute) and the composite (fullscreen,
+//! specialised on the view's format and sample count).
+
+use std::num::NonZeroU64;
 
 use bevy::prelude::*;
 use bevy::render::render_resource::binding_types::{
     storage_buffer_read_only_sized, storage_buffer_sized, uniform_buffer_sized,
 };
 use bevy::render::render_resource::*;
+use nlst::gpu::TRACE_PARAMS_BYTES;
 
 use super::NlstShaders;
 
-/// Fields as in `CompositeUniform` of `composite.wgsl`.
+/// Fields as in `CompositeUniform` of `composite.wgsl`: the view's camera,
+/// lights and frame stamp.
 #[derive(ShaderType, Clone, Debug, Default)]
 pub(crate) struct CompositeUniform {
     pub clip_from_world: Mat4,
@@ -21,18 +26,14 @@ pub(crate) struct CompositeUniform {
     pub aspect: f32,
     pub up: Vec3,
     pub max_steps: f32,
-    pub base_color: Vec4,
-    pub emissive: Vec4,
     pub ambient: Vec4,
     pub size: UVec2,
-    pub origin: UVec2,
-    pub extent: UVec2,
     pub light_count: u32,
     pub flags: u32,
-    pub roughness: f32,
-    pub metallic: f32,
-    pub _pad0: f32,
-    pub _pad1: f32,
+    pub stamp: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+    pub _pad2: u32,
     pub lights: [super::CompositeLight; super::extract::MAX_LIGHTS],
 }
 
@@ -45,11 +46,15 @@ pub fn composite_uniform_size() -> u64 {
 pub(crate) struct NlstPipelines {
     pub object_layout: BindGroupLayoutDescriptor,
     pub trace_layout: BindGroupLayoutDescriptor,
+    pub rects_layout: BindGroupLayoutDescriptor,
     pub composite_layout: BindGroupLayoutDescriptor,
     pub trace: CachedComputePipelineId,
     /// The inverse-mapping baselines' tracer, queued when first used (it is
     /// only for comparisons, and lavapipe takes minutes to compile a tracer).
     pub baseline_trace: Option<CachedComputePipelineId>,
+    pub deform_vertices: CachedComputePipelineId,
+    pub refit_nodes: CachedComputePipelineId,
+    pub rects: CachedComputePipelineId,
     baseline_shader: Handle<Shader>,
     composite_shader: Handle<Shader>,
 }
@@ -82,22 +87,46 @@ pub(crate) struct CompositeKey {
 }
 
 pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, pipeline_cache: Res<PipelineCache>) {
+    let compute = ShaderStages::COMPUTE;
+    // Per object: words, floats, layout, and the deformed hull the GPU writes.
     let object_layout = BindGroupLayoutDescriptor::new(
         "nlst_object_layout",
         &BindGroupLayoutEntries::sequential(
-            ShaderStages::COMPUTE,
+            compute,
             (
                 storage_buffer_read_only_sized(false, None),
                 storage_buffer_read_only_sized(false, None),
                 uniform_buffer_sized(false, None),
+                storage_buffer_sized(false, None),
             ),
         ),
     );
+    // Per view: one params entry per object (dynamic offset), the shared
+    // per-pixel outputs, and the objects' screen rectangles.
     let trace_layout = BindGroupLayoutDescriptor::new(
         "nlst_trace_layout",
         &BindGroupLayoutEntries::sequential(
-            ShaderStages::COMPUTE,
-            (uniform_buffer_sized(false, None), storage_buffer_sized(false, None), storage_buffer_sized(false, None)),
+            compute,
+            (
+                uniform_buffer_sized(true, NonZeroU64::new(TRACE_PARAMS_BYTES)),
+                storage_buffer_sized(false, None),
+                storage_buffer_sized(false, None),
+                storage_buffer_sized(false, None),
+                storage_buffer_read_only_sized(false, None),
+            ),
+        ),
+    );
+    let rects_layout = BindGroupLayoutDescriptor::new(
+        "nlst_rects_layout",
+        &BindGroupLayoutEntries::sequential(
+            compute,
+            (
+                storage_buffer_read_only_sized(false, None),
+                storage_buffer_read_only_sized(false, None),
+                storage_buffer_sized(false, None),
+                storage_buffer_sized(false, None),
+                uniform_buffer_sized(false, None),
+            ),
         ),
     );
     let composite_layout = BindGroupLayoutDescriptor::new(
@@ -108,22 +137,35 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
                 uniform_buffer_sized(false, None),
                 storage_buffer_read_only_sized(false, None),
                 storage_buffer_read_only_sized(false, None),
+                storage_buffer_read_only_sized(false, None),
+                storage_buffer_read_only_sized(false, None),
             ),
         ),
     );
-    let trace = pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
-        label: Some("nlst_trace".into()),
-        layout: vec![object_layout.clone(), trace_layout.clone()],
-        shader: shaders.trace.clone(),
-        entry_point: Some("trace_main".into()),
-        ..default()
-    });
+    let queue = |label: &'static str, layout: Vec<BindGroupLayoutDescriptor>, shader: &Handle<Shader>, entry: &'static str| {
+        pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
+            label: Some(label.into()),
+            layout,
+            shader: shader.clone(),
+            entry_point: Some(entry.into()),
+            ..default()
+        })
+    };
+    let trace = queue("nlst_trace", vec![object_layout.clone(), trace_layout.clone()], &shaders.trace, "trace_main");
+    let deform_vertices =
+        queue("nlst_deform_vertices", vec![object_layout.clone()], &shaders.hull_update, "deform_vertices");
+    let refit_nodes = queue("nlst_refit_nodes", vec![object_layout.clone()], &shaders.hull_update, "refit_nodes");
+    let rects = queue("nlst_rects", vec![rects_layout.clone()], &shaders.rects, "object_rects");
     commands.insert_resource(NlstPipelines {
         object_layout,
         trace_layout,
+        rects_layout,
         composite_layout,
         trace,
         baseline_trace: None,
+        deform_vertices,
+        refit_nodes,
+        rects,
         baseline_shader: shaders.baseline_trace.clone(),
         composite_shader: shaders.composite.clone(),
     });

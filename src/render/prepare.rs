@@ -1,47 +1,109 @@
-//! GPU buffers: per object only when its hull generation changes; per view the
-//! output buffers (kept while the size stays) and the per-object bind groups.
+//! GPU buffers. Per object: created when its hull's triangles change, the
+//! deformer parameters rewritten in place when they change, and then the hull
+//! re-deformed on the GPU (`hull_update.wgsl`). Per view: one buffer of every
+//! object's trace parameters (written once a frame), the screen rectangles and
+//! indirect dispatches the GPU fills in, and the shared per-pixel outputs.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
+use std::num::NonZeroU64;
 
 use bevy::prelude::*;
 use bevy::render::camera::ExtractedCamera;
 use bevy::render::render_resource::*;
 use bevy::render::renderer::{RenderDevice, RenderQueue};
 use bevy::render::view::{ExtractedView, Msaa, ViewTarget};
-use nlst::gpu::{GpuTraceParams, f32_bytes, gpu_gradient_step, trace_method, u32_bytes};
+use nlst::gpu::{GpuTraceParams, TRACE_PARAMS_BYTES, f32_bytes, gpu_gradient_step, trace_method, u32_bytes};
 
 use super::extract::ExtractedSdfObjects;
 use super::pipelines::{CompositeKey, CompositeUniform, NlstPipelines};
 use crate::settings::NlstDebugView;
 
+/// Bytes of one object's deformed bounds in [`ObjectBounds`]: min and max as `vec4`s.
+const BOUNDS_BYTES: u64 = 32;
+
 pub(crate) struct CachedObject {
     generation: u64,
+    stack_generation: u64,
+    floats: Buffer,
+    deformed: Buffer,
     pub bind_group: BindGroup,
+    /// Where its deformed bounds go in [`ObjectBounds`].
+    pub bounds_slot: u32,
+    /// The GPU hull update has yet to run for the current stack.
+    stale: bool,
+    /// The GPU hull update ran at least once: the bounds are valid.
+    pub ready: bool,
+    vertices: u32,
+    nodes: u32,
 }
 
 /// Uploaded objects by main-world entity.
 #[derive(Resource, Default)]
 pub(crate) struct GpuObjectCache(pub HashMap<Entity, CachedObject>);
 
+/// Every object's deformed bounds (object space), by bounds slot: what the
+/// screen rectangles are computed from, on the GPU.
+#[derive(Resource, Default)]
+pub(crate) struct ObjectBounds {
+    pub buffer: Option<Buffer>,
+    capacity: u32,
+    free: Vec<u32>,
+    next: u32,
+}
+
+impl ObjectBounds {
+    fn allocate(&mut self) -> u32 {
+        self.free.pop().unwrap_or_else(|| {
+            self.next += 1;
+            self.next - 1
+        })
+    }
+}
+
 pub(crate) fn prepare_objects(
     objects: Res<ExtractedSdfObjects>,
     mut cache: ResMut<GpuObjectCache>,
+    mut bounds: ResMut<ObjectBounds>,
     device: Res<RenderDevice>,
+    queue: Res<RenderQueue>,
     pipelines: Option<Res<NlstPipelines>>,
     pipeline_cache: Res<PipelineCache>,
 ) {
     let Some(pipelines) = pipelines else { return };
-    cache.0.retain(|e, _| objects.objects.iter().any(|o| o.entity == *e));
+    let live: HashSet<Entity> = objects.objects.iter().map(|o| o.entity).collect();
+    cache.0.retain(|e, c| {
+        let keep = live.contains(e);
+        if !keep {
+            bounds.free.push(c.bounds_slot);
+        }
+        keep
+    });
     for o in &objects.objects {
-        if cache.0.get(&o.entity).is_some_and(|c| c.generation == o.generation) {
+        if let Some(c) = cache.0.get_mut(&o.entity)
+            && c.generation == o.generation
+        {
+            if c.stack_generation != o.stack_generation {
+                // A new pose: rewrite the parameters in place, re-deform on the GPU.
+                let offset = 4 * o.gpu.layout.deform_floats as u64;
+                queue.write_buffer(&c.floats, offset, &f32_bytes(&o.stack.floats));
+                c.stack_generation = o.stack_generation;
+                c.stale = true;
+            }
             continue;
         }
         let buffer = |label: &str, contents: &[u8], usage| {
             device.create_buffer_with_data(&BufferInitDescriptor { label: Some(label), contents, usage })
         };
         let words = buffer("nlst_words", &u32_bytes(&o.gpu.words), BufferUsages::STORAGE);
-        let floats = buffer("nlst_floats", &f32_bytes(&o.gpu.floats), BufferUsages::STORAGE);
+        let gpu = o.gpu.with_stack(&o.stack);
+        let floats = buffer("nlst_floats", &f32_bytes(&gpu.floats), BufferUsages::STORAGE | BufferUsages::COPY_DST);
         let layout = buffer("nlst_layout", &u32_bytes(&o.gpu.layout.to_words()), BufferUsages::UNIFORM);
+        let deformed = device.create_buffer(&BufferDescriptor {
+            label: Some("nlst_deformed"),
+            size: 16 * o.gpu.deformed_len() as u64,
+            usage: BufferUsages::STORAGE | BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
         let bind_group = device.create_bind_group(
             "nlst_object",
             &pipeline_cache.get_bind_group_layout(&pipelines.object_layout),
@@ -49,54 +111,158 @@ pub(crate) fn prepare_objects(
                 words.as_entire_binding(),
                 floats.as_entire_binding(),
                 layout.as_entire_binding(),
+                deformed.as_entire_binding(),
             )),
         );
-        cache.0.insert(o.entity, CachedObject { generation: o.generation, bind_group });
+        let bounds_slot = match cache.0.remove(&o.entity) {
+            Some(old) => old.bounds_slot,
+            None => bounds.allocate(),
+        };
+        cache.0.insert(
+            o.entity,
+            CachedObject {
+                generation: o.generation,
+                stack_generation: o.stack_generation,
+                floats,
+                deformed,
+                bind_group,
+                bounds_slot,
+                stale: true,
+                ready: false,
+                vertices: o.gpu.layout.hull_vertex_count,
+                nodes: o.gpu.layout.bvh_node_count,
+            },
+        );
+    }
+    // Room for every slot; a new buffer needs every object's bounds again.
+    if bounds.buffer.is_none() || bounds.next > bounds.capacity {
+        let capacity = bounds.next.next_power_of_two().max(64);
+        bounds.buffer = Some(device.create_buffer(&BufferDescriptor {
+            label: Some("nlst_object_bounds"),
+            size: capacity as u64 * BOUNDS_BYTES,
+            usage: BufferUsages::STORAGE | BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        }));
+        bounds.capacity = capacity;
+        for c in cache.0.values_mut() {
+            c.stale = true;
+        }
     }
 }
 
-/// One object's work in one view.
-pub(crate) struct ObjectPass {
-    pub object: Entity,
-    pub trace_bind_group: BindGroup,
-    pub composite_bind_group: BindGroup,
-    pub workgroups: UVec2,
+/// The GPU hull update of every object whose deformation changed: deform the
+/// rest vertices, refit the BVH, copy the root box into [`ObjectBounds`]. One
+/// submission, before the frame's passes.
+pub(crate) fn update_hulls_on_gpu(
+    mut cache: ResMut<GpuObjectCache>,
+    bounds: Res<ObjectBounds>,
+    device: Res<RenderDevice>,
+    queue: Res<RenderQueue>,
+    pipelines: Option<Res<NlstPipelines>>,
+    pipeline_cache: Res<PipelineCache>,
+) {
+    let (Some(pipelines), Some(bounds_buffer)) = (pipelines, bounds.buffer.as_ref()) else { return };
+    let (Some(deform), Some(refit)) = (
+        pipeline_cache.get_compute_pipeline(pipelines.deform_vertices),
+        pipeline_cache.get_compute_pipeline(pipelines.refit_nodes),
+    ) else {
+        return;
+    };
+    if !cache.0.values().any(|c| c.stale) {
+        return;
+    }
+    let mut encoder = device.create_command_encoder(&CommandEncoderDescriptor { label: Some("nlst_hull_update") });
+    {
+        let mut pass =
+            encoder.begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_deform_vertices"), timestamp_writes: None });
+        pass.set_pipeline(deform);
+        for c in cache.0.values().filter(|c| c.stale) {
+            pass.set_bind_group(0, &c.bind_group, &[]);
+            pass.dispatch_workgroups(c.vertices.div_ceil(64).max(1), 1, 1);
+        }
+    }
+    {
+        let mut pass =
+            encoder.begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_refit_nodes"), timestamp_writes: None });
+        pass.set_pipeline(refit);
+        for c in cache.0.values().filter(|c| c.stale) {
+            pass.set_bind_group(0, &c.bind_group, &[]);
+            pass.dispatch_workgroups(c.nodes.div_ceil(64).max(1), 1, 1);
+        }
+    }
+    for c in cache.0.values_mut().filter(|c| c.stale) {
+        // Node 0 is the root: its box bounds the whole deformed hull.
+        encoder.copy_buffer_to_buffer(
+            &c.deformed,
+            16 * c.vertices as u64,
+            bounds_buffer,
+            c.bounds_slot as u64 * BOUNDS_BYTES,
+            BOUNDS_BYTES,
+        );
+        c.stale = false;
+        c.ready = true;
+    }
+    queue.submit([encoder.finish()]);
 }
 
 /// What the `Core3d` pass does in a view.
 #[derive(Component)]
 pub(crate) struct NlstViewPasses {
-    pub passes: Vec<ObjectPass>,
+    /// Per traced object: its entity and params offset (its entry `k` is at `k·512`).
+    pub objects: Vec<Entity>,
     pub trace_pipeline: CachedComputePipelineId,
     pub composite_pipeline: CachedRenderPipelineId,
+    pub rects_bind_group: BindGroup,
+    pub trace_bind_group: BindGroup,
+    pub composite_bind_group: BindGroup,
+    pub args: Buffer,
 }
 
-/// Per view: its size and the traced-pixel buffers `(t, normal)` and
-/// `(outcome, steps, SDF evals, Jacobian evals)`.
-#[derive(Resource, Default)]
-pub(crate) struct ViewBufferCache(HashMap<Entity, (UVec2, Buffer, Buffer)>);
+/// Per view: the buffers that outlive a frame and the view's frame stamp.
+pub(crate) struct ViewBuffers {
+    size: UVec2,
+    capacity: u32,
+    stamp: u32,
+    hit: Buffer,
+    info: Buffer,
+    owner: Buffer,
+    params: Buffer,
+    rects: Buffer,
+    args: Buffer,
+    count: Buffer,
+    materials: Buffer,
+    composite: UniformBuffer<CompositeUniform>,
+}
 
-/// The pixel rectangle covering `bounds` in a view, clamped to it; `None` when
-/// the box is off screen. A box reaching behind the camera covers the view.
-fn screen_rect(clip_from_world: &Mat4, bounds: &nlst::math::Aabb, size: UVec2) -> Option<(UVec2, UVec2)> {
-    let mut lo = Vec2::splat(f32::INFINITY);
-    let mut hi = Vec2::splat(f32::NEG_INFINITY);
-    for c in bounds.corners() {
-        let clip = *clip_from_world * c.as_vec3().extend(1.0);
-        if clip.w <= 1e-6 {
-            return Some((UVec2::ZERO, size));
+#[derive(Resource, Default)]
+pub(crate) struct ViewBufferCache(HashMap<Entity, ViewBuffers>);
+
+fn new_buffer(device: &RenderDevice, label: &'static str, bytes: u64, usage: BufferUsages) -> Buffer {
+    device.create_buffer(&BufferDescriptor { label: Some(label), size: bytes.max(16), usage, mapped_at_creation: false })
+}
+
+impl ViewBuffers {
+    fn new(device: &RenderDevice, size: UVec2, capacity: u32) -> Self {
+        let pixels = size.x as u64 * size.y as u64;
+        let storage = BufferUsages::STORAGE;
+        let written = BufferUsages::STORAGE | BufferUsages::COPY_DST;
+        let n = capacity as u64;
+        ViewBuffers {
+            size,
+            capacity,
+            stamp: 0,
+            hit: new_buffer(device, "nlst_hit", pixels * 16, storage),
+            info: new_buffer(device, "nlst_info", pixels * 16, storage),
+            // Zeroed at creation: stamp 0 is never a frame's.
+            owner: new_buffer(device, "nlst_owner", pixels * 8, storage),
+            params: new_buffer(device, "nlst_params", n * TRACE_PARAMS_BYTES, written | BufferUsages::UNIFORM),
+            rects: new_buffer(device, "nlst_rects", n * 16, storage),
+            args: new_buffer(device, "nlst_args", n * 12, storage | BufferUsages::INDIRECT),
+            count: new_buffer(device, "nlst_count", 16, BufferUsages::UNIFORM | BufferUsages::COPY_DST),
+            materials: new_buffer(device, "nlst_materials", n * 48, written),
+            composite: UniformBuffer::default(),
         }
-        let ndc = clip.truncate().truncate() / clip.w;
-        lo = lo.min(ndc);
-        hi = hi.max(ndc);
     }
-    let s = size.as_vec2();
-    // NDC y points up, pixel rows go down.
-    let x0 = ((lo.x * 0.5 + 0.5) * s.x).floor().max(0.0);
-    let x1 = ((hi.x * 0.5 + 0.5) * s.x).ceil().min(s.x);
-    let y0 = ((0.5 - hi.y * 0.5) * s.y).floor().max(0.0);
-    let y1 = ((0.5 - lo.y * 0.5) * s.y).ceil().min(s.y);
-    (x1 > x0 && y1 > y0).then(|| (UVec2::new(x0 as u32, y0 as u32), UVec2::new((x1 - x0) as u32, (y1 - y0) as u32)))
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -105,6 +271,7 @@ pub(crate) fn prepare_views(
     views: Query<(Entity, &ExtractedView, &ExtractedCamera, &ViewTarget, &Msaa)>,
     objects: Res<ExtractedSdfObjects>,
     cache: Res<GpuObjectCache>,
+    bounds: Res<ObjectBounds>,
     mut buffers: ResMut<ViewBufferCache>,
     device: Res<RenderDevice>,
     queue: Res<RenderQueue>,
@@ -112,7 +279,7 @@ pub(crate) fn prepare_views(
     pipeline_cache: Res<PipelineCache>,
     mut specializer: ResMut<SpecializedRenderPipelines<NlstPipelines>>,
 ) {
-    let Some(mut pipelines) = pipelines else { return };
+    let (Some(mut pipelines), Some(bounds_buffer)) = (pipelines, bounds.buffer.as_ref()) else { return };
     let method = trace_method::of(objects.settings.method.core()).unwrap_or(trace_method::NLST);
     let trace_pipeline = pipelines.trace_for(method, &pipeline_cache);
     buffers.0.retain(|e, _| views.contains(*e));
@@ -123,25 +290,26 @@ pub(crate) fn prepare_views(
             nlst::trace::TraceSettings::default()
         }
     };
+    let traced: Vec<(&super::extract::ExtractedObject, &CachedObject)> = objects
+        .objects
+        .iter()
+        .filter_map(|o| cache.0.get(&o.entity).filter(|c| c.ready).map(|c| (o, c)))
+        .collect();
     for (view_entity, view, camera, target, msaa) in &views {
         let size = UVec2::new(view.viewport.z, view.viewport.w);
         let projection = view.clip_from_view;
         // Orthographic views (clip_from_view[3][3] = 1) are not traced.
-        if size.x == 0 || size.y == 0 || projection.w_axis.w == 1.0 || objects.objects.is_empty() {
+        if size.x == 0 || size.y == 0 || projection.w_axis.w == 1.0 || traced.is_empty() {
             commands.entity(view_entity).remove::<NlstViewPasses>();
             continue;
         }
-        let n = (size.x as u64) * (size.y as u64) * 16;
-        let (_, hit, info) = buffers
-            .0
-            .entry(view_entity)
-            .and_modify(|entry| {
-                if entry.0 != size {
-                    *entry = (size, output_buffer(&device, n), output_buffer(&device, n));
-                }
-            })
-            .or_insert_with(|| (size, output_buffer(&device, n), output_buffer(&device, n)));
-        let (hit, info) = (hit.clone(), info.clone());
+        let count = traced.len() as u32;
+        let entry = buffers.0.entry(view_entity).or_insert_with(|| ViewBuffers::new(&device, size, count.next_power_of_two()));
+        if entry.size != size || entry.capacity < count {
+            let capacity = count.next_power_of_two().max(entry.capacity);
+            *entry = ViewBuffers::new(&device, size, capacity);
+        }
+        entry.stamp = entry.stamp.wrapping_add(1).max(1);
         let world_from_view = view.world_from_view.affine();
         let forward = Vec3::from(-world_from_view.z_axis).normalize();
         let right = Vec3::from(world_from_view.x_axis).normalize();
@@ -150,25 +318,11 @@ pub(crate) fn prepare_views(
         let tan_half_fov = 1.0 / projection.y_axis.y;
         let aspect = projection.y_axis.y / projection.x_axis.x;
         let clip_from_world = view.clip_from_world.unwrap_or(projection * view.world_from_view.to_matrix().inverse());
-        let key = CompositeKey {
-            format: target.main_texture_format(),
-            samples: msaa.samples(),
-            depth_test: objects.settings.debug_view != NlstDebugView::OnTop,
-        };
-        let composite_pipeline = specializer.specialize(&pipeline_cache, &pipelines, key);
-        let debug = match objects.settings.debug_view {
-            NlstDebugView::None | NlstDebugView::OnTop => 0,
-            NlstDebugView::Normals => 1,
-            NlstDebugView::Steps => 2,
-            NlstDebugView::Flags => 3,
-        };
-        let mut passes = Vec::new();
-        for o in &objects.objects {
-            if !cache.0.contains_key(&o.entity) {
-                continue;
-            }
-            let Some((origin, extent)) = screen_rect(&clip_from_world, &o.bounds, size) else { continue };
-            let params = GpuTraceParams {
+        let mut params: Vec<u32> = Vec::with_capacity(traced.len() * (TRACE_PARAMS_BYTES / 4) as usize);
+        let mut materials: Vec<f32> = Vec::with_capacity(traced.len() * 12);
+        for (k, (o, c)) in traced.iter().enumerate() {
+            let world_from_object = Mat4::from(o.world_from_object);
+            let p = GpuTraceParams {
                 eye: eye.to_array(),
                 pixel_angle: 2.0 * tan_half_fov.atan() / size.y as f32,
                 forward: forward.to_array(),
@@ -186,76 +340,104 @@ pub(crate) fn prepare_views(
                 gradient_step: gpu_gradient_step(o.object_size as f64),
                 method,
                 step_factor: settings.step_factor as f32,
-                origin: origin.to_array(),
-                extent: extent.to_array(),
+                slot: k as u32,
+                bounds_slot: c.bounds_slot,
+                stamp: entry.stamp,
+                object_from_world: world_from_object.inverse().to_cols_array(),
+                world_from_object: world_from_object.to_cols_array(),
+                clip_from_world: clip_from_world.to_cols_array(),
             };
-            let params_buffer = device.create_buffer_with_data(&BufferInitDescriptor {
-                label: Some("nlst_trace_params"),
-                contents: &u32_bytes(&params.to_words()),
-                usage: BufferUsages::UNIFORM,
-            });
-            let trace_bind_group = device.create_bind_group(
-                "nlst_trace",
-                &pipeline_cache.get_bind_group_layout(&pipelines.trace_layout),
-                &BindGroupEntries::sequential((
-                    params_buffer.as_entire_binding(),
-                    hit.as_entire_binding(),
-                    info.as_entire_binding(),
-                )),
-            );
+            params.extend(p.to_words());
+            // `CompositeMaterial` of composite.wgsl: base colour, emissive, (roughness, metallic, unlit, 0).
             let m = &o.material;
-            let mut lights = [super::CompositeLight::default(); super::extract::MAX_LIGHTS];
-            for (slot, light) in lights.iter_mut().zip(&objects.lights) {
-                *slot = *light;
-            }
-            let uniform = CompositeUniform {
-                clip_from_world,
-                eye,
-                exposure: camera.exposure,
-                forward,
-                tan_half_fov,
-                right,
-                aspect,
-                up,
-                max_steps: settings.max_steps as f32,
-                base_color: m.base_color.to_linear().to_vec4(),
-                emissive: m.emissive.to_vec4(),
-                ambient: objects.ambient,
-                size,
-                origin,
-                extent,
-                light_count: objects.lights.len() as u32,
-                flags: (m.unlit as u32) | (debug << 8),
-                roughness: m.perceptual_roughness,
-                metallic: m.metallic,
-                _pad0: 0.0,
-                _pad1: 0.0,
-                lights,
-            };
-            let mut composite_buffer = UniformBuffer::from(uniform);
-            composite_buffer.write_buffer(&device, &queue);
-            let Some(composite_binding) = composite_buffer.binding() else { continue };
-            let composite_bind_group = device.create_bind_group(
-                "nlst_composite",
-                &pipeline_cache.get_bind_group_layout(&pipelines.composite_layout),
-                &BindGroupEntries::sequential((composite_binding, hit.as_entire_binding(), info.as_entire_binding())),
-            );
-            passes.push(ObjectPass {
-                object: o.entity,
-                trace_bind_group,
-                composite_bind_group,
-                workgroups: UVec2::new(extent.x.div_ceil(8), extent.y.div_ceil(8)),
-            });
+            materials.extend(m.base_color.to_linear().to_f32_array());
+            materials.extend(m.emissive.to_f32_array());
+            materials.extend([m.perceptual_roughness, m.metallic, m.unlit as u32 as f32, 0.0]);
         }
-        commands.entity(view_entity).insert(NlstViewPasses { passes, trace_pipeline, composite_pipeline });
+        queue.write_buffer(&entry.params, 0, &u32_bytes(&params));
+        queue.write_buffer(&entry.materials, 0, &f32_bytes(&materials));
+        queue.write_buffer(&entry.count, 0, &u32_bytes(&[count, 0, 0, 0]));
+        let debug = match objects.settings.debug_view {
+            NlstDebugView::None | NlstDebugView::OnTop => 0,
+            NlstDebugView::Normals => 1,
+            NlstDebugView::Steps => 2,
+            NlstDebugView::Flags => 3,
+        };
+        let mut lights = [super::CompositeLight::default(); super::extract::MAX_LIGHTS];
+        for (slot, light) in lights.iter_mut().zip(&objects.lights) {
+            *slot = *light;
+        }
+        entry.composite.set(CompositeUniform {
+            clip_from_world,
+            eye,
+            exposure: camera.exposure,
+            forward,
+            tan_half_fov,
+            right,
+            aspect,
+            up,
+            max_steps: settings.max_steps as f32,
+            ambient: objects.ambient,
+            size,
+            light_count: objects.lights.len() as u32,
+            flags: debug << 8,
+            stamp: entry.stamp,
+            _pad0: 0,
+            _pad1: 0,
+            _pad2: 0,
+            lights,
+        });
+        entry.composite.write_buffer(&device, &queue);
+        let Some(composite_binding) = entry.composite.binding() else { continue };
+        let key = CompositeKey {
+            format: target.main_texture_format(),
+            samples: msaa.samples(),
+            depth_test: objects.settings.debug_view != NlstDebugView::OnTop,
+        };
+        let composite_pipeline = specializer.specialize(&pipeline_cache, &pipelines, key);
+        let params_entry =
+            BufferBinding { buffer: &entry.params, offset: 0, size: NonZeroU64::new(TRACE_PARAMS_BYTES) };
+        let rects_bind_group = device.create_bind_group(
+            "nlst_rects",
+            &pipeline_cache.get_bind_group_layout(&pipelines.rects_layout),
+            &BindGroupEntries::sequential((
+                entry.params.as_entire_binding(),
+                bounds_buffer.as_entire_binding(),
+                entry.rects.as_entire_binding(),
+                entry.args.as_entire_binding(),
+                entry.count.as_entire_binding(),
+            )),
+        );
+        let trace_bind_group = device.create_bind_group(
+            "nlst_trace",
+            &pipeline_cache.get_bind_group_layout(&pipelines.trace_layout),
+            &BindGroupEntries::sequential((
+                params_entry,
+                entry.hit.as_entire_binding(),
+                entry.info.as_entire_binding(),
+                entry.owner.as_entire_binding(),
+                entry.rects.as_entire_binding(),
+            )),
+        );
+        let composite_bind_group = device.create_bind_group(
+            "nlst_composite",
+            &pipeline_cache.get_bind_group_layout(&pipelines.composite_layout),
+            &BindGroupEntries::sequential((
+                composite_binding,
+                entry.hit.as_entire_binding(),
+                entry.info.as_entire_binding(),
+                entry.owner.as_entire_binding(),
+                entry.materials.as_entire_binding(),
+            )),
+        );
+        commands.entity(view_entity).insert(NlstViewPasses {
+            objects: traced.iter().map(|(o, _)| o.entity).collect(),
+            trace_pipeline,
+            composite_pipeline,
+            rects_bind_group,
+            trace_bind_group,
+            composite_bind_group,
+            args: entry.args.clone(),
+        });
     }
-}
-
-fn output_buffer(device: &RenderDevice, bytes: u64) -> Buffer {
-    device.create_buffer(&BufferDescriptor {
-        label: Some("nlst_pixels"),
-        size: bytes.max(16),
-        usage: BufferUsages::STORAGE,
-        mapped_at_creation: false,
-    })
 }

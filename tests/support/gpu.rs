@@ -9,8 +9,12 @@ pub struct Gpu {
     pub device: wgpu::Device,
     pub queue: wgpu::Queue,
     pub adapter: String,
+    object_layout: wgpu::BindGroupLayout,
+    view_layout: wgpu::BindGroupLayout,
     pipeline: wgpu::ComputePipeline,
     baseline: std::sync::OnceLock<wgpu::ComputePipeline>,
+    deform_vertices: wgpu::ComputePipeline,
+    refit_nodes: wgpu::ComputePipeline,
 }
 
 /// What the shader wrote for one pixel.
@@ -54,16 +58,69 @@ impl Gpu {
             ..Default::default()
         }))
         .expect("device");
-        let pipeline = compile(&device, bevy_nlst::shaders::trace_shader(), &name);
-        Gpu { device, queue, adapter: name, pipeline, baseline: Default::default() }
+        let entry = |binding: u32, ty: wgpu::BindingType| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty,
+            count: None,
+        };
+        let storage = |read_only| wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Storage { read_only },
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        };
+        let uniform =
+            wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Uniform, has_dynamic_offset: false, min_binding_size: None };
+        let layout = |entries: &[wgpu::BindGroupLayoutEntry]| {
+            device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: None, entries })
+        };
+        let object_layout = layout(&[entry(0, storage(true)), entry(1, storage(true)), entry(2, uniform), entry(3, storage(false))]);
+        let view_layout = layout(&[
+            entry(0, uniform),
+            entry(1, storage(false)),
+            entry(2, storage(false)),
+            entry(3, storage(false)),
+            entry(4, storage(true)),
+        ]);
+        let trace_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: None,
+            bind_group_layouts: &[Some(&object_layout), Some(&view_layout)],
+            immediate_size: 0,
+        });
+        let update_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: None,
+            bind_group_layouts: &[Some(&object_layout)],
+            immediate_size: 0,
+        });
+        let pipeline = compile(&device, &trace_layout, bevy_nlst::shaders::trace_shader(), "trace_main", &name);
+        let update = bevy_nlst::shaders::hull_update_shader();
+        let deform_vertices = compile(&device, &update_layout, update.clone(), "deform_vertices", &name);
+        let refit_nodes = compile(&device, &update_layout, update, "refit_nodes", &name);
+        Gpu {
+            device,
+            queue,
+            adapter: name,
+            object_layout,
+            view_layout,
+            pipeline,
+            baseline: Default::default(),
+            deform_vertices,
+            refit_nodes,
+        }
     }
 
     /// The pipeline of `params.method` (the baselines' compiled on first use).
     fn pipeline(&self, params: &GpuTraceParams) -> &wgpu::ComputePipeline {
         use bevy_nlst::nlst::gpu::trace_method::{INVERSE, REDUCED};
         if params.method == INVERSE || params.method == REDUCED {
-            self.baseline
-                .get_or_init(|| compile(&self.device, bevy_nlst::shaders::baseline_trace_shader(), &self.adapter))
+            self.baseline.get_or_init(|| {
+                let layout = self.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                    label: None,
+                    bind_group_layouts: &[Some(&self.object_layout), Some(&self.view_layout)],
+                    immediate_size: 0,
+                });
+                compile(&self.device, &layout, bevy_nlst::shaders::baseline_trace_shader(), "trace_main", &self.adapter)
+            })
         } else {
             &self.pipeline
         }
@@ -73,61 +130,84 @@ impl Gpu {
         self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: None, contents, usage })
     }
 
-    /// Traces every pixel of `params.size` on the GPU.
+    /// Deforms the object's hull on the GPU (its rest vertices by its stack,
+    /// the BVH refit), then traces every pixel of `params.size`.
     pub fn trace(&self, object: &GpuObject, params: &GpuTraceParams) -> Vec<GpuPixel> {
+        self.trace_with_hull(object, params).0
+    }
+
+    /// As [`Self::trace`], also returning the GPU's deformed hull: per vertex
+    /// `(x, y, z, finite)`, then per BVH node its box corners.
+    pub fn trace_with_hull(&self, object: &GpuObject, params: &GpuTraceParams) -> (Vec<GpuPixel>, Vec<[f32; 4]>) {
         let n = (params.size[0] * params.size[1]) as u64;
         let storage = wgpu::BufferUsages::STORAGE;
         let uniform = wgpu::BufferUsages::UNIFORM;
         let words = self.buffer(&u32_bytes(&object.words), storage);
         let floats = self.buffer(&f32_bytes(&object.floats), storage);
         let layout = self.buffer(&u32_bytes(&object.layout.to_words()), uniform);
+        let deformed_bytes = 16 * object.deformed_len() as u64;
+        let deformed = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("deformed"),
+            size: deformed_bytes,
+            usage: storage | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
         let uniforms = self.buffer(&u32_bytes(&params.to_words()), uniform);
+        // The whole image is one rectangle (the plugin's come from rects.wgsl).
+        let rect = self.buffer(&u32_bytes(&[0, 0, params.size[0], params.size[1]]), storage);
         let out_usage = storage | wgpu::BufferUsages::COPY_SRC;
-        let make = |label| {
+        let make = |label, size: u64| {
             self.device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
-                size: n * 16,
+                size,
                 usage: out_usage,
                 mapped_at_creation: false,
             })
         };
-        let (hit, info) = (make("hit"), make("info"));
-        let read = |label| {
+        let (hit, info, owner) = (make("hit", n * 16), make("info", n * 16), make("owner", n * 8));
+        let read = |label, size: u64| {
             self.device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
-                size: n * 16,
+                size,
                 usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
                 mapped_at_creation: false,
             })
         };
         let pipeline = self.pipeline(params);
-        let (hit_read, info_read) = (read("hit read"), read("info read"));
-        let group = |index: u32, buffers: &[&wgpu::Buffer]| {
+        let (hit_read, info_read, hull_read) =
+            (read("hit read", n * 16), read("info read", n * 16), read("hull read", deformed_bytes));
+        let group = |layout: &wgpu::BindGroupLayout, buffers: &[&wgpu::Buffer]| {
             let entries: Vec<wgpu::BindGroupEntry> = buffers
                 .iter()
                 .enumerate()
                 .map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() })
                 .collect();
-            self.device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: None,
-                layout: &pipeline.get_bind_group_layout(index),
-                entries: &entries,
-            })
+            self.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout, entries: &entries })
         };
-        let g0 = group(0, &[&words, &floats, &layout]);
-        let g1 = group(1, &[&uniforms, &hit, &info]);
+        let g0 = group(&self.object_layout, &[&words, &floats, &layout, &deformed]);
+        let g1 = group(&self.view_layout, &[&uniforms, &hit, &info, &owner, &rect]);
         let mut encoder = self.device.create_command_encoder(&Default::default());
+        for (update, count) in [
+            (&self.deform_vertices, object.layout.hull_vertex_count),
+            (&self.refit_nodes, object.layout.bvh_node_count),
+        ] {
+            let mut pass = encoder.begin_compute_pass(&Default::default());
+            pass.set_pipeline(update);
+            pass.set_bind_group(0, &g0, &[]);
+            pass.dispatch_workgroups(count.div_ceil(64).max(1), 1, 1);
+        }
         {
             let mut pass = encoder.begin_compute_pass(&Default::default());
             pass.set_pipeline(pipeline);
             pass.set_bind_group(0, &g0, &[]);
             pass.set_bind_group(1, &g1, &[]);
-            pass.dispatch_workgroups(params.extent[0].div_ceil(8), params.extent[1].div_ceil(8), 1);
+            pass.dispatch_workgroups(params.size[0].div_ceil(8), params.size[1].div_ceil(8), 1);
         }
         encoder.copy_buffer_to_buffer(&hit, 0, &hit_read, 0, n * 16);
         encoder.copy_buffer_to_buffer(&info, 0, &info_read, 0, n * 16);
+        encoder.copy_buffer_to_buffer(&deformed, 0, &hull_read, 0, deformed_bytes);
         self.queue.submit([encoder.finish()]);
-        for b in [&hit_read, &info_read] {
+        for b in [&hit_read, &info_read, &hull_read] {
             b.map_async(wgpu::MapMode::Read, .., |r| r.expect("map"));
         }
         self.device.poll(wgpu::PollType::wait_indefinitely()).expect("poll");
@@ -135,7 +215,8 @@ impl Gpu {
             b.get_mapped_range(..).chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
         };
         let (h, i) = (words_of(&hit_read), words_of(&info_read));
-        (0..n as usize)
+        let hull = words_of(&hull_read).chunks_exact(4).map(|c| [0, 1, 2, 3].map(|k| f32::from_bits(c[k]))).collect();
+        let pixels = (0..n as usize)
             .map(|k| GpuPixel {
                 t: f32::from_bits(h[4 * k]),
                 normal: [f32::from_bits(h[4 * k + 1]), f32::from_bits(h[4 * k + 2]), f32::from_bits(h[4 * k + 3])],
@@ -145,25 +226,32 @@ impl Gpu {
                 sdf_evals: i[4 * k + 2],
                 jac_evals: i[4 * k + 3],
             })
-            .collect()
+            .collect();
+        (pixels, hull)
     }
 }
 
-/// Compiles one tracing shader (lavapipe: minutes cold, then Mesa's disk cache).
-fn compile(device: &wgpu::Device, source: String, adapter: &str) -> wgpu::ComputePipeline {
+/// Compiles one entry point (lavapipe: minutes cold for a tracer, then Mesa's disk cache).
+fn compile(
+    device: &wgpu::Device,
+    layout: &wgpu::PipelineLayout,
+    source: String,
+    entry: &str,
+    adapter: &str,
+) -> wgpu::ComputePipeline {
     let start = std::time::Instant::now();
     let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some("nlst trace"),
+        label: Some(entry),
         source: wgpu::ShaderSource::Wgsl(source.into()),
     });
     let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: Some("nlst trace"),
-        layout: None,
+        label: Some(entry),
+        layout: Some(layout),
         module: &module,
-        entry_point: Some("trace_main"),
+        entry_point: Some(entry),
         compilation_options: Default::default(),
         cache: None,
     });
-    println!("tracing shader compiled in {:.1} s on {adapter}", start.elapsed().as_secs_f64());
+    println!("{entry} compiled in {:.1} s on {adapter}", start.elapsed().as_secs_f64());
     pipeline
 }

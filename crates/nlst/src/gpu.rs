@@ -94,52 +94,89 @@ gpu_layout! {
     sdf_code_len,
     /// First SDF constant in `floats`.
     sdf_consts,
-    /// First deformer header `(kind, float offset)` pair in `words`.
+    /// First deformer header `(kind, float offset from deform_floats)` pair in `words`.
     deform_layers,
     /// Number of deformer layers.
     deform_layer_count,
-    /// First hull world vertex (3 floats each) in `floats`.
-    hull_world,
+    /// First deformer parameter in `floats` (the tail: rewritten when the stack moves).
+    deform_floats,
+    /// Number of deformer parameters.
+    deform_floats_len,
     /// First hull rest vertex (3 floats each) in `floats`.
     hull_rest,
+    /// Number of hull vertices; the deformed vertices are the first this many
+    /// entries of the `deformed` buffer, the node boxes follow.
+    hull_vertex_count,
     /// First triangle (3 indices each) in `words`.
     hull_triangles,
     /// Number of triangles.
     hull_triangle_count,
     /// First BVH node `(prim_count, first_index)` pair in `words`.
     bvh_nodes,
-    /// First BVH node bounds (6 floats: min, max) in `floats`.
-    bvh_bounds,
+    /// First BVH node primitive run `(start, end)` in `words` (for the refit).
+    bvh_ranges,
     /// Number of BVH nodes.
     bvh_node_count,
     /// First BVH primitive index in `words`.
     bvh_prims,
     /// Padding to a 16-byte multiple.
     pad0,
-    /// Padding.
-    pad1,
-    /// Padding.
-    pad2,
 }
 
-/// One object, encoded.
+/// A deformer stack as the GPU reads it: per layer a `(kind, float offset)`
+/// header, and the parameters. Re-encoded whenever a parameter changes (a
+/// moving effector, a posed skin): a few hundred floats, no hull work.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct GpuStack {
+    /// `(kind, offset into floats)` per layer.
+    pub headers: Vec<u32>,
+    /// Every layer's parameters.
+    pub floats: Vec<f32>,
+}
+
+impl GpuStack {
+    /// Encodes `stack`.
+    pub fn encode(stack: &DeformStack) -> Self {
+        let mut s = GpuStack::default();
+        for layer in &stack.layers {
+            s.headers.push(kind(layer));
+            s.headers.push(s.floats.len() as u32);
+            encode_layer(layer, &mut s.floats);
+        }
+        s
+    }
+}
+
+/// One object, encoded: the shape, the hull's rest vertices and topology (these
+/// change only with the shape or the hull's detail) and the deformer stack
+/// (its floats last, so a new pose of the same stack rewrites only the tail).
+/// The deformed vertices and BVH boxes are not here: the GPU computes them
+/// from the rest vertices and the stack (`hull_update.wgsl`).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct GpuObject {
     /// Where each part starts.
     pub layout: GpuLayout,
-    /// Instructions, deformer headers, triangles, BVH topology.
+    /// Instructions, triangles, BVH topology, deformer headers.
     pub words: Vec<u32>,
-    /// Constants, deformer parameters, vertices, BVH bounds.
+    /// Constants, rest vertices, deformer parameters.
     pub floats: Vec<f32>,
 }
 
 impl GpuObject {
-    /// Bytes the object takes on the GPU: its words, floats and layout.
+    /// Bytes the object takes on the GPU: its words, floats, layout and the
+    /// deformed vertices and boxes the GPU writes.
     pub fn byte_size(&self) -> usize {
-        4 * (self.words.len() + self.floats.len() + self.layout.to_words().len())
+        4 * (self.words.len() + self.floats.len() + self.layout.to_words().len()) + 16 * self.deformed_len()
     }
 
-    /// Encodes a shape, its deformation stack and its deformed hull.
+    /// Entries (`vec4<f32>`) of the GPU-written `deformed` buffer: a vertex each
+    /// (w: 1 when finite), then two per BVH node (its box's corners).
+    pub fn deformed_len(&self) -> usize {
+        (self.layout.hull_vertex_count + 2 * self.layout.bvh_node_count).max(1) as usize
+    }
+
+    /// Encodes a shape, its deformation stack and its hull's rest vertices,
+    /// triangles and BVH topology.
     pub fn encode(sdf: &SdfProgram, stack: &DeformStack, hull: &DeformedHull) -> Self {
         let mut o = GpuObject::default();
         o.layout.sdf_code = o.words.len() as u32;
@@ -147,36 +184,48 @@ impl GpuObject {
         o.words.extend_from_slice(sdf.code());
         o.layout.sdf_consts = o.floats.len() as u32;
         o.floats.extend_from_slice(sdf.constants());
-        o.layout.deform_layers = o.words.len() as u32;
-        o.layout.deform_layer_count = stack.layers.len() as u32;
-        let mut headers = Vec::new();
-        for layer in &stack.layers {
-            headers.push(kind(layer));
-            headers.push(o.floats.len() as u32);
-            encode_layer(layer, &mut o.floats);
-        }
-        o.words.extend(headers);
         let f = |v: glam::DVec3| [v.x as f32, v.y as f32, v.z as f32];
-        o.layout.hull_world = o.floats.len() as u32;
-        o.floats.extend(hull.world.iter().flat_map(|&v| f(v)));
         o.layout.hull_rest = o.floats.len() as u32;
+        o.layout.hull_vertex_count = hull.rest.len() as u32;
         o.floats.extend(hull.rest.iter().flat_map(|&v| f(v)));
         o.layout.hull_triangles = o.words.len() as u32;
         o.layout.hull_triangle_count = hull.triangles.len() as u32;
         o.words.extend(hull.triangles.iter().flatten());
-        let (nodes, prims) = hull.bvh_arrays();
+        let (nodes, ranges, prims) = hull.bvh_arrays();
         o.layout.bvh_nodes = o.words.len() as u32;
-        o.layout.bvh_bounds = o.floats.len() as u32;
         o.layout.bvh_node_count = nodes.len() as u32;
-        for n in nodes {
-            o.words.extend([n.prim_count, n.first_index]);
-            o.floats.extend(n.min.into_iter().chain(n.max));
-        }
+        o.words.extend(nodes.iter().flat_map(|n| [n.prim_count, n.first_index]));
+        o.layout.bvh_ranges = o.words.len() as u32;
+        o.words.extend(ranges.iter().flatten());
         o.layout.bvh_prims = o.words.len() as u32;
         o.words.extend(prims);
+        let encoded = GpuStack::encode(stack);
+        o.layout.deform_layers = o.words.len() as u32;
+        o.layout.deform_layer_count = stack.layers.len() as u32;
+        o.words.extend(&encoded.headers);
+        o.layout.deform_floats = o.floats.len() as u32;
+        o.layout.deform_floats_len = encoded.floats.len() as u32;
+        o.floats.extend(&encoded.floats);
         // An empty storage buffer is an invalid binding.
         o.words.push(0);
         o.floats.push(0.0);
+        o
+    }
+
+    /// Whether `stack` has this object's stack's structure (the same layers and
+    /// parameter count), so that writing its floats at `layout.deform_floats`
+    /// is the whole update.
+    pub fn stack_fits(&self, stack: &GpuStack) -> bool {
+        let l = &self.layout;
+        let headers = &self.words[l.deform_layers as usize..(l.deform_layers + 2 * l.deform_layer_count) as usize];
+        headers == stack.headers.as_slice() && l.deform_floats_len as usize == stack.floats.len()
+    }
+
+    /// This object with `stack`'s parameters (which must [`Self::stack_fits`]).
+    pub fn with_stack(&self, stack: &GpuStack) -> Self {
+        let mut o = self.clone();
+        let start = o.layout.deform_floats as usize;
+        o.floats[start..start + stack.floats.len()].copy_from_slice(&stack.floats);
         o
     }
 }
@@ -294,8 +343,11 @@ impl crate::deform::Kelvinlet {
     }
 }
 
-/// The tracer's per-dispatch parameters: camera basis (as [`crate::frame::Camera::ray`]
-/// builds rays), image size and [`crate::trace::TraceSettings`].
+/// The tracer's per-object parameters in one view: camera basis (as
+/// [`crate::frame::Camera::ray`] builds rays), image size,
+/// [`crate::trace::TraceSettings`], and the object's placement. Rays are formed
+/// in the world and moved into the object's space (`object_from_world`), so a
+/// rigid move changes these numbers and nothing else (docs/design.md).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GpuTraceParams {
     /// Camera position.
@@ -332,11 +384,24 @@ pub struct GpuTraceParams {
     pub method: u32,
     /// The reduced-step baseline's `λ` ([`trace_method::REDUCED`]).
     pub step_factor: f32,
-    /// First pixel of the traced rectangle (the object's screen bounds).
-    pub origin: [u32; 2],
-    /// Size of the traced rectangle.
-    pub extent: [u32; 2],
+    /// This entry's index among the view's objects: its screen rectangle and
+    /// indirect dispatch are `rects[slot]`.
+    pub slot: u32,
+    /// The object's slot in the buffer of deformed object bounds.
+    pub bounds_slot: u32,
+    /// The view's frame number: pixels stamped with another are empty.
+    pub stamp: u32,
+    /// World to object space, column-major 4×4 (affine).
+    pub object_from_world: [f32; 16],
+    /// Object to world space, column-major 4×4 (affine).
+    pub world_from_object: [f32; 16],
+    /// The view's clip-from-world matrix, column-major (for the screen rectangle).
+    pub clip_from_world: [f32; 16],
 }
+
+/// Bytes of one [`GpuTraceParams`] entry: a multiple of 256, so one buffer of
+/// entries serves as a uniform at dynamic offsets and as a storage array.
+pub const TRACE_PARAMS_BYTES: u64 = 512;
 
 /// [`GpuTraceParams::method`] values.
 pub mod trace_method {
@@ -364,7 +429,8 @@ pub mod trace_method {
 }
 
 impl GpuTraceParams {
-    /// Parameters for `camera` at `width × height` with `settings`.
+    /// Parameters for `camera` at `width × height` with `settings`, the object
+    /// at the origin (identity placement).
     pub fn new(
         camera: &crate::frame::Camera,
         width: u32,
@@ -377,6 +443,7 @@ impl GpuTraceParams {
         let right = forward.cross(camera.up).normalize();
         let up = right.cross(forward);
         let f = |v: glam::DVec3| v.as_vec3().to_array();
+        let identity = glam::Mat4::IDENTITY.to_cols_array();
         GpuTraceParams {
             eye: f(camera.eye),
             pixel_angle: (camera.fov_y_degrees.to_radians() / height.max(1) as f64) as f32,
@@ -395,52 +462,48 @@ impl GpuTraceParams {
             gradient_step: gpu_gradient_step(sdf.size()),
             method,
             step_factor: settings.step_factor as f32,
-            origin: [0, 0],
-            extent: [width, height],
+            slot: 0,
+            bounds_slot: 0,
+            stamp: 1,
+            object_from_world: identity,
+            world_from_object: identity,
+            clip_from_world: identity,
         }
     }
 
-    /// The uniform's bytes as 32 words, in the WGSL layout of [`Self::wgsl`].
-    pub fn to_words(&self) -> [u32; 32] {
+    /// The object placed by `world_from_object` (see [`crate::trace::Placement`]).
+    pub fn placed(mut self, world_from_object: &glam::DAffine3) -> Self {
+        let m = |a: glam::DAffine3| glam::DMat4::from(a).as_mat4().to_cols_array();
+        self.world_from_object = m(*world_from_object);
+        self.object_from_world = m(world_from_object.inverse());
+        self
+    }
+
+    /// The entry's bytes as words, in the WGSL layout of [`Self::wgsl`].
+    pub fn to_words(&self) -> [u32; (TRACE_PARAMS_BYTES / 4) as usize] {
         let b = |v: f32| v.to_bits();
-        let [ex, ey, ez] = self.eye.map(b);
-        let [fx, fy, fz] = self.forward.map(b);
-        let [rx, ry, rz] = self.right.map(b);
-        let [ux, uy, uz] = self.up.map(b);
-        [
-            ex,
-            ey,
-            ez,
-            b(self.pixel_angle),
-            fx,
-            fy,
-            fz,
-            b(self.tan_half_fov),
-            rx,
-            ry,
-            rz,
-            b(self.aspect),
-            ux,
-            uy,
-            uz,
-            b(self.tolerance),
-            self.size[0],
-            self.size[1],
-            self.max_steps,
-            self.max_substeps,
-            b(self.hit_fraction),
-            b(self.fold_det),
-            b(self.object_size),
-            b(self.gradient_step),
-            self.method,
-            b(self.step_factor),
-            self.origin[0],
-            self.origin[1],
-            self.extent[0],
-            self.extent[1],
-            0,
-            0,
+        let mut w = [0u32; (TRACE_PARAMS_BYTES / 4) as usize];
+        let head = [
+            self.eye.map(b).as_slice(),
+            &[b(self.pixel_angle)],
+            &self.forward.map(b),
+            &[b(self.tan_half_fov)],
+            &self.right.map(b),
+            &[b(self.aspect)],
+            &self.up.map(b),
+            &[b(self.tolerance)],
+            &self.size,
+            &[self.max_steps, self.max_substeps],
+            &[b(self.hit_fraction), b(self.fold_det), b(self.object_size), b(self.gradient_step)],
+            &[self.method, b(self.step_factor), self.slot, self.bounds_slot],
+            &[self.stamp, 0, 0, 0],
+            &self.object_from_world.map(b),
+            &self.world_from_object.map(b),
+            &self.clip_from_world.map(b),
         ]
+        .concat();
+        w[..head.len()].copy_from_slice(&head);
+        w
     }
 
     /// The WGSL declaration matching [`Self::to_words`].
@@ -463,10 +526,16 @@ impl GpuTraceParams {
     gradient_step: f32,
     method: u32,
     step_factor: f32,
-    origin: vec2<u32>,
-    extent: vec2<u32>,
+    slot: u32,
+    bounds_slot: u32,
+    stamp: u32,
+    _pad0: u32,
     _pad1: u32,
     _pad2: u32,
+    object_from_world: mat4x4<f32>,
+    world_from_object: mat4x4<f32>,
+    clip_from_world: mat4x4<f32>,
+    _reserved: array<vec4<u32>, 12>,
 }
 "
     }

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::trace::{Method, Outcome, Ray, TraceResult, TraceSettings, TraceStats, TraceTarget, trace};
+use crate::trace::{Method, Outcome, Placement, Ray, TraceResult, TraceSettings, TraceStats, TraceTarget, trace, trace_placed};
 
 /// One traced frame: a result per pixel, row-major from the top-left.
 #[derive(Clone, Debug)]
@@ -76,6 +76,22 @@ impl Frame {
         settings: &TraceSettings,
     ) -> Frame {
         Frame::render_each(camera, width, height, method.name(), |ray| trace(target, ray, method, settings))
+    }
+
+    /// Renders `target` placed in the world by `placement` (rays moved into the
+    /// object's space, as the GPU does).
+    pub fn render_placed(
+        target: &TraceTarget,
+        placement: &Placement,
+        camera: &Camera,
+        width: u32,
+        height: u32,
+        method: Method,
+        settings: &TraceSettings,
+    ) -> Frame {
+        Frame::render_each(camera, width, height, method.name(), |ray| {
+            trace_placed(target, placement, ray, method, settings)
+        })
     }
 
     /// Renders with any per-ray tracer (e.g. a mesh's), rows in parallel.

@@ -2,70 +2,21 @@
 //! into entry/exit segments.
 
 use glam::DVec3;
-use obvhs::BvhBuildParams;
-use obvhs::bvh2::Bvh2;
-use obvhs::bvh2::builder::build_bvh2_from_tris;
-use obvhs::ray::Ray as BvhRay;
-use obvhs::triangle::Triangle;
-use obvhs_glam::Vec3A;
 
 use super::DeformedHull;
+use super::bvh::{BvhNode, HullBvh};
 use crate::math::{EDGE_SLACK, ray_triangle};
 
-/// A BVH over the deformed triangles (`f32`, used only to find candidates;
-/// every intersection is then computed in `f64`).
-pub(super) struct HullBvh {
-    bvh: Bvh2,
-}
-
-impl HullBvh {
-    pub(super) fn build(world: &[DVec3], triangles: &[[u32; 3]]) -> Self {
-        let v = |i: u32| {
-            let p = world[i as usize].as_vec3();
-            Vec3A::new(p.x, p.y, p.z)
-        };
-        let tris: Vec<Triangle> =
-            triangles.iter().map(|t| Triangle { v0: v(t[0]), v1: v(t[1]), v2: v(t[2]) }).collect();
-        let bvh = if tris.is_empty() {
-            Bvh2::default()
-        } else {
-            build_bvh2_from_tris(&tris, BvhBuildParams::fast_build(), &mut Default::default())
-        };
-        HullBvh { bvh }
-    }
-}
-
-/// A BVH node as the GPU reads it.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct BvhNode {
-    /// Triangles in a leaf; 0 for an inner node.
-    pub prim_count: u32,
-    /// An inner node's first child (the second follows it), or a leaf's first
-    /// entry in the primitive index list.
-    pub first_index: u32,
-    /// Lower corner of the node's box.
-    pub min: [f32; 3],
-    /// Upper corner.
-    pub max: [f32; 3],
-}
-
 impl DeformedHull {
-    /// The BVH for the GPU: its nodes (root first) and the primitive index list
-    /// that leaves point into.
-    pub fn bvh_arrays(&self) -> (Vec<BvhNode>, Vec<u32>) {
-        let nodes = self
-            .bvh
-            .bvh
-            .nodes
-            .iter()
-            .map(|n| BvhNode {
-                prim_count: n.prim_count,
-                first_index: n.first_index,
-                min: n.aabb.min.to_array(),
-                max: n.aabb.max.to_array(),
-            })
-            .collect();
-        (nodes, self.bvh.bvh.primitive_indices.clone())
+    /// The BVH for the GPU: its nodes (root first), each node's primitive run,
+    /// and the primitive index list that leaves point into.
+    pub fn bvh_arrays(&self) -> (Vec<BvhNode>, Vec<[u32; 2]>, Vec<u32>) {
+        (self.bvh.nodes.clone(), self.bvh.ranges.clone(), self.bvh.prims.clone())
+    }
+
+    /// The BVH over the world triangles.
+    pub fn bvh(&self) -> &HullBvh {
+        &self.bvh
     }
 }
 
@@ -107,15 +58,11 @@ impl DeformedHull {
         if self.triangles.is_empty() {
             return out;
         }
-        let (o, d) = (origin.as_vec3(), dir.as_vec3());
-        let ray = BvhRay::new(Vec3A::new(o.x, o.y, o.z), Vec3A::new(d.x, d.y, d.z), 0.0, f32::INFINITY);
-        let mut candidates: Vec<u32> = Vec::new();
-        self.bvh.bvh.ray_traverse_anyhit(ray, |_, id| candidates.push(self.bvh.bvh.primitive_indices[id]));
-        for tri in candidates {
+        self.bvh.candidates(origin, dir, |tri| {
             if let Some(c) = self.intersect(tri, origin, dir) {
                 out.push(c);
             }
-        }
+        });
         out.sort_by(|a, b| a.t.total_cmp(&b.t));
         // A ray through a shared edge or vertex reports each neighbour: keep one.
         let scale = 1e-9 * (1.0 + origin.length());
@@ -126,6 +73,9 @@ impl DeformedHull {
     /// The crossing of the ray with triangle `tri`, if any (with a small edge slack).
     fn intersect(&self, tri: u32, o: DVec3, d: DVec3) -> Option<Crossing> {
         let [i0, i1, i2] = self.triangles[tri as usize].map(|i| i as usize);
+        if !(self.world[i0].is_finite() && self.world[i1].is_finite() && self.world[i2].is_finite()) {
+            return None;
+        }
         let hit = ray_triangle(o, d, [self.world[i0], self.world[i1], self.world[i2]], EDGE_SLACK)?;
         let (u, v) = (hit.u, hit.v);
         let rest = self.rest[i0] * (1.0 - u - v) + self.rest[i1] * u + self.rest[i2] * v;

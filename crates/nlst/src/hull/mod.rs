@@ -5,15 +5,20 @@
 //!   cell size `c` with `δ ≥ c·√3`, checked to enclose the shape.
 //! - [`DeformedHull::new`]: deforms the hull's vertices and subdivides edges
 //!   where the deformation bends more than the margin allows.
+//! - [`DeformedHull::redeform`]: the same triangles and BVH topology under a
+//!   new deformation, only vertices moved and boxes refit: the per-frame update
+//!   the GPU runs for animated objects.
 //! - [`DeformedHull::segments`]: the ordered intervals in which a ray is inside
 //!   the deformed hull, each with its rest-space entry point.
 
 mod build;
+mod bvh;
 mod entries;
 mod subdivide;
 
 pub use build::{HullError, RestHull};
-pub use entries::{BvhNode, Crossing, Segment};
+pub use bvh::{BvhNode, HullBvh};
+pub use entries::{Crossing, Segment};
 pub use subdivide::{DeformedHull, SubdivisionStats};
 
 use serde::{Deserialize, Serialize};

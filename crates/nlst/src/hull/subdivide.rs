@@ -5,7 +5,7 @@ use std::collections::HashMap;
 use glam::DVec3;
 use rayon::prelude::*;
 
-use super::entries::HullBvh;
+use super::bvh::HullBvh;
 use super::{HullSettings, RestHull};
 use crate::deform::Deformation;
 use crate::math::{Aabb, singular_values};
@@ -29,6 +29,7 @@ pub struct SubdivisionStats {
 
 /// The hull deformed into world space: rest and world positions per vertex, the
 /// same triangles, and a BVH over the world triangles.
+#[derive(Clone)]
 pub struct DeformedHull {
     /// Rest-space positions (the start guesses rays interpolate).
     pub rest: Vec<DVec3>,
@@ -163,6 +164,20 @@ impl DeformedHull {
         let bvh = HullBvh::build(&world, &triangles);
         let bounds = Aabb::from_points(world.iter().copied().filter(|p| p.is_finite()));
         DeformedHull { rest, world, triangles, margin, stats, bvh, bounds }
+    }
+
+    /// The same triangles under another deformation: rest vertices deformed by
+    /// `d`, the BVH's boxes refit, no subdivision. This is the GPU's per-frame
+    /// hull update (`hull_update.wgsl`) on the CPU. Triangles with a non-finite
+    /// vertex stay in the list but are never met by a ray.
+    pub fn redeform(&self, d: &(impl Deformation + Sync)) -> DeformedHull {
+        let world: Vec<DVec3> = self.rest.par_iter().map(|&p| d.apply(p)).collect();
+        let mut bvh = self.bvh.clone();
+        bvh.refit(&world, &self.triangles);
+        let bounds = Aabb::from_points(world.iter().copied().filter(|p| p.is_finite()));
+        let dropped = self.triangles.iter().filter(|t| t.iter().any(|&i| !world[i as usize].is_finite())).count();
+        let stats = SubdivisionStats { dropped_triangles: dropped, ..self.stats };
+        DeformedHull { rest: self.rest.clone(), world, triangles: self.triangles.clone(), margin: self.margin, stats, bvh, bounds }
     }
 
     /// World-space bounds of the deformed hull's vertices.

@@ -13,7 +13,7 @@ mod nlst;
 mod reference;
 mod sphere;
 
-use glam::{DMat3, DVec3};
+use glam::{DAffine3, DMat3, DVec3};
 use serde::{Deserialize, Serialize};
 
 use crate::deform::{DeformStack, Deformation, InverseError, InverseSettings, invert, invert_along};
@@ -255,6 +255,65 @@ pub fn trace(target: &TraceTarget, ray: &Ray, method: Method, settings: &TraceSe
         Method::Sphere => sphere::trace(target, &ray, settings),
         Method::Inverse => inverse::trace(target, &ray, settings, 1.0),
         Method::Reduced => inverse::trace(target, &ray, settings, settings.step_factor),
+    }
+}
+
+/// Where an object stands: an affine map from its space (where the shape,
+/// deformers and hull live) to the world. It is applied to each ray rather than
+/// made a layer of the deformation, so moving an object changes no hull: the
+/// ray goes into object space, the hit and normal come back (docs/design.md).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Placement {
+    /// Object space to world space.
+    pub world_from_object: DAffine3,
+}
+
+impl Placement {
+    /// The object at the origin.
+    pub const IDENTITY: Placement = Placement { world_from_object: DAffine3::IDENTITY };
+
+    /// The ray in object space, and the object length of one world unit along
+    /// it; `None` when the map is singular or not finite.
+    pub fn ray_to_object(&self, ray: &Ray) -> Option<(Ray, f64)> {
+        let m = self.world_from_object;
+        let det = m.matrix3.determinant();
+        if !(det.is_finite() && det.abs() > 1e-300 && m.translation.is_finite()) {
+            return None;
+        }
+        let inv = m.inverse();
+        let d = inv.transform_vector3(ray.dir);
+        let scale = d.length();
+        (scale > 0.0 && scale.is_finite())
+            .then(|| (Ray { origin: inv.transform_point3(ray.origin), dir: d / scale, pixel_angle: ray.pixel_angle }, scale))
+    }
+
+    /// An object-space result in the world: `t` in world units, the normal by
+    /// the inverse transpose.
+    pub fn result_to_world(&self, mut r: TraceResult, scale: f64) -> TraceResult {
+        if r.outcome == Outcome::Hit {
+            r.t /= scale;
+            r.normal = world_normal(r.normal, &self.world_from_object.matrix3);
+            r.stats.residual /= scale;
+        }
+        r
+    }
+}
+
+/// Traces one world ray against an object placed by `placement`.
+pub fn trace_placed(
+    target: &TraceTarget,
+    placement: &Placement,
+    ray: &Ray,
+    method: Method,
+    settings: &TraceSettings,
+) -> TraceResult {
+    if !ray.origin.is_finite() || !ray.dir.is_finite() || ray.dir.length_squared() < 1e-24 {
+        return TraceResult::ended(Outcome::Failed, TraceStats::default());
+    }
+    let world = Ray { dir: ray.dir.normalize(), ..*ray };
+    match placement.ray_to_object(&world) {
+        Some((object_ray, scale)) => placement.result_to_world(trace(target, &object_ray, method, settings), scale),
+        None => TraceResult::ended(Outcome::Failed, TraceStats::default()),
     }
 }
 

@@ -1,0 +1,131 @@
+//! The paths that keep a frame cheap, on the CPU, against the reference:
+//! hulls whose triangles were chosen for another pose (the GPU re-deforms them
+//! each frame instead of subdividing anew), their refit BVH, and objects placed
+//! by a transform applied to the rays instead of to the hull.
+
+use glam::{DAffine3, DQuat, DVec3};
+use nlst::deform::{DeformStack, Deformer};
+use nlst::frame::{Frame, compare};
+use nlst::hull::DeformedHull;
+use nlst::math::{EDGE_SLACK, ray_triangle};
+use nlst::scene::{PreparedScene, Scene};
+use nlst::trace::{Method, Placement, TraceTarget};
+use rand::rngs::SmallRng;
+use rand::{Rng, SeedableRng};
+
+const SIZE: u32 = 160;
+
+fn scene(name: &str) -> PreparedScene {
+    Scene::load(format!("{}/scenes/{name}.ron", env!("CARGO_MANIFEST_DIR"))).unwrap().prepare().unwrap()
+}
+
+/// The pose part way (`s` of the way) from rest for the layers that have an
+/// amount; other layers unchanged.
+fn partial_pose(stack: &DeformStack, s: f64) -> DeformStack {
+    use nlst::deform::KelvinletBrush;
+    DeformStack::new(
+        stack
+            .layers
+            .iter()
+            .map(|l| match l {
+                Deformer::Twist(t) => Deformer::Twist(nlst::deform::TwistWarp { rate: t.rate * s, ..*t }),
+                Deformer::Kelvinlet(k) => {
+                    let mut k = k.clone();
+                    if let KelvinletBrush::Grab { displacement } = &mut k.brush {
+                        *displacement *= s;
+                    }
+                    Deformer::Kelvinlet(k)
+                }
+                other => other.clone(),
+            })
+            .collect(),
+    )
+}
+
+#[test]
+fn a_refit_bvh_finds_every_crossing_of_its_triangles() {
+    let s = scene("twisted_bar");
+    let earlier = DeformedHull::new(&s.rest_hull, &partial_pose(&s.scene.deformations, 0.3), &s.scene.hull);
+    let hull = earlier.redeform(&s.scene.deformations);
+    let mut rng = SmallRng::seed_from_u64(7);
+    let (mut rays, mut crossings) = (0, 0);
+    for _ in 0..3000 {
+        let o = s.scene.camera.eye;
+        let aim = DVec3::new(rng.random_range(-1.5..1.5), rng.random_range(-1.6..1.6), rng.random_range(-1.5..1.5));
+        let d = (aim - o).normalize();
+        let mut brute: Vec<f64> = hull
+            .triangles
+            .iter()
+            .filter_map(|t| ray_triangle(o, d, t.map(|i| hull.world[i as usize]), EDGE_SLACK).map(|h| h.t))
+            .collect();
+        brute.sort_by(f64::total_cmp);
+        brute.dedup_by(|b, a| (*b - *a).abs() <= 1e-9 * (1.0 + o.length()));
+        let found: Vec<f64> = hull.crossings(o, d).iter().map(|c| c.t).collect();
+        rays += usize::from(!brute.is_empty());
+        crossings += found.len();
+        assert_eq!(found.len(), brute.len(), "ray {d}: the refit BVH misses crossings");
+        for (a, b) in found.iter().zip(&brute) {
+            assert!((a - b).abs() < 1e-9, "ray {d}: {a} vs {b}");
+        }
+    }
+    println!("{rays} rays met the hull, {crossings} crossings, all found through the refit BVH");
+    assert!(rays > 500);
+}
+
+#[test]
+fn nlst_through_a_hull_chosen_for_another_pose_matches_the_reference() {
+    println!("| scene | triangles chosen at | hit/miss % | depth p99 | budget exhausted (own hull: n) |");
+    for name in ["twisted_bar", "grabbed_sphere", "layered_stack", "pinched_torus"] {
+        let s = scene(name);
+        let reference = s.render(Method::Reference, SIZE);
+        let own = s.render(Method::Nlst, SIZE).summary().budget_exhausted;
+        for at in [0.0, 0.5] {
+            let earlier = DeformedHull::new(&s.rest_hull, &partial_pose(&s.scene.deformations, at), &s.scene.hull);
+            let hull = earlier.redeform(&s.scene.deformations);
+            let target = TraceTarget { hull: &hull, ..s.target() };
+            let frame = Frame::render(&target, &s.scene.camera, SIZE, SIZE, Method::Nlst, &s.scene.trace);
+            let m = compare(&reference.image(), &frame.image(), s.object_size());
+            let summary = frame.summary();
+            println!(
+                "| {name} | {at} of the pose | {:.4} | {:.2e} | {} ({own}) |",
+                m.hit_miss_pct, m.depth_err_p99, summary.budget_exhausted
+            );
+            assert!(m.both_hit > 1000, "{name}: on screen");
+            assert!(m.hit_miss_pct <= 0.1, "{name} from {at}: hit/miss {}%", m.hit_miss_pct);
+            assert!(m.depth_err_p99 <= 1e-3, "{name} from {at}: p99 {}", m.depth_err_p99);
+            // Budget-exhausted pixels count in hit/miss above; here they are
+            // not to be more common than through the pose's own hull.
+            assert!(summary.budget_exhausted <= own + 2, "{name} from {at}: {} exhausted", summary.budget_exhausted);
+        }
+    }
+}
+
+#[test]
+fn a_placed_object_looks_as_if_its_transform_were_a_deformer() {
+    let s = scene("twisted_bar");
+    let placement = Placement {
+        world_from_object: DAffine3::from_scale_rotation_translation(
+            DVec3::splat(1.3),
+            DQuat::from_euler(glam::EulerRot::YXZ, 0.7, -0.3, 0.2),
+            DVec3::new(0.4, -0.2, 0.3),
+        ),
+    };
+    // The old way: the transform as the stack's last layer, baked into the hull.
+    let mut baked = s.scene.deformations.clone();
+    baked.layers.push(Deformer::Affine(placement.world_from_object));
+    let baked_hull = DeformedHull::new(&s.rest_hull, &baked, &s.scene.hull);
+    let baked_target = TraceTarget { deformation: &baked, hull: &baked_hull, ..s.target() };
+    let camera = &s.scene.camera;
+    let expected = Frame::render(&baked_target, camera, SIZE, SIZE, Method::Reference, &s.scene.trace);
+    let placed = Frame::render_placed(&s.target(), &placement, camera, SIZE, SIZE, Method::Nlst, &s.scene.trace);
+    let m = compare(&expected.image(), &placed.image(), s.object_size() * 1.3);
+    println!(
+        "placed NLST against the baked reference: hit/miss {:.4}%, p99 {:.2e}, normal median {:.4}°",
+        m.hit_miss_pct, m.depth_err_p99, m.normal_err_median_deg
+    );
+    assert!(m.both_hit > 2000);
+    assert!(m.hit_miss_pct <= 0.1 && m.depth_err_p99 <= 1e-3 && m.normal_err_median_deg <= 1.0);
+    // And the placement is not a no-op: unplaced, the image differs.
+    let unplaced = Frame::render(&s.target(), camera, SIZE, SIZE, Method::Nlst, &s.scene.trace);
+    assert!(compare(&expected.image(), &unplaced.image(), s.object_size()).hit_miss_pct > 5.0);
+}
