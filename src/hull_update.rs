@@ -176,6 +176,13 @@ pub fn update_hulls(
     diagnostics.hull_update_ms = start.elapsed().as_secs_f64() * 1e3;
 }
 
+impl NlstDiagnostics {
+    /// The plugin's CPU time per frame, main and render world together, ms.
+    pub fn cpu_ms(&self) -> f64 {
+        self.skin_update_ms + self.hull_update_ms + self.render_cpu_ms
+    }
+}
+
 /// What the last frame's hull update did, for benchmarks and inspectors.
 #[derive(Resource, Reflect, Clone, Debug, Default)]
 #[reflect(Resource, Default)]
@@ -188,4 +195,7 @@ pub struct NlstDiagnostics {
     pub hull_update_ms: f64,
     /// CPU time of posing the [`crate::skin::SdfSkin`] layers, milliseconds.
     pub skin_update_ms: f64,
+    /// CPU time of the plugin's render-world systems in the last rendered
+    /// frame (extraction, buffers, hull-update and trace commands), milliseconds.
+    pub render_cpu_ms: f64,
 }

@@ -44,7 +44,10 @@ pub(crate) fn extract_sdf_objects(
     directional: Extract<Query<(&DirectionalLight, &GlobalTransform, &InheritedVisibility)>>,
     point: Extract<Query<(&PointLight, &GlobalTransform, &InheritedVisibility)>>,
     ambient: Extract<Option<Res<GlobalAmbientLight>>>,
+    time: Res<super::timing::RenderCpuTime>,
 ) {
+    time.next_frame();
+    let _timed = time.scope();
     out.objects.clear();
     for (entity, hull, material, transform, visible) in &shapes {
         let Some(state) = hull.state.as_ref() else { continue };

@@ -9,6 +9,7 @@ mod extract;
 mod pass;
 mod pipelines;
 mod prepare;
+mod timing;
 
 use bevy::core_pipeline::core_3d::{main_opaque_pass_3d, main_transparent_pass_3d};
 use bevy::core_pipeline::schedule::Core3d;
@@ -47,8 +48,14 @@ impl Plugin for NlstRenderPlugin {
             rects: shaders.add(Shader::from_wgsl(crate::shaders::rects_shader(), "bevy_nlst/rects.wgsl")),
             composite: shaders.add(Shader::from_wgsl(crate::shaders::composite_shader(), "bevy_nlst/composite.wgsl")),
         };
+        let time = timing::RenderCpuTime::default();
+        app.insert_resource(time.clone()).add_systems(
+            PostUpdate,
+            timing::read_render_cpu_time.after(crate::NlstSystems::UpdateHulls),
+        );
         let Some(render_app) = app.get_sub_app_mut(RenderApp) else { return };
         render_app
+            .insert_resource(time)
             .insert_resource(handles)
             .init_resource::<extract::ExtractedSdfObjects>()
             .init_resource::<prepare::GpuObjectCache>()

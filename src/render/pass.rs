@@ -18,8 +18,10 @@ pub(crate) fn nlst_pass(
     pipeline_cache: Res<PipelineCache>,
     pipelines: Res<NlstPipelines>,
     objects: Res<GpuObjectCache>,
+    time: Res<super::timing::RenderCpuTime>,
     mut ctx: RenderContext,
 ) {
+    let _timed = time.scope();
     let (target, depth, passes) = view.into_inner();
     // Pipelines compile asynchronously: skip frames until all exist.
     let (Some(rects), Some(trace), Some(composite)) = (

@@ -16,6 +16,7 @@ use nlst::gpu::{GpuTraceParams, TRACE_PARAMS_BYTES, f32_bytes, gpu_gradient_step
 
 use super::extract::ExtractedSdfObjects;
 use super::pipelines::{CompositeKey, CompositeUniform, NlstPipelines};
+use super::timing::RenderCpuTime;
 use crate::settings::NlstDebugView;
 
 /// Bytes of one object's deformed bounds in [`ObjectBounds`]: min and max as `vec4`s.
@@ -68,7 +69,9 @@ pub(crate) fn prepare_objects(
     queue: Res<RenderQueue>,
     pipelines: Option<Res<NlstPipelines>>,
     pipeline_cache: Res<PipelineCache>,
+    time: Res<RenderCpuTime>,
 ) {
+    let _timed = time.scope();
     let Some(pipelines) = pipelines else { return };
     let live: HashSet<Entity> = objects.objects.iter().map(|o| o.entity).collect();
     cache.0.retain(|e, c| {
@@ -160,7 +163,9 @@ pub(crate) fn update_hulls_on_gpu(
     queue: Res<RenderQueue>,
     pipelines: Option<Res<NlstPipelines>>,
     pipeline_cache: Res<PipelineCache>,
+    time: Res<RenderCpuTime>,
 ) {
+    let _timed = time.scope();
     let (Some(pipelines), Some(bounds_buffer)) = (pipelines, bounds.buffer.as_ref()) else { return };
     let (Some(deform), Some(refit)) = (
         pipeline_cache.get_compute_pipeline(pipelines.deform_vertices),
@@ -278,7 +283,9 @@ pub(crate) fn prepare_views(
     pipelines: Option<ResMut<NlstPipelines>>,
     pipeline_cache: Res<PipelineCache>,
     mut specializer: ResMut<SpecializedRenderPipelines<NlstPipelines>>,
+    time: Res<RenderCpuTime>,
 ) {
+    let _timed = time.scope();
     let (Some(mut pipelines), Some(bounds_buffer)) = (pipelines, bounds.buffer.as_ref()) else { return };
     let method = trace_method::of(objects.settings.method.core()).unwrap_or(trace_method::NLST);
     let trace_pipeline = pipelines.trace_for(method, &pipeline_cache);

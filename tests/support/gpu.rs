@@ -139,6 +139,18 @@ impl Gpu {
     /// As [`Self::trace`], also returning the GPU's deformed hull: per vertex
     /// `(x, y, z, finite)`, then per BVH node its box corners.
     pub fn trace_with_hull(&self, object: &GpuObject, params: &GpuTraceParams) -> (Vec<GpuPixel>, Vec<[f32; 4]>) {
+        self.run(object, params, 0).0
+    }
+
+    /// GPU time of the trace dispatch alone, in ms: the median of `repeats`
+    /// submissions, each waited for (lavapipe's timestamps do not bracket
+    /// compute work, so every shader is timed this way). The hull update runs
+    /// once before.
+    pub fn time_trace(&self, object: &GpuObject, params: &GpuTraceParams, repeats: usize) -> f64 {
+        self.run(object, params, repeats).1
+    }
+
+    fn run(&self, object: &GpuObject, params: &GpuTraceParams, repeats: usize) -> ((Vec<GpuPixel>, Vec<[f32; 4]>), f64) {
         let n = (params.size[0] * params.size[1]) as u64;
         let storage = wgpu::BufferUsages::STORAGE;
         let uniform = wgpu::BufferUsages::UNIFORM;
@@ -196,13 +208,14 @@ impl Gpu {
             pass.set_bind_group(0, &g0, &[]);
             pass.dispatch_workgroups(count.div_ceil(64).max(1), 1, 1);
         }
-        {
+        let trace_pass = |encoder: &mut wgpu::CommandEncoder| {
             let mut pass = encoder.begin_compute_pass(&Default::default());
             pass.set_pipeline(pipeline);
             pass.set_bind_group(0, &g0, &[]);
             pass.set_bind_group(1, &g1, &[]);
             pass.dispatch_workgroups(params.size[0].div_ceil(8), params.size[1].div_ceil(8), 1);
-        }
+        };
+        trace_pass(&mut encoder);
         encoder.copy_buffer_to_buffer(&hit, 0, &hit_read, 0, n * 16);
         encoder.copy_buffer_to_buffer(&info, 0, &info_read, 0, n * 16);
         encoder.copy_buffer_to_buffer(&deformed, 0, &hull_read, 0, deformed_bytes);
@@ -216,6 +229,16 @@ impl Gpu {
         };
         let (h, i) = (words_of(&hit_read), words_of(&info_read));
         let hull = words_of(&hull_read).chunks_exact(4).map(|c| [0, 1, 2, 3].map(|k| f32::from_bits(c[k]))).collect();
+        let times: Vec<f64> = (0..repeats)
+            .map(|_| {
+                let mut encoder = self.device.create_command_encoder(&Default::default());
+                trace_pass(&mut encoder);
+                let start = std::time::Instant::now();
+                self.queue.submit([encoder.finish()]);
+                self.device.poll(wgpu::PollType::wait_indefinitely()).expect("poll");
+                start.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
         let pixels = (0..n as usize)
             .map(|k| GpuPixel {
                 t: f32::from_bits(h[4 * k]),
@@ -227,7 +250,58 @@ impl Gpu {
                 jac_evals: i[4 * k + 3],
             })
             .collect();
-        (pixels, hull)
+        ((pixels, hull), bevy_nlst::nlst::bench::median(times))
+    }
+
+    /// GPU time of a standalone shader (entry `main`, one invocation per pixel
+    /// in 8×8 workgroups, bindings: the params uniform and one output buffer),
+    /// timed as [`Self::time_trace`] times the tracer.
+    pub fn time_shader(&self, source: &str, constants: &[(&str, f64)], params: &GpuTraceParams, repeats: usize) -> f64 {
+        let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("standalone"),
+            source: wgpu::ShaderSource::Wgsl(source.into()),
+        });
+        let pipeline = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("standalone"),
+            layout: None,
+            module: &module,
+            entry_point: Some("main"),
+            compilation_options: wgpu::PipelineCompilationOptions { constants, ..Default::default() },
+            cache: None,
+        });
+        let n = (params.size[0] * params.size[1]) as u64;
+        let uniforms = self.buffer(&u32_bytes(&params.to_words()), wgpu::BufferUsages::UNIFORM);
+        let out = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("standalone out"),
+            size: n * 16,
+            usage: wgpu::BufferUsages::STORAGE,
+            mapped_at_creation: false,
+        });
+        let group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: None,
+            layout: &pipeline.get_bind_group_layout(0),
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: uniforms.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 1, resource: out.as_entire_binding() },
+            ],
+        });
+        // The first submission compiles (lavapipe compiles lazily): not timed.
+        let times: Vec<f64> = (0..=repeats)
+            .map(|_| {
+                let mut encoder = self.device.create_command_encoder(&Default::default());
+                {
+                    let mut pass = encoder.begin_compute_pass(&Default::default());
+                    pass.set_pipeline(&pipeline);
+                    pass.set_bind_group(0, &group, &[]);
+                    pass.dispatch_workgroups(params.size[0].div_ceil(8), params.size[1].div_ceil(8), 1);
+                }
+                let start = std::time::Instant::now();
+                self.queue.submit([encoder.finish()]);
+                self.device.poll(wgpu::PollType::wait_indefinitely()).expect("poll");
+                start.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        bevy_nlst::nlst::bench::median(times[1..].to_vec())
     }
 }
 

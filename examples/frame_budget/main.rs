@@ -1,0 +1,347 @@
+//! What a frame costs: the plugin's CPU time for moving and animated objects,
+//! against Bevy's own skinned meshes, and the trace's GPU time against the
+//! simplest shader that draws the same undeformed shape.
+//!
+//! ```sh
+//! cargo run --release --example frame_budget -- --out out/frame_budget          # full
+//! cargo run --release --example frame_budget -- --out out/frame_budget --quick  # < 10 min on lavapipe
+//! ```
+//!
+//! Prints a table and writes `DIR/frame_budget.csv`
+//! (`case,objects,cpu_ms,gpu_ms,baseline,baseline_ms,ratio,device`):
+//!
+//! - `cpu_ms`: the plugin's systems per frame, main and render world
+//!   ([`NlstDiagnostics::cpu_ms`]: skins, hull updates, extraction, buffers,
+//!   command encoding), median over the measured frames.
+//! - `animated_skin16` against `bevy_skinned_mesh`: the same 64 snakes (16
+//!   joints, moved by the same system) as Bevy skinned meshes; `baseline_ms`
+//!   is the whole frame's CPU time with them minus without them (Bevy's
+//!   skinning has no diagnostics of its own), on a small target so that
+//!   drawing costs little. The row `animated_skin16_frame` measures the SDF
+//!   snakes the same way, for a like-for-like ratio.
+//! - `trace_*`: GPU time of one trace dispatch (whole image, the object on
+//!   screen), each dispatch submitted alone and waited for, against
+//!   `minimal_shader` (`minimal.wgsl`) timed the same way on the same device.
+
+#[path = "../support/snake.rs"]
+mod snake;
+#[path = "../../tests/support/gpu.rs"]
+#[allow(dead_code)]
+mod gpu;
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use bevy::camera::RenderTarget;
+use bevy::core_pipeline::tonemapping::Tonemapping;
+use bevy::mesh::skinning::SkinnedMeshInverseBindposes;
+use bevy::prelude::*;
+use bevy::render::render_resource::TextureFormat;
+use bevy::time::TimeUpdateStrategy;
+use bevy_nlst::prelude::*;
+use nlst::bench::median;
+use nlst::deform::DeformStack;
+use nlst::glam::DVec3;
+use nlst::gpu::{GpuObject, GpuStack, GpuTraceParams, trace_method};
+use nlst::scene::Scene;
+
+/// One line of the table and the CSV.
+struct Row {
+    case: &'static str,
+    objects: usize,
+    cpu_ms: Option<f64>,
+    gpu_ms: Option<f64>,
+    baseline: &'static str,
+    baseline_ms: Option<f64>,
+    device: String,
+}
+
+impl Row {
+    fn ratio(&self) -> Option<f64> {
+        Some(self.cpu_ms.or(self.gpu_ms)? / self.baseline_ms?)
+    }
+}
+
+fn cell(v: Option<f64>) -> String {
+    v.map_or(String::new(), |v| format!("{v:.4}"))
+}
+
+/// A headless app with the plugin and a camera on a small image.
+fn app(size: u32) -> App {
+    let mut app = App::new();
+    app.add_plugins(bevy_nlst::headless::headless_default_plugins().disable::<bevy::log::LogPlugin>())
+        .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_millis(16)))
+        .add_plugins(NlstPlugin)
+        .add_systems(Update, snake::animate);
+    let image = app.world_mut().resource_mut::<Assets<Image>>().add(Image::new_target_texture(
+        size,
+        size,
+        TextureFormat::Rgba8UnormSrgb,
+        None,
+    ));
+    app.world_mut().spawn((
+        Camera3d::default(),
+        RenderTarget::Image(image.into()),
+        Tonemapping::None,
+        Transform::from_xyz(2.0, 1.0, 9.0).looking_at(Vec3::new(2.0, 0.0, 0.0), Vec3::Y),
+    ));
+    app.world_mut().spawn((DirectionalLight::default(), Transform::from_xyz(1.0, 2.0, 1.0).looking_at(Vec3::ZERO, Vec3::Y)));
+    app
+}
+
+/// Updates until every SDF object has been traced once (bounded), then
+/// `frames` more: the median plugin CPU and whole-frame times, ms.
+fn measure(app: &mut App, frames: usize) -> (f64, f64) {
+    for _ in 0..600 {
+        app.update();
+        let ready = app.world_mut().query::<&ComputedSdfHull>().iter(app.world()).all(|h| h.generation() > 0);
+        if ready && app.world().resource::<NlstDiagnostics>().render_cpu_ms > 0.0 {
+            break;
+        }
+    }
+    // Pipelines and buffers settle.
+    for _ in 0..3 {
+        app.update();
+    }
+    let (mut cpu, mut frame) = (Vec::new(), Vec::new());
+    for _ in 0..frames {
+        let start = Instant::now();
+        app.update();
+        frame.push(start.elapsed().as_secs_f64() * 1e3);
+        cpu.push(app.world().resource::<NlstDiagnostics>().cpu_ms());
+    }
+    (median(cpu), median(frame))
+}
+
+#[derive(Component)]
+struct Drift(Vec3);
+
+fn drift(time: Res<Time>, mut movers: Query<(&Drift, &mut Transform)>) {
+    let t = time.elapsed_secs();
+    for (d, mut transform) in &mut movers {
+        transform.translation = d.0 + Vec3::new(0.05 * (t + d.0.x).sin(), 0.05 * (t + d.0.y).cos(), 0.0);
+        transform.rotation = Quat::from_rotation_y(t + d.0.z);
+    }
+}
+
+fn rigid_move(objects: usize, frames: usize) -> Row {
+    let mut app = app(64);
+    app.add_systems(Update, drift);
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(
+        Sdf::new(SdfNode::rounded_box(DVec3::new(0.04, 0.02, 0.03), 0.005)).expect("valid"),
+    );
+    let side = (objects as f64).cbrt().ceil() as usize;
+    for i in 0..objects {
+        let at = Vec3::new((i % side) as f32, ((i / side) % side) as f32, (i / (side * side)) as f32) * 0.4
+            - Vec3::new(0.0, 2.0, 2.0);
+        app.world_mut().spawn((SdfShape(sdf.clone()), Transform::from_translation(at), Drift(at)));
+    }
+    let (cpu, _) = measure(&mut app, frames);
+    Row { case: "rigid_move", objects, cpu_ms: Some(cpu), gpu_ms: None, baseline: "", baseline_ms: None, device: "cpu".into() }
+}
+
+#[derive(Component)]
+struct Wobble(f32);
+
+fn wobble(time: Res<Time>, mut layers: Query<(&Wobble, &mut SdfDeformer)>) {
+    let t = time.elapsed_secs();
+    for (w, mut layer) in &mut layers {
+        if let Deformer::Kelvinlet(k) = &mut layer.deformer {
+            k.brush = KelvinletBrush::Grab {
+                displacement: DVec3::new(0.15 * (t * 2.0 + w.0).sin() as f64, 0.2, 0.1 * (t + w.0).cos() as f64),
+            };
+        }
+    }
+}
+
+fn animated_kelvinlet(objects: usize, frames: usize) -> Row {
+    let mut app = app(64);
+    app.add_systems(Update, wobble);
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.25)).expect("valid"));
+    for i in 0..objects {
+        let at = Vec3::new((i % 8) as f32 * 0.6, (i / 8) as f32 * 0.6 - 2.0, 0.0);
+        let shape = app.world_mut().spawn((SdfShape(sdf.clone()), Transform::from_translation(at))).id();
+        let grab = Kelvinlet::grab(DVec3::new(0.0, 0.25, 0.0), 0.2, DVec3::new(0.0, 0.2, 0.0));
+        app.world_mut().spawn((SdfDeformer::new(Deformer::Kelvinlet(grab), 0), DeformerOf(shape), Wobble(i as f32)));
+    }
+    let (cpu, _) = measure(&mut app, frames);
+    Row {
+        case: "animated_kelvinlet",
+        objects,
+        cpu_ms: Some(cpu),
+        gpu_ms: None,
+        baseline: "",
+        baseline_ms: None,
+        device: "cpu".into(),
+    }
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Snakes {
+    JointsOnly,
+    Sdf,
+    Meshes,
+}
+
+fn snake_root(i: usize) -> Transform {
+    Transform::from_xyz((i % 4) as f32 * 1.2 - 1.0, (i / 4) as f32 * 0.3 - 2.2, 0.0)
+}
+
+/// 64 snakes of 16 joints, moving: (plugin CPU, whole frame) in ms.
+fn snakes(kind: Snakes, objects: usize, frames: usize) -> (f64, f64) {
+    let mut app = app(64);
+    let joints = 16;
+    let world = app.world_mut();
+    let sdf = world.resource_mut::<Assets<Sdf>>().add(Sdf::new(snake::body(joints)).expect("valid"));
+    let mesh = world.resource_mut::<Assets<Mesh>>().add(snake::mesh(joints, 64, 16));
+    let material = world.resource_mut::<Assets<StandardMaterial>>().add(StandardMaterial::default());
+    let ibms = world
+        .resource_mut::<Assets<SkinnedMeshInverseBindposes>>()
+        .add(SkinnedMeshInverseBindposes::from(snake::inverse_bindposes(joints)));
+    for i in 0..objects {
+        match kind {
+            Snakes::JointsOnly => drop(snake::spawn_joints(world, joints, snake_root(i))),
+            Snakes::Sdf => drop(snake::spawn_sdf_snake(world, sdf.clone(), joints, false, snake_root(i))),
+            Snakes::Meshes => drop(snake::spawn_mesh_snake(
+                world,
+                mesh.clone(),
+                material.clone(),
+                ibms.clone(),
+                joints,
+                snake_root(i),
+            )),
+        }
+    }
+    measure(&mut app, frames)
+}
+
+/// GPU time of the tracer on a scene against the minimal shader's.
+fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
+    let scene = |name: &str| {
+        Scene::load(format!("{}/crates/nlst/scenes/{name}.ron", env!("CARGO_MANIFEST_DIR")))
+            .expect("scene")
+            .prepare()
+            .expect("prepared")
+    };
+    let minimal = format!("{}{}", nlst::gpu::wgsl_definitions_all(), include_str!("minimal.wgsl"));
+    let mut rows = Vec::new();
+    let mut time = |case: &'static str, prepared: &nlst::scene::PreparedScene, stack: &DeformStack, shape: f64, bound: [f64; 4]| {
+        let object = GpuObject::encode(&prepared.sdf, stack, &prepared.hull).with_stack(&GpuStack::encode(stack));
+        let params = GpuTraceParams::new(&prepared.scene.camera, size, size, &prepared.scene.trace, &prepared.sdf, trace_method::NLST);
+        let ours = gpu.time_trace(&object, &params, repeats);
+        let constants = [("shape", shape), ("bound_x", bound[0]), ("bound_y", bound[1]), ("bound_z", bound[2]), ("bound_radius", bound[3])];
+        let baseline = gpu.time_shader(&minimal, &constants, &params, repeats);
+        println!("  {case}: {ours:.2} ms, minimal shader {baseline:.2} ms");
+        rows.push(Row {
+            case,
+            objects: 1,
+            cpu_ms: None,
+            gpu_ms: Some(ours),
+            baseline: "minimal_shader",
+            baseline_ms: Some(baseline),
+            device: gpu.adapter.clone(),
+        });
+    };
+    let bar = scene("twisted_bar");
+    let sphere = scene("grabbed_sphere");
+    // The undeformed method: the same tracer with no layers (the hull unbent).
+    let mut plain = scene("twisted_bar");
+    plain.scene.deformations = DeformStack::default();
+    plain.hull = plain.undeformed_hull.redeform(&DeformStack::default());
+    time("trace_undeformed", &plain, &DeformStack::default(), 0.0, [0.0, 0.0, 0.0, 1.5]);
+    time("trace_nlst_twisted_bar", &bar, &bar.scene.deformations, 0.0, [0.0, 0.0, 0.0, 1.5]);
+    time("trace_nlst_grabbed_sphere", &sphere, &sphere.scene.deformations, 1.0, [0.0, 0.0, 0.0, 1.01]);
+    // The 16-joint snake, posed, seen from the front.
+    let joints = 16;
+    let skin = snake::sdf_skin(vec![Entity::PLACEHOLDER; joints], false);
+    let mut globals = Vec::new();
+    let mut world_from_joint = GlobalTransform::IDENTITY;
+    for j in 0..joints {
+        let local = Transform::from_translation(if j == 0 { Vec3::ZERO } else { Vec3::X * snake::BONE })
+            .with_rotation(Quat::from_rotation_z(snake::bend(j, 0.7)));
+        world_from_joint = world_from_joint * local;
+        globals.push(world_from_joint);
+    }
+    let posed = skin.pose(&GlobalTransform::IDENTITY, &globals).expect("skeleton");
+    let span = joints as f64 * snake::BONE as f64;
+    let snake_scene = Scene {
+        name: "snake16".into(),
+        shape: snake::body(joints),
+        deformations: DeformStack::new(vec![Deformer::Skin(posed)]),
+        camera: nlst::frame::Camera::look_at(DVec3::new(span / 2.0, 0.5, 4.5), DVec3::new(span / 2.0, 0.3, 0.0)),
+        hull: Default::default(),
+        trace: Default::default(),
+    }
+    .prepare()
+    .expect("snake scene");
+    let stack = snake_scene.scene.deformations.clone();
+    time("trace_nlst_skin16", &snake_scene, &stack, 2.0, [span / 2.0, 0.0, 0.0, span / 2.0 + 0.12]);
+    rows
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let quick = args.iter().any(|a| a == "--quick");
+    let out = args.iter().position(|a| a == "--out").and_then(|i| args.get(i + 1)).map_or(PathBuf::from("out/frame_budget"), PathBuf::from);
+    std::fs::create_dir_all(&out).unwrap_or_else(|e| panic!("cannot create {}: {e}", out.display()));
+    let frames = if quick { 10 } else { 30 };
+    let mut rows = Vec::new();
+    println!("CPU: the plugin's systems per frame, median of {frames} frames (release builds give the figures that count)");
+    println!("rigid_move: 1000 objects moving and turning every frame ...");
+    rows.push(rigid_move(1000, frames));
+    println!("animated_kelvinlet: 64 objects, an effector moving on each ...");
+    rows.push(animated_kelvinlet(64, frames));
+    println!("animated_skin16: 64 snakes of 16 joints, as SDF objects and as Bevy skinned meshes ...");
+    let (_, joints_frame) = snakes(Snakes::JointsOnly, 64, frames);
+    let (sdf_cpu, sdf_frame) = snakes(Snakes::Sdf, 64, frames);
+    let (_, mesh_frame) = snakes(Snakes::Meshes, 64, frames);
+    let bevy_ms = (mesh_frame - joints_frame).max(1e-3);
+    let cpu_row = |case, cpu| Row {
+        case,
+        objects: 64,
+        cpu_ms: Some(cpu),
+        gpu_ms: None,
+        baseline: "bevy_skinned_mesh",
+        baseline_ms: Some(bevy_ms),
+        device: "cpu".into(),
+    };
+    rows.push(cpu_row("animated_skin16", sdf_cpu));
+    rows.push(cpu_row("animated_skin16_frame", sdf_frame - joints_frame));
+    let (size, repeats) = if quick { (128, 1) } else { (256, 3) };
+    println!("GPU: one trace dispatch at {size}x{size}, median of {repeats}, against the minimal shader ...");
+    let gpu = gpu::Gpu::new();
+    rows.extend(trace_rows(&gpu, size, repeats));
+
+    let path = out.join("frame_budget.csv");
+    let mut csv = std::fs::File::create(&path).unwrap_or_else(|e| panic!("cannot write {}: {e}", path.display()));
+    writeln!(csv, "case,objects,cpu_ms,gpu_ms,baseline,baseline_ms,ratio,device").expect("write");
+    println!("\n| case | objects | cpu_ms | gpu_ms | baseline | baseline_ms | ratio | device |\n|---|---|---|---|---|---|---|---|");
+    for r in &rows {
+        writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{}",
+            r.case,
+            r.objects,
+            cell(r.cpu_ms),
+            cell(r.gpu_ms),
+            r.baseline,
+            cell(r.baseline_ms),
+            cell(r.ratio()),
+            r.device
+        )
+        .expect("write");
+        println!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} |",
+            r.case,
+            r.objects,
+            cell(r.cpu_ms),
+            cell(r.gpu_ms),
+            r.baseline,
+            cell(r.baseline_ms),
+            cell(r.ratio()),
+            r.device
+        );
+    }
+    println!("\nwrote {}", path.display());
+}

@@ -1,0 +1,121 @@
+//! The cheap paths of a frame, in headless Bevy on lavapipe: a rigid move
+//! rebuilds nothing and re-encodes nothing, a moving effector only re-encodes
+//! the stack (the GPU re-deforms the hull), and both images still match the
+//! CPU tracer pixel for pixel.
+
+mod support;
+
+use bevy::prelude::*;
+use bevy::render::render_resource::TextureFormat;
+use bevy_nlst::prelude::*;
+use nlst::frame::{Camera as CoreCamera, Frame};
+use nlst::glam::{DAffine3, DVec3};
+use nlst::hull::{DeformedHull, RestHull};
+use nlst::trace::{Method, Outcome, Placement, TraceTarget};
+use support::app::{capture, headless_app, pixel, save, spawn_camera};
+
+const N: u32 = 96;
+const EYE: Vec3 = Vec3::new(0.5, 1.0, 4.5);
+const TARGET: Vec3 = Vec3::new(0.1, 0.3, 0.0);
+
+fn load_scene(name: &str) -> nlst::scene::Scene {
+    nlst::scene::Scene::load(format!("{}/crates/nlst/scenes/{name}.ron", env!("CARGO_MANIFEST_DIR"))).unwrap()
+}
+
+/// The share of pixels where the GPU image (green = SDF) and the CPU frame
+/// disagree on whether the object is there, in percent.
+fn mask_difference(image: &Image, cpu: &Frame) -> f64 {
+    let mut differ = 0;
+    for y in 0..N {
+        for x in 0..N {
+            let gpu = pixel(image, x, y)[..3] == [0, 255, 0];
+            let hit = cpu.pixels[(y * N + x) as usize].outcome == Outcome::Hit;
+            differ += usize::from(gpu != hit);
+        }
+    }
+    100.0 * differ as f64 / (N * N) as f64
+}
+
+fn hits(cpu: &Frame) -> usize {
+    cpu.pixels.iter().filter(|p| p.outcome == Outcome::Hit).count()
+}
+
+/// The grabbed sphere in Bevy: its shape, unlit green, and its Kelvinlet layer.
+fn spawn(app: &mut App, scene: &nlst::scene::Scene) -> (Entity, Entity) {
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(scene.shape.clone()).unwrap());
+    let material = SdfMaterial { base_color: Color::srgb(0.0, 1.0, 0.0), unlit: true, ..default() };
+    let shape = app.world_mut().spawn((SdfShape(sdf), material)).id();
+    let layer = scene.deformations.layers[0].clone();
+    let deformer = app.world_mut().spawn((SdfDeformer::new(layer, 0), DeformerOf(shape))).id();
+    (shape, deformer)
+}
+
+/// The CPU's NLST of `scene`'s shape under `stack`, placed by `placement`, seen
+/// by the test camera (Bevy's default 45° field of view).
+fn cpu_frame(scene: &nlst::scene::Scene, stack: &nlst::deform::DeformStack, placement: &Placement) -> Frame {
+    let sdf = nlst::sdf::SdfProgram::compile(&scene.shape).unwrap();
+    let rest = RestHull::build(&sdf, &scene.hull).unwrap();
+    let hull = DeformedHull::new(&rest, stack, &scene.hull);
+    let undeformed = DeformedHull::new(&rest, &Default::default(), &scene.hull);
+    let target = TraceTarget { sdf: &sdf, deformation: stack, hull: &hull, rest_hull: &undeformed };
+    let camera = CoreCamera { fov_y_degrees: 45.0, ..CoreCamera::look_at(EYE.as_dvec3(), TARGET.as_dvec3()) };
+    Frame::render_placed(&target, placement, &camera, N, N, Method::Nlst, &scene.trace)
+}
+
+fn generations(app: &App, shape: Entity) -> (u64, u64) {
+    let hull = app.world().get::<ComputedSdfHull>(shape).unwrap();
+    (hull.generation(), hull.stack_generation())
+}
+
+#[test]
+fn a_rigid_move_rebuilds_no_hull_and_still_matches_the_cpu() {
+    let scene = load_scene("grabbed_sphere");
+    let mut app = headless_app();
+    let (shape, _) = spawn(&mut app, &scene);
+    let (_, image) = spawn_camera(&mut app, N, N, EYE, TARGET, TextureFormat::Rgba8UnormSrgb);
+    let before = capture(&mut app, &image, 4);
+    let still = cpu_frame(&scene, &scene.deformations, &Placement::IDENTITY);
+    let built = generations(&app, shape);
+    assert!(built.0 > 0);
+    let moved = Transform::from_xyz(0.3, -0.4, -0.5).with_rotation(Quat::from_euler(EulerRot::YXZ, 0.8, 0.3, -0.2));
+    *app.world_mut().get_mut::<Transform>(shape).unwrap() = moved;
+    let after = capture(&mut app, &image, 4);
+    save(&after, concat!(env!("CARGO_TARGET_TMPDIR"), "/frame_budget_moved.png"));
+    assert_eq!(generations(&app, shape), built, "a rigid move re-encodes nothing");
+    let placement = Placement {
+        world_from_object: DAffine3::from_cols_array(&moved.compute_affine().to_cols_array().map(f64::from)),
+    };
+    let cpu = cpu_frame(&scene, &scene.deformations, &placement);
+    let (d_before, d_after) = (mask_difference(&before, &still), mask_difference(&after, &cpu));
+    println!("GPU vs CPU masks differ on {d_before:.3}% before the move, {d_after:.3}% after it");
+    assert!(hits(&cpu) > 1000 && hits(&still) > 1000, "on screen");
+    assert!(d_before <= 0.5 && d_after <= 0.5);
+    // Negative control: the moved image is not the unmoved CPU frame.
+    assert!(mask_difference(&after, &still) > 5.0);
+}
+
+#[test]
+fn a_moving_effector_re_deforms_the_hull_on_the_gpu_and_matches_the_cpu() {
+    let scene = load_scene("grabbed_sphere");
+    let mut app = headless_app();
+    let (shape, deformer) = spawn(&mut app, &scene);
+    let (_, image) = spawn_camera(&mut app, N, N, EYE, TARGET, TextureFormat::Rgba8UnormSrgb);
+    capture(&mut app, &image, 4);
+    let built = generations(&app, shape);
+    let mut stack = scene.deformations.clone();
+    let Deformer::Kelvinlet(k) = &mut stack.layers[0] else { panic!("a Kelvinlet scene") };
+    k.brush = KelvinletBrush::Grab { displacement: DVec3::new(-0.5, 0.7, 0.2) };
+    app.world_mut().get_mut::<SdfDeformer>(deformer).unwrap().deformer = stack.layers[0].clone();
+    let after = capture(&mut app, &image, 4);
+    save(&after, concat!(env!("CARGO_TARGET_TMPDIR"), "/frame_budget_effector.png"));
+    let now = generations(&app, shape);
+    assert_eq!(now.0, built.0, "the same layers keep their hull triangles");
+    assert!(now.1 > built.1, "the new parameters were encoded");
+    let cpu = cpu_frame(&scene, &stack, &Placement::IDENTITY);
+    let old = cpu_frame(&scene, &scene.deformations, &Placement::IDENTITY);
+    let d = mask_difference(&after, &cpu);
+    println!("after the effector moved: GPU vs CPU masks differ on {d:.3}%");
+    assert!(hits(&cpu) > 1000);
+    assert!(d <= 0.5, "the GPU-deformed hull draws the new pose");
+    assert!(mask_difference(&after, &old) > 1.0, "and the pose did change the image");
+}
