@@ -12,6 +12,7 @@
 //! ```
 
 #[path = "support/snake.rs"]
+#[allow(dead_code)] // the mesh half serves frame_budget
 mod snake;
 
 use std::time::Duration;

@@ -93,7 +93,6 @@ pub fn update_hulls(
     let mut moved: HashSet<Entity> = changed_deformers.iter().map(|d| d.0).collect();
     moved.extend(detached.read());
     for (entity, shape, hull, mut computed, layers) in &mut shapes {
-        let Some(sdf) = sdfs.get(&shape.0) else { continue };
         let id = shape.0.id();
         let asset_changed = shape.is_changed() || modified.contains(&id);
         let (rest_stale, method_changed) = match computed.state.as_ref() {
@@ -108,6 +107,7 @@ pub fn update_hulls(
         if !stack_stale {
             continue;
         }
+        let Some(sdf) = sdfs.get(&shape.0) else { continue };
         let stack = gather_stack(layers.as_deref(), &deformers, settings.method);
         let encoded = GpuStack::encode(&stack);
         // The same layers in a new pose: only the parameters travel.

@@ -56,7 +56,7 @@ fn cpu_frame(scene: &nlst::scene::Scene, stack: &nlst::deform::DeformStack, plac
     let sdf = nlst::sdf::SdfProgram::compile(&scene.shape).unwrap();
     let rest = RestHull::build(&sdf, &scene.hull).unwrap();
     let hull = DeformedHull::new(&rest, stack, &scene.hull);
-    let undeformed = DeformedHull::new(&rest, &Default::default(), &scene.hull);
+    let undeformed = DeformedHull::new(&rest, &nlst::deform::DeformStack::default(), &scene.hull);
     let target = TraceTarget { sdf: &sdf, deformation: stack, hull: &hull, rest_hull: &undeformed };
     let camera = CoreCamera { fov_y_degrees: 45.0, ..CoreCamera::look_at(EYE.as_dvec3(), TARGET.as_dvec3()) };
     Frame::render_placed(&target, placement, &camera, N, N, Method::Nlst, &scene.trace)
