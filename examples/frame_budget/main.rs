@@ -74,6 +74,8 @@ fn app(size: u32) -> App {
         .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_millis(16)))
         .add_plugins(NlstPlugin)
         .add_systems(Update, snake::animate);
+    app.finish();
+    app.cleanup();
     let image = app.world_mut().resource_mut::<Assets<Image>>().add(Image::new_target_texture(
         size,
         size,

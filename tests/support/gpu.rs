@@ -46,6 +46,11 @@ impl Gpu {
 
     /// The first Vulkan adapter, or a panic that says what to install.
     pub fn new() -> Gpu {
+        Self::with_trace_shader(bevy_nlst::shaders::trace_shader())
+    }
+
+    /// As [`Self::new`] with another tracing shader (experiments).
+    pub fn with_trace_shader(trace_source: String) -> Gpu {
         let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
         desc.backends = wgpu::Backends::VULKAN;
         let instance = wgpu::Instance::new(desc);
@@ -92,7 +97,7 @@ impl Gpu {
             bind_group_layouts: &[Some(&object_layout)],
             immediate_size: 0,
         });
-        let pipeline = compile(&device, &trace_layout, bevy_nlst::shaders::trace_shader(), "trace_main", &name);
+        let pipeline = compile(&device, &trace_layout, trace_source, "trace_main", &name);
         let update = bevy_nlst::shaders::hull_update_shader();
         let deform_vertices = compile(&device, &update_layout, update.clone(), "deform_vertices", &name);
         let refit_nodes = compile(&device, &update_layout, update, "refit_nodes", &name);
