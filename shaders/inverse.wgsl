@@ -34,7 +34,7 @@ fn trace_inverse(lambda: f32) -> Result {
             }
             // Overshooting into the shape (r < 0) also stops here: a wrong hit.
             if (r < eps_world / sigma_max(d.j)) {
-                return finish_hit(x, t, r, si, true);
+                return finish_hit(x, t, r, si);
             }
             if (t > seg.t_exit + eps_world) {
                 break;

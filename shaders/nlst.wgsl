@@ -1,59 +1,18 @@
 // Non-linear sphere tracing and undeformed sphere tracing, and the entry point
 // of their shader: mirrors crates/nlst/src/trace/nlst.rs and sphere.rs.
 
-// Adaptive Bogacki–Shampine substeps over rest length r (nlst.rs).
-struct Advance {
-    x: vec3<f32>,
-    t: f32,
-    h: f32,
-    outcome: u32,
-}
+// What the next evaluation of D is for.
+const AT_STEP: u32 = 0u;   // a sphere step's start x (its slope k1, the hit test)
+const AT_STAGE: u32 = 1u;  // a Bogacki–Shampine stage (k2, k3, k4)
+const AT_HIT: u32 = 2u;    // the refined hit point (its normal)
 
-fn bogacki_shampine(x0: vec3<f32>, t0: f32, r: f32, k1_in: Slope, sig: f32, h_in: f32) -> Advance {
-    let tau = max(params.tolerance * params.pixel_angle, 1e-12);
-    var x = x0;
-    var t = t0;
-    var k1 = k1_in;
-    var remaining = r;
-    var h = min(h_in, r);
-    var h_next = h_in;
-    while (remaining > 1e-6 * r) {
-        if (stats.substeps >= params.max_substeps) {
-            return Advance(x, t, h_next, OUTCOME_BUDGET_EXHAUSTED);
-        }
-        stats.substeps += 1u;
-        h = min(h, remaining);
-        let k2 = eval_slope(x + k1.dir * (0.5 * h));
-        let k3 = eval_slope(x + k2.dir * (0.75 * h));
-        if (!k2.ok || !k3.ok) {
-            return Advance(x, t, h_next, OUTCOME_FOLD_OVER);
-        }
-        let xn = x + (k1.dir * (2.0 / 9.0) + k2.dir * (1.0 / 3.0) + k3.dir * (4.0 / 9.0)) * h;
-        let tn = t + (k1.dt * (2.0 / 9.0) + k2.dt / 3.0 + k3.dt * (4.0 / 9.0)) * h;
-        let k4 = eval_slope(xn);
-        if (!k4.ok) {
-            return Advance(x, t, h_next, OUTCOME_FOLD_OVER);
-        }
-        let e = (k1.dir * -5.0 + k2.dir * 6.0 + k3.dir * 8.0 + k4.dir * -9.0) * (h / 72.0);
-        let rate = sig * length(e) / max(h * k1.dt, 1e-30);
-        var factor = 5.0;
-        if (rate > 0.0) {
-            factor = clamp(0.9 * sqrt(tau / rate), 0.2, 5.0);
-        }
-        if (rate <= tau) {
-            x = xn;
-            t = tn;
-            k1 = k4;
-            remaining -= h;
-            h_next = h * factor;
-        }
-        h *= factor;
-    }
-    return Advance(x, t, h_next, OUTCOME_MISS);
-}
-
+// nlst.rs `trace`, written as one loop around one evaluation of D (and one of
+// the SDF), so the deformer stack is inlined once, not at every use: the
+// sphere steps, the adaptive Bogacki–Shampine substeps of each (error per
+// world distance ≤ τ = tolerance·pixel_angle, FSAL) and the hit refinement.
 fn trace_nlst() -> Result {
     find_segments(ray_o, ray_d);
+    let tau = max(params.tolerance * params.pixel_angle, 1e-12);
     for (var si = 0u; si < segment_count; si++) {
         let seg = segments[si];
         let start = segment_start(seg);
@@ -62,25 +21,100 @@ fn trace_nlst() -> Result {
         }
         var x = start.x;
         var t = select(seg.t_enter, 0.0, seg.starts_inside);
-        var h = 3.4e38;
+        // The last accepted substep, carried to the next sphere step.
+        var h_carry = 3.4e38;
+        var at = AT_STEP;
+        // One sphere step's integration state.
+        var k1 = Slope(vec3<f32>(0.0), 0.0, false);
+        var k2 = k1;
+        var k3 = k1;
+        var stage = 0u;
+        var r_step = 0.0;
+        var remaining = 0.0;
+        var h = 0.0;
+        var sig = 1.0;
+        var xn = x;
+        var tn = t;
+        var hit_g = vec3<f32>(0.0);
         loop {
-            if (stats.steps >= params.max_steps) {
+            var q = x;
+            if (at == AT_STAGE) {
+                q = select(select(xn, x + k2.dir * (0.75 * h), stage == 1u), x + k1.dir * (0.5 * h), stage == 0u);
+            }
+            if (at == AT_STEP && stats.steps >= params.max_steps) {
                 return ended(OUTCOME_BUDGET_EXHAUSTED);
             }
+            let d = deform(q);
+            stats.jac_evals += 1u;
+            if (at == AT_HIT) {
+                return hit_result(t, hit_g, d.j, si);
+            }
+            if (at == AT_STAGE) {
+                let k = slope_of(d.j);
+                if (!k.ok) {
+                    return ended(OUTCOME_FOLD_OVER);
+                }
+                if (stage == 0u) {
+                    k2 = k;
+                    stage = 1u;
+                    continue;
+                }
+                if (stage == 1u) {
+                    k3 = k;
+                    xn = x + (k1.dir * (2.0 / 9.0) + k2.dir * (1.0 / 3.0) + k3.dir * (4.0 / 9.0)) * h;
+                    tn = t + (k1.dt * (2.0 / 9.0) + k2.dt / 3.0 + k3.dt * (4.0 / 9.0)) * h;
+                    stage = 2u;
+                    continue;
+                }
+                // k4 at xn: the embedded error estimate decides.
+                let e = (k1.dir * -5.0 + k2.dir * 6.0 + k3.dir * 8.0 + k.dir * -9.0) * (h / 72.0);
+                let rate = sig * length(e) / max(h * k1.dt, 1e-30);
+                var factor = 5.0;
+                if (rate > 0.0) {
+                    factor = clamp(0.9 * sqrt(tau / rate), 0.2, 5.0);
+                }
+                if (rate <= tau) {
+                    x = xn;
+                    t = tn;
+                    k1 = k;
+                    remaining -= h;
+                    h_carry = h * factor;
+                }
+                h *= factor;
+                if (remaining > 1e-6 * r_step) {
+                    if (stats.substeps >= params.max_substeps) {
+                        return ended(OUTCOME_BUDGET_EXHAUSTED);
+                    }
+                    stats.substeps += 1u;
+                    h = min(h, remaining);
+                    stage = 0u;
+                    continue;
+                }
+                at = AT_STEP;
+                continue;
+            }
+            // AT_STEP: the sphere step from x.
             stats.steps += 1u;
             let r = sdf_distance(x);
             stats.sdf_evals += 1u;
-            let d = deform(x);
-            stats.jac_evals += 1u;
-            let k1 = slope_of(d.j);
+            k1 = slope_of(d.j);
             if (!k1.ok) {
                 return ended(OUTCOME_FOLD_OVER);
             }
-            let sig = sigma_max(d.j);
+            sig = sigma_max(d.j);
             let eps_world = hit_epsilon(t);
             let eps = eps_world / sig;
             if (r < eps) {
-                return finish_hit(x, t, r, si, true);
+                hit_g = sdf_gradient(x, params.gradient_step);
+                stats.sdf_evals += 4u;
+                let refined = refine_hit(x, t, r, hit_g, d.j);
+                if (!refined.ok) {
+                    return hit_result(t, hit_g, d.j, si);
+                }
+                x = refined.x;
+                t = refined.t;
+                at = AT_HIT;
+                continue;
             }
             if (t > seg.t_exit + eps_world) {
                 break;
@@ -89,18 +123,32 @@ fn trace_nlst() -> Result {
                 stats.substeps += 1u;
                 x += k1.dir * r;
                 t += k1.dt * r;
-            } else {
-                let a = bogacki_shampine(x, t, r, k1, sig, h);
-                if (a.outcome != OUTCOME_MISS) {
-                    return ended(a.outcome);
-                }
-                x = a.x;
-                t = a.t;
-                h = a.h;
+                continue;
             }
+            if (stats.substeps >= params.max_substeps) {
+                return ended(OUTCOME_BUDGET_EXHAUSTED);
+            }
+            stats.substeps += 1u;
+            r_step = r;
+            remaining = r;
+            h = min(h_carry, r);
+            stage = 0u;
+            at = AT_STAGE;
         }
     }
     return ended(OUTCOME_MISS);
+}
+
+// sphere.rs `undeformed_hit`: the straight ray's Newton step, no deformation.
+fn finish_hit_undeformed(t0: f32, r: f32, segment: u32) -> Result {
+    let g = sdf_gradient(ray_o + ray_d * t0, params.gradient_step);
+    stats.sdf_evals += 4u;
+    var t = t0;
+    let slope = dot(g, ray_d);
+    if (r > 0.0 && slope < -0.05 * length(g)) {
+        t += min(r / -slope, 16.0 * r);
+    }
+    return hit_result(t, g, IDENTITY3, segment);
 }
 
 // sphere.rs: the undeformed shape, world space, the hull undeformed.
@@ -118,7 +166,7 @@ fn trace_sphere() -> Result {
             stats.sdf_evals += 1u;
             let eps = hit_epsilon(t);
             if (r < eps) {
-                return finish_hit(ray_o + ray_d * t, t, r, si, true);
+                return finish_hit_undeformed(t, r, si);
             }
             if (t > seg.t_exit + eps) {
                 break;

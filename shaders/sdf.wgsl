@@ -109,12 +109,14 @@ fn sdf_distance(p: vec3<f32>) -> f32 {
     return stack[0];
 }
 
-// The tetrahedron stencil, as on the CPU.
+// The tetrahedron stencil, as on the CPU. One call site in a loop: the
+// interpreter is inlined once here, not four times (compile time, code size).
 fn sdf_gradient(p: vec3<f32>, h: f32) -> vec3<f32> {
-    let k0 = vec3<f32>(1.0, -1.0, -1.0);
-    let k1 = vec3<f32>(-1.0, -1.0, 1.0);
-    let k2 = vec3<f32>(-1.0, 1.0, -1.0);
-    let k3 = vec3<f32>(1.0, 1.0, 1.0);
-    return (k0 * sdf_distance(p + k0 * h) + k1 * sdf_distance(p + k1 * h) + k2 * sdf_distance(p + k2 * h)
-        + k3 * sdf_distance(p + k3 * h)) / (4.0 * h);
+    var g = vec3<f32>(0.0);
+    for (var k = 0u; k < 4u; k++) {
+        // (1,-1,-1), (-1,-1,1), (-1,1,-1), (1,1,1)
+        let c = vec3<f32>(select(-1.0, 1.0, k == 0u || k == 3u), select(-1.0, 1.0, k >= 2u), select(-1.0, 1.0, k == 1u || k == 3u));
+        g += c * sdf_distance(p + c * h);
+    }
+    return g / (4.0 * h);
 }

@@ -50,11 +50,6 @@ fn slope_of(j: mat3x3<f32>) -> Slope {
     return Slope(s.x / len, 1.0 / len, true);
 }
 
-fn eval_slope(x: vec3<f32>) -> Slope {
-    stats.jac_evals += 1u;
-    return slope_of(deform(x).j);
-}
-
 // Largest singular value of j (math.rs `singular_values`, closed form).
 fn sigma_max(j: mat3x3<f32>) -> f32 {
     let m = transpose(j) * j;
@@ -85,33 +80,9 @@ fn ended(outcome: u32) -> Result {
     return Result(outcome, 0.0, vec3<f32>(0.0), 0u);
 }
 
-// mod.rs `hit`: one forward Newton step along the curve, then the normal.
-fn finish_hit(x0: vec3<f32>, t0: f32, r: f32, segment: u32, refine: bool) -> Result {
-    var x = x0;
-    var t = t0;
-    let g = sdf_gradient(x, params.gradient_step);
-    stats.sdf_evals += 4u;
-    let deformed = params.method != TRACE_SPHERE;
-    var d = Deformed(x, IDENTITY3);
-    if (deformed) {
-        d = deform(x);
-        stats.jac_evals += 1u;
-    }
-    let v = solve3(d.j, ray_d);
-    if (refine && r > 0.0 && v.ok) {
-        let len = length(v.x);
-        let slope = dot(g, v.x / len);
-        if (slope < -0.05 * length(g) && len > 0.0) {
-            let ds = min(r / -slope, 16.0 * r);
-            x += v.x / len * ds;
-            t += ds / len;
-            if (deformed) {
-                d = deform(x);
-                stats.jac_evals += 1u;
-            }
-        }
-    }
-    let n = solve3(transpose(d.j), g);
+// mod.rs `hit` given the gradient `g` and Jacobian `j` at the (refined) hit.
+fn hit_result(t: f32, g: vec3<f32>, j: mat3x3<f32>, segment: u32) -> Result {
+    let n = solve3(transpose(j), g);
     var normal = vec3<f32>(0.0);
     if (n.ok && length(n.x) > 0.0) {
         normal = normalize(n.x);
@@ -119,42 +90,97 @@ fn finish_hit(x0: vec3<f32>, t0: f32, r: f32, segment: u32, refine: bool) -> Res
     return Result(OUTCOME_HIT, t, normal, segment);
 }
 
+// mod.rs `hit`'s refinement: the forward Newton step along the curve of slope
+// v = J⁻¹ω onto the surface, by at most 16 r. `ok` false: no step.
+struct Refined {
+    x: vec3<f32>,
+    t: f32,
+    ok: bool,
+}
+
+fn refine_hit(x: vec3<f32>, t: f32, r: f32, g: vec3<f32>, j: mat3x3<f32>) -> Refined {
+    let v = solve3(j, ray_d);
+    if (r > 0.0 && v.ok) {
+        let len = length(v.x);
+        let slope = dot(g, v.x / len);
+        if (slope < -0.05 * length(g) && len > 0.0) {
+            let ds = min(r / -slope, 16.0 * r);
+            return Refined(x + v.x / len * ds, t + ds / len, true);
+        }
+    }
+    return Refined(x, t, false);
+}
+
+// mod.rs `hit` for tracers that have not evaluated D at x yet.
+fn finish_hit(x: vec3<f32>, t: f32, r: f32, segment: u32) -> Result {
+    let g = sdf_gradient(x, params.gradient_step);
+    stats.sdf_evals += 4u;
+    var at = Refined(x, t, true);
+    var refined = false;
+    // D at x, then (if the refinement moves) at the refined point: one call site.
+    loop {
+        let d = deform(at.x);
+        stats.jac_evals += 1u;
+        if (refined) {
+            return hit_result(at.t, g, d.j, segment);
+        }
+        at = refine_hit(x, t, r, g, d.j);
+        if (!at.ok) {
+            return hit_result(t, g, d.j, segment);
+        }
+        refined = true;
+    }
+    return ended(OUTCOME_FAILED);
+}
+
 struct Start {
     x: vec3<f32>,
     outcome: u32,
 }
 
-// Damped Newton on D(x̂) = target (inverse.rs `invert`).
+// Damped Newton on D(x̂) = target (inverse.rs `invert`), written as one loop
+// around one evaluation of D: the start guess, then each trial of the line search.
 fn invert(goal: vec3<f32>, guess: vec3<f32>, tolerance: f32, iterations: u32) -> Start {
     var x = guess;
-    var d = deform(x);
-    stats.jac_evals += 1u;
-    var residual = length(d.p - goal);
-    for (var i = 0u; i < iterations; i++) {
-        if (residual <= tolerance) {
+    var jx = IDENTITY3;
+    var px = vec3<f32>(0.0);
+    var residual = 0.0;
+    var first = true;
+    var step = vec3<f32>(0.0);
+    var lambda = 1.0;
+    var done = 0u;
+    var trial = guess;
+    loop {
+        let d = deform(trial);
+        stats.jac_evals += 1u;
+        let rn = length(d.p - goal);
+        if (first || rn < residual || lambda < 1.0 / 64.0) {
+            if (!first) {
+                done += 1u;
+            }
+            first = false;
+            x = trial;
+            jx = d.j;
+            px = d.p;
+            residual = rn;
+        } else {
+            lambda *= 0.5;
+            trial = x - step * lambda;
+            continue;
+        }
+        if (done >= iterations || residual <= tolerance) {
             break;
         }
-        if (!(determinant(d.j) > params.fold_det)) {
+        if (!(determinant(jx) > params.fold_det)) {
             return Start(x, OUTCOME_FOLD_OVER);
         }
-        let s = solve3(d.j, d.p - goal);
+        let s = solve3(jx, px - goal);
         if (!s.ok) {
             return Start(x, OUTCOME_FOLD_OVER);
         }
-        var lambda = 1.0;
-        loop {
-            let xn = x - s.x * lambda;
-            let dn = deform(xn);
-            stats.jac_evals += 1u;
-            let rn = length(dn.p - goal);
-            if (rn < residual || lambda < 1.0 / 64.0) {
-                x = xn;
-                d = dn;
-                residual = rn;
-                break;
-            }
-            lambda *= 0.5;
-        }
+        step = s.x;
+        lambda = 1.0;
+        trial = x - step;
     }
     if (!(residual < 3.0e38)) {
         return Start(x, OUTCOME_FAILED);
@@ -162,21 +188,30 @@ fn invert(goal: vec3<f32>, guess: vec3<f32>, tolerance: f32, iterations: u32) ->
     return Start(x, OUTCOME_MISS);
 }
 
-// mod.rs `segment_start`.
+// mod.rs `segment_start`: Newton from the hull's rest point at the entry, or,
+// for a ray starting inside, continuation from the exit back to the eye.
+// Either way one call of `invert`.
 fn segment_start(seg: Segment) -> Start {
-    if (seg.starts_inside) {
-        let exit_point = ray_o + ray_d * seg.t_exit;
-        var x = seg.rest_exit;
-        for (var i = 1u; i <= 16u; i++) {
-            let s = invert(mix(exit_point, ray_o, f32(i) / 16.0), x, 1e-6 * max(params.object_size, 1.0), 32u);
-            if (s.outcome != OUTCOME_MISS) {
-                return s;
-            }
-            x = s.x;
+    let exit_point = ray_o + ray_d * seg.t_exit;
+    var x = select(seg.rest_guess, seg.rest_exit, seg.starts_inside);
+    let count = select(1u, 16u, seg.starts_inside);
+    let scale = max(params.object_size, 1.0);
+    for (var i = 1u; i <= count; i++) {
+        var goal = ray_o + ray_d * seg.t_enter;
+        var tolerance = 1e-7 * scale;
+        var iterations = 3u;
+        if (seg.starts_inside) {
+            goal = mix(exit_point, ray_o, f32(i) / 16.0);
+            tolerance = 1e-6 * scale;
+            iterations = 32u;
         }
-        return Start(x, OUTCOME_MISS);
+        let s = invert(goal, x, tolerance, iterations);
+        if (s.outcome != OUTCOME_MISS) {
+            return s;
+        }
+        x = s.x;
     }
-    return invert(ray_o + ray_d * seg.t_enter, seg.rest_guess, 1e-7 * max(params.object_size, 1.0), 3u);
+    return Start(x, OUTCOME_MISS);
 }
 
 // camera.rs `ray` for this invocation's pixel, moved into object space

@@ -36,7 +36,7 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings, l
             }
             // Overshooting into the shape (r < 0) also stops here: a wrong hit.
             if r < eps_world / singular_values(&j)[0] {
-                return hit(target, ray, Sample { t, rest: x, distance: r }, index as u32, true, stats);
+                return hit(target, ray, Sample { t, rest: x, distance: r }, index as u32, true, None, stats);
             }
             if t > seg.t_exit + eps_world {
                 break;

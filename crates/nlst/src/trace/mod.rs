@@ -344,12 +344,23 @@ struct Sample {
 /// normal anyway, so it costs no SDF evaluation), then normal and residual.
 /// The step only moves forward, by at most [`MAX_REFINE`]`·r`: it removes the
 /// `ε/cos θ` depth error of stopping short at grazing angles.
-fn hit(target: &TraceTarget, ray: &Ray, at: Sample, segment: u32, refine: bool, mut stats: TraceStats) -> TraceResult {
+/// `deformed`: `D` and `J` at the sample, when the tracer has them already.
+fn hit(
+    target: &TraceTarget,
+    ray: &Ray,
+    at: Sample,
+    segment: u32,
+    refine: bool,
+    deformed: Option<(DVec3, DMat3)>,
+    mut stats: TraceStats,
+) -> TraceResult {
     let Sample { mut t, rest: mut x, distance: r } = at;
     let g = target.sdf.gradient(x, target.sdf.gradient_step());
     stats.sdf_evals += 4;
-    let (mut p, mut j) = target.deformation.apply_with_jacobian(x);
-    stats.jac_evals += 1;
+    let (mut p, mut j) = deformed.unwrap_or_else(|| {
+        stats.jac_evals += 1;
+        target.deformation.apply_with_jacobian(x)
+    });
     if refine
         && r > 0.0
         && let Some(v) = solve(&j, ray.dir)

@@ -97,5 +97,5 @@ fn bisect(
     // Linear interpolation of the final bracket: exact to far below a pixel.
     let w = a.distance / (a.distance - b.distance);
     let at = Sample { t: a.t + (b.t - a.t) * w, rest: a.rest.lerp(b.rest, w), distance: 0.0 };
-    hit(target, ray, at, segment, false, stats)
+    hit(target, ray, at, segment, false, None, stats)
 }
