@@ -42,8 +42,12 @@ fn main() {
             let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(snake::body(joints)).expect("valid"));
             snake::spawn_sdf_snake(app.world_mut(), sdf, joints, volume, Transform::IDENTITY);
             app.update();
-            let chain: Vec<(Entity, usize)> =
-                app.world_mut().query::<(Entity, &snake::SnakeJoint)>().iter(app.world()).map(|(e, j)| (e, j.0)).collect();
+            let chain: Vec<(Entity, usize)> = app
+                .world_mut()
+                .query::<(Entity, &snake::SnakeJoint)>()
+                .iter(app.world())
+                .map(|(e, j)| (e, j.0))
+                .collect();
             let (mut skin_ms, mut hull_ms) = (Vec::new(), Vec::new());
             for frame in 0..FRAMES {
                 for &(e, j) in &chain {

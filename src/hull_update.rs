@@ -57,24 +57,24 @@ fn hull_settings(hull: &DeformationHull, sdf: &Sdf, detail: f32) -> HullSettings
 fn gather_stack(layers: Option<&ShapeDeformers>, deformers: &Query<&SdfDeformer>, method: NlstMethod) -> DeformStack {
     let mut found: Vec<(i32, Entity, &Deformer)> = layers
         .filter(|_| method != NlstMethod::Undeformed)
-        .map(|l| l.entities().iter().filter_map(|&e| deformers.get(e).ok().map(|d| (d.order, e, &d.deformer))).collect())
+        .map(|l| {
+            l.entities().iter().filter_map(|&e| deformers.get(e).ok().map(|d| (d.order, e, &d.deformer))).collect()
+        })
         .unwrap_or_default();
     found.sort_by_key(|(order, e, _)| (*order, *e));
     DeformStack::new(found.into_iter().map(|(_, _, d)| d.clone()).collect())
 }
+
+/// A shape's inputs with their change ticks, and what is built from them.
+type ShapeInputs<'a> =
+    (Entity, Ref<'a, SdfShape>, Ref<'a, DeformationHull>, &'a mut ComputedSdfHull, Option<Ref<'a, ShapeDeformers>>);
 
 /// Updates the hulls and stacks of objects whose inputs changed.
 #[allow(clippy::too_many_arguments)]
 pub fn update_hulls(
     sdfs: Res<Assets<Sdf>>,
     mut asset_events: MessageReader<AssetEvent<Sdf>>,
-    mut shapes: Query<(
-        Entity,
-        Ref<SdfShape>,
-        Ref<DeformationHull>,
-        &mut ComputedSdfHull,
-        Option<Ref<ShapeDeformers>>,
-    )>,
+    mut shapes: Query<ShapeInputs>,
     changed_deformers: Query<&DeformerOf, Changed<SdfDeformer>>,
     mut detached: RemovedComponents<ShapeDeformers>,
     deformers: Query<&SdfDeformer>,
@@ -126,7 +126,8 @@ pub fn update_hulls(
         let previous = computed.state.as_ref();
         let (generation, stack_generation) = previous.map_or((0, 0), |s| (s.generation, s.stack_generation));
         // The rest hull depends on the shape and the detail only.
-        let reusable = previous.filter(|s| !asset_changed && s.asset == id && s.hull_detail == settings.hull_detail && !hull.is_changed());
+        let reusable = previous
+            .filter(|s| !asset_changed && s.asset == id && s.hull_detail == settings.hull_detail && !hull.is_changed());
         let rest = match reusable {
             Some(s) => s.rest.clone(),
             None => match RestHull::build(sdf.program(), &hull_settings) {

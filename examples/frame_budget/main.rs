@@ -23,11 +23,11 @@
 //!   screen), each dispatch submitted alone and waited for, against
 //!   `minimal_shader` (`minimal.wgsl`) timed the same way on the same device.
 
-#[path = "../support/snake.rs"]
-mod snake;
 #[path = "../../tests/support/gpu.rs"]
 #[allow(dead_code)]
 mod gpu;
+#[path = "../support/snake.rs"]
+mod snake;
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -88,7 +88,8 @@ fn app(size: u32) -> App {
         Tonemapping::None,
         Transform::from_xyz(2.0, 1.0, 9.0).looking_at(Vec3::new(2.0, 0.0, 0.0), Vec3::Y),
     ));
-    app.world_mut().spawn((DirectionalLight::default(), Transform::from_xyz(1.0, 2.0, 1.0).looking_at(Vec3::ZERO, Vec3::Y)));
+    app.world_mut()
+        .spawn((DirectionalLight::default(), Transform::from_xyz(1.0, 2.0, 1.0).looking_at(Vec3::ZERO, Vec3::Y)));
     app
 }
 
@@ -130,9 +131,10 @@ fn drift(time: Res<Time>, mut movers: Query<(&Drift, &mut Transform)>) {
 fn rigid_move(objects: usize, frames: usize) -> Row {
     let mut app = app(64);
     app.add_systems(Update, drift);
-    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(
-        Sdf::new(SdfNode::rounded_box(DVec3::new(0.04, 0.02, 0.03), 0.005)).expect("valid"),
-    );
+    let sdf = app
+        .world_mut()
+        .resource_mut::<Assets<Sdf>>()
+        .add(Sdf::new(SdfNode::rounded_box(DVec3::new(0.04, 0.02, 0.03), 0.005)).expect("valid"));
     let side = (objects as f64).cbrt().ceil() as usize;
     for i in 0..objects {
         let at = Vec3::new((i % side) as f32, ((i / side) % side) as f32, (i / (side * side)) as f32) * 0.4
@@ -140,7 +142,15 @@ fn rigid_move(objects: usize, frames: usize) -> Row {
         app.world_mut().spawn((SdfShape(sdf.clone()), Transform::from_translation(at), Drift(at)));
     }
     let (cpu, _) = measure(&mut app, frames);
-    Row { case: "rigid_move", objects, cpu_ms: Some(cpu), gpu_ms: None, baseline: "", baseline_ms: None, device: "cpu".into() }
+    Row {
+        case: "rigid_move",
+        objects,
+        cpu_ms: Some(cpu),
+        gpu_ms: None,
+        baseline: "",
+        baseline_ms: None,
+        device: "cpu".into(),
+    }
 }
 
 #[derive(Component)]
@@ -228,11 +238,28 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
     };
     let minimal = format!("{}{}", nlst::gpu::wgsl_definitions_all(), include_str!("minimal.wgsl"));
     let mut rows = Vec::new();
-    let mut time = |case: &'static str, prepared: &nlst::scene::PreparedScene, stack: &DeformStack, shape: f64, bound: [f64; 4]| {
+    let mut time = |case: &'static str,
+                    prepared: &nlst::scene::PreparedScene,
+                    stack: &DeformStack,
+                    shape: f64,
+                    bound: [f64; 4]| {
         let object = GpuObject::encode(&prepared.sdf, stack, &prepared.hull).with_stack(&GpuStack::encode(stack));
-        let params = GpuTraceParams::new(&prepared.scene.camera, size, size, &prepared.scene.trace, &prepared.sdf, trace_method::NLST);
+        let params = GpuTraceParams::new(
+            &prepared.scene.camera,
+            size,
+            size,
+            &prepared.scene.trace,
+            &prepared.sdf,
+            trace_method::NLST,
+        );
         let ours = gpu.time_trace(&object, &params, repeats);
-        let constants = [("shape", shape), ("bound_x", bound[0]), ("bound_y", bound[1]), ("bound_z", bound[2]), ("bound_radius", bound[3])];
+        let constants = [
+            ("shape", shape),
+            ("bound_x", bound[0]),
+            ("bound_y", bound[1]),
+            ("bound_z", bound[2]),
+            ("bound_radius", bound[3]),
+        ];
         let baseline = gpu.time_shader(&minimal, &constants, &params, repeats);
         println!("  {case}: {ours:.2} ms, minimal shader {baseline:.2} ms");
         rows.push(Row {
@@ -285,11 +312,17 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let quick = args.iter().any(|a| a == "--quick");
-    let out = args.iter().position(|a| a == "--out").and_then(|i| args.get(i + 1)).map_or(PathBuf::from("out/frame_budget"), PathBuf::from);
+    let out = args
+        .iter()
+        .position(|a| a == "--out")
+        .and_then(|i| args.get(i + 1))
+        .map_or(PathBuf::from("out/frame_budget"), PathBuf::from);
     std::fs::create_dir_all(&out).unwrap_or_else(|e| panic!("cannot create {}: {e}", out.display()));
     let frames = if quick { 10 } else { 30 };
     let mut rows = Vec::new();
-    println!("CPU: the plugin's systems per frame, median of {frames} frames (release builds give the figures that count)");
+    println!(
+        "CPU: the plugin's systems per frame, median of {frames} frames (release builds give the figures that count)"
+    );
     println!("rigid_move: 1000 objects moving and turning every frame ...");
     rows.push(rigid_move(1000, frames));
     println!("animated_kelvinlet: 64 objects, an effector moving on each ...");
@@ -318,7 +351,9 @@ fn main() {
     let path = out.join("frame_budget.csv");
     let mut csv = std::fs::File::create(&path).unwrap_or_else(|e| panic!("cannot write {}: {e}", path.display()));
     writeln!(csv, "case,objects,cpu_ms,gpu_ms,baseline,baseline_ms,ratio,device").expect("write");
-    println!("\n| case | objects | cpu_ms | gpu_ms | baseline | baseline_ms | ratio | device |\n|---|---|---|---|---|---|---|---|");
+    println!(
+        "\n| case | objects | cpu_ms | gpu_ms | baseline | baseline_ms | ratio | device |\n|---|---|---|---|---|---|---|---|"
+    );
     for r in &rows {
         writeln!(
             csv,

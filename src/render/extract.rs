@@ -37,9 +37,12 @@ pub(crate) struct ExtractedSdfObjects {
     pub ambient: Vec4,
 }
 
+type DrawnShape<'a> = (Entity, &'a ComputedSdfHull, &'a SdfMaterial, &'a GlobalTransform, &'a InheritedVisibility);
+
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn extract_sdf_objects(
     mut out: ResMut<ExtractedSdfObjects>,
-    shapes: Extract<Query<(Entity, &ComputedSdfHull, &SdfMaterial, &GlobalTransform, &InheritedVisibility)>>,
+    shapes: Extract<Query<DrawnShape>>,
     settings: Extract<Option<Res<NlstSettings>>>,
     directional: Extract<Query<(&DirectionalLight, &GlobalTransform, &InheritedVisibility)>>,
     point: Extract<Query<(&PointLight, &GlobalTransform, &InheritedVisibility)>>,

@@ -49,10 +49,8 @@ impl Plugin for NlstRenderPlugin {
             composite: shaders.add(Shader::from_wgsl(crate::shaders::composite_shader(), "bevy_nlst/composite.wgsl")),
         };
         let time = timing::RenderCpuTime::default();
-        app.insert_resource(time.clone()).add_systems(
-            PostUpdate,
-            timing::read_render_cpu_time.after(crate::NlstSystems::UpdateHulls),
-        );
+        app.insert_resource(time.clone())
+            .add_systems(PostUpdate, timing::read_render_cpu_time.after(crate::NlstSystems::UpdateHulls));
         let Some(render_app) = app.get_sub_app_mut(RenderApp) else { return };
         render_app
             .insert_resource(time)

@@ -11,13 +11,12 @@ use bevy::render::view::{ViewDepthTexture, ViewTarget};
 use nlst::gpu::TRACE_PARAMS_BYTES;
 
 use super::pipelines::NlstPipelines;
-use super::prepare::{GpuObjectCache, NlstViewPasses};
+use super::prepare::NlstViewPasses;
 
 pub(crate) fn nlst_pass(
     view: ViewQuery<(&ViewTarget, &ViewDepthTexture, &NlstViewPasses)>,
     pipeline_cache: Res<PipelineCache>,
     pipelines: Res<NlstPipelines>,
-    objects: Res<GpuObjectCache>,
     time: Res<super::timing::RenderCpuTime>,
     mut ctx: RenderContext,
 ) {
@@ -49,9 +48,8 @@ pub(crate) fn nlst_pass(
             .command_encoder()
             .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_trace"), timestamp_writes: None });
         pass.set_pipeline(trace);
-        for (k, entity) in passes.objects.iter().enumerate() {
-            let Some(object) = objects.0.get(entity) else { continue };
-            pass.set_bind_group(0, &object.bind_group, &[]);
+        for (k, object) in passes.objects.iter().enumerate() {
+            pass.set_bind_group(0, object, &[]);
             pass.set_bind_group(1, &passes.trace_bind_group, &[k as u32 * TRACE_PARAMS_BYTES as u32]);
             pass.dispatch_workgroups_indirect(&passes.args, 12 * k as u64);
         }

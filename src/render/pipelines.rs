@@ -142,15 +142,16 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
             ),
         ),
     );
-    let queue = |label: &'static str, layout: Vec<BindGroupLayoutDescriptor>, shader: &Handle<Shader>, entry: &'static str| {
-        pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
-            label: Some(label.into()),
-            layout,
-            shader: shader.clone(),
-            entry_point: Some(entry.into()),
-            ..default()
-        })
-    };
+    let queue =
+        |label: &'static str, layout: Vec<BindGroupLayoutDescriptor>, shader: &Handle<Shader>, entry: &'static str| {
+            pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
+                label: Some(label.into()),
+                layout,
+                shader: shader.clone(),
+                entry_point: Some(entry.into()),
+                ..default()
+            })
+        };
     let trace = queue("nlst_trace", vec![object_layout.clone(), trace_layout.clone()], &shaders.trace, "trace_main");
     let deform_vertices =
         queue("nlst_deform_vertices", vec![object_layout.clone()], &shaders.hull_update, "deform_vertices");

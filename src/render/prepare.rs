@@ -61,6 +61,7 @@ impl ObjectBounds {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn prepare_objects(
     objects: Res<ExtractedSdfObjects>,
     mut cache: ResMut<GpuObjectCache>,
@@ -178,8 +179,8 @@ pub(crate) fn update_hulls_on_gpu(
     }
     let mut encoder = device.create_command_encoder(&CommandEncoderDescriptor { label: Some("nlst_hull_update") });
     {
-        let mut pass =
-            encoder.begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_deform_vertices"), timestamp_writes: None });
+        let mut pass = encoder
+            .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_deform_vertices"), timestamp_writes: None });
         pass.set_pipeline(deform);
         for c in cache.0.values().filter(|c| c.stale) {
             pass.set_bind_group(0, &c.bind_group, &[]);
@@ -187,8 +188,8 @@ pub(crate) fn update_hulls_on_gpu(
         }
     }
     {
-        let mut pass =
-            encoder.begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_refit_nodes"), timestamp_writes: None });
+        let mut pass = encoder
+            .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_refit_nodes"), timestamp_writes: None });
         pass.set_pipeline(refit);
         for c in cache.0.values().filter(|c| c.stale) {
             pass.set_bind_group(0, &c.bind_group, &[]);
@@ -213,8 +214,9 @@ pub(crate) fn update_hulls_on_gpu(
 /// What the `Core3d` pass does in a view.
 #[derive(Component)]
 pub(crate) struct NlstViewPasses {
-    /// Per traced object: its entity and params offset (its entry `k` is at `k·512`).
-    pub objects: Vec<Entity>,
+    /// Per traced object, in entry order (entry `k`'s parameters are at
+    /// `k·512`): its object bind group.
+    pub objects: Vec<BindGroup>,
     pub trace_pipeline: CachedComputePipelineId,
     pub composite_pipeline: CachedRenderPipelineId,
     pub rects_bind_group: BindGroup,
@@ -243,7 +245,12 @@ pub(crate) struct ViewBuffers {
 pub(crate) struct ViewBufferCache(HashMap<Entity, ViewBuffers>);
 
 fn new_buffer(device: &RenderDevice, label: &'static str, bytes: u64, usage: BufferUsages) -> Buffer {
-    device.create_buffer(&BufferDescriptor { label: Some(label), size: bytes.max(16), usage, mapped_at_creation: false })
+    device.create_buffer(&BufferDescriptor {
+        label: Some(label),
+        size: bytes.max(16),
+        usage,
+        mapped_at_creation: false,
+    })
 }
 
 impl ViewBuffers {
@@ -297,11 +304,8 @@ pub(crate) fn prepare_views(
             nlst::trace::TraceSettings::default()
         }
     };
-    let traced: Vec<(&super::extract::ExtractedObject, &CachedObject)> = objects
-        .objects
-        .iter()
-        .filter_map(|o| cache.0.get(&o.entity).filter(|c| c.ready).map(|c| (o, c)))
-        .collect();
+    let traced: Vec<(&super::extract::ExtractedObject, &CachedObject)> =
+        objects.objects.iter().filter_map(|o| cache.0.get(&o.entity).filter(|c| c.ready).map(|c| (o, c))).collect();
     for (view_entity, view, camera, target, msaa) in &views {
         let size = UVec2::new(view.viewport.z, view.viewport.w);
         let projection = view.clip_from_view;
@@ -311,7 +315,8 @@ pub(crate) fn prepare_views(
             continue;
         }
         let count = traced.len() as u32;
-        let entry = buffers.0.entry(view_entity).or_insert_with(|| ViewBuffers::new(&device, size, count.next_power_of_two()));
+        let entry =
+            buffers.0.entry(view_entity).or_insert_with(|| ViewBuffers::new(&device, size, count.next_power_of_two()));
         if entry.size != size || entry.capacity < count {
             let capacity = count.next_power_of_two().max(entry.capacity);
             *entry = ViewBuffers::new(&device, size, capacity);
@@ -438,7 +443,7 @@ pub(crate) fn prepare_views(
             )),
         );
         commands.entity(view_entity).insert(NlstViewPasses {
-            objects: traced.iter().map(|(o, _)| o.entity).collect(),
+            objects: traced.iter().map(|(_, c)| c.bind_group.clone()).collect(),
             trace_pipeline,
             composite_pipeline,
             rects_bind_group,

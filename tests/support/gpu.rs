@@ -74,12 +74,16 @@ impl Gpu {
             has_dynamic_offset: false,
             min_binding_size: None,
         };
-        let uniform =
-            wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Uniform, has_dynamic_offset: false, min_binding_size: None };
+        let uniform = wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Uniform,
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        };
         let layout = |entries: &[wgpu::BindGroupLayoutEntry]| {
             device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: None, entries })
         };
-        let object_layout = layout(&[entry(0, storage(true)), entry(1, storage(true)), entry(2, uniform), entry(3, storage(false))]);
+        let object_layout =
+            layout(&[entry(0, storage(true)), entry(1, storage(true)), entry(2, uniform), entry(3, storage(false))]);
         let view_layout = layout(&[
             entry(0, uniform),
             entry(1, storage(false)),
@@ -155,7 +159,12 @@ impl Gpu {
         self.run(object, params, repeats).1
     }
 
-    fn run(&self, object: &GpuObject, params: &GpuTraceParams, repeats: usize) -> ((Vec<GpuPixel>, Vec<[f32; 4]>), f64) {
+    fn run(
+        &self,
+        object: &GpuObject,
+        params: &GpuTraceParams,
+        repeats: usize,
+    ) -> ((Vec<GpuPixel>, Vec<[f32; 4]>), f64) {
         let n = (params.size[0] * params.size[1]) as u64;
         let storage = wgpu::BufferUsages::STORAGE;
         let uniform = wgpu::BufferUsages::UNIFORM;

@@ -483,26 +483,28 @@ impl GpuTraceParams {
     pub fn to_words(&self) -> [u32; (TRACE_PARAMS_BYTES / 4) as usize] {
         let b = |v: f32| v.to_bits();
         let mut w = [0u32; (TRACE_PARAMS_BYTES / 4) as usize];
-        let head = [
-            self.eye.map(b).as_slice(),
-            &[b(self.pixel_angle)],
-            &self.forward.map(b),
-            &[b(self.tan_half_fov)],
-            &self.right.map(b),
-            &[b(self.aspect)],
-            &self.up.map(b),
-            &[b(self.tolerance)],
-            &self.size,
-            &[self.max_steps, self.max_substeps],
-            &[b(self.hit_fraction), b(self.fold_det), b(self.object_size), b(self.gradient_step)],
-            &[self.method, b(self.step_factor), self.slot, self.bounds_slot],
-            &[self.stamp, 0, 0, 0],
-            &self.object_from_world.map(b),
-            &self.world_from_object.map(b),
-            &self.clip_from_world.map(b),
-        ]
-        .concat();
-        w[..head.len()].copy_from_slice(&head);
+        let mut at = 0;
+        // Written in place: a view writes one entry per object per frame.
+        let mut put = |values: &[u32]| {
+            w[at..at + values.len()].copy_from_slice(values);
+            at += values.len();
+        };
+        put(&self.eye.map(b));
+        put(&[b(self.pixel_angle)]);
+        put(&self.forward.map(b));
+        put(&[b(self.tan_half_fov)]);
+        put(&self.right.map(b));
+        put(&[b(self.aspect)]);
+        put(&self.up.map(b));
+        put(&[b(self.tolerance)]);
+        put(&self.size);
+        put(&[self.max_steps, self.max_substeps]);
+        put(&[b(self.hit_fraction), b(self.fold_det), b(self.object_size), b(self.gradient_step)]);
+        put(&[self.method, b(self.step_factor), self.slot, self.bounds_slot]);
+        put(&[self.stamp, 0, 0, 0]);
+        put(&self.object_from_world.map(b));
+        put(&self.world_from_object.map(b));
+        put(&self.clip_from_world.map(b));
         w
     }
 

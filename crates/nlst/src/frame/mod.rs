@@ -12,7 +12,9 @@ use std::time::{Duration, Instant};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::trace::{Method, Outcome, Placement, Ray, TraceResult, TraceSettings, TraceStats, TraceTarget, trace, trace_placed};
+use crate::trace::{
+    Method, Outcome, Placement, Ray, TraceResult, TraceSettings, TraceStats, TraceTarget, trace, trace_placed,
+};
 
 /// One traced frame: a result per pixel, row-major from the top-left.
 #[derive(Clone, Debug)]

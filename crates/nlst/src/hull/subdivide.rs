@@ -177,7 +177,15 @@ impl DeformedHull {
         let bounds = Aabb::from_points(world.iter().copied().filter(|p| p.is_finite()));
         let dropped = self.triangles.iter().filter(|t| t.iter().any(|&i| !world[i as usize].is_finite())).count();
         let stats = SubdivisionStats { dropped_triangles: dropped, ..self.stats };
-        DeformedHull { rest: self.rest.clone(), world, triangles: self.triangles.clone(), margin: self.margin, stats, bvh, bounds }
+        DeformedHull {
+            rest: self.rest.clone(),
+            world,
+            triangles: self.triangles.clone(),
+            margin: self.margin,
+            stats,
+            bvh,
+            bounds,
+        }
     }
 
     /// World-space bounds of the deformed hull's vertices.

@@ -283,8 +283,9 @@ impl Placement {
         let inv = m.inverse();
         let d = inv.transform_vector3(ray.dir);
         let scale = d.length();
-        (scale > 0.0 && scale.is_finite())
-            .then(|| (Ray { origin: inv.transform_point3(ray.origin), dir: d / scale, pixel_angle: ray.pixel_angle }, scale))
+        (scale > 0.0 && scale.is_finite()).then(|| {
+            (Ray { origin: inv.transform_point3(ray.origin), dir: d / scale, pixel_angle: ray.pixel_angle }, scale)
+        })
     }
 
     /// An object-space result in the world: `t` in world units, the normal by

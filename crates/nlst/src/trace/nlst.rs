@@ -139,7 +139,15 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
             let eps_world = hit_epsilon(ray, t, settings, size);
             let eps = eps_world / sigma_max;
             if r < eps {
-                return hit(target, ray, Sample { t, rest: x, distance: r }, index as u32, true, Some((p, j)), tr.stats);
+                return hit(
+                    target,
+                    ray,
+                    Sample { t, rest: x, distance: r },
+                    index as u32,
+                    true,
+                    Some((p, j)),
+                    tr.stats,
+                );
             }
             if t > seg.t_exit + eps_world {
                 break;
