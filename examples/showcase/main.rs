@@ -43,11 +43,14 @@ fn run_headless(mut app: App) {
     let image = scene::headless_camera(&mut app, SIZE);
     let dir = std::path::Path::new("out/showcase");
     std::fs::create_dir_all(dir).expect("out/showcase");
+    let start = std::time::Instant::now();
+    println!("showcase: building hulls and compiling pipelines (a software renderer takes a while) ...");
     scene::wait_for_hulls(&mut app);
     for frame in 0..FRAMES {
+        println!("showcase: rendering frame {} of {FRAMES} ...", frame + 1);
         let path = dir.join(format!("frame_{frame:02}.png"));
         bevy_nlst::headless::save_frame(&mut app, &image, &path).unwrap_or_else(|e| panic!("{e}"));
-        println!("wrote {}", path.display());
+        println!("wrote {} ({:.0} s)", path.display(), start.elapsed().as_secs_f64());
     }
     println!("showcase: {FRAMES} headless frames ({SIZE}x{SIZE}) in {}", dir.display());
 }
