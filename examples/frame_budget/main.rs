@@ -61,6 +61,20 @@ impl Row {
     fn ratio(&self) -> Option<f64> {
         Some(self.cpu_ms.or(self.gpu_ms)? / self.baseline_ms?)
     }
+
+    /// The CSV's columns, in order.
+    fn cells(&self) -> [String; 8] {
+        [
+            self.case.to_string(),
+            self.objects.to_string(),
+            cell(self.cpu_ms),
+            cell(self.gpu_ms),
+            self.baseline.to_string(),
+            cell(self.baseline_ms),
+            cell(self.ratio()),
+            self.device.clone(),
+        ]
+    }
 }
 
 fn cell(v: Option<f64>) -> String {
@@ -355,30 +369,9 @@ fn main() {
         "\n| case | objects | cpu_ms | gpu_ms | baseline | baseline_ms | ratio | device |\n|---|---|---|---|---|---|---|---|"
     );
     for r in &rows {
-        writeln!(
-            csv,
-            "{},{},{},{},{},{},{},{}",
-            r.case,
-            r.objects,
-            cell(r.cpu_ms),
-            cell(r.gpu_ms),
-            r.baseline,
-            cell(r.baseline_ms),
-            cell(r.ratio()),
-            r.device
-        )
-        .expect("write");
-        println!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} |",
-            r.case,
-            r.objects,
-            cell(r.cpu_ms),
-            cell(r.gpu_ms),
-            r.baseline,
-            cell(r.baseline_ms),
-            cell(r.ratio()),
-            r.device
-        );
+        let cells = r.cells();
+        writeln!(csv, "{}", cells.join(",")).expect("write");
+        println!("| {} |", cells.join(" | "));
     }
     println!("\nwrote {}", path.display());
 }
