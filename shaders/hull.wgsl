@@ -1,11 +1,16 @@
 // Ray crossings with the deformed hull and their pairing into segments:
 // mirrors crates/nlst/src/hull/entries.rs and bvh.rs. The BVH's topology is the
 // CPU's, uploaded once; its boxes and the vertices are hull_update.wgsl's.
+//
+// No per-ray arrays and no traversal stack: the BVH is walked by escape links,
+// and the crossings are found one at a time, nearest first, as the segments
+// are consumed (the CPU sorts all of them; the order and pairing are the same).
 
 struct Crossing {
     t: f32,
     front: bool,
     rest: vec3<f32>,
+    ok: bool,
 }
 
 struct Segment {
@@ -14,12 +19,16 @@ struct Segment {
     starts_inside: bool,
     t_exit: f32,
     rest_exit: vec3<f32>,
+    ok: bool,
 }
 
-var<private> crossings: array<Crossing, MAX_CROSSINGS>;
-var<private> crossing_count: u32;
-var<private> segments: array<Segment, MAX_SEGMENTS>;
-var<private> segment_count: u32;
+const FAR: f32 = 3.4e38;
+
+// The walk through the ray's crossings: those at t < walk_t are consumed.
+var<private> walk_t: f32;
+var<private> walk_depth: u32;
+var<private> walk_emitted: bool;
+var<private> walk_done: bool;
 
 fn hull_vertex(i: u32) -> vec4<f32> {
     return deformed[i];
@@ -34,10 +43,6 @@ fn node_max(node: u32) -> vec3<f32> {
     return deformed[object_layout.hull_vertex_count + 2u * node + 1u].xyz;
 }
 
-fn hull_rest_vertex(i: u32) -> vec3<f32> {
-    return load_vec3(object_layout.hull_rest + 3u * i);
-}
-
 // The ray's parameter interval inside a box, or an empty one.
 fn box_interval(lo: vec3<f32>, hi: vec3<f32>, o: vec3<f32>, inv: vec3<f32>) -> vec2<f32> {
     let ta = (lo - o) * inv;
@@ -48,7 +53,8 @@ fn box_interval(lo: vec3<f32>, hi: vec3<f32>, o: vec3<f32>, inv: vec3<f32>) -> v
 }
 
 // Möller–Trumbore with a small edge slack, as on the CPU (`intersect`).
-fn add_crossing(tri: u32, o: vec3<f32>, d: vec3<f32>) {
+fn triangle_crossing(tri: u32, o: vec3<f32>, d: vec3<f32>) -> Crossing {
+    let none = Crossing(0.0, false, vec3<f32>(0.0), false);
     let base = object_layout.hull_triangles + 3u * tri;
     let i0 = words[base];
     let i1 = words[base + 1u];
@@ -58,7 +64,7 @@ fn add_crossing(tri: u32, o: vec3<f32>, d: vec3<f32>) {
     let vc = hull_vertex(i2);
     // w = 0: the deformation sent the vertex to NaN or infinity.
     if (va.w * vb.w * vc.w == 0.0) {
-        return;
+        return none;
     }
     let a = va.xyz;
     let e1 = vb.xyz - a;
@@ -66,112 +72,180 @@ fn add_crossing(tri: u32, o: vec3<f32>, d: vec3<f32>) {
     let pv = cross(d, e2);
     let det = dot(e1, pv);
     if (abs(det) < 1e-30) {
-        return;
+        return none;
     }
     let inv = 1.0 / det;
     let tv = o - a;
     let u = dot(tv, pv) * inv;
     let slack = 1e-6;
-    if (u < -slack || u > 1.0 + slack) {
-        return;
+    if (!(u >= -slack && u <= 1.0 + slack)) {
+        return none;
     }
     let qv = cross(tv, e1);
     let v = dot(d, qv) * inv;
-    if (v < -slack || u + v > 1.0 + slack) {
-        return;
+    if (!(v >= -slack && u + v <= 1.0 + slack)) {
+        return none;
     }
     let t = dot(e2, qv) * inv;
     if (!(t > 0.0)) {
-        return;
+        return none;
     }
-    let front = det > 0.0;
-    // Merge a duplicate on a shared edge.
-    let scale = 1e-5 * (1.0 + length(o));
-    for (var k = 0u; k < crossing_count; k++) {
-        if (abs(crossings[k].t - t) <= scale && crossings[k].front == front) {
-            return;
-        }
-    }
-    let rest = hull_rest_vertex(i0) * (1.0 - u - v) + hull_rest_vertex(i1) * u + hull_rest_vertex(i2) * v;
-    // Insert sorted, keeping the nearest MAX_CROSSINGS.
-    var k = min(crossing_count, MAX_CROSSINGS - 1u);
-    if (crossing_count == MAX_CROSSINGS && t >= crossings[k].t) {
-        return;
-    }
-    while (k > 0u && crossings[k - 1u].t > t) {
-        crossings[k] = crossings[k - 1u];
-        k -= 1u;
-    }
-    crossings[k] = Crossing(t, front, rest);
-    crossing_count = min(crossing_count + 1u, MAX_CROSSINGS);
+    let rest = load_vec3(object_layout.hull_rest + 3u * i0) * (1.0 - u - v)
+        + load_vec3(object_layout.hull_rest + 3u * i1) * u + load_vec3(object_layout.hull_rest + 3u * i2) * v;
+    // The hull faces outward: its front side is an entry.
+    return Crossing(t, det > 0.0, rest, true);
 }
 
-fn find_crossings(o: vec3<f32>, d: vec3<f32>) {
-    crossing_count = 0u;
-    if (object_layout.bvh_node_count == 0u) {
-        return;
-    }
+// The two nearest entries and the two nearest exits beyond t_min: one
+// stackless walk, skipping boxes that start beyond all four. Every crossing up
+// to `until` (the nearer of the second entry and the second exit) is then known
+// in order: for a ray through a simple part, one walk finds its whole segment.
+struct Known {
+    f1: Crossing,
+    f2: Crossing,
+    b1: Crossing,
+    b2: Crossing,
+    until: f32,
+}
+
+var<private> known: Known;
+
+fn no_crossing() -> Crossing {
+    return Crossing(FAR, false, vec3<f32>(0.0), false);
+}
+
+fn nearest_crossings(o: vec3<f32>, d: vec3<f32>, t_min: f32) -> Known {
+    var n = Known(no_crossing(), no_crossing(), no_crossing(), no_crossing(), FAR);
+    let count = object_layout.bvh_node_count;
     let inv = 1.0 / d;
-    var stack: array<u32, BVH_STACK>;
-    var top = 1u;
-    stack[0] = 0u;
-    while (top > 0u) {
-        top -= 1u;
-        let node = stack[top];
+    var node = 0u;
+    // Each node is visited at most once.
+    for (var guard = 0u; guard < count && node < count; guard++) {
         let span = box_interval(node_min(node), node_max(node), o, inv);
-        if (span.x > span.y || span.y <= 0.0) {
+        if (span.x > span.y || span.y <= t_min || span.x > max(n.f2.t, n.b2.t)) {
+            node = words[object_layout.bvh_escape + node];
             continue;
         }
-        let count = words[object_layout.bvh_nodes + 2u * node];
+        let prims = words[object_layout.bvh_nodes + 2u * node];
         let first = words[object_layout.bvh_nodes + 2u * node + 1u];
-        if (count == 0u) {
-            if (top + 2u <= BVH_STACK) {
-                stack[top] = first;
-                stack[top + 1u] = first + 1u;
-                top += 2u;
+        if (prims == 0u) {
+            node = first;
+            continue;
+        }
+        for (var i = 0u; i < prims; i++) {
+            let c = triangle_crossing(words[object_layout.bvh_prims + first + i], o, d);
+            if (!(c.ok && c.t > t_min)) {
+                continue;
             }
-        } else {
-            for (var i = 0u; i < count; i++) {
-                add_crossing(words[object_layout.bvh_prims + first + i], o, d);
+            if (c.front) {
+                if (c.t < n.f1.t) {
+                    n.f2 = n.f1;
+                    n.f1 = c;
+                } else if (c.t < n.f2.t) {
+                    n.f2 = c;
+                }
+            } else if (c.t < n.b1.t) {
+                n.b2 = n.b1;
+                n.b1 = c;
+            } else if (c.t < n.b2.t) {
+                n.b2 = c;
             }
         }
+        node = words[object_layout.bvh_escape + node];
     }
+    n.until = min(n.f2.t, n.b2.t);
+    return n;
 }
 
-// Pairs crossings into inside intervals (`segments` on the CPU).
-fn find_segments(o: vec3<f32>, d: vec3<f32>) {
-    find_crossings(o, d);
-    segment_count = 0u;
-    var depth = 0u;
+fn begin_walk() {
+    walk_t = 0.0;
+    walk_depth = 0u;
+    walk_emitted = false;
+    walk_done = false;
+    known = Known(no_crossing(), no_crossing(), no_crossing(), no_crossing(), -1.0);
+}
+
+// The nearest known crossing that is certain (t ≤ until), taken out of
+// `known` with its same-side duplicates within `scale` (a ray through a
+// shared edge meets both triangles: one crossing).
+fn pop_known(scale: f32) -> Crossing {
+    var c = no_crossing();
+    if (known.f1.ok && known.f1.t <= known.until) {
+        c = known.f1;
+    }
+    if (known.b1.ok && known.b1.t <= known.until && known.b1.t < c.t) {
+        c = known.b1;
+    }
+    if (!c.ok) {
+        return c;
+    }
+    if (c.front) {
+        known.f1 = known.f2;
+        known.f2 = no_crossing();
+        if (known.f1.ok && known.f1.t - c.t <= scale) {
+            known.f1 = no_crossing();
+        }
+    } else {
+        known.b1 = known.b2;
+        known.b2 = no_crossing();
+        if (known.b1.ok && known.b1.t - c.t <= scale) {
+            known.b1 = no_crossing();
+        }
+    }
+    return c;
+}
+
+// The next crossing in t order.
+fn next_crossing(o: vec3<f32>, d: vec3<f32>) -> Crossing {
+    let scale = 1e-5 * (1.0 + length(o));
+    var c = pop_known(scale);
+    if (!c.ok && !walk_done) {
+        known = nearest_crossings(o, d, walk_t);
+        c = pop_known(scale);
+        walk_done = !c.ok;
+    }
+    if (c.ok) {
+        walk_t = max(walk_t, c.t + scale);
+    }
+    return c;
+}
+
+// The next interval in which the ray is inside the hull (`segments` on the
+// CPU): nested entries extend it; a ray starting inside gets a first segment
+// from t = 0; an entry without an exit ends where the ray leaves the hull's box.
+fn next_segment(o: vec3<f32>, d: vec3<f32>) -> Segment {
     var open = false;
     var t_enter = 0.0;
     var rest_guess = vec3<f32>(0.0);
-    for (var i = 0u; i < crossing_count; i++) {
-        let c = crossings[i];
+    for (var guard = 0u; guard < MAX_CROSSINGS; guard++) {
+        let c = next_crossing(o, d);
+        if (!c.ok) {
+            break;
+        }
         if (c.front) {
-            if (depth == 0u) {
+            if (walk_depth == 0u) {
                 open = true;
                 t_enter = c.t;
                 rest_guess = c.rest;
             }
-            depth += 1u;
+            walk_depth += 1u;
         } else {
-            if (depth == 0u && segment_count == 0u && !open) {
-                segments[0] = Segment(0.0, c.rest, true, c.t, c.rest);
-                segment_count = 1u;
-                continue;
+            if (walk_depth == 0u && !walk_emitted && !open) {
+                walk_emitted = true;
+                return Segment(0.0, c.rest, true, c.t, c.rest, true);
             }
-            depth = max(depth, 1u) - 1u;
-            if (depth == 0u && open && segment_count < MAX_SEGMENTS) {
-                segments[segment_count] = Segment(t_enter, rest_guess, false, c.t, c.rest);
-                segment_count += 1u;
-                open = false;
+            walk_depth = max(walk_depth, 1u) - 1u;
+            if (walk_depth == 0u && open) {
+                walk_emitted = true;
+                return Segment(t_enter, rest_guess, false, c.t, c.rest, true);
             }
         }
     }
-    if (open && segment_count < MAX_SEGMENTS) {
+    if (open) {
+        walk_emitted = true;
+        walk_done = true;
         let span = box_interval(node_min(0u), node_max(0u), o, 1.0 / d);
-        segments[segment_count] = Segment(t_enter, rest_guess, false, max(span.y, t_enter), rest_guess);
-        segment_count += 1u;
+        return Segment(t_enter, rest_guess, false, max(span.y, t_enter), rest_guess, true);
     }
+    return Segment(0.0, vec3<f32>(0.0), false, 0.0, vec3<f32>(0.0), false);
 }

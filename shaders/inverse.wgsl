@@ -4,9 +4,12 @@
 // March the straight world ray, x̂ = D⁻¹(o + tω) by continuation
 // Newton, step λ·f(x̂) as if it were a world distance.
 fn trace_inverse(lambda: f32) -> Result {
-    find_segments(ray_o, ray_d);
-    for (var si = 0u; si < segment_count; si++) {
-        let seg = segments[si];
+    begin_walk();
+    for (var si = 0u; si < MAX_SEGMENTS; si++) {
+        let seg = next_segment(ray_o, ray_d);
+        if (!seg.ok) {
+            break;
+        }
         let start = segment_start(seg);
         if (start.outcome != OUTCOME_MISS) {
             return ended(start.outcome);

@@ -11,10 +11,13 @@ const AT_HIT: u32 = 2u;    // the refined hit point (its normal)
 // sphere steps, the adaptive Bogacki–Shampine substeps of each (error per
 // world distance ≤ τ = tolerance·pixel_angle, FSAL) and the hit refinement.
 fn trace_nlst() -> Result {
-    find_segments(ray_o, ray_d);
+    begin_walk();
     let tau = max(params.tolerance * params.pixel_angle, 1e-12);
-    for (var si = 0u; si < segment_count; si++) {
-        let seg = segments[si];
+    for (var si = 0u; si < MAX_SEGMENTS; si++) {
+        let seg = next_segment(ray_o, ray_d);
+        if (!seg.ok) {
+            break;
+        }
         let start = segment_start(seg);
         if (start.outcome != OUTCOME_MISS) {
             return ended(start.outcome);
@@ -153,9 +156,12 @@ fn finish_hit_undeformed(t0: f32, r: f32, segment: u32) -> Result {
 
 // sphere.rs: the undeformed shape, world space, the hull undeformed.
 fn trace_sphere() -> Result {
-    find_segments(ray_o, ray_d);
-    for (var si = 0u; si < segment_count; si++) {
-        let seg = segments[si];
+    begin_walk();
+    for (var si = 0u; si < MAX_SEGMENTS; si++) {
+        let seg = next_segment(ray_o, ray_d);
+        if (!seg.ok) {
+            break;
+        }
         var t = seg.t_enter;
         loop {
             if (stats.steps >= params.max_steps) {

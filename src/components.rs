@@ -72,8 +72,10 @@ impl Default for DeformationHull {
 /// What the plugin built from an object's [`SdfShape`], [`DeformationHull`] and
 /// deformers: the hull's topology and the GPU encoding, and the encoded stack.
 /// Maintained by [`crate::NlstSystems::UpdateHulls`]; read it, don't write it.
-#[derive(Component, Clone, Debug, Default)]
+#[derive(Component, Reflect, Clone, Debug, Default)]
+#[reflect(Component, Default)]
 pub struct ComputedSdfHull {
+    #[reflect(ignore)]
     pub(crate) state: Option<HullState>,
 }
 

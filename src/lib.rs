@@ -77,6 +77,7 @@ impl Plugin for NlstPlugin {
             .register_type::<components::SdfShape>()
             .register_type::<components::SdfMaterial>()
             .register_type::<components::DeformationHull>()
+            .register_type::<components::ComputedSdfHull>()
             .register_type::<components::SdfDeformer>()
             .register_type::<components::DeformerOf>()
             .register_type::<components::ShapeDeformers>()

@@ -8,13 +8,12 @@ use crate::hull::DeformedHull;
 use crate::sdf::{SdfProgram, wgsl_definitions};
 use crate::trace::Outcome;
 
-/// Hull crossings a GPU ray keeps (the nearest ones), so at most four segments;
-/// the CPU keeps all. Smaller per-pixel arrays made lavapipe about 1.5x faster.
-pub const MAX_CROSSINGS: u32 = 8;
-/// Hull segments a GPU ray traces.
-pub const MAX_SEGMENTS: u32 = 4;
-/// Depth of the GPU's BVH traversal stack; deeper subtrees are skipped.
-pub const BVH_STACK: u32 = 64;
+/// Hull crossings a GPU ray walks through within one segment (nested parts of
+/// the hull), at most; the CPU walks all. The GPU finds them one at a time,
+/// nearest first, so no ray keeps an array of them.
+pub const MAX_CROSSINGS: u32 = 64;
+/// Hull segments a GPU ray traces, at most.
+pub const MAX_SEGMENTS: u32 = 16;
 
 /// The gradient stencil step on the GPU for a shape of `size`: f32 needs a
 /// coarser step than the CPU's f64 one.
@@ -119,8 +118,8 @@ gpu_layout! {
     bvh_node_count,
     /// First BVH primitive index in `words`.
     bvh_prims,
-    /// Padding to a 16-byte multiple.
-    pad0,
+    /// First BVH escape link (the stackless walk's next node) in `words`.
+    bvh_escape,
 }
 
 /// A deformer stack as the GPU reads it: per layer a `(kind, float offset)`
@@ -199,6 +198,8 @@ impl GpuObject {
         o.words.extend(ranges.iter().flatten());
         o.layout.bvh_prims = o.words.len() as u32;
         o.words.extend(prims);
+        o.layout.bvh_escape = o.words.len() as u32;
+        o.words.extend(&hull.bvh().escape);
         let encoded = GpuStack::encode(stack);
         o.layout.deform_layers = o.words.len() as u32;
         o.layout.deform_layer_count = stack.layers.len() as u32;
@@ -561,7 +562,6 @@ pub fn wgsl_definitions_all() -> String {
         ("SKIN_VOLUME_JOINTS", crate::deform::VOLUME_JOINTS as u32),
         ("MAX_CROSSINGS", MAX_CROSSINGS),
         ("MAX_SEGMENTS", MAX_SEGMENTS),
-        ("BVH_STACK", BVH_STACK),
         ("OUTCOME_MISS", Outcome::Miss as u32),
         ("OUTCOME_HIT", Outcome::Hit as u32),
         ("OUTCOME_FOLD_OVER", Outcome::FoldOver as u32),

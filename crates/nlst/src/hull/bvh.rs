@@ -30,12 +30,16 @@ pub struct BvhNode {
 
 /// A two-wide BVH over a hull's triangles. Children come after their parent,
 /// siblings side by side, and node `i` covers `prims[ranges[i][0]..ranges[i][1]]`.
+/// Walked without a stack: from a node whose box is missed, or a leaf, go to
+/// `escape[i]` (the next node after its subtree; `nodes.len()` ends the walk).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct HullBvh {
     /// Nodes, root first.
     pub nodes: Vec<BvhNode>,
     /// Per node, the run `[start, end)` of `prims` under it.
     pub ranges: Vec<[u32; 2]>,
+    /// Per node, where the walk goes when the node's subtree is done.
+    pub escape: Vec<u32>,
     /// Triangle indices, in leaf order.
     pub prims: Vec<u32>,
 }
@@ -101,6 +105,16 @@ impl HullBvh {
                 stack.push((n.first_index as usize, child));
             }
         }
+        // The walk's escape links: a first child escapes to its sibling, a
+        // second child where its parent does (parents come first).
+        out.escape = vec![out.nodes.len() as u32; out.nodes.len()];
+        for i in 0..out.nodes.len() {
+            if out.nodes[i].prim_count == 0 {
+                let c = out.nodes[i].first_index as usize;
+                out.escape[c] = c as u32 + 1;
+                out.escape[c + 1] = out.escape[i];
+            }
+        }
         // Inner ranges from their children (children come after parents).
         for i in (0..out.nodes.len()).rev() {
             if out.nodes[i].prim_count == 0 {
@@ -131,14 +145,12 @@ impl HullBvh {
         }
     }
 
-    /// Candidate triangles whose boxes the ray `o + t·d` (`t > 0`) meets.
+    /// Candidate triangles whose boxes the ray `o + t·d` (`t > 0`) meets, by
+    /// the stackless walk the GPU uses (`hull.wgsl`).
     pub fn candidates(&self, o: DVec3, d: DVec3, mut visit: impl FnMut(u32)) {
-        if self.nodes.is_empty() {
-            return;
-        }
         let inv = d.recip();
-        let mut stack = vec![0usize];
-        while let Some(i) = stack.pop() {
+        let mut i = 0;
+        while i < self.nodes.len() {
             let n = &self.nodes[i];
             let lo = DVec3::from_array(n.min.map(f64::from));
             let hi = DVec3::from_array(n.max.map(f64::from));
@@ -146,16 +158,18 @@ impl HullBvh {
             let (t0, t1) = (ta.min(tb).max_element(), ta.max(tb).min_element());
             // NaN (a ray in a box's face plane) counts as a hit: candidates only.
             if t0 > t1 || t1 <= 0.0 {
+                i = self.escape[i] as usize;
                 continue;
             }
             if n.prim_count == 0 {
-                stack.extend([n.first_index as usize + 1, n.first_index as usize]);
-            } else {
-                let first = n.first_index as usize;
-                for &p in &self.prims[first..first + n.prim_count as usize] {
-                    visit(p);
-                }
+                i = n.first_index as usize;
+                continue;
             }
+            let first = n.first_index as usize;
+            for &p in &self.prims[first..first + n.prim_count as usize] {
+                visit(p);
+            }
+            i = self.escape[i] as usize;
         }
     }
 }
