@@ -4,7 +4,7 @@
 //!
 //! ```sh
 //! cargo run --release --example frame_budget -- --out out/frame_budget          # full
-//! cargo run --release --example frame_budget -- --out out/frame_budget --quick  # < 10 min on lavapipe
+//! cargo run --release --example frame_budget -- --out out/frame_budget --quick  # about 3 min on lavapipe
 //! ```
 //!
 //! Prints a table and writes `DIR/frame_budget.csv`
