@@ -323,14 +323,29 @@ fn lattice_layer(x: vec3<f32>, o: u32) -> Deformed {
     return Deformed(x + u, IDENTITY3 + du);
 }
 
+// Pipelines for objects without some kinds of layer leave their cases out
+// (shader defs NLST_NO_<KIND>): the code of a layer kind an object does not
+// have costs lavapipe time even when it never runs.
 fn deform_layer(kind: u32, x: vec3<f32>, o: u32) -> Deformed {
     switch kind {
+#ifndef NLST_NO_KELVINLET
         case DEFORM_KELVINLET: { return kelvinlet_layer(x, o); }
+#endif
+#ifndef NLST_NO_SKIN
         case DEFORM_SKIN: { return skin_layer(x, o); }
+#endif
+#ifndef NLST_NO_LATTICE
         case DEFORM_LATTICE: { return lattice_layer(x, o); }
+#endif
+#ifndef NLST_NO_TWIST
         case DEFORM_TWIST: { return twist_layer(x, o); }
+#endif
+#ifndef NLST_NO_BEND
         case DEFORM_BEND: { return bend_layer(x, o); }
+#endif
+#ifndef NLST_NO_AFFINE
         case DEFORM_AFFINE: { return affine_layer(x, o); }
+#endif
         default: { return Deformed(x, IDENTITY3); }
     }
 }

@@ -27,8 +27,15 @@ pub const COMPOSITE: &str = include_str!("../shaders/composite.wgsl");
 pub const MODULES: [(&str, &str); 5] =
     [("object", OBJECT), ("sdf", SDF), ("deform", DEFORM), ("hull", HULL), ("trace", TRACE)];
 
-/// The generated definitions followed by the first `count` modules.
+/// The generated definitions followed by the first `count` modules, every
+/// deformer kind in (plain WGSL, for wgpu and naga directly).
 pub fn compose(count: usize) -> String {
+    without_directives(&compose_with_directives(count))
+}
+
+/// As [`compose`], keeping the `#ifndef NLST_NO_<KIND>` lines that Bevy's
+/// shader preprocessor resolves per pipeline.
+fn compose_with_directives(count: usize) -> String {
     let mut source = nlst::gpu::wgsl_definitions_all();
     for (name, module) in MODULES.iter().take(count) {
         source.push_str(&format!("\n// ---- {name}.wgsl ----\n"));
@@ -37,9 +44,39 @@ pub fn compose(count: usize) -> String {
     source
 }
 
+/// Every conditional kept in: the preprocessor lines dropped.
+fn without_directives(source: &str) -> String {
+    source.lines().filter(|l| !l.starts_with("#ifndef ") && !l.starts_with("#endif")).collect::<Vec<_>>().join("\n")
+}
+
 /// The tracing shader of [`nlst::gpu::trace_method::NLST`] and `SPHERE`.
 pub fn trace_shader() -> String {
-    let mut source = compose(MODULES.len());
+    without_directives(&trace_shader_with_directives())
+}
+
+/// The tracing shader for objects whose deformer kinds are `kinds` (bits
+/// `1 << kind`), in plain WGSL: the other kinds' cases left out, as the
+/// plugin's pipelines leave them out through shader defs.
+pub fn trace_shader_for_kinds(kinds: u32) -> String {
+    let mut out = Vec::new();
+    let mut keep = true;
+    let source = trace_shader_with_directives();
+    for line in source.lines() {
+        if let Some(name) = line.strip_prefix("#ifndef NLST_NO_") {
+            keep = nlst::gpu::DEFORMER_KINDS.iter().any(|(kind, n)| *n == name.trim() && kinds & (1 << kind) != 0);
+        } else if line.starts_with("#endif") {
+            keep = true;
+        } else if keep {
+            out.push(line);
+        }
+    }
+    out.join("\n")
+}
+
+/// [`trace_shader`] with its per-kind conditionals, for the plugin's pipelines
+/// (shader defs `NLST_NO_<KIND>`, [`nlst::gpu::DEFORMER_KINDS`]).
+pub fn trace_shader_with_directives() -> String {
+    let mut source = compose_with_directives(MODULES.len());
     source.push_str("\n// ---- nlst.wgsl ----\n");
     source.push_str(NLST);
     source

@@ -155,3 +155,29 @@ fn gpu_inverse_mapping_baselines_match_the_cpu() {
         assert!(pixels.iter().all(|p| p.t.is_finite() && p.steps <= scene.scene.trace.max_steps));
     }
 }
+
+#[test]
+fn gpu_pipelines_without_the_unused_deformer_kinds_match_the_cpu() {
+    // The plugin compiles per object a tracer without the layer kinds it lacks.
+    for name in ["twisted_bar", "grabbed_sphere"] {
+        let path = format!("{}/crates/nlst/scenes/{name}.ron", env!("CARGO_MANIFEST_DIR"));
+        let scene = Scene::load(path).unwrap().prepare().unwrap();
+        let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
+        let kinds = object.deformer_kinds();
+        assert_eq!(kinds.count_ones(), 1, "{name}: one kind of layer");
+        let gpu = Gpu::with_trace_shader(bevy_nlst::shaders::trace_shader_for_kinds(kinds));
+        let cpu = scene.render(Method::Nlst, SIZE);
+        let params =
+            GpuTraceParams::new(&scene.scene.camera, SIZE, SIZE, &scene.scene.trace, &scene.sdf, trace_method::NLST);
+        let p = parity(&cpu.pixels, &gpu.trace(&object, &params), scene.object_size());
+        println!(
+            "{name} (kinds {kinds:#x} only): masks differ on {:.3}%, depth within 1e-3 on {:.2}% of {}",
+            p.hit_mask_differs_pct, p.depth_within_pct, p.both_hit
+        );
+        assert!(p.both_hit > 500 && p.hit_mask_differs_pct <= 0.2 && p.depth_within_pct >= 99.5, "{name}");
+        // Negative control: without its one kind the stack is the identity there.
+        let bare = Gpu::with_trace_shader(bevy_nlst::shaders::trace_shader_for_kinds(0));
+        let q = parity(&cpu.pixels, &bare.trace(&object, &params), scene.object_size());
+        assert!(q.hit_mask_differs_pct > 1.0, "{name}: leaving the kind out must change the image");
+    }
+}

@@ -20,7 +20,8 @@
 //!   drawing costs little. The row `animated_skin16_frame` measures the SDF
 //!   snakes the same way, for a like-for-like ratio.
 //! - `trace_*`: GPU time of one trace dispatch (whole image, the object on
-//!   screen), each dispatch submitted alone and waited for, against
+//!   screen; the tracer specialised on the object's deformer kinds, as the
+//!   plugin's pipelines are), each dispatch submitted alone and waited for, against
 //!   `minimal_shader` (`minimal.wgsl`) timed the same way on the same device.
 
 #[path = "../../tests/support/gpu.rs"]
@@ -266,7 +267,9 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
             &prepared.sdf,
             trace_method::NLST,
         );
-        let ours = gpu.time_trace(&object, &params, repeats);
+        // As the plugin does: a tracer without the deformer kinds the object lacks.
+        let tracer = gpu::Gpu::with_trace_shader(bevy_nlst::shaders::trace_shader_for_kinds(object.deformer_kinds()));
+        let ours = tracer.time_trace(&object, &params, repeats);
         let constants = [
             ("shape", shape),
             ("bound_x", bound[0]),

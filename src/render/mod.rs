@@ -40,7 +40,8 @@ impl Plugin for NlstRenderPlugin {
             return;
         };
         let handles = NlstShaders {
-            trace: shaders.add(Shader::from_wgsl(crate::shaders::trace_shader(), "bevy_nlst/trace.wgsl")),
+            trace: shaders
+                .add(Shader::from_wgsl(crate::shaders::trace_shader_with_directives(), "bevy_nlst/trace.wgsl")),
             baseline_trace: shaders
                 .add(Shader::from_wgsl(crate::shaders::baseline_trace_shader(), "bevy_nlst/baseline_trace.wgsl")),
             hull_update: shaders

@@ -22,10 +22,10 @@ pub(crate) fn nlst_pass(
 ) {
     let _timed = time.scope();
     let (target, depth, passes) = view.into_inner();
-    // Pipelines compile asynchronously: skip frames until all exist.
-    let (Some(rects), Some(trace), Some(composite)) = (
+    // Pipelines compile asynchronously: skip frames until these exist (and
+    // objects whose trace pipeline is still compiling).
+    let (Some(rects), Some(composite)) = (
         pipeline_cache.get_compute_pipeline(pipelines.rects),
-        pipeline_cache.get_compute_pipeline(passes.trace_pipeline),
         pipeline_cache.get_render_pipeline(passes.composite_pipeline),
     ) else {
         return;
@@ -47,8 +47,13 @@ pub(crate) fn nlst_pass(
         let mut pass = ctx
             .command_encoder()
             .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_trace"), timestamp_writes: None });
-        pass.set_pipeline(trace);
-        for (k, object) in passes.objects.iter().enumerate() {
+        let mut current = None;
+        for (k, (object, pipeline)) in passes.objects.iter().enumerate() {
+            let Some(trace) = pipeline_cache.get_compute_pipeline(*pipeline) else { continue };
+            if current != Some(*pipeline) {
+                pass.set_pipeline(trace);
+                current = Some(*pipeline);
+            }
             pass.set_bind_group(0, object, &[]);
             pass.set_bind_group(1, &passes.trace_bind_group, &[k as u32 * TRACE_PARAMS_BYTES as u32]);
             pass.dispatch_workgroups_indirect(&passes.args, 12 * k as u64);

@@ -2,6 +2,7 @@
 //! screen rectangles, the trace (compute) and the composite (fullscreen,
 //! specialised on the view's format and sample count).
 
+use std::collections::HashMap;
 use std::num::NonZeroU64;
 
 use bevy::prelude::*;
@@ -10,6 +11,8 @@ use bevy::render::render_resource::binding_types::{
 };
 use bevy::render::render_resource::*;
 use nlst::gpu::TRACE_PARAMS_BYTES;
+
+use bevy::shader::ShaderDefVal;
 
 use super::NlstShaders;
 
@@ -48,7 +51,10 @@ pub(crate) struct NlstPipelines {
     pub trace_layout: BindGroupLayoutDescriptor,
     pub rects_layout: BindGroupLayoutDescriptor,
     pub composite_layout: BindGroupLayoutDescriptor,
-    pub trace: CachedComputePipelineId,
+    /// The NLST tracer per set of deformer kinds (bits `1 << kind`): each
+    /// pipeline leaves out the kinds its objects lack. Queued on first use.
+    pub traces: HashMap<u32, CachedComputePipelineId>,
+    trace_shader: Handle<Shader>,
     /// The inverse-mapping baselines' tracer, queued when first used (it is
     /// only for comparisons, and lavapipe takes minutes to compile a tracer).
     pub baseline_trace: Option<CachedComputePipelineId>,
@@ -60,11 +66,27 @@ pub(crate) struct NlstPipelines {
 }
 
 impl NlstPipelines {
-    /// The tracing pipeline for a [`nlst::gpu::trace_method`] value, queued on first use.
-    pub fn trace_for(&mut self, method: u32, pipeline_cache: &PipelineCache) -> CachedComputePipelineId {
+    /// The tracing pipeline for a [`nlst::gpu::trace_method`] value and an
+    /// object's deformer kinds, queued on first use.
+    pub fn trace_for(&mut self, method: u32, kinds: u32, pipeline_cache: &PipelineCache) -> CachedComputePipelineId {
         use nlst::gpu::trace_method::{INVERSE, REDUCED};
         if method != INVERSE && method != REDUCED {
-            return self.trace;
+            let (layouts, shader) = (vec![self.object_layout.clone(), self.trace_layout.clone()], &self.trace_shader);
+            return *self.traces.entry(kinds).or_insert_with(|| {
+                let shader_defs = nlst::gpu::DEFORMER_KINDS
+                    .iter()
+                    .filter(|(kind, _)| kinds & (1 << kind) == 0)
+                    .map(|(_, name)| ShaderDefVal::from(format!("NLST_NO_{name}")))
+                    .collect();
+                pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
+                    label: Some(format!("nlst_trace_{kinds:02x}").into()),
+                    layout: layouts,
+                    shader: shader.clone(),
+                    shader_defs,
+                    entry_point: Some("trace_main".into()),
+                    ..default()
+                })
+            });
         }
         *self.baseline_trace.get_or_insert_with(|| {
             pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
@@ -152,7 +174,6 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
                 ..default()
             })
         };
-    let trace = queue("nlst_trace", vec![object_layout.clone(), trace_layout.clone()], &shaders.trace, "trace_main");
     let deform_vertices =
         queue("nlst_deform_vertices", vec![object_layout.clone()], &shaders.hull_update, "deform_vertices");
     let refit_nodes = queue("nlst_refit_nodes", vec![object_layout.clone()], &shaders.hull_update, "refit_nodes");
@@ -162,7 +183,8 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
         trace_layout,
         rects_layout,
         composite_layout,
-        trace,
+        traces: HashMap::new(),
+        trace_shader: shaders.trace.clone(),
         baseline_trace: None,
         deform_vertices,
         refit_nodes,

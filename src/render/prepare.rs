@@ -36,6 +36,8 @@ pub(crate) struct CachedObject {
     pub ready: bool,
     vertices: u32,
     nodes: u32,
+    /// Its deformer kinds, bits `1 << kind` (which trace pipeline it takes).
+    kinds: u32,
 }
 
 /// Uploaded objects by main-world entity.
@@ -135,6 +137,7 @@ pub(crate) fn prepare_objects(
                 ready: false,
                 vertices: o.gpu.layout.hull_vertex_count,
                 nodes: o.gpu.layout.bvh_node_count,
+                kinds: o.gpu.deformer_kinds(),
             },
         );
     }
@@ -215,9 +218,8 @@ pub(crate) fn update_hulls_on_gpu(
 #[derive(Component)]
 pub(crate) struct NlstViewPasses {
     /// Per traced object, in entry order (entry `k`'s parameters are at
-    /// `k·512`): its object bind group.
-    pub objects: Vec<BindGroup>,
-    pub trace_pipeline: CachedComputePipelineId,
+    /// `k·512`): its object bind group and trace pipeline.
+    pub objects: Vec<(BindGroup, CachedComputePipelineId)>,
     pub composite_pipeline: CachedRenderPipelineId,
     pub rects_bind_group: BindGroup,
     pub trace_bind_group: BindGroup,
@@ -295,7 +297,6 @@ pub(crate) fn prepare_views(
     let _timed = time.scope();
     let (Some(mut pipelines), Some(bounds_buffer)) = (pipelines, bounds.buffer.as_ref()) else { return };
     let method = trace_method::of(objects.settings.method.core()).unwrap_or(trace_method::NLST);
-    let trace_pipeline = pipelines.trace_for(method, &pipeline_cache);
     buffers.0.retain(|e, _| views.contains(*e));
     let settings = match objects.settings.trace_settings() {
         Ok(s) => s,
@@ -443,8 +444,10 @@ pub(crate) fn prepare_views(
             )),
         );
         commands.entity(view_entity).insert(NlstViewPasses {
-            objects: traced.iter().map(|(_, c)| c.bind_group.clone()).collect(),
-            trace_pipeline,
+            objects: traced
+                .iter()
+                .map(|(_, c)| (c.bind_group.clone(), pipelines.trace_for(method, c.kinds, &pipeline_cache)))
+                .collect(),
             composite_pipeline,
             rects_bind_group,
             trace_bind_group,

@@ -47,6 +47,17 @@ pub mod deformer_kind {
     pub const AFFINE: u32 = 6;
 }
 
+/// Every deformer kind with the name its shader def uses
+/// (`NLST_NO_<NAME>` leaves the kind out of a pipeline).
+pub const DEFORMER_KINDS: [(u32, &str); 6] = [
+    (deformer_kind::KELVINLET, "KELVINLET"),
+    (deformer_kind::SKIN, "SKIN"),
+    (deformer_kind::LATTICE, "LATTICE"),
+    (deformer_kind::TWIST, "TWIST"),
+    (deformer_kind::BEND, "BEND"),
+    (deformer_kind::AFFINE, "AFFINE"),
+];
+
 /// Kelvinlet brush kinds as the GPU sees them.
 pub mod brush_kind {
     /// Grab.
@@ -211,6 +222,13 @@ impl GpuObject {
         o.words.push(0);
         o.floats.push(0.0);
         o
+    }
+
+    /// The kinds of deformer layer in this object's stack, as bits `1 << kind`.
+    pub fn deformer_kinds(&self) -> u32 {
+        let l = &self.layout;
+        (0..l.deform_layer_count)
+            .fold(0, |mask, i| mask | 1u32 << self.words[(l.deform_layers + 2 * i) as usize].min(31))
     }
 
     /// Whether `stack` has this object's stack's structure (the same layers and
