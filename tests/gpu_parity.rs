@@ -181,3 +181,41 @@ fn gpu_pipelines_without_the_unused_deformer_kinds_match_the_cpu() {
         assert!(q.hit_mask_differs_pct > 1.0, "{name}: leaving the kind out must change the image");
     }
 }
+
+#[test]
+fn gpu_hull_update_deforms_and_refits_as_the_cpu_does() {
+    // Triangles chosen at rest, then the scene's whole stack applied: the GPU's
+    // deformed vertices and BVH boxes against DeformedHull::redeform.
+    let gpu = Gpu::shared();
+    for name in ["layered_stack", "lbs_chain", "ffd_box"] {
+        let path = format!("{}/crates/nlst/scenes/{name}.ron", env!("CARGO_MANIFEST_DIR"));
+        let scene = Scene::load(path).unwrap().prepare().unwrap();
+        let cpu = scene.undeformed_hull.redeform(&scene.scene.deformations);
+        let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.undeformed_hull);
+        let params = GpuTraceParams::new(&scene.scene.camera, 8, 8, &scene.scene.trace, &scene.sdf, trace_method::NLST);
+        let (_, deformed) = gpu.trace_with_hull(&object, &params);
+        let tolerance = 1e-4 * scene.object_size();
+        let mut worst: f64 = 0.0;
+        for (v, g) in cpu.world.iter().zip(&deformed) {
+            assert_eq!(g[3], 1.0, "{name}: every vertex finite");
+            worst = worst.max((v.as_vec3() - bevy_nlst::nlst::glam::Vec3::new(g[0], g[1], g[2])).length() as f64);
+        }
+        let boxes = &deformed[cpu.world.len()..];
+        let mut worst_box: f64 = 0.0;
+        for (i, n) in cpu.bvh().nodes.iter().enumerate() {
+            let (lo, hi) = (&boxes[2 * i], &boxes[2 * i + 1]);
+            for ((g_lo, g_hi), (c_lo, c_hi)) in lo.iter().zip(hi).zip(n.min.iter().zip(&n.max)) {
+                worst_box = worst_box.max((g_lo - c_lo).abs().max((g_hi - c_hi).abs()) as f64);
+            }
+        }
+        println!(
+            "{name}: {} vertices, worst GPU-CPU distance {worst:.2e}; {} boxes, worst corner {worst_box:.2e}",
+            cpu.world.len(),
+            cpu.bvh().nodes.len()
+        );
+        assert!(worst <= tolerance && worst_box <= tolerance, "{name}: GPU hull update differs from the CPU's");
+        // Negative control: the GPU did move the vertices.
+        let moved = cpu.world.iter().zip(&scene.undeformed_hull.world).map(|(a, b)| a.distance(*b)).fold(0.0, f64::max);
+        assert!(moved > 100.0 * tolerance, "{name}: the stack moves the hull");
+    }
+}

@@ -227,7 +227,7 @@ fn gpu_traces_the_animated_skin_as_the_cpu_does() {
             let params =
                 GpuTraceParams::new(&scene.scene.camera, 96, 96, &scene.scene.trace, &scene.sdf, trace_method::NLST);
             let pixels = gpu.trace(&object, &params);
-            let (nodes, _, _) = scene.hull.bvh_arrays();
+            let nodes = &scene.hull.bvh().nodes;
             let mut depth = vec![0usize; nodes.len()];
             let mut deepest = 0;
             for (i, n) in nodes.iter().enumerate() {

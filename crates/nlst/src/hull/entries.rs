@@ -4,16 +4,10 @@
 use glam::DVec3;
 
 use super::DeformedHull;
-use super::bvh::{BvhNode, HullBvh};
+use super::bvh::HullBvh;
 use crate::math::{EDGE_SLACK, ray_triangle};
 
 impl DeformedHull {
-    /// The BVH for the GPU: its nodes (root first), each node's primitive run,
-    /// and the primitive index list that leaves point into.
-    pub fn bvh_arrays(&self) -> (Vec<BvhNode>, Vec<[u32; 2]>, Vec<u32>) {
-        (self.bvh.nodes.clone(), self.bvh.ranges.clone(), self.bvh.prims.clone())
-    }
-
     /// The BVH over the world triangles.
     pub fn bvh(&self) -> &HullBvh {
         &self.bvh
