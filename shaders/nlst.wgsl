@@ -183,14 +183,48 @@ fn trace_sphere() -> Result {
     return ended(OUTCOME_MISS);
 }
 
+// An object with no deformer layers (sphere.rs `trace` on one segment): the
+// straight ray sphere traced through the hull's bounding box, which encloses
+// the hull and so the shape. One box test per pixel instead of the hull walk:
+// the distance itself skips the empty space inside the box.
+fn trace_rigid() -> Result {
+    let span = box_interval(node_min(0u), node_max(0u), ray_o, 1.0 / ray_d);
+    if (!(span.x <= span.y) || span.y < 0.0) {
+        return ended(OUTCOME_MISS);
+    }
+    var t = max(span.x, 0.0);
+    loop {
+        if (stats.steps >= params.max_steps) {
+            return ended(OUTCOME_BUDGET_EXHAUSTED);
+        }
+        stats.steps += 1u;
+        let r = sdf_distance(ray_o + ray_d * t);
+        stats.sdf_evals += 1u;
+        let eps = hit_epsilon(t);
+        if (r < eps) {
+            return finish_hit_undeformed(t, r, 0u);
+        }
+        if (t > span.y + eps) {
+            return ended(OUTCOME_MISS);
+        }
+        t += r;
+    }
+    return ended(OUTCOME_MISS);
+}
+
 @compute @workgroup_size(8, 8, 1)
 fn trace_main(@builtin(global_invocation_id) invocation: vec3<u32>) {
     if (!begin_pixel(invocation)) {
         return;
     }
+#ifdef NLST_UNDEFORMED
+    // No deformer layers: the ray is straight, NLST is sphere tracing.
+    end_pixel(trace_rigid());
+#else
     if (params.method == TRACE_SPHERE) {
         end_pixel(trace_sphere());
     } else {
         end_pixel(trace_nlst());
     }
+#endif
 }

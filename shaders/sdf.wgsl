@@ -1,13 +1,7 @@
-// The SDF program interpreter: mirrors crates/nlst/src/sdf/eval.rs, opcode for
-// opcode (the opcodes are generated from crates/nlst/src/sdf/opcode.rs).
-
-fn sdf_c(i: u32) -> f32 {
-    return floats[object_layout.sdf_consts + i];
-}
-
-fn sdf_v(i: u32) -> vec3<f32> {
-    return load_vec3(object_layout.sdf_consts + i);
-}
+// SDF primitives and instructions, shared by the interpreter (sdf_program.wgsl)
+// and the specialised programs: mirrors crates/nlst/src/sdf/eval.rs, opcode for
+// opcode (the opcodes are generated from crates/nlst/src/sdf/opcode.rs). The
+// program module defines where constants come from: sdf_c(i), sdf_v(i).
 
 fn smooth_min(a: f32, b: f32, k: f32) -> f32 {
     if (k <= 0.0) {
@@ -70,53 +64,31 @@ fn sdf_primitive(op: u32, q: vec3<f32>, a: u32) -> f32 {
     }
 }
 
-fn sdf_distance(p: vec3<f32>) -> f32 {
-    var stack: array<f32, SDF_MAX_STACK>;
-    var top = 0u;
-    for (var i = 0u; i < object_layout.sdf_code_len; i++) {
-        let word = words[object_layout.sdf_code + i];
-        let op = word & 0xffu;
-        let o = word >> 8u;
-        switch op {
-            case OP_SPHERE, OP_BOX, OP_CAPSULE, OP_CYLINDER, OP_TORUS, OP_PLANE, OP_CONE, OP_ELLIPSOID: {
-                let q = mat3x3<f32>(sdf_v(o), sdf_v(o + 3u), sdf_v(o + 6u)) * p + sdf_v(o + 9u);
-                let d = sdf_c(o + 12u) * sdf_primitive(op, q, o + SDF_PRIMITIVE_HEADER_LEN);
-                stack[min(top, SDF_MAX_STACK - 1u)] = d;
-                top = min(top + 1u, SDF_MAX_STACK);
-            }
-            case OP_ROUND: { stack[max(top, 1u) - 1u] = stack[max(top, 1u) - 1u] - sdf_c(o); }
-            case OP_ONION: { stack[max(top, 1u) - 1u] = abs(stack[max(top, 1u) - 1u]) - sdf_c(o); }
-            default: {
-                // Binary operations: validated programs never underflow.
-                let t = max(top, 2u);
-                let a = stack[t - 2u];
-                let b = stack[t - 1u];
-                var v = 0.0;
-                switch op {
-                    case OP_UNION: { v = min(a, b); }
-                    case OP_INTERSECTION: { v = max(a, b); }
-                    case OP_SUBTRACTION: { v = max(a, -b); }
-                    case OP_SMOOTH_UNION: { v = smooth_min(a, b, sdf_c(o)); }
-                    case OP_SMOOTH_INTERSECTION: { v = -smooth_min(-a, -b, sdf_c(o)); }
-                    case OP_SMOOTH_SUBTRACTION: { v = -smooth_min(-a, b, sdf_c(o)); }
-                    default: {}
-                }
-                stack[t - 2u] = v;
-                top = t - 1u;
-            }
-        }
-    }
-    return stack[0];
+// A primitive instruction at constant offset `o`: the header's affine map into
+// the primitive's frame, the primitive, the output scale.
+fn sdf_primitive_at(op: u32, p: vec3<f32>, o: u32) -> f32 {
+    let q = mat3x3<f32>(sdf_v(o), sdf_v(o + 3u), sdf_v(o + 6u)) * p + sdf_v(o + 9u);
+    return sdf_c(o + 12u) * sdf_primitive(op, q, o + SDF_PRIMITIVE_HEADER_LEN);
 }
 
-// The tetrahedron stencil, as on the CPU. One call site in a loop: the
-// interpreter is inlined once here, not four times (compile time, code size).
-fn sdf_gradient(p: vec3<f32>, h: f32) -> vec3<f32> {
-    var g = vec3<f32>(0.0);
-    for (var k = 0u; k < 4u; k++) {
-        // (1,-1,-1), (-1,-1,1), (-1,1,-1), (1,1,1)
-        let c = vec3<f32>(select(-1.0, 1.0, k == 0u || k == 3u), select(-1.0, 1.0, k >= 2u), select(-1.0, 1.0, k == 1u || k == 3u));
-        g += c * sdf_distance(p + c * h);
+// A unary instruction rewriting the value `v`.
+fn sdf_unary(op: u32, v: f32, o: u32) -> f32 {
+    switch op {
+        case OP_ROUND: { return v - sdf_c(o); }
+        case OP_ONION: { return abs(v) - sdf_c(o); }
+        default: { return v; }
     }
-    return g / (4.0 * h);
+}
+
+// A binary instruction combining `a` (below) and `b` (top).
+fn sdf_binary(op: u32, a: f32, b: f32, o: u32) -> f32 {
+    switch op {
+        case OP_UNION: { return min(a, b); }
+        case OP_INTERSECTION: { return max(a, b); }
+        case OP_SUBTRACTION: { return max(a, -b); }
+        case OP_SMOOTH_UNION: { return smooth_min(a, b, sdf_c(o)); }
+        case OP_SMOOTH_INTERSECTION: { return -smooth_min(-a, -b, sdf_c(o)); }
+        case OP_SMOOTH_SUBTRACTION: { return -smooth_min(-a, b, sdf_c(o)); }
+        default: { return 0.0; }
+    }
 }

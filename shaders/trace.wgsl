@@ -259,3 +259,16 @@ fn end_pixel(result: Result) {
     out_info[i] = vec4<u32>(result.outcome | (result.segment << 8u), stats.steps, stats.sdf_evals, stats.jac_evals);
     out_owner[i] = vec2<u32>(params.stamp, params.slot);
 }
+
+// The SDF gradient by the tetrahedron stencil, as SdfProgram::gradient on the
+// CPU. One call site in a loop: sdf_distance is inlined once here, not four
+// times (compile time, code size).
+fn sdf_gradient(p: vec3<f32>, h: f32) -> vec3<f32> {
+    var g = vec3<f32>(0.0);
+    for (var k = 0u; k < 4u; k++) {
+        // (1,-1,-1), (-1,-1,1), (-1,1,-1), (1,1,1)
+        let c = vec3<f32>(select(-1.0, 1.0, k == 0u || k == 3u), select(-1.0, 1.0, k >= 2u), select(-1.0, 1.0, k == 1u || k == 3u));
+        g += c * sdf_distance(p + c * h);
+    }
+    return g / (4.0 * h);
+}

@@ -199,4 +199,8 @@ pub struct NlstDiagnostics {
     /// CPU time of the plugin's render-world systems in the last rendered
     /// frame (extraction, buffers, hull-update and trace commands), milliseconds.
     pub render_cpu_ms: f64,
+    /// Object traces (objects × views) in the last rendered frame that ran the
+    /// tracer generated for their SDF program (the rest ran the interpreter,
+    /// see [`crate::settings::NlstSettings::specialise_programs`]).
+    pub specialised_traces: usize,
 }

@@ -72,6 +72,11 @@ pub struct NlstSettings {
     /// Multiplies every hull's [`crate::components::DeformationHull::cells`]:
     /// above 1 finer hulls (tighter start points, more triangles), below 1 coarser.
     pub hull_detail: f32,
+    /// Trace each SDF program with a tracer generated for its structure (the
+    /// program written out as straight-line WGSL), drawing with the generic
+    /// interpreter until that compiles. Off: the interpreter only (one
+    /// pipeline per deformer set, less shader compilation).
+    pub specialise_programs: bool,
 }
 
 impl Default for NlstSettings {
@@ -87,6 +92,7 @@ impl Default for NlstSettings {
             step_factor: t.step_factor as f32,
             debug_view: NlstDebugView::None,
             hull_detail: 1.0,
+            specialise_programs: true,
         }
     }
 }

@@ -183,6 +183,80 @@ fn gpu_pipelines_without_the_unused_deformer_kinds_match_the_cpu() {
 }
 
 #[test]
+fn gpu_specialised_tracers_match_the_cpu() {
+    // The plugin traces each program structure with its program written out
+    // as straight-line WGSL (the interpreter replaced), once that compiles.
+    let scenes: Vec<_> = ["twisted_bar", "lbs_chain", "layered_stack"]
+        .iter()
+        .map(|name| {
+            let path = format!("{}/crates/nlst/scenes/{name}.ron", env!("CARGO_MANIFEST_DIR"));
+            (*name, Scene::load(path).unwrap().prepare().unwrap())
+        })
+        .collect();
+    for (name, scene) in &scenes {
+        let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
+        let kinds = object.deformer_kinds();
+        let source = bevy_nlst::shaders::specialised_trace_shader_for_kinds(&scene.sdf, kinds);
+        let gpu = Gpu::with_trace_shader(source);
+        let cpu = scene.render(Method::Nlst, SIZE);
+        let params =
+            GpuTraceParams::new(&scene.scene.camera, SIZE, SIZE, &scene.scene.trace, &scene.sdf, trace_method::NLST);
+        let pixels = gpu.trace(&object, &params);
+        let p = parity(&cpu.pixels, &pixels, scene.object_size());
+        println!(
+            "{name} (specialised, {} instructions): masks differ on {:.3}%, depth within 1e-3 on {:.2}% of {}",
+            scene.sdf.code().len(),
+            p.hit_mask_differs_pct,
+            p.depth_within_pct,
+            p.both_hit
+        );
+        assert!(p.both_hit > 500 && p.hit_mask_differs_pct <= 0.2 && p.depth_within_pct >= 99.5, "{name}");
+        assert!(pixels.iter().all(|p| p.t.is_finite()), "{name}");
+    }
+    // Negative control: the twisted bar traced with the lbs chain's program
+    // structure (its constants read as another shape's) is another image.
+    let (_, bar) = &scenes[0];
+    let (_, chain) = &scenes[1];
+    assert_ne!(bar.sdf.code(), chain.sdf.code());
+    let object = GpuObject::encode(&bar.sdf, &bar.scene.deformations, &bar.hull);
+    let wrong = Gpu::with_trace_shader(bevy_nlst::shaders::specialised_trace_shader_for_kinds(&chain.sdf, u32::MAX));
+    let params = GpuTraceParams::new(&bar.scene.camera, SIZE, SIZE, &bar.scene.trace, &bar.sdf, trace_method::NLST);
+    let q = parity(&bar.render(Method::Nlst, SIZE).pixels, &wrong.trace(&object, &params), bar.object_size());
+    assert!(q.hit_mask_differs_pct > 1.0 || q.depth_within_pct < 90.0, "another program's code must change the image");
+}
+
+#[test]
+fn gpu_rigid_objects_trace_as_the_cpu_does() {
+    // No layers: the plugin's tracer is sphere tracing through the hull's box
+    // (NLST_UNDEFORMED), interpreted or specialised; the CPU runs NLST.
+    for name in ["twisted_bar", "pinched_torus"] {
+        let path = format!("{}/crates/nlst/scenes/{name}.ron", env!("CARGO_MANIFEST_DIR"));
+        let mut scene = Scene::load(path).unwrap().prepare().unwrap();
+        scene.scene.deformations = DeformStack::default();
+        scene.hull = scene.undeformed_hull.redeform(&DeformStack::default());
+        let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
+        assert_eq!(object.deformer_kinds(), 0);
+        let cpu = scene.render(Method::Nlst, SIZE);
+        let params =
+            GpuTraceParams::new(&scene.scene.camera, SIZE, SIZE, &scene.scene.trace, &scene.sdf, trace_method::NLST);
+        for (tracer, source) in [
+            ("interpreter", bevy_nlst::shaders::trace_shader_for_kinds(0)),
+            ("specialised", bevy_nlst::shaders::specialised_trace_shader_for_kinds(&scene.sdf, 0)),
+        ] {
+            assert!(source.contains("end_pixel(trace_rigid())"));
+            let pixels = Gpu::with_trace_shader(source).trace(&object, &params);
+            let p = parity(&cpu.pixels, &pixels, scene.object_size());
+            println!(
+                "{name} undeformed ({tracer}): masks differ on {:.3}%, depth within 1e-3 on {:.2}% of {}, normals {:.3} deg",
+                p.hit_mask_differs_pct, p.depth_within_pct, p.both_hit, p.normal_median_deg
+            );
+            assert!(p.both_hit > 500 && p.hit_mask_differs_pct <= 0.2 && p.depth_within_pct >= 99.5, "{name} {tracer}");
+            assert!(p.normal_median_deg < 0.5, "{name} {tracer}: normals");
+        }
+    }
+}
+
+#[test]
 fn gpu_hull_update_deforms_and_refits_as_the_cpu_does() {
     // Triangles chosen at rest, then the scene's whole stack applied: the GPU's
     // deformed vertices and BVH boxes against DeformedHull::redeform.

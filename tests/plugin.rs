@@ -400,3 +400,56 @@ fn several_sdf_objects_each_with_their_own_stack_occlude_each_other() {
     assert_ne!(app.world().get::<ComputedSdfHull>(green).unwrap().triangle_count(), 0);
     assert!(app.world().get::<ComputedSdfHull>(red).unwrap().generation() > 0);
 }
+
+/// The scene of `several_sdf_objects…` (a rigid sphere before a grabbed one)
+/// with programs specialised or not; the image once every trace runs what the
+/// setting asks for, and how many traces ran a specialised tracer.
+fn two_objects_frame(specialise: bool) -> (Image, usize) {
+    let mut app = headless_app();
+    app.insert_resource(NlstSettings { specialise_programs: specialise, ..default() });
+    let sphere = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.6)).unwrap());
+    let capsule = SdfNode::capsule(DVec3::new(0.0, -0.4, 0.0), DVec3::new(0.0, 0.4, 0.0), 0.35);
+    let capsule = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(capsule).unwrap());
+    app.world_mut().spawn((
+        SdfShape(sphere),
+        unlit_sdf(Color::srgb(0.0, 1.0, 0.0)),
+        Transform::from_xyz(0.0, 0.0, 1.0),
+    ));
+    let red = app
+        .world_mut()
+        .spawn((SdfShape(capsule), unlit_sdf(Color::srgb(1.0, 0.0, 0.0)), Transform::from_xyz(0.7, 0.0, -1.0)))
+        .id();
+    let grab = Kelvinlet::grab(DVec3::new(0.0, 0.6, 0.0), 0.4, DVec3::new(0.0, 0.5, 0.0));
+    app.world_mut().spawn((SdfDeformer::new(Deformer::Kelvinlet(grab), 0), DeformerOf(red)));
+    let (_, image) =
+        spawn_camera(&mut app, 64, 64, Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, TextureFormat::Rgba8UnormSrgb);
+    // Until both objects run their specialised tracers (they compile while
+    // the interpreter draws).
+    for _ in 0..600 {
+        app.update();
+        if !specialise || app.world().resource::<NlstDiagnostics>().specialised_traces == 2 {
+            break;
+        }
+    }
+    let shot = capture(&mut app, &image, 1);
+    (shot, app.world().resource::<NlstDiagnostics>().specialised_traces)
+}
+
+#[test]
+fn specialised_tracers_take_over_and_draw_what_the_interpreter_draws() {
+    let (interpreted, none) = two_objects_frame(false);
+    let (specialised, both) = two_objects_frame(true);
+    save(&specialised, concat!(env!("CARGO_TARGET_TMPDIR"), "/plugin_specialised.png"));
+    assert_eq!(none, 0, "with the setting off only the interpreter runs");
+    assert_eq!(both, 2, "each object runs its own specialised tracer");
+    let colours = |image: &Image, c: [u8; 3]| {
+        (0..64).flat_map(|y| (0..64).map(move |x| (x, y))).filter(|&(x, y)| pixel(image, x, y)[..3] == c).count()
+    };
+    let (g, r) = (colours(&specialised, [0, 255, 0]), colours(&specialised, [255, 0, 0]));
+    assert!(g > 150 && r > 50, "green {g}, red {r} pixels");
+    let differ = (0..64)
+        .flat_map(|y| (0..64).map(move |x| (x, y)))
+        .filter(|&(x, y)| pixel(&interpreted, x, y) != pixel(&specialised, x, y))
+        .count();
+    assert!(differ <= 8, "{differ} of 4096 pixels differ between the interpreter and the specialised tracers");
+}

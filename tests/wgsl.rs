@@ -16,6 +16,11 @@ fn validate(source: &str) -> Result<naga::Module, String> {
 #[test]
 fn every_module_validates_with_its_dependencies() {
     for count in 0..=MODULES.len() {
+        // sdf.wgsl's instructions read constants through the program module
+        // (sdf_program.wgsl), which in turn calls them: they validate together.
+        if MODULES.get(count.wrapping_sub(1)).is_some_and(|(name, _)| *name == "sdf") {
+            continue;
+        }
         let name = if count == 0 { "generated definitions" } else { MODULES[count - 1].0 };
         if let Err(e) = validate(&compose(count)) {
             panic!("{name}.wgsl does not validate:\n{e}");
@@ -84,4 +89,30 @@ fn the_tracer_has_its_entry_point_and_the_rust_layouts() {
         .len()
     );
     assert_eq!(size_of("GpuLayout"), 4 * nlst::gpu::GpuLayout::default().to_words().len());
+}
+
+/// Every test scene's program, written out, makes a tracer that validates and
+/// still has its entry point: the generated `sdf_distance` fits the modules.
+#[test]
+fn every_specialised_tracer_validates() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/crates/nlst/scenes");
+    let mut checked = 0;
+    for entry in std::fs::read_dir(dir).expect("scenes") {
+        let path = entry.expect("entry").path();
+        if path.extension().is_none_or(|e| e != "ron") {
+            continue;
+        }
+        let scene = nlst::scene::Scene::load(&path).expect("scene");
+        let program = nlst::sdf::SdfProgram::compile(&scene.shape).expect("program");
+        let source = bevy_nlst::shaders::specialised_trace_shader_for_kinds(&program, u32::MAX);
+        assert!(
+            !source.contains("var stack: array<f32, SDF_MAX_STACK>"),
+            "{}: the interpreter is still in",
+            path.display()
+        );
+        let module = validate(&source).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert!(module.entry_points.iter().any(|e| e.name == "trace_main"));
+        checked += 1;
+    }
+    assert!(checked >= 5, "only {checked} scenes");
 }

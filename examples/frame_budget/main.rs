@@ -41,6 +41,7 @@ use bevy::prelude::*;
 use bevy::render::render_resource::TextureFormat;
 use bevy::time::TimeUpdateStrategy;
 use bevy_nlst::prelude::*;
+use bevy_nlst::shaders;
 use nlst::bench::median;
 use nlst::deform::DeformStack;
 use nlst::glam::DVec3;
@@ -243,6 +244,17 @@ fn snakes(kind: Snakes, objects: usize, frames: usize) -> (f64, f64) {
     measure(&mut app, frames)
 }
 
+/// The row of a trace case run with the SDF interpreter instead of the
+/// specialised program.
+fn interpreter_case(case: &'static str) -> &'static str {
+    match case {
+        "trace_undeformed" => "trace_undeformed_interpreter",
+        "trace_nlst_twisted_bar" => "trace_nlst_twisted_bar_interpreter",
+        "trace_nlst_grabbed_sphere" => "trace_nlst_grabbed_sphere_interpreter",
+        _ => "trace_nlst_skin16_interpreter",
+    }
+}
+
 /// GPU time of the tracer on a scene against the minimal shader's.
 fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
     let scene = |name: &str| {
@@ -267,9 +279,14 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
             &prepared.sdf,
             trace_method::NLST,
         );
-        // As the plugin does: a tracer without the deformer kinds the object lacks.
-        let tracer = gpu::Gpu::with_trace_shader(bevy_nlst::shaders::trace_shader_for_kinds(object.deformer_kinds()));
+        // As the plugin does: a tracer without the deformer kinds the object
+        // lacks, the program written out (and the interpreter it draws with
+        // while that compiles).
+        let kinds = object.deformer_kinds();
+        let tracer = gpu::Gpu::with_trace_shader(shaders::specialised_trace_shader_for_kinds(&prepared.sdf, kinds));
         let ours = tracer.time_trace(&object, &params, repeats);
+        let interpreter = gpu::Gpu::with_trace_shader(shaders::trace_shader_for_kinds(kinds));
+        let interpreted = interpreter.time_trace(&object, &params, repeats);
         let constants = [
             ("shape", shape),
             ("bound_x", bound[0]),
@@ -278,16 +295,18 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
             ("bound_radius", bound[3]),
         ];
         let baseline = gpu.time_shader(&minimal, &constants, &params, repeats);
-        println!("  {case}: {ours:.2} ms, minimal shader {baseline:.2} ms");
-        rows.push(Row {
-            case,
-            objects: 1,
-            cpu_ms: None,
-            gpu_ms: Some(ours),
-            baseline: "minimal_shader",
-            baseline_ms: Some(baseline),
-            device: gpu.adapter.clone(),
-        });
+        println!("  {case}: {ours:.2} ms (interpreter {interpreted:.2} ms), minimal shader {baseline:.2} ms");
+        for (case, ms) in [(case, ours), (interpreter_case(case), interpreted)] {
+            rows.push(Row {
+                case,
+                objects: 1,
+                cpu_ms: None,
+                gpu_ms: Some(ms),
+                baseline: "minimal_shader",
+                baseline_ms: Some(baseline),
+                device: gpu.adapter.clone(),
+            });
+        }
     };
     let bar = scene("twisted_bar");
     let sphere = scene("grabbed_sphere");
@@ -326,16 +345,8 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
     rows
 }
 
-fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let quick = args.iter().any(|a| a == "--quick");
-    let out = args
-        .iter()
-        .position(|a| a == "--out")
-        .and_then(|i| args.get(i + 1))
-        .map_or(PathBuf::from("out/frame_budget"), PathBuf::from);
-    std::fs::create_dir_all(&out).unwrap_or_else(|e| panic!("cannot create {}: {e}", out.display()));
-    let frames = if quick { 10 } else { 30 };
+/// The CPU rows: rigid moves, animated effectors, skinned characters.
+fn cpu_rows(frames: usize) -> Vec<Row> {
     let mut rows = Vec::new();
     println!(
         "CPU: the plugin's systems per frame, median of {frames} frames (release builds give the figures that count)"
@@ -360,6 +371,25 @@ fn main() {
     };
     rows.push(cpu_row("animated_skin16", sdf_cpu));
     rows.push(cpu_row("animated_skin16_frame", sdf_frame - joints_frame));
+    rows
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let quick = args.iter().any(|a| a == "--quick");
+    let out = args
+        .iter()
+        .position(|a| a == "--out")
+        .and_then(|i| args.get(i + 1))
+        .map_or(PathBuf::from("out/frame_budget"), PathBuf::from);
+    std::fs::create_dir_all(&out).unwrap_or_else(|e| panic!("cannot create {}: {e}", out.display()));
+    // `--gpu-only`: the trace rows alone (they do not depend on the Rust build profile).
+    let gpu_only = args.iter().any(|a| a == "--gpu-only");
+    let frames = if quick { 10 } else { 30 };
+    let mut rows = Vec::new();
+    if !gpu_only {
+        rows.extend(cpu_rows(frames));
+    }
     let (size, repeats) = if quick { (128, 1) } else { (256, 3) };
     println!("GPU: one trace dispatch at {size}x{size}, median of {repeats}, against the minimal shader ...");
     let gpu = gpu::Gpu::new();

@@ -54,6 +54,14 @@ pub(crate) struct NlstPipelines {
     /// The NLST tracer per set of deformer kinds (bits `1 << kind`): each
     /// pipeline leaves out the kinds its objects lack. Queued on first use.
     pub traces: HashMap<u32, CachedComputePipelineId>,
+    /// By deformer kinds and program hash, the program and its tracer: `None`
+    /// where no shader could be generated.
+    #[allow(clippy::type_complexity)]
+    specialised: HashMap<(u32, u64), (Vec<u32>, Option<CachedComputePipelineId>)>,
+    /// Generated shaders so far (their asset ids are numbered from it).
+    specialised_shaders: u128,
+    /// Traces given their specialised tracer since the count was last taken.
+    pub specialised_in_use: usize,
     trace_shader: Handle<Shader>,
     /// The inverse-mapping baselines' tracer, queued when first used (it is
     /// only for comparisons, and lavapipe takes minutes to compile a tracer).
@@ -67,26 +75,42 @@ pub(crate) struct NlstPipelines {
 
 impl NlstPipelines {
     /// The tracing pipeline for a [`nlst::gpu::trace_method`] value and an
-    /// object's deformer kinds, queued on first use.
-    pub fn trace_for(&mut self, method: u32, kinds: u32, pipeline_cache: &PipelineCache) -> CachedComputePipelineId {
+    /// object's deformer kinds, queued on first use. With `program` (the
+    /// object's SDF program), the tracer generated for that program once it
+    /// has compiled, the generic one until then (or where it fails).
+    pub fn trace_for(
+        &mut self,
+        method: u32,
+        kinds: u32,
+        program: Option<&SpecialisedProgram>,
+        pipeline_cache: &mut PipelineCache,
+    ) -> CachedComputePipelineId {
         use nlst::gpu::trace_method::{INVERSE, REDUCED};
         if method != INVERSE && method != REDUCED {
-            let (layouts, shader) = (vec![self.object_layout.clone(), self.trace_layout.clone()], &self.trace_shader);
-            return *self.traces.entry(kinds).or_insert_with(|| {
-                let shader_defs = nlst::gpu::DEFORMER_KINDS
-                    .iter()
-                    .filter(|(kind, _)| kinds & (1 << kind) == 0)
-                    .map(|(_, name)| ShaderDefVal::from(format!("NLST_NO_{name}")))
-                    .collect();
-                pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
-                    label: Some(format!("nlst_trace_{kinds:02x}").into()),
-                    layout: layouts,
-                    shader: shader.clone(),
-                    shader_defs,
-                    entry_point: Some("trace_main".into()),
-                    ..default()
-                })
-            });
+            let generic = match self.traces.get(&kinds) {
+                Some(id) => *id,
+                None => {
+                    let id = self.queue_trace(kinds, self.trace_shader.clone(), "generic", pipeline_cache);
+                    *self.traces.entry(kinds).or_insert(id)
+                }
+            };
+            let Some(program) = program else { return generic };
+            let specialised = match self.specialised.get(&(kinds, program.hash)).filter(|(key, _)| *key == program.key)
+            {
+                Some((_, id)) => *id,
+                None => {
+                    let id = self.queue_specialised(kinds, program, pipeline_cache);
+                    self.specialised.insert((kinds, program.hash), (program.key.clone(), id));
+                    id
+                }
+            };
+            return match specialised {
+                Some(id) if pipeline_cache.get_compute_pipeline(id).is_some() => {
+                    self.specialised_in_use += 1;
+                    id
+                }
+                _ => generic,
+            };
         }
         *self.baseline_trace.get_or_insert_with(|| {
             pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
@@ -98,7 +122,72 @@ impl NlstPipelines {
             })
         })
     }
+
+    /// Queues the NLST tracer of `shader` for objects with deformer `kinds`.
+    fn queue_trace(
+        &self,
+        kinds: u32,
+        shader: Handle<Shader>,
+        label: &str,
+        pipeline_cache: &PipelineCache,
+    ) -> CachedComputePipelineId {
+        let shader_defs = crate::shaders::trace_shader_defs(kinds).into_iter().map(ShaderDefVal::from).collect();
+        pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
+            label: Some(format!("nlst_trace_{label}_{kinds:02x}").into()),
+            layout: vec![self.object_layout.clone(), self.trace_layout.clone()],
+            shader,
+            shader_defs,
+            entry_point: Some("trace_main".into()),
+            ..default()
+        })
+    }
+
+    /// Hands the tracer of `program` to the pipeline cache and queues it;
+    /// `None` where no module could be generated for it.
+    fn queue_specialised(
+        &mut self,
+        kinds: u32,
+        program: &SpecialisedProgram,
+        pipeline_cache: &mut PipelineCache,
+    ) -> Option<CachedComputePipelineId> {
+        let Some(module) = program.module.as_deref() else {
+            warn_once!("bevy_nlst: an SDF program could not be specialised; it is traced by the interpreter");
+            return None;
+        };
+        self.specialised_shaders += 1;
+        let n = self.specialised_shaders;
+        let handle = Handle::<Shader>::from(bevy::asset::uuid::Uuid::from_u128(SPECIALISED_SHADER_IDS + n));
+        let source = crate::shaders::specialised_trace_shader_from(module);
+        let path = format!("bevy_nlst/trace_specialised_{n}.wgsl");
+        pipeline_cache.set_shader(handle.id(), Shader::from_wgsl(source, path));
+        Some(self.queue_trace(kinds, handle, &format!("program{n}"), pipeline_cache))
+    }
 }
+
+/// An object's SDF program as a specialised tracer needs it (made when the
+/// object is uploaded, so a frame only looks its tracer up).
+pub(crate) struct SpecialisedProgram {
+    /// Instruction words, then the constants' bits: equal for equal programs.
+    key: Vec<u32>,
+    /// The hash of `key`.
+    hash: u64,
+    /// The generated program module; `None` where the program is invalid.
+    module: Option<String>,
+}
+
+impl SpecialisedProgram {
+    pub fn of(object: &nlst::gpu::GpuObject) -> Self {
+        use std::hash::{BuildHasher, BuildHasherDefault, DefaultHasher};
+        let (code, constants) = object.sdf_program();
+        let key: Vec<u32> = code.iter().copied().chain(constants.iter().map(|c| c.to_bits())).collect();
+        let hash = BuildHasherDefault::<DefaultHasher>::default().hash_one(&key);
+        SpecialisedProgram { key, hash, module: nlst::sdf::specialised_wgsl(code, constants) }
+    }
+}
+
+/// The asset ids of generated tracer shaders start here (a random base, so
+/// they meet no other asset's).
+const SPECIALISED_SHADER_IDS: u128 = 0x6e6c_7374_5f73_7065_6300_0000_0000_0000;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub(crate) struct CompositeKey {
@@ -184,6 +273,9 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
         rects_layout,
         composite_layout,
         traces: HashMap::new(),
+        specialised: HashMap::new(),
+        specialised_shaders: 0,
+        specialised_in_use: 0,
         trace_shader: shaders.trace.clone(),
         baseline_trace: None,
         deform_vertices,

@@ -15,7 +15,7 @@ use bevy::render::view::{ExtractedView, Msaa, ViewTarget};
 use nlst::gpu::{GpuTraceParams, TRACE_PARAMS_BYTES, f32_bytes, gpu_gradient_step, trace_method, u32_bytes};
 
 use super::extract::ExtractedSdfObjects;
-use super::pipelines::{CompositeKey, CompositeUniform, NlstPipelines};
+use super::pipelines::{CompositeKey, CompositeUniform, NlstPipelines, SpecialisedProgram};
 use super::timing::RenderCpuTime;
 use crate::settings::NlstDebugView;
 
@@ -38,6 +38,8 @@ pub(crate) struct CachedObject {
     nodes: u32,
     /// Its deformer kinds, bits `1 << kind` (which trace pipeline it takes).
     kinds: u32,
+    /// Its SDF program (which specialised tracer it takes).
+    program: SpecialisedProgram,
 }
 
 /// Uploaded objects by main-world entity.
@@ -138,6 +140,7 @@ pub(crate) fn prepare_objects(
                 vertices: o.gpu.layout.hull_vertex_count,
                 nodes: o.gpu.layout.bvh_node_count,
                 kinds: o.gpu.deformer_kinds(),
+                program: SpecialisedProgram::of(&o.gpu),
             },
         );
     }
@@ -290,7 +293,7 @@ pub(crate) fn prepare_views(
     device: Res<RenderDevice>,
     queue: Res<RenderQueue>,
     pipelines: Option<ResMut<NlstPipelines>>,
-    pipeline_cache: Res<PipelineCache>,
+    mut pipeline_cache: ResMut<PipelineCache>,
     mut specializer: ResMut<SpecializedRenderPipelines<NlstPipelines>>,
     time: Res<RenderCpuTime>,
 ) {
@@ -443,11 +446,17 @@ pub(crate) fn prepare_views(
                 entry.materials.as_entire_binding(),
             )),
         );
+        let specialise = objects.settings.specialise_programs;
+        let traces = traced
+            .iter()
+            .map(|(_, c)| {
+                let program = specialise.then_some(&c.program);
+                (c.bind_group.clone(), pipelines.trace_for(method, c.kinds, program, &mut pipeline_cache))
+            })
+            .collect();
+        time.add_specialised(std::mem::take(&mut pipelines.specialised_in_use));
         commands.entity(view_entity).insert(NlstViewPasses {
-            objects: traced
-                .iter()
-                .map(|(_, c)| (c.bind_group.clone(), pipelines.trace_for(method, c.kinds, &pipeline_cache)))
-                .collect(),
+            objects: traces,
             composite_pipeline,
             rects_bind_group,
             trace_bind_group,

@@ -1,14 +1,24 @@
-//! CPU time of the plugin's render-world systems, carried to the main world's
-//! [`crate::NlstDiagnostics`] (benchmarks and inspectors read it there).
+//! CPU time of the plugin's render-world systems, and what they traced, carried
+//! to the main world's [`crate::NlstDiagnostics`] (benchmarks and inspectors
+//! read it there).
 
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use bevy::prelude::*;
 
-/// Shared by both worlds: `(this render frame so far, the last whole one)`, ms.
+/// Shared by both worlds: this render frame so far, and the last whole one.
 #[derive(Resource, Clone, Default)]
-pub(crate) struct RenderCpuTime(Arc<Mutex<(f64, f64)>>);
+pub(crate) struct RenderCpuTime(Arc<Mutex<[RenderFrame; 2]>>);
+
+/// One render frame's figures.
+#[derive(Clone, Copy, Default)]
+pub(crate) struct RenderFrame {
+    /// CPU time of the plugin's systems, ms.
+    pub cpu_ms: f64,
+    /// Object traces (objects × views) that ran their specialised tracer.
+    pub specialised_traces: usize,
+}
 
 /// Adds the time until it is dropped to the render frame's total.
 pub(crate) struct Timed<'a>(&'a RenderCpuTime, Instant);
@@ -16,7 +26,7 @@ pub(crate) struct Timed<'a>(&'a RenderCpuTime, Instant);
 impl Drop for Timed<'_> {
     fn drop(&mut self) {
         let ms = self.1.elapsed().as_secs_f64() * 1e3;
-        self.0.0.lock().unwrap_or_else(|e| e.into_inner()).0 += ms;
+        self.0.0.lock().unwrap_or_else(|e| e.into_inner())[0].cpu_ms += ms;
     }
 }
 
@@ -26,19 +36,26 @@ impl RenderCpuTime {
         Timed(self, Instant::now())
     }
 
-    /// Closes the last render frame's total (called first thing each render frame).
-    pub fn next_frame(&self) {
-        let mut t = self.0.lock().unwrap_or_else(|e| e.into_inner());
-        *t = (0.0, t.0);
+    /// Counts object traces that run their specialised tracer this frame.
+    pub fn add_specialised(&self, traces: usize) {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())[0].specialised_traces += traces;
     }
 
-    /// The last whole render frame's total.
-    pub fn last(&self) -> f64 {
-        self.0.lock().unwrap_or_else(|e| e.into_inner()).1
+    /// Closes the last render frame (called first thing each render frame).
+    pub fn next_frame(&self) {
+        let mut t = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        *t = [RenderFrame::default(), t[0]];
+    }
+
+    /// The last whole render frame.
+    pub fn last(&self) -> RenderFrame {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())[1]
     }
 }
 
-/// Main world: the render world's last total into the diagnostics.
+/// Main world: the render world's last frame into the diagnostics.
 pub(crate) fn read_render_cpu_time(time: Res<RenderCpuTime>, mut diagnostics: ResMut<crate::NlstDiagnostics>) {
-    diagnostics.render_cpu_ms = time.last();
+    let last = time.last();
+    diagnostics.render_cpu_ms = last.cpu_ms;
+    diagnostics.specialised_traces = last.specialised_traces;
 }

@@ -224,6 +224,15 @@ impl GpuObject {
         o
     }
 
+    /// The shape's instruction words and constants (what a specialised
+    /// tracer is generated from, [`crate::sdf::specialised_wgsl`]).
+    pub fn sdf_program(&self) -> (&[u32], &[f32]) {
+        let l = &self.layout;
+        let code = self.words.get(l.sdf_code as usize..(l.sdf_code + l.sdf_code_len) as usize).unwrap_or(&[]);
+        let constants = self.floats.get(l.sdf_consts as usize..l.hull_rest as usize).unwrap_or(&[]);
+        (code, constants)
+    }
+
     /// The kinds of deformer layer in this object's stack, as bits `1 << kind`.
     pub fn deformer_kinds(&self) -> u32 {
         let l = &self.layout;

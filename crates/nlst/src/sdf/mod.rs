@@ -16,8 +16,10 @@ mod eval;
 mod node;
 mod opcode;
 mod program;
+mod specialised;
 
 pub use error::SdfError;
 pub use node::SdfNode;
 pub use opcode::{MAX_STACK, Op, PRIMITIVE_HEADER_LEN, wgsl_definitions};
 pub use program::SdfProgram;
+pub use specialised::specialised_wgsl;

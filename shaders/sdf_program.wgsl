@@ -1,0 +1,38 @@
+// The SDF program interpreter's loop: mirrors crates/nlst/src/sdf/eval.rs.
+// The plugin replaces this module by the program written out as straight-line
+// code (nlst::SdfProgram::specialised_wgsl) once that shader is compiled.
+
+// The program's constant pool: the object's buffer.
+fn sdf_c(i: u32) -> f32 {
+    return floats[object_layout.sdf_consts + i];
+}
+
+fn sdf_v(i: u32) -> vec3<f32> {
+    return load_vec3(object_layout.sdf_consts + i);
+}
+
+fn sdf_distance(p: vec3<f32>) -> f32 {
+    var stack: array<f32, SDF_MAX_STACK>;
+    var top = 0u;
+    for (var i = 0u; i < object_layout.sdf_code_len; i++) {
+        let word = words[object_layout.sdf_code + i];
+        let op = word & 0xffu;
+        let o = word >> 8u;
+        switch op {
+            case OP_SPHERE, OP_BOX, OP_CAPSULE, OP_CYLINDER, OP_TORUS, OP_PLANE, OP_CONE, OP_ELLIPSOID: {
+                stack[min(top, SDF_MAX_STACK - 1u)] = sdf_primitive_at(op, p, o);
+                top = min(top + 1u, SDF_MAX_STACK);
+            }
+            case OP_ROUND, OP_ONION: {
+                stack[max(top, 1u) - 1u] = sdf_unary(op, stack[max(top, 1u) - 1u], o);
+            }
+            default: {
+                // Binary operations: validated programs never underflow.
+                let t = max(top, 2u);
+                stack[t - 2u] = sdf_binary(op, stack[t - 2u], stack[t - 1u], o);
+                top = t - 1u;
+            }
+        }
+    }
+    return stack[0];
+}
