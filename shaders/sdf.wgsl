@@ -1,7 +1,8 @@
 // SDF primitives and instructions, shared by the interpreter (sdf_program.wgsl)
 // and the specialised programs: mirrors crates/nlst/src/sdf/eval.rs, opcode for
-// opcode (the opcodes are generated from crates/nlst/src/sdf/opcode.rs). The
-// program module defines where constants come from: sdf_c(i), sdf_v(i).
+// opcode (the opcodes are generated from crates/nlst/src/sdf/opcode.rs). Every
+// helper takes its operands as values: the interpreter reads them from the
+// constant pool, a specialised program has them as literals.
 
 fn smooth_min(a: f32, b: f32, k: f32) -> f32 {
     if (k <= 0.0) {
@@ -50,45 +51,47 @@ fn sd_ellipsoid(p: vec3<f32>, r: vec3<f32>) -> f32 {
     return (length(p / r) - 1.0) * min(r.x, min(r.y, r.z));
 }
 
-fn sdf_primitive(op: u32, q: vec3<f32>, a: u32) -> f32 {
+// A primitive at `q` in its own frame, its parameters in opcode order: the
+// first four in `x`, the next three in `y` (a capsule's seven; the others fewer).
+fn sdf_primitive(op: u32, q: vec3<f32>, x: vec4<f32>, y: vec3<f32>) -> f32 {
     switch op {
-        case OP_SPHERE: { return length(q) - sdf_c(a); }
-        case OP_BOX: { return sd_box(q, sdf_v(a)); }
-        case OP_CAPSULE: { return sd_capsule(q, sdf_v(a), sdf_v(a + 3u), sdf_c(a + 6u)); }
-        case OP_CYLINDER: { return sd_cylinder(q, sdf_c(a), sdf_c(a + 1u)); }
-        case OP_TORUS: { return length(vec2<f32>(length(q.xz) - sdf_c(a), q.y)) - sdf_c(a + 1u); }
-        case OP_PLANE: { return dot(q, sdf_v(a)) - sdf_c(a + 3u); }
-        case OP_CONE: { return sd_cone(q, sdf_c(a), sdf_c(a + 1u)); }
-        case OP_ELLIPSOID: { return sd_ellipsoid(q, sdf_v(a)); }
+        case OP_SPHERE: { return length(q) - x.x; }
+        case OP_BOX: { return sd_box(q, x.xyz); }
+        case OP_CAPSULE: { return sd_capsule(q, x.xyz, vec3<f32>(x.w, y.x, y.y), y.z); }
+        case OP_CYLINDER: { return sd_cylinder(q, x.x, x.y); }
+        case OP_TORUS: { return length(vec2<f32>(length(q.xz) - x.x, q.y)) - x.y; }
+        case OP_PLANE: { return dot(q, x.xyz) - x.w; }
+        case OP_CONE: { return sd_cone(q, x.x, x.y); }
+        case OP_ELLIPSOID: { return sd_ellipsoid(q, x.xyz); }
         default: { return 0.0; }
     }
 }
 
-// A primitive instruction at constant offset `o`: the header's affine map into
-// the primitive's frame, the primitive, the output scale.
-fn sdf_primitive_at(op: u32, p: vec3<f32>, o: u32) -> f32 {
-    let q = mat3x3<f32>(sdf_v(o), sdf_v(o + 3u), sdf_v(o + 6u)) * p + sdf_v(o + 9u);
-    return sdf_c(o + 12u) * sdf_primitive(op, q, o + SDF_PRIMITIVE_HEADER_LEN);
+// A primitive instruction: its header's affine map into the primitive's frame
+// (local = m·p + c), the primitive, the output scale s.
+fn sdf_primitive_value(op: u32, p: vec3<f32>, m: mat3x3<f32>, c: vec3<f32>, s: f32, x: vec4<f32>, y: vec3<f32>) -> f32 {
+    return s * sdf_primitive(op, m * p + c, x, y);
 }
 
-// A unary instruction rewriting the value `v`.
-fn sdf_unary(op: u32, v: f32, o: u32) -> f32 {
+// A unary instruction rewriting the value `v`; `k` its operand.
+fn sdf_unary(op: u32, v: f32, k: f32) -> f32 {
     switch op {
-        case OP_ROUND: { return v - sdf_c(o); }
-        case OP_ONION: { return abs(v) - sdf_c(o); }
+        case OP_ROUND: { return v - k; }
+        case OP_ONION: { return abs(v) - k; }
         default: { return v; }
     }
 }
 
-// A binary instruction combining `a` (below) and `b` (top).
-fn sdf_binary(op: u32, a: f32, b: f32, o: u32) -> f32 {
+// A binary instruction combining `a` (below) and `b` (top); `k` its operand
+// (the smooth ones' blend radius).
+fn sdf_binary(op: u32, a: f32, b: f32, k: f32) -> f32 {
     switch op {
         case OP_UNION: { return min(a, b); }
         case OP_INTERSECTION: { return max(a, b); }
         case OP_SUBTRACTION: { return max(a, -b); }
-        case OP_SMOOTH_UNION: { return smooth_min(a, b, sdf_c(o)); }
-        case OP_SMOOTH_INTERSECTION: { return -smooth_min(-a, -b, sdf_c(o)); }
-        case OP_SMOOTH_SUBTRACTION: { return -smooth_min(-a, b, sdf_c(o)); }
+        case OP_SMOOTH_UNION: { return smooth_min(a, b, k); }
+        case OP_SMOOTH_INTERSECTION: { return -smooth_min(-a, -b, k); }
+        case OP_SMOOTH_SUBTRACTION: { return -smooth_min(-a, b, k); }
         default: { return 0.0; }
     }
 }

@@ -1,4 +1,6 @@
-// The SDF program interpreter's loop: mirrors crates/nlst/src/sdf/eval.rs.
+// The SDF program interpreter: mirrors crates/nlst/src/sdf/eval.rs. It reads
+// each instruction's operands from the constant pool (a primitive's seven
+// parameter slots even where it has fewer: the extra values are not used).
 // The plugin replaces this module by the program written out as straight-line
 // code (nlst::SdfProgram::specialised_wgsl) once that shader is compiled.
 
@@ -20,16 +22,20 @@ fn sdf_distance(p: vec3<f32>) -> f32 {
         let o = word >> 8u;
         switch op {
             case OP_SPHERE, OP_BOX, OP_CAPSULE, OP_CYLINDER, OP_TORUS, OP_PLANE, OP_CONE, OP_ELLIPSOID: {
-                stack[min(top, SDF_MAX_STACK - 1u)] = sdf_primitive_at(op, p, o);
+                let m = mat3x3<f32>(sdf_v(o), sdf_v(o + 3u), sdf_v(o + 6u));
+                let a = o + SDF_PRIMITIVE_HEADER_LEN;
+                let x = vec4<f32>(sdf_v(a), sdf_c(a + 3u));
+                let d = sdf_primitive_value(op, p, m, sdf_v(o + 9u), sdf_c(o + 12u), x, sdf_v(a + 4u));
+                stack[min(top, SDF_MAX_STACK - 1u)] = d;
                 top = min(top + 1u, SDF_MAX_STACK);
             }
             case OP_ROUND, OP_ONION: {
-                stack[max(top, 1u) - 1u] = sdf_unary(op, stack[max(top, 1u) - 1u], o);
+                stack[max(top, 1u) - 1u] = sdf_unary(op, stack[max(top, 1u) - 1u], sdf_c(o));
             }
             default: {
                 // Binary operations: validated programs never underflow.
                 let t = max(top, 2u);
-                stack[t - 2u] = sdf_binary(op, stack[t - 2u], stack[t - 1u], o);
+                stack[t - 2u] = sdf_binary(op, stack[t - 2u], stack[t - 1u], sdf_c(o));
                 top = t - 1u;
             }
         }

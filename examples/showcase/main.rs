@@ -2,12 +2,12 @@
 //! blob (loaded from `assets/shapes/blob.sdf.ron`) and a bending worm, lit by
 //! the scene's lights, seen by an orbiting camera.
 //!
-//! With the `window` feature and a display it opens a window. Otherwise it
-//! renders frames headless and writes them to `out/showcase/` (it prints the
-//! paths):
+//! With a display it opens a window. Otherwise it renders frames headless and
+//! writes them to `out/showcase/` (it prints the paths and its progress):
 //!
 //! ```sh
-//! cargo run --release --features window --example showcase
+//! ./x showcase                    # installs the software Vulkan driver where none is
+//! cargo run --example showcase    # the same, once a Vulkan driver is there
 //! ```
 
 use std::time::Duration;
@@ -24,6 +24,7 @@ mod scene;
 use scene::{Orbit, animate, orbit, setup};
 
 fn main() {
+    require_gpu_adapter();
     let mut app = App::new();
     // Headless, each frame advances the animation by a fixed step.
     let windowed = bevy_nlst::headless::add_window_or_headless_plugins(&mut app, Duration::from_millis(250));
@@ -53,4 +54,20 @@ fn run_headless(mut app: App) {
         println!("wrote {} ({:.0} s)", path.display(), start.elapsed().as_secs_f64());
     }
     println!("showcase: {FRAMES} headless frames ({SIZE}x{SIZE}) in {}", dir.display());
+}
+
+/// Stops with what to install where no adapter exists (Bevy would panic with
+/// "Unable to find a GPU!" after the build).
+fn require_gpu_adapter() {
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
+    match futures_lite::future::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default())) {
+        Ok(adapter) => println!("showcase: rendering on {}", adapter.get_info().name),
+        Err(e) => {
+            eprintln!(
+                "showcase: no GPU adapter ({e}). Install a Vulkan driver: on Debian or Ubuntu without a GPU, \
+                 `./x setup` installs the software one (mesa-vulkan-drivers), or run `./x showcase`."
+            );
+            std::process::exit(1);
+        }
+    }
 }
