@@ -1,5 +1,6 @@
 //! What users spawn: a shape, its material, its hull, and deformers.
 
+use bevy::camera::visibility::VisibilityClass;
 use bevy::prelude::*;
 use nlst::deform::Deformer;
 
@@ -9,9 +10,16 @@ use crate::hull_update::HullState;
 /// An SDF object: the shape to draw. Spawning it adds a [`DeformationHull`], an
 /// [`SdfMaterial`], a [`Transform`] and [`Visibility`]. The shape is drawn at its
 /// entity's transform, bent by every [`SdfDeformer`] whose [`DeformerOf`] points here.
+///
+/// Bevy's visibility decides which cameras trace it: its `RenderLayers`, and
+/// its bounds against each camera's frustum. The plugin keeps the entity's
+/// `Aabb` (the hull's rest bounds) while it has no deformer layers; with
+/// layers it has none and is not frustum culled (its deformed bounds are the
+/// GPU's).
 #[derive(Component, Reflect, Clone, Debug, Default)]
 #[reflect(Component, Default)]
-#[require(DeformationHull, SdfMaterial, Transform, Visibility)]
+#[require(DeformationHull, SdfMaterial, Transform, Visibility, VisibilityClass)]
+#[component(on_add = bevy::camera::visibility::add_visibility_class::<SdfShape>)]
 pub struct SdfShape(pub Handle<Sdf>);
 
 /// How an SDF object is lit, with the meaning `StandardMaterial` gives these fields.

@@ -8,6 +8,7 @@
 use std::collections::HashSet;
 use std::sync::Arc;
 
+use bevy::camera::primitives::Aabb;
 use bevy::prelude::*;
 use nlst::deform::{DeformStack, Deformer};
 use nlst::gpu::{GpuObject, GpuStack};
@@ -80,6 +81,7 @@ pub fn update_hulls(
     deformers: Query<&SdfDeformer>,
     settings: Res<NlstSettings>,
     mut diagnostics: ResMut<NlstDiagnostics>,
+    mut commands: Commands,
 ) {
     let start = std::time::Instant::now();
     let (mut rebuilt, mut restacked) = (0, 0);
@@ -169,12 +171,31 @@ pub fn update_hulls(
                 state.gpu = Some(Arc::new(GpuObject::encode(sdf.program(), &stack, &deformed)));
             }
         }
+        // Culling bounds where they are known on the CPU: without layers the
+        // rest hull's box encloses the shape.
+        match (&state.rest, stack.layers.is_empty() && state.gpu.is_some()) {
+            (Some(rest), true) => {
+                commands.entity(entity).try_insert(rest_bounds(rest));
+            }
+            _ => {
+                commands.entity(entity).try_remove::<Aabb>();
+            }
+        }
         computed.state = Some(state);
         rebuilt += 1;
     }
     diagnostics.hulls_rebuilt = rebuilt;
     diagnostics.stacks_updated = restacked;
     diagnostics.hull_update_ms = start.elapsed().as_secs_f64() * 1e3;
+}
+
+/// The box around a rest hull's vertices.
+fn rest_bounds(rest: &RestHull) -> Aabb {
+    let (lo, hi) = rest.positions.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), p| {
+        let p = p.as_vec3();
+        (lo.min(p), hi.max(p))
+    });
+    if lo.cmple(hi).all() { Aabb::from_min_max(lo, hi) } else { Aabb::from_min_max(Vec3::ZERO, Vec3::ZERO) }
 }
 
 impl NlstDiagnostics {
@@ -199,7 +220,10 @@ pub struct NlstDiagnostics {
     /// CPU time of the plugin's render-world systems in the last rendered
     /// frame (extraction, buffers, hull-update and trace commands), milliseconds.
     pub render_cpu_ms: f64,
-    /// Object traces (objects × views) in the last rendered frame that ran the
+    /// Object traces in the last rendered frame: each object once per view
+    /// that sees it (its render layers, its bounds in the view's frustum).
+    pub traces: usize,
+    /// Of [`Self::traces`], those that ran the
     /// tracer generated for their SDF program (the rest ran the interpreter,
     /// see [`crate::settings::NlstSettings::specialise_programs`]).
     pub specialised_traces: usize,

@@ -453,3 +453,49 @@ fn specialised_tracers_take_over_and_draw_what_the_interpreter_draws() {
         .count();
     assert!(differ <= 8, "{differ} of 4096 pixels differ between the interpreter and the specialised tracers");
 }
+
+#[test]
+fn render_layers_decide_which_camera_traces_an_object() {
+    use bevy::camera::visibility::RenderLayers;
+    let mut app = headless_app();
+    let sphere = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.8)).unwrap());
+    app.world_mut().spawn((SdfShape(sphere), unlit_sdf(Color::srgb(0.0, 1.0, 0.0)), RenderLayers::layer(1)));
+    let (camera, image) =
+        spawn_camera(&mut app, 64, 64, Vec3::new(0.0, 0.0, 4.0), Vec3::ZERO, TextureFormat::Rgba8UnormSrgb);
+    // The camera is on layer 0 only.
+    let hidden = green_pixels(&capture(&mut app, &image, 2));
+    assert_eq!(hidden, 0, "an object on layer 1 must not show in a layer-0 camera");
+    assert_eq!(app.world().resource::<NlstDiagnostics>().traces, 0, "nor be traced");
+    app.world_mut().entity_mut(camera).insert(RenderLayers::from_layers(&[0, 1]));
+    let shown = green_pixels(&capture(&mut app, &image, 1));
+    assert!(shown > 300, "a camera on layers 0 and 1 shows it: {shown} pixels");
+    assert_eq!(app.world().resource::<NlstDiagnostics>().traces, 1);
+}
+
+#[test]
+fn an_object_outside_the_frustum_is_not_traced() {
+    let mut app = headless_app();
+    let sphere = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.5)).unwrap());
+    let green = unlit_sdf(Color::srgb(0.0, 1.0, 0.0));
+    app.world_mut().spawn((SdfShape(sphere.clone()), green.clone()));
+    let outside = app.world_mut().spawn((SdfShape(sphere.clone()), green, Transform::from_xyz(40.0, 0.0, 0.0))).id();
+    let (_, image) =
+        spawn_camera(&mut app, 64, 64, Vec3::new(0.0, 0.0, 4.0), Vec3::ZERO, TextureFormat::Rgba8UnormSrgb);
+    let seen = green_pixels(&capture(&mut app, &image, 2));
+    assert!(seen > 100, "the object in view shows: {seen} pixels");
+    let diagnostics = app.world().resource::<NlstDiagnostics>();
+    assert_eq!(diagnostics.traces, 1, "only the object in the frustum is traced");
+    assert!(app.world().get::<bevy::camera::primitives::Aabb>(outside).is_some(), "a rigid object has bounds");
+    // Moved into view, it is traced again.
+    app.world_mut().entity_mut(outside).insert(Transform::from_xyz(1.2, 0.0, 0.0));
+    let both = green_pixels(&capture(&mut app, &image, 1));
+    assert!(both > seen + 50, "both show: {both} vs {seen} pixels");
+    assert_eq!(app.world().resource::<NlstDiagnostics>().traces, 2);
+    // With a layer its deformed bounds are the GPU's: no CPU bounds, never culled.
+    let grab = Kelvinlet::grab(DVec3::new(0.0, 0.5, 0.0), 0.3, DVec3::new(0.0, 0.3, 0.0));
+    app.world_mut().spawn((SdfDeformer::new(Deformer::Kelvinlet(grab), 0), DeformerOf(outside)));
+    app.world_mut().entity_mut(outside).insert(Transform::from_xyz(40.0, 0.0, 0.0));
+    capture(&mut app, &image, 1);
+    assert!(app.world().get::<bevy::camera::primitives::Aabb>(outside).is_none());
+    assert_eq!(app.world().resource::<NlstDiagnostics>().traces, 2);
+}

@@ -1,7 +1,11 @@
 //! Main world to render world: each drawable object's encoding and stack
 //! (shared, not copied), placement and material; the lights; the settings.
 
+use std::any::TypeId;
+use std::collections::HashMap;
 use std::sync::Arc;
+
+use bevy::camera::visibility::VisibleEntities;
 
 use bevy::light::{DirectionalLight, GlobalAmbientLight, PointLight};
 use bevy::math::Affine3A;
@@ -10,7 +14,7 @@ use bevy::render::Extract;
 use nlst::gpu::{GpuObject, GpuStack};
 
 use super::CompositeLight;
-use crate::components::{ComputedSdfHull, SdfMaterial};
+use crate::components::{ComputedSdfHull, SdfMaterial, SdfShape};
 use crate::settings::NlstSettings;
 
 /// Lights the composite takes, at most.
@@ -32,12 +36,15 @@ pub(crate) struct ExtractedObject {
 #[derive(Resource, Default)]
 pub(crate) struct ExtractedSdfObjects {
     pub objects: Vec<ExtractedObject>,
+    /// Per camera (main-world entity), the SDF objects it sees, sorted: Bevy's
+    /// visibility (render layers, frustum against the objects' `Aabb`).
+    pub visible: HashMap<Entity, Vec<Entity>>,
     pub settings: NlstSettings,
     pub lights: Vec<CompositeLight>,
     pub ambient: Vec4,
 }
 
-type DrawnShape<'a> = (Entity, &'a ComputedSdfHull, &'a SdfMaterial, &'a GlobalTransform, &'a InheritedVisibility);
+type DrawnShape<'a> = (Entity, &'a ComputedSdfHull, &'a SdfMaterial, &'a GlobalTransform, &'a ViewVisibility);
 
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn extract_sdf_objects(
@@ -47,6 +54,7 @@ pub(crate) fn extract_sdf_objects(
     directional: Extract<Query<(&DirectionalLight, &GlobalTransform, &InheritedVisibility)>>,
     point: Extract<Query<(&PointLight, &GlobalTransform, &InheritedVisibility)>>,
     ambient: Extract<Option<Res<GlobalAmbientLight>>>,
+    cameras: Extract<Query<(Entity, &VisibleEntities), With<Camera>>>,
     time: Res<super::timing::RenderCpuTime>,
 ) {
     time.next_frame();
@@ -55,6 +63,7 @@ pub(crate) fn extract_sdf_objects(
     for (entity, hull, material, transform, visible) in &shapes {
         let Some(state) = hull.state.as_ref() else { continue };
         let Some(gpu) = state.gpu.as_ref() else { continue };
+        // Seen by no camera (hidden, or outside every view and its layers).
         if !visible.get() {
             continue;
         }
@@ -69,6 +78,15 @@ pub(crate) fn extract_sdf_objects(
             material: material.clone(),
         });
     }
+    for seen in out.visible.values_mut() {
+        seen.clear();
+    }
+    for (camera, entities) in &cameras {
+        let seen = out.visible.entry(camera).or_default();
+        seen.extend_from_slice(entities.get(TypeId::of::<SdfShape>()));
+        seen.sort_unstable();
+    }
+    out.visible.retain(|camera, _| cameras.contains(*camera));
     out.settings = settings.as_deref().cloned().unwrap_or_default();
     out.lights.clear();
     for (light, transform, visible) in &directional {

@@ -308,9 +308,18 @@ pub(crate) fn prepare_views(
             nlst::trace::TraceSettings::default()
         }
     };
-    let traced: Vec<(&super::extract::ExtractedObject, &CachedObject)> =
+    let ready: Vec<(&super::extract::ExtractedObject, &CachedObject)> =
         objects.objects.iter().filter_map(|o| cache.0.get(&o.entity).filter(|c| c.ready).map(|c| (o, c))).collect();
+    let mut traced = Vec::with_capacity(ready.len());
+    let mut traces = 0;
     for (view_entity, view, camera, target, msaa) in &views {
+        // What this view's camera sees (its render layers, its frustum).
+        traced.clear();
+        match objects.visible.get(&view.retained_view_entity.main_entity.id()) {
+            Some(seen) => traced.extend(ready.iter().filter(|(o, _)| seen.binary_search(&o.entity).is_ok())),
+            None => traced.extend(ready.iter()),
+        }
+        traces += traced.len();
         let size = UVec2::new(view.viewport.z, view.viewport.w);
         let projection = view.clip_from_view;
         // Orthographic views (clip_from_view[3][3] = 1) are not traced.
@@ -447,7 +456,7 @@ pub(crate) fn prepare_views(
             )),
         );
         let specialise = objects.settings.specialise_programs;
-        let traces = traced
+        let view_traces = traced
             .iter()
             .map(|(_, c)| {
                 let program = specialise.then_some(&c.program);
@@ -456,7 +465,7 @@ pub(crate) fn prepare_views(
             .collect();
         time.add_specialised(std::mem::take(&mut pipelines.specialised_in_use));
         commands.entity(view_entity).insert(NlstViewPasses {
-            objects: traces,
+            objects: view_traces,
             composite_pipeline,
             rects_bind_group,
             trace_bind_group,
@@ -464,4 +473,5 @@ pub(crate) fn prepare_views(
             args: entry.args.clone(),
         });
     }
+    time.add_traces(traces);
 }

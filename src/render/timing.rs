@@ -16,7 +16,9 @@ pub(crate) struct RenderCpuTime(Arc<Mutex<[RenderFrame; 2]>>);
 pub(crate) struct RenderFrame {
     /// CPU time of the plugin's systems, ms.
     pub cpu_ms: f64,
-    /// Object traces (objects × views) that ran their specialised tracer.
+    /// Object traces queued (each object in each view that sees it).
+    pub traces: usize,
+    /// Of these, the traces that ran their object's specialised tracer.
     pub specialised_traces: usize,
 }
 
@@ -41,6 +43,11 @@ impl RenderCpuTime {
         self.0.lock().unwrap_or_else(|e| e.into_inner())[0].specialised_traces += traces;
     }
 
+    /// Counts object traces queued this frame.
+    pub fn add_traces(&self, traces: usize) {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())[0].traces += traces;
+    }
+
     /// Closes the last render frame (called first thing each render frame).
     pub fn next_frame(&self) {
         let mut t = self.0.lock().unwrap_or_else(|e| e.into_inner());
@@ -57,5 +64,6 @@ impl RenderCpuTime {
 pub(crate) fn read_render_cpu_time(time: Res<RenderCpuTime>, mut diagnostics: ResMut<crate::NlstDiagnostics>) {
     let last = time.last();
     diagnostics.render_cpu_ms = last.cpu_ms;
+    diagnostics.traces = last.traces;
     diagnostics.specialised_traces = last.specialised_traces;
 }

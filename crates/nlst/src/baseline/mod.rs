@@ -1,4 +1,4 @@
-//! The "mesh, then deform" baseline (METHOD.md §1, item 3): mesh the undeformed
+//! The "mesh, then deform" baseline (docs/method.md, section 7): mesh the undeformed
 //! SDF at N³, deform the vertices by the same stack, cast rays against the mesh.
 //!
 //! Its cost per geometry change (sampling, meshing, deforming, building the

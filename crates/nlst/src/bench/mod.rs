@@ -1,5 +1,5 @@
 //! Speed against accuracy: every method's knob swept on the same scene, each
-//! point judged against the reference (METHOD.md §6).
+//! point judged against the reference (docs/method.md, section 7).
 //!
 //! - [`sweep`]: one row per (method, knob): error and cost, the columns of
 //!   `pareto.csv`.

@@ -1,4 +1,4 @@
-//! Error between two frames of the same view (METHOD.md §6).
+//! Error between two frames of the same view (docs/method.md, section 7).
 
 use glam::DVec3;
 use serde::{Deserialize, Serialize};

@@ -1,7 +1,7 @@
 //! Tracers of deformed SDFs, sharing one ray, settings and statistics type.
 //!
 //! - [`Method::Nlst`]: non-linear sphere tracing, the method of this crate.
-//! - [`Method::Reference`]: the independent ground truth (METHOD.md §6): tiny
+//! - [`Method::Reference`]: the independent ground truth (docs/method.md, section 7): tiny
 //!   world-space steps, continuation Newton for `D⁻¹`, bisection. Never uses the ODE.
 //! - [`Method::Sphere`]: ordinary sphere tracing of the *undeformed* shape, the
 //!   cost floor.

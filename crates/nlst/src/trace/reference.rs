@@ -1,4 +1,4 @@
-//! The independent reference (METHOD.md §6): march the world ray in tiny steps,
+//! The independent reference (docs/method.md, section 7): march the world ray in tiny steps,
 //! evaluate `f(D⁻¹(x(t)))` with continuation Newton (each solve from the last,
 //! residual < 1e-9 of the size), find the first sign change, bisect. It never
 //! integrates the ODE, so it can judge NLST. It marches only inside the
