@@ -7,8 +7,10 @@
 //!
 //! - [`sdf`]: SDF trees, their RON format, the flat program both the CPU and the
 //!   GPU interpret, and the CPU interpreter.
-//! - [`baseline`]: the mesh-then-deform renderer the tracers are measured against.
-//! - [`bench`]: speed against accuracy for every method, and the stability suite.
+//! - `baseline` (feature `bench`): the mesh-then-deform renderer the tracers
+//!   are measured against.
+//! - `bench` (feature `bench`): speed against accuracy for every method, and
+//!   the stability suite.
 //! - [`deform`]: forward maps with Jacobians (Kelvinlets, skinning, lattices,
 //!   warps) and their composition.
 //! - [`hull`]: the coarse mesh around a shape that gives each ray its start point.
@@ -44,7 +46,10 @@
 
 #![warn(missing_docs)]
 
+// The comparisons and benchmarks: not part of what the plugin draws with.
+#[cfg(feature = "bench")]
 pub mod baseline;
+#[cfg(feature = "bench")]
 pub mod bench;
 pub mod deform;
 pub mod frame;

@@ -4,6 +4,7 @@ mod camera;
 mod metrics;
 
 pub use camera::Camera;
+#[cfg(feature = "bench")]
 pub(crate) use metrics::percentile;
 pub use metrics::{ErrorMetrics, FrameImage, compare};
 
