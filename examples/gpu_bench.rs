@@ -16,7 +16,9 @@
 //! read `frame_ms`, a CPU time. `--sizes 512x512` and `--methods nlst,inverse`
 //! narrow the sweep.
 
-use std::path::PathBuf;
+#[path = "support/args.rs"]
+mod args;
+
 use std::time::{Duration, Instant};
 
 use bevy::camera::RenderTarget;
@@ -37,12 +39,8 @@ const WARMUP: usize = 4;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let quick = args.iter().any(|a| a == "--quick");
-    let out = args
-        .iter()
-        .position(|a| a == "--out")
-        .and_then(|i| args.get(i + 1))
-        .map_or(PathBuf::from("out/bench"), PathBuf::from);
+    let quick = args::flag(&args, "--quick");
+    let out = args::out_dir(&args, "out/bench");
     let frames: usize =
         args.iter().position(|a| a == "--frames").and_then(|i| args.get(i + 1)?.parse().ok()).unwrap_or(5);
     let scenes: &[&str] = if quick {
@@ -79,7 +77,6 @@ fn main() {
         })
         .collect();
 
-    std::fs::create_dir_all(&out).expect("create the output directory");
     let path = out.join("gpu.csv");
     let mut csv = String::from("scene,method,knob,width,height,gpu_ms,frame_ms,adapter\n");
     for &name in scenes {

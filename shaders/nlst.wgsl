@@ -154,45 +154,10 @@ fn finish_hit_undeformed(t0: f32, r: f32, segment: u32) -> Result {
     return hit_result(t, g, IDENTITY3, segment);
 }
 
-// sphere.rs: the undeformed shape, world space, the hull undeformed.
-fn trace_sphere() -> Result {
-    begin_walk();
-    for (var si = 0u; si < MAX_SEGMENTS; si++) {
-        let seg = next_segment(ray_o, ray_d);
-        if (!seg.ok) {
-            break;
-        }
-        var t = seg.t_enter;
-        loop {
-            if (stats.steps >= params.max_steps) {
-                return ended(OUTCOME_BUDGET_EXHAUSTED);
-            }
-            stats.steps += 1u;
-            let r = sdf_distance(ray_o + ray_d * t);
-            stats.sdf_evals += 1u;
-            let eps = hit_epsilon(t);
-            if (r < eps) {
-                return finish_hit_undeformed(t, r, si);
-            }
-            if (t > seg.t_exit + eps) {
-                break;
-            }
-            t += r;
-        }
-    }
-    return ended(OUTCOME_MISS);
-}
-
-// An object with no deformer layers (sphere.rs `trace` on one segment): the
-// straight ray sphere traced through the hull's bounding box, which encloses
-// the hull and so the shape. One box test per pixel instead of the hull walk:
-// the distance itself skips the empty space inside the box.
-fn trace_rigid() -> Result {
-    let span = box_interval(node_min(0u), node_max(0u), ray_o, 1.0 / ray_d);
-    if (!(span.x <= span.y) || span.y < 0.0) {
-        return ended(OUTCOME_MISS);
-    }
-    var t = max(span.x, 0.0);
+// sphere.rs `trace`'s inner loop: the straight ray from t_start to t_exit: a hit, a spent
+// budget, or OUTCOME_MISS where it leaves the interval.
+fn march_straight(t_start: f32, t_exit: f32, segment: u32) -> Result {
+    var t = t_start;
     loop {
         if (stats.steps >= params.max_steps) {
             return ended(OUTCOME_BUDGET_EXHAUSTED);
@@ -202,14 +167,42 @@ fn trace_rigid() -> Result {
         stats.sdf_evals += 1u;
         let eps = hit_epsilon(t);
         if (r < eps) {
-            return finish_hit_undeformed(t, r, 0u);
+            return finish_hit_undeformed(t, r, segment);
         }
-        if (t > span.y + eps) {
+        if (t > t_exit + eps) {
             return ended(OUTCOME_MISS);
         }
         t += r;
     }
     return ended(OUTCOME_MISS);
+}
+
+// sphere.rs: the undeformed shape, world space, the hull undeformed.
+fn trace_sphere() -> Result {
+    begin_walk();
+    for (var si = 0u; si < MAX_SEGMENTS; si++) {
+        let seg = next_segment(ray_o, ray_d);
+        if (!seg.ok) {
+            break;
+        }
+        let result = march_straight(seg.t_enter, seg.t_exit, si);
+        if (result.outcome != OUTCOME_MISS) {
+            return result;
+        }
+    }
+    return ended(OUTCOME_MISS);
+}
+
+// An object with no deformer layers (sphere.rs on one segment): the straight
+// ray sphere traced through the hull's bounding box, which encloses the hull
+// and so the shape. One box test per pixel instead of the hull walk: the
+// distance itself skips the empty space inside the box.
+fn trace_rigid() -> Result {
+    let span = box_interval(node_min(0u), node_max(0u), ray_o, 1.0 / ray_d);
+    if (!(span.x <= span.y) || span.y < 0.0) {
+        return ended(OUTCOME_MISS);
+    }
+    return march_straight(max(span.x, 0.0), span.y, 0u);
 }
 
 @compute @workgroup_size(8, 8, 1)

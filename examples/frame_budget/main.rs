@@ -24,6 +24,8 @@
 //!   plugin's pipelines are), each dispatch submitted alone and waited for, against
 //!   `minimal_shader` (`minimal.wgsl`) timed the same way on the same device.
 
+#[path = "../support/args.rs"]
+mod args;
 #[path = "../../tests/support/gpu.rs"]
 #[allow(dead_code)]
 mod gpu;
@@ -31,7 +33,6 @@ mod gpu;
 mod snake;
 
 use std::io::Write;
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use bevy::camera::RenderTarget;
@@ -376,15 +377,10 @@ fn cpu_rows(frames: usize) -> Vec<Row> {
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let quick = args.iter().any(|a| a == "--quick");
-    let out = args
-        .iter()
-        .position(|a| a == "--out")
-        .and_then(|i| args.get(i + 1))
-        .map_or(PathBuf::from("out/frame_budget"), PathBuf::from);
-    std::fs::create_dir_all(&out).unwrap_or_else(|e| panic!("cannot create {}: {e}", out.display()));
+    let quick = args::flag(&args, "--quick");
+    let out = args::out_dir(&args, "out/frame_budget");
     // `--gpu-only`: the trace rows alone (they do not depend on the Rust build profile).
-    let gpu_only = args.iter().any(|a| a == "--gpu-only");
+    let gpu_only = args::flag(&args, "--gpu-only");
     let frames = if quick { 10 } else { 30 };
     let mut rows = Vec::new();
     if !gpu_only {
