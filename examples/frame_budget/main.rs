@@ -5,6 +5,7 @@
 //! ```sh
 //! cargo run --release --example frame_budget -- --out out/frame_budget          # full
 //! cargo run --release --example frame_budget -- --out out/frame_budget --quick  # about 3 min on lavapipe
+//! cargo run --release --example frame_budget -- --out out/frame_budget --gpu-only  # the trace rows alone
 //! ```
 //!
 //! Prints a table and writes `DIR/frame_budget.csv`
@@ -21,8 +22,11 @@
 //!   snakes the same way, for a like-for-like ratio.
 //! - `trace_*`: GPU time of one trace dispatch (whole image, the object on
 //!   screen; the tracer specialised on the object's deformer kinds, as the
-//!   plugin's pipelines are), each dispatch submitted alone and waited for, against
-//!   `minimal_shader` (`minimal.wgsl`) timed the same way on the same device.
+//!   plugin's pipelines are, and on the object's SDF program), each dispatch
+//!   submitted alone and waited for, against `minimal_shader` (`minimal.wgsl`)
+//!   timed the same way on the same device. The `*_interpreter` rows: the
+//!   same with the generic SDF interpreter, which draws while an object's
+//!   specialised tracer compiles.
 
 #[path = "../support/args.rs"]
 mod args;
