@@ -77,6 +77,11 @@ pub struct NlstSettings {
     /// interpreter until that compiles. Off: the interpreter only (one
     /// pipeline per deformer set, less shader compilation).
     pub specialise_programs: bool,
+    /// How many programs (all sets of deformer kinds together) get their own
+    /// tracer; later ones are traced by the interpreter. Pipelines are kept
+    /// for the app's lifetime, so this bounds what a program that changes
+    /// every frame (a sculpted shape) can make the renderer compile.
+    pub max_specialised_programs: usize,
 }
 
 impl Default for NlstSettings {
@@ -93,6 +98,7 @@ impl Default for NlstSettings {
             debug_view: NlstDebugView::None,
             hull_detail: 1.0,
             specialise_programs: true,
+            max_specialised_programs: 64,
         }
     }
 }

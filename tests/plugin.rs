@@ -405,8 +405,17 @@ fn several_sdf_objects_each_with_their_own_stack_occlude_each_other() {
 /// with programs specialised or not; the image once every trace runs what the
 /// setting asks for, and how many traces ran a specialised tracer.
 fn two_objects_frame(specialise: bool) -> (Image, usize) {
+    two_objects_frame_with(
+        NlstSettings { specialise_programs: specialise, ..default() },
+        if specialise { 2 } else { 0 },
+    )
+}
+
+/// [`two_objects_frame`] with `settings`, waiting until `expected` traces run
+/// a specialised tracer.
+fn two_objects_frame_with(settings: NlstSettings, expected: usize) -> (Image, usize) {
     let mut app = headless_app();
-    app.insert_resource(NlstSettings { specialise_programs: specialise, ..default() });
+    app.insert_resource(settings);
     let sphere = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.6)).unwrap());
     let capsule = SdfNode::capsule(DVec3::new(0.0, -0.4, 0.0), DVec3::new(0.0, 0.4, 0.0), 0.35);
     let capsule = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(capsule).unwrap());
@@ -427,7 +436,7 @@ fn two_objects_frame(specialise: bool) -> (Image, usize) {
     // the interpreter draws).
     for _ in 0..600 {
         app.update();
-        if !specialise || app.world().resource::<NlstDiagnostics>().specialised_traces == 2 {
+        if app.world().resource::<NlstDiagnostics>().specialised_traces == expected {
             break;
         }
     }
@@ -498,4 +507,16 @@ fn an_object_outside_the_frustum_is_not_traced() {
     capture(&mut app, &image, 1);
     assert!(app.world().get::<bevy::camera::primitives::Aabb>(outside).is_none());
     assert_eq!(app.world().resource::<NlstDiagnostics>().traces, 2);
+}
+
+#[test]
+fn specialised_programs_stop_at_their_limit() {
+    // One program may be specialised: the other object stays on the
+    // interpreter, and both are drawn.
+    let (image, specialised) = two_objects_frame_with(NlstSettings { max_specialised_programs: 1, ..default() }, 1);
+    assert_eq!(specialised, 1);
+    let colours = |c: [u8; 3]| {
+        (0..64).flat_map(|y| (0..64).map(move |x| (x, y))).filter(|&(x, y)| pixel(&image, x, y)[..3] == c).count()
+    };
+    assert!(colours([0, 255, 0]) > 150 && colours([255, 0, 0]) > 50);
 }

@@ -76,13 +76,14 @@ pub(crate) struct NlstPipelines {
 impl NlstPipelines {
     /// The tracing pipeline for a [`nlst::gpu::trace_method`] value and an
     /// object's deformer kinds, queued on first use. With `program` (the
-    /// object's SDF program), the tracer generated for that program once it
-    /// has compiled, the generic one until then (or where it fails).
+    /// object's SDF program, and how many programs may be specialised), the
+    /// tracer generated for that program once it has compiled, the generic
+    /// one until then (or where it fails, or the limit is reached).
     pub fn trace_for(
         &mut self,
         method: u32,
         kinds: u32,
-        program: Option<&SpecialisedProgram>,
+        program: Option<(&SpecialisedProgram, usize)>,
         pipeline_cache: &mut PipelineCache,
     ) -> CachedComputePipelineId {
         use nlst::gpu::trace_method::{INVERSE, REDUCED};
@@ -94,10 +95,19 @@ impl NlstPipelines {
                     *self.traces.entry(kinds).or_insert(id)
                 }
             };
-            let Some(program) = program else { return generic };
-            let specialised = match self.specialised.get(&(kinds, program.hash)).filter(|(key, _)| *key == program.key)
-            {
+            let Some((program, limit)) = program else { return generic };
+            let known = self.specialised.get(&(kinds, program.hash)).filter(|(key, _)| *key == program.key);
+            let specialised = match known {
                 Some((_, id)) => *id,
+                None if self.specialised.len() >= limit => {
+                    // Pipelines are never freed: a program that changes every
+                    // frame must not queue a compilation every frame.
+                    warn_once!(
+                        "bevy_nlst: {limit} SDF programs specialised (NlstSettings::max_specialised_programs); \
+                         the others are traced by the interpreter"
+                    );
+                    None
+                }
                 None => {
                     let id = self.queue_specialised(kinds, program, pipeline_cache);
                     self.specialised.insert((kinds, program.hash), (program.key.clone(), id));

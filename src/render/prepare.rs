@@ -455,11 +455,11 @@ pub(crate) fn prepare_views(
                 entry.materials.as_entire_binding(),
             )),
         );
-        let specialise = objects.settings.specialise_programs;
+        let (specialise, limit) = (objects.settings.specialise_programs, objects.settings.max_specialised_programs);
         let view_traces = traced
             .iter()
             .map(|(_, c)| {
-                let program = specialise.then_some(&c.program);
+                let program = specialise.then_some((&c.program, limit));
                 (c.bind_group.clone(), pipelines.trace_for(method, c.kinds, program, &mut pipeline_cache))
             })
             .collect();
