@@ -319,7 +319,6 @@ pub(crate) fn prepare_views(
             Some(seen) => traced.extend(ready.iter().filter(|(o, _)| seen.binary_search(&o.entity).is_ok())),
             None => traced.extend(ready.iter()),
         }
-        traces += traced.len();
         let size = UVec2::new(view.viewport.z, view.viewport.w);
         let projection = view.clip_from_view;
         // Orthographic views (clip_from_view[3][3] = 1) are not traced.
@@ -327,6 +326,7 @@ pub(crate) fn prepare_views(
             commands.entity(view_entity).remove::<NlstViewPasses>();
             continue;
         }
+        traces += traced.len();
         let count = traced.len() as u32;
         let entry =
             buffers.0.entry(view_entity).or_insert_with(|| ViewBuffers::new(&device, size, count.next_power_of_two()));
