@@ -170,6 +170,9 @@ fn composite_fragment(@builtin(position) position: vec4<f32>) -> FragmentOut {
         color = hit.yzw * 0.5 + vec3<f32>(0.5);
     } else if (debug == DEBUG_STEPS) {
         color = heat(f32(info.y) / max(u.max_steps, 1.0));
+    } else if (debug == DEBUG_FLAGS && (info.x & INFO_FORCED_BIT) != 0u) {
+        // NLST stepped across a jump in J here: orange over the lit colour.
+        color = mix(color, vec3<f32>(1.0, 0.55, 0.0), 0.75);
     }
     out.color = vec4<f32>(color, 1.0);
     return out;

@@ -37,8 +37,22 @@ fn bend_layer(x: vec3<f32>, o: u32) -> Deformed {
     let origin = load_vec3(o);
     let e = load_mat3(o + 3u);
     let k = floats[o + 12u];
+    let ramp = floats[o + 13u];
     let l = transpose(e) * (x - origin);
-    let theta = k * l.y;
+    // warp.rs `BendRegion::bent_length`: s′ is a sum of ramps at the knots.
+    var bent = l.y;
+    var ds = 1.0;
+    if (ramp > 0.0) {
+        let start = floats[o + 14u];
+        let end = floats[o + 15u];
+        let knots = vec4<f32>(start - ramp, start, end, end + ramp);
+        let signs = vec4<f32>(1.0, -1.0, -1.0, 1.0);
+        let u = max(vec4<f32>(l.y) - knots, vec4<f32>(0.0));
+        let u0 = max(-knots, vec4<f32>(0.0));
+        bent = dot(signs, 0.5 * (u * u - u0 * u0)) / ramp;
+        ds = dot(signs, u) / ramp;
+    }
+    let theta = k * bent;
     let s = sin(theta);
     let c = cos(theta);
     var sinc = 1.0 - theta * theta / 6.0;
@@ -47,9 +61,11 @@ fn bend_layer(x: vec3<f32>, o: u32) -> Deformed {
         sinc = s / theta;
         cosc = (1.0 - c) / theta;
     }
-    let local = vec3<f32>(l.x * c + l.y * cosc, l.y * sinc - l.x * s, l.z);
-    let g = 1.0 - k * l.x;
-    let jl = mat3x3<f32>(vec3<f32>(c, -s, 0.0), vec3<f32>(g * s, g * c, 0.0), vec3<f32>(0.0, 0.0, 1.0));
+    let straight = l.y - bent;
+    let local = vec3<f32>(l.x * c + bent * cosc + straight * s, bent * sinc - l.x * s + straight * c, l.z);
+    let g = 1.0 - k * l.x * ds;
+    let n = k * ds * straight;
+    let jl = mat3x3<f32>(vec3<f32>(c, -s, 0.0), vec3<f32>(g * s + n * c, g * c - n * s, 0.0), vec3<f32>(0.0, 0.0, 1.0));
     return Deformed(origin + e * local, e * jl * transpose(e));
 }
 
@@ -148,59 +164,83 @@ fn bone_closest(x: vec3<f32>, o: u32) -> Closest {
 }
 
 // joint count, support, weight mode (0 bones, 1 volume), then per joint head,
-// tail, matrix, translation (18), then the volume if any.
+// tail, matrix, translation (18), then the volume if any. lbs.rs
+// `bone_weights`: wⱼ = φⱼ/S, or below S = SKIN_FALLBACK_INFLUENCE the C¹
+// blend (φⱼ + β qⱼ)/(S + β) into the fallback weights qⱼ = ψⱼ/Σψ.
 fn skin_layer(x: vec3<f32>, o: u32) -> Deformed {
     let n = u32(floats[o]);
-    if (floats[o + 2u] != 0.0 && n > 0u) {
+    if (n == 0u) {
+        return Deformed(x, IDENTITY3);
+    }
+    if (floats[o + 2u] != 0.0) {
         return skin_volume(x, o, n);
     }
     let support = floats[o + 1u];
     let r2 = support * support;
     var sum = 0.0;
     var sum_grad = vec3<f32>(0.0);
-    var nearest = 0u;
     var nearest_d2 = 3.4e38;
     for (var i = 0u; i < n; i++) {
         let c = bone_closest(x, o + 3u + 18u * i);
-        if (c.d2 < nearest_d2) {
-            nearest = i;
-            nearest_d2 = c.d2;
-        }
+        nearest_d2 = min(nearest_d2, c.d2);
         if (c.d2 < r2) {
             let g = 1.0 - c.d2 / r2;
             sum += g * g * g;
             sum_grad += (x - c.c) * (-6.0 * g * g / r2);
         }
     }
-    if (n == 0u) {
-        return Deformed(x, IDENTITY3);
+    var beta = 0.0;
+    var dbeta = 0.0;
+    var psi_sum = 0.0;
+    var mean_log_grad = vec3<f32>(0.0);
+    if (sum < SKIN_FALLBACK_INFLUENCE) {
+        let a = 1.0 - sum / SKIN_FALLBACK_INFLUENCE;
+        beta = SKIN_FALLBACK_INFLUENCE * a * a * a;
+        dbeta = -3.0 * a * a;
+        for (var i = 0u; i < n; i++) {
+            let c = bone_closest(x, o + 3u + 18u * i);
+            let psi = pow((r2 + nearest_d2) / (r2 + c.d2), SKIN_FALLBACK_POWER);
+            psi_sum += psi;
+            mean_log_grad += (x - c.c) * (-2.0 * SKIN_FALLBACK_POWER / (r2 + c.d2) * psi);
+        }
+        mean_log_grad /= psi_sum;
     }
-    if (sum <= SKIN_MIN_INFLUENCE) {
-        let jo = o + 3u + 18u * nearest;
-        let m = load_mat3(jo + 6u);
-        return Deformed(m * x + load_vec3(jo + 15u), m);
-    }
+    let total = sum + beta;
+    let total_grad = sum_grad * (1.0 + dbeta);
     var p = vec3<f32>(0.0);
     var j = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
     for (var i = 0u; i < n; i++) {
         let jo = o + 3u + 18u * i;
         let c = bone_closest(x, jo);
+        if (c.d2 >= r2 && beta == 0.0) {
+            continue;
+        }
+        var phi = 0.0;
+        var dphi = vec3<f32>(0.0);
         if (c.d2 < r2) {
             let g = 1.0 - c.d2 / r2;
-            let w = g * g * g / sum;
-            let grad = ((x - c.c) * (-6.0 * g * g / r2) - sum_grad * w) / sum;
-            let m = load_mat3(jo + 6u);
-            let mx = m * x + load_vec3(jo + 15u);
-            p += mx * w;
-            j += m * w + outer3(mx, grad);
+            phi = g * g * g;
+            dphi = (x - c.c) * (-6.0 * g * g / r2);
         }
+        var q = 0.0;
+        var dq = vec3<f32>(0.0);
+        if (beta > 0.0) {
+            q = pow((r2 + nearest_d2) / (r2 + c.d2), SKIN_FALLBACK_POWER) / psi_sum;
+            dq = ((x - c.c) * (-2.0 * SKIN_FALLBACK_POWER / (r2 + c.d2)) - mean_log_grad) * q;
+        }
+        let w = (phi + beta * q) / total;
+        let grad = (dphi + sum_grad * (dbeta * q) + dq * beta - total_grad * w) / total;
+        let m = load_mat3(jo + 6u);
+        let mx = m * x + load_vec3(jo + 15u);
+        p += mx * w;
+        j += m * w + outer3(mx, grad);
     }
     return Deformed(p, j);
 }
 
 // weight_volume.rs: D = Σ_v Σ_entries w·b_v(x)·M_j x, J = Σ w·(b_v A_j +
 // (M_j x) ∇b_vᵀ), b_v the quadratic B-spline of the 3×3×3 vertices nearest x
-// (clamped to the box). After the joints: min (3), cell, dims (3), then per
+// (clamped to the box, taps mirrored at its faces). After the joints: min (3), cell, dims (3), then per
 // vertex SKIN_VOLUME_JOINTS (joint, weight) pairs.
 fn skin_volume(x: vec3<f32>, o: u32, n: u32) -> Deformed {
     let v = o + 3u + 18u * n;
@@ -236,8 +276,10 @@ fn skin_volume(x: vec3<f32>, o: u32, n: u32) -> Deformed {
         let gz = select(select(d2.z, d1.z, d.z == 1u), d0.z, d.z == 0u);
         let b = bx * by * bz;
         let gb = vec3<f32>(gx * by * bz, bx * gy * bz, bx * by * gz) * inside / cell;
-        // Taps past the border repeat the border vertex.
-        let at = vec3<u32>(clamp(c + vec3<i32>(d) - vec3<i32>(1), vec3<i32>(0), top));
+        // Taps past the border mirror about it (weight_volume.rs `mirrored`).
+        let tap = c + vec3<i32>(d) - vec3<i32>(1);
+        let folded = select(tap, -tap, tap < vec3<i32>(0));
+        let at = vec3<u32>(clamp(select(folded, 2 * top - folded, folded > top), vec3<i32>(0), top));
         let vi = at.x + dims.x * (at.y + dims.y * at.z);
         for (var e = 0u; e < SKIN_VOLUME_JOINTS; e++) {
             let slot = entries + 2u * (vi * SKIN_VOLUME_JOINTS + e);
@@ -295,17 +337,27 @@ fn bernstein(n: u32, s: f32) -> Basis {
     return basis;
 }
 
-// min, max, resolution, displacements.
+// The basis at the clamped s, continued along its tangent by `beyond`.
+fn bernstein_beyond(n: u32, s: f32, beyond: f32) -> Basis {
+    var basis = bernstein(n, s);
+    for (var i = 0u; i <= n; i++) {
+        basis.b[i] += basis.db[i] * beyond;
+    }
+    return basis;
+}
+
+// min, max, resolution, displacements. ffd.rs: outside the box each axis's
+// basis continues along its tangent at the face (C¹).
 fn lattice_layer(x: vec3<f32>, o: u32) -> Deformed {
     let lo = load_vec3(o);
     let size = load_vec3(o + 3u) - lo;
     let res = vec3<u32>(load_vec3(o + 6u));
     let raw = (x - lo) / size;
     let st = clamp(raw, vec3<f32>(0.0), vec3<f32>(1.0));
-    let inside = select(vec3<f32>(0.0), vec3<f32>(1.0), raw == st) / size;
-    let bx = bernstein(res.x - 1u, st.x);
-    let by = bernstein(res.y - 1u, st.y);
-    let bz = bernstein(res.z - 1u, st.z);
+    let beyond = raw - st;
+    let bx = bernstein_beyond(res.x - 1u, st.x, beyond.x);
+    let by = bernstein_beyond(res.y - 1u, st.y, beyond.y);
+    let bz = bernstein_beyond(res.z - 1u, st.z, beyond.z);
     var u = vec3<f32>(0.0);
     var du = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
     var k = o + 9u;
@@ -316,7 +368,7 @@ fn lattice_layer(x: vec3<f32>, o: u32) -> Deformed {
                 k += 3u;
                 u += d * (bx.b[ix] * by.b[iy] * bz.b[iz]);
                 let g = vec3<f32>(bx.db[ix] * by.b[iy] * bz.b[iz], bx.b[ix] * by.db[iy] * bz.b[iz], bx.b[ix] * by.b[iy] * bz.db[iz]);
-                du += outer3(d, g * inside);
+                du += outer3(d, g / size);
             }
         }
     }

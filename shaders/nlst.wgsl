@@ -36,6 +36,10 @@ fn trace_nlst() -> Result {
         var remaining = 0.0;
         var h = 0.0;
         var sig = 1.0;
+        // The smallest substep (the hit threshold in rest units), and the
+        // centre of the sphere step's surface-free ball.
+        var h_min = 0.0;
+        var x_ball = x;
         var xn = x;
         var tn = t;
         var hit_g = vec3<f32>(0.0);
@@ -81,9 +85,25 @@ fn trace_nlst() -> Result {
                     t = tn;
                     k1 = k;
                     remaining -= h;
-                    h_carry = h * factor;
+                    h_carry = max(h * factor, h_min);
+                    h *= factor;
+                } else if (h <= h_min) {
+                    // A jump in J (nlst.rs `bogacki_shampine`): step across it,
+                    // then one Newton step back onto the ray, kept inside the
+                    // surface-free ball. D and J at xn are this evaluation's.
+                    stats.forced += 1u;
+                    let back = solve3(d.j, d.p - (ray_o + ray_d * tn));
+                    x = xn;
+                    t = tn;
+                    k1 = k;
+                    remaining -= h;
+                    h_carry = h_min;
+                    if (back.ok && length(xn - back.x - x_ball) < r_step) {
+                        x = xn - back.x;
+                    }
+                } else {
+                    h = max(h * factor, h_min);
                 }
-                h *= factor;
                 if (remaining > 1e-6 * r_step) {
                     if (stats.substeps >= params.max_substeps) {
                         return ended(OUTCOME_BUDGET_EXHAUSTED);
@@ -134,7 +154,9 @@ fn trace_nlst() -> Result {
             stats.substeps += 1u;
             r_step = r;
             remaining = r;
-            h = min(h_carry, r);
+            h_min = eps;
+            x_ball = x;
+            h = max(min(h_carry, r), min(h_min, r));
             stage = 0u;
             at = AT_STAGE;
         }

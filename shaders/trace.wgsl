@@ -21,6 +21,8 @@ struct Stats {
     substeps: u32,
     sdf_evals: u32,
     jac_evals: u32,
+    // Substeps forced across a jump in J (TraceStats::forced_steps).
+    forced: u32,
 }
 
 var<private> stats: Stats;
@@ -233,7 +235,7 @@ fn begin_pixel(invocation: vec3<u32>) -> bool {
     let d = (params.object_from_world * vec4<f32>(dir, 0.0)).xyz;
     ray_scale = length(d);
     ray_d = d / ray_scale;
-    stats = Stats(0u, 0u, 0u, 0u);
+    stats = Stats(0u, 0u, 0u, 0u, 0u);
     return ray_scale > 0.0 && ray_scale < 3.0e38;
 }
 
@@ -256,7 +258,8 @@ fn end_pixel(result: Result) {
         normal = normalize(n);
     }
     out_hit[i] = vec4<f32>(result.t / ray_scale, normal);
-    out_info[i] = vec4<u32>(result.outcome | (result.segment << 8u), stats.steps, stats.sdf_evals, stats.jac_evals);
+    let forced = select(0u, INFO_FORCED_BIT, stats.forced > 0u);
+    out_info[i] = vec4<u32>(result.outcome | (result.segment << 8u) | forced, stats.steps, stats.sdf_evals, stats.jac_evals);
     out_owner[i] = vec2<u32>(params.stamp, params.slot);
 }
 

@@ -43,7 +43,9 @@ pub enum NlstDebugView {
     Normals,
     /// Steps per pixel as a heat map (blue few, red at the budget).
     Steps,
-    /// Fold-over (red) and budget-exhausted (blue) pixels over the lit image.
+    /// Fold-over (red) and budget-exhausted (blue) pixels over the lit image,
+    /// and, in orange, hits where NLST stepped across a jump in `J` (a forced
+    /// substep: the deformation is only C⁰ there).
     Flags,
     /// SDF objects over everything else, ignoring depth (an x-ray view).
     OnTop,

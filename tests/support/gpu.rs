@@ -24,6 +24,8 @@ pub struct GpuPixel {
     pub normal: [f32; 3],
     pub outcome: u32,
     pub segment: u32,
+    /// NLST stepped across a jump in J with a forced substep.
+    pub forced: bool,
     pub steps: u32,
     pub sdf_evals: u32,
     pub jac_evals: u32,
@@ -258,7 +260,8 @@ impl Gpu {
                 t: f32::from_bits(h[4 * k]),
                 normal: [f32::from_bits(h[4 * k + 1]), f32::from_bits(h[4 * k + 2]), f32::from_bits(h[4 * k + 3])],
                 outcome: i[4 * k] & 0xff,
-                segment: i[4 * k] >> 8,
+                segment: (i[4 * k] & !bevy_nlst::nlst::gpu::INFO_FORCED_BIT) >> 8,
+                forced: i[4 * k] & bevy_nlst::nlst::gpu::INFO_FORCED_BIT != 0,
                 steps: i[4 * k + 1],
                 sdf_evals: i[4 * k + 2],
                 jac_evals: i[4 * k + 3],

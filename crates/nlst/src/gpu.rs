@@ -15,6 +15,11 @@ pub const MAX_CROSSINGS: u32 = 64;
 /// Hull segments a GPU ray traces, at most.
 pub const MAX_SEGMENTS: u32 = 16;
 
+/// A traced pixel's info word holds its outcome in bits 0..8, the hull segment
+/// of the hit in bits 8..24, and this bit where NLST stepped across a jump in
+/// `J` with a forced substep ([`crate::trace::TraceStats::forced_steps`]).
+pub const INFO_FORCED_BIT: u32 = 1 << 24;
+
 /// The gradient stencil step on the GPU for a shape of `size`: f32 needs a
 /// coarser step than the CPU's f64 one.
 pub fn gpu_gradient_step(size: f64) -> f32 {
@@ -287,11 +292,14 @@ fn encode_layer(layer: &Deformer, out: &mut Vec<f32>) {
             push3(out, t.axis.normalize());
             out.push(t.rate as f32);
         }
-        // origin, frame columns e1 e2 e3, curvature.
+        // origin, frame columns e1 e2 e3, curvature, then the region's
+        // ramp (0: none), start and end.
         Deformer::Bend(b) => {
             push3(out, b.origin);
             push_mat3(out, &b.frame());
             out.push(b.curvature as f32);
+            let r = b.region.unwrap_or(crate::deform::BendRegion { start: 0.0, end: 0.0, ramp: 0.0 });
+            out.extend([r.ramp as f32, r.start as f32, r.end as f32]);
         }
         // linear part (columns), translation.
         Deformer::Affine(m) => {
@@ -597,7 +605,9 @@ pub fn wgsl_definitions_all() -> String {
     ] {
         s.push_str(&format!("const {name}: u32 = {v}u;\n"));
     }
-    s.push_str(&format!("const SKIN_MIN_INFLUENCE: f32 = {:e};\n", crate::deform::MIN_INFLUENCE as f32));
+    s.push_str(&format!("const INFO_FORCED_BIT: u32 = {INFO_FORCED_BIT}u;\n"));
+    s.push_str(&format!("const SKIN_FALLBACK_INFLUENCE: f32 = {:?};\n", crate::deform::FALLBACK_INFLUENCE as f32));
+    s.push_str(&format!("const SKIN_FALLBACK_POWER: f32 = {:?};\n", crate::deform::FALLBACK_POWER as f32));
     for (name, v) in [
         ("TRACE_NLST", trace_method::NLST),
         ("TRACE_SPHERE", trace_method::SPHERE),

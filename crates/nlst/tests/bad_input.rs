@@ -173,6 +173,6 @@ fn a_nan_deformation_built_in_code_is_caught() {
             "{method:?}: {r:?}"
         );
     }
-    let bend = BendWarp { origin: DVec3::ZERO, axis: DVec3::Y, toward: DVec3::Y, curvature: 1.0 };
+    let bend = BendWarp { origin: DVec3::ZERO, axis: DVec3::Y, toward: DVec3::Y, curvature: 1.0, region: None };
     assert!(bend.validate("b").unwrap_err().path.ends_with("toward"));
 }

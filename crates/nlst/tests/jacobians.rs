@@ -217,20 +217,22 @@ fn twist() -> TwistWarp {
 }
 
 fn bend() -> BendWarp {
-    BendWarp { origin: DVec3::new(0.0, -0.5, 0.0), axis: DVec3::Y, toward: DVec3::new(1.0, 0.2, 0.0), curvature: 0.6 }
+    BendWarp { origin: DVec3::new(0.0, -0.5, 0.0), axis: DVec3::Y, toward: DVec3::new(1.0, 0.2, 0.0), curvature: 0.6, region: None }
 }
 
 #[test]
 fn warp_jacobians_and_closed_forms() {
     check("twist", &twist(), DVec3::ZERO, 1.5);
     check("bend", &bend(), DVec3::ZERO, 1.5);
+    let region = Some(BendRegion { start: -0.2, end: 0.5, ramp: 0.3 });
+    check("bend with a region", &BendWarp { region, curvature: 2.0, ..bend() }, DVec3::ZERO, 1.5);
     let flat = BendWarp { curvature: 0.0, ..bend() };
     check("bend with zero curvature", &flat, DVec3::ZERO, 1.0);
     let x = DVec3::new(0.3, 0.8, -0.4);
     assert!((flat.apply(x) - x).length() < 1e-15);
     // det J = 1 for the twist and 1 − κx for the bend.
     assert!((twist().jacobian(x).determinant() - 1.0).abs() < 1e-12);
-    let b = BendWarp { origin: DVec3::ZERO, axis: DVec3::Y, toward: DVec3::X, curvature: 0.6 };
+    let b = BendWarp { origin: DVec3::ZERO, axis: DVec3::Y, toward: DVec3::X, curvature: 0.6, region: None };
     assert!((b.jacobian(x).determinant() - (1.0 - 0.6 * x.x)).abs() < 1e-12);
 }
 
@@ -271,7 +273,7 @@ fn newton_inverts_a_stack_and_reports_fold_over() {
     let y = invert(&stack, target, DVec3::ZERO, &InverseSettings::default(), &mut evals).unwrap();
     assert!((stack.apply(y) - target).length() < 1e-9 && evals > 0);
     // Past the centre of curvature the bend folds: Newton says so instead of looping.
-    let folding = BendWarp { origin: DVec3::ZERO, axis: DVec3::Y, toward: DVec3::X, curvature: 2.0 };
+    let folding = BendWarp { origin: DVec3::ZERO, axis: DVec3::Y, toward: DVec3::X, curvature: 2.0, region: None };
     let mut evals = 0;
     let r =
         invert(&folding, DVec3::new(0.9, 0.1, 0.0), DVec3::new(0.5, 0.0, 0.0), &InverseSettings::default(), &mut evals);

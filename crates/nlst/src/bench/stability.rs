@@ -48,6 +48,9 @@ pub struct StabilityRow {
     pub fold_px: usize,
     /// A Newton solve failed, pixels.
     pub failed_px: usize,
+    /// NLST stepped across a jump in `J` with a forced substep, pixels
+    /// (flagged, still judged).
+    pub forced_px: usize,
     /// p99 depth error over pixels both hit, / object size.
     pub depth_err_p99: f64,
 }
@@ -87,6 +90,9 @@ impl StabilityRow {
         if self.fold_px > 0 {
             broke.push(format!("({} px flagged fold-over)", self.fold_px));
         }
+        if self.forced_px > 0 {
+            broke.push(format!("({} px forced across a jump in J)", self.forced_px));
+        }
         broke.join(", ")
     }
 }
@@ -120,6 +126,7 @@ pub fn judge(reference: &Frame, frame: &Frame, object_size: f64) -> StabilityRow
     let (mut holes, mut ghosts, mut over, mut short) = (0usize, 0usize, 0usize, 0usize);
     let mut errors = Vec::new();
     for (r, m) in reference.pixels.iter().zip(&frame.pixels) {
+        row.forced_px += usize::from(m.stats.forced_steps > 0);
         match m.outcome {
             Outcome::FoldOver => row.fold_px += 1,
             Outcome::BudgetExhausted => row.budget_px += 1,

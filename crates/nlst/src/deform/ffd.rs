@@ -10,8 +10,10 @@ use super::error::{DeformError, require};
 /// A Bernstein lattice of `resolution` control points over the box
 /// `[min, max]`. Each control point is offset from its regular position by a
 /// displacement; inside the box `D(x̂) = x̂ + Σ Bᵢ(s)Bⱼ(t)Bₖ(u) dᵢⱼₖ` (the
-/// regular lattice reproduces the identity). Outside, the displacement of
-/// the nearest box point is kept, so `D` stays continuous.
+/// regular lattice reproduces the identity). Outside, each axis's basis
+/// continues along its tangent at the box face, so `D` and `J` are
+/// continuous everywhere, and a lattice may be fitted as tightly around its
+/// shape as an artist likes.
 ///
 /// In RON only the moved control points are listed:
 /// `(min: (-1,-1,-1), max: (1,1,1), resolution: (3,3,3), moves: [(index: (2,2,1), offset: (0.5,0,0))])`.
@@ -171,13 +173,21 @@ impl Deformation for FfdLattice {
         let size = self.max - self.min;
         let raw = (x - self.min) / size;
         let st = raw.clamp(DVec3::ZERO, DVec3::ONE);
-        // Outside the box the clamped coordinate does not vary.
-        let inside = DVec3::select(raw.cmpeq(st), DVec3::ONE, DVec3::ZERO) / size;
+        // Outside the box each axis's basis continues along its tangent at the
+        // face, `Bᵢ(s) ≈ Bᵢ(s₀) + Bᵢ′(s₀)(s − s₀)`: the tensor product of C¹
+        // functions is C¹, so J is continuous across faces, edges and corners
+        // (keeping the face's displacement instead makes J jump there, where
+        // NLST's error control cannot step: docs/method.md, "C¹ deformers").
+        let beyond = raw - st;
         const N: usize = MAX_FFD_RESOLUTION as usize;
         let (mut b, mut db) = ([[0.0; N]; 3], [[0.0; N]; 3]);
         let r = self.resolution;
         for axis in 0..3 {
-            bernstein(r[axis] as usize - 1, st[axis], &mut b[axis], &mut db[axis]);
+            let n = r[axis] as usize;
+            bernstein(n - 1, st[axis], &mut b[axis], &mut db[axis]);
+            for i in 0..n {
+                b[axis][i] += db[axis][i] * beyond[axis];
+            }
         }
         let mut u = DVec3::ZERO;
         let mut du = DMat3::ZERO;
@@ -196,7 +206,7 @@ impl Deformation for FfdLattice {
                         db[0][ix] * b[1][iy] * b[2][iz],
                         b[0][ix] * db[1][iy] * b[2][iz],
                         b[0][ix] * b[1][iy] * db[2][iz],
-                    ) * inside;
+                    ) / size;
                     du += crate::math::outer(d, g);
                 }
             }

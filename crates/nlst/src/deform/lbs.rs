@@ -12,10 +12,17 @@ use super::error::{DeformError, require};
 use super::weight_volume::WeightVolume;
 use crate::math::outer;
 
-/// Below this total influence `Σφ` a point counts as out of every bone's
-/// reach and moves with the nearest bone (the same threshold on the GPU, where
-/// smaller sums are not representable in f32).
-pub const MIN_INFLUENCE: f64 = 1e-30;
+/// Below this total influence `S = Σφ` of the bones' compact falloffs a point
+/// is near the end of every bone's reach, and the weights blend, smoothly, into
+/// the fallback weights ([`LinearBlendSkin::bone_weights`]); at and above it
+/// they are exactly `φⱼ/S`. `S ≥ 1/64` wherever a bone is nearer than
+/// `0.866·support`.
+pub const FALLBACK_INFLUENCE: f64 = 1.0 / 64.0;
+
+/// The power `k` of the fallback weights `ψⱼ = (R² + dⱼ²)^−k`: high enough
+/// that the nearest bone dominates out of reach, low enough that the
+/// hand-over between two bones stays gentle.
+pub const FALLBACK_POWER: f64 = 4.0;
 
 /// One bone: its rest-space segment (for the weight field) and its joint
 /// matrix `Mⱼ = world(joint) · inverse_bind_pose`.
@@ -35,9 +42,12 @@ pub struct SkinJoint {
 pub enum SkinWeights {
     /// Automatic, from the bone segments: bone `j` has influence
     /// `φⱼ = (1 − dⱼ²/R²)₊³`, `dⱼ` the distance to its segment, `R` the skin's
-    /// `support`, and `wⱼ = φⱼ / Σφ`. Only bones within `R` blend; far from every
-    /// bone the nearest one moves the point rigidly, which is the continuous
-    /// limit of the weights. Costs a distance test per bone per sample.
+    /// `support`, and `wⱼ = φⱼ / Σφ`. Only bones within `R` blend; where
+    /// every bone is near or past the end of its reach the weights blend into
+    /// smooth fallback weights that favour the nearest bone (see
+    /// [`LinearBlendSkin::bone_weights`]), so `D` and `J` are continuous
+    /// everywhere, also between two bones out of reach. Costs a distance test
+    /// per bone per sample.
     /// Choose `support` above the shape's distance from its bones plus the
     /// hull margin: where several supports end together the weight gradients
     /// grow steep, which f32 GPU tracing resolves worse than the CPU.
@@ -120,37 +130,64 @@ impl LinearBlendSkin {
     }
 
     /// The automatic weights of the bone segments at `x`.
+    ///
+    /// With `S = Σφ` the compact influences: for `S ≥ T` ([`FALLBACK_INFLUENCE`])
+    /// `wⱼ = φⱼ/S`; below, `wⱼ = (φⱼ + β qⱼ)/(S + β)` with `β = T(1 − S/T)³`
+    /// and `qⱼ = ψⱼ/Σψ` the fallback weights, `ψⱼ = (R² + dⱼ²)^−k`
+    /// ([`FALLBACK_POWER`]), which never vanish. `β` and its derivative vanish
+    /// at `S = T` and `S + β ≥ 0.6 T`, so the weights are C¹ everywhere, sum
+    /// to one, and far from every bone follow the nearest one (docs/method.md,
+    /// "C¹ deformers").
     pub fn bone_weights(&self, x: DVec3) -> Vec<(usize, f64, DVec3)> {
         let r2 = self.support * self.support;
-        let mut active: Vec<(usize, f64, DVec3)> = Vec::new();
-        let mut sum = 0.0;
-        let mut sum_grad = DVec3::ZERO;
-        let mut nearest = (usize::MAX, f64::INFINITY);
-        for (i, j) in self.joints.iter().enumerate() {
-            let (d2, c) = j.closest(x);
-            if d2 < nearest.1 {
-                nearest = (i, d2);
-            }
+        let mut influence: Vec<(usize, f64, DVec3)> = Vec::new();
+        let (mut sum, mut sum_grad) = (0.0, DVec3::ZERO);
+        let closest: Vec<(f64, DVec3)> = self.joints.iter().map(|j| j.closest(x)).collect();
+        for (i, &(d2, c)) in closest.iter().enumerate() {
             if d2 < r2 {
                 let g = 1.0 - d2 / r2;
-                let phi = g * g * g;
                 // ∇(d²) = 2(x − c) is continuous, even where c moves along the segment.
                 let grad = (x - c) * (-6.0 * g * g / r2);
-                sum += phi;
+                sum += g * g * g;
                 sum_grad += grad;
-                active.push((i, phi, grad));
+                influence.push((i, g * g * g, grad));
             }
         }
-        if sum <= MIN_INFLUENCE {
-            return if nearest.0 == usize::MAX { Vec::new() } else { vec![(nearest.0, 1.0, DVec3::ZERO)] };
+        if sum >= FALLBACK_INFLUENCE {
+            for (_, phi, grad) in influence.iter_mut() {
+                let w = *phi / sum;
+                *grad = (*grad - sum_grad * w) / sum;
+                *phi = w;
+            }
+            return influence;
         }
-        for (_, phi, grad) in active.iter_mut() {
-            let w = *phi / sum;
-            *grad = (*grad - sum_grad * w) / sum;
-            *phi = w;
+        let t = FALLBACK_INFLUENCE;
+        let (beta, dbeta) = ((1.0 - sum / t).powi(3) * t, -3.0 * (1.0 - sum / t).powi(2));
+        let fallback = fallback_weights(x, &closest, r2);
+        let total = sum + beta;
+        let total_grad = sum_grad * (1.0 + dbeta);
+        let mut out = fallback;
+        for (j, q, dq) in out.iter_mut() {
+            let (phi, dphi) = influence.iter().find(|e| e.0 == *j).map_or((0.0, DVec3::ZERO), |e| (e.1, e.2));
+            let w = (phi + beta * *q) / total;
+            *dq = (dphi + sum_grad * (dbeta * *q) + *dq * beta - total_grad * w) / total;
+            *q = w;
         }
-        active
+        out
     }
+}
+
+/// `qⱼ = ψⱼ/Σψ`, `ψⱼ = (R² + dⱼ²)^−k`, and `∇qⱼ`, from each bone's squared
+/// distance and closest point to `x`; computed relative to the nearest bone,
+/// whose `ψ` is largest, so nothing underflows however far `x` is.
+fn fallback_weights(x: DVec3, closest: &[(f64, DVec3)], r2: f64) -> Vec<(usize, f64, DVec3)> {
+    let nearest = closest.iter().map(|c| c.0).fold(f64::INFINITY, f64::min);
+    let psi: Vec<f64> = closest.iter().map(|&(d2, _)| ((r2 + nearest) / (r2 + d2)).powf(FALLBACK_POWER)).collect();
+    let sum: f64 = psi.iter().sum();
+    // ∇ ln ψⱼ = −2k(x − cⱼ)/(R² + dⱼ²); ∇qⱼ = qⱼ(∇ ln ψⱼ − Σᵢ qᵢ ∇ ln ψᵢ).
+    let log_grad = |&(d2, c): &(f64, DVec3)| (x - c) * (-2.0 * FALLBACK_POWER / (r2 + d2));
+    let mean: DVec3 = closest.iter().zip(&psi).map(|(c, p)| log_grad(c) * (p / sum)).sum();
+    closest.iter().zip(&psi).enumerate().map(|(i, (c, p))| (i, p / sum, (log_grad(c) - mean) * (p / sum))).collect()
 }
 
 impl Deformation for LinearBlendSkin {

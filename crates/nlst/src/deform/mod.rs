@@ -17,9 +17,9 @@ pub use error::DeformError;
 pub use ffd::{FfdLattice, MAX_FFD_RESOLUTION};
 pub use inverse::{InverseError, InverseSettings, invert, invert_along};
 pub use kelvinlet::{Kelvinlet, KelvinletBrush, KelvinletFalloff};
-pub use lbs::{LinearBlendSkin, MIN_INFLUENCE, SkinJoint, SkinWeights, rotation_about};
+pub use lbs::{FALLBACK_INFLUENCE, FALLBACK_POWER, LinearBlendSkin, SkinJoint, SkinWeights, rotation_about};
 pub use stack::{DeformStack, Deformer};
-pub use warp::{BendWarp, TwistWarp};
+pub use warp::{BendRegion, BendWarp, TwistWarp};
 pub use weight_volume::{MAX_VOLUME_RESOLUTION, VOLUME_JOINTS, VertexWeights, WeightVolume};
 
 use glam::{DMat3, DVec3};

@@ -46,9 +46,17 @@ impl Deformation for TwistWarp {
 
 /// Bends space about an axis: the line through `origin` along `axis` becomes a
 /// circular arc of `curvature` bending toward `toward`. In the frame
-/// `(e₁ = toward, e₂ = axis, e₃ = e₁ × e₂)`, with `θ = κ y`:
-/// `X = x cos θ + (1 − cos θ)/κ`, `Y = (1/κ − x) sin θ`, `Z = z`.
-/// `det J = 1 − κx`: space folds where `x ≥ 1/κ` (the centre of curvature).
+/// `(e₁ = toward, e₂ = axis, e₃ = e₁ × e₂)`, with `θ = κ s(y)`:
+/// `X = x cos θ + (1 − cos θ)/κ + (y − s) sin θ`,
+/// `Y = (1/κ − x) sin θ + (y − s) cos θ`, `Z = z`.
+///
+/// Without a [`BendRegion`], `s = y` (Barr's bend of the whole line) and
+/// `det J = 1 − κx`: space folds where `x ≥ 1/κ` (the centre of curvature),
+/// and the bent axis overlaps itself once `|κy| > π`. With one, `s` is the
+/// arc length bent so far: the curvature acts inside the region, fades
+/// linearly over its ramps, and beyond them the line continues straight (a
+/// rigid continuation), so `det J = 1 − κ x s′(y)` and a bend of any angle
+/// leaves the rest of the shape unbent. `s′` is continuous, so `J` is too.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BendWarp {
@@ -61,6 +69,42 @@ pub struct BendWarp {
     pub toward: DVec3,
     /// Curvature `κ = 1/radius`, finite; 0 is the identity.
     pub curvature: f64,
+    /// Where along the axis the bend acts; `None` bends the whole line.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub region: Option<BendRegion>,
+}
+
+/// The part of a [`BendWarp`]'s axis that bends, in distances along the axis
+/// from its origin: full curvature on `[start, end]`, fading linearly to none
+/// over `ramp` beyond each end (a ramp keeps `J` continuous: a curvature that
+/// stops at once, as in Barr's bend region, makes `J` jump there).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BendRegion {
+    /// Where full curvature begins, `start < end`.
+    pub start: f64,
+    /// Where full curvature ends.
+    pub end: f64,
+    /// Length over which the curvature fades beyond each end, `> 0`.
+    pub ramp: f64,
+}
+
+impl BendRegion {
+    /// `(s(y), s′(y))`: the length of axis bent between the origin and `y`,
+    /// and the curvature fraction at `y` (1 inside, 0 beyond the ramps).
+    pub fn bent_length(&self, y: f64) -> (f64, f64) {
+        let knots = [self.start - self.ramp, self.start, self.end, self.end + self.ramp];
+        let signs = [1.0, -1.0, -1.0, 1.0];
+        // s′ is a sum of ramp functions max(y − knot, 0), s their integral.
+        let profile = |y: f64| {
+            knots.iter().zip(signs).fold((0.0, 0.0), |(s, ds), (&k, sign)| {
+                let u = (y - k).max(0.0);
+                (s + sign * 0.5 * u * u, ds + sign * u)
+            })
+        };
+        let (s, ds) = profile(y);
+        ((s - profile(0.0).0) / self.ramp, ds / self.ramp)
+    }
 }
 
 impl BendWarp {
@@ -77,7 +121,17 @@ impl BendWarp {
             "toward",
             || format!("must be finite and not parallel to axis, got {}", self.toward),
         )?;
-        require(self.curvature.is_finite(), path, "curvature", || format!("must be finite, got {}", self.curvature))
+        require(self.curvature.is_finite(), path, "curvature", || format!("must be finite, got {}", self.curvature))?;
+        if let Some(r) = &self.region {
+            let at = format!("{path}.region");
+            require(r.start.is_finite() && r.end.is_finite() && r.start < r.end, &at, "end", || {
+                format!("start and end must be finite with start < end, got {} .. {}", r.start, r.end)
+            })?;
+            require(r.ramp.is_finite() && r.ramp > 0.0, &at, "ramp", || {
+                format!("must be a finite number > 0 (a curvature that stops at once makes J jump), got {}", r.ramp)
+            })?;
+        }
+        Ok(())
     }
 
     /// The bend's frame `(e₁ = toward ⊥ axis, e₂ = axis, e₃ = e₁ × e₂)`, as columns.
@@ -103,13 +157,17 @@ impl Deformation for BendWarp {
         let e = self.frame();
         let l = e.transpose() * (p - self.origin);
         let k = self.curvature;
-        let theta = k * l.y;
+        let (bent, ds) = self.region.map_or((l.y, 1.0), |r| r.bent_length(l.y));
+        let theta = k * bent;
         let (s, c) = theta.sin_cos();
         let (sinc, cosc) = sinc_pair(theta);
-        // (1 − cos θ)/κ = y·cosc and sin θ/κ = y·sinc keep κ = 0 exact.
-        let local = DVec3::new(l.x * c + l.y * cosc, l.y * sinc - l.x * s, l.z);
-        let g = 1.0 - k * l.x;
-        let jl = DMat3::from_cols(DVec3::new(c, -s, 0.0), DVec3::new(g * s, g * c, 0.0), DVec3::Z);
+        // (1 − cos θ)/κ = s·cosc and sin θ/κ = s·sinc keep κ = 0 exact; the
+        // straight part beyond the bend runs along the tangent (sin θ, cos θ).
+        let straight = l.y - bent;
+        let local = DVec3::new(l.x * c + bent * cosc + straight * s, bent * sinc - l.x * s + straight * c, l.z);
+        let g = 1.0 - k * l.x * ds;
+        let n = k * ds * straight;
+        let jl = DMat3::from_cols(DVec3::new(c, -s, 0.0), DVec3::new(g * s + n * c, g * c - n * s, 0.0), DVec3::Z);
         (self.origin + e * local, e * jl * e.transpose())
     }
 }

@@ -26,8 +26,8 @@ pub const MAX_VOLUME_RESOLUTION: u32 = 128;
 pub type VertexWeights = [(u32, f32); VOLUME_JOINTS];
 
 /// A box-shaped grid of skinning weights in rest space. Outside the box the
-/// weights of the nearest face hold (constant extension, zero gradient
-/// across it).
+/// weights of the nearest face point hold; the field's normal derivative is
+/// zero on the faces, so this extension is C¹.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct WeightVolume {
@@ -152,8 +152,7 @@ impl WeightVolume {
                         basis[0][dx].0 * basis[1][dy].0 * basis[2][dz].1,
                     ) * inside
                         / self.cell;
-                    // Taps past the border repeat the border vertex.
-                    let index = |k: usize| (centre[k] as i64 + d[k] as i64 - 1).clamp(0, dims[k] as i64 - 1) as usize;
+                    let index = |k: usize| mirrored(centre[k] as i64 + d[k] as i64 - 1, dims[k] as i64);
                     let v = index(0) + dims[0] * (index(1) + dims[1] * index(2));
                     for &(j, w) in &self.weights[v] {
                         if w == 0.0 {
@@ -173,6 +172,15 @@ impl WeightVolume {
         }
         out
     }
+}
+
+/// A tap index past the border mirrors about the border vertex (−1 → 1,
+/// n → n − 2): the field's normal derivative is then zero on every face, so
+/// the constant extension outside the box is C¹ (repeating the border vertex
+/// instead would make `∇w`, and so `J`, jump on the faces).
+fn mirrored(i: i64, n: i64) -> usize {
+    let top = n - 1;
+    (if i < 0 { -i } else if i > top { 2 * top - i } else { i }).clamp(0, top) as usize
 }
 
 /// The quadratic B-spline's three weights and their derivatives at offset

@@ -47,6 +47,10 @@ pub struct FrameSummary {
     pub budget_exhausted: usize,
     /// Pixels whose Newton solve failed (flagged).
     pub failed: usize,
+    /// Pixels where NLST stepped across a jump in `J` with a forced substep
+    /// (flagged; the image there is still within the bound).
+    #[serde(default)]
+    pub forced: usize,
     /// Sphere or march steps per pixel of the frame.
     pub steps_per_px: f64,
     /// Integration substeps per pixel.
@@ -124,6 +128,7 @@ impl Frame {
         for p in &self.pixels {
             total.accumulate(&p.stats);
             s.max_steps = s.max_steps.max(p.stats.steps);
+            s.forced += usize::from(p.stats.forced_steps > 0);
             match p.outcome {
                 Outcome::Hit => {
                     s.hits += 1;

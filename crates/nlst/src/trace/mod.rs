@@ -191,6 +191,9 @@ pub struct TraceStats {
     pub jac_evals: u32,
     /// Hull segments entered.
     pub segments: u32,
+    /// NLST substeps accepted at the smallest step although their error rate
+    /// exceeded the tolerance: steps across a jump in `J` (a C⁰ deformer).
+    pub forced_steps: u32,
     /// `|D(x̂) − (o + tω)|` at the end, in world units.
     pub residual: f64,
 }
@@ -203,6 +206,7 @@ impl TraceStats {
         self.sdf_evals += o.sdf_evals;
         self.jac_evals += o.jac_evals;
         self.segments += o.segments;
+        self.forced_steps += o.forced_steps;
         self.residual = self.residual.max(o.residual);
     }
 }

@@ -52,8 +52,10 @@ impl Tracer<'_> {
         slope(&j, self.ray.dir, self.settings.fold_det)
     }
 
-    /// Advances `(x̂, t)` by rest arc length `r` from slope `k1` at `x̂`.
-    fn advance(&mut self, x: DVec3, t: f64, r: f64, k1: Slope, sigma_max: f64, near: bool) -> Advance {
+    /// Advances `(x̂, t)` by rest arc length `r` from slope `k1` at `x̂`;
+    /// `h_min` is the smallest adaptive substep (see [`Self::bogacki_shampine`]).
+    #[allow(clippy::too_many_arguments)]
+    fn advance(&mut self, x: DVec3, t: f64, r: f64, k1: Slope, sigma_max: f64, h_min: f64, near: bool) -> Advance {
         if near || self.settings.integrator == Integrator::Euler {
             self.stats.substeps += 1;
             return Advance::Done(x + k1.dir * r, t + k1.dt * r);
@@ -68,17 +70,35 @@ impl Tracer<'_> {
             let dt = (k1.dt + 2.0 * k2.dt + 2.0 * k3.dt + k4.dt) * (h / 6.0);
             return Advance::Done(x + dx, t + dt);
         }
-        self.bogacki_shampine(x, t, r, k1, sigma_max)
+        self.bogacki_shampine(x, t, r, k1, sigma_max, h_min)
     }
 
     /// Adaptive BS23 substeps over rest length `r`. A substep is accepted when
     /// its world-space error per world distance, `σ_max|e|/(h·dt/ds)`, is at most
     /// `τ = tolerance·pixel_angle`. The weights are positive and sum to one, so
     /// every stage stays in the surface-free ball.
-    fn bogacki_shampine(&mut self, mut x: DVec3, mut t: f64, r: f64, mut k1: Slope, sigma_max: f64) -> Advance {
+    ///
+    /// Where `J` jumps (a deformer that is only C⁰) the error of a step across
+    /// the jump is proportional to the step, so the rate never falls below `τ`
+    /// however small the step: a substep of `h_min` (the hit threshold in rest
+    /// units) is then accepted anyway, the ray residual it leaves is removed by
+    /// one Newton step, kept only inside the surface-free ball, and the pixel is
+    /// counted in [`super::TraceStats::forced_steps`] (docs/method.md, "Steps
+    /// across a jump in J").
+    #[allow(clippy::too_many_arguments)]
+    fn bogacki_shampine(
+        &mut self,
+        mut x: DVec3,
+        mut t: f64,
+        r: f64,
+        mut k1: Slope,
+        sigma_max: f64,
+        h_min: f64,
+    ) -> Advance {
         let tau = (self.settings.tolerance * self.ray.pixel_angle).max(1e-12);
+        let centre = x;
         let mut remaining = r;
-        let mut h = self.h.unwrap_or(r).min(r);
+        let mut h = self.h.unwrap_or(r).min(r).max(h_min.min(r));
         while remaining > 1e-12 * r {
             if self.stats.substeps >= self.settings.max_substeps {
                 return Advance::Budget;
@@ -100,10 +120,24 @@ impl Tracer<'_> {
                 t = tn;
                 k1 = k4;
                 remaining -= h;
-                self.h = Some(h * factor);
+                self.h = Some((h * factor).max(h_min));
                 h *= factor;
+            } else if h <= h_min {
+                // A jump in J: step across it and pull the point back onto the ray.
+                self.stats.forced_steps += 1;
+                (x, t) = (xn, tn);
+                k1 = k4;
+                remaining -= h;
+                let (p, j) = self.target.deformation.apply_with_jacobian(x);
+                self.stats.jac_evals += 1;
+                if let Some(dx) = solve(&j, p - self.ray.at(t))
+                    && (x - dx - centre).length() < r
+                {
+                    x -= dx;
+                }
+                self.h = Some(h_min);
             } else {
-                h *= factor;
+                h = (h * factor).max(h_min);
             }
         }
         Advance::Done(x, t)
@@ -152,7 +186,7 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
             if t > seg.t_exit + eps_world {
                 break;
             }
-            match tr.advance(x, t, r, k1, sigma_max, r < 3.0 * eps) {
+            match tr.advance(x, t, r, k1, sigma_max, eps, r < 3.0 * eps) {
                 Advance::Done(xn, tn) => (x, t) = (xn, tn),
                 Advance::FoldOver => return TraceResult::ended(Outcome::FoldOver, tr.stats),
                 Advance::Budget => return TraceResult::ended(Outcome::BudgetExhausted, tr.stats),
