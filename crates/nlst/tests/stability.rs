@@ -20,13 +20,18 @@ fn method<'a>(rows: &'a [StabilityRow], name: &str) -> &'a StabilityRow {
 }
 
 /// Every scene of the suite, with the baselines that break on it.
-const SUITE: [(&str, &[&str]); 6] = [
+const SUITE: [(&str, &[&str]); 11] = [
     ("strong_twist", &["inverse", "mesh"]),
     ("large_grab", &["inverse"]),
     ("elbow_150", &["mesh"]),
     ("camera_inside", &[]),
     ("grazing", &["mesh"]),
     ("thin_feature", &["inverse", "mesh"]),
+    ("tight_lattice", &["mesh"]),
+    ("tight_lattice_twist", &["mesh"]),
+    ("bones_apart", &["mesh"]),
+    ("bend_past_half_turn", &["mesh"]),
+    ("abrupt_bend", &["mesh"]),
 ];
 
 #[test]
@@ -74,4 +79,51 @@ fn fold_overs_are_flagged_not_judged() {
     let frame = scene.render(nlst::trace::Method::Nlst, SIZE);
     assert!(frame.summary().max_steps <= scene.scene.trace.max_steps);
     assert!(frame.pixels.iter().all(|p| p.t.is_finite() && p.normal.is_finite()));
+}
+
+#[test]
+fn nlst_steps_across_a_jump_in_j_instead_of_stalling() {
+    // A bend whose curvature stops within 1e-6: NLST's error control rejects
+    // every step across it, so forced substeps take them (flagged), and no
+    // pixel runs out of budget.
+    let (_, rows) = suite("abrupt_bend");
+    let nlst = method(&rows, "nlst");
+    assert!(nlst.forced_px > 0, "no forced substep: {nlst:?}");
+    assert!(nlst.within_bound() && nlst.budget_px == 0, "{nlst:?}");
+    // A lattice fitted tightly is C¹ everywhere the hull reaches: no pixel
+    // needs a forced substep.
+    let (_, rows) = suite("tight_lattice_twist");
+    let nlst = method(&rows, "nlst");
+    assert_eq!((nlst.forced_px, nlst.budget_px), (0, 0), "{nlst:?}");
+}
+
+#[test]
+fn reference_finds_a_sliver_thinner_than_its_step() {
+    // A plate 0.6 mm thick, seen 35° off its normal: each ray's path through
+    // it (0.73 mm) is a third of the reference's 2.3 mm step, so a march of
+    // fixed steps would miss about two rays in three. The Lipschitz check
+    // re-marches every step that could hide the plate.
+    let text = r#"Scene(
+        name: "sliver",
+        shape: Box(half_extents: (0.8, 0.8, 0.0003)),
+        deformations: [Twist((origin: (0.0, 0.0, 0.0), axis: (0.0, 1.0, 0.0), rate: 0.2))],
+        camera: (eye: (1.7, 0.4, 2.4), target: (0.0, 0.0, 0.0), fov_y_degrees: 40.0),
+    )"#;
+    let scene = Scene::from_ron(text, "sliver").and_then(Scene::prepare).unwrap();
+    let step = scene.scene.trace.reference_step * scene.sdf.size();
+    assert!(0.0006 / 35f64.to_radians().cos() < step / 3.0, "the plate is not thinner than a step: {step}");
+    let reference = scene.render(nlst::trace::Method::Reference, 48);
+    let nlst = scene.render(nlst::trace::Method::Nlst, 48);
+    let row = nlst::bench::stability::judge(&reference, &nlst, scene.object_size());
+    let hits = reference.summary().hits;
+    assert!(hits > 1000, "the plate covers too little of the image: {hits} px");
+    assert!(row.holes_pct == 0.0 && row.depth_err_p99 < 1e-3, "{row:?}");
+    // Where NLST hits the plate's faces the reference does too; NLST's only
+    // extra hits are rays passing the rim within its hit threshold.
+    for (r, n) in reference.pixels.iter().zip(&nlst.pixels) {
+        let on_face = n.rest.x.abs() < 0.8 && n.rest.y.abs() < 0.8;
+        if n.outcome == nlst::trace::Outcome::Hit && on_face {
+            assert_eq!(r.outcome, nlst::trace::Outcome::Hit, "the reference missed the plate where NLST hit it at {}", n.rest);
+        }
+    }
 }

@@ -4,12 +4,82 @@
 //! integrates the ODE, so it can judge NLST. It marches only inside the
 //! deformed hull's segments, each from its own inverse at the entry; a hull
 //! entry that is already inside the shape is flagged, not trusted.
+//!
+//! A step whose two samples are both outside can still cross a sliver of the
+//! shape thinner than the step. `f` is 1-Lipschitz in rest space, so a step
+//! whose rest-space path is shorter than `f(a) + f(b)` cannot; any other step
+//! is halved, and each half judged the same way, first half first, so the
+//! march cannot miss what it judges.
+
+use glam::DVec3;
 
 use super::{Outcome, Ray, Sample, TraceResult, TraceSettings, TraceStats, TraceTarget, follow, hit};
+use crate::math::solve;
 use crate::deform::{Deformation, InverseError, InverseSettings, invert_along};
 
 /// Bisection steps: the bracket shrinks below 1e-12 of a march step.
 const BISECTIONS: u32 = 48;
+
+/// How often a march step is halved to clear it of slivers: down to 1/1024
+/// of a step (a tangent ray would otherwise halve without end).
+const SLIVER_DEPTH: u32 = 10;
+
+/// The rest-space path between two samples is bounded by the step times the
+/// larger rest speed `|J⁻¹ω|` of its ends, times this margin for the speed's
+/// change along a step of 0.001 of the size.
+const PATH_MARGIN: f64 = 2.0;
+
+/// A sample of the march, with the rest speed `|J⁻¹ω|` there.
+#[derive(Clone, Copy)]
+struct Marched {
+    at: Sample,
+    speed: f64,
+}
+
+/// What marching one step between two samples needs.
+struct March<'a> {
+    target: &'a TraceTarget<'a>,
+    ray: &'a Ray,
+    settings: &'a TraceSettings,
+    tol: f64,
+}
+
+impl March<'_> {
+    /// The sample at ray parameter `t`, continued from `from`.
+    fn sample(&self, t: f64, from: DVec3, stats: &mut TraceStats) -> Result<Marched, Outcome> {
+        let (x, j) = follow(self.target.deformation, self.ray.at(t), from, self.tol, self.settings, stats)?;
+        stats.sdf_evals += 1;
+        let speed = solve(&j, self.ray.dir).map_or(f64::INFINITY, |v| v.length());
+        Ok(Marched { at: Sample { t, rest: x, distance: self.target.sdf.distance(x) }, speed })
+    }
+
+    /// The first sign change of `f` in the step `a → b` (`f(a) > 0`), as a
+    /// bracket, or `None` where the step is clear of the shape.
+    fn first_crossing(
+        &self,
+        a: Marched,
+        b: Marched,
+        depth: u32,
+        stats: &mut TraceStats,
+    ) -> Result<Option<(Sample, Sample)>, Outcome> {
+        let path = PATH_MARGIN * (b.at.t - a.at.t) * a.speed.max(b.speed);
+        if b.at.distance > 0.0 && a.at.distance + b.at.distance > path {
+            return Ok(None);
+        }
+        if depth == SLIVER_DEPTH {
+            return Ok((b.at.distance <= 0.0).then_some((a.at, b.at)));
+        }
+        stats.steps += 1;
+        let mid = self.sample(0.5 * (a.at.t + b.at.t), a.at.rest, stats)?;
+        if mid.at.distance <= 0.0 {
+            return Ok(Some(self.first_crossing(a, mid, depth + 1, stats)?.unwrap_or((a.at, mid.at))));
+        }
+        match self.first_crossing(a, mid, depth + 1, stats)? {
+            Some(found) => Ok(Some(found)),
+            None => self.first_crossing(mid, b, depth + 1, stats),
+        }
+    }
+}
 
 pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -> TraceResult {
     let mut stats = TraceStats::default();
@@ -49,25 +119,28 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
             Err(InverseError::Folded) => return TraceResult::ended(Outcome::FoldOver, stats),
             Err(_) => return TraceResult::ended(Outcome::Failed, stats),
         };
-        let mut prev = Sample { t: seg.t_enter, rest: x, distance: target.sdf.distance(x) };
+        let march = March { target, ray, settings, tol };
+        let j = target.deformation.jacobian(x);
+        stats.jac_evals += 1;
+        let speed = solve(&j, ray.dir).map_or(f64::INFINITY, |v| v.length());
+        let mut prev = Marched { at: Sample { t: seg.t_enter, rest: x, distance: target.sdf.distance(x) }, speed };
         stats.sdf_evals += 1;
-        if prev.distance <= 0.0 {
+        if prev.at.distance <= 0.0 {
             // The hull entry is inside the shape: the hull is broken here.
             return TraceResult::ended(Outcome::Failed, stats);
         }
-        while prev.t < seg.t_exit {
+        while prev.at.t < seg.t_exit {
             stats.steps += 1;
-            let t = (prev.t + dt).min(seg.t_exit);
-            let (xn, _) = match follow(target.deformation, ray.at(t), prev.rest, tol, settings, &mut stats) {
+            let t = (prev.at.t + dt).min(seg.t_exit);
+            let next = match march.sample(t, prev.at.rest, &mut stats) {
                 Ok(s) => s,
                 Err(outcome) => return TraceResult::ended(outcome, stats),
             };
-            let next = Sample { t, rest: xn, distance: target.sdf.distance(xn) };
-            stats.sdf_evals += 1;
-            if next.distance <= 0.0 {
-                return bisect(target, ray, settings, prev, next, index as u32, stats);
+            match march.first_crossing(prev, next, 0, &mut stats) {
+                Ok(Some((a, b))) => return bisect(target, ray, settings, a, b, index as u32, stats),
+                Ok(None) => prev = next,
+                Err(outcome) => return TraceResult::ended(outcome, stats),
             }
-            prev = next;
         }
     }
     TraceResult::ended(Outcome::Miss, stats)
