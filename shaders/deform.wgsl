@@ -39,18 +39,19 @@ fn bend_layer(x: vec3<f32>, o: u32) -> Deformed {
     let k = floats[o + 12u];
     let ramp = floats[o + 13u];
     let l = transpose(e) * (x - origin);
-    // warp.rs `BendRegion::bent_length`: s′ is a sum of ramps at the knots.
+    // warp.rs `BendRegion::bent_length`: rise, full part, fall.
     var bent = l.y;
     var ds = 1.0;
     if (ramp > 0.0) {
         let start = floats[o + 14u];
         let end = floats[o + 15u];
-        let knots = vec4<f32>(start - ramp, start, end, end + ramp);
-        let signs = vec4<f32>(1.0, -1.0, -1.0, 1.0);
-        let u = max(vec4<f32>(l.y) - knots, vec4<f32>(0.0));
-        let u0 = max(-knots, vec4<f32>(0.0));
-        bent = dot(signs, 0.5 * (u * u - u0 * u0)) / ramp;
-        ds = dot(signs, u) / ramp;
+        let ys = vec2<f32>(l.y, 0.0);
+        let rise = clamp(ys - vec2<f32>(start - ramp), vec2<f32>(0.0), vec2<f32>(ramp));
+        let fall = clamp(ys - vec2<f32>(end), vec2<f32>(0.0), vec2<f32>(ramp));
+        let full = clamp(ys, vec2<f32>(start), vec2<f32>(end)) - vec2<f32>(start);
+        let profile = rise * rise / (2.0 * ramp) + full + fall - fall * fall / (2.0 * ramp);
+        bent = profile.x - profile.y;
+        ds = (rise.x - fall.x) / ramp;
     }
     let theta = k * bent;
     let s = sin(theta);

@@ -47,46 +47,69 @@ fn parity(cpu: &[bevy_nlst::nlst::trace::TraceResult], gpu: &[GpuPixel], size: f
     }
 }
 
+/// Traces the scene at `path` with NLST on the GPU and the CPU and asserts
+/// parity; returns the GPU's pixels and the CPU frame's summary.
+fn assert_nlst_parity(gpu: &Gpu, path: &str) -> (Vec<GpuPixel>, bevy_nlst::nlst::frame::FrameSummary) {
+    let scene = Scene::load(path).unwrap().prepare().unwrap();
+    let name = scene.scene.name.clone();
+    let cpu = scene.render(Method::Nlst, SIZE);
+    let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
+    let params =
+        GpuTraceParams::new(&scene.scene.camera, SIZE, SIZE, &scene.scene.trace, &scene.sdf, trace_method::NLST);
+    let start = std::time::Instant::now();
+    let pixels = gpu.trace(&object, &params);
+    println!("{name}: traced {SIZE}x{SIZE} in {:.2} s", start.elapsed().as_secs_f64());
+    let p = parity(&cpu.pixels, &pixels, scene.object_size());
+    let gpu_sdf = pixels.iter().map(|p| p.sdf_evals as f64).sum::<f64>() / pixels.len() as f64;
+    let later = pixels.iter().filter(|p| p.outcome == Outcome::Hit as u32 && p.segment > 0).count();
+    println!(
+        "{name}: hit masks differ on {:.3}% of pixels, depth within 1e-3 on {:.2}% of {} both-hit pixels, normal median {:.3}°, GPU SDF evals/px {:.2} (CPU {:.2}), GPU hits after re-entry {later}",
+        p.hit_mask_differs_pct,
+        p.depth_within_pct,
+        p.both_hit,
+        p.normal_median_deg,
+        gpu_sdf,
+        cpu.summary().sdf_evals_per_px
+    );
+    assert!(p.both_hit > 500, "{name}: the object must be on screen");
+    assert!(p.hit_mask_differs_pct <= 0.2, "{name}: hit masks differ on {}%", p.hit_mask_differs_pct);
+    assert!(p.depth_within_pct >= 99.5, "{name}: depth agrees on only {}%", p.depth_within_pct);
+    assert!(p.normal_median_deg <= 1.0, "{name}: normals differ by {}°", p.normal_median_deg);
+    assert!(pixels.iter().map(GpuPixel::evals).max() > Some(0));
+    for px in &pixels {
+        assert!(px.t.is_finite() && px.normal.iter().all(|v| v.is_finite()), "{name}: non-finite GPU output {px:?}");
+        assert!(px.steps <= scene.scene.trace.max_steps);
+    }
+    if name == "reentry" {
+        assert!(later > 50, "the GPU must restart at the second hull entry ({later} pixels)");
+    }
+    (pixels, cpu.summary())
+}
+
 #[test]
 fn gpu_nlst_matches_cpu_nlst_on_every_scene() {
     let gpu = Gpu::shared();
     println!("GPU adapter: {}", gpu.adapter);
     for name in ["twisted_bar", "grabbed_sphere", "pinched_torus", "lbs_chain", "ffd_box", "layered_stack", "reentry"] {
-        let path = format!("{}/crates/nlst/scenes/{name}.ron", env!("CARGO_MANIFEST_DIR"));
-        let scene = Scene::load(path).unwrap().prepare().unwrap();
-        let cpu = scene.render(Method::Nlst, SIZE);
-        let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
-        let params =
-            GpuTraceParams::new(&scene.scene.camera, SIZE, SIZE, &scene.scene.trace, &scene.sdf, trace_method::NLST);
-        let start = std::time::Instant::now();
-        let pixels = gpu.trace(&object, &params);
-        println!("{name}: traced {SIZE}x{SIZE} in {:.2} s", start.elapsed().as_secs_f64());
-        let p = parity(&cpu.pixels, &pixels, scene.object_size());
-        let gpu_sdf = pixels.iter().map(|p| p.sdf_evals as f64).sum::<f64>() / pixels.len() as f64;
-        let later = pixels.iter().filter(|p| p.outcome == Outcome::Hit as u32 && p.segment > 0).count();
-        println!(
-            "{name}: hit masks differ on {:.3}% of pixels, depth within 1e-3 on {:.2}% of {} both-hit pixels, normal median {:.3}°, GPU SDF evals/px {:.2} (CPU {:.2}), GPU hits after re-entry {later}",
-            p.hit_mask_differs_pct,
-            p.depth_within_pct,
-            p.both_hit,
-            p.normal_median_deg,
-            gpu_sdf,
-            cpu.summary().sdf_evals_per_px
-        );
-        assert!(p.both_hit > 500, "{name}: the object must be on screen");
-        assert!(p.hit_mask_differs_pct <= 0.2, "{name}: hit masks differ on {}%", p.hit_mask_differs_pct);
-        assert!(p.depth_within_pct >= 99.5, "{name}: depth agrees on only {}%", p.depth_within_pct);
-        assert!(p.normal_median_deg <= 1.0, "{name}: normals differ by {}°", p.normal_median_deg);
-        assert!(pixels.iter().map(GpuPixel::evals).max() > Some(0));
-        for px in &pixels {
-            assert!(
-                px.t.is_finite() && px.normal.iter().all(|v| v.is_finite()),
-                "{name}: non-finite GPU output {px:?}"
-            );
-            assert!(px.steps <= scene.scene.trace.max_steps);
-        }
-        if name == "reentry" {
-            assert!(later > 50, "the GPU must restart at the second hull entry ({later} pixels)");
+        assert_nlst_parity(gpu, &format!("{}/crates/nlst/scenes/{name}.ron", env!("CARGO_MANIFEST_DIR")));
+    }
+}
+
+#[test]
+fn gpu_nlst_matches_the_cpu_where_deformers_end() {
+    // The C¹ extensions on the GPU: a lattice fitted inside the hull, skin
+    // fallback weights between bones out of reach, a bend region's ramps; and
+    // an abrupt bend, where both take forced substeps and none runs out of budget.
+    let gpu = Gpu::shared();
+    for name in ["tight_lattice_twist", "bones_apart", "bend_past_half_turn", "abrupt_bend"] {
+        let path = format!("{}/crates/nlst/scenes/stability/{name}.ron", env!("CARGO_MANIFEST_DIR"));
+        let (pixels, cpu) = assert_nlst_parity(gpu, &path);
+        let budget = pixels.iter().filter(|p| p.outcome == Outcome::BudgetExhausted as u32).count();
+        let forced = pixels.iter().filter(|p| p.forced).count();
+        println!("{name}: forced substeps on {forced} GPU pixels ({} CPU)", cpu.forced);
+        assert_eq!((budget, cpu.budget_exhausted), (0, 0), "{name}: pixels out of budget");
+        if name == "abrupt_bend" {
+            assert!(forced > 0 && cpu.forced > 0, "{name}: the jump must take forced substeps");
         }
     }
 }

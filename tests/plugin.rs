@@ -520,3 +520,31 @@ fn specialised_programs_stop_at_their_limit() {
     };
     assert!(colours([0, 255, 0]) > 150 && colours([255, 0, 0]) > 50);
 }
+
+/// Pixels of the abrupt bend tinted orange (the Flags view's forced-substep
+/// mark over an unlit white object), with the given view.
+fn orange_pixels(debug_view: NlstDebugView) -> usize {
+    let mut app = headless_app();
+    app.world_mut().resource_mut::<NlstSettings>().debug_view = debug_view;
+    let scene = load_scene("stability/abrupt_bend");
+    spawn_scene(&mut app, &scene, unlit_sdf(Color::WHITE));
+    let cam = scene.camera.clone();
+    let (_, image) =
+        spawn_camera(&mut app, 96, 96, cam.eye.as_vec3(), cam.target.as_vec3(), TextureFormat::Rgba8UnormSrgb);
+    let shot = capture(&mut app, &image, 2);
+    save(&shot, &format!("{}/plugin_flags_{debug_view:?}.png", env!("CARGO_TARGET_TMPDIR")));
+    let data = shot.data.as_ref().unwrap();
+    let white = data.chunks_exact(4).filter(|p| p[..3] == [255, 255, 255]).count();
+    assert!(white > 300, "{debug_view:?}: the object must be drawn ({white} white pixels)");
+    data.chunks_exact(4).filter(|p| p[0] == 255 && (150..240).contains(&p[1]) && p[2] < 180).count()
+}
+
+#[test]
+fn the_flags_view_shows_forced_substeps_in_orange() {
+    // Where a bend's curvature stops at once, NLST steps across the jump in J
+    // with forced substeps; the Flags view marks those pixels, the lit view not.
+    let flagged = orange_pixels(NlstDebugView::Flags);
+    println!("{flagged} pixels marked orange");
+    assert!(flagged > 10, "{flagged} pixels marked");
+    assert_eq!(orange_pixels(NlstDebugView::None), 0);
+}

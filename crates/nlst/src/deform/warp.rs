@@ -93,17 +93,18 @@ impl BendRegion {
     /// `(s(y), s′(y))`: the length of axis bent between the origin and `y`,
     /// and the curvature fraction at `y` (1 inside, 0 beyond the ramps).
     pub fn bent_length(&self, y: f64) -> (f64, f64) {
-        let knots = [self.start - self.ramp, self.start, self.end, self.end + self.ramp];
-        let signs = [1.0, -1.0, -1.0, 1.0];
-        // s′ is a sum of ramp functions max(y − knot, 0), s their integral.
+        let w = self.ramp;
+        // The rise over [start − w, start], the full part, the fall over
+        // [end, end + w]: each term is bounded by its own length, so this stays
+        // accurate in f32 for ramps far shorter than the region.
         let profile = |y: f64| {
-            knots.iter().zip(signs).fold((0.0, 0.0), |(s, ds), (&k, sign)| {
-                let u = (y - k).max(0.0);
-                (s + sign * 0.5 * u * u, ds + sign * u)
-            })
+            let rise = (y - self.start + w).clamp(0.0, w);
+            let fall = (y - self.end).clamp(0.0, w);
+            let full = y.clamp(self.start, self.end) - self.start;
+            (rise * rise / (2.0 * w) + full + fall - fall * fall / (2.0 * w), (rise - fall) / w)
         };
         let (s, ds) = profile(y);
-        ((s - profile(0.0).0) / self.ramp, ds / self.ramp)
+        (s - profile(0.0).0, ds)
     }
 }
 
