@@ -42,7 +42,8 @@ pub fn setup(
         Animated::Grab,
     ));
     let worm = commands.spawn((SdfShape(worm), material(0.8, 0.3, 0.5), Transform::from_xyz(1.4, 0.95, 0.0))).id();
-    let bend = BendWarp { origin: DVec3::new(0.0, -0.9, 0.0), axis: DVec3::Y, toward: DVec3::X, curvature: 0.0, region: None };
+    let bend =
+        BendWarp { origin: DVec3::new(0.0, -0.9, 0.0), axis: DVec3::Y, toward: DVec3::X, curvature: 0.0, region: None };
     commands.spawn((SdfDeformer::new(Deformer::Bend(bend), 0), DeformerOf(worm), Animated::Bend));
 
     // Ordinary meshes: the SDF objects stand on and among them.

@@ -41,7 +41,10 @@ struct Audit {
 
 fn audit(d: &impl Deformation, centre: DVec3, half: DVec3, seed: u64) -> Audit {
     let mut rng = SmallRng::seed_from_u64(seed);
-    let mut point = || centre + half * DVec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+    let mut point = || {
+        centre
+            + half * DVec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))
+    };
     let mut out = Audit { worst_ratio: 0.0, fine_change: 0.0 };
     for _ in 0..LINES {
         let (a, b) = (point(), point());
@@ -104,7 +107,11 @@ fn bones_apart() -> LinearBlendSkin {
     let r = |deg: f64| DQuat::from_rotation_z(deg.to_radians());
     LinearBlendSkin::from_bones(
         vec![
-            SkinJoint { head: DVec3::new(-1.2, 0.0, 0.0), tail: DVec3::new(-0.4, 0.0, 0.0), matrix: DAffine3::IDENTITY },
+            SkinJoint {
+                head: DVec3::new(-1.2, 0.0, 0.0),
+                tail: DVec3::new(-0.4, 0.0, 0.0),
+                matrix: DAffine3::IDENTITY,
+            },
             SkinJoint {
                 head: DVec3::new(0.4, 0.0, 0.0),
                 tail: DVec3::new(1.2, 0.0, 0.0),
@@ -128,12 +135,20 @@ fn samples() -> Vec<(String, Deformer, DVec3)> {
         ] {
             for steps in [1, 3] {
                 let k = k.clone().with_falloff(falloff).with_steps(steps);
-                out.push((format!("kelvinlet {name} {falloff:?} steps {steps}"), Deformer::Kelvinlet(k), DVec3::splat(1.5)));
+                out.push((
+                    format!("kelvinlet {name} {falloff:?} steps {steps}"),
+                    Deformer::Kelvinlet(k),
+                    DVec3::splat(1.5),
+                ));
             }
         }
     }
     let bones = bones_apart();
-    out.push(("skin, bones out of reach of each other".into(), Deformer::Skin(bones.clone()), DVec3::new(1.6, 0.8, 0.8)));
+    out.push((
+        "skin, bones out of reach of each other".into(),
+        Deformer::Skin(bones.clone()),
+        DVec3::new(1.6, 0.8, 0.8),
+    ));
     let volume = WeightVolume::bake(DVec3::new(-1.0, -0.3, -0.3), DVec3::new(1.0, 0.3, 0.3), 16, |x| {
         bones.bone_weights(x).into_iter().map(|(j, w, _)| (j as u32, w)).collect()
     });
@@ -145,7 +160,8 @@ fn samples() -> Vec<(String, Deformer, DVec3)> {
     for z in 0..2 {
         for y in 0..3 {
             for x in 0..3 {
-                let v = DVec3::new(rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2));
+                let v =
+                    DVec3::new(rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2));
                 lattice.displace(UVec3::new(x, y, z), v);
             }
         }
@@ -157,8 +173,13 @@ fn samples() -> Vec<(String, Deformer, DVec3)> {
     let bend = BendWarp { origin: DVec3::ZERO, axis: DVec3::Y, toward: DVec3::X, curvature: 0.8, region: None };
     out.push(("bend, whole line".into(), Deformer::Bend(bend.clone()), DVec3::new(0.5, 1.5, 0.5)));
     let region = Some(BendRegion { start: -0.3, end: 0.4, ramp: 0.2 });
-    out.push(("bend, region with ramps".into(), Deformer::Bend(BendWarp { region, curvature: 3.0, ..bend }), DVec3::new(0.2, 1.5, 0.5)));
-    let affine = DAffine3::from_scale_rotation_translation(DVec3::new(1.2, 0.8, 1.0), DQuat::from_rotation_y(0.3), DVec3::X);
+    out.push((
+        "bend, region with ramps".into(),
+        Deformer::Bend(BendWarp { region, curvature: 3.0, ..bend }),
+        DVec3::new(0.2, 1.5, 0.5),
+    ));
+    let affine =
+        DAffine3::from_scale_rotation_translation(DVec3::new(1.2, 0.8, 1.0), DQuat::from_rotation_y(0.3), DVec3::X);
     out.push(("affine".into(), Deformer::Affine(affine), DVec3::ONE));
     out
 }
@@ -174,7 +195,8 @@ fn continuity_of_every_deformer_kind() {
     }
     assert!(covered.iter().all(|&c| c), "a deformer kind has no sample: {covered:?}");
     // Layered in any order, the chain rule keeps the continuity.
-    let stack = DeformStack::new(all.iter().map(|s| s.1.clone()).filter(|d| !matches!(d, Deformer::Kelvinlet(_))).collect());
+    let stack =
+        DeformStack::new(all.iter().map(|s| s.1.clone()).filter(|d| !matches!(d, Deformer::Kelvinlet(_))).collect());
     assert_continuous("stack of every kind", &stack, DVec3::ZERO, DVec3::new(0.5, 0.8, 0.5));
 }
 
@@ -217,7 +239,10 @@ fn continuity_of_the_bend_region() {
     assert!(frobenius(&(j.transpose() * j - DMat3::IDENTITY)) < 1e-12 && j.determinant() > 0.0);
     let turned = j.col(1).angle_between(DVec3::Y);
     let expected = 4.0 * (0.8 - 0.1 + 0.1);
-    assert!((turned - (2.0 * std::f64::consts::PI - expected)).abs() < 1e-9 || (turned - expected).abs() < 1e-9, "{turned}");
+    assert!(
+        (turned - (2.0 * std::f64::consts::PI - expected)).abs() < 1e-9 || (turned - expected).abs() < 1e-9,
+        "{turned}"
+    );
     // Below the origin nothing bends.
     let x = DVec3::new(0.1, -0.5, 0.2);
     assert!((b.apply(x) - x).length() < 1e-15);
@@ -228,4 +253,3 @@ fn continuity_of_the_bend_region() {
     let inverted = BendWarp { region: Some(BendRegion { start: 0.8, end: 0.0, ramp: 0.1 }), ..b };
     assert!(inverted.validate("b").is_err());
 }
-

@@ -217,7 +217,13 @@ fn twist() -> TwistWarp {
 }
 
 fn bend() -> BendWarp {
-    BendWarp { origin: DVec3::new(0.0, -0.5, 0.0), axis: DVec3::Y, toward: DVec3::new(1.0, 0.2, 0.0), curvature: 0.6, region: None }
+    BendWarp {
+        origin: DVec3::new(0.0, -0.5, 0.0),
+        axis: DVec3::Y,
+        toward: DVec3::new(1.0, 0.2, 0.0),
+        curvature: 0.6,
+        region: None,
+    }
 }
 
 #[test]

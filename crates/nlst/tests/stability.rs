@@ -116,6 +116,7 @@ fn reference_finds_a_sliver_thinner_than_its_step() {
     let nlst = scene.render(nlst::trace::Method::Nlst, 48);
     let row = nlst::bench::stability::judge(&reference, &nlst, scene.object_size());
     let hits = reference.summary().hits;
+    println!("the reference hits the plate on {hits} pixels");
     assert!(hits > 1000, "the plate covers too little of the image: {hits} px");
     assert!(row.holes_pct == 0.0 && row.depth_err_p99 < 1e-3, "{row:?}");
     // Where NLST hits the plate's faces the reference does too; NLST's only
@@ -123,7 +124,12 @@ fn reference_finds_a_sliver_thinner_than_its_step() {
     for (r, n) in reference.pixels.iter().zip(&nlst.pixels) {
         let on_face = n.rest.x.abs() < 0.8 && n.rest.y.abs() < 0.8;
         if n.outcome == nlst::trace::Outcome::Hit && on_face {
-            assert_eq!(r.outcome, nlst::trace::Outcome::Hit, "the reference missed the plate where NLST hit it at {}", n.rest);
+            assert_eq!(
+                r.outcome,
+                nlst::trace::Outcome::Hit,
+                "the reference missed the plate where NLST hit it at {}",
+                n.rest
+            );
         }
     }
 }

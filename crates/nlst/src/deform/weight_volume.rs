@@ -180,7 +180,14 @@ impl WeightVolume {
 /// instead would make `∇w`, and so `J`, jump on the faces).
 fn mirrored(i: i64, n: i64) -> usize {
     let top = n - 1;
-    (if i < 0 { -i } else if i > top { 2 * top - i } else { i }).clamp(0, top) as usize
+    (if i < 0 {
+        -i
+    } else if i > top {
+        2 * top - i
+    } else {
+        i
+    })
+    .clamp(0, top) as usize
 }
 
 /// The quadratic B-spline's three weights and their derivatives at offset

@@ -14,8 +14,8 @@
 use glam::DVec3;
 
 use super::{Outcome, Ray, Sample, TraceResult, TraceSettings, TraceStats, TraceTarget, follow, hit};
-use crate::math::solve;
 use crate::deform::{Deformation, InverseError, InverseSettings, invert_along};
+use crate::math::solve;
 
 /// Bisection steps: the bracket shrinks below 1e-12 of a march step.
 const BISECTIONS: u32 = 48;
