@@ -48,8 +48,8 @@ pub mod prelude {
     pub use crate::{NlstDiagnostics, NlstPlugin, NlstSystems};
     pub use nlst;
     pub use nlst::deform::{
-        BendWarp, Deformer, FfdLattice, Kelvinlet, KelvinletBrush, KelvinletFalloff, LinearBlendSkin, SkinJoint,
-        TwistWarp,
+        BendRegion, BendWarp, Deformer, FfdLattice, Kelvinlet, KelvinletBrush, KelvinletFalloff, LinearBlendSkin,
+        SkinJoint, TwistWarp,
     };
     pub use nlst::sdf::SdfNode;
 }
