@@ -86,7 +86,7 @@ pub struct PreparedScene {
 impl Scene {
     /// Parses a scene from RON text; `origin` names it in errors.
     pub fn from_ron(text: &str, origin: &str) -> Result<Scene, SceneError> {
-        let scene: Scene = ron::from_str(text).map_err(|e| SdfError::from_ron(origin, e))?;
+        let scene: Scene = ron::from_str(crate::sdf::without_bom(text)).map_err(|e| SdfError::from_ron(origin, e))?;
         scene.validate()?;
         Ok(scene)
     }
@@ -108,6 +108,7 @@ impl Scene {
         self.deformations.validate()?;
         self.camera.validate().map_err(SceneError::Settings)?;
         self.trace.validate().map_err(SceneError::Settings)?;
+        self.hull.validate()?;
         Ok(())
     }
 

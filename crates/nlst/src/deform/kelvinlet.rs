@@ -101,6 +101,9 @@ pub struct Kelvinlet {
 /// Largest `steps` accepted.
 pub const MAX_KELVINLET_STEPS: u32 = 64;
 
+/// The radii a brush accepts.
+pub const KELVINLET_RADIUS_RANGE: std::ops::RangeInclusive<f64> = 1e-6..=1e6;
+
 const A: f64 = 1.0;
 
 impl Kelvinlet {
@@ -184,8 +187,14 @@ impl Kelvinlet {
     /// Checks the parameters; `path` prefixes the error location.
     pub fn validate(&self, path: &str) -> Result<(), DeformError> {
         require(self.center.is_finite(), path, "center", || format!("must be finite, got {}", self.center))?;
-        require(self.radius.is_finite() && self.radius > 0.0, path, "radius", || {
-            format!("must be a finite number > 0, got {}", self.radius)
+        // The GPU evaluates r_ε³ in f32: radii are kept where that is finite.
+        require(KELVINLET_RADIUS_RANGE.contains(&self.radius), path, "radius", || {
+            format!(
+                "must be in [{:e}, {:e}] (its cube must stay finite in f32), got {:e}",
+                KELVINLET_RADIUS_RANGE.start(),
+                KELVINLET_RADIUS_RANGE.end(),
+                self.radius
+            )
         })?;
         require((0.0..=0.5).contains(&self.poisson_ratio), path, "poisson_ratio", || {
             format!("must be in [0, 0.5], got {}", self.poisson_ratio)

@@ -85,7 +85,18 @@ impl DeformStack {
 
     /// Checks every layer; errors name `deformations[i].Kind.field`.
     pub fn validate(&self) -> Result<(), DeformError> {
-        self.layers.iter().enumerate().try_for_each(|(i, l)| l.validate(&format!("deformations[{i}]")))
+        self.layers.iter().enumerate().try_for_each(|(i, l)| {
+            let path = format!("deformations[{i}]");
+            l.validate(&path)?;
+            // Checked in the precision the GPU evaluates it in.
+            if crate::gpu::GpuStack::encode(&DeformStack::new(vec![l.clone()])).floats.iter().any(|v| !v.is_finite()) {
+                return Err(DeformError::at(
+                    format!("{path}.{}", l.kind()),
+                    "a parameter is beyond f32's range (|v| > 3.4e38), where the GPU evaluates it",
+                ));
+            }
+            Ok(())
+        })
     }
 }
 

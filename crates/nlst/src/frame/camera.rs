@@ -40,8 +40,10 @@ impl Camera {
         if !self.eye.is_finite() || !self.target.is_finite() || !self.up.is_finite() {
             return Err("camera: eye, target and up must be finite".to_string());
         }
+        // Relative to where the camera is, so tiny and far scenes are judged alike.
         let forward = self.target - self.eye;
-        if forward.length() < 1e-12 {
+        let scale = self.eye.abs().max(self.target.abs()).max_element();
+        if !(forward.length() > 1e-12 * scale && forward.normalize().is_finite()) {
             return Err("camera.target must differ from camera.eye".to_string());
         }
         if forward.normalize().cross(self.up.normalize_or_zero()).length() < 1e-9 {

@@ -14,6 +14,10 @@ pub enum HullError {
     /// The shape has infinite bounds (a plane not intersected with a bounded shape).
     #[error("the shape is unbounded: intersect planes with a bounded shape before tracing")]
     Unbounded,
+    /// The shape's bounds hold nothing (e.g. an intersection of parts that do
+    /// not overlap): there is nothing to draw.
+    #[error("the shape is empty: its parts do not overlap (an intersection of shapes that do not meet?)")]
+    EmptyShape,
     /// A setting is out of range.
     #[error("hull.{field}: {message}")]
     InvalidSettings {
@@ -57,7 +61,11 @@ impl RestHull {
     /// Meshes the offset surface `f = δ` of `sdf` and checks that it encloses the
     /// shape and faces outward.
     pub fn build(sdf: &SdfProgram, settings: &HullSettings) -> Result<Self, HullError> {
+        settings.validate()?;
         let bounds = sdf.bounds();
+        if bounds.is_empty() {
+            return Err(HullError::EmptyShape);
+        }
         if !bounds.is_bounded() {
             return Err(HullError::Unbounded);
         }

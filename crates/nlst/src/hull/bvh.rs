@@ -64,7 +64,7 @@ fn outward(b: &Aabb) -> ([f32; 3], [f32; 3]) {
 /// triangle is then skipped by traversal, as on the GPU).
 pub(super) fn triangle_box(world: &[DVec3], t: [u32; 3]) -> Aabb {
     let p = t.map(|i| world[i as usize]);
-    if p.iter().all(|v| v.is_finite()) { Aabb::from_points(p) } else { Aabb::EMPTY }
+    if p.iter().all(|&v| super::subdivide::representable(v)) { Aabb::from_points(p) } else { Aabb::EMPTY }
 }
 
 impl HullBvh {
@@ -75,7 +75,7 @@ impl HullBvh {
         }
         let v = |i: u32| {
             let p = world[i as usize];
-            let p = if p.is_finite() { p.as_vec3() } else { glam::Vec3::ZERO };
+            let p = if super::subdivide::representable(p) { p.as_vec3() } else { glam::Vec3::ZERO };
             Vec3A::new(p.x, p.y, p.z)
         };
         let tris: Vec<Triangle> =

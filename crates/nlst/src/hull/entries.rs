@@ -67,7 +67,7 @@ impl DeformedHull {
     /// The crossing of the ray with triangle `tri`, if any (with a small edge slack).
     fn intersect(&self, tri: u32, o: DVec3, d: DVec3) -> Option<Crossing> {
         let [i0, i1, i2] = self.triangles[tri as usize].map(|i| i as usize);
-        if !(self.world[i0].is_finite() && self.world[i1].is_finite() && self.world[i2].is_finite()) {
+        if ![i0, i1, i2].iter().all(|&i| super::subdivide::representable(self.world[i])) {
             return None;
         }
         let hit = ray_triangle(o, d, [self.world[i0], self.world[i1], self.world[i2]], EDGE_SLACK)?;

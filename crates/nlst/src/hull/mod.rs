@@ -41,6 +41,39 @@ pub struct HullSettings {
     pub max_triangles: usize,
 }
 
+/// Most subdivision rounds a hull accepts (each can quadruple its triangles).
+pub const MAX_HULL_LEVELS: u32 = 8;
+
+/// Most triangles a hull accepts (`max_triangles`).
+pub const MAX_HULL_TRIANGLES: usize = 1 << 22;
+
+impl HullSettings {
+    /// Checks every field against its limit; the error names it.
+    pub fn validate(&self) -> Result<(), HullError> {
+        let invalid = |field: &'static str, message: String| Err(HullError::InvalidSettings { field, message });
+        if let Some(c) = self.cell_size
+            && !(c.is_finite() && c > 0.0)
+        {
+            return invalid("cell_size", format!("must be a finite number > 0, got {c}"));
+        }
+        if let Some(m) = self.margin
+            && !(m.is_finite() && m > 0.0)
+        {
+            return invalid("margin", format!("must be a finite number > 0, got {m}"));
+        }
+        if self.max_levels > MAX_HULL_LEVELS {
+            return invalid("max_levels", format!("must be at most {MAX_HULL_LEVELS}, got {}", self.max_levels));
+        }
+        if !(self.error_fraction.is_finite() && self.error_fraction >= 1e-3) {
+            return invalid("error_fraction", format!("must be a finite number >= 0.001, got {}", self.error_fraction));
+        }
+        if !(1..=MAX_HULL_TRIANGLES).contains(&self.max_triangles) {
+            return invalid("max_triangles", format!("must be in 1..={MAX_HULL_TRIANGLES}, got {}", self.max_triangles));
+        }
+        Ok(())
+    }
+}
+
 impl Default for HullSettings {
     fn default() -> Self {
         HullSettings { cell_size: None, margin: None, max_levels: 5, error_fraction: 0.5, max_triangles: 1 << 20 }

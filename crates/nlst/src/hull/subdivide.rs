@@ -123,8 +123,8 @@ impl DeformedHull {
         };
         let worst = |judged: &[(bool, f64)]| judged.iter().map(|j| j.1).fold(0.0, f64::max);
         let mut settled = None;
-        for _ in 0..settings.max_levels {
-            if triangles.len() * 4 > settings.max_triangles {
+        for _ in 0..settings.max_levels.min(super::MAX_HULL_LEVELS) {
+            if triangles.len() * 4 > settings.max_triangles.min(super::MAX_HULL_TRIANGLES) {
                 stats.truncated = true;
                 break;
             }
@@ -157,12 +157,13 @@ impl DeformedHull {
         }
         // Stopped by a limit: judge the edges that are left once more.
         stats.worst_error_ratio = settled.unwrap_or_else(|| worst(&evaluate(&triangles, &rest, &world).1));
-        // A non-finite vertex (an invalid deformer) cannot be traced or bounded.
+        // A vertex that is not finite in f32 (an invalid deformer, or one
+        // finite in f64 but beyond f32's range) cannot be traced or bounded.
         let before = triangles.len();
-        triangles.retain(|t| t.iter().all(|&i| world[i as usize].is_finite()));
+        triangles.retain(|t| t.iter().all(|&i| representable(world[i as usize])));
         stats.dropped_triangles = before - triangles.len();
         let bvh = HullBvh::build(&world, &triangles);
-        let bounds = Aabb::from_points(world.iter().copied().filter(|p| p.is_finite()));
+        let bounds = Aabb::from_points(world.iter().copied().filter(|&p| representable(p)));
         DeformedHull { rest, world, triangles, margin, stats, bvh, bounds }
     }
 
@@ -174,8 +175,8 @@ impl DeformedHull {
         let world: Vec<DVec3> = self.rest.par_iter().map(|&p| d.apply(p)).collect();
         let mut bvh = self.bvh.clone();
         bvh.refit(&world, &self.triangles);
-        let bounds = Aabb::from_points(world.iter().copied().filter(|p| p.is_finite()));
-        let dropped = self.triangles.iter().filter(|t| t.iter().any(|&i| !world[i as usize].is_finite())).count();
+        let bounds = Aabb::from_points(world.iter().copied().filter(|&p| representable(p)));
+        let dropped = self.triangles.iter().filter(|t| t.iter().any(|&i| !representable(world[i as usize]))).count();
         let stats = SubdivisionStats { dropped_triangles: dropped, ..self.stats };
         DeformedHull {
             rest: self.rest.clone(),
@@ -226,4 +227,9 @@ fn split_triangle(v: [u32; 3], mids: [Option<u32>; 3], out: &mut Vec<[u32; 3]>) 
         }
         _ => out.push(v),
     }
+}
+
+/// Whether a hull vertex is finite in the f32 the BVH and the GPU hold it in.
+pub(crate) fn representable(p: DVec3) -> bool {
+    p.is_finite() && p.as_vec3().is_finite()
 }

@@ -25,6 +25,17 @@ pub enum SdfError {
         /// What is wrong and what was given.
         message: String,
     },
+    /// The program exceeds a size limit ([`super::MAX_INSTRUCTIONS`],
+    /// [`super::MAX_CONSTANTS`]).
+    #[error("the shape needs {needed} {what}; the limit is {limit}: simplify it or split it into several objects")]
+    TooLarge {
+        /// `instructions` or `constants`.
+        what: &'static str,
+        /// How many it needs.
+        needed: usize,
+        /// The limit.
+        limit: usize,
+    },
     /// The tree is too deep for the interpreters' value stack.
     #[error(
         "the shape needs a value stack of {needed} entries; the interpreters hold {limit}: flatten nested operations"

@@ -20,6 +20,7 @@ mod specialised;
 
 pub use error::SdfError;
 pub use node::SdfNode;
-pub use opcode::{MAX_STACK, Op, PRIMITIVE_HEADER_LEN, wgsl_definitions};
+pub(crate) use node::without_bom;
+pub use opcode::{MAX_CONSTANTS, MAX_INSTRUCTIONS, MAX_STACK, Op, PRIMITIVE_HEADER_LEN, wgsl_definitions};
 pub use program::SdfProgram;
 pub use specialised::specialised_wgsl;

@@ -254,7 +254,7 @@ impl SdfNode {
 
     /// Parses a tree from RON; `origin` names the source in errors.
     pub fn from_ron(text: &str, origin: &str) -> Result<Self, SdfError> {
-        let node: SdfNode = ron::from_str(text).map_err(|e| SdfError::from_ron(origin, e))?;
+        let node: SdfNode = ron::from_str(without_bom(text)).map_err(|e| SdfError::from_ron(origin, e))?;
         node.validate()?;
         Ok(node)
     }
@@ -262,6 +262,29 @@ impl SdfNode {
     /// Writes the tree as pretty RON.
     pub fn to_ron(&self) -> String {
         ron::ser::to_string_pretty(self, ron::ser::PrettyConfig::default()).expect("SDF trees always serialise")
+    }
+
+    /// How many instructions the compiled program of this tree holds (counted
+    /// without compiling it, so a huge tree is refused early).
+    pub fn instruction_count(&self) -> usize {
+        let all = |list: &[SdfNode]| {
+            list.iter().map(SdfNode::instruction_count).fold(0usize, usize::saturating_add) + list.len().saturating_sub(1)
+        };
+        match self {
+            SdfNode::RoundedBox { .. } => 2,
+            SdfNode::Union { children }
+            | SdfNode::Intersection { children }
+            | SdfNode::SmoothUnion { children, .. }
+            | SdfNode::SmoothIntersection { children, .. } => all(children),
+            SdfNode::Subtraction { base, subtract } | SdfNode::SmoothSubtraction { base, subtract, .. } => {
+                base.instruction_count().saturating_add(subtract.instruction_count()).saturating_add(1)
+            }
+            SdfNode::Translate { child, .. } | SdfNode::Rotate { child, .. } | SdfNode::Scale { child, .. } => {
+                child.instruction_count()
+            }
+            SdfNode::Round { child, .. } | SdfNode::Onion { child, .. } => child.instruction_count().saturating_add(1),
+            _ => 1,
+        }
     }
 
     /// The variant's name as written in RON.
@@ -399,4 +422,10 @@ impl SdfNode {
 
 fn check(path: String, ok: bool, message: impl FnOnce() -> String) -> Result<(), SdfError> {
     if ok { Ok(()) } else { Err(SdfError::Invalid { path, message: message() }) }
+}
+
+/// The text without a leading UTF-8 byte-order mark (editors on Windows write
+/// one; it is not RON).
+pub(crate) fn without_bom(text: &str) -> &str {
+    text.strip_prefix('\u{feff}').unwrap_or(text)
 }

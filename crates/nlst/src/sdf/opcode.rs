@@ -15,6 +15,12 @@
 /// Depth of the value stack both interpreters hold.
 pub const MAX_STACK: usize = 16;
 
+/// Most instructions a program may hold (primitives and operations).
+pub const MAX_INSTRUCTIONS: usize = 1 << 16;
+
+/// Most constants a program may hold: an instruction's operand offset has 24 bits.
+pub const MAX_CONSTANTS: usize = 1 << 24;
+
 /// Floats in front of every primitive's parameters: 9 (matrix) + 3
 /// (translation) + 1 (output scale).
 pub const PRIMITIVE_HEADER_LEN: usize = 13;
@@ -106,9 +112,10 @@ impl Op {
     }
 
     /// Packs the opcode and its constant offset into one instruction word.
+    /// Offsets must be below [`MAX_CONSTANTS`]: [`super::SdfProgram::compile`]
+    /// refuses larger programs before any is encoded.
     pub fn encode(self, offset: usize) -> u32 {
-        debug_assert!(offset < (1 << 24));
-        self as u32 | ((offset as u32) << 8)
+        self as u32 | ((offset.min(MAX_CONSTANTS - 1) as u32) << 8)
     }
 
     /// Splits an instruction word into opcode value and constant offset.

@@ -2,7 +2,7 @@
 
 use glam::{DAffine3, DMat3, DQuat, DVec3};
 
-use super::opcode::{MAX_STACK, Op, PRIMITIVE_HEADER_LEN};
+use super::opcode::{MAX_CONSTANTS, MAX_INSTRUCTIONS, MAX_STACK, Op, PRIMITIVE_HEADER_LEN};
 use super::{SdfError, SdfNode};
 use crate::math::Aabb;
 
@@ -161,10 +161,39 @@ impl SdfProgram {
     /// Validates and compiles a tree.
     pub fn compile(node: &SdfNode) -> Result<Self, SdfError> {
         node.validate()?;
+        // Count first, so a huge tree is refused before it is compiled.
+        let instructions = node.instruction_count();
+        if instructions > MAX_INSTRUCTIONS {
+            return Err(SdfError::TooLarge { what: "instructions", needed: instructions, limit: MAX_INSTRUCTIONS });
+        }
         let mut c = Compiler { code: Vec::new(), constants: Vec::new(), depth: 0, max_depth: 0 };
         let bounds = c.node(node, Frame { to_local: DAffine3::IDENTITY, scale: 1.0 });
         if c.max_depth > MAX_STACK {
             return Err(SdfError::TooDeep { needed: c.max_depth, limit: MAX_STACK });
+        }
+        if c.constants.len() > MAX_CONSTANTS {
+            return Err(SdfError::TooLarge { what: "constants", needed: c.constants.len(), limit: MAX_CONSTANTS });
+        }
+        // Values are checked in the precision they are used in: transforms are
+        // folded into each primitive, so nested scales can overflow f32.
+        for (i, &word) in c.code.iter().enumerate() {
+            let (v, offset) = Op::decode(word);
+            let Some(op) = Op::from_u32(v) else { continue };
+            if c.constants[offset..offset + op.operand_count()].iter().any(|v| !v.is_finite()) {
+                return Err(SdfError::Invalid {
+                    path: format!("shape (instruction {i}, {op:?})"),
+                    message: "a parameter, with the transforms above it folded in, is beyond f32's range \
+                              (|v| > 3.4e38): nested scales or offsets too large"
+                        .to_string(),
+                });
+            }
+        }
+        let f32_bounds = |v: DVec3| v.as_vec3().is_finite() || !v.is_finite();
+        if !(f32_bounds(bounds.min) && f32_bounds(bounds.max)) {
+            return Err(SdfError::Invalid {
+                path: "shape".to_string(),
+                message: format!("its bounds {} .. {} are beyond f32's range", bounds.min, bounds.max),
+            });
         }
         Ok(SdfProgram { code: c.code, constants: c.constants, stack_depth: c.max_depth, bounds })
     }

@@ -148,6 +148,18 @@ impl TraceSettings {
         positive("tolerance", self.tolerance)?;
         positive("hit_fraction", self.hit_fraction)?;
         positive("reference_step", self.reference_step)?;
+        if !(MIN_REFERENCE_STEP..=0.1).contains(&self.reference_step) {
+            return Err(format!(
+                "trace.reference_step must be in [{MIN_REFERENCE_STEP}, 0.1] of the object size, got {}",
+                self.reference_step
+            ));
+        }
+        if self.max_steps > MAX_STEPS || self.max_substeps > MAX_SUBSTEPS {
+            return Err(format!(
+                "trace.max_steps must be at most {MAX_STEPS} and trace.max_substeps at most {MAX_SUBSTEPS}, got {} and {}",
+                self.max_steps, self.max_substeps
+            ));
+        }
         if !(self.step_factor.is_finite() && self.step_factor > 0.0 && self.step_factor <= 1.0) {
             return Err(format!("trace.step_factor must be in (0, 1], got {}", self.step_factor));
         }
@@ -160,6 +172,19 @@ impl TraceSettings {
         Ok(())
     }
 }
+
+/// The finest reference step accepted, as a fraction of the object size.
+pub const MIN_REFERENCE_STEP: f64 = 1e-6;
+
+/// Most samples the reference takes per ray (march steps, sliver checks and
+/// bisections together) before it reports [`Outcome::BudgetExhausted`].
+pub const MAX_REFERENCE_SAMPLES: u32 = 1 << 24;
+
+/// Most sphere steps per ray accepted in [`TraceSettings::max_steps`].
+pub const MAX_STEPS: u32 = 1 << 16;
+
+/// Most substeps per ray accepted in [`TraceSettings::max_substeps`].
+pub const MAX_SUBSTEPS: u32 = 1 << 20;
 
 /// How a ray ended.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]

@@ -13,7 +13,9 @@
 
 use glam::DVec3;
 
-use super::{Outcome, Ray, Sample, TraceResult, TraceSettings, TraceStats, TraceTarget, follow, hit};
+use super::{
+    MAX_REFERENCE_SAMPLES, Outcome, Ray, Sample, TraceResult, TraceSettings, TraceStats, TraceTarget, follow, hit,
+};
 use crate::deform::{Deformation, InverseError, InverseSettings, invert_along};
 use crate::math::solve;
 
@@ -66,7 +68,7 @@ impl March<'_> {
         if b.at.distance > 0.0 && a.at.distance + b.at.distance > path {
             return Ok(None);
         }
-        if depth == SLIVER_DEPTH {
+        if depth == SLIVER_DEPTH || stats.steps >= MAX_REFERENCE_SAMPLES {
             return Ok((b.at.distance <= 0.0).then_some((a.at, b.at)));
         }
         stats.steps += 1;
@@ -86,7 +88,11 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
     let size = target.sdf.size().max(1e-9);
     let tol = 1e-9 * size;
     let inv = InverseSettings { tolerance: tol, max_iterations: 64, fold_det: settings.fold_det };
-    let dt = settings.reference_step * size;
+    // The step is a fraction of the shape's size, grown by as much as the
+    // deformation grows the hull, so a deformation that scales the shape up
+    // does not multiply the steps; MAX_REFERENCE_SAMPLES bounds the rest.
+    let growth = target.hull.bounds().diagonal() / target.rest_hull.bounds().diagonal();
+    let dt = settings.reference_step * size * if growth.is_finite() { growth.max(1.0) } else { 1.0 };
     // Each interval inside the deformed hull is marched on its own, from a fresh
     // inverse at its entry: outside the hull `D` need not be injective (skinning
     // and bends fold far from the shape), and no surface lies there.
@@ -130,6 +136,9 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
             return TraceResult::ended(Outcome::Failed, stats);
         }
         while prev.at.t < seg.t_exit {
+            if stats.steps >= MAX_REFERENCE_SAMPLES {
+                return TraceResult::ended(Outcome::BudgetExhausted, stats);
+            }
             stats.steps += 1;
             let t = (prev.at.t + dt).min(seg.t_exit);
             let next = match march.sample(t, prev.at.rest, &mut stats) {

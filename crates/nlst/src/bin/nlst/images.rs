@@ -24,6 +24,9 @@ struct Stats {
     reentry_segments_in_hull: usize,
     hull_triangles: usize,
     hull_subdivision_levels: u32,
+    /// Triangles dropped because the deformation sent a vertex beyond f32's
+    /// range (or to NaN): where they were, nothing is drawn.
+    hull_dropped_triangles: usize,
 }
 
 fn save<P: image::Pixel<Subpixel = S> + image::PixelWithColorType, S: image::Primitive>(
@@ -96,6 +99,7 @@ pub fn write_frame(dir: &Path, scene: &PreparedScene, frame: &Frame) -> Result<(
         reentry_segments_in_hull: frame.pixels.iter().filter(|p| p.stats.segments > 1).count(),
         hull_triangles: scene.hull.triangles.len(),
         hull_subdivision_levels: scene.hull.stats.levels,
+        hull_dropped_triangles: scene.hull.stats.dropped_triangles,
     };
     let json = serde_json::to_string_pretty(&stats).map_err(|e| e.to_string())?;
     std::fs::write(dir.join("stats.json"), json).map_err(|e| format!("{}: {e}", dir.display()))
@@ -122,4 +126,12 @@ pub fn read_frame(dir: &Path) -> Result<(FrameImage, f64), String> {
         .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) / 65535.0 * 2.0 - DVec3::ONE)
         .collect();
     Ok((FrameImage { width: stats.width, height: stats.height, depth, normal }, stats.object_size))
+}
+
+/// Creates `out` and checks that a file can be written there.
+pub fn check_writable(out: &Path) -> Result<(), String> {
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let probe = out.join(".nlst-write-check");
+    std::fs::write(&probe, b"").map_err(|e| format!("{}: cannot write here: {e}", out.display()))?;
+    std::fs::remove_file(&probe).map_err(|e| format!("{}: {e}", probe.display()))
 }
