@@ -47,8 +47,15 @@ fn sd_cone(p: vec3<f32>, r: f32, h: f32) -> f32 {
     return select(d, -d, inside);
 }
 
+// eval.rs `ellipsoid`: g/|∇g| outside (a bound, exact at the surface), the
+// Lipschitz bound inside.
 fn sd_ellipsoid(p: vec3<f32>, r: vec3<f32>) -> f32 {
-    return (length(p / r) - 1.0) * min(r.x, min(r.y, r.z));
+    let k0 = length(p / r);
+    let k1 = length(p / (r * r));
+    if (k0 > 1.0 && k1 > 0.0) {
+        return k0 * (k0 - 1.0) / k1;
+    }
+    return (k0 - 1.0) * min(r.x, min(r.y, r.z));
 }
 
 // A primitive at `q` in its own frame, its parameters in opcode order: the

@@ -118,6 +118,16 @@ impl Scene {
         let sdf = SdfProgram::compile(&self.shape)?;
         let rest_hull = RestHull::build(&sdf, &self.hull)?;
         let hull = DeformedHull::new(&rest_hull, &self.deformations, &self.hull);
+        if hull.stats.dropped_triangles > 0 {
+            // Never a silently partial image: each layer is finite in f32, but
+            // together they send part of the hull beyond f32's range.
+            return Err(SceneError::Settings(format!(
+                "deformations: the stack sends {} of the hull's triangles beyond ±{:e} (where f32 cannot hold \
+                 their squares) or to NaN; scale the layers down",
+                hull.stats.dropped_triangles,
+                crate::math::MAX_COORDINATE
+            )));
+        }
         let undeformed_hull = DeformedHull::new(&rest_hull, &DeformStack::default(), &self.hull);
         Ok(PreparedScene { scene: self, sdf, rest_hull, hull, undeformed_hull })
     }

@@ -68,7 +68,10 @@ impl HullSettings {
             return invalid("error_fraction", format!("must be a finite number >= 0.001, got {}", self.error_fraction));
         }
         if !(1..=MAX_HULL_TRIANGLES).contains(&self.max_triangles) {
-            return invalid("max_triangles", format!("must be in 1..={MAX_HULL_TRIANGLES}, got {}", self.max_triangles));
+            return invalid(
+                "max_triangles",
+                format!("must be in 1..={MAX_HULL_TRIANGLES}, got {}", self.max_triangles),
+            );
         }
         Ok(())
     }

@@ -229,7 +229,8 @@ fn split_triangle(v: [u32; 3], mids: [Option<u32>; 3], out: &mut Vec<[u32; 3]>) 
     }
 }
 
-/// Whether a hull vertex is finite in the f32 the BVH and the GPU hold it in.
+/// Whether a hull vertex can be held in the f32 of the BVH and the GPU, its
+/// squares included ([`crate::math::MAX_COORDINATE`]).
 pub(crate) fn representable(p: DVec3) -> bool {
-    p.is_finite() && p.as_vec3().is_finite()
+    p.is_finite() && p.abs().max_element() <= crate::math::MAX_COORDINATE
 }

@@ -134,6 +134,13 @@ fn cone(p: DVec3, r: f64, h: f64) -> f64 {
 }
 
 /// `(|p/r| − 1)·min(r)`: `|p/r|` is `1/min(r)`-Lipschitz, so this is a bound.
+/// Outside, `g/|∇g|` of the convex `g = |p/r| − 1` (a convex function lies
+/// above its tangent plane, so this never exceeds the distance, and it is
+/// exact at the surface: `(|p/r| − 1)·min(r)` is a bound so weak near a thin
+/// ellipsoid's rim that sphere tracers stop there short of the surface).
+/// Inside, `(|p/r| − 1)·min(r)`, a bound by the Lipschitz constant.
 fn ellipsoid(p: DVec3, r: DVec3) -> f64 {
-    ((p / r).length() - 1.0) * r.min_element()
+    let k0 = (p / r).length();
+    let k1 = (p / (r * r)).length();
+    if k0 > 1.0 && k1 > 0.0 { k0 * (k0 - 1.0) / k1 } else { (k0 - 1.0) * r.min_element() }
 }

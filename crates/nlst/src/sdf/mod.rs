@@ -22,5 +22,5 @@ pub use error::SdfError;
 pub use node::SdfNode;
 pub(crate) use node::without_bom;
 pub use opcode::{MAX_CONSTANTS, MAX_INSTRUCTIONS, MAX_STACK, Op, PRIMITIVE_HEADER_LEN, wgsl_definitions};
-pub use program::SdfProgram;
+pub use program::{MAX_DETAIL_RANGE, SdfProgram};
 pub use specialised::specialised_wgsl;

@@ -73,7 +73,9 @@ pub enum SdfNode {
         /// Height, > 0.
         height: f64,
     },
-    /// Axis-aligned ellipsoid at the origin. Bound: `(|p/r| − 1)·min(r)`.
+    /// Axis-aligned ellipsoid at the origin. Bound: outside `k₀(k₀ − 1)/k₁`
+    /// with `k₀ = |p/r|`, `k₁ = |p/r²|` (exact at the surface), inside
+    /// `(k₀ − 1)·min(r)`.
     Ellipsoid {
         /// Semi-axes, each > 0.
         radii: DVec3,
@@ -268,7 +270,8 @@ impl SdfNode {
     /// without compiling it, so a huge tree is refused early).
     pub fn instruction_count(&self) -> usize {
         let all = |list: &[SdfNode]| {
-            list.iter().map(SdfNode::instruction_count).fold(0usize, usize::saturating_add) + list.len().saturating_sub(1)
+            list.iter().map(SdfNode::instruction_count).fold(0usize, usize::saturating_add)
+                + list.len().saturating_sub(1)
         };
         match self {
             SdfNode::RoundedBox { .. } => 2,

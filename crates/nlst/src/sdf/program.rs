@@ -28,7 +28,15 @@ struct Compiler {
     constants: Vec<f32>,
     depth: usize,
     max_depth: usize,
+    /// The thinnest part seen: the smallest half extent of a primitive's
+    /// bounds, or an onion's shell, in world units.
+    finest: f64,
 }
+
+/// How much larger than its thinnest part a shape may be: the tracers' hit
+/// thresholds have a floor of 1e-7 of the size (and f32 holds about 7
+/// digits), so finer parts would be drawn wrong.
+pub const MAX_DETAIL_RANGE: f64 = 1e6;
 
 impl Compiler {
     fn emit(&mut self, op: Op, operands: &[f64]) {
@@ -51,6 +59,8 @@ impl Compiler {
         if !local_bounds.is_bounded() {
             return Aabb::EVERYTHING;
         }
+        let half = (local_bounds.max - local_bounds.min) * 0.5;
+        self.finest = self.finest.min(half.min_element() * frame.scale);
         let to_world = frame.to_local.inverse();
         Aabb::from_points(local_bounds.corners().map(|p| to_world.transform_point3(p)))
     }
@@ -133,6 +143,7 @@ impl Compiler {
             }
             SdfNode::Onion { thickness, child } => {
                 let bounds = self.node(child, f);
+                self.finest = self.finest.min(thickness * f.scale);
                 self.emit(Op::Onion, &[thickness * f.scale]);
                 bounds.expanded(thickness * f.scale)
             }
@@ -166,7 +177,7 @@ impl SdfProgram {
         if instructions > MAX_INSTRUCTIONS {
             return Err(SdfError::TooLarge { what: "instructions", needed: instructions, limit: MAX_INSTRUCTIONS });
         }
-        let mut c = Compiler { code: Vec::new(), constants: Vec::new(), depth: 0, max_depth: 0 };
+        let mut c = Compiler { code: Vec::new(), constants: Vec::new(), depth: 0, max_depth: 0, finest: f64::INFINITY };
         let bounds = c.node(node, Frame { to_local: DAffine3::IDENTITY, scale: 1.0 });
         if c.max_depth > MAX_STACK {
             return Err(SdfError::TooDeep { needed: c.max_depth, limit: MAX_STACK });
@@ -188,11 +199,29 @@ impl SdfProgram {
                 });
             }
         }
-        let f32_bounds = |v: DVec3| v.as_vec3().is_finite() || !v.is_finite();
-        if !(f32_bounds(bounds.min) && f32_bounds(bounds.max)) {
+        let size = bounds.diagonal();
+        if bounds.is_bounded() && size > MAX_DETAIL_RANGE * c.finest {
             return Err(SdfError::Invalid {
                 path: "shape".to_string(),
-                message: format!("its bounds {} .. {} are beyond f32's range", bounds.min, bounds.max),
+                message: format!(
+                    "spans {size:e} but has a part only {:e} thin: more than the {MAX_DETAIL_RANGE:e} range the \
+                     tracers resolve (their thresholds are relative to the size); scale that part up or split the shape",
+                    c.finest
+                ),
+            });
+        }
+        // Infinite bounds (a plane) are refused later, by the hull; finite ones
+        // must stay where f32 holds their squares.
+        let held = |v: DVec3| !v.is_finite() || v.abs().max_element() <= crate::math::MAX_COORDINATE;
+        if !(held(bounds.min) && held(bounds.max)) {
+            return Err(SdfError::Invalid {
+                path: "shape".to_string(),
+                message: format!(
+                    "its bounds {} .. {} reach beyond ±{:e}, where f32 cannot hold their squares",
+                    bounds.min,
+                    bounds.max,
+                    crate::math::MAX_COORDINATE
+                ),
             });
         }
         Ok(SdfProgram { code: c.code, constants: c.constants, stack_depth: c.max_depth, bounds })

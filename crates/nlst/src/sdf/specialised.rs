@@ -116,9 +116,10 @@ mod tests {
             assert!(text.contains(['.', 'e']), "{text}");
             assert_eq!(text.parse::<f32>().unwrap().to_bits(), c.to_bits(), "{text}");
         }
-        let p = program(SdfNode::sphere(0.123_456_79).union(SdfNode::cuboid(DVec3::new(1.0 / 3.0, 1e-7, 2.5e6))));
+        // (Within the range of detail a shape may hold, MAX_DETAIL_RANGE.)
+        let p = program(SdfNode::sphere(0.123_456_79).union(SdfNode::cuboid(DVec3::new(1.0 / 3.0, 1e-3, 2.5e2))));
         let wgsl = p.specialised_wgsl();
-        for c in [0.123_456_79f32, 1.0 / 3.0, 1e-7, 2.5e6] {
+        for c in [0.123_456_79f32, 1.0 / 3.0, 1e-3, 2.5e2] {
             assert!(wgsl.contains(&literal(c)), "{c} missing:\n{wgsl}");
         }
     }

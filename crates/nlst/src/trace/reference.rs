@@ -22,9 +22,14 @@ use crate::math::solve;
 /// Bisection steps: the bracket shrinks below 1e-12 of a march step.
 const BISECTIONS: u32 = 48;
 
-/// How often a march step is halved to clear it of slivers: down to 1/1024
-/// of a step (a tangent ray would otherwise halve without end).
-const SLIVER_DEPTH: u32 = 10;
+/// How often a march step is halved to clear it of slivers: down to 1e-12 of
+/// a step. Only the halves the bound cannot clear are halved again, so a ray
+/// through a thin sheet costs about two samples per level...
+const SLIVER_DEPTH: u32 = 40;
+
+/// ...and a ray that grazes a surface for a long way, where many halves stay
+/// unclear, stops halving after this many samples in one march step.
+const SLIVER_SAMPLES: u32 = 2048;
 
 /// The rest-space path between two samples is bounded by the step times the
 /// larger rest speed `|J⁻¹ω|` of its ends, times this margin for the speed's
@@ -57,28 +62,31 @@ impl March<'_> {
 
     /// The first sign change of `f` in the step `a → b` (`f(a) > 0`), as a
     /// bracket, or `None` where the step is clear of the shape.
+    /// `budget` counts the samples this march step may still take.
     fn first_crossing(
         &self,
         a: Marched,
         b: Marched,
         depth: u32,
+        budget: &mut u32,
         stats: &mut TraceStats,
     ) -> Result<Option<(Sample, Sample)>, Outcome> {
         let path = PATH_MARGIN * (b.at.t - a.at.t) * a.speed.max(b.speed);
         if b.at.distance > 0.0 && a.at.distance + b.at.distance > path {
             return Ok(None);
         }
-        if depth == SLIVER_DEPTH || stats.steps >= MAX_REFERENCE_SAMPLES {
+        if depth == SLIVER_DEPTH || *budget == 0 || stats.steps >= MAX_REFERENCE_SAMPLES {
             return Ok((b.at.distance <= 0.0).then_some((a.at, b.at)));
         }
+        *budget -= 1;
         stats.steps += 1;
         let mid = self.sample(0.5 * (a.at.t + b.at.t), a.at.rest, stats)?;
         if mid.at.distance <= 0.0 {
-            return Ok(Some(self.first_crossing(a, mid, depth + 1, stats)?.unwrap_or((a.at, mid.at))));
+            return Ok(Some(self.first_crossing(a, mid, depth + 1, budget, stats)?.unwrap_or((a.at, mid.at))));
         }
-        match self.first_crossing(a, mid, depth + 1, stats)? {
+        match self.first_crossing(a, mid, depth + 1, budget, stats)? {
             Some(found) => Ok(Some(found)),
-            None => self.first_crossing(mid, b, depth + 1, stats),
+            None => self.first_crossing(mid, b, depth + 1, budget, stats),
         }
     }
 }
@@ -145,7 +153,7 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
                 Ok(s) => s,
                 Err(outcome) => return TraceResult::ended(outcome, stats),
             };
-            match march.first_crossing(prev, next, 0, &mut stats) {
+            match march.first_crossing(prev, next, 0, &mut { SLIVER_SAMPLES }, &mut stats) {
                 Ok(Some((a, b))) => return bisect(target, ray, settings, a, b, index as u32, stats),
                 Ok(None) => prev = next,
                 Err(outcome) => return TraceResult::ended(outcome, stats),

@@ -99,13 +99,6 @@ fn run(cli: Cli) -> Result<(), String> {
             let prepared = scene.prepare().map_err(|e| e.to_string())?;
             // An output directory that cannot be written is reported before the render, not after.
             images::check_writable(&out)?;
-            if prepared.hull.stats.dropped_triangles > 0 {
-                eprintln!(
-                    "warning: {} hull triangles dropped: the deformation sends their vertices beyond f32's range \
-                     (or to NaN); nothing is drawn where they were (stats.json: hull_dropped_triangles)",
-                    prepared.hull.stats.dropped_triangles
-                );
-            }
             let frame = prepared.render(method, size);
             images::write_frame(&out, &prepared, &frame)?;
             let s = frame.summary();

@@ -1,0 +1,246 @@
+//! Fuzzing on stable Rust (issue 12): a corpus of malformed files, and
+//! structured random scenes (proptest) through parse → validate → compile →
+//! hull → every tracer. Each case ends in a clear error or in an image with no
+//! NaN, within its step budgets and a time bound; where NLST draws an image,
+//! it matches the reference.
+
+use std::time::{Duration, Instant};
+
+use glam::DVec3;
+use nlst::bench::stability::judge;
+use nlst::deform::{BendRegion, BendWarp, DeformStack, Deformer, FfdLattice, Kelvinlet, TwistWarp};
+use nlst::frame::Camera;
+use nlst::scene::Scene;
+use nlst::sdf::SdfNode;
+use nlst::trace::{Method, Outcome};
+use proptest::prelude::*;
+
+/// Every file of `tests/corpus/` starts with `// expect: TEXT`: loading and
+/// preparing it must fail with an error containing TEXT, or, for `ok`,
+/// succeed and draw the shape.
+#[test]
+fn fuzz_corpus_of_malformed_files_gives_clear_errors() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/corpus");
+    let mut files: Vec<_> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()).collect();
+    files.sort();
+    assert!(files.len() >= 25, "the corpus has {} files", files.len());
+    for path in files {
+        let text = std::fs::read_to_string(&path).unwrap();
+        let first = text.trim_start_matches('\u{feff}').lines().next().unwrap_or("");
+        let expect = first.strip_prefix("// expect: ").unwrap_or_else(|| panic!("{}: no expect line", path.display()));
+        let result = Scene::load(&path).and_then(Scene::prepare);
+        match (expect, result) {
+            ("ok", Ok(scene)) => {
+                let frame = scene.render(Method::Nlst, 24);
+                let s = frame.summary();
+                assert!(s.hits > 20, "{}: {} hits", path.display(), s.hits);
+                assert_eq!(s.fold_overs + s.budget_exhausted + s.failed, 0, "{}: {s:?}", path.display());
+            }
+            ("ok", Err(e)) => panic!("{}: must load, got {e}", path.display()),
+            (_, Ok(_)) => panic!("{}: must be refused with `{expect}`", path.display()),
+            (_, Err(e)) => {
+                let message = e.to_string();
+                assert!(
+                    message.contains(expect),
+                    "{}: expected `{expect}` in the error, got: {message}",
+                    path.display()
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn fuzz_huge_unions_are_refused_before_compiling() {
+    // 70,000 spheres: past the instruction limit, refused by counting.
+    let children: Vec<SdfNode> =
+        (0..70_000).map(|i| SdfNode::sphere(0.1).translate(DVec3::new(i as f64 * 0.01, 0.0, 0.0))).collect();
+    let node = SdfNode::Union { children };
+    let started = Instant::now();
+    let e = nlst::sdf::SdfProgram::compile(&node).unwrap_err().to_string();
+    assert!(e.contains("instructions") && e.contains("65536"), "{e}");
+    assert!(started.elapsed() < Duration::from_secs(5));
+}
+
+/// Values from ordinary to hostile: tiny, large, zero, negative, beyond f32,
+/// NaN, infinite. (The tracers' thresholds are relative to the object's size,
+/// so a shape 1e9 long and 0.1 thin is drawn at a hit threshold of 1e-7 of
+/// its length: the README's "Reliability" names that limit.)
+fn value() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        6 => 0.05f64..1.5,
+        1 => prop_oneof![
+            Just(0.0),
+            Just(-1.0),
+            Just(1e-9),
+            Just(1e3),
+            Just(1e30),
+            Just(1e300),
+            Just(f64::NAN),
+            Just(f64::INFINITY)
+        ],
+    ]
+}
+
+fn vector() -> impl Strategy<Value = DVec3> {
+    prop_oneof![
+        8 => (-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0).prop_map(|(x, y, z)| DVec3::new(x, y, z)),
+        1 => (value(), value(), value()).prop_map(|(x, y, z)| DVec3::new(x, y, z)),
+    ]
+}
+
+fn primitive() -> impl Strategy<Value = SdfNode> {
+    prop_oneof![
+        value().prop_map(SdfNode::sphere),
+        (value(), value(), value()).prop_map(|(x, y, z)| SdfNode::cuboid(DVec3::new(x, y, z))),
+        (vector(), vector(), value()).prop_map(|(a, b, r)| SdfNode::capsule(a, b, r * 0.3)),
+        (value(), value()).prop_map(|(r, h)| SdfNode::cylinder(r, h)),
+        (value(), value()).prop_map(|(a, b)| SdfNode::torus(a, b * 0.3)),
+        (value(), value()).prop_map(|(r, h)| SdfNode::cone(r, h)),
+        (value(), value(), value()).prop_map(|(x, y, z)| SdfNode::ellipsoid(DVec3::new(x, y, z))),
+        (vector(), value()).prop_map(|(n, d)| SdfNode::plane(n, d * 0.2).intersect(SdfNode::sphere(1.0))),
+    ]
+}
+
+fn shape() -> impl Strategy<Value = SdfNode> {
+    primitive().prop_recursive(3, 12, 3, |inner| {
+        prop_oneof![
+            prop::collection::vec(inner.clone(), 1..4).prop_map(|c| SdfNode::Union { children: c }),
+            (inner.clone(), inner.clone(), value()).prop_map(|(a, b, k)| a.smooth_union(b, k * 0.2)),
+            (inner.clone(), inner.clone()).prop_map(|(a, b)| a.intersect(b)),
+            (inner.clone(), inner.clone()).prop_map(|(a, b)| a.subtract(b)),
+            (inner.clone(), inner.clone(), value()).prop_map(|(a, b, k)| a.smooth_subtract(b, k * 0.2)),
+            (inner.clone(), vector()).prop_map(|(a, v)| a.translate(v * 0.5)),
+            (inner.clone(), vector(), value()).prop_map(|(a, axis, t)| a.rotate(axis, t)),
+            (inner.clone(), value()).prop_map(|(a, s)| a.scale(s)),
+            (inner.clone(), value()).prop_map(|(a, r)| a.round(r * 0.1)),
+            (inner, value()).prop_map(|(a, t)| a.onion(t * 0.05)),
+        ]
+    })
+}
+
+fn layer() -> impl Strategy<Value = Deformer> {
+    prop_oneof![
+        (vector(), value(), vector()).prop_map(|(c, r, d)| Deformer::Kelvinlet(Kelvinlet::grab(c, r, d * 0.4))),
+        (vector(), value(), vector()).prop_map(|(c, r, w)| Deformer::Kelvinlet(Kelvinlet::twist(c, r, w))),
+        (vector(), vector(), value()).prop_map(|(o, a, rate)| Deformer::Twist(TwistWarp { origin: o, axis: a, rate })),
+        (vector(), value(), value(), value()).prop_map(|(o, k, a, b)| {
+            let region = (a < b).then_some(BendRegion { start: a - 1.0, end: b - 1.0, ramp: 0.1 });
+            Deformer::Bend(BendWarp { origin: o * 0.2, axis: DVec3::Y, toward: DVec3::X, curvature: k, region })
+        }),
+        (vector(), vector()).prop_map(|(lo, move_by)| {
+            let mut l = FfdLattice::new(lo - DVec3::splat(1.2), lo + DVec3::splat(1.2), glam::UVec3::splat(3));
+            l.displace(glam::UVec3::new(2, 2, 1), move_by * 0.3);
+            Deformer::Lattice(l)
+        }),
+    ]
+}
+
+fn scene() -> impl Strategy<Value = Scene> {
+    (shape(), prop::collection::vec(layer(), 0..3), vector(), 20.0f64..70.0).prop_map(|(shape, layers, eye, fov)| {
+        let eye = DVec3::new(eye.x, eye.y, 4.0 + eye.z);
+        Scene {
+            name: "fuzz".to_string(),
+            shape,
+            deformations: DeformStack::new(layers),
+            camera: Camera { eye, target: DVec3::ZERO, up: DVec3::Y, fov_y_degrees: fov },
+            hull: Default::default(),
+            trace: Default::default(),
+        }
+    })
+}
+
+/// What the fuzzer saw, for the README's table.
+#[derive(Default, Debug)]
+struct Tally {
+    cases: usize,
+    errors: usize,
+    images: usize,
+    matched: usize,
+    /// Matched images where NLST also drew a surface with no inside.
+    no_inside: usize,
+}
+
+static TALLY: std::sync::Mutex<Tally> =
+    std::sync::Mutex::new(Tally { cases: 0, errors: 0, images: 0, matched: 0, no_inside: 0 });
+
+proptest! {
+    // A fixed seed: the same cases on every run and machine (PROPTEST_RNG_SEED
+    // and PROPTEST_CASES override it to explore further).
+    #![proptest_config(ProptestConfig {
+        cases: 160,
+        failure_persistence: None,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(12),
+        ..ProptestConfig::default()
+    })]
+
+    #[test]
+    fn fuzz_random_scenes_end_in_an_error_or_a_right_image(scene in scene()) {
+        let started = Instant::now();
+        // Through RON and back: the parser sees what a file would hold.
+        let text = ron::to_string(&scene).unwrap();
+        if std::env::var_os("NLST_FUZZ_PRINT").is_some() {
+            eprintln!("case: {text}");
+        }
+        let result = Scene::from_ron(&text, "fuzz").and_then(Scene::prepare);
+        let mut tally = TALLY.lock().unwrap();
+        tally.cases += 1;
+        let prepared = match result {
+            Err(e) => {
+                tally.errors += 1;
+                let message = e.to_string();
+                prop_assert!(!message.is_empty() && !message.contains("NaN pixel"), "{message}");
+                return Ok(());
+            }
+            Ok(p) => p,
+        };
+        drop(tally);
+        const SIZE: u32 = 16;
+        let mut frames = Vec::new();
+        for method in [Method::Nlst, Method::Reference, Method::Sphere, Method::Inverse] {
+            let frame = prepared.render(method, SIZE);
+            for p in &frame.pixels {
+                if p.outcome == Outcome::Hit {
+                    prop_assert!(p.t.is_finite() && p.normal.is_finite(), "{method:?}: a non-finite hit in\n{text}");
+                }
+                prop_assert!(p.stats.steps <= prepared.scene.trace.max_steps.max(nlst::trace::MAX_REFERENCE_SAMPLES));
+            }
+            frames.push(frame);
+        }
+        prop_assert!(started.elapsed() < Duration::from_secs(60), "took {:?}:\n{text}", started.elapsed());
+        // Where nothing folds and no pixel is flagged, NLST draws what the reference draws...
+        let (nlst, reference) = (&frames[0], &frames[1]);
+        let flagged = |f: &nlst::frame::Frame| f.pixels.iter().any(|p| !matches!(p.outcome, Outcome::Hit | Outcome::Miss));
+        let mut tally = TALLY.lock().unwrap();
+        tally.images += 1;
+        if !flagged(nlst) && !flagged(reference) {
+            let size = prepared.object_size();
+            // ...except on a surface with no inside (a CSG subtraction whose
+            // parts share a boundary: f touches 0 there and never goes below).
+            // Sphere tracing stops on it; the reference, which looks for a sign
+            // change, rightly does not. Such hits are counted, not judged.
+            let no_inside = |x: DVec3| {
+                let g = prepared.sdf.gradient(x, prepared.sdf.gradient_step()).normalize_or_zero();
+                [1e-4, 1e-3].iter().all(|&k| prepared.sdf.distance(x - g * (k * size)) > 0.0)
+            };
+            let (mut wrong, mut degenerate) = (0usize, 0usize);
+            for (n, r) in nlst.pixels.iter().zip(&reference.pixels) {
+                let (nh, rh) = (n.outcome == Outcome::Hit, r.outcome == Outcome::Hit);
+                let disagree = nh != rh || (nh && rh && (n.t - r.t).abs() > 1e-2 * size);
+                if disagree && nh && no_inside(n.rest) {
+                    degenerate += 1;
+                } else if disagree {
+                    wrong += 1;
+                }
+            }
+            // 16² pixels: one pixel is 0.4%; silhouette pixels may flip either way.
+            let row = judge(reference, nlst, size);
+            prop_assert!(wrong * 100 <= 3 * nlst.pixels.len(), "NLST and the reference disagree on {wrong} px: {row:?}\n{text}");
+            tally.matched += 1;
+            if degenerate > 0 {
+                tally.no_inside += 1;
+            }
+        }
+        println!("fuzz tally: {tally:?}");
+    }
+}
