@@ -399,7 +399,11 @@ fn deform_layer(kind: u32, x: vec3<f32>, o: u32) -> Deformed {
 #ifndef NLST_NO_AFFINE
         case DEFORM_AFFINE: { return affine_layer(x, o); }
 #endif
-        default: { return Deformed(x, IDENTITY3); }
+        default: {
+            // Never identity: the pixel is flagged (trace.wgsl `end_pixel`).
+            unknown_encoding = true;
+            return Deformed(x, IDENTITY3);
+        }
     }
 }
 

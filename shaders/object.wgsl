@@ -7,6 +7,11 @@
 @group(0) @binding(2) var<uniform> object_layout: GpuLayout;
 @group(0) @binding(3) var<storage, read_write> deformed: array<vec4<f32>>;
 
+// Set where an instruction or deformer layer has a kind this shader does not
+// know (a corrupt or newer encoding): the pixel is flagged, never drawn as if
+// the layer were the identity.
+var<private> unknown_encoding: bool;
+
 fn load_vec3(i: u32) -> vec3<f32> {
     return vec3<f32>(floats[i], floats[i + 1u], floats[i + 2u]);
 }

@@ -236,12 +236,17 @@ fn begin_pixel(invocation: vec3<u32>) -> bool {
     ray_scale = length(d);
     ray_d = d / ray_scale;
     stats = Stats(0u, 0u, 0u, 0u, 0u);
+    unknown_encoding = false;
     return ray_scale > 0.0 && ray_scale < 3.0e38;
 }
 
 // Writes the pixel unless an earlier object of the view holds a nearer hit
 // (or this one missed where another was judged).
-fn end_pixel(result: Result) {
+fn end_pixel(traced: Result) {
+    var result = traced;
+    if (unknown_encoding) {
+        result = ended(OUTCOME_FAILED);
+    }
     let i = pixel.y * params.size.x + pixel.x;
     let owner = out_owner[i];
     if (owner.x == params.stamp) {

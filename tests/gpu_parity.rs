@@ -316,3 +316,28 @@ fn gpu_hull_update_deforms_and_refits_as_the_cpu_does() {
         assert!(moved > 100.0 * tolerance, "{name}: the stack moves the hull");
     }
 }
+
+#[test]
+fn gpu_flags_unknown_opcodes_and_deformer_kinds() {
+    // A corrupt (or newer) encoding is never drawn as if the unknown
+    // instruction or layer were the identity: every pixel that meets it fails.
+    let gpu = Gpu::shared();
+    let path = format!("{}/crates/nlst/scenes/twisted_bar.ron", env!("CARGO_MANIFEST_DIR"));
+    let scene = Scene::load(path).unwrap().prepare().unwrap();
+    let params = GpuTraceParams::new(&scene.scene.camera, 32, 32, &scene.scene.trace, &scene.sdf, trace_method::NLST);
+    let good = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
+    let hits = gpu.trace(&good, &params).iter().filter(|p| p.outcome == Outcome::Hit as u32).count();
+    assert!(hits > 50, "{hits} hits on the intact object");
+    let mut bad_op = good.clone();
+    let at = bad_op.layout.sdf_code as usize;
+    bad_op.words[at] = (bad_op.words[at] & !0xff) | 200;
+    let mut bad_kind = good.clone();
+    bad_kind.words[bad_kind.layout.deform_layers as usize] = 99;
+    for (name, object) in [("opcode 200", bad_op), ("deformer kind 99", bad_kind)] {
+        let pixels = gpu.trace(&object, &params);
+        let hit = pixels.iter().filter(|p| p.outcome == Outcome::Hit as u32).count();
+        let failed = pixels.iter().filter(|p| p.outcome == Outcome::Failed as u32).count();
+        println!("{name}: {hit} hits, {failed} failed");
+        assert!(hit == 0 && failed >= hits, "{name}: {hit} hits, {failed} flagged");
+    }
+}

@@ -134,6 +134,15 @@ pub fn wgsl_definitions() -> String {
     }
     out.push_str(&format!("const SDF_MAX_STACK: u32 = {MAX_STACK}u;\n"));
     out.push_str(&format!("const SDF_PRIMITIVE_HEADER_LEN: u32 = {PRIMITIVE_HEADER_LEN}u;\n"));
+    // How many values each opcode pops (0 a primitive, 1 unary, 2 binary),
+    // from the table above; an unknown opcode is SDF_UNKNOWN_OP.
+    out.push_str("const SDF_UNKNOWN_OP: u32 = 255u;\n");
+    out.push_str("fn sdf_op_pops(op: u32) -> u32 {\n    switch op {\n");
+    for pops in 0..=2 {
+        let ops: Vec<String> = Op::ALL.iter().filter(|op| op.pops() == pops).map(|op| op.wgsl_name().to_string()).collect();
+        out.push_str(&format!("        case {}: {{ return {pops}u; }}\n", ops.join(", ")));
+    }
+    out.push_str("        default: { return SDF_UNKNOWN_OP; }\n    }\n}\n");
     out
 }
 
