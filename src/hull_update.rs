@@ -227,4 +227,10 @@ pub struct NlstDiagnostics {
     /// tracer generated for their SDF program (the rest ran the interpreter,
     /// see [`crate::settings::NlstSettings::specialise_programs`]).
     pub specialised_traces: usize,
+    /// GPU buffers the plugin held in the last rendered frame (each object's
+    /// four, each view's, the shared bounds): steady while the scene is, so a
+    /// leak shows here.
+    pub gpu_buffers: usize,
+    /// Bytes of [`Self::gpu_buffers`].
+    pub gpu_bytes: u64,
 }

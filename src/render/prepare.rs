@@ -40,7 +40,12 @@ pub(crate) struct CachedObject {
     kinds: u32,
     /// Its SDF program (which specialised tracer it takes).
     program: SpecialisedProgram,
+    /// Bytes of its buffers (words, floats, layout, deformed).
+    bytes: u64,
 }
+
+/// Buffers each object holds (words, floats, layout, deformed).
+const OBJECT_BUFFERS: usize = 4;
 
 /// Uploaded objects by main-world entity.
 #[derive(Resource, Default)]
@@ -122,6 +127,7 @@ pub(crate) fn prepare_objects(
                 deformed.as_entire_binding(),
             )),
         );
+        let bytes = words.size() + floats.size() + layout.size() + deformed.size();
         let bounds_slot = match cache.0.remove(&o.entity) {
             Some(old) => old.bounds_slot,
             None => bounds.allocate(),
@@ -141,6 +147,7 @@ pub(crate) fn prepare_objects(
                 nodes: o.gpu.layout.bvh_node_count,
                 kinds: o.gpu.deformer_kinds(),
                 program: SpecialisedProgram::of(&o.gpu),
+                bytes,
             },
         );
     }
@@ -259,6 +266,14 @@ fn new_buffer(device: &RenderDevice, label: &'static str, bytes: u64, usage: Buf
 }
 
 impl ViewBuffers {
+    /// Its buffers and their bytes (the composite uniform counted as one).
+    fn memory(&self) -> (usize, u64) {
+        let all =
+            [&self.hit, &self.info, &self.owner, &self.params, &self.rects, &self.args, &self.count, &self.materials];
+        let composite = self.composite.buffer().map_or(0, |b| b.size());
+        (all.len() + 1, all.iter().map(|b| b.size()).sum::<u64>() + composite)
+    }
+
     fn new(device: &RenderDevice, size: UVec2, capacity: u32) -> Self {
         let pixels = size.x as u64 * size.y as u64;
         let storage = BufferUsages::STORAGE;
@@ -474,4 +489,9 @@ pub(crate) fn prepare_views(
         });
     }
     time.add_traces(traces);
+    let views = buffers.0.values().map(ViewBuffers::memory);
+    let objects = cache.0.values().map(|c| (OBJECT_BUFFERS, c.bytes));
+    let shared = (1, bounds_buffer.size());
+    let (count, bytes) = views.chain(objects).chain([shared]).fold((0, 0), |(n, b), (m, c)| (n + m, b + c));
+    time.set_gpu_memory(count, bytes);
 }

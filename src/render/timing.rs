@@ -20,6 +20,10 @@ pub(crate) struct RenderFrame {
     pub traces: usize,
     /// Of these, the traces that ran their object's specialised tracer.
     pub specialised_traces: usize,
+    /// GPU buffers the plugin holds, and their bytes (objects and views).
+    pub gpu_buffers: usize,
+    /// Bytes of [`Self::gpu_buffers`].
+    pub gpu_bytes: u64,
 }
 
 /// Adds the time until it is dropped to the render frame's total.
@@ -48,6 +52,12 @@ impl RenderCpuTime {
         self.0.lock().unwrap_or_else(|e| e.into_inner())[0].traces += traces;
     }
 
+    /// Records the GPU buffers the plugin holds this frame.
+    pub fn set_gpu_memory(&self, buffers: usize, bytes: u64) {
+        let mut t = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        (t[0].gpu_buffers, t[0].gpu_bytes) = (buffers, bytes);
+    }
+
     /// Closes the last render frame (called first thing each render frame).
     pub fn next_frame(&self) {
         let mut t = self.0.lock().unwrap_or_else(|e| e.into_inner());
@@ -66,4 +76,6 @@ pub(crate) fn read_render_cpu_time(time: Res<RenderCpuTime>, mut diagnostics: Re
     diagnostics.render_cpu_ms = last.cpu_ms;
     diagnostics.traces = last.traces;
     diagnostics.specialised_traces = last.specialised_traces;
+    diagnostics.gpu_buffers = last.gpu_buffers;
+    diagnostics.gpu_bytes = last.gpu_bytes;
 }

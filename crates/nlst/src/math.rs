@@ -190,6 +190,11 @@ impl Aabb {
     }
 }
 
+/// The largest coordinate a shape's bounds or a hull vertex may have: squares
+/// of coordinates (areas in the BVH builder, dot products on the GPU) stay
+/// finite in f32 below about 1.8e19.
+pub const MAX_COORDINATE: f64 = 1e18;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -235,8 +240,3 @@ mod tests {
         assert!(b.ray_interval(DVec3::new(3.0, 0.0, -5.0), DVec3::Z).is_none());
     }
 }
-
-/// The largest coordinate a shape's bounds or a hull vertex may have: squares
-/// of coordinates (areas in the BVH builder, dot products on the GPU) stay
-/// finite in f32 below about 1.8e19.
-pub const MAX_COORDINATE: f64 = 1e18;

@@ -139,7 +139,8 @@ pub fn wgsl_definitions() -> String {
     out.push_str("const SDF_UNKNOWN_OP: u32 = 255u;\n");
     out.push_str("fn sdf_op_pops(op: u32) -> u32 {\n    switch op {\n");
     for pops in 0..=2 {
-        let ops: Vec<String> = Op::ALL.iter().filter(|op| op.pops() == pops).map(|op| op.wgsl_name().to_string()).collect();
+        let ops: Vec<String> =
+            Op::ALL.iter().filter(|op| op.pops() == pops).map(|op| op.wgsl_name().to_string()).collect();
         out.push_str(&format!("        case {}: {{ return {pops}u; }}\n", ops.join(", ")));
     }
     out.push_str("        default: { return SDF_UNKNOWN_OP; }\n    }\n}\n");
