@@ -176,3 +176,11 @@ fn a_nan_deformation_built_in_code_is_caught() {
     let bend = BendWarp { origin: DVec3::ZERO, axis: DVec3::Y, toward: DVec3::Y, curvature: 1.0, region: None };
     assert!(bend.validate("b").unwrap_err().path.ends_with("toward"));
 }
+
+#[test]
+fn skins_past_the_joint_limit_are_refused() {
+    let joint = nlst::deform::SkinJoint { head: DVec3::ZERO, tail: DVec3::X, matrix: glam::DAffine3::IDENTITY };
+    let skin = nlst::deform::LinearBlendSkin::from_bones(vec![joint; nlst::deform::MAX_SKIN_JOINTS + 1], 0.5);
+    let e = DeformStack::new(vec![Deformer::Skin(skin)]).validate().unwrap_err();
+    assert_eq!(e.path, "deformations[0].Skin.joints", "{e}");
+}

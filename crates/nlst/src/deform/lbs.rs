@@ -24,6 +24,9 @@ pub const FALLBACK_INFLUENCE: f64 = 1.0 / 64.0;
 /// hand-over between two bones stays gentle.
 pub const FALLBACK_POWER: f64 = 4.0;
 
+/// Most joints a skin accepts.
+pub const MAX_SKIN_JOINTS: usize = 1024;
+
 /// One bone: its rest-space segment (for the weight field) and its joint
 /// matrix `Mⱼ = world(joint) · inverse_bind_pose`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -98,6 +101,10 @@ impl LinearBlendSkin {
     /// Checks the parameters; `path` prefixes the error location.
     pub fn validate(&self, path: &str) -> Result<(), DeformError> {
         require(!self.joints.is_empty(), path, "joints", || "needs at least one joint".to_string())?;
+        // Every sample visits every joint (automatic weights): a bound on the work.
+        require(self.joints.len() <= MAX_SKIN_JOINTS, path, "joints", || {
+            format!("at most {MAX_SKIN_JOINTS} joints, got {}", self.joints.len())
+        })?;
         require(self.support.is_finite() && self.support > 0.0, path, "support", || {
             format!("must be a finite number > 0, got {}", self.support)
         })?;
