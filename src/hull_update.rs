@@ -163,8 +163,10 @@ pub fn update_hulls(
                 let deformed = DeformedHull::new(&rest, &stack, &hull_settings);
                 if deformed.stats.dropped_triangles > 0 {
                     warn!(
-                        "SDF object {entity}: the deformation sent {} hull triangles to infinity; drawing the rest",
-                        deformed.stats.dropped_triangles
+                        "SDF object {entity}: the deformation sent {} hull triangles beyond ±{:e} (where f32 cannot \
+                         hold their squares) or to NaN; drawing the rest",
+                        deformed.stats.dropped_triangles,
+                        nlst::math::MAX_COORDINATE
                     );
                 }
                 state.triangles = deformed.triangles.len();

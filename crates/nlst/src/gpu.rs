@@ -284,7 +284,7 @@ fn push_mat3(out: &mut Vec<f32>, m: &glam::DMat3) {
 }
 
 /// Each layer's floats; the WGSL readers in `deform.wgsl` mirror these layouts.
-fn encode_layer(layer: &Deformer, out: &mut Vec<f32>) {
+pub(crate) fn encode_layer(layer: &Deformer, out: &mut Vec<f32>) {
     match layer {
         // origin, unit axis, rate.
         Deformer::Twist(t) => {

@@ -17,7 +17,9 @@ pub use error::DeformError;
 pub use ffd::{FfdLattice, MAX_FFD_RESOLUTION};
 pub use inverse::{InverseError, InverseSettings, invert, invert_along};
 pub use kelvinlet::{KELVINLET_RADIUS_RANGE, Kelvinlet, KelvinletBrush, KelvinletFalloff, MAX_KELVINLET_STEPS};
-pub use lbs::{FALLBACK_INFLUENCE, FALLBACK_POWER, LinearBlendSkin, MAX_SKIN_JOINTS, SkinJoint, SkinWeights, rotation_about};
+pub use lbs::{
+    FALLBACK_INFLUENCE, FALLBACK_POWER, LinearBlendSkin, MAX_SKIN_JOINTS, SkinJoint, SkinWeights, rotation_about,
+};
 pub use stack::{DeformStack, Deformer};
 pub use warp::{BendRegion, BendWarp, TwistWarp};
 pub use weight_volume::{MAX_VOLUME_RESOLUTION, VOLUME_JOINTS, VertexWeights, WeightVolume};

@@ -89,7 +89,9 @@ impl DeformStack {
             let path = format!("deformations[{i}]");
             l.validate(&path)?;
             // Checked in the precision the GPU evaluates it in.
-            if crate::gpu::GpuStack::encode(&DeformStack::new(vec![l.clone()])).floats.iter().any(|v| !v.is_finite()) {
+            let mut floats = Vec::new();
+            crate::gpu::encode_layer(l, &mut floats);
+            if floats.iter().any(|v| !v.is_finite()) {
                 return Err(DeformError::at(
                     format!("{path}.{}", l.kind()),
                     "a parameter is beyond f32's range (|v| > 3.4e38), where the GPU evaluates it",
