@@ -49,6 +49,8 @@ const DEBUG_FLAGS: u32 = 3u;
 @group(0) @binding(2) var<storage, read> infos: array<vec4<u32>>;
 @group(0) @binding(3) var<storage, read> owners: array<vec2<u32>>;
 @group(0) @binding(4) var<storage, read> materials: array<CompositeMaterial>;
+// Bindings 5 and 6 (Bevy's tonemapping LUT and its sampler) and 7 (Bevy's view
+// uniform) are read in LDR views only: composite_output.wgsl.
 
 @vertex
 fn composite_vertex(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
@@ -147,7 +149,8 @@ fn composite_fragment(@builtin(position) position: vec4<f32>) -> FragmentOut {
     if (outcome != OUTCOME_HIT) {
         // Flagged pixels show in the Flags view, at the near plane.
         if (debug == DEBUG_FLAGS && (outcome == OUTCOME_FOLD_OVER || outcome == OUTCOME_BUDGET_EXHAUSTED)) {
-            out.color = select(vec4<f32>(0.1, 0.2, 1.0, 1.0), vec4<f32>(1.0, 0.1, 0.1, 1.0), outcome == OUTCOME_FOLD_OVER);
+            let flag = select(vec3<f32>(0.1, 0.2, 1.0), vec3<f32>(1.0, 0.1, 0.1), outcome == OUTCOME_FOLD_OVER);
+            out.color = vec4<f32>(to_display(flag, position.xy), 1.0);
             out.depth = 1.0;
             return out;
         }
@@ -174,6 +177,6 @@ fn composite_fragment(@builtin(position) position: vec4<f32>) -> FragmentOut {
         // NLST stepped across a jump in J here: orange over the lit colour.
         color = mix(color, vec3<f32>(1.0, 0.55, 0.0), 0.75);
     }
-    out.color = vec4<f32>(color, 1.0);
+    out.color = vec4<f32>(to_display(color, position.xy), 1.0);
     return out;
 }

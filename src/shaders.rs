@@ -28,6 +28,9 @@ pub const INVERSE: &str = include_str!("../shaders/inverse.wgsl");
 /// `composite.wgsl`: colour and depth of one object into the view (needs only
 /// the generated definitions).
 pub const COMPOSITE: &str = include_str!("../shaders/composite.wgsl");
+/// `composite_output.wgsl`: the composite's colour to the view's target
+/// (Bevy's tonemapping and debanding in LDR views).
+pub const COMPOSITE_OUTPUT: &str = include_str!("../shaders/composite_output.wgsl");
 
 /// The shared modules in dependency order, with their names.
 pub const MODULES: [(&str, &str); 6] = [
@@ -194,9 +197,20 @@ pub fn rects_shader() -> String {
     source
 }
 
-/// The composite shader.
+/// The composite shader in plain WGSL (colour written as it is, as for an HDR
+/// view).
 pub fn composite_shader() -> String {
-    let mut source = nlst::gpu::wgsl_definitions_all();
+    without_directives(&composite_shader_with_directives())
+}
+
+/// The composite shader for the plugin's pipelines: `composite_output.wgsl`
+/// first (its Bevy imports, under `TONEMAP_IN_SHADER`, head the file), then the
+/// generated definitions and `composite.wgsl`.
+pub fn composite_shader_with_directives() -> String {
+    let mut source = String::from("// ---- composite_output.wgsl ----\n");
+    source.push_str(COMPOSITE_OUTPUT);
+    source.push('\n');
+    source.push_str(&nlst::gpu::wgsl_definitions_all());
     source.push_str("\n// ---- composite.wgsl ----\n");
     source.push_str(COMPOSITE);
     source

@@ -3,6 +3,7 @@
 
 mod support;
 
+use bevy::core_pipeline::tonemapping::{DebandDither, Tonemapping};
 use bevy::prelude::*;
 use bevy::render::render_resource::TextureFormat;
 use bevy_nlst::prelude::*;
@@ -301,13 +302,31 @@ fn sdf_files_load_and_bad_ones_fail_with_the_field_named() {
 #[test]
 fn lit_sdf_looks_like_a_lit_standard_material_mesh() {
     for ambient in [0.0, 500.0] {
-        lit_comparison(ambient);
+        let shot = lit_scene(ambient, Look::PLAIN);
+        let (mean, worst, count) = mirror_difference(&shot, &shot);
+        println!(
+            "ambient {ambient}: lit SDF vs StandardMaterial mesh: {count} pixel pairs, mean |Δ| {mean:.2}/255, worst {worst:.0}/255"
+        );
+        assert!(count > 800, "both spheres must be on screen ({count} pairs)");
+        assert!(mean < 6.0, "the SDF is lit unlike StandardMaterial: mean difference {mean:.2}/255");
     }
 }
 
-fn lit_comparison(ambient: f32) {
-    // A mesh sphere and an SDF sphere, mirror images under x → −x, in light
-    // without an x component: the same shading model gives mirrored pixels alike.
+/// How a camera turns light into pixels.
+#[derive(Clone, Copy, Debug)]
+struct Look {
+    tonemapping: Tonemapping,
+    hdr: bool,
+    dither: DebandDither,
+}
+
+impl Look {
+    const PLAIN: Look = Look { tonemapping: Tonemapping::None, hdr: false, dither: DebandDither::Disabled };
+}
+
+/// A mesh sphere and an SDF sphere, mirror images under x → −x, in light
+/// without an x component: the same shading model gives mirrored pixels alike.
+fn lit_scene(ambient: f32, look: Look) -> Image {
     const N: u32 = 96;
     let mut app = headless_app();
     app.world_mut().insert_resource(GlobalAmbientLight { brightness: ambient, ..default() });
@@ -329,15 +348,33 @@ fn lit_comparison(ambient: f32) {
         DirectionalLight { illuminance: 5_000.0, ..default() },
         Transform::from_xyz(0.0, 2.0, 3.0).looking_at(Vec3::ZERO, Vec3::Y),
     ));
-    let (_, image) = spawn_camera(&mut app, N, N, Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, TextureFormat::Rgba8UnormSrgb);
+    let (camera, image) =
+        spawn_camera(&mut app, N, N, Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, TextureFormat::Rgba8UnormSrgb);
+    app.world_mut().entity_mut(camera).insert((look.tonemapping, look.dither));
+    if look.hdr {
+        app.world_mut().entity_mut(camera).insert(bevy::camera::Hdr);
+    }
     let shot = capture(&mut app, &image, 3);
-    save(&shot, &format!("{}/plugin_lit_vs_standard_{ambient}.png", env!("CARGO_TARGET_TMPDIR")));
+    let name = format!("plugin_lit_{ambient}_{:?}_{}", look.tonemapping, if look.hdr { "hdr" } else { "ldr" });
+    save(&shot, &format!("{}/{name}.png", env!("CARGO_TARGET_TMPDIR")));
+    shot
+}
+
+/// Mean and worst |Δ| (of 255, over RGB) between the SDF sphere's pixels in
+/// `sdf_shot` (right half) and their mirror images on the mesh sphere in
+/// `mesh_shot`, and how many pairs were compared.
+fn mirror_difference(sdf_shot: &Image, mesh_shot: &Image) -> (f64, f64, usize) {
+    let n = sdf_shot.width();
+    // The clear colour as the view wrote it (tonemapped and dithered in HDR views).
+    let background = |shot: &Image, p: [u8; 4]| {
+        let corner = pixel(shot, 0, 0);
+        (0..3).all(|c| p[c].abs_diff(corner[c]) <= 4)
+    };
     let (mut total, mut count, mut worst) = (0.0, 0, 0.0f64);
-    for y in 0..N {
-        for x in N / 2..N {
-            let (sdf_px, mesh_px) = (pixel(&shot, x, y), pixel(&shot, N - 1 - x, y));
-            let background = |p: [u8; 4]| p[..3] == [0, 0, 255];
-            if background(sdf_px) || background(mesh_px) {
+    for y in 0..n {
+        for x in n / 2..n {
+            let (sdf_px, mesh_px) = (pixel(sdf_shot, x, y), pixel(mesh_shot, n - 1 - x, y));
+            if background(sdf_shot, sdf_px) || background(mesh_shot, mesh_px) {
                 continue;
             }
             let d = (0..3).map(|c| (sdf_px[c] as f64 - mesh_px[c] as f64).abs()).sum::<f64>() / 3.0;
@@ -346,12 +383,38 @@ fn lit_comparison(ambient: f32) {
             count += 1;
         }
     }
-    let mean = total / count as f64;
-    println!(
-        "ambient {ambient}: lit SDF vs StandardMaterial mesh: {count} pixel pairs, mean |Δ| {mean:.2}/255, worst {worst:.0}/255"
-    );
-    assert!(count > 800, "both spheres must be on screen ({count} pairs)");
-    assert!(mean < 6.0, "the SDF is lit unlike StandardMaterial: mean difference {mean:.2}/255");
+    (total / count.max(1) as f64, worst, count)
+}
+
+#[test]
+fn ldr_and_hdr_views_tonemap_sdf_objects_like_meshes() {
+    // Methods that need no LUT (this build has no `tonemapping_luts`), each in
+    // an LDR view (the composite tonemaps, debanded as Bevy's default camera
+    // is) and an HDR one (Bevy's tonemapping pass does).
+    let methods = [Tonemapping::AcesFitted, Tonemapping::KhronosPbrNeutral, Tonemapping::Reinhard];
+    let mut plain_ldr = None;
+    for tonemapping in methods {
+        for hdr in [false, true] {
+            let look = Look { tonemapping, hdr, dither: DebandDither::Enabled };
+            let shot = lit_scene(500.0, look);
+            let (mean, worst, count) = mirror_difference(&shot, &shot);
+            println!(
+                "{tonemapping:?} {}: SDF vs StandardMaterial mesh: {count} pixel pairs, mean |Δ| {mean:.2}/255, worst {worst:.0}/255",
+                if hdr { "HDR" } else { "LDR" }
+            );
+            assert!(count > 800, "both spheres must be on screen ({count} pairs)");
+            assert!(mean <= 2.0, "{look:?}: the SDF is tonemapped unlike the mesh: mean |Δ| {mean:.2}/255");
+            if tonemapping == Tonemapping::AcesFitted && !hdr {
+                plain_ldr = Some(shot);
+            }
+        }
+    }
+    // The control: the SDF without tonemapping against the tonemapped mesh
+    // (what the composite drew before) is far off, so the check can fail.
+    let untonemapped = lit_scene(500.0, Look::PLAIN);
+    let (mean, _, _) = mirror_difference(&untonemapped, plain_ldr.as_ref().unwrap());
+    println!("control: SDF without tonemapping vs the AcesFitted mesh: mean |Δ| {mean:.2}/255");
+    assert!(mean > 8.0, "tonemapping must change the image for the check to mean anything ({mean:.2}/255)");
 }
 
 #[test]

@@ -47,7 +47,8 @@ impl Plugin for NlstRenderPlugin {
             hull_update: shaders
                 .add(Shader::from_wgsl(crate::shaders::hull_update_shader(), "bevy_nlst/hull_update.wgsl")),
             rects: shaders.add(Shader::from_wgsl(crate::shaders::rects_shader(), "bevy_nlst/rects.wgsl")),
-            composite: shaders.add(Shader::from_wgsl(crate::shaders::composite_shader(), "bevy_nlst/composite.wgsl")),
+            composite: shaders
+                .add(Shader::from_wgsl(crate::shaders::composite_shader_with_directives(), "bevy_nlst/composite.wgsl")),
         };
         let time = timing::RenderCpuTime::default();
         app.insert_resource(time.clone())

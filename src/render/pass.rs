@@ -7,21 +7,21 @@ use bevy::prelude::*;
 use bevy::render::diagnostic::RecordDiagnostics;
 use bevy::render::render_resource::*;
 use bevy::render::renderer::{RenderContext, ViewQuery};
-use bevy::render::view::{ViewDepthTexture, ViewTarget};
+use bevy::render::view::{ViewDepthTexture, ViewTarget, ViewUniformOffset};
 use nlst::gpu::TRACE_PARAMS_BYTES;
 
 use super::pipelines::NlstPipelines;
 use super::prepare::NlstViewPasses;
 
 pub(crate) fn nlst_pass(
-    view: ViewQuery<(&ViewTarget, &ViewDepthTexture, &NlstViewPasses)>,
+    view: ViewQuery<(&ViewTarget, &ViewDepthTexture, &ViewUniformOffset, &NlstViewPasses)>,
     pipeline_cache: Res<PipelineCache>,
     pipelines: Res<NlstPipelines>,
     time: Res<super::timing::RenderCpuTime>,
     mut ctx: RenderContext,
 ) {
     let _timed = time.scope();
-    let (target, depth, passes) = view.into_inner();
+    let (target, depth, view_offset, passes) = view.into_inner();
     // Pipelines compile asynchronously: skip frames until these exist (and
     // objects whose trace pipeline is still compiling).
     let (Some(rects), Some(composite)) = (
@@ -69,7 +69,7 @@ pub(crate) fn nlst_pass(
         multiview_mask: None,
     });
     pass.set_pipeline(composite);
-    pass.set_bind_group(0, &passes.composite_bind_group, &[]);
+    pass.set_bind_group(0, &passes.composite_bind_group, &[view_offset.offset]);
     pass.draw(0..3, 0..1);
     drop(pass);
     span.end(ctx.command_encoder());

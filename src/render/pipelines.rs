@@ -5,11 +5,13 @@
 use std::collections::HashMap;
 use std::num::NonZeroU64;
 
+use bevy::core_pipeline::tonemapping::{DebandDither, Tonemapping, get_lut_bind_group_layout_entries};
 use bevy::prelude::*;
 use bevy::render::render_resource::binding_types::{
-    storage_buffer_read_only_sized, storage_buffer_sized, uniform_buffer_sized,
+    storage_buffer_read_only_sized, storage_buffer_sized, uniform_buffer, uniform_buffer_sized,
 };
 use bevy::render::render_resource::*;
+use bevy::render::view::ViewUniform;
 use nlst::gpu::TRACE_PARAMS_BYTES;
 
 use bevy::shader::ShaderDefVal;
@@ -205,6 +207,40 @@ pub(crate) struct CompositeKey {
     pub samples: u32,
     /// Off only for [`crate::settings::NlstDebugView::OnTop`].
     pub depth_test: bool,
+    /// An LDR view's tonemapping and debanding, applied in the composite as
+    /// StandardMaterial applies them in its shader; `None` in HDR views (Bevy's
+    /// tonemapping pass follows) and views without `Tonemapping`.
+    pub tonemap_in_shader: Option<(Tonemapping, DebandDither)>,
+}
+
+/// Binding indices of `composite_output.wgsl`: Bevy's tonemapping LUT, its
+/// sampler, and Bevy's view uniform (dynamic offset).
+const COMPOSITE_LUT_TEXTURE_BINDING: u32 = 5;
+const COMPOSITE_LUT_SAMPLER_BINDING: u32 = 6;
+
+/// The shader defs with which Bevy's mesh pipeline tonemaps in its shader.
+fn tonemap_shader_defs(tonemapping: Tonemapping, dither: DebandDither) -> Vec<ShaderDefVal> {
+    let method = match tonemapping {
+        Tonemapping::None => "TONEMAP_METHOD_NONE",
+        Tonemapping::Reinhard => "TONEMAP_METHOD_REINHARD",
+        Tonemapping::ReinhardLuminance => "TONEMAP_METHOD_REINHARD_LUMINANCE",
+        Tonemapping::AcesFitted => "TONEMAP_METHOD_ACES_FITTED",
+        Tonemapping::AgX => "TONEMAP_METHOD_AGX",
+        Tonemapping::SomewhatBoringDisplayTransform => "TONEMAP_METHOD_SOMEWHAT_BORING_DISPLAY_TRANSFORM",
+        Tonemapping::TonyMcMapface => "TONEMAP_METHOD_TONY_MC_MAPFACE",
+        Tonemapping::BlenderFilmic => "TONEMAP_METHOD_BLENDER_FILMIC",
+        Tonemapping::KhronosPbrNeutral => "TONEMAP_METHOD_PBR_NEUTRAL",
+    };
+    let mut defs = vec![
+        "TONEMAP_IN_SHADER".into(),
+        ShaderDefVal::UInt("TONEMAPPING_LUT_TEXTURE_BINDING_INDEX".into(), COMPOSITE_LUT_TEXTURE_BINDING),
+        ShaderDefVal::UInt("TONEMAPPING_LUT_SAMPLER_BINDING_INDEX".into(), COMPOSITE_LUT_SAMPLER_BINDING),
+        method.into(),
+    ];
+    if dither == DebandDither::Enabled {
+        defs.push("DEBAND_DITHER".into());
+    }
+    defs
 }
 
 pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, pipeline_cache: Res<PipelineCache>) {
@@ -250,6 +286,10 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
             ),
         ),
     );
+    // The view's traced pixels and materials (0..=4), then what an LDR view's
+    // tonemapping reads (composite_output.wgsl): Bevy's LUT and sampler, and
+    // its view uniform at the view's offset.
+    let [lut_texture, lut_sampler] = get_lut_bind_group_layout_entries();
     let composite_layout = BindGroupLayoutDescriptor::new(
         "nlst_composite_layout",
         &BindGroupLayoutEntries::sequential(
@@ -260,6 +300,9 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
                 storage_buffer_read_only_sized(false, None),
                 storage_buffer_read_only_sized(false, None),
                 storage_buffer_read_only_sized(false, None),
+                lut_texture,
+                lut_sampler,
+                uniform_buffer::<ViewUniform>(true),
             ),
         ),
     );
@@ -311,8 +354,8 @@ impl SpecializedRenderPipeline for NlstPipelines {
             fragment: Some(FragmentState {
                 shader: self.composite_shader.clone(),
                 entry_point: Some("composite_fragment".into()),
+                shader_defs: key.tonemap_in_shader.map(|(t, d)| tonemap_shader_defs(t, d)).unwrap_or_default(),
                 targets: vec![Some(ColorTargetState { format: key.format, blend: None, write_mask: ColorWrites::ALL })],
-                ..default()
             }),
             // Reverse-Z: nearer is greater. Meshes and SDF objects occlude each other both ways.
             depth_stencil: Some(DepthStencilState {

@@ -7,11 +7,14 @@
 use std::collections::{HashMap, HashSet};
 use std::num::NonZeroU64;
 
+use bevy::core_pipeline::tonemapping::{DebandDither, Tonemapping, TonemappingLuts, get_lut_bindings};
 use bevy::prelude::*;
 use bevy::render::camera::ExtractedCamera;
+use bevy::render::render_asset::RenderAssets;
 use bevy::render::render_resource::*;
 use bevy::render::renderer::{RenderDevice, RenderQueue};
-use bevy::render::view::{ExtractedView, Msaa, ViewTarget};
+use bevy::render::texture::{FallbackImage, GpuImage};
+use bevy::render::view::{ExtractedView, Msaa, ViewTarget, ViewUniforms};
 use nlst::gpu::{GpuTraceParams, TRACE_PARAMS_BYTES, f32_bytes, gpu_gradient_step, trace_method, u32_bytes};
 
 use super::extract::ExtractedSdfObjects;
@@ -297,10 +300,21 @@ impl ViewBuffers {
     }
 }
 
+/// What `prepare_views` reads of each view.
+type ViewItems = (
+    Entity,
+    &'static ExtractedView,
+    &'static ExtractedCamera,
+    &'static ViewTarget,
+    &'static Msaa,
+    Option<&'static Tonemapping>,
+    Option<&'static DebandDither>,
+);
+
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn prepare_views(
     mut commands: Commands,
-    views: Query<(Entity, &ExtractedView, &ExtractedCamera, &ViewTarget, &Msaa)>,
+    views: Query<ViewItems>,
     objects: Res<ExtractedSdfObjects>,
     cache: Res<GpuObjectCache>,
     bounds: Res<ObjectBounds>,
@@ -311,9 +325,15 @@ pub(crate) fn prepare_views(
     mut pipeline_cache: ResMut<PipelineCache>,
     mut specializer: ResMut<SpecializedRenderPipelines<NlstPipelines>>,
     time: Res<RenderCpuTime>,
+    tonemapping: (Res<ViewUniforms>, Res<RenderAssets<GpuImage>>, Res<TonemappingLuts>, Res<FallbackImage>),
 ) {
     let _timed = time.scope();
-    let (Some(mut pipelines), Some(bounds_buffer)) = (pipelines, bounds.buffer.as_ref()) else { return };
+    let (view_uniforms, gpu_images, luts, fallback_image) = tonemapping;
+    let (Some(mut pipelines), Some(bounds_buffer), Some(view_uniform)) =
+        (pipelines, bounds.buffer.as_ref(), view_uniforms.uniforms.binding())
+    else {
+        return;
+    };
     let method = trace_method::of(objects.settings.method.core()).unwrap_or(trace_method::NLST);
     buffers.0.retain(|e, _| views.contains(*e));
     let settings = match objects.settings.trace_settings() {
@@ -327,7 +347,7 @@ pub(crate) fn prepare_views(
         objects.objects.iter().filter_map(|o| cache.0.get(&o.entity).filter(|c| c.ready).map(|c| (o, c))).collect();
     let mut traced = Vec::with_capacity(ready.len());
     let mut traces = 0;
-    for (view_entity, view, camera, target, msaa) in &views {
+    for (view_entity, view, camera, target, msaa, tonemapping, dither) in &views {
         // What this view's camera sees (its render layers, its frustum).
         traced.clear();
         match objects.visible.get(&view.retained_view_entity.main_entity.id()) {
@@ -433,7 +453,13 @@ pub(crate) fn prepare_views(
             format: target.main_texture_format(),
             samples: msaa.samples(),
             depth_test: objects.settings.debug_view != NlstDebugView::OnTop,
+            // As Bevy's mesh pipeline decides it: LDR views with `Tonemapping`.
+            tonemap_in_shader: tonemapping
+                .filter(|_| !camera.hdr)
+                .map(|t| (*t, dither.copied().unwrap_or(DebandDither::Disabled))),
         };
+        let (lut_view, lut_sampler) =
+            get_lut_bindings(&gpu_images, &luts, tonemapping.unwrap_or(&Tonemapping::None), &fallback_image);
         let composite_pipeline = specializer.specialize(&pipeline_cache, &pipelines, key);
         let params_entry =
             BufferBinding { buffer: &entry.params, offset: 0, size: NonZeroU64::new(TRACE_PARAMS_BYTES) };
@@ -468,6 +494,9 @@ pub(crate) fn prepare_views(
                 entry.info.as_entire_binding(),
                 entry.owner.as_entire_binding(),
                 entry.materials.as_entire_binding(),
+                lut_view,
+                lut_sampler,
+                view_uniform.clone(),
             )),
         );
         let (specialise, limit) = (objects.settings.specialise_programs, objects.settings.max_specialised_programs);
