@@ -12,22 +12,24 @@ struct CompositeLight {
 
 struct CompositeUniform {
     clip_from_world: mat4x4<f32>,
+    // The inverse projection: rays as the trace formed them (view_ray.wgsl).
+    view_from_clip: mat4x4<f32>,
     eye: vec3<f32>,
     exposure: f32,
     forward: vec3<f32>,
-    tan_half_fov: f32,
+    orthographic: u32,
     right: vec3<f32>,
-    aspect: f32,
-    up: vec3<f32>,
     max_steps: f32,
+    up: vec3<f32>,
+    _pad0: u32,
     ambient: vec4<f32>,
+    // The view's size, and its viewport's origin in the target.
     size: vec2<u32>,
+    origin: vec2<u32>,
     light_count: u32,
     flags: u32,
     stamp: u32,
-    _pad0: u32,
     _pad1: u32,
-    _pad2: u32,
     lights: array<CompositeLight, 8>,
 }
 
@@ -96,12 +98,12 @@ fn ambient(nv: f32, diffuse_color: vec3<f32>, f0: vec3<f32>, r: f32) -> vec3<f32
     return (diffuse_color * d.x + d.y + (f0 * s.x + s.y) * specular_occlusion) * u.ambient.rgb;
 }
 
-fn shade(p: vec3<f32>, n_in: vec3<f32>, m: CompositeMaterial) -> vec3<f32> {
+// `v`: the unit direction from the surface back along the ray.
+fn shade(p: vec3<f32>, v: vec3<f32>, n_in: vec3<f32>, m: CompositeMaterial) -> vec3<f32> {
     let base = m.base_color.rgb;
     if (m.params.z > 0.5) {
         return base;
     }
-    let v = normalize(u.eye - p);
     // Normals face the camera (a ray can end on a back-facing hit at silhouettes).
     let n = select(n_in, -n_in, dot(n_in, v) < 0.0);
     let roughness = clamp(m.params.x, 0.089, 1.0);
@@ -132,10 +134,12 @@ fn heat(x: f32) -> vec3<f32> {
 
 @fragment
 fn composite_fragment(@builtin(position) position: vec4<f32>) -> FragmentOut {
-    let px = vec2<u32>(position.xy);
-    if (any(px >= u.size)) {
+    // The draw covers the target; the view's pixels are its viewport's.
+    let target_px = vec2<i32>(position.xy) - vec2<i32>(u.origin);
+    if (any(target_px < vec2<i32>(0)) || any(vec2<u32>(target_px) >= u.size)) {
         discard;
     }
+    let px = vec2<u32>(target_px);
     let i = px.y * u.size.x + px.x;
     let owner = owners[i];
     // No object traced this pixel this frame.
@@ -160,15 +164,12 @@ fn composite_fragment(@builtin(position) position: vec4<f32>) -> FragmentOut {
     if (!(hit.x >= 0.0 && hit.x < 3.0e38)) {
         discard;
     }
-    let w = f32(u.size.x);
-    let h = f32(u.size.y);
-    let su = ((f32(px.x) + 0.5) / w * 2.0 - 1.0) * u.tan_half_fov * u.aspect;
-    let sv = (1.0 - (f32(px.y) + 0.5) / h * 2.0) * u.tan_half_fov;
-    let dir = normalize(u.forward + u.right * su + u.up * sv);
-    let p = u.eye + dir * hit.x;
+    let view = view_space_ray(px, u.size, u.view_from_clip, u.orthographic != 0u);
+    let dir = view_to_world(view.dir, u.right, u.up, u.forward);
+    let p = u.eye + view_to_world(view.origin, u.right, u.up, u.forward) + dir * hit.x;
     let clip = u.clip_from_world * vec4<f32>(p, 1.0);
     out.depth = clamp(clip.z / clip.w, 0.0, 1.0);
-    var color = shade(p, hit.yzw, materials[owner.y]);
+    var color = shade(p, -dir, hit.yzw, materials[owner.y]);
     if (debug == DEBUG_NORMALS) {
         color = hit.yzw * 0.5 + vec3<f32>(0.5);
     } else if (debug == DEBUG_STEPS) {

@@ -9,10 +9,10 @@ const AT_HIT: u32 = 2u;    // the refined hit point (its normal)
 // nlst.rs `trace`, written as one loop around one evaluation of D (and one of
 // the SDF), so the deformer stack is inlined once, not at every use: the
 // sphere steps, the adaptive Bogacki–Shampine substeps of each (error per
-// world distance ≤ τ = tolerance·pixel_angle, FSAL) and the hit refinement.
+// world distance ≤ τ, error_rate(), FSAL) and the hit refinement.
 fn trace_nlst() -> Result {
     begin_walk();
-    let tau = max(params.tolerance * params.pixel_angle, 1e-12);
+    let tau = error_rate();
     for (var si = 0u; si < MAX_SEGMENTS; si++) {
         let seg = next_segment(ray_o, ray_d);
         if (!seg.ok) {

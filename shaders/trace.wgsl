@@ -30,6 +30,8 @@ var<private> stats: Stats;
 var<private> ray_o: vec3<f32>;
 var<private> ray_d: vec3<f32>;
 var<private> ray_scale: f32;
+// The pixel's width where the ray starts, object units (0: perspective).
+var<private> pixel_width: f32;
 var<private> pixel: vec2<u32>;
 
 struct Slope {
@@ -67,8 +69,18 @@ fn sigma_max(j: mat3x3<f32>) -> f32 {
     return sqrt(max(q + 2.0 * p * cos(acos(r) / 3.0), 0.0));
 }
 
+// The pixel footprint at object-space distance `t` (trace/mod.rs `Ray::footprint`).
+fn footprint(t: f32) -> f32 {
+    return pixel_width + t * params.pixel_angle;
+}
+
 fn hit_epsilon(t: f32) -> f32 {
-    return max(params.hit_fraction * t * params.pixel_angle, 1e-7 * params.object_size);
+    return max(params.hit_fraction * footprint(t), 1e-7 * params.object_size);
+}
+
+// NLST's error per unit distance (trace/mod.rs `Ray::error_rate`).
+fn error_rate() -> f32 {
+    return max(params.tolerance * (params.pixel_angle + pixel_width / max(params.object_size, 1e-9)), 1e-12);
 }
 
 struct Result {
@@ -225,16 +237,15 @@ fn begin_pixel(invocation: vec3<u32>) -> bool {
     if (invocation.x >= rect.z || invocation.y >= rect.w || pixel.x >= params.size.x || pixel.y >= params.size.y) {
         return false;
     }
-    // Through the pixel centre, rows from the top.
-    let w = f32(params.size.x);
-    let h = f32(params.size.y);
-    let u = ((f32(pixel.x) + 0.5) / w * 2.0 - 1.0) * params.tan_half_fov * params.aspect;
-    let v = (1.0 - (f32(pixel.y) + 0.5) / h * 2.0) * params.tan_half_fov;
-    let dir = normalize(params.forward + params.right * u + params.up * v);
-    ray_o = (params.object_from_world * vec4<f32>(params.eye, 1.0)).xyz;
+    let view = view_space_ray(pixel, params.size, params.view_from_clip, params.orthographic != 0u);
+    let origin = params.eye + view_to_world(view.origin, params.right, params.up, params.forward);
+    let dir = view_to_world(view.dir, params.right, params.up, params.forward);
+    ray_o = (params.object_from_world * vec4<f32>(origin, 1.0)).xyz;
     let d = (params.object_from_world * vec4<f32>(dir, 0.0)).xyz;
     ray_scale = length(d);
     ray_d = d / ray_scale;
+    // Lengths along the ray scale into object space; angles do not.
+    pixel_width = params.pixel_width * ray_scale;
     stats = Stats(0u, 0u, 0u, 0u, 0u);
     unknown_encoding = false;
     return ray_scale > 0.0 && ray_scale < 3.0e38;

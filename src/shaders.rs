@@ -16,6 +16,9 @@ pub const SDF_PROGRAM: &str = include_str!("../shaders/sdf_program.wgsl");
 pub const DEFORM: &str = include_str!("../shaders/deform.wgsl");
 /// `hull.wgsl`: BVH traversal, crossings and segments (`nlst::hull`).
 pub const HULL: &str = include_str!("../shaders/hull.wgsl");
+/// `view_ray.wgsl`: a pixel's camera ray from the view's inverse projection
+/// (`nlst::frame::Camera::ray`).
+pub const VIEW_RAY: &str = include_str!("../shaders/view_ray.wgsl");
 /// `trace.wgsl`: what every tracer shares: bindings, start points, hits (`nlst::trace`).
 pub const TRACE: &str = include_str!("../shaders/trace.wgsl");
 /// `nlst.wgsl`: NLST and undeformed sphere tracing, entry point `trace_main`
@@ -33,12 +36,13 @@ pub const COMPOSITE: &str = include_str!("../shaders/composite.wgsl");
 pub const COMPOSITE_OUTPUT: &str = include_str!("../shaders/composite_output.wgsl");
 
 /// The shared modules in dependency order, with their names.
-pub const MODULES: [(&str, &str); 6] = [
+pub const MODULES: [(&str, &str); 7] = [
     ("object", OBJECT),
     ("sdf", SDF),
     ("sdf_program", SDF_PROGRAM),
     ("deform", DEFORM),
     ("hull", HULL),
+    ("view_ray", VIEW_RAY),
     ("trace", TRACE),
 ];
 
@@ -211,6 +215,8 @@ pub fn composite_shader_with_directives() -> String {
     source.push_str(COMPOSITE_OUTPUT);
     source.push('\n');
     source.push_str(&nlst::gpu::wgsl_definitions_all());
+    source.push_str("\n// ---- view_ray.wgsl ----\n");
+    source.push_str(VIEW_RAY);
     source.push_str("\n// ---- composite.wgsl ----\n");
     source.push_str(COMPOSITE);
     source

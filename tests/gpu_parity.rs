@@ -50,7 +50,14 @@ fn parity(cpu: &[bevy_nlst::nlst::trace::TraceResult], gpu: &[GpuPixel], size: f
 /// Traces the scene at `path` with NLST on the GPU and the CPU and asserts
 /// parity; returns the GPU's pixels and the CPU frame's summary.
 fn assert_nlst_parity(gpu: &Gpu, path: &str) -> (Vec<GpuPixel>, bevy_nlst::nlst::frame::FrameSummary) {
-    let scene = Scene::load(path).unwrap().prepare().unwrap();
+    assert_prepared_parity(gpu, &Scene::load(path).unwrap().prepare().unwrap())
+}
+
+/// As [`assert_nlst_parity`] for a prepared scene.
+fn assert_prepared_parity(
+    gpu: &Gpu,
+    scene: &bevy_nlst::nlst::scene::PreparedScene,
+) -> (Vec<GpuPixel>, bevy_nlst::nlst::frame::FrameSummary) {
     let name = scene.scene.name.clone();
     let cpu = scene.render(Method::Nlst, SIZE);
     let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
@@ -92,6 +99,22 @@ fn gpu_nlst_matches_cpu_nlst_on_every_scene() {
     println!("GPU adapter: {}", gpu.adapter);
     for name in ["twisted_bar", "grabbed_sphere", "pinched_torus", "lbs_chain", "ffd_box", "layered_stack", "reentry"] {
         assert_nlst_parity(gpu, &format!("{}/crates/nlst/scenes/{name}.ron", env!("CARGO_MANIFEST_DIR")));
+    }
+}
+
+#[test]
+fn gpu_nlst_matches_the_cpu_through_an_ortho_camera() {
+    // Rays from the inverse projection (view_ray.wgsl): parallel, starting on
+    // the camera's plane, with a pixel footprint that does not grow.
+    let gpu = Gpu::shared();
+    for name in ["twisted_bar", "grabbed_sphere", "lbs_chain"] {
+        let path = format!("{}/crates/nlst/scenes/{name}.ron", env!("CARGO_MANIFEST_DIR"));
+        let mut scene = Scene::load(path).unwrap();
+        let c = scene.camera.clone();
+        let height = 2.0 * (c.target - c.eye).length() * (c.fov_y_degrees.to_radians() * 0.5).tan();
+        scene.camera = c.orthographic(height);
+        scene.name = format!("{name} (ortho)");
+        assert_prepared_parity(gpu, &scene.prepare().unwrap());
     }
 }
 

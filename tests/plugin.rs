@@ -611,3 +611,100 @@ fn the_flags_view_shows_forced_substeps_in_orange() {
     assert!(flagged > 10, "{flagged} pixels marked");
     assert_eq!(orange_pixels(NlstDebugView::None), 0);
 }
+
+/// Where the CPU's NLST hits the grabbed-sphere scene through `camera`, at
+/// `n × n`, row by row.
+fn cpu_hit_mask(scene: &nlst::scene::Scene, camera: nlst::frame::Camera, n: u32) -> Vec<bool> {
+    let mut scene = scene.clone();
+    scene.camera = camera;
+    let frame = scene.prepare().unwrap().render(nlst::trace::Method::Nlst, n);
+    frame.pixels.iter().map(|p| p.outcome == nlst::trace::Outcome::Hit).collect()
+}
+
+/// Pixels of the `n × n` square at `origin` in `shot` where the SDF shows and
+/// the CPU's `mask` does not, or the other way round.
+fn mask_differences(shot: &Image, origin: UVec2, n: u32, mask: &[bool]) -> usize {
+    (0..n * n)
+        .filter(|&i| {
+            let p = pixel(shot, origin.x + i % n, origin.y + i / n);
+            (p[..3] == [0, 255, 0]) != mask[i as usize]
+        })
+        .count()
+}
+
+#[test]
+fn ortho_cameras_trace_sdf_objects_where_the_cpu_says() {
+    // Rays from the view's inverse projection: an orthographic camera as tall
+    // as the perspective view is at its target, against the CPU's
+    // orthographic camera.
+    const N: u32 = 64;
+    let scene = load_scene("grabbed_sphere");
+    let mut app = headless_app();
+    spawn_scene(&mut app, &scene, unlit_sdf(Color::srgb(0.0, 1.0, 0.0)));
+    // Near and wide, so perspective and orthographic images differ clearly.
+    let c = &scene.camera;
+    let c = nlst::frame::Camera { eye: c.target + (c.eye - c.target) * 0.55, fov_y_degrees: 75.0, ..c.clone() };
+    let height = 2.0 * (c.target - c.eye).length() * (c.fov_y_degrees.to_radians() * 0.5).tan();
+    let (camera, image) =
+        spawn_camera(&mut app, N, N, c.eye.as_vec3(), c.target.as_vec3(), TextureFormat::Rgba8UnormSrgb);
+    app.world_mut().entity_mut(camera).insert(Projection::Orthographic(OrthographicProjection {
+        scaling_mode: bevy::camera::ScalingMode::FixedVertical { viewport_height: height as f32 },
+        ..OrthographicProjection::default_3d()
+    }));
+    let shot = capture(&mut app, &image, 3);
+    save(&shot, concat!(env!("CARGO_TARGET_TMPDIR"), "/plugin_ortho.png"));
+    let mask = cpu_hit_mask(&scene, c.clone().orthographic(height), N);
+    let hits = mask.iter().filter(|&&h| h).count();
+    let wrong = mask_differences(&shot, UVec2::ZERO, N, &mask);
+    println!("ortho: {wrong} of {} pixels differ from the CPU's orthographic hit mask ({hits} hits)", N * N);
+    assert!(hits > 500, "the object must be on screen ({hits} CPU hits)");
+    assert!(wrong * 200 <= (N * N) as usize, "{wrong} pixels differ from the CPU");
+    // The perspective mask differs: the check tells the projections apart.
+    let perspective = mask_differences(&shot, UVec2::ZERO, N, &cpu_hit_mask(&scene, c, N));
+    println!("ortho: {perspective} pixels differ from the CPU's perspective hit mask");
+    assert!(perspective > 10 * wrong.max(5), "{perspective} pixels differ from the perspective mask");
+}
+
+#[test]
+fn a_camera_sub_viewport_traces_inside_its_rectangle() {
+    const N: u32 = 48;
+    let scene = load_scene("grabbed_sphere");
+    let mut app = headless_app();
+    spawn_scene(&mut app, &scene, unlit_sdf(Color::srgb(0.0, 1.0, 0.0)));
+    let c = scene.camera.clone();
+    let image = Image::new_target_texture(96, 64, TextureFormat::Rgba8UnormSrgb, None);
+    let image = app.world_mut().resource_mut::<Assets<Image>>().add(image);
+    let origin = UVec2::new(40, 10);
+    app.world_mut().spawn((
+        Camera3d::default(),
+        Camera {
+            clear_color: ClearColorConfig::Custom(Color::srgb(0.0, 0.0, 1.0)),
+            viewport: Some(bevy::camera::Viewport {
+                physical_position: origin,
+                physical_size: UVec2::splat(N),
+                ..default()
+            }),
+            ..default()
+        },
+        Projection::Perspective(PerspectiveProjection { fov: (c.fov_y_degrees as f32).to_radians(), ..default() }),
+        bevy::camera::RenderTarget::Image(image.clone().into()),
+        Transform::from_translation(c.eye.as_vec3()).looking_at(c.target.as_vec3(), Vec3::Y),
+        Tonemapping::None,
+        DebandDither::Disabled,
+        Msaa::Off,
+    ));
+    let shot = capture(&mut app, &image, 3);
+    save(&shot, concat!(env!("CARGO_TARGET_TMPDIR"), "/plugin_sub_viewport.png"));
+    let mask = cpu_hit_mask(&scene, c, N);
+    let hits = mask.iter().filter(|&&h| h).count();
+    let wrong = mask_differences(&shot, origin, N, &mask);
+    let outside = green_pixels(&shot)
+        - (0..N * N).filter(|&i| pixel(&shot, origin.x + i % N, origin.y + i / N)[..3] == [0, 255, 0]).count();
+    println!(
+        "sub-viewport: {wrong} of {} pixels differ from the CPU ({hits} hits), {outside} SDF pixels outside",
+        N * N
+    );
+    assert!(hits > 300, "the object must be on screen ({hits} CPU hits)");
+    assert!(wrong * 200 <= (N * N) as usize, "{wrong} pixels differ from the CPU");
+    assert_eq!(outside, 0, "nothing is drawn outside the viewport");
+}

@@ -23,22 +23,22 @@ use super::NlstShaders;
 #[derive(ShaderType, Clone, Debug, Default)]
 pub(crate) struct CompositeUniform {
     pub clip_from_world: Mat4,
+    pub view_from_clip: Mat4,
     pub eye: Vec3,
     pub exposure: f32,
     pub forward: Vec3,
-    pub tan_half_fov: f32,
+    pub orthographic: u32,
     pub right: Vec3,
-    pub aspect: f32,
-    pub up: Vec3,
     pub max_steps: f32,
+    pub up: Vec3,
+    pub _pad0: u32,
     pub ambient: Vec4,
     pub size: UVec2,
+    pub origin: UVec2,
     pub light_count: u32,
     pub flags: u32,
     pub stamp: u32,
-    pub _pad0: u32,
     pub _pad1: u32,
-    pub _pad2: u32,
     pub lights: [super::CompositeLight; super::extract::MAX_LIGHTS],
 }
 

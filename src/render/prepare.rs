@@ -356,8 +356,8 @@ pub(crate) fn prepare_views(
         }
         let size = UVec2::new(view.viewport.z, view.viewport.w);
         let projection = view.clip_from_view;
-        // Orthographic views (clip_from_view[3][3] = 1) are not traced.
-        if size.x == 0 || size.y == 0 || projection.w_axis.w == 1.0 || traced.is_empty() {
+        let view_from_clip = projection.inverse();
+        if size.x == 0 || size.y == 0 || traced.is_empty() || !view_from_clip.is_finite() {
             commands.entity(view_entity).remove::<NlstViewPasses>();
             continue;
         }
@@ -377,6 +377,14 @@ pub(crate) fn prepare_views(
         let eye = view.world_from_view.translation();
         let tan_half_fov = 1.0 / projection.y_axis.y;
         let aspect = projection.y_axis.y / projection.x_axis.x;
+        // Bevy's test for an orthographic projection. Its pixels keep their
+        // width along the ray; a perspective pixel's grows with the angle.
+        let orthographic = projection.w_axis.w == 1.0;
+        let (pixel_angle, pixel_width) = if orthographic {
+            (0.0, 2.0 / (projection.y_axis.y * size.y as f32))
+        } else {
+            (2.0 * tan_half_fov.atan() / size.y as f32, 0.0)
+        };
         let clip_from_world = view.clip_from_world.unwrap_or(projection * view.world_from_view.to_matrix().inverse());
         let mut params: Vec<u32> = Vec::with_capacity(traced.len() * (TRACE_PARAMS_BYTES / 4) as usize);
         let mut materials: Vec<f32> = Vec::with_capacity(traced.len() * 12);
@@ -384,7 +392,7 @@ pub(crate) fn prepare_views(
             let world_from_object = Mat4::from(o.world_from_object);
             let p = GpuTraceParams {
                 eye: eye.to_array(),
-                pixel_angle: 2.0 * tan_half_fov.atan() / size.y as f32,
+                pixel_angle,
                 forward: forward.to_array(),
                 tan_half_fov,
                 right: right.to_array(),
@@ -403,9 +411,12 @@ pub(crate) fn prepare_views(
                 slot: k as u32,
                 bounds_slot: c.bounds_slot,
                 stamp: entry.stamp,
+                orthographic: orthographic as u32,
+                pixel_width,
                 object_from_world: world_from_object.inverse().to_cols_array(),
                 world_from_object: world_from_object.to_cols_array(),
                 clip_from_world: clip_from_world.to_cols_array(),
+                view_from_clip: view_from_clip.to_cols_array(),
             };
             params.extend(p.to_words());
             // `CompositeMaterial` of composite.wgsl: base colour, emissive, (roughness, metallic, unlit, 0).
@@ -429,22 +440,22 @@ pub(crate) fn prepare_views(
         }
         entry.composite.set(CompositeUniform {
             clip_from_world,
+            view_from_clip,
             eye,
             exposure: camera.exposure,
             forward,
-            tan_half_fov,
+            orthographic: orthographic as u32,
             right,
-            aspect,
-            up,
             max_steps: settings.max_steps as f32,
+            up,
+            _pad0: 0,
             ambient: objects.ambient,
             size,
+            origin: view.viewport.xy(),
             light_count: objects.lights.len() as u32,
             flags: debug << 8,
             stamp: entry.stamp,
-            _pad0: 0,
             _pad1: 0,
-            _pad2: 0,
             lights,
         });
         entry.composite.write_buffer(&device, &queue);

@@ -379,8 +379,9 @@ impl crate::deform::Kelvinlet {
     }
 }
 
-/// The tracer's per-object parameters in one view: camera basis (as
-/// [`crate::frame::Camera::ray`] builds rays), image size,
+/// The tracer's per-object parameters in one view: camera basis and inverse
+/// projection (rays formed as [`crate::frame::Camera::ray`] forms them, for
+/// any projection: `view_ray.wgsl`), image size,
 /// [`crate::trace::TraceSettings`], and the object's placement. Rays are formed
 /// in the world and moved into the object's space (`object_from_world`), so a
 /// rigid move changes these numbers and nothing else (docs/design.md).
@@ -427,12 +428,21 @@ pub struct GpuTraceParams {
     pub bounds_slot: u32,
     /// The view's frame number: pixels stamped with another are empty.
     pub stamp: u32,
+    /// 1 for an orthographic projection: rays start on the near plane and
+    /// are parallel; 0: they start at `eye`.
+    pub orthographic: u32,
+    /// The pixel's width where the ray starts, world units
+    /// ([`crate::trace::Ray::pixel_width`]; 0 for perspective).
+    pub pixel_width: f32,
     /// World to object space, column-major 4×4 (affine).
     pub object_from_world: [f32; 16],
     /// Object to world space, column-major 4×4 (affine).
     pub world_from_object: [f32; 16],
     /// The view's clip-from-world matrix, column-major (for the screen rectangle).
     pub clip_from_world: [f32; 16],
+    /// The inverse projection (view space from clip space), column-major:
+    /// each pixel's ray, off-axis, orthographic or jittered alike.
+    pub view_from_clip: [f32; 16],
 }
 
 /// Bytes of one [`GpuTraceParams`] entry: a multiple of 256, so one buffer of
@@ -480,13 +490,20 @@ impl GpuTraceParams {
         let up = right.cross(forward);
         let f = |v: glam::DVec3| v.as_vec3().to_array();
         let identity = glam::Mat4::IDENTITY.to_cols_array();
+        let aspect = width.max(1) as f64 / height.max(1) as f64;
+        let ray = camera.ray(0, 0, width, height);
+        // Bevy's projections: reverse Z, perspective with an infinite far plane.
+        let clip_from_view = match camera.orthographic_height {
+            Some(h) => glam::DMat4::orthographic_rh(-0.5 * h * aspect, 0.5 * h * aspect, -0.5 * h, 0.5 * h, 1.0, 0.0),
+            None => glam::DMat4::perspective_infinite_reverse_rh(camera.fov_y_degrees.to_radians(), aspect, 1.0),
+        };
         GpuTraceParams {
             eye: f(camera.eye),
-            pixel_angle: (camera.fov_y_degrees.to_radians() / height.max(1) as f64) as f32,
+            pixel_angle: ray.pixel_angle as f32,
             forward: f(forward),
             tan_half_fov: (camera.fov_y_degrees.to_radians() * 0.5).tan() as f32,
             right: f(right),
-            aspect: (width.max(1) as f64 / height.max(1) as f64) as f32,
+            aspect: aspect as f32,
             up: f(up),
             tolerance: settings.tolerance as f32,
             size: [width, height],
@@ -501,9 +518,12 @@ impl GpuTraceParams {
             slot: 0,
             bounds_slot: 0,
             stamp: 1,
+            orthographic: camera.orthographic_height.is_some() as u32,
+            pixel_width: ray.pixel_width as f32,
             object_from_world: identity,
             world_from_object: identity,
             clip_from_world: identity,
+            view_from_clip: clip_from_view.inverse().as_mat4().to_cols_array(),
         }
     }
 
@@ -537,10 +557,11 @@ impl GpuTraceParams {
         put(&[self.max_steps, self.max_substeps]);
         put(&[b(self.hit_fraction), b(self.fold_det), b(self.object_size), b(self.gradient_step)]);
         put(&[self.method, b(self.step_factor), self.slot, self.bounds_slot]);
-        put(&[self.stamp, 0, 0, 0]);
+        put(&[self.stamp, self.orthographic, b(self.pixel_width), 0]);
         put(&self.object_from_world.map(b));
         put(&self.world_from_object.map(b));
         put(&self.clip_from_world.map(b));
+        put(&self.view_from_clip.map(b));
         w
     }
 
@@ -567,13 +588,14 @@ impl GpuTraceParams {
     slot: u32,
     bounds_slot: u32,
     stamp: u32,
+    orthographic: u32,
+    pixel_width: f32,
     _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
     object_from_world: mat4x4<f32>,
     world_from_object: mat4x4<f32>,
     clip_from_world: mat4x4<f32>,
-    _reserved: array<vec4<u32>, 12>,
+    view_from_clip: mat4x4<f32>,
+    _reserved: array<vec4<u32>, 8>,
 }
 "
     }

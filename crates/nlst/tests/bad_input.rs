@@ -136,10 +136,10 @@ fn degenerate_rays_and_frames_do_not_panic() {
     let target = scene.target();
     let settings = TraceSettings::default();
     for ray in [
-        Ray { origin: DVec3::NAN, dir: DVec3::Z, pixel_angle: 0.01 },
-        Ray { origin: DVec3::new(0.0, 0.0, 5.0), dir: DVec3::ZERO, pixel_angle: 0.01 },
-        Ray { origin: DVec3::new(0.0, 0.0, 5.0), dir: -DVec3::Z, pixel_angle: f64::NAN },
-        Ray { origin: DVec3::new(0.0, 0.0, 5.0), dir: -DVec3::Z, pixel_angle: 0.0 },
+        Ray { origin: DVec3::NAN, dir: DVec3::Z, pixel_angle: 0.01, pixel_width: 0.0 },
+        Ray { origin: DVec3::new(0.0, 0.0, 5.0), dir: DVec3::ZERO, pixel_angle: 0.01, pixel_width: 0.0 },
+        Ray { origin: DVec3::new(0.0, 0.0, 5.0), dir: -DVec3::Z, pixel_angle: f64::NAN, pixel_width: 0.0 },
+        Ray { origin: DVec3::new(0.0, 0.0, 5.0), dir: -DVec3::Z, pixel_angle: 0.0, pixel_width: 0.0 },
     ] {
         for method in Method::ALL {
             let r = trace(&target, &ray, method, &settings);
@@ -165,7 +165,7 @@ fn a_nan_deformation_built_in_code_is_caught() {
     let hull = DeformedHull::new(&rest, &stack, &HullSettings::default());
     let undeformed = DeformedHull::new(&rest, &DeformStack::default(), &HullSettings::default());
     let target = TraceTarget { sdf: &sdf, deformation: &stack, hull: &hull, rest_hull: &undeformed };
-    let ray = Ray { origin: DVec3::new(0.0, 0.0, 4.0), dir: -DVec3::Z, pixel_angle: 0.01 };
+    let ray = Ray { origin: DVec3::new(0.0, 0.0, 4.0), dir: -DVec3::Z, pixel_angle: 0.01, pixel_width: 0.0 };
     for method in Method::ALL {
         let r = trace(&target, &ray, method, &TraceSettings::default());
         assert!(

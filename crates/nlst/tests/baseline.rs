@@ -8,7 +8,7 @@ use nlst::sdf::{SdfNode, SdfProgram};
 use nlst::trace::{Outcome, Ray};
 
 fn ray(origin: DVec3, towards: DVec3) -> Ray {
-    Ray { origin, dir: (towards - origin).normalize(), pixel_angle: 1e-3 }
+    Ray { origin, dir: (towards - origin).normalize(), pixel_angle: 1e-3, pixel_width: 0.0 }
 }
 
 #[test]

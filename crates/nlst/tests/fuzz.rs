@@ -143,7 +143,7 @@ fn scene() -> impl Strategy<Value = Scene> {
             name: "fuzz".to_string(),
             shape,
             deformations: DeformStack::new(layers),
-            camera: Camera { eye, target: DVec3::ZERO, up: DVec3::Y, fov_y_degrees: fov },
+            camera: Camera { eye, target: DVec3::ZERO, up: DVec3::Y, fov_y_degrees: fov, orthographic_height: None },
             hull: Default::default(),
             trace: Default::default(),
         }

@@ -50,6 +50,30 @@ fn nlst_matches_the_reference_on_every_scene() {
 }
 
 #[test]
+fn nlst_matches_the_reference_through_an_ortho_camera() {
+    for name in ["twisted_bar", "grabbed_sphere", "lbs_chain"] {
+        let mut s = scene(name);
+        // As tall as the perspective view is at its target.
+        let c = s.scene.camera.clone();
+        let height = 2.0 * (c.target - c.eye).length() * (c.fov_y_degrees.to_radians() * 0.5).tan();
+        s.scene.camera = c.clone().orthographic(height);
+        let (a, b) = (s.scene.camera.ray(3, 5, SIZE, SIZE), s.scene.camera.ray(200, 100, SIZE, SIZE));
+        assert_eq!(a.dir, b.dir, "orthographic rays are parallel");
+        assert!((a.origin - c.eye).dot(a.dir).abs() < 1e-12, "they start on the plane through the eye");
+        assert!((a.pixel_width - height / SIZE as f64).abs() < 1e-12 && a.pixel_angle == 0.0);
+        let (m, nlst) = against_reference(&s, Method::Nlst);
+        println!(
+            "{name} (ortho): hit/miss {:.4}%, depth p99 {:.2e}, normal median {:.4}°, NLST SDF evals/px {:.2}",
+            m.hit_miss_pct, m.depth_err_p99, m.normal_err_median_deg, nlst.sdf_evals_per_px
+        );
+        assert!(m.both_hit > 2000, "{name}: too little of the object on screen ({} px)", m.both_hit);
+        assert!(m.hit_miss_pct <= 0.1, "{name}: hit/miss disagreement {}%", m.hit_miss_pct);
+        assert!(m.depth_err_p99 <= 1e-3, "{name}: p99 depth error {}", m.depth_err_p99);
+        assert!(m.normal_err_median_deg <= 1.0, "{name}: median normal error {}°", m.normal_err_median_deg);
+    }
+}
+
+#[test]
 fn inverse_mapping_overshoots_on_the_strong_twist() {
     let s = scene("twisted_bar");
     let reference = s.render(Method::Reference, SIZE).image();
@@ -88,6 +112,7 @@ fn camera_inside_the_hull() {
         target: DVec3::new(0.0, -0.2, 0.0),
         up: DVec3::Y,
         fov_y_degrees: 90.0,
+        orthographic_height: None,
     };
     let ray = s.scene.camera.ray(32, 32, 64, 64);
     assert!(s.hull.segments(ray.origin, ray.dir)[0].starts_inside);

@@ -21,19 +21,41 @@ use crate::hull::{DeformedHull, Segment};
 use crate::math::solve;
 use crate::sdf::SdfProgram;
 
-/// A camera ray. `pixel_angle` is the angle one pixel subtends: the pixel
-/// footprint at distance `t` is `t·pixel_angle`.
+/// A camera ray. The pixel footprint at distance `t` is
+/// `pixel_width + t·pixel_angle`: `pixel_angle` is the angle one pixel
+/// subtends (perspective), `pixel_width` the pixel's size where the ray starts
+/// (orthographic; 0 for perspective rays).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Ray {
-    /// Origin (the eye).
+    /// Origin (the eye, or the pixel on an orthographic camera's plane).
     pub origin: DVec3,
     /// Unit direction.
     pub dir: DVec3,
     /// Radians per pixel.
     pub pixel_angle: f64,
+    /// The pixel's width at the origin, in world units.
+    pub pixel_width: f64,
 }
 
 impl Ray {
+    /// A perspective ray: its footprint grows from 0 at the origin.
+    pub fn perspective(origin: DVec3, dir: DVec3, pixel_angle: f64) -> Self {
+        Ray { origin, dir, pixel_angle, pixel_width: 0.0 }
+    }
+
+    /// The pixel footprint at distance `t`.
+    pub fn footprint(&self, t: f64) -> f64 {
+        self.pixel_width + t * self.pixel_angle
+    }
+
+    /// NLST's error per unit of distance, `τ` (docs/method.md, "Error
+    /// control"): `tolerance·pixel_angle`, plus for a footprint that does not
+    /// grow with distance (orthographic) `tolerance·pixel_width` over the
+    /// object's size, so an object-long path keeps within `tolerance` footprints.
+    pub fn error_rate(&self, tolerance: f64, object_size: f64) -> f64 {
+        (tolerance * (self.pixel_angle + self.pixel_width / object_size.max(1e-9))).max(1e-12)
+    }
+
     /// The point at parameter `t`.
     pub fn at(&self, t: f64) -> DVec3 {
         self.origin + self.dir * t
@@ -277,7 +299,12 @@ pub fn trace(target: &TraceTarget, ray: &Ray, method: Method, settings: &TraceSe
     if !ray.origin.is_finite() || !ray.dir.is_finite() || ray.dir.length_squared() < 1e-24 {
         return TraceResult::ended(Outcome::Failed, TraceStats::default());
     }
-    let ray = Ray { dir: ray.dir.normalize(), pixel_angle: ray.pixel_angle.max(0.0), ..*ray };
+    let ray = Ray {
+        dir: ray.dir.normalize(),
+        pixel_angle: ray.pixel_angle.max(0.0),
+        pixel_width: ray.pixel_width.max(0.0),
+        ..*ray
+    };
     match method {
         Method::Nlst => nlst::trace(target, &ray, settings),
         Method::Reference => reference::trace(target, &ray, settings),
@@ -313,7 +340,9 @@ impl Placement {
         let d = inv.transform_vector3(ray.dir);
         let scale = d.length();
         (scale > 0.0 && scale.is_finite()).then(|| {
-            (Ray { origin: inv.transform_point3(ray.origin), dir: d / scale, pixel_angle: ray.pixel_angle }, scale)
+            // Lengths along the ray scale by `scale`; angles do not.
+            let origin = inv.transform_point3(ray.origin);
+            (Ray { origin, dir: d / scale, pixel_angle: ray.pixel_angle, pixel_width: ray.pixel_width * scale }, scale)
         })
     }
 
@@ -348,9 +377,9 @@ pub fn trace_placed(
 }
 
 /// The world-space hit threshold at distance `t`: a fraction of the pixel
-/// footprint, never below a tiny fraction of the object (orthographic or `t → 0`).
+/// footprint, never below a tiny fraction of the object (`t → 0`).
 fn hit_epsilon(ray: &Ray, t: f64, settings: &TraceSettings, size: f64) -> f64 {
-    (settings.hit_fraction * t * ray.pixel_angle).max(1e-7 * size.max(1e-9))
+    (settings.hit_fraction * ray.footprint(t)).max(1e-7 * size.max(1e-9))
 }
 
 /// World normal `n ∝ J⁻ᵀ ∇f(x̂)` from the rest gradient `g`.

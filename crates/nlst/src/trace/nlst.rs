@@ -75,7 +75,7 @@ impl Tracer<'_> {
 
     /// Adaptive BS23 substeps over rest length `r`. A substep is accepted when
     /// its world-space error per world distance, `σ_max|e|/(h·dt/ds)`, is at most
-    /// `τ = tolerance·pixel_angle`. The weights are positive and sum to one, so
+    /// `τ` ([`Ray::error_rate`]: `tolerance·pixel_angle` for perspective rays). The weights are positive and sum to one, so
     /// every stage stays in the surface-free ball.
     ///
     /// Where `J` jumps (a deformer that is only C⁰) the error of a step across
@@ -95,7 +95,7 @@ impl Tracer<'_> {
         sigma_max: f64,
         h_min: f64,
     ) -> Advance {
-        let tau = (self.settings.tolerance * self.ray.pixel_angle).max(1e-12);
+        let tau = self.ray.error_rate(self.settings.tolerance, self.target.sdf.size());
         let centre = x;
         let mut remaining = r;
         let mut h = self.h.unwrap_or(r).min(r).max(h_min.min(r));

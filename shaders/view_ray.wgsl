@@ -1,0 +1,30 @@
+// A pixel's camera ray from the view's inverse projection, as
+// frame/camera.rs `Camera::ray` forms it: through the pixel centre (rows from
+// the top); perspective rays start at the eye, orthographic ones on the near
+// plane, parallel. Working from the projection itself (not a rebuilt
+// symmetric frustum) makes off-axis, orthographic and jittered projections
+// alike; view space keeps the numbers small wherever the camera stands.
+
+struct ViewRay {
+    // View space: x right, y up, z backwards (towards the eye).
+    origin: vec3<f32>,
+    dir: vec3<f32>,
+}
+
+fn view_space_ray(pixel: vec2<u32>, size: vec2<u32>, view_from_clip: mat4x4<f32>, orthographic: bool) -> ViewRay {
+    let ndc = vec2<f32>(
+        (f32(pixel.x) + 0.5) / f32(size.x) * 2.0 - 1.0,
+        1.0 - (f32(pixel.y) + 0.5) / f32(size.y) * 2.0,
+    );
+    // Reverse Z: depth 1 is the near plane; 0.5 lies beyond it on every projection.
+    let a = view_from_clip * vec4<f32>(ndc, 1.0, 1.0);
+    let b = view_from_clip * vec4<f32>(ndc, 0.5, 1.0);
+    let near = a.xyz / a.w;
+    let dir = normalize(b.xyz / b.w - near);
+    return ViewRay(select(vec3<f32>(0.0), near, orthographic), dir);
+}
+
+// A view-space vector in the world, given the view's basis.
+fn view_to_world(v: vec3<f32>, right: vec3<f32>, up: vec3<f32>, forward: vec3<f32>) -> vec3<f32> {
+    return right * v.x + up * v.y - forward * v.z;
+}
