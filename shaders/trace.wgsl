@@ -238,9 +238,11 @@ fn begin_pixel(invocation: vec3<u32>) -> bool {
         return false;
     }
     let view = view_space_ray(pixel, params.size, params.view_from_clip, params.orthographic != 0u);
-    let origin = params.eye + view_to_world(view.origin, params.right, params.up, params.forward);
+    // From the eye in object space (rebased on the CPU in f64), plus the
+    // orthographic offset on the near plane: no large world coordinates here.
+    let offset = view_to_world(view.origin, params.right, params.up, params.forward);
     let dir = view_to_world(view.dir, params.right, params.up, params.forward);
-    ray_o = (params.object_from_world * vec4<f32>(origin, 1.0)).xyz;
+    ray_o = params.eye_object + (params.object_from_world * vec4<f32>(offset, 0.0)).xyz;
     let d = (params.object_from_world * vec4<f32>(dir, 0.0)).xyz;
     ray_scale = length(d);
     ray_d = d / ray_scale;

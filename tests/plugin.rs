@@ -708,3 +708,55 @@ fn a_camera_sub_viewport_traces_inside_its_rectangle() {
     assert!(wrong * 200 <= (N * N) as usize, "{wrong} pixels differ from the CPU");
     assert_eq!(outside, 0, "nothing is drawn outside the viewport");
 }
+
+#[test]
+fn an_object_far_from_the_origin_draws_as_the_cpu_places_it() {
+    // A million units out f32 steps by 0.0625, about a pixel here. The object
+    // is turned, so its world-to-object map in f32 would lose that much: rays
+    // start at the eye rebased into the object's space in f64 instead. The CPU
+    // traces the same f32 transforms in f64 (`render_placed`).
+    const N: u32 = 64;
+    let scene = load_scene("grabbed_sphere");
+    let prepared = scene.clone().prepare().unwrap();
+    let c = &scene.camera;
+    let turn = Quat::from_rotation_y(0.7) * Quat::from_rotation_x(0.3);
+    for offset in [Vec3::ZERO, Vec3::new(1.0e6, -0.7e6, 0.9e6)] {
+        let object = Transform { translation: offset + Vec3::new(0.137, 0.051, -0.093), rotation: turn, ..default() };
+        // The camera where the scene's camera is, relative to the object.
+        let view = object * Transform::from_translation(c.eye.as_vec3()).looking_at(c.target.as_vec3(), Vec3::Y);
+        let mut app = headless_app();
+        let shape = spawn_scene(&mut app, &scene, unlit_sdf(Color::srgb(0.0, 1.0, 0.0)));
+        app.world_mut().entity_mut(shape).insert(object);
+        let (camera, image) = spawn_camera(&mut app, N, N, Vec3::ZERO, Vec3::NEG_Z, TextureFormat::Rgba8UnormSrgb);
+        app.world_mut().entity_mut(camera).insert(view);
+        let shot = capture(&mut app, &image, 3);
+        save(&shot, &format!("{}/plugin_far_{}.png", env!("CARGO_TARGET_TMPDIR"), offset.x));
+        // The CPU, in f64 from the same f32 numbers.
+        let eye = view.translation.as_dvec3();
+        let camera = nlst::frame::Camera {
+            eye,
+            target: eye + view.forward().as_vec3().as_dvec3(),
+            up: view.up().as_vec3().as_dvec3(),
+            ..c.clone()
+        };
+        let m = object.to_matrix().to_cols_array().map(f64::from);
+        let placement = nlst::trace::Placement {
+            world_from_object: nlst::glam::DAffine3::from_mat4(nlst::glam::DMat4::from_cols_array(&m)),
+        };
+        let frame = nlst::frame::Frame::render_placed(
+            &prepared.target(),
+            &placement,
+            &camera,
+            N,
+            N,
+            nlst::trace::Method::Nlst,
+            &scene.trace,
+        );
+        let mask: Vec<bool> = frame.pixels.iter().map(|p| p.outcome == nlst::trace::Outcome::Hit).collect();
+        let wrong = mask_differences(&shot, UVec2::ZERO, N, &mask);
+        let hits = mask.iter().filter(|&&h| h).count();
+        println!("object and camera at {offset}: {wrong} of {} pixels differ from the CPU ({hits} hits)", N * N);
+        assert!(hits > 500);
+        assert!(wrong * 400 <= (N * N) as usize, "at {offset}: {wrong} pixels differ from the CPU");
+    }
+}

@@ -417,6 +417,10 @@ pub(crate) fn prepare_views(
                 world_from_object: world_from_object.to_cols_array(),
                 clip_from_world: clip_from_world.to_cols_array(),
                 view_from_clip: view_from_clip.to_cols_array(),
+                eye_object: nlst::gpu::eye_in_object_space(
+                    eye.to_array(),
+                    &nlst::glam::DAffine3::from_cols_array(&o.world_from_object.to_cols_array().map(f64::from)),
+                ),
             };
             params.extend(p.to_words());
             // `CompositeMaterial` of composite.wgsl: base colour, emissive, (roughness, metallic, unlit, 0).

@@ -443,6 +443,17 @@ pub struct GpuTraceParams {
     /// The inverse projection (view space from clip space), column-major:
     /// each pixel's ray, off-axis, orthographic or jittered alike.
     pub view_from_clip: [f32; 16],
+    /// The eye in object space, computed in f64: rays start there, so an
+    /// object and camera far from the world's origin keep f32's precision
+    /// relative to each other (the object is rebased, docs/design.md).
+    pub eye_object: [f32; 3],
+}
+
+/// `eye` in the space of an object placed by `world_from_object`, computed in
+/// f64 from the f32 positions the renderer holds.
+pub fn eye_in_object_space(eye: [f32; 3], world_from_object: &glam::DAffine3) -> [f32; 3] {
+    let eye = glam::Vec3::from(eye).as_dvec3();
+    world_from_object.inverse().transform_point3(eye).as_vec3().to_array()
 }
 
 /// Bytes of one [`GpuTraceParams`] entry: a multiple of 256, so one buffer of
@@ -524,6 +535,7 @@ impl GpuTraceParams {
             world_from_object: identity,
             clip_from_world: identity,
             view_from_clip: clip_from_view.inverse().as_mat4().to_cols_array(),
+            eye_object: f(camera.eye),
         }
     }
 
@@ -532,6 +544,7 @@ impl GpuTraceParams {
         let m = |a: glam::DAffine3| glam::DMat4::from(a).as_mat4().to_cols_array();
         self.world_from_object = m(*world_from_object);
         self.object_from_world = m(world_from_object.inverse());
+        self.eye_object = eye_in_object_space(self.eye, world_from_object);
         self
     }
 
@@ -562,6 +575,7 @@ impl GpuTraceParams {
         put(&self.world_from_object.map(b));
         put(&self.clip_from_world.map(b));
         put(&self.view_from_clip.map(b));
+        put(&self.eye_object.map(b));
         w
     }
 
@@ -595,7 +609,9 @@ impl GpuTraceParams {
     world_from_object: mat4x4<f32>,
     clip_from_world: mat4x4<f32>,
     view_from_clip: mat4x4<f32>,
-    _reserved: array<vec4<u32>, 8>,
+    eye_object: vec3<f32>,
+    _pad1: u32,
+    _reserved: array<vec4<u32>, 7>,
 }
 "
     }
