@@ -89,6 +89,15 @@ fn the_tracer_has_its_entry_point_and_the_rust_layouts() {
         .len()
     );
     assert_eq!(size_of("GpuLayout"), 4 * nlst::gpu::GpuLayout::default().to_words().len());
+    // Every field where the Rust packing puts it (one definition, gpu_struct!).
+    let (_, ty) = module.types.iter().find(|(_, t)| t.name.as_deref() == Some("TraceParams")).unwrap();
+    let naga::TypeInner::Struct { members, .. } = &ty.inner else { panic!() };
+    let offsets = nlst::gpu::GpuTraceParams::field_offsets();
+    assert!(offsets.len() > 20);
+    for (name, words) in offsets {
+        let member = members.iter().find(|m| m.name.as_deref() == Some(name)).unwrap_or_else(|| panic!("{name}"));
+        assert_eq!(member.offset as usize, 4 * words, "TraceParams.{name}");
+    }
 }
 
 /// Every test scene's program, written out, makes a tracer that validates and

@@ -379,74 +379,76 @@ impl crate::deform::Kelvinlet {
     }
 }
 
-/// The tracer's per-object parameters in one view: camera basis and inverse
-/// projection (rays formed as [`crate::frame::Camera::ray`] forms them, for
-/// any projection: `view_ray.wgsl`), image size,
-/// [`crate::trace::TraceSettings`], and the object's placement. Rays are formed
-/// in the world and moved into the object's space (`object_from_world`), so a
-/// rigid move changes these numbers and nothing else (docs/design.md).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct GpuTraceParams {
-    /// Camera position.
-    pub eye: [f32; 3],
-    /// Radians per pixel.
-    pub pixel_angle: f32,
-    /// Unit view direction.
-    pub forward: [f32; 3],
-    /// `tan(fov_y / 2)`.
-    pub tan_half_fov: f32,
-    /// Unit right vector.
-    pub right: [f32; 3],
-    /// Width over height.
-    pub aspect: f32,
-    /// Unit up vector.
-    pub up: [f32; 3],
-    /// NLST tolerance.
-    pub tolerance: f32,
-    /// Image size in pixels.
-    pub size: [u32; 2],
-    /// Sphere steps per ray.
-    pub max_steps: u32,
-    /// Substeps per ray.
-    pub max_substeps: u32,
-    /// Hit threshold in pixel footprints.
-    pub hit_fraction: f32,
-    /// Fold-over threshold on `det J`.
-    pub fold_det: f32,
-    /// Object size (bounds diagonal).
-    pub object_size: f32,
-    /// Gradient stencil step.
-    pub gradient_step: f32,
-    /// One of [`trace_method`].
-    pub method: u32,
-    /// The reduced-step baseline's `λ` ([`trace_method::REDUCED`]).
-    pub step_factor: f32,
-    /// This entry's index among the view's objects: its screen rectangle and
-    /// indirect dispatch are `rects[slot]`.
-    pub slot: u32,
-    /// The object's slot in the buffer of deformed object bounds.
-    pub bounds_slot: u32,
-    /// The view's frame number: pixels stamped with another are empty.
-    pub stamp: u32,
-    /// 1 for an orthographic projection: rays start on the near plane and
-    /// are parallel; 0: they start at `eye`.
-    pub orthographic: u32,
-    /// The pixel's width where the ray starts, world units
-    /// ([`crate::trace::Ray::pixel_width`]; 0 for perspective).
-    pub pixel_width: f32,
-    /// World to object space, column-major 4×4 (affine).
-    pub object_from_world: [f32; 16],
-    /// Object to world space, column-major 4×4 (affine).
-    pub world_from_object: [f32; 16],
-    /// The view's clip-from-world matrix, column-major (for the screen rectangle).
-    pub clip_from_world: [f32; 16],
-    /// The inverse projection (view space from clip space), column-major:
-    /// each pixel's ray, off-axis, orthographic or jittered alike.
-    pub view_from_clip: [f32; 16],
-    /// The eye in object space, computed in f64: rays start there, so an
-    /// object and camera far from the world's origin keep f32's precision
-    /// relative to each other (the object is rebased, docs/design.md).
-    pub eye_object: [f32; 3],
+crate::gpu_struct::gpu_struct! {
+    /// The tracer's per-object parameters in one view: camera basis and inverse
+    /// projection (rays formed as [`crate::frame::Camera::ray`] forms them, for
+    /// any projection: `view_ray.wgsl`), image size,
+    /// [`crate::trace::TraceSettings`], and the object's placement. Rays are formed
+    /// in the world and moved into the object's space (`object_from_world`), so a
+    /// rigid move changes these numbers and nothing else (docs/design.md).
+    #[derive(Clone, Copy, Debug, PartialEq)]
+    pub struct GpuTraceParams as "TraceParams", TRACE_PARAMS_BYTES {
+        /// Camera position.
+        pub eye: [f32; 3],
+        /// Radians per pixel.
+        pub pixel_angle: f32,
+        /// Unit view direction.
+        pub forward: [f32; 3],
+        /// `tan(fov_y / 2)`.
+        pub tan_half_fov: f32,
+        /// Unit right vector.
+        pub right: [f32; 3],
+        /// Width over height.
+        pub aspect: f32,
+        /// Unit up vector.
+        pub up: [f32; 3],
+        /// NLST tolerance.
+        pub tolerance: f32,
+        /// Image size in pixels.
+        pub size: [u32; 2],
+        /// Sphere steps per ray.
+        pub max_steps: u32,
+        /// Substeps per ray.
+        pub max_substeps: u32,
+        /// Hit threshold in pixel footprints.
+        pub hit_fraction: f32,
+        /// Fold-over threshold on `det J`.
+        pub fold_det: f32,
+        /// Object size (bounds diagonal).
+        pub object_size: f32,
+        /// Gradient stencil step.
+        pub gradient_step: f32,
+        /// One of [`trace_method`].
+        pub method: u32,
+        /// The reduced-step baseline's `λ` ([`trace_method::REDUCED`]).
+        pub step_factor: f32,
+        /// This entry's index among the view's objects: its screen rectangle and
+        /// indirect dispatch are `rects[slot]`.
+        pub slot: u32,
+        /// The object's slot in the buffer of deformed object bounds.
+        pub bounds_slot: u32,
+        /// The view's frame number: pixels stamped with another are empty.
+        pub stamp: u32,
+        /// 1 for an orthographic projection: rays start on the near plane and
+        /// are parallel; 0: they start at `eye`.
+        pub orthographic: u32,
+        /// The pixel's width where the ray starts, world units
+        /// ([`crate::trace::Ray::pixel_width`]; 0 for perspective).
+        pub pixel_width: f32,
+        /// World to object space, column-major 4×4 (affine).
+        pub object_from_world: [f32; 16],
+        /// Object to world space, column-major 4×4 (affine).
+        pub world_from_object: [f32; 16],
+        /// The view's clip-from-world matrix, column-major (for the screen rectangle).
+        pub clip_from_world: [f32; 16],
+        /// The inverse projection (view space from clip space), column-major:
+        /// each pixel's ray, off-axis, orthographic or jittered alike.
+        pub view_from_clip: [f32; 16],
+        /// The eye in object space, computed in f64: rays start there, so an
+        /// object and camera far from the world's origin keep f32's precision
+        /// relative to each other (the object is rebased, docs/design.md).
+        pub eye_object: [f32; 3],
+    }
 }
 
 /// `eye` in the space of an object placed by `world_from_object`, computed in
@@ -547,74 +549,6 @@ impl GpuTraceParams {
         self.eye_object = eye_in_object_space(self.eye, world_from_object);
         self
     }
-
-    /// The entry's bytes as words, in the WGSL layout of [`Self::wgsl`].
-    pub fn to_words(&self) -> [u32; (TRACE_PARAMS_BYTES / 4) as usize] {
-        let b = |v: f32| v.to_bits();
-        let mut w = [0u32; (TRACE_PARAMS_BYTES / 4) as usize];
-        let mut at = 0;
-        // Written in place: a view writes one entry per object per frame.
-        let mut put = |values: &[u32]| {
-            w[at..at + values.len()].copy_from_slice(values);
-            at += values.len();
-        };
-        put(&self.eye.map(b));
-        put(&[b(self.pixel_angle)]);
-        put(&self.forward.map(b));
-        put(&[b(self.tan_half_fov)]);
-        put(&self.right.map(b));
-        put(&[b(self.aspect)]);
-        put(&self.up.map(b));
-        put(&[b(self.tolerance)]);
-        put(&self.size);
-        put(&[self.max_steps, self.max_substeps]);
-        put(&[b(self.hit_fraction), b(self.fold_det), b(self.object_size), b(self.gradient_step)]);
-        put(&[self.method, b(self.step_factor), self.slot, self.bounds_slot]);
-        put(&[self.stamp, self.orthographic, b(self.pixel_width), 0]);
-        put(&self.object_from_world.map(b));
-        put(&self.world_from_object.map(b));
-        put(&self.clip_from_world.map(b));
-        put(&self.view_from_clip.map(b));
-        put(&self.eye_object.map(b));
-        w
-    }
-
-    /// The WGSL declaration matching [`Self::to_words`].
-    pub fn wgsl() -> &'static str {
-        "struct TraceParams {
-    eye: vec3<f32>,
-    pixel_angle: f32,
-    forward: vec3<f32>,
-    tan_half_fov: f32,
-    right: vec3<f32>,
-    aspect: f32,
-    up: vec3<f32>,
-    tolerance: f32,
-    size: vec2<u32>,
-    max_steps: u32,
-    max_substeps: u32,
-    hit_fraction: f32,
-    fold_det: f32,
-    object_size: f32,
-    gradient_step: f32,
-    method: u32,
-    step_factor: f32,
-    slot: u32,
-    bounds_slot: u32,
-    stamp: u32,
-    orthographic: u32,
-    pixel_width: f32,
-    _pad0: u32,
-    object_from_world: mat4x4<f32>,
-    world_from_object: mat4x4<f32>,
-    clip_from_world: mat4x4<f32>,
-    view_from_clip: mat4x4<f32>,
-    eye_object: vec3<f32>,
-    _pad1: u32,
-    _reserved: array<vec4<u32>, 7>,
-}
-"
-    }
 }
 
 /// The WGSL constants and structs every shader module of the plugin shares.
@@ -655,6 +589,6 @@ pub fn wgsl_definitions_all() -> String {
         s.push_str(&format!("const {name}: u32 = {v}u;\n"));
     }
     s.push_str(&GpuLayout::wgsl());
-    s.push_str(GpuTraceParams::wgsl());
+    s.push_str(&GpuTraceParams::wgsl());
     s
 }

@@ -54,6 +54,7 @@ pub mod bench;
 pub mod deform;
 pub mod frame;
 pub mod gpu;
+mod gpu_struct;
 pub mod hull;
 pub mod math;
 pub mod scene;
