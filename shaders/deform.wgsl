@@ -1,5 +1,6 @@
 // The deformation stack interpreter: mirrors crates/nlst/src/deform/, layer for
-// layer; the float layouts are written by nlst::gpu::encode_layer.
+// layer. Each kind's floats are read at the generated offsets <KIND>_<FIELD>
+// (nlst::gpu::layer_layout), where nlst::gpu::encode_layer writes them.
 
 struct Deformed {
     p: vec3<f32>,
@@ -21,30 +22,28 @@ fn rotation3(a: vec3<f32>, theta: f32) -> mat3x3<f32> {
     return diag3(c) + skew3(a) * s + outer3(a, a) * (1.0 - c);
 }
 
-// origin, unit axis, rate.
 fn twist_layer(x: vec3<f32>, o: u32) -> Deformed {
-    let origin = load_vec3(o);
-    let a = load_vec3(o + 3u);
-    let rate = floats[o + 6u];
+    let origin = load_vec3(o + TWIST_ORIGIN);
+    let a = load_vec3(o + TWIST_AXIS);
+    let rate = floats[o + TWIST_RATE];
     let r = x - origin;
     let rot = rotation3(a, rate * dot(r, a));
     let rr = rot * r;
     return Deformed(origin + rr, rot + outer3(cross(a, rr), a * rate));
 }
 
-// origin, frame (e1 e2 e3), curvature.
 fn bend_layer(x: vec3<f32>, o: u32) -> Deformed {
-    let origin = load_vec3(o);
-    let e = load_mat3(o + 3u);
-    let k = floats[o + 12u];
-    let ramp = floats[o + 13u];
+    let origin = load_vec3(o + BEND_ORIGIN);
+    let e = load_mat3(o + BEND_FRAME);
+    let k = floats[o + BEND_CURVATURE];
+    let ramp = floats[o + BEND_RAMP];
     let l = transpose(e) * (x - origin);
     // warp.rs `BendRegion::bent_length`: rise, full part, fall.
     var bent = l.y;
     var ds = 1.0;
     if (ramp > 0.0) {
-        let start = floats[o + 14u];
-        let end = floats[o + 15u];
+        let start = floats[o + BEND_START];
+        let end = floats[o + BEND_END];
         let ys = vec2<f32>(l.y, 0.0);
         let rise = clamp(ys - vec2<f32>(start - ramp), vec2<f32>(0.0), vec2<f32>(ramp));
         let fall = clamp(ys - vec2<f32>(end), vec2<f32>(0.0), vec2<f32>(ramp));
@@ -70,25 +69,24 @@ fn bend_layer(x: vec3<f32>, o: u32) -> Deformed {
     return Deformed(origin + e * local, e * jl * transpose(e));
 }
 
-// linear part, translation.
 fn affine_layer(x: vec3<f32>, o: u32) -> Deformed {
-    let m = load_mat3(o);
-    return Deformed(m * x + load_vec3(o + 9u), m);
+    let m = load_mat3(o + AFFINE_LINEAR);
+    return Deformed(m * x + load_vec3(o + AFFINE_TRANSLATION), m);
 }
 
 // One Kelvinlet step x + u(x)/k about `center` (kelvinlet.rs `step`).
 fn kelvinlet_step(x: vec3<f32>, center: vec3<f32>, fraction: f32, o: u32) -> Deformed {
-    let brush = u32(floats[o]);
-    let n_terms = u32(floats[o + 2u]);
-    let b = floats[o + 3u];
-    let raw = load_mat3(o + 7u);
+    let brush = u32(floats[o + KELVINLET_BRUSH]);
+    let n_terms = u32(floats[o + KELVINLET_TERM_COUNT]);
+    let b = floats[o + KELVINLET_B];
+    let raw = load_mat3(o + KELVINLET_RAW);
     let r = x - center;
     let r2 = dot(r, r);
     var u = vec3<f32>(0.0);
     var du = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
     for (var i = 0u; i < n_terms; i++) {
-        let eps = floats[o + 19u + 2u * i];
-        let ws = floats[o + 20u + 2u * i] * fraction;
+        let eps = floats[o + KELVINLET_TERMS + 2u * i];
+        let ws = floats[o + KELVINLET_TERMS + 2u * i + 1u] * fraction;
         let e2 = eps * eps;
         let re = sqrt(r2 + e2);
         let re2 = re * re;
@@ -133,11 +131,10 @@ fn kelvinlet_step(x: vec3<f32>, center: vec3<f32>, fraction: f32, o: u32) -> Def
     return Deformed(x + u, IDENTITY3 + du);
 }
 
-// brush, steps, terms, b, centre, raw (9), shift, (eps, w)...
 fn kelvinlet_layer(x: vec3<f32>, o: u32) -> Deformed {
-    let steps = max(u32(floats[o + 1u]), 1u);
-    let center = load_vec3(o + 4u);
-    let shift = load_vec3(o + 16u);
+    let steps = max(u32(floats[o + KELVINLET_STEPS]), 1u);
+    let center = load_vec3(o + KELVINLET_CENTER);
+    let shift = load_vec3(o + KELVINLET_SHIFT);
     let fraction = 1.0 / f32(steps);
     var d = Deformed(x, IDENTITY3);
     for (var i = 0u; i < steps; i++) {
@@ -152,9 +149,10 @@ struct Closest {
     c: vec3<f32>,
 }
 
-fn bone_closest(x: vec3<f32>, o: u32) -> Closest {
-    let head = load_vec3(o);
-    let ba = load_vec3(o + 3u) - head;
+// The point of joint `jo`'s bone nearest x.
+fn bone_closest(x: vec3<f32>, jo: u32) -> Closest {
+    let head = load_vec3(jo + JOINT_HEAD);
+    let ba = load_vec3(jo + JOINT_TAIL) - head;
     let len2 = dot(ba, ba);
     var h = 0.0;
     if (len2 > 0.0) {
@@ -164,25 +162,24 @@ fn bone_closest(x: vec3<f32>, o: u32) -> Closest {
     return Closest(dot(x - c, x - c), c);
 }
 
-// joint count, support, weight mode (0 bones, 1 volume), then per joint head,
-// tail, matrix, translation (18), then the volume if any. lbs.rs
+// The joints, then the volume if any (SKIN_*, JOINT_*, VOLUME_*). lbs.rs
 // `bone_weights`: wⱼ = φⱼ/S, or below S = SKIN_FALLBACK_INFLUENCE the C¹
 // blend (φⱼ + β qⱼ)/(S + β) into the fallback weights qⱼ = ψⱼ/Σψ.
 fn skin_layer(x: vec3<f32>, o: u32) -> Deformed {
-    let n = u32(floats[o]);
+    let n = u32(floats[o + SKIN_JOINT_COUNT]);
     if (n == 0u) {
         return Deformed(x, IDENTITY3);
     }
-    if (floats[o + 2u] != 0.0) {
+    if (floats[o + SKIN_MODE] != 0.0) {
         return skin_volume(x, o, n);
     }
-    let support = floats[o + 1u];
+    let support = floats[o + SKIN_SUPPORT];
     let r2 = support * support;
     var sum = 0.0;
     var sum_grad = vec3<f32>(0.0);
     var nearest_d2 = 3.4e38;
     for (var i = 0u; i < n; i++) {
-        let c = bone_closest(x, o + 3u + 18u * i);
+        let c = bone_closest(x, o + SKIN_JOINTS + JOINT_LEN * i);
         nearest_d2 = min(nearest_d2, c.d2);
         if (c.d2 < r2) {
             let g = 1.0 - c.d2 / r2;
@@ -199,7 +196,7 @@ fn skin_layer(x: vec3<f32>, o: u32) -> Deformed {
         beta = SKIN_FALLBACK_INFLUENCE * a * a * a;
         dbeta = -3.0 * a * a;
         for (var i = 0u; i < n; i++) {
-            let c = bone_closest(x, o + 3u + 18u * i);
+            let c = bone_closest(x, o + SKIN_JOINTS + JOINT_LEN * i);
             let psi = pow((r2 + nearest_d2) / (r2 + c.d2), SKIN_FALLBACK_POWER);
             psi_sum += psi;
             mean_log_grad += (x - c.c) * (-2.0 * SKIN_FALLBACK_POWER / (r2 + c.d2) * psi);
@@ -211,7 +208,7 @@ fn skin_layer(x: vec3<f32>, o: u32) -> Deformed {
     var p = vec3<f32>(0.0);
     var j = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
     for (var i = 0u; i < n; i++) {
-        let jo = o + 3u + 18u * i;
+        let jo = o + SKIN_JOINTS + JOINT_LEN * i;
         let c = bone_closest(x, jo);
         if (c.d2 >= r2 && beta == 0.0) {
             continue;
@@ -231,8 +228,8 @@ fn skin_layer(x: vec3<f32>, o: u32) -> Deformed {
         }
         let w = (phi + beta * q) / total;
         let grad = (dphi + sum_grad * (dbeta * q) + dq * beta - total_grad * w) / total;
-        let m = load_mat3(jo + 6u);
-        let mx = m * x + load_vec3(jo + 15u);
+        let m = load_mat3(jo + JOINT_MATRIX);
+        let mx = m * x + load_vec3(jo + JOINT_TRANSLATION);
         p += mx * w;
         j += m * w + outer3(mx, grad);
     }
@@ -241,14 +238,14 @@ fn skin_layer(x: vec3<f32>, o: u32) -> Deformed {
 
 // weight_volume.rs: D = Σ_v Σ_entries w·b_v(x)·M_j x, J = Σ w·(b_v A_j +
 // (M_j x) ∇b_vᵀ), b_v the quadratic B-spline of the 3×3×3 vertices nearest x
-// (clamped to the box, taps mirrored at its faces). After the joints: min (3), cell, dims (3), then per
-// vertex SKIN_VOLUME_JOINTS (joint, weight) pairs.
+// (clamped to the box, taps mirrored at its faces). The volume follows the
+// joints (VOLUME_*).
 fn skin_volume(x: vec3<f32>, o: u32, n: u32) -> Deformed {
-    let v = o + 3u + 18u * n;
-    let lo = load_vec3(v);
-    let cell = floats[v + 3u];
-    let dims = vec3<u32>(u32(floats[v + 4u]), u32(floats[v + 5u]), u32(floats[v + 6u]));
-    let entries = v + 7u;
+    let v = o + SKIN_JOINTS + JOINT_LEN * n;
+    let lo = load_vec3(v + VOLUME_MIN);
+    let cell = floats[v + VOLUME_CELL];
+    let dims = vec3<u32>(load_vec3(v + VOLUME_DIMS));
+    let entries = v + VOLUME_ENTRIES;
     let q = (x - lo) / cell;
     let hi = vec3<f32>(dims - vec3<u32>(1u));
     let qc = clamp(q, vec3<f32>(0.0), hi);
@@ -289,9 +286,9 @@ fn skin_volume(x: vec3<f32>, o: u32, n: u32) -> Deformed {
             if (w == 0.0 || joint >= n) {
                 continue;
             }
-            let jo = o + 3u + 18u * joint;
-            let m = load_mat3(jo + 6u);
-            let mx = m * x + load_vec3(jo + 15u);
+            let jo = o + SKIN_JOINTS + JOINT_LEN * joint;
+            let m = load_mat3(jo + JOINT_MATRIX);
+            let mx = m * x + load_vec3(jo + JOINT_TRANSLATION);
             p += mx * (w * b);
             j += m * (w * b) + outer3(mx, gb * w);
         }
@@ -347,12 +344,12 @@ fn bernstein_beyond(n: u32, s: f32, beyond: f32) -> Basis {
     return basis;
 }
 
-// min, max, resolution, displacements. ffd.rs: outside the box each axis's
-// basis continues along its tangent at the face (C¹).
+// ffd.rs: outside the box each axis's basis continues along its tangent at
+// the face (C¹).
 fn lattice_layer(x: vec3<f32>, o: u32) -> Deformed {
-    let lo = load_vec3(o);
-    let size = load_vec3(o + 3u) - lo;
-    let res = vec3<u32>(load_vec3(o + 6u));
+    let lo = load_vec3(o + LATTICE_MIN);
+    let size = load_vec3(o + LATTICE_MAX) - lo;
+    let res = vec3<u32>(load_vec3(o + LATTICE_RESOLUTION));
     let raw = (x - lo) / size;
     let st = clamp(raw, vec3<f32>(0.0), vec3<f32>(1.0));
     let beyond = raw - st;
@@ -361,7 +358,7 @@ fn lattice_layer(x: vec3<f32>, o: u32) -> Deformed {
     let bz = bernstein_beyond(res.z - 1u, st.z, beyond.z);
     var u = vec3<f32>(0.0);
     var du = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
-    var k = o + 9u;
+    var k = o + LATTICE_DISPLACEMENTS;
     for (var iz = 0u; iz < res.z; iz++) {
         for (var iy = 0u; iy < res.y; iy++) {
             for (var ix = 0u; ix < res.x; ix++) {

@@ -36,6 +36,9 @@ pub fn f32_bytes(floats: &[f32]) -> Vec<u8> {
     floats.iter().flat_map(|w| w.to_le_bytes()).collect()
 }
 
+#[path = "gpu_layer_layout.rs"]
+pub mod layer_layout;
+
 /// Deformer kinds as the GPU sees them.
 pub mod deformer_kind {
     /// [`crate::deform::Kelvinlet`].
@@ -283,67 +286,113 @@ fn push_mat3(out: &mut Vec<f32>, m: &glam::DMat3) {
     out.extend(m.to_cols_array().map(|v| v as f32));
 }
 
-/// Each layer's floats; the WGSL readers in `deform.wgsl` mirror these layouts.
+/// Each layer's floats, at the offsets of [`layer_layout`] (which `deform.wgsl`
+/// reads by the same names); each field's position is checked as it is written.
 pub(crate) fn encode_layer(layer: &Deformer, out: &mut Vec<f32>) {
+    use layer_layout::{affine, bend, joint, kelvinlet, lattice, skin, twist, volume};
+    let base = out.len();
+    // Where the next float goes must be where the layout puts `field`.
+    let at = |out: &Vec<f32>, start: usize, field: u32| {
+        debug_assert_eq!(out.len() - start, field as usize, "layer layout and encoder disagree");
+    };
     match layer {
-        // origin, unit axis, rate.
         Deformer::Twist(t) => {
+            at(out, base, twist::ORIGIN);
             push3(out, t.origin);
+            at(out, base, twist::AXIS);
             push3(out, t.axis.normalize());
+            at(out, base, twist::RATE);
             out.push(t.rate as f32);
+            at(out, base, twist::LEN);
         }
-        // origin, frame columns e1 e2 e3, curvature, then the region's
-        // ramp (0: none), start and end.
         Deformer::Bend(b) => {
+            at(out, base, bend::ORIGIN);
             push3(out, b.origin);
+            at(out, base, bend::FRAME);
             push_mat3(out, &b.frame());
+            at(out, base, bend::CURVATURE);
             out.push(b.curvature as f32);
             let r = b.region.unwrap_or(crate::deform::BendRegion { start: 0.0, end: 0.0, ramp: 0.0 });
-            out.extend([r.ramp as f32, r.start as f32, r.end as f32]);
+            at(out, base, bend::RAMP);
+            out.push(r.ramp as f32);
+            at(out, base, bend::START);
+            out.push(r.start as f32);
+            at(out, base, bend::END);
+            out.push(r.end as f32);
+            at(out, base, bend::LEN);
         }
-        // linear part (columns), translation.
         Deformer::Affine(m) => {
+            at(out, base, affine::LINEAR);
             push_mat3(out, &m.matrix3);
+            at(out, base, affine::TRANSLATION);
             push3(out, m.translation);
+            at(out, base, affine::LEN);
         }
-        // brush kind, steps, term count, b, centre, raw parameter (9), grab
-        // centre shift (3), then (εᵢ, wᵢ) per term.
         Deformer::Kelvinlet(k) => {
             let (brush, raw, shift) = k.gpu_parameters();
             let terms = k.gpu_terms();
-            out.extend([brush as f32, k.steps as f32, terms.len() as f32, k.gpu_b() as f32]);
+            at(out, base, kelvinlet::BRUSH);
+            out.push(brush as f32);
+            at(out, base, kelvinlet::STEPS);
+            out.push(k.steps as f32);
+            at(out, base, kelvinlet::TERM_COUNT);
+            out.push(terms.len() as f32);
+            at(out, base, kelvinlet::B);
+            out.push(k.gpu_b() as f32);
+            at(out, base, kelvinlet::CENTER);
             push3(out, k.center);
+            at(out, base, kelvinlet::RAW);
             out.extend(raw.map(|v| v as f32));
+            at(out, base, kelvinlet::SHIFT);
             push3(out, shift);
+            at(out, base, kelvinlet::TERMS);
             out.extend(terms.iter().flat_map(|&(e, w)| [e as f32, w as f32]));
         }
-        // joint count, support, then per joint head, tail, matrix (9), translation.
-        // Joint count, support, weight mode, joints, then the volume if any.
         Deformer::Skin(s) => {
             let volume = match &s.weights {
                 SkinWeights::Bones => None,
                 SkinWeights::Volume(v) => Some(v),
             };
-            out.extend([s.joints.len() as f32, s.support as f32, volume.is_some() as u32 as f32]);
+            at(out, base, skin::JOINT_COUNT);
+            out.push(s.joints.len() as f32);
+            at(out, base, skin::SUPPORT);
+            out.push(s.support as f32);
+            at(out, base, skin::MODE);
+            out.push(volume.is_some() as u32 as f32);
+            at(out, base, skin::JOINTS);
             for j in &s.joints {
+                let start = out.len();
+                at(out, start, joint::HEAD);
                 push3(out, j.head);
+                at(out, start, joint::TAIL);
                 push3(out, j.tail);
+                at(out, start, joint::MATRIX);
                 push_mat3(out, &j.matrix.matrix3);
+                at(out, start, joint::TRANSLATION);
                 push3(out, j.matrix.translation);
+                at(out, start, joint::LEN);
             }
             if let Some(v) = volume {
+                let start = out.len();
+                at(out, start, volume::MIN);
                 push3(out, v.min);
+                at(out, start, volume::CELL);
                 out.push(v.cell as f32);
+                at(out, start, volume::DIMS);
                 out.extend(v.dims.map(|d| d as f32));
+                at(out, start, volume::ENTRIES);
                 // Joint indices as f32 are exact below 2²⁴.
                 out.extend(v.weights.iter().flatten().flat_map(|&(j, w)| [j as f32, w]));
             }
         }
-        // min, max, resolution, displacements.
         Deformer::Lattice(l) => {
+            at(out, base, lattice::MIN);
             push3(out, l.min);
+            at(out, base, lattice::MAX);
             push3(out, l.max);
+            at(out, base, lattice::RESOLUTION);
             out.extend([l.resolution.x as f32, l.resolution.y as f32, l.resolution.z as f32]);
+            at(out, base, lattice::DISPLACEMENTS);
             for d in &l.displacements {
                 push3(out, *d);
             }
@@ -578,6 +627,7 @@ pub fn wgsl_definitions_all() -> String {
         s.push_str(&format!("const {name}: u32 = {v}u;\n"));
     }
     s.push_str(&format!("const INFO_FORCED_BIT: u32 = {INFO_FORCED_BIT}u;\n"));
+    s.push_str(&layer_layout::wgsl());
     s.push_str(&format!("const SKIN_FALLBACK_INFLUENCE: f32 = {:?};\n", crate::deform::FALLBACK_INFLUENCE as f32));
     s.push_str(&format!("const SKIN_FALLBACK_POWER: f32 = {:?};\n", crate::deform::FALLBACK_POWER as f32));
     for (name, v) in [
