@@ -37,7 +37,7 @@ fn the_baseline_tracer_validates() {
 #[test]
 fn the_hull_update_and_the_rectangles_validate() {
     let module = validate(&hull_update_shader()).unwrap_or_else(|e| panic!("hull_update.wgsl does not validate:\n{e}"));
-    for name in ["deform_vertices", "refit_nodes"] {
+    for name in ["deform_vertices", "refit_chunks", "refit_nodes"] {
         assert!(module.entry_points.iter().any(|e| e.name == name), "{name}");
     }
     let module = validate(&rects_shader()).unwrap_or_else(|e| panic!("rects.wgsl does not validate:\n{e}"));

@@ -69,6 +69,7 @@ pub(crate) struct NlstPipelines {
     /// only for comparisons, and lavapipe takes minutes to compile a tracer).
     pub baseline_trace: Option<CachedComputePipelineId>,
     pub deform_vertices: CachedComputePipelineId,
+    pub refit_chunks: CachedComputePipelineId,
     pub refit_nodes: CachedComputePipelineId,
     pub rects: CachedComputePipelineId,
     baseline_shader: Handle<Shader>,
@@ -318,6 +319,7 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
         };
     let deform_vertices =
         queue("nlst_deform_vertices", vec![object_layout.clone()], &shaders.hull_update, "deform_vertices");
+    let refit_chunks = queue("nlst_refit_chunks", vec![object_layout.clone()], &shaders.hull_update, "refit_chunks");
     let refit_nodes = queue("nlst_refit_nodes", vec![object_layout.clone()], &shaders.hull_update, "refit_nodes");
     let rects = queue("nlst_rects", vec![rects_layout.clone()], &shaders.rects, "object_rects");
     commands.insert_resource(NlstPipelines {
@@ -332,6 +334,7 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
         trace_shader: shaders.trace.clone(),
         baseline_trace: None,
         deform_vertices,
+        refit_chunks,
         refit_nodes,
         rects,
         baseline_shader: shaders.baseline_trace.clone(),

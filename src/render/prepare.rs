@@ -39,6 +39,7 @@ pub(crate) struct CachedObject {
     pub ready: bool,
     vertices: u32,
     nodes: u32,
+    chunks: u32,
     /// Its deformer kinds, bits `1 << kind` (which trace pipeline it takes).
     kinds: u32,
     /// Its SDF program (which specialised tracer it takes).
@@ -148,6 +149,7 @@ pub(crate) fn prepare_objects(
                 ready: false,
                 vertices: o.gpu.layout.hull_vertex_count,
                 nodes: o.gpu.layout.bvh_node_count,
+                chunks: o.gpu.refit_chunks(),
                 kinds: o.gpu.deformer_kinds(),
                 program: SpecialisedProgram::of(&o.gpu),
                 bytes,
@@ -184,8 +186,9 @@ pub(crate) fn update_hulls_on_gpu(
 ) {
     let _timed = time.scope();
     let (Some(pipelines), Some(bounds_buffer)) = (pipelines, bounds.buffer.as_ref()) else { return };
-    let (Some(deform), Some(refit)) = (
+    let (Some(deform), Some(chunks), Some(refit)) = (
         pipeline_cache.get_compute_pipeline(pipelines.deform_vertices),
+        pipeline_cache.get_compute_pipeline(pipelines.refit_chunks),
         pipeline_cache.get_compute_pipeline(pipelines.refit_nodes),
     ) else {
         return;
@@ -201,6 +204,15 @@ pub(crate) fn update_hulls_on_gpu(
         for c in cache.0.values().filter(|c| c.stale) {
             pass.set_bind_group(0, &c.bind_group, &[]);
             pass.dispatch_workgroups(c.vertices.div_ceil(64).max(1), 1, 1);
+        }
+    }
+    {
+        let mut pass = encoder
+            .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_refit_chunks"), timestamp_writes: None });
+        pass.set_pipeline(chunks);
+        for c in cache.0.values().filter(|c| c.stale) {
+            pass.set_bind_group(0, &c.bind_group, &[]);
+            pass.dispatch_workgroups(c.chunks.div_ceil(64).max(1), 1, 1);
         }
     }
     {

@@ -14,6 +14,7 @@ pub struct Gpu {
     pipeline: wgpu::ComputePipeline,
     baseline: std::sync::OnceLock<wgpu::ComputePipeline>,
     deform_vertices: wgpu::ComputePipeline,
+    refit_chunks: wgpu::ComputePipeline,
     refit_nodes: wgpu::ComputePipeline,
 }
 
@@ -106,6 +107,7 @@ impl Gpu {
         let pipeline = compile(&device, &trace_layout, trace_source, "trace_main", &name);
         let update = bevy_nlst::shaders::hull_update_shader();
         let deform_vertices = compile(&device, &update_layout, update.clone(), "deform_vertices", &name);
+        let refit_chunks = compile(&device, &update_layout, update.clone(), "refit_chunks", &name);
         let refit_nodes = compile(&device, &update_layout, update, "refit_nodes", &name);
         Gpu {
             device,
@@ -116,6 +118,7 @@ impl Gpu {
             pipeline,
             baseline: Default::default(),
             deform_vertices,
+            refit_chunks,
             refit_nodes,
         }
     }
@@ -217,6 +220,7 @@ impl Gpu {
         let mut encoder = self.device.create_command_encoder(&Default::default());
         for (update, count) in [
             (&self.deform_vertices, object.layout.hull_vertex_count),
+            (&self.refit_chunks, object.refit_chunks()),
             (&self.refit_nodes, object.layout.bvh_node_count),
         ] {
             let mut pass = encoder.begin_compute_pass(&Default::default());

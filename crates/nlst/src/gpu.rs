@@ -14,6 +14,13 @@ use crate::trace::Outcome;
 pub const MAX_CROSSINGS: u32 = 64;
 /// Hull segments a GPU ray traces, at most.
 pub const MAX_SEGMENTS: u32 = 16;
+/// BVH primitives per refit chunk: the refit boxes each chunk of the
+/// primitive order first, then each node from the chunks inside its run and
+/// at most two partial chunks, so no invocation loops over more than
+/// `2·REFIT_CHUNK` triangles plus `prims / REFIT_CHUNK` chunk boxes (one loop
+/// over a large node's whole run, 10⁵ triangles and more, came back short on
+/// lavapipe: hull_update.wgsl).
+pub const REFIT_CHUNK: u32 = 1024;
 
 /// A traced pixel's info word holds its outcome in bits 0..8, the hull segment
 /// of the hit in bits 8..24, and this bit where NLST stepped across a jump in
@@ -137,6 +144,9 @@ gpu_layout! {
     bvh_node_count,
     /// First BVH primitive index in `words`.
     bvh_prims,
+    /// Number of BVH primitive indices; the refit's chunks of
+    /// [`REFIT_CHUNK`] of them follow the node boxes in `deformed`.
+    bvh_prim_count,
     /// First BVH escape link (the stackless walk's next node) in `words`.
     bvh_escape,
 }
@@ -188,9 +198,15 @@ impl GpuObject {
     }
 
     /// Entries (`vec4<f32>`) of the GPU-written `deformed` buffer: a vertex each
-    /// (w: 1 when finite), then two per BVH node (its box's corners).
+    /// (w: 1 when finite), then two per BVH node (its box's corners), then two
+    /// per refit chunk.
     pub fn deformed_len(&self) -> usize {
-        (self.layout.hull_vertex_count + 2 * self.layout.bvh_node_count).max(1) as usize
+        (self.layout.hull_vertex_count + 2 * self.layout.bvh_node_count + 2 * self.refit_chunks()).max(1) as usize
+    }
+
+    /// Chunks of [`REFIT_CHUNK`] BVH primitives the refit boxes first.
+    pub fn refit_chunks(&self) -> u32 {
+        self.layout.bvh_prim_count.div_ceil(REFIT_CHUNK)
     }
 
     /// Encodes a shape, its deformation stack and its hull's rest vertices,
@@ -216,6 +232,7 @@ impl GpuObject {
         o.layout.bvh_ranges = o.words.len() as u32;
         o.words.extend(bvh.ranges.iter().flatten());
         o.layout.bvh_prims = o.words.len() as u32;
+        o.layout.bvh_prim_count = bvh.prims.len() as u32;
         o.words.extend(&bvh.prims);
         o.layout.bvh_escape = o.words.len() as u32;
         o.words.extend(&bvh.escape);
@@ -618,6 +635,7 @@ pub fn wgsl_definitions_all() -> String {
         ("SKIN_VOLUME_JOINTS", crate::deform::VOLUME_JOINTS as u32),
         ("MAX_CROSSINGS", MAX_CROSSINGS),
         ("MAX_SEGMENTS", MAX_SEGMENTS),
+        ("REFIT_CHUNK", REFIT_CHUNK),
         ("OUTCOME_MISS", Outcome::Miss as u32),
         ("OUTCOME_HIT", Outcome::Hit as u32),
         ("OUTCOME_FOLD_OVER", Outcome::FoldOver as u32),
