@@ -190,3 +190,34 @@ fn churn_reload_of_a_broken_file_keeps_the_last_good_shape() {
     }
     assert!(smaller * 2 < good, "the fixed file reloads: {smaller} vs {good} pixels");
 }
+
+#[test]
+fn churn_camera_inside_an_object_draws_a_finite_frame() {
+    // The eye inside a grabbed sphere: the ray starts in the hull and in the
+    // solid. The frame must be finite (an HDR target shows NaN and Inf), and
+    // lit, as the CPU's NLST says: every ray hits where it starts.
+    const N: u32 = 32;
+    let mut app = headless_app();
+    let sphere = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(1.0)).unwrap());
+    let shape = app
+        .world_mut()
+        .spawn((SdfShape(sphere), SdfMaterial { base_color: Color::WHITE, unlit: true, ..default() }))
+        .id();
+    let grab = Kelvinlet::grab(DVec3::new(0.0, 0.5, 0.0), 0.4, DVec3::new(0.0, 0.2, 0.0));
+    app.world_mut().spawn((SdfDeformer::new(Deformer::Kelvinlet(grab), 0), DeformerOf(shape)));
+    for (eye, target) in
+        [(Vec3::new(0.0, 0.0, 0.2), Vec3::NEG_Z), (Vec3::new(0.1, -0.3, 0.0), Vec3::new(1.0, 0.0, 0.0))]
+    {
+        let (camera, image) = spawn_camera(&mut app, N, N, eye, target, TextureFormat::Rgba16Float);
+        app.world_mut().entity_mut(camera).insert(bevy::camera::Hdr);
+        let shot = capture(&mut app, &image, 2);
+        app.world_mut().entity_mut(camera).despawn();
+        let values: Vec<u16> =
+            shot.data.as_ref().unwrap().chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])).collect();
+        assert!(values.iter().all(|&v| v & 0x7c00 != 0x7c00), "NaN or Inf with the eye at {eye}");
+        // White (the object) rather than the blue clear colour.
+        let white = values.chunks_exact(4).filter(|p| p[0] > 0x3800 && p[1] > 0x3800).count();
+        println!("eye inside at {eye}: {white} of {} pixels show the object", N * N);
+        assert_eq!(white, (N * N) as usize, "with the eye at {eye} every ray starts in the solid");
+    }
+}

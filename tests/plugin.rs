@@ -388,10 +388,18 @@ fn mirror_difference(sdf_shot: &Image, mesh_shot: &Image) -> (f64, f64, usize) {
 
 #[test]
 fn ldr_and_hdr_views_tonemap_sdf_objects_like_meshes() {
-    // Methods that need no LUT (this build has no `tonemapping_luts`), each in
-    // an LDR view (the composite tonemaps, debanded as Bevy's default camera
-    // is) and an HDR one (Bevy's tonemapping pass does).
-    let methods = [Tonemapping::AcesFitted, Tonemapping::KhronosPbrNeutral, Tonemapping::Reinhard];
+    // Bevy's default (TonyMcMapface) and the other LUT methods (the tests
+    // build with `tonemapping_luts`), and methods without a LUT, each in an
+    // LDR view (the composite tonemaps, debanded as Bevy's default camera is)
+    // and an HDR one (Bevy's tonemapping pass does).
+    let methods = [
+        Tonemapping::TonyMcMapface,
+        Tonemapping::AgX,
+        Tonemapping::BlenderFilmic,
+        Tonemapping::AcesFitted,
+        Tonemapping::KhronosPbrNeutral,
+        Tonemapping::Reinhard,
+    ];
     let mut plain_ldr = None;
     for tonemapping in methods {
         for hdr in [false, true] {

@@ -2,8 +2,12 @@
 //! on an encoded object: the GPU side of the GPU–CPU parity tests.
 
 use bevy_nlst::nlst::gpu::{GpuObject, GpuTraceParams, f32_bytes, u32_bytes};
-use futures_lite::future::block_on;
 use wgpu::util::DeviceExt;
+
+// A child module, so the examples that include this file get it too.
+#[path = "device.rs"]
+pub mod device;
+use device::{compute_entry, storage, uniform, vulkan_device};
 
 pub struct Gpu {
     pub device: wgpu::Device,
@@ -54,34 +58,8 @@ impl Gpu {
 
     /// As [`Self::new`] with another tracing shader (experiments).
     pub fn with_trace_shader(trace_source: String) -> Gpu {
-        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
-        desc.backends = wgpu::Backends::VULKAN;
-        let instance = wgpu::Instance::new(desc);
-        let adapter = block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
-            .expect("no Vulkan adapter: install Debian's mesa-vulkan-drivers (lavapipe)");
-        let name = adapter.get_info().name;
-        let (device, queue) = block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-            label: Some("nlst parity"),
-            required_limits: adapter.limits(),
-            ..Default::default()
-        }))
-        .expect("device");
-        let entry = |binding: u32, ty: wgpu::BindingType| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty,
-            count: None,
-        };
-        let storage = |read_only| wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Storage { read_only },
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        };
-        let uniform = wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Uniform,
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        };
+        let (device, queue, name) = vulkan_device("nlst parity");
+        let (entry, uniform) = (compute_entry, uniform());
         let layout = |entries: &[wgpu::BindGroupLayoutEntry]| {
             device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: None, entries })
         };

@@ -3,8 +3,9 @@
 //! per-operation differential tests (tests/every_op.rs).
 
 use bevy_nlst::nlst::gpu::{GpuObject, f32_bytes, u32_bytes};
-use futures_lite::future::block_on;
 use wgpu::util::DeviceExt;
+
+use super::gpu::device::{compute_entry, storage, uniform, vulkan_device};
 
 pub struct GpuPoints {
     device: wgpu::Device,
@@ -33,36 +34,11 @@ impl GpuPoints {
     }
 
     fn new() -> GpuPoints {
-        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
-        desc.backends = wgpu::Backends::VULKAN;
-        let instance = wgpu::Instance::new(desc);
-        let adapter = block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
-            .expect("no Vulkan adapter: install Debian's mesa-vulkan-drivers (lavapipe)");
-        let (device, queue) = block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-            label: Some("nlst every_op"),
-            required_limits: adapter.limits(),
-            ..Default::default()
-        }))
-        .expect("device");
-        let storage = |read_only| wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Storage { read_only },
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        };
-        let uniform = wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Uniform,
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        };
-        let entries: Vec<wgpu::BindGroupLayoutEntry> = [storage(true), storage(true), uniform, storage(false)]
+        let (device, queue, _) = vulkan_device("nlst every_op");
+        let entries: Vec<wgpu::BindGroupLayoutEntry> = [storage(true), storage(true), uniform(), storage(false)]
             .into_iter()
             .enumerate()
-            .map(|(i, ty)| wgpu::BindGroupLayoutEntry {
-                binding: i as u32,
-                visibility: wgpu::ShaderStages::COMPUTE,
-                ty,
-                count: None,
-            })
+            .map(|(i, ty)| compute_entry(i as u32, ty))
             .collect();
         let layout =
             device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: None, entries: &entries });
