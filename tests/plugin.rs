@@ -327,6 +327,11 @@ impl Look {
 /// A mesh sphere and an SDF sphere, mirror images under x → −x, in light
 /// without an x component: the same shading model gives mirrored pixels alike.
 fn lit_scene(ambient: f32, look: Look) -> Image {
+    lit_scene_with(ambient, look, None)
+}
+
+/// As [`lit_scene`], the camera's projection jittered by `jitter` pixels (TAA's `TemporalJitter`).
+fn lit_scene_with(ambient: f32, look: Look, jitter: Option<Vec2>) -> Image {
     const N: u32 = 96;
     let mut app = headless_app();
     app.world_mut().insert_resource(GlobalAmbientLight { brightness: ambient, ..default() });
@@ -354,8 +359,16 @@ fn lit_scene(ambient: f32, look: Look) -> Image {
     if look.hdr {
         app.world_mut().entity_mut(camera).insert(bevy::camera::Hdr);
     }
+    if let Some(offset) = jitter {
+        app.world_mut().entity_mut(camera).insert(bevy::render::camera::TemporalJitter { offset });
+    }
     let shot = capture(&mut app, &image, 3);
-    let name = format!("plugin_lit_{ambient}_{:?}_{}", look.tonemapping, if look.hdr { "hdr" } else { "ldr" });
+    let name = format!(
+        "plugin_lit_{ambient}_{:?}_{}{}",
+        look.tonemapping,
+        if look.hdr { "hdr" } else { "ldr" },
+        if jitter.is_some() { "_jittered" } else { "" }
+    );
     save(&shot, &format!("{}/{name}.png", env!("CARGO_TARGET_TMPDIR")));
     shot
 }
@@ -767,4 +780,30 @@ fn an_object_far_from_the_origin_draws_as_the_cpu_places_it() {
         assert!(hits > 500);
         assert!(wrong * 400 <= (N * N) as usize, "at {offset}: {wrong} pixels differ from the CPU");
     }
+}
+
+#[test]
+fn a_jittered_projection_moves_sdf_objects_with_the_meshes() {
+    // TAA's jitter (`TemporalJitter`) shifts the projection by a subpixel
+    // offset: the mirrored mesh and SDF spheres of the lighting test, both
+    // shifted half a pixel up, must still agree, and differ from the
+    // unjittered frame.
+    let unjittered = lit_scene(500.0, Look::PLAIN);
+    let jittered = lit_scene_with(500.0, Look::PLAIN, Some(Vec2::new(0.0, 0.5)));
+    let mask = |shot: &Image, x: u32, y: u32| pixel(shot, x, y)[..3] != [0, 0, 255];
+    let n = jittered.width();
+    let mirror_mismatch = |sdf: &Image, mesh: &Image| {
+        (0..n)
+            .flat_map(|y| (n / 2..n).map(move |x| (x, y)))
+            .filter(|&(x, y)| mask(sdf, x, y) != mask(mesh, n - 1 - x, y))
+            .count()
+    };
+    let agree = mirror_mismatch(&jittered, &jittered);
+    let moved = mirror_mismatch(&jittered, &unjittered);
+    println!(
+        "jitter: SDF and mesh silhouettes differ on {agree} pixels jittered together, {moved} with the mesh unjittered"
+    );
+    assert!(agree * 4 < moved.max(1), "the SDF must move with the jittered meshes: {agree} vs {moved}");
+    let (mean, _, _) = mirror_difference(&jittered, &jittered);
+    assert!(mean <= 2.0, "jittered SDF and mesh differ by a mean {mean:.2}/255");
 }

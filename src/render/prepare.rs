@@ -9,7 +9,7 @@ use std::num::NonZeroU64;
 
 use bevy::core_pipeline::tonemapping::{DebandDither, Tonemapping, TonemappingLuts, get_lut_bindings};
 use bevy::prelude::*;
-use bevy::render::camera::ExtractedCamera;
+use bevy::render::camera::{ExtractedCamera, TemporalJitter};
 use bevy::render::render_asset::RenderAssets;
 use bevy::render::render_resource::*;
 use bevy::render::renderer::{RenderDevice, RenderQueue};
@@ -321,6 +321,7 @@ type ViewItems = (
     &'static Msaa,
     Option<&'static Tonemapping>,
     Option<&'static DebandDither>,
+    Option<&'static TemporalJitter>,
 );
 
 #[allow(clippy::too_many_arguments)]
@@ -359,7 +360,7 @@ pub(crate) fn prepare_views(
         objects.objects.iter().filter_map(|o| cache.0.get(&o.entity).filter(|c| c.ready).map(|c| (o, c))).collect();
     let mut traced = Vec::with_capacity(ready.len());
     let mut traces = 0;
-    for (view_entity, view, camera, target, msaa, tonemapping, dither) in &views {
+    for (view_entity, view, camera, target, msaa, tonemapping, dither, jitter) in &views {
         // What this view's camera sees (its render layers, its frustum).
         traced.clear();
         match objects.visible.get(&view.retained_view_entity.main_entity.id()) {
@@ -367,7 +368,12 @@ pub(crate) fn prepare_views(
             None => traced.extend(ready.iter()),
         }
         let size = UVec2::new(view.viewport.z, view.viewport.w);
-        let projection = view.clip_from_view;
+        // Jittered as Bevy jitters the view uniform (TAA), so the traced pixels
+        // sample where the meshes' do.
+        let mut projection = view.clip_from_view;
+        if let Some(jitter) = jitter {
+            jitter.jitter_projection(&mut projection, size.as_vec2());
+        }
         let view_from_clip = projection.inverse();
         if size.x == 0 || size.y == 0 || traced.is_empty() || !view_from_clip.is_finite() {
             commands.entity(view_entity).remove::<NlstViewPasses>();
@@ -397,7 +403,10 @@ pub(crate) fn prepare_views(
         } else {
             (2.0 * tan_half_fov.atan() / size.y as f32, 0.0)
         };
-        let clip_from_world = view.clip_from_world.unwrap_or(projection * view.world_from_view.to_matrix().inverse());
+        let clip_from_world = match (jitter, view.clip_from_world) {
+            (None, Some(m)) => m,
+            _ => projection * view.world_from_view.to_matrix().inverse(),
+        };
         let mut params: Vec<u32> = Vec::with_capacity(traced.len() * (TRACE_PARAMS_BYTES / 4) as usize);
         let mut materials: Vec<f32> = Vec::with_capacity(traced.len() * 12);
         for (k, (o, c)) in traced.iter().enumerate() {
