@@ -37,9 +37,9 @@ fn fuzz_gpu_random_scenes_trace_as_the_cpu_does() {
         // nlst's fuzzer's seed and count; NLST_FUZZ_SEED and NLST_FUZZ_CASES explore further.
         let var = |name: &str, default: u64| std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default);
         let config = ProptestConfig {
-            cases: var("NLST_FUZZ_CASES", 160) as u32,
+            cases: var("NLST_FUZZ_CASES", fuzz_scenes::CASES as u64) as u32,
             failure_persistence: None,
-            rng_seed: proptest::test_runner::RngSeed::Fixed(var("NLST_FUZZ_SEED", 12)),
+            rng_seed: proptest::test_runner::RngSeed::Fixed(var("NLST_FUZZ_SEED", fuzz_scenes::SEED)),
             ..ProptestConfig::default()
         };
         let mut runner = proptest::test_runner::TestRunner::new(config);

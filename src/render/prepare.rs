@@ -197,31 +197,21 @@ pub(crate) fn update_hulls_on_gpu(
         return;
     }
     let mut encoder = device.create_command_encoder(&CommandEncoderDescriptor { label: Some("nlst_hull_update") });
-    {
-        let mut pass = encoder
-            .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_deform_vertices"), timestamp_writes: None });
-        pass.set_pipeline(deform);
+    // Deform the vertices, box the refit's chunks, then the nodes: one pass
+    // each, so each reads what the one before wrote.
+    type Invocations = fn(&CachedObject) -> u32;
+    let steps: [(&str, &ComputePipeline, Invocations); 3] = [
+        ("nlst_deform_vertices", deform, |c| c.vertices),
+        ("nlst_refit_chunks", chunks, |c| c.chunks),
+        ("nlst_refit_nodes", refit, |c| c.nodes),
+    ];
+    for (label, pipeline, invocations) in steps {
+        let mut pass =
+            encoder.begin_compute_pass(&ComputePassDescriptor { label: Some(label), timestamp_writes: None });
+        pass.set_pipeline(pipeline);
         for c in cache.0.values().filter(|c| c.stale) {
             pass.set_bind_group(0, &c.bind_group, &[]);
-            pass.dispatch_workgroups(c.vertices.div_ceil(64).max(1), 1, 1);
-        }
-    }
-    {
-        let mut pass = encoder
-            .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_refit_chunks"), timestamp_writes: None });
-        pass.set_pipeline(chunks);
-        for c in cache.0.values().filter(|c| c.stale) {
-            pass.set_bind_group(0, &c.bind_group, &[]);
-            pass.dispatch_workgroups(c.chunks.div_ceil(64).max(1), 1, 1);
-        }
-    }
-    {
-        let mut pass = encoder
-            .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_refit_nodes"), timestamp_writes: None });
-        pass.set_pipeline(refit);
-        for c in cache.0.values().filter(|c| c.stale) {
-            pass.set_bind_group(0, &c.bind_group, &[]);
-            pass.dispatch_workgroups(c.nodes.div_ceil(64).max(1), 1, 1);
+            pass.dispatch_workgroups(invocations(c).div_ceil(64).max(1), 1, 1);
         }
     }
     for c in cache.0.values_mut().filter(|c| c.stale) {

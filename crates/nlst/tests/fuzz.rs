@@ -82,9 +82,9 @@ proptest! {
     // A fixed seed: the same cases on every run and machine (PROPTEST_RNG_SEED
     // and PROPTEST_CASES override it to explore further).
     #![proptest_config(ProptestConfig {
-        cases: 160,
+        cases: fuzz_scenes::CASES,
         failure_persistence: None,
-        rng_seed: proptest::test_runner::RngSeed::Fixed(12),
+        rng_seed: proptest::test_runner::RngSeed::Fixed(fuzz_scenes::SEED),
         ..ProptestConfig::default()
     })]
 

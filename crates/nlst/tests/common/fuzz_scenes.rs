@@ -9,6 +9,11 @@ use nlst::scene::Scene;
 use nlst::sdf::SdfNode;
 use proptest::prelude::*;
 
+/// The fuzzers' fixed seed and case count: the same scenes on every run and
+/// machine, for the CPU and the GPU alike.
+pub const SEED: u64 = 12;
+pub const CASES: u32 = 160;
+
 /// Values from ordinary to hostile: tiny, large, zero, negative, beyond f32,
 /// NaN, infinite. (The tracers' thresholds are relative to the object's size,
 /// so a shape 1e9 long and 0.1 thin is drawn at a hit threshold of 1e-7 of
