@@ -12,9 +12,18 @@ const AT_HIT: u32 = 2u;    // the refined hit point (its normal)
 // world distance ≤ τ, error_rate(), FSAL) and the hit refinement.
 fn trace_nlst() -> Result {
     begin_walk();
+    // The first segment from the rasterised hull where it can tell
+    // (raster_starts.wgsl), the rest by the walk.
+    let raster = raster_start(ray_o, ray_d);
+    if (raster.kind == RASTER_EMPTY) {
+        return ended(OUTCOME_MISS);
+    }
     let tau = error_rate();
     for (var si = 0u; si < MAX_SEGMENTS; si++) {
-        let seg = next_segment(ray_o, ray_d);
+        var seg = raster.segment;
+        if (si > 0u || raster.kind != RASTER_SEGMENT) {
+            seg = next_segment(ray_o, ray_d);
+        }
         if (!seg.ok) {
             break;
         }

@@ -23,6 +23,8 @@ struct Stats {
     jac_evals: u32,
     // Substeps forced across a jump in J (TraceStats::forced_steps).
     forced: u32,
+    // The first segment came from the rasterised hull (raster_starts.wgsl).
+    rasterised: bool,
 }
 
 var<private> stats: Stats;
@@ -248,7 +250,7 @@ fn begin_pixel(invocation: vec3<u32>) -> bool {
     ray_d = d / ray_scale;
     // Lengths along the ray scale into object space; angles do not.
     pixel_width = params.pixel_width * ray_scale;
-    stats = Stats(0u, 0u, 0u, 0u, 0u);
+    stats = Stats(0u, 0u, 0u, 0u, 0u, false);
     unknown_encoding = false;
     return ray_scale > 0.0 && ray_scale < 3.0e38;
 }
@@ -276,8 +278,8 @@ fn end_pixel(traced: Result) {
         normal = normalize(n);
     }
     out_hit[i] = vec4<f32>(result.t / ray_scale, normal);
-    let forced = select(0u, INFO_FORCED_BIT, stats.forced > 0u);
-    out_info[i] = vec4<u32>(result.outcome | (result.segment << 8u) | forced, stats.steps, stats.sdf_evals, stats.jac_evals);
+    let flags = select(0u, INFO_FORCED_BIT, stats.forced > 0u) | select(0u, INFO_RASTER_BIT, stats.rasterised);
+    out_info[i] = vec4<u32>(result.outcome | (result.segment << 8u) | flags, stats.steps, stats.sdf_evals, stats.jac_evals);
     out_owner[i] = vec2<u32>(params.stamp, params.slot);
 }
 

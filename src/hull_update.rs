@@ -229,6 +229,11 @@ pub struct NlstDiagnostics {
     /// tracer generated for their SDF program (the rest ran the interpreter,
     /// see [`crate::settings::NlstSettings::specialise_programs`]).
     pub specialised_traces: usize,
+    /// Of [`Self::traces`], those whose start points came from the deformed
+    /// hull rasterised from the camera (the rest walked its BVH per pixel or,
+    /// without deformer layers, needed no start points; see
+    /// [`crate::settings::NlstSettings::rasterise_starts`]).
+    pub rasterised_traces: usize,
     /// GPU buffers the plugin held in the last rendered frame (each object's
     /// four, each view's, the shared bounds): steady while the scene is, so a
     /// leak shows here.

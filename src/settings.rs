@@ -84,6 +84,12 @@ pub struct NlstSettings {
     /// for the app's lifetime, so this bounds what a program that changes
     /// every frame (a sculpted shape) can make the renderer compile.
     pub max_specialised_programs: usize,
+    /// Take NLST's first segment per pixel from the deformed hull rasterised
+    /// from the camera (three depth-tested passes of its triangles) instead
+    /// of walking its BVH per pixel: the same segments, about 40% less trace
+    /// time on the test scenes (docs/design.md, "Start points"). Perspective
+    /// views; orthographic ones walk.
+    pub rasterise_starts: bool,
 }
 
 impl Default for NlstSettings {
@@ -101,6 +107,7 @@ impl Default for NlstSettings {
             hull_detail: 1.0,
             specialise_programs: true,
             max_specialised_programs: 64,
+            rasterise_starts: true,
         }
     }
 }

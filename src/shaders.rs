@@ -24,6 +24,12 @@ pub const TRACE: &str = include_str!("../shaders/trace.wgsl");
 /// `nlst.wgsl`: NLST and undeformed sphere tracing, entry point `trace_main`
 /// (`nlst::trace::{nlst, sphere}`).
 pub const NLST: &str = include_str!("../shaders/nlst.wgsl");
+/// `raster_starts.wgsl`: NLST's first segment from the rasterised hull
+/// ([`HULL_RASTER`]), included by the NLST tracer only.
+pub const RASTER_STARTS: &str = include_str!("../shaders/raster_starts.wgsl");
+/// `hull_raster.wgsl`: the deformed hull rasterised for NLST's start points,
+/// entry points `raster_vertex`, `raster_triangle`, `raster_behind_nearest`.
+pub const HULL_RASTER: &str = include_str!("../shaders/hull_raster.wgsl");
 /// `inverse.wgsl`: the inverse-mapping baselines, entry point `trace_main`
 /// (`nlst::trace::inverse`).
 pub const INVERSE: &str = include_str!("../shaders/inverse.wgsl");
@@ -141,9 +147,16 @@ fn resolve(source: &str, defs: &[String]) -> String {
 /// (shader defs `NLST_NO_<KIND>`, [`nlst::gpu::DEFORMER_KINDS`]).
 pub fn trace_shader_with_directives() -> String {
     let mut source = compose_with_directives(MODULES.len());
+    push_nlst(&mut source);
+    source
+}
+
+/// The NLST tracer's own modules after the shared ones.
+fn push_nlst(source: &mut String) {
+    source.push_str("\n// ---- raster_starts.wgsl ----\n");
+    source.push_str(RASTER_STARTS);
     source.push_str("\n// ---- nlst.wgsl ----\n");
     source.push_str(NLST);
-    source
 }
 
 /// [`trace_shader_with_directives`] for one program: the interpreter module
@@ -157,8 +170,7 @@ pub fn specialised_trace_shader(program: &SdfProgram) -> String {
 /// ([`nlst::sdf::specialised_wgsl`]).
 pub fn specialised_trace_shader_from(program_module: &str) -> String {
     let mut source = compose_program(MODULES.len(), Some(program_module));
-    source.push_str("\n// ---- nlst.wgsl ----\n");
-    source.push_str(NLST);
+    push_nlst(&mut source);
     source
 }
 
@@ -187,6 +199,22 @@ pub fn hull_update_shader() -> String {
     source.push_str("\n// ---- hull_update.wgsl ----\n");
     source.push_str(HULL_UPDATE);
     source
+}
+
+/// The hull raster shader for the plugin's pipelines (needs only the
+/// generated definitions; shader def `NLST_RASTER_EXITS` for the exits pass).
+pub fn hull_raster_shader_with_directives() -> String {
+    let mut source = nlst::gpu::wgsl_definitions_all();
+    source.push_str("\n// ---- hull_raster.wgsl ----\n");
+    source.push_str(HULL_RASTER);
+    source
+}
+
+/// The hull raster shader in plain WGSL, for the entries passes or (`exits`)
+/// the exits pass.
+pub fn hull_raster_shader(exits: bool) -> String {
+    let defs = if exits { vec!["NLST_RASTER_EXITS".to_string()] } else { vec![] };
+    resolve(&hull_raster_shader_with_directives(), &defs)
 }
 
 /// `rects.wgsl`: each object's screen rectangle and indirect trace dispatch in a

@@ -103,6 +103,73 @@ fn gpu_nlst_matches_cpu_nlst_on_every_scene() {
 }
 
 #[test]
+fn gpu_rasterised_start_points_give_the_walks_segments() {
+    // NLST's first segment from the rasterised hull (hull_raster.wgsl,
+    // raster_starts.wgsl) against the BVH walk alone: the same outcome on
+    // every pixel and, but where a ray passes through an edge the two
+    // triangles share (the raster takes one, the walk the nearer), the same
+    // pixel to the bit; and the raster decides most pixels (where it cannot
+    // tell, the walk runs). Also an eye inside the hull (only the walk can tell) and a
+    // mirrored, turned placement (the side a ray meets, in object space).
+    let raster = Gpu::shared();
+    let walk = Gpu::walking(bevy_nlst::shaders::trace_shader());
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/crates/nlst/scenes");
+    let mut cases = Vec::new();
+    for name in ["twisted_bar", "grabbed_sphere", "pinched_torus", "lbs_chain", "ffd_box", "layered_stack", "reentry"] {
+        cases.push((name.to_string(), Scene::load(format!("{dir}/{name}.ron")).unwrap(), None));
+    }
+    for name in ["tight_lattice_twist", "bend_past_half_turn"] {
+        cases.push((name.to_string(), Scene::load(format!("{dir}/stability/{name}.ron")).unwrap(), None));
+    }
+    let mut inside = Scene::load(format!("{dir}/twisted_bar.ron")).unwrap();
+    inside.camera.eye = bevy_nlst::nlst::glam::DVec3::new(0.0, -0.3, 0.0);
+    inside.camera.target = bevy_nlst::nlst::glam::DVec3::new(0.2, 1.0, 0.1);
+    cases.push(("twisted_bar, eye inside".to_string(), inside, None));
+    let mirrored = bevy_nlst::nlst::glam::DAffine3::from_scale_rotation_translation(
+        bevy_nlst::nlst::glam::DVec3::new(-1.0, 1.0, 1.0),
+        bevy_nlst::nlst::glam::DQuat::from_rotation_y(0.7),
+        bevy_nlst::nlst::glam::DVec3::new(0.2, 0.0, -0.3),
+    );
+    cases.push((
+        "grabbed_sphere, mirrored".to_string(),
+        Scene::load(format!("{dir}/grabbed_sphere.ron")).unwrap(),
+        Some(mirrored),
+    ));
+    for (name, scene, placement) in cases {
+        let scene = scene.prepare().unwrap();
+        let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
+        let mut params =
+            GpuTraceParams::new(&scene.scene.camera, SIZE, SIZE, &scene.scene.trace, &scene.sdf, trace_method::NLST);
+        if let Some(p) = placement {
+            params = params.placed(&p);
+        }
+        let (a, b) = (raster.trace(&object, &params), walk.trace(&object, &params));
+        let bits = |p: &GpuPixel| (p.outcome, p.segment, p.t.to_bits(), p.normal.map(f32::to_bits), p.steps);
+        let differ = a.iter().zip(&b).filter(|(x, y)| bits(x) != bits(y)).count();
+        let outcomes = a.iter().zip(&b).filter(|(x, y)| x.outcome != y.outcome).count();
+        let depth = a.iter().zip(&b).map(|(x, y)| (x.t - y.t).abs() as f64).fold(0.0, f64::max);
+        let hits = a.iter().filter(|p| p.outcome == Outcome::Hit as u32).count();
+        let decided = a.iter().filter(|p| p.rasterised).count();
+        let walked = b.iter().filter(|p| p.rasterised).count();
+        println!(
+            "{name}: {differ} of {} pixels not bit-identical to the walk's, {outcomes} in outcome, depth at most {depth:.1e} apart; {hits} hits; the raster decided {:.1}% of the pixels",
+            a.len(),
+            100.0 * decided as f64 / a.len() as f64
+        );
+        assert_eq!(outcomes, 0, "{name}: rasterised starts changed what is hit");
+        assert!(depth <= 1e-5 * scene.object_size(), "{name}: depth {depth} apart");
+        assert!(differ as f64 <= 1e-3 * a.len() as f64, "{name}: {differ} pixels differ");
+        assert_eq!(walked, 0, "{name}: the walking tracer must not read the raster");
+        assert!(hits > 200, "{name}: the object must be in view");
+        if name.contains("inside") {
+            assert_eq!(decided, 0, "{name}: an eye inside the hull is the walk's case");
+        } else {
+            assert!(decided as f64 >= 0.95 * a.len() as f64, "{name}: the raster decided only {decided} pixels");
+        }
+    }
+}
+
+#[test]
 fn gpu_nlst_matches_the_cpu_through_an_ortho_camera() {
     // Rays from the inverse projection (view_ray.wgsl): parallel, starting on
     // the camera's plane, with a pixel footprint that does not grow.

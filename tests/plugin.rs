@@ -498,6 +498,12 @@ fn two_objects_frame(specialise: bool) -> (Image, usize) {
 /// [`two_objects_frame`] with `settings`, waiting until `expected` traces run
 /// a specialised tracer.
 fn two_objects_frame_with(settings: NlstSettings, expected: usize) -> (Image, usize) {
+    let (image, diagnostics) = two_objects_diagnostics(settings, expected);
+    (image, diagnostics.specialised_traces)
+}
+
+/// [`two_objects_frame_with`], returning the frame's diagnostics.
+fn two_objects_diagnostics(settings: NlstSettings, expected: usize) -> (Image, NlstDiagnostics) {
     let mut app = headless_app();
     app.insert_resource(settings);
     let sphere = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.6)).unwrap());
@@ -525,7 +531,29 @@ fn two_objects_frame_with(settings: NlstSettings, expected: usize) -> (Image, us
         }
     }
     let shot = capture(&mut app, &image, 1);
-    (shot, app.world().resource::<NlstDiagnostics>().specialised_traces)
+    (shot, app.world().resource::<NlstDiagnostics>().clone())
+}
+
+#[test]
+fn rasterised_start_points_draw_what_the_hull_walk_draws() {
+    // The grabbed capsule's first segments from its hull rasterised from the
+    // camera, or from the BVH walk: the same image (the rigid sphere needs
+    // no start points either way).
+    let (walked, off) = two_objects_diagnostics(NlstSettings { rasterise_starts: false, ..default() }, 2);
+    let (rasterised, on) = two_objects_diagnostics(NlstSettings::default(), 2);
+    save(&rasterised, concat!(env!("CARGO_TARGET_TMPDIR"), "/plugin_rasterised_starts.png"));
+    assert_eq!((off.traces, off.rasterised_traces), (2, 0), "the setting off: no raster");
+    assert_eq!((on.traces, on.rasterised_traces), (2, 1), "the deformed object's starts are rasterised");
+    let red = (0..64)
+        .flat_map(|y| (0..64).map(move |x| (x, y)))
+        .filter(|&(x, y)| pixel(&rasterised, x, y)[..3] == [255, 0, 0])
+        .count();
+    assert!(red > 50, "the deformed capsule is drawn ({red} pixels)");
+    let differ = (0..64)
+        .flat_map(|y| (0..64).map(move |x| (x, y)))
+        .filter(|&(x, y)| pixel(&walked, x, y) != pixel(&rasterised, x, y))
+        .count();
+    assert_eq!(differ, 0, "{differ} of 4096 pixels differ between rasterised and walked start points");
 }
 
 #[test]

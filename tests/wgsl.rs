@@ -35,6 +35,23 @@ fn the_baseline_tracer_validates() {
 }
 
 #[test]
+fn the_hull_raster_validates_for_entries_and_exits() {
+    for exits in [false, true] {
+        let source = bevy_nlst::shaders::hull_raster_shader(exits);
+        let module = validate(&source).unwrap_or_else(|e| panic!("hull_raster.wgsl does not validate:\n{e}"));
+        for (name, stage) in [
+            ("raster_vertex", naga::ShaderStage::Vertex),
+            ("raster_triangle", naga::ShaderStage::Fragment),
+            ("raster_behind_nearest", naga::ShaderStage::Fragment),
+        ] {
+            assert!(module.entry_points.iter().any(|e| e.name == name && e.stage == stage), "{name}");
+        }
+        // The def picks the side: exactly one of the two constants is there.
+        assert_eq!(source.contains("RASTER_ENTRIES: bool = false"), exits);
+    }
+}
+
+#[test]
 fn the_hull_update_and_the_rectangles_validate() {
     let module = validate(&hull_update_shader()).unwrap_or_else(|e| panic!("hull_update.wgsl does not validate:\n{e}"));
     for name in ["deform_vertices", "refit_chunks", "refit_nodes"] {

@@ -6,6 +6,7 @@
 //! composites the view's SDF pixels into its colour and depth in one draw.
 
 mod extract;
+mod hull_raster;
 mod pass;
 mod pipelines;
 mod prepare;
@@ -28,6 +29,7 @@ pub(crate) struct NlstShaders {
     pub hull_update: Handle<Shader>,
     pub rects: Handle<Shader>,
     pub composite: Handle<Shader>,
+    pub hull_raster: Handle<Shader>,
 }
 
 /// Adds the render-world half of [`crate::NlstPlugin`].
@@ -49,6 +51,10 @@ impl Plugin for NlstRenderPlugin {
             rects: shaders.add(Shader::from_wgsl(crate::shaders::rects_shader(), "bevy_nlst/rects.wgsl")),
             composite: shaders
                 .add(Shader::from_wgsl(crate::shaders::composite_shader_with_directives(), "bevy_nlst/composite.wgsl")),
+            hull_raster: shaders.add(Shader::from_wgsl(
+                crate::shaders::hull_raster_shader_with_directives(),
+                "bevy_nlst/hull_raster.wgsl",
+            )),
         };
         let time = timing::RenderCpuTime::default();
         app.insert_resource(time.clone())

@@ -10,6 +10,7 @@ use bevy::render::renderer::{RenderContext, ViewQuery};
 use bevy::render::view::{ViewDepthTexture, ViewTarget, ViewUniformOffset};
 use nlst::gpu::TRACE_PARAMS_BYTES;
 
+use super::hull_raster;
 use super::pipelines::NlstPipelines;
 use super::prepare::NlstViewPasses;
 
@@ -43,20 +44,40 @@ pub(crate) fn nlst_pass(
         pass.set_bind_group(0, &passes.rects_bind_group, &[]);
         pass.dispatch_workgroups((passes.objects.len() as u32).div_ceil(64), 1, 1);
     }
-    {
+    // Per object its trace; before it, for a deformed object in a
+    // perspective view, the raster of its hull (its start points), which ends
+    // the compute pass that the traces before it share.
+    let raster = pipelines.raster.ready(&pipeline_cache);
+    let mut k = 0;
+    while k < passes.objects.len() {
+        if let Some(draw) = &passes.objects[k].2 {
+            // Prepared for a raster that has compiled: it stays compiled.
+            let Some(raster) = raster else {
+                k += 1;
+                continue;
+            };
+            hull_raster::encode(ctx.command_encoder(), raster, &passes.raster_targets, &passes.raster, draw, k);
+        }
         let mut pass = ctx
             .command_encoder()
             .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_trace"), timestamp_writes: None });
+        pass.set_bind_group(2, &passes.starts_bind_group, &[]);
         let mut current = None;
-        for (k, (object, pipeline)) in passes.objects.iter().enumerate() {
-            let Some(trace) = pipeline_cache.get_compute_pipeline(*pipeline) else { continue };
-            if current != Some(*pipeline) {
-                pass.set_pipeline(trace);
-                current = Some(*pipeline);
+        loop {
+            let (object, pipeline, _) = &passes.objects[k];
+            if let Some(trace) = pipeline_cache.get_compute_pipeline(*pipeline) {
+                if current != Some(*pipeline) {
+                    pass.set_pipeline(trace);
+                    current = Some(*pipeline);
+                }
+                pass.set_bind_group(0, object, &[]);
+                pass.set_bind_group(1, &passes.trace_bind_group, &[k as u32 * TRACE_PARAMS_BYTES as u32]);
+                pass.dispatch_workgroups_indirect(&passes.args, 12 * k as u64);
             }
-            pass.set_bind_group(0, object, &[]);
-            pass.set_bind_group(1, &passes.trace_bind_group, &[k as u32 * TRACE_PARAMS_BYTES as u32]);
-            pass.dispatch_workgroups_indirect(&passes.args, 12 * k as u64);
+            k += 1;
+            if k == passes.objects.len() || passes.objects[k].2.is_some() {
+                break;
+            }
         }
     }
     let color = [Some(target.get_color_attachment())];

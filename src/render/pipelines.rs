@@ -74,6 +74,8 @@ pub(crate) struct NlstPipelines {
     pub rects: CachedComputePipelineId,
     baseline_shader: Handle<Shader>,
     composite_shader: Handle<Shader>,
+    /// The hull raster for NLST's start points.
+    pub raster: super::hull_raster::HullRasterPipelines,
 }
 
 impl NlstPipelines {
@@ -125,15 +127,21 @@ impl NlstPipelines {
                 _ => generic,
             };
         }
+        let layout = self.trace_layouts();
         *self.baseline_trace.get_or_insert_with(|| {
             pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
                 label: Some("nlst_baseline_trace".into()),
-                layout: vec![self.object_layout.clone(), self.trace_layout.clone()],
+                layout,
                 shader: self.baseline_shader.clone(),
                 entry_point: Some("trace_main".into()),
                 ..default()
             })
         })
+    }
+
+    /// Every tracer's bind groups: the object, the view, the rasterised starts.
+    fn trace_layouts(&self) -> Vec<BindGroupLayoutDescriptor> {
+        vec![self.object_layout.clone(), self.trace_layout.clone(), self.raster.starts_layout.clone()]
     }
 
     /// Queues the NLST tracer of `shader` for objects with deformer `kinds`.
@@ -147,7 +155,7 @@ impl NlstPipelines {
         let shader_defs = crate::shaders::trace_shader_defs(kinds).into_iter().map(ShaderDefVal::from).collect();
         pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
             label: Some(format!("nlst_trace_{label}_{kinds:02x}").into()),
-            layout: vec![self.object_layout.clone(), self.trace_layout.clone()],
+            layout: self.trace_layouts(),
             shader,
             shader_defs,
             entry_point: Some("trace_main".into()),
@@ -339,6 +347,7 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
         rects,
         baseline_shader: shaders.baseline_trace.clone(),
         composite_shader: shaders.composite.clone(),
+        raster: super::hull_raster::HullRasterPipelines::queue(&shaders.hull_raster, &pipeline_cache),
     });
 }
 

@@ -18,6 +18,7 @@ use bevy::render::view::{ExtractedView, Msaa, ViewTarget, ViewUniforms};
 use nlst::gpu::{GpuTraceParams, TRACE_PARAMS_BYTES, f32_bytes, gpu_gradient_step, trace_method, u32_bytes};
 
 use super::extract::ExtractedSdfObjects;
+use super::hull_raster::{RasterDraw, RasterTargets, RasterView};
 use super::pipelines::{CompositeKey, CompositeUniform, NlstPipelines, SpecialisedProgram};
 use super::timing::RenderCpuTime;
 use crate::settings::NlstDebugView;
@@ -31,6 +32,8 @@ pub(crate) struct CachedObject {
     floats: Buffer,
     deformed: Buffer,
     pub bind_group: BindGroup,
+    /// Its hull's triangles for the start-point raster.
+    raster: RasterDraw,
     /// Where its deformed bounds go in [`ObjectBounds`].
     pub bounds_slot: u32,
     /// The GPU hull update has yet to run for the current stack.
@@ -131,6 +134,18 @@ pub(crate) fn prepare_objects(
                 deformed.as_entire_binding(),
             )),
         );
+        let raster = RasterDraw {
+            object: device.create_bind_group(
+                "nlst_raster_object",
+                &pipeline_cache.get_bind_group_layout(&pipelines.raster.object_layout),
+                &BindGroupEntries::sequential((
+                    words.as_entire_binding(),
+                    layout.as_entire_binding(),
+                    deformed.as_entire_binding(),
+                )),
+            ),
+            triangles: o.gpu.layout.hull_triangle_count,
+        };
         let bytes = words.size() + floats.size() + layout.size() + deformed.size();
         let bounds_slot = match cache.0.remove(&o.entity) {
             Some(old) => old.bounds_slot,
@@ -144,6 +159,7 @@ pub(crate) fn prepare_objects(
                 floats,
                 deformed,
                 bind_group,
+                raster,
                 bounds_slot,
                 stale: true,
                 ready: false,
@@ -233,8 +249,14 @@ pub(crate) fn update_hulls_on_gpu(
 #[derive(Component)]
 pub(crate) struct NlstViewPasses {
     /// Per traced object, in entry order (entry `k`'s parameters are at
-    /// `k·512`): its object bind group and trace pipeline.
-    pub objects: Vec<(BindGroup, CachedComputePipelineId)>,
+    /// `k·512`): its object bind group and trace pipeline, and its hull's
+    /// triangles where its start points are rasterised.
+    pub objects: Vec<(BindGroup, CachedComputePipelineId, Option<RasterDraw>)>,
+    /// The tracers' bind group 2 (the rasterised starts).
+    pub starts_bind_group: BindGroup,
+    /// The raster passes' view bind groups and images.
+    pub raster: RasterView,
+    pub raster_targets: RasterTargets,
     pub composite_pipeline: CachedRenderPipelineId,
     pub rects_bind_group: BindGroup,
     pub trace_bind_group: BindGroup,
@@ -256,6 +278,7 @@ pub(crate) struct ViewBuffers {
     count: Buffer,
     materials: Buffer,
     composite: UniformBuffer<CompositeUniform>,
+    raster: RasterTargets,
 }
 
 #[derive(Resource, Default)]
@@ -276,7 +299,8 @@ impl ViewBuffers {
         let all =
             [&self.hit, &self.info, &self.owner, &self.params, &self.rects, &self.args, &self.count, &self.materials];
         let composite = self.composite.buffer().map_or(0, |b| b.size());
-        (all.len() + 1, all.iter().map(|b| b.size()).sum::<u64>() + composite)
+        let raster = RasterTargets::bytes(self.size);
+        (all.len() + 1, all.iter().map(|b| b.size()).sum::<u64>() + composite + raster)
     }
 
     fn new(device: &RenderDevice, size: UVec2, capacity: u32) -> Self {
@@ -298,6 +322,7 @@ impl ViewBuffers {
             count: new_buffer(device, "nlst_count", 16, BufferUsages::UNIFORM | BufferUsages::COPY_DST),
             materials: new_buffer(device, "nlst_materials", n * 48, written),
             composite: UniformBuffer::default(),
+            raster: RasterTargets::new(device, size),
         }
     }
 }
@@ -397,6 +422,12 @@ pub(crate) fn prepare_views(
             (None, Some(m)) => m,
             _ => projection * view.world_from_view.to_matrix().inverse(),
         };
+        // NLST's start points rasterised: perspective views, once the raster's
+        // pipelines have compiled (until then the tracer walks the hull).
+        let rasterise = objects.settings.rasterise_starts
+            && !orthographic
+            && method == trace_method::NLST
+            && pipelines.raster.ready(&pipeline_cache).is_some();
         let mut params: Vec<u32> = Vec::with_capacity(traced.len() * (TRACE_PARAMS_BYTES / 4) as usize);
         let mut materials: Vec<f32> = Vec::with_capacity(traced.len() * 12);
         for (k, (o, c)) in traced.iter().enumerate() {
@@ -432,6 +463,8 @@ pub(crate) fn prepare_views(
                     eye.to_array(),
                     &nlst::glam::DAffine3::from_cols_array(&o.world_from_object.to_cols_array().map(f64::from)),
                 ),
+                raster_starts: (rasterise && c.kinds != 0) as u32,
+                clip_from_view: projection.to_cols_array(),
             };
             params.extend(p.to_words());
             // `CompositeMaterial` of composite.wgsl: base colour, emissive, (roughness, metallic, unlit, 0).
@@ -504,7 +537,7 @@ pub(crate) fn prepare_views(
             "nlst_trace",
             &pipeline_cache.get_bind_group_layout(&pipelines.trace_layout),
             &BindGroupEntries::sequential((
-                params_entry,
+                params_entry.clone(),
                 entry.hit.as_entire_binding(),
                 entry.info.as_entire_binding(),
                 entry.owner.as_entire_binding(),
@@ -526,16 +559,31 @@ pub(crate) fn prepare_views(
             )),
         );
         let (specialise, limit) = (objects.settings.specialise_programs, objects.settings.max_specialised_programs);
-        let view_traces = traced
+        let view_traces: Vec<_> = traced
             .iter()
             .map(|(_, c)| {
                 let program = specialise.then_some((&c.program, limit));
-                (c.bind_group.clone(), pipelines.trace_for(method, c.kinds, program, &mut pipeline_cache))
+                let raster = (rasterise && c.kinds != 0).then(|| c.raster.clone());
+                (c.bind_group.clone(), pipelines.trace_for(method, c.kinds, program, &mut pipeline_cache), raster)
             })
             .collect();
+        let layout = |l: &BindGroupLayoutDescriptor| pipeline_cache.get_bind_group_layout(l);
+        let starts_bind_group = entry.raster.starts_bind_group(&device, &layout(&pipelines.raster.starts_layout));
+        let raster = RasterView {
+            params: device.create_bind_group(
+                "nlst_raster_params",
+                &layout(&pipelines.raster.params_layout),
+                &BindGroupEntries::single(params_entry.clone()),
+            ),
+            behind: entry.raster.behind_bind_group(&device, &layout(&pipelines.raster.behind_layout)),
+        };
         time.add_specialised(std::mem::take(&mut pipelines.specialised_in_use));
+        time.add_rasterised(view_traces.iter().filter(|(_, _, raster)| raster.is_some()).count());
         commands.entity(view_entity).insert(NlstViewPasses {
             objects: view_traces,
+            starts_bind_group,
+            raster,
+            raster_targets: entry.raster.clone(),
             composite_pipeline,
             rects_bind_group,
             trace_bind_group,

@@ -20,6 +20,8 @@ pub(crate) struct RenderFrame {
     pub traces: usize,
     /// Of these, the traces that ran their object's specialised tracer.
     pub specialised_traces: usize,
+    /// Of these, the traces whose start points came from the rasterised hull.
+    pub rasterised_traces: usize,
     /// GPU buffers the plugin holds, and their bytes (objects and views).
     pub gpu_buffers: usize,
     /// Bytes of [`Self::gpu_buffers`].
@@ -45,6 +47,11 @@ impl RenderCpuTime {
     /// Counts object traces that run their specialised tracer this frame.
     pub fn add_specialised(&self, traces: usize) {
         self.0.lock().unwrap_or_else(|e| e.into_inner())[0].specialised_traces += traces;
+    }
+
+    /// Counts object traces with rasterised start points this frame.
+    pub fn add_rasterised(&self, traces: usize) {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())[0].rasterised_traces += traces;
     }
 
     /// Counts object traces queued this frame.
@@ -76,6 +83,7 @@ pub(crate) fn read_render_cpu_time(time: Res<RenderCpuTime>, mut diagnostics: Re
     diagnostics.render_cpu_ms = last.cpu_ms;
     diagnostics.traces = last.traces;
     diagnostics.specialised_traces = last.specialised_traces;
+    diagnostics.rasterised_traces = last.rasterised_traces;
     diagnostics.gpu_buffers = last.gpu_buffers;
     diagnostics.gpu_bytes = last.gpu_bytes;
 }

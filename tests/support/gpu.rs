@@ -1,13 +1,16 @@
 //! A headless wgpu device (lavapipe in CI) running the plugin's tracing shader
 //! on an encoded object: the GPU side of the GPU–CPU parity tests.
 
-use bevy_nlst::nlst::gpu::{GpuObject, GpuTraceParams, f32_bytes, u32_bytes};
+use bevy_nlst::nlst::gpu::{GpuObject, GpuTraceParams, INFO_FORCED_BIT, INFO_RASTER_BIT, f32_bytes, u32_bytes};
 use wgpu::util::DeviceExt;
 
 // A child module, so the examples that include this file get it too.
 #[path = "device.rs"]
 pub mod device;
+#[path = "hull_raster.rs"]
+pub mod hull_raster;
 use device::{compute_entry, storage, uniform, vulkan_device};
+use hull_raster::HullRaster;
 
 pub struct Gpu {
     pub device: wgpu::Device,
@@ -20,6 +23,10 @@ pub struct Gpu {
     deform_vertices: wgpu::ComputePipeline,
     refit_chunks: wgpu::ComputePipeline,
     refit_nodes: wgpu::ComputePipeline,
+    raster: HullRaster,
+    /// NLST's first segments from the rasterised hull in perspective views
+    /// (as the plugin traces them); false: from the BVH walk alone.
+    pub raster_starts: bool,
 }
 
 /// What the shader wrote for one pixel.
@@ -31,6 +38,8 @@ pub struct GpuPixel {
     pub segment: u32,
     /// NLST stepped across a jump in J with a forced substep.
     pub forced: bool,
+    /// The first segment came from the rasterised hull (or it showed none).
+    pub rasterised: bool,
     pub steps: u32,
     pub sdf_evals: u32,
     pub jac_evals: u32,
@@ -72,9 +81,10 @@ impl Gpu {
             entry(3, storage(false)),
             entry(4, storage(true)),
         ]);
+        let raster = HullRaster::new(&device);
         let trace_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: None,
-            bind_group_layouts: &[Some(&object_layout), Some(&view_layout)],
+            bind_group_layouts: &[Some(&object_layout), Some(&view_layout), Some(&raster.starts_layout)],
             immediate_size: 0,
         });
         let update_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -98,7 +108,14 @@ impl Gpu {
             deform_vertices,
             refit_chunks,
             refit_nodes,
+            raster,
+            raster_starts: true,
         }
+    }
+
+    /// As [`Self::with_trace_shader`], NLST's segments from the BVH walk alone.
+    pub fn walking(trace_source: String) -> Gpu {
+        Gpu { raster_starts: false, ..Self::with_trace_shader(trace_source) }
     }
 
     /// The pipeline of `params.method` (the baselines' compiled on first use).
@@ -108,7 +125,11 @@ impl Gpu {
             self.baseline.get_or_init(|| {
                 let layout = self.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                     label: None,
-                    bind_group_layouts: &[Some(&self.object_layout), Some(&self.view_layout)],
+                    bind_group_layouts: &[
+                        Some(&self.object_layout),
+                        Some(&self.view_layout),
+                        Some(&self.raster.starts_layout),
+                    ],
                     immediate_size: 0,
                 });
                 compile(&self.device, &layout, bevy_nlst::shaders::baseline_trace_shader(), "trace_main", &self.adapter)
@@ -161,6 +182,15 @@ impl Gpu {
             usage: storage | wgpu::BufferUsages::COPY_SRC,
             mapped_at_creation: false,
         });
+        // The rasterised hull gives NLST's first segments in perspective views
+        // of deformed objects, as in the plugin.
+        let mut params = *params;
+        let rasterised = self.raster_starts
+            && params.method == bevy_nlst::nlst::gpu::trace_method::NLST
+            && params.orthographic == 0
+            && object.deformer_kinds() != 0;
+        params.raster_starts = rasterised as u32;
+        let params = &params;
         let uniforms = self.buffer(&u32_bytes(&params.to_words()), uniform);
         // The whole image is one rectangle (the plugin's come from rects.wgsl).
         let rect = self.buffer(&u32_bytes(&[0, 0, params.size[0], params.size[1]]), storage);
@@ -206,11 +236,17 @@ impl Gpu {
             pass.set_bind_group(0, &g0, &[]);
             pass.dispatch_workgroups(count.div_ceil(64).max(1), 1, 1);
         }
+        let targets = self.raster.targets(&self.device, params.size);
         let trace_pass = |encoder: &mut wgpu::CommandEncoder| {
+            if rasterised {
+                let triangles = object.layout.hull_triangle_count;
+                self.raster.encode(&self.device, encoder, &targets, &words, &layout, &deformed, &uniforms, triangles);
+            }
             let mut pass = encoder.begin_compute_pass(&Default::default());
             pass.set_pipeline(pipeline);
             pass.set_bind_group(0, &g0, &[]);
             pass.set_bind_group(1, &g1, &[]);
+            pass.set_bind_group(2, &targets.starts, &[]);
             pass.dispatch_workgroups(params.size[0].div_ceil(8), params.size[1].div_ceil(8), 1);
         };
         trace_pass(&mut encoder);
@@ -242,8 +278,9 @@ impl Gpu {
                 t: f32::from_bits(h[4 * k]),
                 normal: [f32::from_bits(h[4 * k + 1]), f32::from_bits(h[4 * k + 2]), f32::from_bits(h[4 * k + 3])],
                 outcome: i[4 * k] & 0xff,
-                segment: (i[4 * k] & !bevy_nlst::nlst::gpu::INFO_FORCED_BIT) >> 8,
-                forced: i[4 * k] & bevy_nlst::nlst::gpu::INFO_FORCED_BIT != 0,
+                segment: (i[4 * k] & !(INFO_FORCED_BIT | INFO_RASTER_BIT)) >> 8,
+                forced: i[4 * k] & INFO_FORCED_BIT != 0,
+                rasterised: i[4 * k] & INFO_RASTER_BIT != 0,
                 steps: i[4 * k + 1],
                 sdf_evals: i[4 * k + 2],
                 jac_evals: i[4 * k + 3],

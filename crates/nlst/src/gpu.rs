@@ -27,6 +27,11 @@ pub const REFIT_CHUNK: u32 = 1024;
 /// `J` with a forced substep ([`crate::trace::TraceStats::forced_steps`]).
 pub const INFO_FORCED_BIT: u32 = 1 << 24;
 
+/// The info word's bit where the pixel's first segment came from the
+/// rasterised hull, or the raster showed that the ray meets no hull
+/// triangle (no BVH walk: [`GpuTraceParams::raster_starts`]).
+pub const INFO_RASTER_BIT: u32 = 1 << 25;
+
 /// The gradient stencil step on the GPU for a shape of `size`: f32 needs a
 /// coarser step than the CPU's f64 one.
 pub fn gpu_gradient_step(size: f64) -> f32 {
@@ -514,6 +519,14 @@ crate::gpu_struct::gpu_struct! {
         /// object and camera far from the world's origin keep f32's precision
         /// relative to each other (the object is rebased, docs/design.md).
         pub eye_object: [f32; 3],
+        /// 1 where the view's pixels hold this object's rasterised hull (the
+        /// triangles of the nearest entry and exit, and of the entry behind
+        /// it: `hull_raster.wgsl`): NLST's first segment comes from them
+        /// instead of a BVH walk (docs/design.md, "Start points"). 0: walk.
+        pub raster_starts: u32,
+        /// The projection (clip space from view space), column-major: where the
+        /// hull is rasterised. [`Self::view_from_clip`] is its inverse.
+        pub clip_from_view: [f32; 16],
     }
 }
 
@@ -604,6 +617,8 @@ impl GpuTraceParams {
             clip_from_world: identity,
             view_from_clip: clip_from_view.inverse().as_mat4().to_cols_array(),
             eye_object: f(camera.eye),
+            raster_starts: 0,
+            clip_from_view: clip_from_view.as_mat4().to_cols_array(),
         }
     }
 
@@ -645,6 +660,7 @@ pub fn wgsl_definitions_all() -> String {
         s.push_str(&format!("const {name}: u32 = {v}u;\n"));
     }
     s.push_str(&format!("const INFO_FORCED_BIT: u32 = {INFO_FORCED_BIT}u;\n"));
+    s.push_str(&format!("const INFO_RASTER_BIT: u32 = {INFO_RASTER_BIT}u;\n"));
     s.push_str(&layer_layout::wgsl());
     s.push_str(&format!("const SKIN_FALLBACK_INFLUENCE: f32 = {:?};\n", crate::deform::FALLBACK_INFLUENCE as f32));
     s.push_str(&format!("const SKIN_FALLBACK_POWER: f32 = {:?};\n", crate::deform::FALLBACK_POWER as f32));

@@ -1,0 +1,230 @@
+//! NLST's start points from the deformed hull rasterised from the camera
+//! (`hull_raster.wgsl`, docs/design.md "Start points"): per deformed object
+//! in a perspective view, three depth-tested passes of its triangles write the
+//! triangle of the nearest entry, of the nearest exit and of the entry behind
+//! the first, per pixel; the tracer (`raster_starts.wgsl`, its bind group 2)
+//! takes its first segment from them instead of walking the BVH.
+
+use bevy::prelude::*;
+use bevy::render::render_resource::binding_types::{
+    storage_buffer_read_only_sized, texture_2d, texture_depth_2d, uniform_buffer_sized,
+};
+use bevy::render::render_resource::*;
+use bevy::render::renderer::RenderDevice;
+use nlst::gpu::TRACE_PARAMS_BYTES;
+use std::num::NonZeroU64;
+
+const TRIANGLE_FORMAT: TextureFormat = TextureFormat::R32Uint;
+const DEPTH_FORMAT: TextureFormat = TextureFormat::Depth32Float;
+
+/// The layouts and the three passes' pipelines.
+pub(crate) struct HullRasterPipelines {
+    /// Per object: its triangles (words), layout and deformed vertices.
+    pub object_layout: BindGroupLayoutDescriptor,
+    /// Per view: the objects' trace parameters (dynamic offset).
+    pub params_layout: BindGroupLayoutDescriptor,
+    /// Per view: the entries pass's depth, read by the third pass.
+    pub behind_layout: BindGroupLayoutDescriptor,
+    /// Per view: the three triangle images, the tracer's bind group 2.
+    pub starts_layout: BindGroupLayoutDescriptor,
+    entries: CachedRenderPipelineId,
+    exits: CachedRenderPipelineId,
+    behind: CachedRenderPipelineId,
+}
+
+impl HullRasterPipelines {
+    pub fn queue(shader: &Handle<Shader>, pipeline_cache: &PipelineCache) -> Self {
+        let vertex = ShaderStages::VERTEX;
+        let object_layout = BindGroupLayoutDescriptor::new(
+            "nlst_raster_object_layout",
+            &BindGroupLayoutEntries::sequential(
+                vertex,
+                (
+                    storage_buffer_read_only_sized(false, None),
+                    uniform_buffer_sized(false, None),
+                    storage_buffer_read_only_sized(false, None),
+                ),
+            ),
+        );
+        let params_layout = BindGroupLayoutDescriptor::new(
+            "nlst_raster_params_layout",
+            &BindGroupLayoutEntries::single(vertex, uniform_buffer_sized(true, NonZeroU64::new(TRACE_PARAMS_BYTES))),
+        );
+        let behind_layout = BindGroupLayoutDescriptor::new(
+            "nlst_raster_behind_layout",
+            &BindGroupLayoutEntries::single(ShaderStages::FRAGMENT, texture_depth_2d()),
+        );
+        let uint = || texture_2d(TextureSampleType::Uint);
+        let starts_layout = BindGroupLayoutDescriptor::new(
+            "nlst_raster_starts_layout",
+            &BindGroupLayoutEntries::sequential(ShaderStages::COMPUTE, (uint(), uint(), uint())),
+        );
+        let pipeline = |label: &'static str, exits: bool, fragment: &'static str, behind: bool| {
+            let mut layout = vec![object_layout.clone(), params_layout.clone()];
+            if behind {
+                layout.push(behind_layout.clone());
+            }
+            let shader_defs: Vec<bevy::shader::ShaderDefVal> =
+                if exits { vec!["NLST_RASTER_EXITS".into()] } else { vec![] };
+            pipeline_cache.queue_render_pipeline(RenderPipelineDescriptor {
+                label: Some(label.into()),
+                layout,
+                vertex: VertexState {
+                    shader: shader.clone(),
+                    entry_point: Some("raster_vertex".into()),
+                    shader_defs: shader_defs.clone(),
+                    ..default()
+                },
+                fragment: Some(FragmentState {
+                    shader: shader.clone(),
+                    entry_point: Some(fragment.into()),
+                    shader_defs,
+                    targets: vec![Some(ColorTargetState {
+                        format: TRIANGLE_FORMAT,
+                        blend: None,
+                        write_mask: ColorWrites::ALL,
+                    })],
+                }),
+                // Reverse Z: the nearest crossing has the greatest depth.
+                depth_stencil: Some(DepthStencilState {
+                    format: DEPTH_FORMAT,
+                    depth_write_enabled: Some(true),
+                    depth_compare: Some(CompareFunction::Greater),
+                    stencil: default(),
+                    bias: default(),
+                }),
+                ..default()
+            })
+        };
+        HullRasterPipelines {
+            entries: pipeline("nlst_raster_entries", false, "raster_triangle", false),
+            exits: pipeline("nlst_raster_exits", true, "raster_triangle", false),
+            behind: pipeline("nlst_raster_behind", false, "raster_behind_nearest", true),
+            object_layout,
+            params_layout,
+            behind_layout,
+            starts_layout,
+        }
+    }
+
+    /// The three pipelines, once compiled.
+    pub fn ready<'a>(&self, pipeline_cache: &'a PipelineCache) -> Option<[&'a RenderPipeline; 3]> {
+        Some([
+            pipeline_cache.get_render_pipeline(self.entries)?,
+            pipeline_cache.get_render_pipeline(self.exits)?,
+            pipeline_cache.get_render_pipeline(self.behind)?,
+        ])
+    }
+}
+
+/// A view's images: a triangle per pixel for each pass, and the two depth
+/// buffers (the entries pass's is read by the third).
+#[derive(Clone)]
+pub(crate) struct RasterTargets {
+    entry: TextureView,
+    exit: TextureView,
+    second: TextureView,
+    entry_depth: TextureView,
+    depth: TextureView,
+}
+
+impl RasterTargets {
+    pub fn new(device: &RenderDevice, size: UVec2) -> Self {
+        let image = |label: &'static str, format: TextureFormat| {
+            device
+                .create_texture(&TextureDescriptor {
+                    label: Some(label),
+                    size: Extent3d { width: size.x.max(1), height: size.y.max(1), depth_or_array_layers: 1 },
+                    mip_level_count: 1,
+                    sample_count: 1,
+                    dimension: TextureDimension::D2,
+                    format,
+                    usage: TextureUsages::RENDER_ATTACHMENT | TextureUsages::TEXTURE_BINDING,
+                    view_formats: &[],
+                })
+                .create_view(&TextureViewDescriptor::default())
+        };
+        RasterTargets {
+            entry: image("nlst_raster_entry", TRIANGLE_FORMAT),
+            exit: image("nlst_raster_exit", TRIANGLE_FORMAT),
+            second: image("nlst_raster_second_entry", TRIANGLE_FORMAT),
+            entry_depth: image("nlst_raster_entry_depth", DEPTH_FORMAT),
+            depth: image("nlst_raster_depth", DEPTH_FORMAT),
+        }
+    }
+
+    /// Bytes of its images.
+    pub fn bytes(size: UVec2) -> u64 {
+        5 * 4 * size.x as u64 * size.y as u64
+    }
+
+    /// The tracer's bind group 2.
+    pub fn starts_bind_group(&self, device: &RenderDevice, layout: &BindGroupLayout) -> BindGroup {
+        device.create_bind_group(
+            "nlst_raster_starts",
+            layout,
+            &BindGroupEntries::sequential((&self.entry, &self.exit, &self.second)),
+        )
+    }
+
+    /// The third pass's bind group.
+    pub fn behind_bind_group(&self, device: &RenderDevice, layout: &BindGroupLayout) -> BindGroup {
+        device.create_bind_group("nlst_raster_behind", layout, &BindGroupEntries::single(&self.entry_depth))
+    }
+}
+
+/// What one object's raster needs: its bind group and triangle count.
+#[derive(Clone)]
+pub(crate) struct RasterDraw {
+    pub object: BindGroup,
+    pub triangles: u32,
+}
+
+/// A view's bind groups for the passes.
+pub(crate) struct RasterView {
+    pub params: BindGroup,
+    pub behind: BindGroup,
+}
+
+/// The three passes for view entry `k` (parameters at `k·512`).
+pub(crate) fn encode(
+    encoder: &mut CommandEncoder,
+    pipelines: [&RenderPipeline; 3],
+    targets: &RasterTargets,
+    view: &RasterView,
+    draw: &RasterDraw,
+    k: usize,
+) {
+    let offset = [k as u32 * TRACE_PARAMS_BYTES as u32];
+    let passes = [
+        (pipelines[0], &targets.entry, &targets.entry_depth, false),
+        (pipelines[1], &targets.exit, &targets.depth, false),
+        (pipelines[2], &targets.second, &targets.depth, true),
+    ];
+    for (pipeline, color, depth, behind) in passes {
+        let mut pass = encoder.begin_render_pass(&RenderPassDescriptor {
+            label: Some("nlst_hull_raster"),
+            color_attachments: &[Some(RenderPassColorAttachment {
+                view: color,
+                depth_slice: None,
+                resolve_target: None,
+                ops: Operations { load: LoadOp::Clear(default()), store: StoreOp::Store },
+            })],
+            depth_stencil_attachment: Some(RenderPassDepthStencilAttachment {
+                view: depth,
+                depth_ops: Some(Operations { load: LoadOp::Clear(0.0), store: StoreOp::Store }),
+                stencil_ops: None,
+            }),
+            timestamp_writes: None,
+            occlusion_query_set: None,
+            multiview_mask: None,
+        });
+        pass.set_pipeline(pipeline);
+        pass.set_bind_group(0, &draw.object, &[]);
+        pass.set_bind_group(1, &view.params, &offset);
+        if behind {
+            pass.set_bind_group(2, &view.behind, &[]);
+        }
+        pass.draw(0..3 * draw.triangles, 0..1);
+    }
+}

@@ -1,0 +1,199 @@
+//! The deformed hull rasterised for NLST's start points (`hull_raster.wgsl`),
+//! in plain wgpu as the plugin's render pass runs it: the three passes and the
+//! per-pixel triangle images the tracer reads (its bind group 2).
+
+/// The pipelines of the three passes and the layouts of their bindings.
+pub struct HullRaster {
+    object_layout: wgpu::BindGroupLayout,
+    params_layout: wgpu::BindGroupLayout,
+    peel_layout: wgpu::BindGroupLayout,
+    /// The tracer's bind group 2: the three triangle images.
+    pub starts_layout: wgpu::BindGroupLayout,
+    entries: wgpu::RenderPipeline,
+    exits: wgpu::RenderPipeline,
+    behind: wgpu::RenderPipeline,
+}
+
+/// A view's images: the triangle per pixel of each pass, and two depth buffers
+/// (the entries pass's is read by the third pass).
+pub struct RasterTargets {
+    entry: wgpu::TextureView,
+    exit: wgpu::TextureView,
+    second: wgpu::TextureView,
+    entry_depth: wgpu::TextureView,
+    depth: wgpu::TextureView,
+    /// The tracer's bind group 2.
+    pub starts: wgpu::BindGroup,
+}
+
+const TRIANGLE_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
+const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+
+fn entry(binding: u32, visibility: wgpu::ShaderStages, ty: wgpu::BindingType) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry { binding, visibility, ty, count: None }
+}
+
+fn texture(sample_type: wgpu::TextureSampleType) -> wgpu::BindingType {
+    wgpu::BindingType::Texture { sample_type, view_dimension: wgpu::TextureViewDimension::D2, multisampled: false }
+}
+
+impl HullRaster {
+    pub fn new(device: &wgpu::Device) -> HullRaster {
+        use super::device::{storage, uniform};
+        let vertex = wgpu::ShaderStages::VERTEX;
+        let layout = |entries: &[wgpu::BindGroupLayoutEntry]| {
+            device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: None, entries })
+        };
+        let object_layout =
+            layout(&[entry(0, vertex, storage(true)), entry(1, vertex, uniform()), entry(2, vertex, storage(true))]);
+        let params_layout = layout(&[entry(0, vertex, uniform())]);
+        let peel_layout = layout(&[entry(0, wgpu::ShaderStages::FRAGMENT, texture(wgpu::TextureSampleType::Depth))]);
+        let uint = texture(wgpu::TextureSampleType::Uint);
+        let compute = wgpu::ShaderStages::COMPUTE;
+        let starts_layout = layout(&[entry(0, compute, uint), entry(1, compute, uint), entry(2, compute, uint)]);
+        let modules = [false, true].map(|exits| {
+            device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some("hull raster"),
+                source: wgpu::ShaderSource::Wgsl(bevy_nlst::shaders::hull_raster_shader(exits).into()),
+            })
+        });
+        let pipeline = |entries: bool, fragment: &str, groups: &[Option<&wgpu::BindGroupLayout>]| {
+            let module = &modules[!entries as usize];
+            let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: None,
+                bind_group_layouts: groups,
+                immediate_size: 0,
+            });
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some("hull raster"),
+                layout: Some(&layout),
+                vertex: wgpu::VertexState {
+                    module,
+                    entry_point: Some("raster_vertex"),
+                    compilation_options: Default::default(),
+                    buffers: &[],
+                },
+                primitive: wgpu::PrimitiveState::default(),
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: DEPTH_FORMAT,
+                    depth_write_enabled: Some(true),
+                    depth_compare: Some(wgpu::CompareFunction::Greater),
+                    stencil: Default::default(),
+                    bias: Default::default(),
+                }),
+                multisample: Default::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module,
+                    entry_point: Some(fragment),
+                    compilation_options: Default::default(),
+                    targets: &[Some(wgpu::ColorTargetState {
+                        format: TRIANGLE_FORMAT,
+                        blend: None,
+                        write_mask: wgpu::ColorWrites::ALL,
+                    })],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let two = [Some(&object_layout), Some(&params_layout)];
+        let entries = pipeline(true, "raster_triangle", &two);
+        let exits = pipeline(false, "raster_triangle", &two);
+        let behind =
+            pipeline(true, "raster_behind_nearest", &[Some(&object_layout), Some(&params_layout), Some(&peel_layout)]);
+        HullRaster { object_layout, params_layout, peel_layout, starts_layout, entries, exits, behind }
+    }
+
+    /// Images of `size` pixels.
+    pub fn targets(&self, device: &wgpu::Device, size: [u32; 2]) -> RasterTargets {
+        let image = |format: wgpu::TextureFormat| {
+            device
+                .create_texture(&wgpu::TextureDescriptor {
+                    label: Some("hull raster"),
+                    size: wgpu::Extent3d { width: size[0].max(1), height: size[1].max(1), depth_or_array_layers: 1 },
+                    mip_level_count: 1,
+                    sample_count: 1,
+                    dimension: wgpu::TextureDimension::D2,
+                    format,
+                    usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+                    view_formats: &[],
+                })
+                .create_view(&Default::default())
+        };
+        let (entry, exit, second) = (image(TRIANGLE_FORMAT), image(TRIANGLE_FORMAT), image(TRIANGLE_FORMAT));
+        let starts = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("raster starts"),
+            layout: &self.starts_layout,
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: wgpu::BindingResource::TextureView(&entry) },
+                wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::TextureView(&exit) },
+                wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::TextureView(&second) },
+            ],
+        });
+        RasterTargets { entry, exit, second, entry_depth: image(DEPTH_FORMAT), depth: image(DEPTH_FORMAT), starts }
+    }
+
+    /// The three passes for one object: its buffers `words`, `layout` (the
+    /// uniform) and `deformed`, its `params` uniform, `triangles` of them.
+    #[allow(clippy::too_many_arguments)]
+    pub fn encode(
+        &self,
+        device: &wgpu::Device,
+        encoder: &mut wgpu::CommandEncoder,
+        targets: &RasterTargets,
+        words: &wgpu::Buffer,
+        layout: &wgpu::Buffer,
+        deformed: &wgpu::Buffer,
+        params: &wgpu::Buffer,
+        triangles: u32,
+    ) {
+        let group = |layout: &wgpu::BindGroupLayout, entries: &[wgpu::BindingResource]| {
+            let entries: Vec<wgpu::BindGroupEntry> = entries
+                .iter()
+                .enumerate()
+                .map(|(i, r)| wgpu::BindGroupEntry { binding: i as u32, resource: r.clone() })
+                .collect();
+            device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout, entries: &entries })
+        };
+        let object = group(
+            &self.object_layout,
+            &[words.as_entire_binding(), layout.as_entire_binding(), deformed.as_entire_binding()],
+        );
+        let view = group(&self.params_layout, &[params.as_entire_binding()]);
+        let peel = group(&self.peel_layout, &[wgpu::BindingResource::TextureView(&targets.entry_depth)]);
+        let passes = [
+            (&self.entries, &targets.entry, &targets.entry_depth, false),
+            (&self.exits, &targets.exit, &targets.depth, false),
+            (&self.behind, &targets.second, &targets.depth, true),
+        ];
+        for (pipeline, color, depth, behind) in passes {
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("hull raster"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: color,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: depth,
+                    depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(0.0), store: wgpu::StoreOp::Store }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_pipeline(pipeline);
+            pass.set_bind_group(0, &object, &[]);
+            pass.set_bind_group(1, &view, &[]);
+            if behind {
+                pass.set_bind_group(2, &peel, &[]);
+            }
+            pass.draw(0..3 * triangles, 0..1);
+        }
+    }
+}
