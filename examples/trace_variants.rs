@@ -43,7 +43,7 @@ fn main() {
         let kinds = object.deformer_kinds();
         let mut variants = vec![
             ("interpreter", shaders::trace_shader_for_kinds(kinds)),
-            ("specialised", shaders::specialised_trace_shader_for_kinds(&scene.sdf, kinds)),
+            ("specialised", shaders::specialised_trace_shader_for(&object).expect("valid")),
         ];
         if kinds == 0 {
             let walk = |s: String| s.replace("end_pixel(trace_rigid());", "end_pixel(trace_sphere());");

@@ -1,6 +1,8 @@
-// The deformation stack interpreter: mirrors crates/nlst/src/deform/, layer for
-// layer. Each kind's floats are read at the generated offsets <KIND>_<FIELD>
-// (nlst::gpu::layer_layout), where nlst::gpu::encode_layer writes them.
+// The deformer layers, one function `<kind>_layer(x, o)` per kind: mirrors
+// crates/nlst/src/deform/, layer for layer. Each kind's floats are read at the
+// generated offsets <KIND>_<FIELD> (nlst::gpu::layer_layout), where
+// nlst::gpu::encode_layer writes them; `o` is the layer's first float. The
+// stack of layers is deform_stack.wgsl.
 
 struct Deformed {
     p: vec3<f32>,
@@ -371,46 +373,4 @@ fn lattice_layer(x: vec3<f32>, o: u32) -> Deformed {
         }
     }
     return Deformed(x + u, IDENTITY3 + du);
-}
-
-// Pipelines for objects without some kinds of layer leave their cases out
-// (shader defs NLST_NO_<KIND>): the code of a layer kind an object does not
-// have costs lavapipe time even when it never runs.
-fn deform_layer(kind: u32, x: vec3<f32>, o: u32) -> Deformed {
-    switch kind {
-#ifndef NLST_NO_KELVINLET
-        case DEFORM_KELVINLET: { return kelvinlet_layer(x, o); }
-#endif
-#ifndef NLST_NO_SKIN
-        case DEFORM_SKIN: { return skin_layer(x, o); }
-#endif
-#ifndef NLST_NO_LATTICE
-        case DEFORM_LATTICE: { return lattice_layer(x, o); }
-#endif
-#ifndef NLST_NO_TWIST
-        case DEFORM_TWIST: { return twist_layer(x, o); }
-#endif
-#ifndef NLST_NO_BEND
-        case DEFORM_BEND: { return bend_layer(x, o); }
-#endif
-#ifndef NLST_NO_AFFINE
-        case DEFORM_AFFINE: { return affine_layer(x, o); }
-#endif
-        default: {
-            // Never identity: the pixel is flagged (trace.wgsl `end_pixel`).
-            unknown_encoding = true;
-            return Deformed(x, IDENTITY3);
-        }
-    }
-}
-
-// D(x̂) and J(x̂) of the whole stack, first layer first (stack.rs).
-fn deform(x: vec3<f32>) -> Deformed {
-    var d = Deformed(x, IDENTITY3);
-    for (var i = 0u; i < object_layout.deform_layer_count; i++) {
-        let h = object_layout.deform_layers + 2u * i;
-        let l = deform_layer(words[h], d.p, object_layout.deform_floats + words[h + 1u]);
-        d = Deformed(l.p, l.j * d.j);
-    }
-    return d;
 }

@@ -12,8 +12,12 @@ pub const SDF: &str = include_str!("../shaders/sdf.wgsl");
 /// `sdf_distance` for any program); a specialised shader puts
 /// [`nlst::sdf::SdfProgram::specialised_wgsl`] in its place.
 pub const SDF_PROGRAM: &str = include_str!("../shaders/sdf_program.wgsl");
-/// `deform.wgsl`: the deformation stack interpreter (`nlst::deform`).
+/// `deform.wgsl`: the deformer layers, one function per kind (`nlst::deform`).
 pub const DEFORM: &str = include_str!("../shaders/deform.wgsl");
+/// `deform_stack.wgsl`: the deformation stack interpreter (`nlst::deform::
+/// DeformStack`); a specialised tracer puts [`nlst::gpu::specialised_stack_wgsl`]
+/// in its place.
+pub const DEFORM_STACK: &str = include_str!("../shaders/deform_stack.wgsl");
 /// `hull.wgsl`: BVH traversal, crossings and segments (`nlst::hull`).
 pub const HULL: &str = include_str!("../shaders/hull.wgsl");
 /// `view_ray.wgsl`: a pixel's camera ray from the view's inverse projection
@@ -42,11 +46,12 @@ pub const COMPOSITE: &str = include_str!("../shaders/composite.wgsl");
 pub const COMPOSITE_OUTPUT: &str = include_str!("../shaders/composite_output.wgsl");
 
 /// The shared modules in dependency order, with their names.
-pub const MODULES: [(&str, &str); 7] = [
+pub const MODULES: [(&str, &str); 8] = [
     ("object", OBJECT),
     ("sdf", SDF),
     ("sdf_program", SDF_PROGRAM),
     ("deform", DEFORM),
+    ("deform_stack", DEFORM_STACK),
     ("hull", HULL),
     ("view_ray", VIEW_RAY),
     ("trace", TRACE),
@@ -61,18 +66,18 @@ pub fn compose(count: usize) -> String {
 /// As [`compose`], keeping the `#ifndef NLST_NO_<KIND>` lines that Bevy's
 /// shader preprocessor resolves per pipeline.
 fn compose_with_directives(count: usize) -> String {
-    compose_program(count, None)
+    compose_replacing(count, &[])
 }
 
-/// The first `count` modules with `sdf_program.wgsl` replaced by a generated
-/// program module, where one is given.
-fn compose_program(count: usize, program_module: Option<&str>) -> String {
+/// The first `count` modules, those named in `replacements` replaced by the
+/// generated module given with them.
+fn compose_replacing(count: usize, replacements: &[(&str, &str)]) -> String {
     let mut source = nlst::gpu::wgsl_definitions_all();
     for (name, module) in MODULES.iter().take(count) {
         source.push_str(&format!("\n// ---- {name}.wgsl ----\n"));
-        match program_module {
-            Some(function) if *name == "sdf_program" => source.push_str(function),
-            _ => source.push_str(module),
+        match replacements.iter().find(|(replaced, _)| replaced == name) {
+            Some((_, generated)) => source.push_str(generated),
+            None => source.push_str(module),
         }
     }
     source
@@ -115,6 +120,23 @@ pub fn trace_shader_for_kinds(kinds: u32) -> String {
 /// ([`specialised_trace_shader`]): what the plugin's specialised pipeline runs.
 pub fn specialised_trace_shader_for_kinds(program: &SdfProgram, kinds: u32) -> String {
     resolve(&specialised_trace_shader(program), &trace_shader_defs(kinds))
+}
+
+/// The tracer the plugin generates for an encoded object, in plain WGSL: its
+/// SDF program and its stack of layers written out
+/// ([`specialised_trace_shader_from`]), resolved for its deformer kinds.
+/// `None` where the encoding has no valid program or stack.
+pub fn specialised_trace_shader_for(object: &nlst::gpu::GpuObject) -> Option<String> {
+    let (code, constants) = object.sdf_program();
+    let program = nlst::sdf::specialised_wgsl(code, constants)?;
+    let stack = nlst::gpu::specialised_stack_wgsl(&object.layer_kinds())?;
+    Some(resolved_for_kinds(&specialised_trace_shader_from(&program, Some(&stack)), object.deformer_kinds()))
+}
+
+/// A tracing shader's directives resolved for objects whose deformer kinds
+/// are `kinds`, as the plugin's pipelines resolve them ([`trace_shader_defs`]).
+pub fn resolved_for_kinds(source: &str, kinds: u32) -> String {
+    resolve(source, &trace_shader_defs(kinds))
 }
 
 /// The `#ifdef` / `#ifndef` / `#else` / `#endif` blocks of `source` resolved
@@ -163,13 +185,17 @@ fn push_nlst(source: &mut String) {
 /// replaced by the program written out as straight-line code, its constants
 /// inlined ([`SdfProgram::specialised_wgsl`]).
 pub fn specialised_trace_shader(program: &SdfProgram) -> String {
-    specialised_trace_shader_from(&program.specialised_wgsl())
+    specialised_trace_shader_from(&program.specialised_wgsl(), None)
 }
 
 /// [`specialised_trace_shader`] from a generated program module
-/// ([`nlst::sdf::specialised_wgsl`]).
-pub fn specialised_trace_shader_from(program_module: &str) -> String {
-    let mut source = compose_program(MODULES.len(), Some(program_module));
+/// ([`nlst::sdf::specialised_wgsl`]) and, where given, a generated stack
+/// module ([`nlst::gpu::specialised_stack_wgsl`]) in place of the stack
+/// interpreter.
+pub fn specialised_trace_shader_from(program_module: &str, stack_module: Option<&str>) -> String {
+    let mut replacements = vec![("sdf_program", program_module)];
+    replacements.extend(stack_module.map(|stack| ("deform_stack", stack)));
+    let mut source = compose_replacing(MODULES.len(), &replacements);
     push_nlst(&mut source);
     source
 }
@@ -195,7 +221,7 @@ pub const HULL_UPDATE: &str = include_str!("../shaders/hull_update.wgsl");
 
 /// The GPU hull update: definitions, object, SDF and deform modules, entries.
 pub fn hull_update_shader() -> String {
-    let mut source = compose(4);
+    let mut source = compose(5);
     source.push_str("\n// ---- hull_update.wgsl ----\n");
     source.push_str(HULL_UPDATE);
     source

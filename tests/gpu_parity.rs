@@ -297,8 +297,9 @@ fn gpu_pipelines_without_the_unused_deformer_kinds_match_the_cpu() {
 
 #[test]
 fn gpu_specialised_tracers_match_the_cpu() {
-    // The plugin traces each program structure with its program written out
-    // as straight-line WGSL (the interpreter replaced), once that compiles.
+    // The plugin traces each program structure with its program and its stack
+    // of layers written out as straight-line WGSL (both interpreters
+    // replaced), once that compiles.
     let scenes: Vec<_> = ["twisted_bar", "lbs_chain", "layered_stack"]
         .iter()
         .map(|name| {
@@ -308,8 +309,8 @@ fn gpu_specialised_tracers_match_the_cpu() {
         .collect();
     for (name, scene) in &scenes {
         let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
-        let kinds = object.deformer_kinds();
-        let source = bevy_nlst::shaders::specialised_trace_shader_for_kinds(&scene.sdf, kinds);
+        let source = bevy_nlst::shaders::specialised_trace_shader_for(&object).unwrap();
+        assert!(!source.contains("fn deform_layer("), "{name}: the stack interpreter must be replaced");
         let gpu = Gpu::with_trace_shader(source);
         let cpu = scene.render(Method::Nlst, SIZE);
         let params =
@@ -317,8 +318,9 @@ fn gpu_specialised_tracers_match_the_cpu() {
         let pixels = gpu.trace(&object, &params);
         let p = parity(&cpu.pixels, &pixels, scene.object_size());
         println!(
-            "{name} (specialised, {} instructions): masks differ on {:.3}%, depth within 1e-3 on {:.2}% of {}",
+            "{name} (specialised, {} instructions, {} layers): masks differ on {:.3}%, depth within 1e-3 on {:.2}% of {}",
             scene.sdf.code().len(),
+            object.layout.deform_layer_count,
             p.hit_mask_differs_pct,
             p.depth_within_pct,
             p.both_hit
@@ -326,6 +328,26 @@ fn gpu_specialised_tracers_match_the_cpu() {
         assert!(p.both_hit > 500 && p.hit_mask_differs_pct <= 0.2 && p.depth_within_pct >= 99.5, "{name}");
         assert!(pixels.iter().all(|p| p.t.is_finite()), "{name}");
     }
+    // Negative control: the layered stack's layers written out in another
+    // order draw another image.
+    let (_, layered) = &scenes[2];
+    let object = GpuObject::encode(&layered.sdf, &layered.scene.deformations, &layered.hull);
+    let mut swapped = object.layer_kinds();
+    assert!(swapped.len() >= 2 && swapped[0] != swapped[1], "the layered stack has two kinds of layer first");
+    swapped.swap(0, 1);
+    let (code, constants) = object.sdf_program();
+    let source = bevy_nlst::shaders::resolved_for_kinds(
+        &bevy_nlst::shaders::specialised_trace_shader_from(
+            &bevy_nlst::nlst::sdf::specialised_wgsl(code, constants).unwrap(),
+            Some(&bevy_nlst::nlst::gpu::specialised_stack_wgsl(&swapped).unwrap()),
+        ),
+        object.deformer_kinds(),
+    );
+    let params =
+        GpuTraceParams::new(&layered.scene.camera, SIZE, SIZE, &layered.scene.trace, &layered.sdf, trace_method::NLST);
+    let cpu = layered.render(Method::Nlst, SIZE);
+    let q = parity(&cpu.pixels, &Gpu::with_trace_shader(source).trace(&object, &params), layered.object_size());
+    assert!(q.hit_mask_differs_pct > 1.0 || q.depth_within_pct < 90.0, "layers out of order must change the image");
     // Negative control: the twisted bar traced with the lbs chain's program
     // structure (its constants read as another shape's) is another image.
     let (_, bar) = &scenes[0];

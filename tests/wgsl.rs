@@ -138,6 +138,16 @@ fn every_specialised_tracer_validates() {
         );
         let module = validate(&source).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         assert!(module.entry_points.iter().any(|e| e.name == "trace_main"));
+        // With its stack of layers written out too, as the plugin generates it.
+        let kinds: Vec<u32> =
+            nlst::gpu::GpuStack::encode(&scene.deformations).headers.iter().step_by(2).copied().collect();
+        let generated = nlst::gpu::specialised_stack_wgsl(&kinds).expect("known kinds");
+        let source = bevy_nlst::shaders::resolved_for_kinds(
+            &bevy_nlst::shaders::specialised_trace_shader_from(&program.specialised_wgsl(), Some(&generated)),
+            u32::MAX,
+        );
+        assert!(!source.contains("fn deform_layer("), "{}: the stack interpreter is still in", path.display());
+        validate(&source).unwrap_or_else(|e| panic!("{} (stack written out): {e}", path.display()));
         checked += 1;
     }
     assert!(checked >= 5, "only {checked} scenes");

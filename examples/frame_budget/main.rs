@@ -285,10 +285,10 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
             trace_method::NLST,
         );
         // As the plugin does: a tracer without the deformer kinds the object
-        // lacks, the program written out (and the interpreter it draws with
-        // while that compiles).
+        // lacks, its program and stack written out (and the interpreter it
+        // draws with while that compiles).
         let kinds = object.deformer_kinds();
-        let tracer = gpu::Gpu::with_trace_shader(shaders::specialised_trace_shader_for_kinds(&prepared.sdf, kinds));
+        let tracer = gpu::Gpu::with_trace_shader(shaders::specialised_trace_shader_for(&object).expect("valid"));
         let ours = tracer.time_trace(&object, &params, repeats);
         let interpreter = gpu::Gpu::with_trace_shader(shaders::trace_shader_for_kinds(kinds));
         let interpreted = interpreter.time_trace(&object, &params, repeats);

@@ -56,7 +56,7 @@ pub(crate) struct NlstPipelines {
     /// The NLST tracer per set of deformer kinds (bits `1 << kind`): each
     /// pipeline leaves out the kinds its objects lack. Queued on first use.
     pub traces: HashMap<u32, CachedComputePipelineId>,
-    /// By deformer kinds and program hash, the program and its tracer: `None`
+    /// By deformer kinds and the hash of program and layers, their key and tracer: `None`
     /// where no shader could be generated.
     #[allow(clippy::type_complexity)]
     specialised: HashMap<(u32, u64), (Vec<u32>, Option<CachedComputePipelineId>)>,
@@ -171,38 +171,54 @@ impl NlstPipelines {
         program: &SpecialisedProgram,
         pipeline_cache: &mut PipelineCache,
     ) -> Option<CachedComputePipelineId> {
-        let Some(module) = program.module.as_deref() else {
+        let (Some(module), Some(stack)) = (program.module.as_deref(), program.stack.as_deref()) else {
             warn_once!("bevy_nlst: an SDF program could not be specialised; it is traced by the interpreter");
             return None;
         };
         self.specialised_shaders += 1;
         let n = self.specialised_shaders;
         let handle = Handle::<Shader>::from(bevy::asset::uuid::Uuid::from_u128(SPECIALISED_SHADER_IDS + n));
-        let source = crate::shaders::specialised_trace_shader_from(module);
+        let source = crate::shaders::specialised_trace_shader_from(module, Some(stack));
         let path = format!("bevy_nlst/trace_specialised_{n}.wgsl");
         pipeline_cache.set_shader(handle.id(), Shader::from_wgsl(source, path));
         Some(self.queue_trace(kinds, handle, &format!("program{n}"), pipeline_cache))
     }
 }
 
-/// An object's SDF program as a specialised tracer needs it (made when the
-/// object is uploaded, so a frame only looks its tracer up).
+/// What an object's specialised tracer is generated from: its SDF program
+/// and the kinds of its deformer layers in order (made when the object is
+/// uploaded, so a frame only looks its tracer up).
 pub(crate) struct SpecialisedProgram {
-    /// Instruction words, then the constants' bits: equal for equal programs.
+    /// Instruction words, the constants' bits, then the layer kinds: equal
+    /// for objects that can share a tracer.
     key: Vec<u32>,
     /// The hash of `key`.
     hash: u64,
     /// The generated program module; `None` where the program is invalid.
     module: Option<String>,
+    /// The generated stack module; `None` where a layer kind is unknown.
+    stack: Option<String>,
 }
 
 impl SpecialisedProgram {
     pub fn of(object: &nlst::gpu::GpuObject) -> Self {
         use std::hash::{BuildHasher, BuildHasherDefault, DefaultHasher};
         let (code, constants) = object.sdf_program();
-        let key: Vec<u32> = code.iter().copied().chain(constants.iter().map(|c| c.to_bits())).collect();
+        let layers = object.layer_kinds();
+        let key: Vec<u32> = code
+            .iter()
+            .copied()
+            .chain(constants.iter().map(|c| c.to_bits()))
+            .chain([u32::MAX])
+            .chain(layers.iter().copied())
+            .collect();
         let hash = BuildHasherDefault::<DefaultHasher>::default().hash_one(&key);
-        SpecialisedProgram { key, hash, module: nlst::sdf::specialised_wgsl(code, constants) }
+        SpecialisedProgram {
+            key,
+            hash,
+            module: nlst::sdf::specialised_wgsl(code, constants),
+            stack: nlst::gpu::specialised_stack_wgsl(&layers),
+        }
     }
 }
 

@@ -50,6 +50,9 @@ pub fn f32_bytes(floats: &[f32]) -> Vec<u8> {
 
 #[path = "gpu_layer_layout.rs"]
 pub mod layer_layout;
+#[path = "gpu_specialised_stack.rs"]
+mod specialised_stack;
+pub use specialised_stack::specialised_stack_wgsl;
 
 /// Deformer kinds as the GPU sees them.
 pub mod deformer_kind {
@@ -268,6 +271,12 @@ impl GpuObject {
         let l = &self.layout;
         (0..l.deform_layer_count)
             .fold(0, |mask, i| mask | 1u32 << self.words[(l.deform_layers + 2 * i) as usize].min(31))
+    }
+
+    /// The kinds of its deformer layers, first layer first.
+    pub fn layer_kinds(&self) -> Vec<u32> {
+        let l = &self.layout;
+        (0..l.deform_layer_count).map(|i| self.words[(l.deform_layers + 2 * i) as usize]).collect()
     }
 
     /// Whether `stack` has this object's stack's structure (the same layers and
