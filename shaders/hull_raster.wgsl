@@ -1,30 +1,23 @@
 // The deformed hull rasterised from the view, for NLST's start points
-// (docs/design.md, "Start points"): per pixel, the hull triangle of the
-// nearest entry, of the nearest exit, and of the nearest entry behind the
-// first; raster_starts.wgsl turns them into the ray's first segment. Three
-// passes of one vertex shader: entries, exits (shader def
-// `NLST_RASTER_EXITS`), and entries again with `raster_behind_nearest`, which keeps only
-// those farther than the first pass's depth. Written are triangle indices
-// plus one (0: none), never positions: the tracer recomputes each crossing
-// with the BVH walk's own ray/triangle test, so a rasterised start is the
-// walked one to the bit.
+// (docs/design.md, "Start points"). Two passes of one vertex shader, each
+// keeping the nearest fragment per pixel: the entries (triangles a ray from
+// the eye meets from outside), then (shader def `NLST_RASTER_NEXT`) the exits
+// and the entries behind the first pass's nearest, so what wins there is the
+// nearest exit unless an entry comes before it (RASTER_ENTRY_BIT). Written
+// are triangle indices plus one (0: none), never positions: the tracer
+// (raster_starts.wgsl) recomputes each crossing with the BVH walk's own
+// ray/triangle test, so a rasterised start is the walked one to the bit.
 
 @group(0) @binding(0) var<storage, read> words: array<u32>;
 @group(0) @binding(1) var<uniform> object_layout: GpuLayout;
 @group(0) @binding(2) var<storage, read> deformed: array<vec4<f32>>;
 @group(1) @binding(0) var<uniform> params: TraceParams;
-// The entries pass's depth (raster_behind_nearest only).
+// The entries pass's depth (the second pass only).
 @group(2) @binding(0) var nearest_entry_depth: texture_depth_2d;
-
-// Entries (the side a ray meets from outside) or exits.
-#ifdef NLST_RASTER_EXITS
-const RASTER_ENTRIES: bool = false;
-#else
-const RASTER_ENTRIES: bool = true;
-#endif
 
 struct RasterVertex {
     @invariant @builtin(position) position: vec4<f32>,
+    // Triangle index plus one, with RASTER_ENTRY_BIT for an entry.
     @location(0) @interpolate(flat) triangle: u32,
 }
 
@@ -42,9 +35,14 @@ fn raster_vertex(@builtin(vertex_index) index: u32) -> RasterVertex {
     // the triangle's plane sees the same side.
     let n = cross(b.xyz - a.xyz, c.xyz - a.xyz);
     let entry = dot(a.xyz - params.eye_object, n) < 0.0;
+#ifdef NLST_RASTER_NEXT
+    let drawn = true;
+#else
+    let drawn = entry;
+#endif
     // w = 0: a vertex the deformation sent to NaN or infinity (skipped by
-    // the walk too). Triangles of the other side collapse to one point.
-    if (a.w * b.w * c.w == 0.0 || entry != RASTER_ENTRIES) {
+    // the walk too). Triangles not drawn collapse to one point.
+    if (a.w * b.w * c.w == 0.0 || !drawn) {
         return RasterVertex(vec4<f32>(2.0, 2.0, 0.5, 1.0), 0u);
     }
     let p = deformed[words[base + index % 3u]].xyz;
@@ -58,21 +56,25 @@ fn raster_vertex(@builtin(vertex_index) index: u32) -> RasterVertex {
     // the view depth, z/w = near / depth).
     let scale = length(params.world_from_object[0].xyz);
     clip.z = 1e-6 * params.object_size * scale;
-    return RasterVertex(clip, triangle + 1u);
+    return RasterVertex(clip, (triangle + 1u) | select(0u, RASTER_ENTRY_BIT, entry));
 }
 
+// The entries pass.
 @fragment
 fn raster_triangle(v: RasterVertex) -> @location(0) u32 {
     return v.triangle;
 }
 
-// Entries strictly behind the first pass's nearest one (reverse Z: smaller
-// depth is farther); the nearest of them wins the depth test.
+// The second pass: exits, and entries strictly behind the nearest one
+// (reverse Z: smaller depth is farther); the nearest of them wins the depth
+// test.
 @fragment
 fn raster_behind_nearest(v: RasterVertex) -> @location(0) u32 {
-    let nearest = textureLoad(nearest_entry_depth, vec2<i32>(v.position.xy), 0);
-    if (v.position.z >= nearest) {
-        discard;
+    if ((v.triangle & RASTER_ENTRY_BIT) != 0u) {
+        let nearest = textureLoad(nearest_entry_depth, vec2<i32>(v.position.xy), 0);
+        if (v.position.z >= nearest) {
+            discard;
+        }
     }
     return v.triangle;
 }

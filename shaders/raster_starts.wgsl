@@ -3,11 +3,11 @@
 // gives first, by the same ray/triangle test (hull.wgsl
 // `triangle_crossing`). docs/design.md, "Start points".
 
-// Per pixel: the triangle (index + 1, 0: none) of the nearest entry, of the
-// nearest exit, and of the nearest entry behind the first.
+// Per pixel: the triangle (index + 1, 0: none) of the nearest entry, and the
+// nearest of the exits and the entries behind it (an entry flagged with
+// RASTER_ENTRY_BIT).
 @group(2) @binding(0) var raster_entry: texture_2d<u32>;
-@group(2) @binding(1) var raster_exit: texture_2d<u32>;
-@group(2) @binding(2) var raster_second_entry: texture_2d<u32>;
+@group(2) @binding(1) var raster_next: texture_2d<u32>;
 
 // What the raster says about the ray.
 const RASTER_WALK: u32 = 0u;     // nothing certain: walk the BVH from the eye
@@ -26,29 +26,21 @@ fn raster_start(o: vec3<f32>, d: vec3<f32>) -> RasterStart {
     }
     let at = vec2<i32>(pixel);
     let entry = textureLoad(raster_entry, at, 0).x;
-    let exit = textureLoad(raster_exit, at, 0).x;
-    if (entry == 0u && exit == 0u) {
+    let next = textureLoad(raster_next, at, 0).x;
+    if (entry == 0u && next == 0u) {
         stats.rasterised = true;
         start.kind = RASTER_EMPTY;
         return start;
     }
-    // An exit first (the eye inside the hull) or an entry without an exit:
-    // the walk's cases.
-    if (entry == 0u || exit == 0u) {
+    // No entry (the eye inside the hull), an entry without an exit, or a
+    // second entry before the exit (nested segments): the walk's cases.
+    if (entry == 0u || next == 0u || (next & RASTER_ENTRY_BIT) != 0u) {
         return start;
     }
-    let f = triangle_crossing(entry - 1u, o, d);
-    let b = triangle_crossing(exit - 1u, o, d);
+    let f = triangle_crossing((entry & ~RASTER_ENTRY_BIT) - 1u, o, d);
+    let b = triangle_crossing(next - 1u, o, d);
     if (!(f.ok && f.front && b.ok && !b.front && f.t < b.t)) {
         return start;
-    }
-    // A second entry before the exit nests the segment: the walk's case.
-    let second = textureLoad(raster_second_entry, at, 0).x;
-    if (second != 0u) {
-        let f2 = triangle_crossing(second - 1u, o, d);
-        if (!(f2.ok && f2.t > b.t)) {
-            return start;
-        }
     }
     // The entry, then the exit: the walk's first segment, its crossings
     // consumed (hull.wgsl `next_crossing`).

@@ -85,11 +85,18 @@ pub struct NlstSettings {
     /// every frame (a sculpted shape) can make the renderer compile.
     pub max_specialised_programs: usize,
     /// Take NLST's first segment per pixel from the deformed hull rasterised
-    /// from the camera (three depth-tested passes of its triangles) instead
+    /// from the camera (two depth-tested passes of its triangles) instead
     /// of walking its BVH per pixel: the same segments, about 40% less trace
     /// time on the test scenes (docs/design.md, "Start points"). Perspective
     /// views; orthographic ones walk.
     pub rasterise_starts: bool,
+    /// Objects estimated to cover fewer pixels than this (their rest hull's
+    /// bounding sphere, doubled for the deformation, projected) walk the BVH
+    /// even with [`Self::rasterise_starts`]: the raster's cost per object
+    /// (two render passes and a trace pass of its own, about 0.04 ms of CPU)
+    /// outweighs the walk over a few pixels. Only speed depends on it: both
+    /// ways give the same segments.
+    pub rasterise_starts_min_pixels: u32,
 }
 
 impl Default for NlstSettings {
@@ -108,6 +115,7 @@ impl Default for NlstSettings {
             specialise_programs: true,
             max_specialised_programs: 64,
             rasterise_starts: true,
+            rasterise_starts_min_pixels: 4096,
         }
     }
 }

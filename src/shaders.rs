@@ -31,8 +31,9 @@ pub const NLST: &str = include_str!("../shaders/nlst.wgsl");
 /// `raster_starts.wgsl`: NLST's first segment from the rasterised hull
 /// ([`HULL_RASTER`]), included by the NLST tracer only.
 pub const RASTER_STARTS: &str = include_str!("../shaders/raster_starts.wgsl");
-/// `hull_raster.wgsl`: the deformed hull rasterised for NLST's start points,
-/// entry points `raster_vertex`, `raster_triangle`, `raster_behind_nearest`.
+/// `hull_raster.wgsl`: the deformed hull rasterised for NLST's start points
+/// (two passes), entry points `raster_vertex`, `raster_triangle`,
+/// `raster_behind_nearest`.
 pub const HULL_RASTER: &str = include_str!("../shaders/hull_raster.wgsl");
 /// `inverse.wgsl`: the inverse-mapping baselines, entry point `trace_main`
 /// (`nlst::trace::inverse`).
@@ -228,7 +229,7 @@ pub fn hull_update_shader() -> String {
 }
 
 /// The hull raster shader for the plugin's pipelines (needs only the
-/// generated definitions; shader def `NLST_RASTER_EXITS` for the exits pass).
+/// generated definitions; shader def `NLST_RASTER_NEXT` for the second pass).
 pub fn hull_raster_shader_with_directives() -> String {
     let mut source = nlst::gpu::wgsl_definitions_all();
     source.push_str("\n// ---- hull_raster.wgsl ----\n");
@@ -236,10 +237,10 @@ pub fn hull_raster_shader_with_directives() -> String {
     source
 }
 
-/// The hull raster shader in plain WGSL, for the entries passes or (`exits`)
-/// the exits pass.
-pub fn hull_raster_shader(exits: bool) -> String {
-    let defs = if exits { vec!["NLST_RASTER_EXITS".to_string()] } else { vec![] };
+/// The hull raster shader in plain WGSL, for the entries pass or (`next`) the
+/// second pass (exits, and entries behind the nearest).
+pub fn hull_raster_shader(next: bool) -> String {
+    let defs = if next { vec!["NLST_RASTER_NEXT".to_string()] } else { vec![] };
     resolve(&hull_raster_shader_with_directives(), &defs)
 }
 

@@ -538,12 +538,16 @@ fn two_objects_diagnostics(settings: NlstSettings, expected: usize) -> (Image, N
 fn rasterised_start_points_draw_what_the_hull_walk_draws() {
     // The grabbed capsule's first segments from its hull rasterised from the
     // camera, or from the BVH walk: the same image (the rigid sphere needs
-    // no start points either way).
-    let (walked, off) = two_objects_diagnostics(NlstSettings { rasterise_starts: false, ..default() }, 2);
-    let (rasterised, on) = two_objects_diagnostics(NlstSettings::default(), 2);
+    // no start points either way). At the default threshold the capsule is
+    // too small in this 64×64 view to be worth a raster.
+    let always = NlstSettings { rasterise_starts_min_pixels: 0, ..default() };
+    let (walked, off) = two_objects_diagnostics(NlstSettings { rasterise_starts: false, ..always.clone() }, 2);
+    let (rasterised, on) = two_objects_diagnostics(always, 2);
+    let (_, small) = two_objects_diagnostics(NlstSettings::default(), 2);
     save(&rasterised, concat!(env!("CARGO_TARGET_TMPDIR"), "/plugin_rasterised_starts.png"));
     assert_eq!((off.traces, off.rasterised_traces), (2, 0), "the setting off: no raster");
     assert_eq!((on.traces, on.rasterised_traces), (2, 1), "the deformed object's starts are rasterised");
+    assert_eq!((small.traces, small.rasterised_traces), (2, 0), "below the threshold the capsule walks");
     let red = (0..64)
         .flat_map(|y| (0..64).map(move |x| (x, y)))
         .filter(|&(x, y)| pixel(&rasterised, x, y)[..3] == [255, 0, 0])

@@ -35,9 +35,9 @@ fn the_baseline_tracer_validates() {
 }
 
 #[test]
-fn the_hull_raster_validates_for_entries_and_exits() {
-    for exits in [false, true] {
-        let source = bevy_nlst::shaders::hull_raster_shader(exits);
+fn the_hull_raster_validates_for_both_passes() {
+    for next in [false, true] {
+        let source = bevy_nlst::shaders::hull_raster_shader(next);
         let module = validate(&source).unwrap_or_else(|e| panic!("hull_raster.wgsl does not validate:\n{e}"));
         for (name, stage) in [
             ("raster_vertex", naga::ShaderStage::Vertex),
@@ -46,8 +46,8 @@ fn the_hull_raster_validates_for_entries_and_exits() {
         ] {
             assert!(module.entry_points.iter().any(|e| e.name == name && e.stage == stage), "{name}");
         }
-        // The def picks the side: exactly one of the two constants is there.
-        assert_eq!(source.contains("RASTER_ENTRIES: bool = false"), exits);
+        // The def picks what is drawn: every triangle in the second pass.
+        assert_eq!(source.contains("let drawn = true;"), next);
     }
 }
 

@@ -1,8 +1,8 @@
 //! NLST's start points from the deformed hull rasterised from the camera
 //! (`hull_raster.wgsl`, docs/design.md "Start points"): per deformed object
-//! in a perspective view, three depth-tested passes of its triangles write the
-//! triangle of the nearest entry, of the nearest exit and of the entry behind
-//! the first, per pixel; the tracer (`raster_starts.wgsl`, its bind group 2)
+//! in a perspective view, two depth-tested passes of its triangles write, per
+//! pixel, the triangle of the nearest entry, and the nearest of the exits and
+//! the entries behind it; the tracer (`raster_starts.wgsl`, its bind group 2)
 //! takes its first segment from them instead of walking the BVH.
 
 use bevy::prelude::*;
@@ -17,19 +17,18 @@ use std::num::NonZeroU64;
 const TRIANGLE_FORMAT: TextureFormat = TextureFormat::R32Uint;
 const DEPTH_FORMAT: TextureFormat = TextureFormat::Depth32Float;
 
-/// The layouts and the three passes' pipelines.
+/// The layouts and the two passes' pipelines.
 pub(crate) struct HullRasterPipelines {
     /// Per object: its triangles (words), layout and deformed vertices.
     pub object_layout: BindGroupLayoutDescriptor,
     /// Per view: the objects' trace parameters (dynamic offset).
     pub params_layout: BindGroupLayoutDescriptor,
-    /// Per view: the entries pass's depth, read by the third pass.
+    /// Per view: the entries pass's depth, read by the second pass.
     pub behind_layout: BindGroupLayoutDescriptor,
-    /// Per view: the three triangle images, the tracer's bind group 2.
+    /// Per view: the two triangle images, the tracer's bind group 2.
     pub starts_layout: BindGroupLayoutDescriptor,
     entries: CachedRenderPipelineId,
-    exits: CachedRenderPipelineId,
-    behind: CachedRenderPipelineId,
+    next: CachedRenderPipelineId,
 }
 
 impl HullRasterPipelines {
@@ -57,15 +56,15 @@ impl HullRasterPipelines {
         let uint = || texture_2d(TextureSampleType::Uint);
         let starts_layout = BindGroupLayoutDescriptor::new(
             "nlst_raster_starts_layout",
-            &BindGroupLayoutEntries::sequential(ShaderStages::COMPUTE, (uint(), uint(), uint())),
+            &BindGroupLayoutEntries::sequential(ShaderStages::COMPUTE, (uint(), uint())),
         );
-        let pipeline = |label: &'static str, exits: bool, fragment: &'static str, behind: bool| {
+        let pipeline = |label: &'static str, next: bool, fragment: &'static str| {
             let mut layout = vec![object_layout.clone(), params_layout.clone()];
-            if behind {
+            if next {
                 layout.push(behind_layout.clone());
             }
             let shader_defs: Vec<bevy::shader::ShaderDefVal> =
-                if exits { vec!["NLST_RASTER_EXITS".into()] } else { vec![] };
+                if next { vec!["NLST_RASTER_NEXT".into()] } else { vec![] };
             pipeline_cache.queue_render_pipeline(RenderPipelineDescriptor {
                 label: Some(label.into()),
                 layout,
@@ -97,9 +96,8 @@ impl HullRasterPipelines {
             })
         };
         HullRasterPipelines {
-            entries: pipeline("nlst_raster_entries", false, "raster_triangle", false),
-            exits: pipeline("nlst_raster_exits", true, "raster_triangle", false),
-            behind: pipeline("nlst_raster_behind", false, "raster_behind_nearest", true),
+            entries: pipeline("nlst_raster_entries", false, "raster_triangle"),
+            next: pipeline("nlst_raster_next", true, "raster_behind_nearest"),
             object_layout,
             params_layout,
             behind_layout,
@@ -107,23 +105,18 @@ impl HullRasterPipelines {
         }
     }
 
-    /// The three pipelines, once compiled.
-    pub fn ready<'a>(&self, pipeline_cache: &'a PipelineCache) -> Option<[&'a RenderPipeline; 3]> {
-        Some([
-            pipeline_cache.get_render_pipeline(self.entries)?,
-            pipeline_cache.get_render_pipeline(self.exits)?,
-            pipeline_cache.get_render_pipeline(self.behind)?,
-        ])
+    /// The two pipelines, once compiled.
+    pub fn ready<'a>(&self, pipeline_cache: &'a PipelineCache) -> Option<[&'a RenderPipeline; 2]> {
+        Some([pipeline_cache.get_render_pipeline(self.entries)?, pipeline_cache.get_render_pipeline(self.next)?])
     }
 }
 
 /// A view's images: a triangle per pixel for each pass, and the two depth
-/// buffers (the entries pass's is read by the third).
+/// buffers (the entries pass's is read by the second).
 #[derive(Clone)]
 pub(crate) struct RasterTargets {
     entry: TextureView,
-    exit: TextureView,
-    second: TextureView,
+    next: TextureView,
     entry_depth: TextureView,
     depth: TextureView,
 }
@@ -146,8 +139,7 @@ impl RasterTargets {
         };
         RasterTargets {
             entry: image("nlst_raster_entry", TRIANGLE_FORMAT),
-            exit: image("nlst_raster_exit", TRIANGLE_FORMAT),
-            second: image("nlst_raster_second_entry", TRIANGLE_FORMAT),
+            next: image("nlst_raster_next", TRIANGLE_FORMAT),
             entry_depth: image("nlst_raster_entry_depth", DEPTH_FORMAT),
             depth: image("nlst_raster_depth", DEPTH_FORMAT),
         }
@@ -155,19 +147,15 @@ impl RasterTargets {
 
     /// Bytes of its images.
     pub fn bytes(size: UVec2) -> u64 {
-        5 * 4 * size.x as u64 * size.y as u64
+        4 * 4 * size.x as u64 * size.y as u64
     }
 
     /// The tracer's bind group 2.
     pub fn starts_bind_group(&self, device: &RenderDevice, layout: &BindGroupLayout) -> BindGroup {
-        device.create_bind_group(
-            "nlst_raster_starts",
-            layout,
-            &BindGroupEntries::sequential((&self.entry, &self.exit, &self.second)),
-        )
+        device.create_bind_group("nlst_raster_starts", layout, &BindGroupEntries::sequential((&self.entry, &self.next)))
     }
 
-    /// The third pass's bind group.
+    /// The second pass's bind group.
     pub fn behind_bind_group(&self, device: &RenderDevice, layout: &BindGroupLayout) -> BindGroup {
         device.create_bind_group("nlst_raster_behind", layout, &BindGroupEntries::single(&self.entry_depth))
     }
@@ -186,10 +174,10 @@ pub(crate) struct RasterView {
     pub behind: BindGroup,
 }
 
-/// The three passes for view entry `k` (parameters at `k·512`).
+/// The two passes for view entry `k` (parameters at `k·512`).
 pub(crate) fn encode(
     encoder: &mut CommandEncoder,
-    pipelines: [&RenderPipeline; 3],
+    pipelines: [&RenderPipeline; 2],
     targets: &RasterTargets,
     view: &RasterView,
     draw: &RasterDraw,
@@ -198,8 +186,7 @@ pub(crate) fn encode(
     let offset = [k as u32 * TRACE_PARAMS_BYTES as u32];
     let passes = [
         (pipelines[0], &targets.entry, &targets.entry_depth, false),
-        (pipelines[1], &targets.exit, &targets.depth, false),
-        (pipelines[2], &targets.second, &targets.depth, true),
+        (pipelines[1], &targets.next, &targets.depth, true),
     ];
     for (pipeline, color, depth, behind) in passes {
         let mut pass = encoder.begin_render_pass(&RenderPassDescriptor {

@@ -34,6 +34,8 @@ pub(crate) struct CachedObject {
     pub bind_group: BindGroup,
     /// Its hull's triangles for the start-point raster.
     raster: RasterDraw,
+    /// Around its rest hull, object space: (centre, radius).
+    rest_sphere: ([f32; 3], f32),
     /// Where its deformed bounds go in [`ObjectBounds`].
     pub bounds_slot: u32,
     /// The GPU hull update has yet to run for the current stack.
@@ -160,6 +162,7 @@ pub(crate) fn prepare_objects(
                 deformed,
                 bind_group,
                 raster,
+                rest_sphere: o.gpu.rest_bounding_sphere(),
                 bounds_slot,
                 stale: true,
                 ready: false,
@@ -327,6 +330,30 @@ impl ViewBuffers {
     }
 }
 
+/// The pixels a perspective view's object may cover: its rest hull's
+/// bounding sphere, the radius doubled for the deformation, projected (the
+/// whole view where the sphere reaches the eye's plane).
+fn estimated_pixels(
+    o: &super::extract::ExtractedObject,
+    (centre, radius): ([f32; 3], f32),
+    eye: Vec3,
+    forward: Vec3,
+    focal: f32,
+    size: UVec2,
+) -> f32 {
+    let m = o.world_from_object;
+    let scale = m.matrix3.x_axis.length().max(m.matrix3.y_axis.length()).max(m.matrix3.z_axis.length());
+    let r = 2.0 * radius * scale;
+    let depth = (Vec3::from(m.transform_point3a(Vec3::from(centre).into())) - eye).dot(forward);
+    let pixels = (size.x as f32) * (size.y as f32);
+    // Reaching the eye's plane (or not finite): the whole view.
+    if depth.is_nan() || depth <= r {
+        return pixels;
+    }
+    let r_px = r / depth * focal * 0.5 * size.y as f32;
+    (std::f32::consts::PI * r_px * r_px).min(pixels)
+}
+
 /// What `prepare_views` reads of each view.
 type ViewItems = (
     Entity,
@@ -428,6 +455,13 @@ pub(crate) fn prepare_views(
             && !orthographic
             && method == trace_method::NLST
             && pipelines.raster.ready(&pipeline_cache).is_some();
+        // Large enough on screen for the raster to pay (only speed depends on it).
+        let min_pixels = objects.settings.rasterise_starts_min_pixels as f32;
+        let rasterised = |o: &super::extract::ExtractedObject, c: &CachedObject| {
+            rasterise
+                && c.kinds != 0
+                && estimated_pixels(o, c.rest_sphere, eye, forward, projection.y_axis.y, size) >= min_pixels
+        };
         let mut params: Vec<u32> = Vec::with_capacity(traced.len() * (TRACE_PARAMS_BYTES / 4) as usize);
         let mut materials: Vec<f32> = Vec::with_capacity(traced.len() * 12);
         for (k, (o, c)) in traced.iter().enumerate() {
@@ -463,7 +497,7 @@ pub(crate) fn prepare_views(
                     eye.to_array(),
                     &nlst::glam::DAffine3::from_cols_array(&o.world_from_object.to_cols_array().map(f64::from)),
                 ),
-                raster_starts: (rasterise && c.kinds != 0) as u32,
+                raster_starts: rasterised(o, c) as u32,
                 clip_from_view: projection.to_cols_array(),
             };
             params.extend(p.to_words());
@@ -561,9 +595,9 @@ pub(crate) fn prepare_views(
         let (specialise, limit) = (objects.settings.specialise_programs, objects.settings.max_specialised_programs);
         let view_traces: Vec<_> = traced
             .iter()
-            .map(|(_, c)| {
+            .map(|(o, c)| {
                 let program = specialise.then_some((&c.program, limit));
-                let raster = (rasterise && c.kinds != 0).then(|| c.raster.clone());
+                let raster = rasterised(o, c).then(|| c.raster.clone());
                 (c.bind_group.clone(), pipelines.trace_for(method, c.kinds, program, &mut pipeline_cache), raster)
             })
             .collect();

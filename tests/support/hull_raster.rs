@@ -1,25 +1,23 @@
 //! The deformed hull rasterised for NLST's start points (`hull_raster.wgsl`),
-//! in plain wgpu as the plugin's render pass runs it: the three passes and the
+//! in plain wgpu as the plugin's render pass runs it: the two passes and the
 //! per-pixel triangle images the tracer reads (its bind group 2).
 
-/// The pipelines of the three passes and the layouts of their bindings.
+/// The pipelines of the two passes and the layouts of their bindings.
 pub struct HullRaster {
     object_layout: wgpu::BindGroupLayout,
     params_layout: wgpu::BindGroupLayout,
     peel_layout: wgpu::BindGroupLayout,
-    /// The tracer's bind group 2: the three triangle images.
+    /// The tracer's bind group 2: the two triangle images.
     pub starts_layout: wgpu::BindGroupLayout,
     entries: wgpu::RenderPipeline,
-    exits: wgpu::RenderPipeline,
-    behind: wgpu::RenderPipeline,
+    next: wgpu::RenderPipeline,
 }
 
 /// A view's images: the triangle per pixel of each pass, and two depth buffers
-/// (the entries pass's is read by the third pass).
+/// (the entries pass's is read by the second pass).
 pub struct RasterTargets {
     entry: wgpu::TextureView,
-    exit: wgpu::TextureView,
-    second: wgpu::TextureView,
+    next: wgpu::TextureView,
     entry_depth: wgpu::TextureView,
     depth: wgpu::TextureView,
     /// The tracer's bind group 2.
@@ -50,15 +48,15 @@ impl HullRaster {
         let peel_layout = layout(&[entry(0, wgpu::ShaderStages::FRAGMENT, texture(wgpu::TextureSampleType::Depth))]);
         let uint = texture(wgpu::TextureSampleType::Uint);
         let compute = wgpu::ShaderStages::COMPUTE;
-        let starts_layout = layout(&[entry(0, compute, uint), entry(1, compute, uint), entry(2, compute, uint)]);
-        let modules = [false, true].map(|exits| {
+        let starts_layout = layout(&[entry(0, compute, uint), entry(1, compute, uint)]);
+        let modules = [false, true].map(|next| {
             device.create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some("hull raster"),
-                source: wgpu::ShaderSource::Wgsl(bevy_nlst::shaders::hull_raster_shader(exits).into()),
+                source: wgpu::ShaderSource::Wgsl(bevy_nlst::shaders::hull_raster_shader(next).into()),
             })
         });
-        let pipeline = |entries: bool, fragment: &str, groups: &[Option<&wgpu::BindGroupLayout>]| {
-            let module = &modules[!entries as usize];
+        let pipeline = |next: bool, fragment: &str, groups: &[Option<&wgpu::BindGroupLayout>]| {
+            let module = &modules[next as usize];
             let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                 label: None,
                 bind_group_layouts: groups,
@@ -96,12 +94,10 @@ impl HullRaster {
                 cache: None,
             })
         };
-        let two = [Some(&object_layout), Some(&params_layout)];
-        let entries = pipeline(true, "raster_triangle", &two);
-        let exits = pipeline(false, "raster_triangle", &two);
-        let behind =
-            pipeline(true, "raster_behind_nearest", &[Some(&object_layout), Some(&params_layout), Some(&peel_layout)]);
-        HullRaster { object_layout, params_layout, peel_layout, starts_layout, entries, exits, behind }
+        let entries = pipeline(false, "raster_triangle", &[Some(&object_layout), Some(&params_layout)]);
+        let groups = [Some(&object_layout), Some(&params_layout), Some(&peel_layout)];
+        let next = pipeline(true, "raster_behind_nearest", &groups);
+        HullRaster { object_layout, params_layout, peel_layout, starts_layout, entries, next }
     }
 
     /// Images of `size` pixels.
@@ -120,20 +116,19 @@ impl HullRaster {
                 })
                 .create_view(&Default::default())
         };
-        let (entry, exit, second) = (image(TRIANGLE_FORMAT), image(TRIANGLE_FORMAT), image(TRIANGLE_FORMAT));
+        let (entry, next) = (image(TRIANGLE_FORMAT), image(TRIANGLE_FORMAT));
         let starts = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("raster starts"),
             layout: &self.starts_layout,
             entries: &[
                 wgpu::BindGroupEntry { binding: 0, resource: wgpu::BindingResource::TextureView(&entry) },
-                wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::TextureView(&exit) },
-                wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::TextureView(&second) },
+                wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::TextureView(&next) },
             ],
         });
-        RasterTargets { entry, exit, second, entry_depth: image(DEPTH_FORMAT), depth: image(DEPTH_FORMAT), starts }
+        RasterTargets { entry, next, entry_depth: image(DEPTH_FORMAT), depth: image(DEPTH_FORMAT), starts }
     }
 
-    /// The three passes for one object: its buffers `words`, `layout` (the
+    /// The two passes for one object: its buffers `words`, `layout` (the
     /// uniform) and `deformed`, its `params` uniform, `triangles` of them.
     #[allow(clippy::too_many_arguments)]
     pub fn encode(
@@ -163,8 +158,7 @@ impl HullRaster {
         let peel = group(&self.peel_layout, &[wgpu::BindingResource::TextureView(&targets.entry_depth)]);
         let passes = [
             (&self.entries, &targets.entry, &targets.entry_depth, false),
-            (&self.exits, &targets.exit, &targets.depth, false),
-            (&self.behind, &targets.second, &targets.depth, true),
+            (&self.next, &targets.next, &targets.depth, true),
         ];
         for (pipeline, color, depth, behind) in passes {
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {

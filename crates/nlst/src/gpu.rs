@@ -32,6 +32,10 @@ pub const INFO_FORCED_BIT: u32 = 1 << 24;
 /// triangle (no BVH walk: [`GpuTraceParams::raster_starts`]).
 pub const INFO_RASTER_BIT: u32 = 1 << 25;
 
+/// In the rasterised hull's images (`hull_raster.wgsl`), the bit that marks
+/// an entry; the other bits hold a triangle index plus one.
+pub const RASTER_ENTRY_BIT: u32 = 1 << 31;
+
 /// The gradient stencil step on the GPU for a shape of `size`: f32 needs a
 /// coarser step than the CPU's f64 one.
 pub fn gpu_gradient_step(size: f64) -> f32 {
@@ -271,6 +275,21 @@ impl GpuObject {
         let l = &self.layout;
         (0..l.deform_layer_count)
             .fold(0, |mask, i| mask | 1u32 << self.words[(l.deform_layers + 2 * i) as usize].min(31))
+    }
+
+    /// A sphere (centre, radius) around its hull's rest vertices, object
+    /// space; zero radius for an empty hull.
+    pub fn rest_bounding_sphere(&self) -> ([f32; 3], f32) {
+        let l = &self.layout;
+        let start = l.hull_rest as usize;
+        let rest = self.floats.get(start..start + 3 * l.hull_vertex_count as usize).unwrap_or(&[]);
+        let points = rest.chunks_exact(3).map(|p| glam::Vec3::new(p[0], p[1], p[2]));
+        let (lo, hi) = points.clone().fold((glam::Vec3::MAX, glam::Vec3::MIN), |(lo, hi), p| (lo.min(p), hi.max(p)));
+        if rest.is_empty() {
+            return ([0.0; 3], 0.0);
+        }
+        let centre = 0.5 * (lo + hi);
+        (centre.to_array(), points.map(|p| p.distance(centre)).fold(0.0, f32::max))
     }
 
     /// The kinds of its deformer layers, first layer first.
@@ -670,6 +689,7 @@ pub fn wgsl_definitions_all() -> String {
     }
     s.push_str(&format!("const INFO_FORCED_BIT: u32 = {INFO_FORCED_BIT}u;\n"));
     s.push_str(&format!("const INFO_RASTER_BIT: u32 = {INFO_RASTER_BIT}u;\n"));
+    s.push_str(&format!("const RASTER_ENTRY_BIT: u32 = {RASTER_ENTRY_BIT}u;\n"));
     s.push_str(&layer_layout::wgsl());
     s.push_str(&format!("const SKIN_FALLBACK_INFLUENCE: f32 = {:?};\n", crate::deform::FALLBACK_INFLUENCE as f32));
     s.push_str(&format!("const SKIN_FALLBACK_POWER: f32 = {:?};\n", crate::deform::FALLBACK_POWER as f32));
