@@ -290,6 +290,17 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
         let kinds = object.deformer_kinds();
         let tracer = gpu::Gpu::with_trace_shader(shaders::specialised_trace_shader_for(&object).expect("valid"));
         let ours = tracer.time_trace(&object, &params, repeats);
+        // The work behind the time: evaluations per pixel the object hits.
+        let pixels = tracer.trace(&object, &params);
+        let hits: Vec<_> = pixels.iter().filter(|p| p.outcome == nlst::trace::Outcome::Hit as u32).collect();
+        let per_hit =
+            |f: fn(&gpu::GpuPixel) -> u32| hits.iter().map(|p| f(p) as f64).sum::<f64>() / hits.len().max(1) as f64;
+        let (jacobians, sdfs, steps) = (per_hit(|p| p.jac_evals), per_hit(|p| p.sdf_evals), per_hit(|p| p.steps));
+        let forced = pixels.iter().filter(|p| p.forced).count();
+        println!(
+            "  {case}: {} hit pixels, per hit pixel {steps:.1} sphere steps, {jacobians:.1} evaluations of D and J, {sdfs:.1} of the SDF; {forced} pixels with forced substeps",
+            hits.len()
+        );
         let interpreter = gpu::Gpu::with_trace_shader(shaders::trace_shader_for_kinds(kinds));
         let interpreted = interpreter.time_trace(&object, &params, repeats);
         let constants = [
