@@ -24,6 +24,7 @@
 
 pub mod asset;
 pub mod components;
+pub mod effector;
 pub mod headless;
 mod hull_update;
 
@@ -43,6 +44,7 @@ pub mod prelude {
     pub use crate::components::{
         ComputedSdfHull, DeformationHull, DeformerOf, SdfDeformer, SdfMaterial, SdfShape, ShapeDeformers,
     };
+    pub use crate::effector::{EffectorBrush, EffectorFalloff, KelvinletEffector};
     pub use crate::settings::{NlstDebugView, NlstMethod, NlstSettings};
     pub use crate::skin::{SdfSkin, SdfSkinWeights};
     pub use crate::{NlstDiagnostics, NlstPlugin, NlstSystems};
@@ -64,6 +66,8 @@ pub struct NlstPlugin;
 pub enum NlstSystems {
     /// [`skin::SdfSkin`] layers posed from their joints, after transform propagation.
     UpdateSkins,
+    /// [`effector::KelvinletEffector`] layers from their poses, after the skins.
+    UpdateEffectors,
     /// Deformer stacks to hulls and GPU encodings, after the skins.
     UpdateHulls,
 }
@@ -83,13 +87,15 @@ impl Plugin for NlstPlugin {
             .register_type::<components::ShapeDeformers>()
             .register_type::<settings::NlstSettings>()
             .register_type::<skin::SdfSkin>()
+            .register_type::<effector::KelvinletEffector>()
             .configure_sets(
                 PostUpdate,
-                (NlstSystems::UpdateSkins, NlstSystems::UpdateHulls)
+                (NlstSystems::UpdateSkins, NlstSystems::UpdateEffectors, NlstSystems::UpdateHulls)
                     .chain()
                     .after(bevy::transform::TransformSystems::Propagate),
             )
             .add_systems(PostUpdate, skin::update_skins.in_set(NlstSystems::UpdateSkins))
+            .add_systems(PostUpdate, effector::update_effectors.in_set(NlstSystems::UpdateEffectors))
             .add_systems(PostUpdate, hull_update::update_hulls.in_set(NlstSystems::UpdateHulls))
             .add_plugins(render::NlstRenderPlugin);
     }

@@ -839,3 +839,99 @@ fn a_jittered_projection_moves_sdf_objects_with_the_meshes() {
     let (mean, _, _) = mirror_difference(&jittered, &jittered);
     assert!(mean <= 2.0, "jittered SDF and mesh differ by a mean {mean:.2}/255");
 }
+
+#[test]
+fn an_effector_entity_bends_its_shape_by_its_transform_where_the_cpu_says() {
+    // A KelvinletEffector child of the grabbed-sphere scene's sphere, resting
+    // at the scene's brush centre and then moved by its Transform by the
+    // scene's displacement: the same Kelvinlet as the scene file, so the GPU
+    // image must match the CPU's NLST of the scene; at rest, the sphere.
+    const N: u32 = 64;
+    let scene = load_scene("grabbed_sphere");
+    let Deformer::Kelvinlet(k) = &scene.deformations.layers[0] else { panic!("a Kelvinlet scene") };
+    let KelvinletBrush::Grab { displacement } = k.brush else { panic!("a grab") };
+    let mut app = headless_app();
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(scene.shape.clone()).unwrap());
+    let shape = app.world_mut().spawn((SdfShape(sdf), unlit_sdf(Color::srgb(0.0, 1.0, 0.0)))).id();
+    let effector = KelvinletEffector { radius: k.radius as f32, poisson_ratio: k.poisson_ratio as f32, ..default() };
+    let rest = Transform::from_translation(k.center.as_vec3());
+    let brush = app.world_mut().spawn((effector, rest, DeformerOf(shape), ChildOf(shape))).id();
+    let c = &scene.camera;
+    let (_, image) = spawn_camera(&mut app, N, N, c.eye.as_vec3(), c.target.as_vec3(), TextureFormat::Rgba8UnormSrgb);
+    let at_rest = capture(&mut app, &image, 3);
+    app.world_mut().entity_mut(brush).insert(Transform::from_translation((k.center + displacement).as_vec3()));
+    let moved = capture(&mut app, &image, 3);
+    save(&moved, concat!(env!("CARGO_TARGET_TMPDIR"), "/plugin_effector.png"));
+    let layer = app.world().get::<SdfDeformer>(brush).unwrap();
+    let Deformer::Kelvinlet(written) = &layer.deformer else { panic!("the effector writes a Kelvinlet") };
+    let KelvinletBrush::Grab { displacement: d } = written.brush else { panic!("a grab") };
+    assert!((written.center - k.center).length() < 1e-6 && (d - displacement).length() < 1e-6, "{written:?}");
+    let grabbed = cpu_hit_mask(&scene, c.clone(), N);
+    let mut sphere = scene.clone();
+    sphere.deformations = nlst::deform::DeformStack::default();
+    let plain = cpu_hit_mask(&sphere, c.clone(), N);
+    let (moved_wrong, rest_wrong) =
+        (mask_differences(&moved, UVec2::ZERO, N, &grabbed), mask_differences(&at_rest, UVec2::ZERO, N, &plain));
+    let apart = mask_differences(&moved, UVec2::ZERO, N, &plain);
+    println!("effector: moved {moved_wrong}, at rest {rest_wrong} pixels off the CPU's masks; {apart} between the two");
+    assert!(moved_wrong * 200 <= (N * N) as usize, "moved: {moved_wrong} pixels differ from the CPU");
+    assert!(rest_wrong * 200 <= (N * N) as usize, "at rest: {rest_wrong} pixels differ from the plain sphere");
+    assert!(apart > 10 * moved_wrong.max(5), "the grab must show: {apart} pixels apart");
+}
+
+#[test]
+fn effectors_read_their_motion_in_the_shapes_space() {
+    // A turned, scaled and moved shape; effectors placed in the world. The
+    // brush is the motion since rest in the shape's local space: a move along
+    // world x is a move along local −y over the scale, a turn about world z
+    // the same turn, a uniform scale a growth rate, a stretch a pinch.
+    let mut app = headless_app();
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(1.0)).unwrap());
+    let placed = Transform::from_xyz(3.0, 0.0, 0.0)
+        .with_rotation(Quat::from_rotation_z(std::f32::consts::FRAC_PI_2))
+        .with_scale(Vec3::splat(2.0));
+    let shape = app.world_mut().spawn((SdfShape(sdf), placed)).id();
+    let at = placed.transform_point(Vec3::new(0.0, 1.0, 0.0));
+    let mut spawn = |brush| {
+        let effector = KelvinletEffector { brush, radius: 0.4, ..default() };
+        app.world_mut().spawn((effector, Transform::from_translation(at), DeformerOf(shape))).id()
+    };
+    let (grab, twist, scale, pinch) = (
+        spawn(EffectorBrush::Grab),
+        spawn(EffectorBrush::Twist),
+        spawn(EffectorBrush::Scale),
+        spawn(EffectorBrush::Pinch),
+    );
+    for _ in 0..3 {
+        app.update();
+    }
+    let moves = [
+        (grab, Transform::from_translation(at + Vec3::new(0.6, 0.0, 0.0))),
+        (twist, Transform::from_translation(at).with_rotation(Quat::from_rotation_z(0.5))),
+        (scale, Transform::from_translation(at).with_scale(Vec3::splat(1.2))),
+        (pinch, Transform::from_translation(at).with_scale(Vec3::new(1.3, 1.0, 0.7))),
+    ];
+    for (entity, transform) in moves {
+        app.world_mut().entity_mut(entity).insert(transform);
+    }
+    for _ in 0..2 {
+        app.update();
+    }
+    let brush = |e: Entity| {
+        let Deformer::Kelvinlet(k) = &app.world().get::<SdfDeformer>(e).unwrap().deformer else { panic!() };
+        assert!((k.center - DVec3::new(0.0, 1.0, 0.0)).length() < 1e-5, "centre {:?}", k.center);
+        k.brush.clone()
+    };
+    let close = |a: DVec3, b: DVec3| (a - b).length() < 1e-5;
+    let KelvinletBrush::Grab { displacement } = brush(grab) else { panic!() };
+    assert!(close(displacement, DVec3::new(0.0, -0.3, 0.0)), "grab {displacement:?}");
+    let KelvinletBrush::Twist { rotation } = brush(twist) else { panic!() };
+    assert!(close(rotation, DVec3::new(0.0, 0.0, 0.5)), "twist {rotation:?}");
+    let KelvinletBrush::Scale { rate } = brush(scale) else { panic!() };
+    assert!((rate - 0.2).abs() < 1e-5, "scale {rate}");
+    let KelvinletBrush::Pinch { strain } = brush(pinch) else { panic!() };
+    // World x and y are the shape's −y and x: the stretch along world x is
+    // along the shape's y.
+    let expected = nlst::glam::DMat3::from_diagonal(DVec3::new(0.0, 0.3, -0.3));
+    assert!(strain.abs_diff_eq(expected, 1e-5), "pinch {strain:?}");
+}

@@ -36,9 +36,13 @@ pub fn setup(
         Animated::Twist,
     ));
     let blob = commands.spawn((SdfShape(blob), material(0.3, 0.8, 0.4), Transform::from_xyz(0.0, 0.6, 0.3))).id();
+    // An effector entity: it rests at the blob's top, and moving its
+    // Transform (in `animate`) pulls the blob along.
     commands.spawn((
-        SdfDeformer::new(Deformer::Kelvinlet(Kelvinlet::grab(DVec3::new(0.0, 0.5, 0.0), 0.4, DVec3::ZERO)), 0),
+        KelvinletEffector { radius: 0.4, ..default() },
+        Transform::from_translation(GRAB_REST),
         DeformerOf(blob),
+        ChildOf(blob),
         Animated::Grab,
     ));
     let worm = commands.spawn((SdfShape(worm), material(0.8, 0.3, 0.5), Transform::from_xyz(1.4, 0.95, 0.0))).id();
@@ -66,19 +70,25 @@ pub fn setup(
     commands.insert_resource(GlobalAmbientLight { brightness: 400.0, ..default() });
 }
 
-pub fn animate(time: Res<Time>, mut deformers: Query<(&mut SdfDeformer, &Animated)>) {
+/// Where the blob's grab effector rests, in the blob's space.
+const GRAB_REST: Vec3 = Vec3::new(0.0, 0.5, 0.0);
+
+pub fn animate(
+    time: Res<Time>,
+    mut deformers: Query<(&mut SdfDeformer, &Animated), Without<KelvinletEffector>>,
+    mut effectors: Query<&mut Transform, (With<KelvinletEffector>, With<Animated>)>,
+) {
     let t = time.elapsed_secs_f64();
     for (mut d, kind) in &mut deformers {
         match (&mut d.deformer, kind) {
             (Deformer::Twist(w), Animated::Twist) => w.rate = 2.0 * (0.8 * t).sin(),
-            (Deformer::Kelvinlet(k), Animated::Grab) => {
-                k.brush = KelvinletBrush::Grab {
-                    displacement: DVec3::new(0.35 * (1.3 * t).sin(), 0.3 + 0.2 * (0.9 * t).cos(), 0.0),
-                }
-            }
             (Deformer::Bend(b), Animated::Bend) => b.curvature = 1.2 * (0.7 * t).sin(),
             _ => {}
         }
+    }
+    let t = t as f32;
+    for mut transform in &mut effectors {
+        transform.translation = GRAB_REST + Vec3::new(0.35 * (1.3 * t).sin(), 0.3 + 0.2 * (0.9 * t).cos(), 0.0);
     }
 }
 
