@@ -935,3 +935,56 @@ fn effectors_read_their_motion_in_the_shapes_space() {
     let expected = nlst::glam::DMat3::from_diagonal(DVec3::new(0.0, 0.3, -0.3));
     assert!(strain.abs_diff_eq(expected, 1e-5), "pinch {strain:?}");
 }
+
+#[test]
+fn an_effector_animated_by_an_animation_player_moves_the_surface() {
+    // The effector's Transform driven by an AnimationClip (a translation
+    // curve from the grabbed-sphere scene's brush centre to centre plus
+    // displacement), seeked to its start and its end: the images match the
+    // CPU's NLST of the plain sphere and of the grabbed-sphere scene.
+    use bevy::animation::{AnimatedBy, AnimationTargetId, animated_field};
+    const N: u32 = 64;
+    let scene = load_scene("grabbed_sphere");
+    let Deformer::Kelvinlet(k) = &scene.deformations.layers[0] else { panic!("a Kelvinlet scene") };
+    let KelvinletBrush::Grab { displacement } = k.brush else { panic!("a grab") };
+    let mut app = headless_app();
+    let (rest, moved) = (k.center.as_vec3(), (k.center + displacement).as_vec3());
+    let name = Name::new("brush");
+    let target = AnimationTargetId::from_name(&name);
+    let mut clip = AnimationClip::default();
+    let curve = AnimatableKeyframeCurve::new([(0.0, rest), (1.0, moved)]).unwrap();
+    clip.add_curve_to_target(target, AnimatableCurve::new(animated_field!(Transform::translation), curve));
+    let clip = app.world_mut().resource_mut::<Assets<AnimationClip>>().add(clip);
+    let (graph, node) = AnimationGraph::from_clip(clip);
+    let graph = app.world_mut().resource_mut::<Assets<AnimationGraph>>().add(graph);
+    let mut player = AnimationPlayer::default();
+    player.play(node).pause().seek_to(0.0);
+    let player = app.world_mut().spawn((player, AnimationGraphHandle(graph))).id();
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(scene.shape.clone()).unwrap());
+    let shape = app.world_mut().spawn((SdfShape(sdf), unlit_sdf(Color::srgb(0.0, 1.0, 0.0)))).id();
+    let effector = KelvinletEffector { radius: k.radius as f32, poisson_ratio: k.poisson_ratio as f32, ..default() };
+    let brush = app
+        .world_mut()
+        .spawn((effector, Transform::from_translation(rest), DeformerOf(shape), ChildOf(shape), name, target))
+        .insert(AnimatedBy(player))
+        .id();
+    let c = &scene.camera;
+    let (_, image) = spawn_camera(&mut app, N, N, c.eye.as_vec3(), c.target.as_vec3(), TextureFormat::Rgba8UnormSrgb);
+    let start = capture(&mut app, &image, 3);
+    app.world_mut().get_mut::<AnimationPlayer>(player).unwrap().animation_mut(node).unwrap().seek_to(1.0);
+    let end = capture(&mut app, &image, 3);
+    let at = app.world().get::<Transform>(brush).unwrap().translation;
+    assert!(at.distance(moved) < 1e-5, "the clip moved the effector to {at}");
+    let grabbed = cpu_hit_mask(&scene, c.clone(), N);
+    let mut sphere = scene.clone();
+    sphere.deformations = nlst::deform::DeformStack::default();
+    let plain = cpu_hit_mask(&sphere, c.clone(), N);
+    let (start_wrong, end_wrong) =
+        (mask_differences(&start, UVec2::ZERO, N, &plain), mask_differences(&end, UVec2::ZERO, N, &grabbed));
+    let changed = (0..N * N).filter(|&i| plain[i as usize] != grabbed[i as usize]).count();
+    println!(
+        "effector animation: start {start_wrong}, end {end_wrong} pixels off the CPU; the CPU's masks differ on {changed}"
+    );
+    assert!(changed > 100, "the animation must change the surface ({changed} pixels)");
+    assert!(start_wrong * 200 <= (N * N) as usize && end_wrong * 200 <= (N * N) as usize, "the GPU follows the CPU");
+}
