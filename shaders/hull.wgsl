@@ -195,9 +195,20 @@ fn pop_known(scale: f32) -> Crossing {
     return c;
 }
 
+// Crossings closer than this along the ray from `o` are one crossing (a ray
+// through an edge that two triangles share meets both).
+fn crossing_scale(o: vec3<f32>) -> f32 {
+    return 1e-5 * (1.0 + length(o));
+}
+
+// Consumes the walk's crossings up to `c`: the walk resumes behind it.
+fn consume_crossing(c: Crossing, scale: f32) {
+    walk_t = max(walk_t, c.t + scale);
+}
+
 // The next crossing in t order.
 fn next_crossing(o: vec3<f32>, d: vec3<f32>) -> Crossing {
-    let scale = 1e-5 * (1.0 + length(o));
+    let scale = crossing_scale(o);
     var c = pop_known(scale);
     if (!c.ok && !walk_done) {
         known = nearest_crossings(o, d, walk_t);
@@ -205,7 +216,7 @@ fn next_crossing(o: vec3<f32>, d: vec3<f32>) -> Crossing {
         walk_done = !c.ok;
     }
     if (c.ok) {
-        walk_t = max(walk_t, c.t + scale);
+        consume_crossing(c, scale);
     }
     return c;
 }

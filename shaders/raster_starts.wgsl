@@ -43,8 +43,8 @@ fn raster_start(o: vec3<f32>, d: vec3<f32>) -> RasterStart {
         return start;
     }
     // The entry, then the exit: the walk's first segment, its crossings
-    // consumed (hull.wgsl `next_crossing`).
-    walk_t = max(walk_t, b.t + 1e-5 * (1.0 + length(o)));
+    // consumed as `next_segment` would have.
+    consume_crossing(b, crossing_scale(o));
     walk_depth = 0u;
     walk_emitted = true;
     stats.rasterised = true;
