@@ -840,43 +840,79 @@ fn a_jittered_projection_moves_sdf_objects_with_the_meshes() {
     assert!(mean <= 2.0, "jittered SDF and mesh differ by a mean {mean:.2}/255");
 }
 
-#[test]
-fn an_effector_entity_bends_its_shape_by_its_transform_where_the_cpu_says() {
-    // A KelvinletEffector child of the grabbed-sphere scene's sphere, resting
-    // at the scene's brush centre and then moved by its Transform by the
-    // scene's displacement: the same Kelvinlet as the scene file, so the GPU
-    // image must match the CPU's NLST of the scene; at rest, the sphere.
-    const N: u32 = 64;
+/// What the effector image tests share: the grabbed-sphere scene, its
+/// Kelvinlet and grab, and an app with its sphere (unlit green), a camera on
+/// it, and an effector of the same brush resting at its centre.
+struct GrabbedSphere {
+    scene: nlst::scene::Scene,
+    center: Vec3,
+    displacement: Vec3,
+    app: App,
+    shape: Entity,
+    image: Handle<Image>,
+}
+
+const EFFECTOR_VIEW: u32 = 64;
+
+fn grabbed_sphere_app() -> GrabbedSphere {
     let scene = load_scene("grabbed_sphere");
     let Deformer::Kelvinlet(k) = &scene.deformations.layers[0] else { panic!("a Kelvinlet scene") };
     let KelvinletBrush::Grab { displacement } = k.brush else { panic!("a grab") };
     let mut app = headless_app();
     let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(scene.shape.clone()).unwrap());
     let shape = app.world_mut().spawn((SdfShape(sdf), unlit_sdf(Color::srgb(0.0, 1.0, 0.0)))).id();
-    let effector = KelvinletEffector { radius: k.radius as f32, poisson_ratio: k.poisson_ratio as f32, ..default() };
-    let rest = Transform::from_translation(k.center.as_vec3());
-    let brush = app.world_mut().spawn((effector, rest, DeformerOf(shape), ChildOf(shape))).id();
     let c = &scene.camera;
-    let (_, image) = spawn_camera(&mut app, N, N, c.eye.as_vec3(), c.target.as_vec3(), TextureFormat::Rgba8UnormSrgb);
-    let at_rest = capture(&mut app, &image, 3);
-    app.world_mut().entity_mut(brush).insert(Transform::from_translation((k.center + displacement).as_vec3()));
-    let moved = capture(&mut app, &image, 3);
+    let n = EFFECTOR_VIEW;
+    let (_, image) = spawn_camera(&mut app, n, n, c.eye.as_vec3(), c.target.as_vec3(), TextureFormat::Rgba8UnormSrgb);
+    GrabbedSphere { center: k.center.as_vec3(), displacement: displacement.as_vec3(), scene, app, shape, image }
+}
+
+impl GrabbedSphere {
+    /// An effector of the scene's brush.
+    fn effector(&self) -> KelvinletEffector {
+        let Deformer::Kelvinlet(k) = &self.scene.deformations.layers[0] else { unreachable!() };
+        KelvinletEffector { radius: k.radius as f32, poisson_ratio: k.poisson_ratio as f32, ..default() }
+    }
+
+    /// Asserts that `at_rest` shows the plain sphere and `moved` the grabbed
+    /// one, where the CPU's NLST says, and that the two differ.
+    fn assert_rest_and_grab(&self, label: &str, at_rest: &Image, moved: &Image) {
+        let n = EFFECTOR_VIEW;
+        let grabbed = cpu_hit_mask(&self.scene, self.scene.camera.clone(), n);
+        let mut sphere = self.scene.clone();
+        sphere.deformations = nlst::deform::DeformStack::default();
+        let plain = cpu_hit_mask(&sphere, self.scene.camera.clone(), n);
+        let rest_wrong = mask_differences(at_rest, UVec2::ZERO, n, &plain);
+        let moved_wrong = mask_differences(moved, UVec2::ZERO, n, &grabbed);
+        let changed = (0..n * n).filter(|&i| plain[i as usize] != grabbed[i as usize]).count();
+        println!(
+            "{label}: at rest {rest_wrong}, moved {moved_wrong} pixels off the CPU; its masks differ on {changed}"
+        );
+        assert!(changed > 100, "{label}: the grab must change the surface ({changed} pixels)");
+        assert!(rest_wrong * 200 <= (n * n) as usize, "{label}: at rest {rest_wrong} pixels off the plain sphere");
+        assert!(moved_wrong * 200 <= (n * n) as usize, "{label}: moved {moved_wrong} pixels off the CPU");
+    }
+}
+
+#[test]
+fn an_effector_entity_bends_its_shape_by_its_transform_where_the_cpu_says() {
+    // A KelvinletEffector child of the grabbed-sphere scene's sphere, resting
+    // at the scene's brush centre and then moved by its Transform by the
+    // scene's displacement: the same Kelvinlet as the scene file, so the GPU
+    // image must match the CPU's NLST of the scene; at rest, the sphere.
+    let mut s = grabbed_sphere_app();
+    let effector = (s.effector(), Transform::from_translation(s.center), DeformerOf(s.shape), ChildOf(s.shape));
+    let brush = s.app.world_mut().spawn(effector).id();
+    let at_rest = capture(&mut s.app, &s.image, 3);
+    s.app.world_mut().entity_mut(brush).insert(Transform::from_translation(s.center + s.displacement));
+    let moved = capture(&mut s.app, &s.image, 3);
     save(&moved, concat!(env!("CARGO_TARGET_TMPDIR"), "/plugin_effector.png"));
-    let layer = app.world().get::<SdfDeformer>(brush).unwrap();
+    let layer = s.app.world().get::<SdfDeformer>(brush).unwrap();
     let Deformer::Kelvinlet(written) = &layer.deformer else { panic!("the effector writes a Kelvinlet") };
     let KelvinletBrush::Grab { displacement: d } = written.brush else { panic!("a grab") };
-    assert!((written.center - k.center).length() < 1e-6 && (d - displacement).length() < 1e-6, "{written:?}");
-    let grabbed = cpu_hit_mask(&scene, c.clone(), N);
-    let mut sphere = scene.clone();
-    sphere.deformations = nlst::deform::DeformStack::default();
-    let plain = cpu_hit_mask(&sphere, c.clone(), N);
-    let (moved_wrong, rest_wrong) =
-        (mask_differences(&moved, UVec2::ZERO, N, &grabbed), mask_differences(&at_rest, UVec2::ZERO, N, &plain));
-    let apart = mask_differences(&moved, UVec2::ZERO, N, &plain);
-    println!("effector: moved {moved_wrong}, at rest {rest_wrong} pixels off the CPU's masks; {apart} between the two");
-    assert!(moved_wrong * 200 <= (N * N) as usize, "moved: {moved_wrong} pixels differ from the CPU");
-    assert!(rest_wrong * 200 <= (N * N) as usize, "at rest: {rest_wrong} pixels differ from the plain sphere");
-    assert!(apart > 10 * moved_wrong.max(5), "the grab must show: {apart} pixels apart");
+    let close = |a: DVec3, b: Vec3| (a - b.as_dvec3()).length() < 1e-6;
+    assert!(close(written.center, s.center) && close(d, s.displacement), "{written:?}");
+    s.assert_rest_and_grab("effector", &at_rest, &moved);
 }
 
 #[test]
@@ -943,48 +979,25 @@ fn an_effector_animated_by_an_animation_player_moves_the_surface() {
     // displacement), seeked to its start and its end: the images match the
     // CPU's NLST of the plain sphere and of the grabbed-sphere scene.
     use bevy::animation::{AnimatedBy, AnimationTargetId, animated_field};
-    const N: u32 = 64;
-    let scene = load_scene("grabbed_sphere");
-    let Deformer::Kelvinlet(k) = &scene.deformations.layers[0] else { panic!("a Kelvinlet scene") };
-    let KelvinletBrush::Grab { displacement } = k.brush else { panic!("a grab") };
-    let mut app = headless_app();
-    let (rest, moved) = (k.center.as_vec3(), (k.center + displacement).as_vec3());
+    let mut s = grabbed_sphere_app();
+    let (rest, moved) = (s.center, s.center + s.displacement);
     let name = Name::new("brush");
     let target = AnimationTargetId::from_name(&name);
     let mut clip = AnimationClip::default();
     let curve = AnimatableKeyframeCurve::new([(0.0, rest), (1.0, moved)]).unwrap();
     clip.add_curve_to_target(target, AnimatableCurve::new(animated_field!(Transform::translation), curve));
-    let clip = app.world_mut().resource_mut::<Assets<AnimationClip>>().add(clip);
+    let clip = s.app.world_mut().resource_mut::<Assets<AnimationClip>>().add(clip);
     let (graph, node) = AnimationGraph::from_clip(clip);
-    let graph = app.world_mut().resource_mut::<Assets<AnimationGraph>>().add(graph);
+    let graph = s.app.world_mut().resource_mut::<Assets<AnimationGraph>>().add(graph);
     let mut player = AnimationPlayer::default();
     player.play(node).pause().seek_to(0.0);
-    let player = app.world_mut().spawn((player, AnimationGraphHandle(graph))).id();
-    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(scene.shape.clone()).unwrap());
-    let shape = app.world_mut().spawn((SdfShape(sdf), unlit_sdf(Color::srgb(0.0, 1.0, 0.0)))).id();
-    let effector = KelvinletEffector { radius: k.radius as f32, poisson_ratio: k.poisson_ratio as f32, ..default() };
-    let brush = app
-        .world_mut()
-        .spawn((effector, Transform::from_translation(rest), DeformerOf(shape), ChildOf(shape), name, target))
-        .insert(AnimatedBy(player))
-        .id();
-    let c = &scene.camera;
-    let (_, image) = spawn_camera(&mut app, N, N, c.eye.as_vec3(), c.target.as_vec3(), TextureFormat::Rgba8UnormSrgb);
-    let start = capture(&mut app, &image, 3);
-    app.world_mut().get_mut::<AnimationPlayer>(player).unwrap().animation_mut(node).unwrap().seek_to(1.0);
-    let end = capture(&mut app, &image, 3);
-    let at = app.world().get::<Transform>(brush).unwrap().translation;
+    let player = s.app.world_mut().spawn((player, AnimationGraphHandle(graph))).id();
+    let effector = (s.effector(), Transform::from_translation(rest), DeformerOf(s.shape), ChildOf(s.shape));
+    let brush = s.app.world_mut().spawn(effector).insert((name, target, AnimatedBy(player))).id();
+    let start = capture(&mut s.app, &s.image, 3);
+    s.app.world_mut().get_mut::<AnimationPlayer>(player).unwrap().animation_mut(node).unwrap().seek_to(1.0);
+    let end = capture(&mut s.app, &s.image, 3);
+    let at = s.app.world().get::<Transform>(brush).unwrap().translation;
     assert!(at.distance(moved) < 1e-5, "the clip moved the effector to {at}");
-    let grabbed = cpu_hit_mask(&scene, c.clone(), N);
-    let mut sphere = scene.clone();
-    sphere.deformations = nlst::deform::DeformStack::default();
-    let plain = cpu_hit_mask(&sphere, c.clone(), N);
-    let (start_wrong, end_wrong) =
-        (mask_differences(&start, UVec2::ZERO, N, &plain), mask_differences(&end, UVec2::ZERO, N, &grabbed));
-    let changed = (0..N * N).filter(|&i| plain[i as usize] != grabbed[i as usize]).count();
-    println!(
-        "effector animation: start {start_wrong}, end {end_wrong} pixels off the CPU; the CPU's masks differ on {changed}"
-    );
-    assert!(changed > 100, "the animation must change the surface ({changed} pixels)");
-    assert!(start_wrong * 200 <= (N * N) as usize && end_wrong * 200 <= (N * N) as usize, "the GPU follows the CPU");
+    s.assert_rest_and_grab("effector animation", &start, &end);
 }
