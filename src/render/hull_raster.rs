@@ -119,15 +119,20 @@ pub(crate) struct RasterTargets {
     next: TextureView,
     entry_depth: TextureView,
     depth: TextureView,
+    /// Their size in pixels.
+    pub size: UVec2,
 }
 
 impl RasterTargets {
+    /// Images of `size` pixels (a view that rasterises nothing holds 1×1 ones,
+    /// which its tracers bind but never read).
     pub fn new(device: &RenderDevice, size: UVec2) -> Self {
+        let size = size.max(UVec2::ONE);
         let image = |label: &'static str, format: TextureFormat| {
             device
                 .create_texture(&TextureDescriptor {
                     label: Some(label),
-                    size: Extent3d { width: size.x.max(1), height: size.y.max(1), depth_or_array_layers: 1 },
+                    size: Extent3d { width: size.x, height: size.y, depth_or_array_layers: 1 },
                     mip_level_count: 1,
                     sample_count: 1,
                     dimension: TextureDimension::D2,
@@ -142,12 +147,13 @@ impl RasterTargets {
             next: image("nlst_raster_next", TRIANGLE_FORMAT),
             entry_depth: image("nlst_raster_entry_depth", DEPTH_FORMAT),
             depth: image("nlst_raster_depth", DEPTH_FORMAT),
+            size,
         }
     }
 
     /// Bytes of its images.
-    pub fn bytes(size: UVec2) -> u64 {
-        4 * 4 * size.x as u64 * size.y as u64
+    pub fn bytes(&self) -> u64 {
+        4 * 4 * self.size.x as u64 * self.size.y as u64
     }
 
     /// The tracer's bind group 2.

@@ -302,7 +302,7 @@ impl ViewBuffers {
         let all =
             [&self.hit, &self.info, &self.owner, &self.params, &self.rects, &self.args, &self.count, &self.materials];
         let composite = self.composite.buffer().map_or(0, |b| b.size());
-        let raster = RasterTargets::bytes(self.size);
+        let raster = self.raster.bytes();
         (all.len() + 1, all.iter().map(|b| b.size()).sum::<u64>() + composite + raster)
     }
 
@@ -325,7 +325,7 @@ impl ViewBuffers {
             count: new_buffer(device, "nlst_count", 16, BufferUsages::UNIFORM | BufferUsages::COPY_DST),
             materials: new_buffer(device, "nlst_materials", n * 48, written),
             composite: UniformBuffer::default(),
-            raster: RasterTargets::new(device, size),
+            raster: RasterTargets::new(device, UVec2::ONE),
         }
     }
 }
@@ -601,6 +601,10 @@ pub(crate) fn prepare_views(
                 (c.bind_group.clone(), pipelines.trace_for(method, c.kinds, program, &mut pipeline_cache), raster)
             })
             .collect();
+        // The raster's images at the view's size only once the view rasterises.
+        if view_traces.iter().any(|(_, _, raster)| raster.is_some()) && entry.raster.size != size {
+            entry.raster = RasterTargets::new(&device, size);
+        }
         let layout = |l: &BindGroupLayoutDescriptor| pipeline_cache.get_bind_group_layout(l);
         let starts_bind_group = entry.raster.starts_bind_group(&device, &layout(&pipelines.raster.starts_layout));
         let raster = RasterView {
