@@ -17,6 +17,7 @@
 //! narrow the sweep.
 
 #[path = "support/args.rs"]
+#[allow(dead_code)]
 mod args;
 
 use std::time::{Duration, Instant};

@@ -40,7 +40,7 @@ fn main() {
         let object = GpuObject::encode(&scene.sdf, stack, &scene.hull).with_stack(&GpuStack::encode(stack));
         let params =
             GpuTraceParams::new(&scene.scene.camera, size, size, &scene.scene.trace, &scene.sdf, trace_method::NLST);
-        let kinds = object.deformer_kinds();
+        let kinds = object.tracer_key();
         let mut variants = vec![
             ("interpreter", shaders::trace_shader_for_kinds(kinds)),
             ("specialised", shaders::specialised_trace_shader_for(&object).expect("valid")),

@@ -1,8 +1,9 @@
 // The deformer layers, one function `<kind>_layer(x, o)` per kind: mirrors
 // crates/nlst/src/deform/, layer for layer. Each kind's floats are read at the
 // generated offsets <KIND>_<FIELD> (nlst::gpu::layer_layout), where
-// nlst::gpu::encode_layer writes them; `o` is the layer's first float. The
-// stack of layers is deform_stack.wgsl.
+// nlst::gpu::encode_layer writes them; `o` is the layer's first float among
+// the stack's, read through `layer_float` (object.wgsl). The stack of layers
+// is deform_stack.wgsl.
 
 struct Deformed {
     p: vec3<f32>,
@@ -25,9 +26,9 @@ fn rotation3(a: vec3<f32>, theta: f32) -> mat3x3<f32> {
 }
 
 fn twist_layer(x: vec3<f32>, o: u32) -> Deformed {
-    let origin = load_vec3(o + TWIST_ORIGIN);
-    let a = load_vec3(o + TWIST_AXIS);
-    let rate = floats[o + TWIST_RATE];
+    let origin = layer_vec3(o + TWIST_ORIGIN);
+    let a = layer_vec3(o + TWIST_AXIS);
+    let rate = layer_float(o + TWIST_RATE);
     let r = x - origin;
     let rot = rotation3(a, rate * dot(r, a));
     let rr = rot * r;
@@ -35,17 +36,17 @@ fn twist_layer(x: vec3<f32>, o: u32) -> Deformed {
 }
 
 fn bend_layer(x: vec3<f32>, o: u32) -> Deformed {
-    let origin = load_vec3(o + BEND_ORIGIN);
-    let e = load_mat3(o + BEND_FRAME);
-    let k = floats[o + BEND_CURVATURE];
-    let ramp = floats[o + BEND_RAMP];
+    let origin = layer_vec3(o + BEND_ORIGIN);
+    let e = layer_mat3(o + BEND_FRAME);
+    let k = layer_float(o + BEND_CURVATURE);
+    let ramp = layer_float(o + BEND_RAMP);
     let l = transpose(e) * (x - origin);
     // warp.rs `BendRegion::bent_length`: rise, full part, fall.
     var bent = l.y;
     var ds = 1.0;
     if (ramp > 0.0) {
-        let start = floats[o + BEND_START];
-        let end = floats[o + BEND_END];
+        let start = layer_float(o + BEND_START);
+        let end = layer_float(o + BEND_END);
         let ys = vec2<f32>(l.y, 0.0);
         let rise = clamp(ys - vec2<f32>(start - ramp), vec2<f32>(0.0), vec2<f32>(ramp));
         let fall = clamp(ys - vec2<f32>(end), vec2<f32>(0.0), vec2<f32>(ramp));
@@ -72,23 +73,21 @@ fn bend_layer(x: vec3<f32>, o: u32) -> Deformed {
 }
 
 fn affine_layer(x: vec3<f32>, o: u32) -> Deformed {
-    let m = load_mat3(o + AFFINE_LINEAR);
-    return Deformed(m * x + load_vec3(o + AFFINE_TRANSLATION), m);
+    let m = layer_mat3(o + AFFINE_LINEAR);
+    return Deformed(m * x + layer_vec3(o + AFFINE_TRANSLATION), m);
 }
 
 // One Kelvinlet step x + u(x)/k about `center` (kelvinlet.rs `step`).
-fn kelvinlet_step(x: vec3<f32>, center: vec3<f32>, fraction: f32, o: u32) -> Deformed {
-    let brush = u32(floats[o + KELVINLET_BRUSH]);
-    let n_terms = u32(floats[o + KELVINLET_TERM_COUNT]);
-    let b = floats[o + KELVINLET_B];
-    let raw = load_mat3(o + KELVINLET_RAW);
+fn kelvinlet_step(x: vec3<f32>, center: vec3<f32>, fraction: f32, o: u32, brush: u32, n_terms: u32) -> Deformed {
+    let b = layer_float(o + KELVINLET_B);
+    let raw = layer_mat3(o + KELVINLET_RAW);
     let r = x - center;
     let r2 = dot(r, r);
     var u = vec3<f32>(0.0);
     var du = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
     for (var i = 0u; i < n_terms; i++) {
-        let eps = floats[o + KELVINLET_TERMS + 2u * i];
-        let ws = floats[o + KELVINLET_TERMS + 2u * i + 1u] * fraction;
+        let eps = layer_float(o + KELVINLET_TERMS + 2u * i);
+        let ws = layer_float(o + KELVINLET_TERMS + 2u * i + 1u) * fraction;
         let e2 = eps * eps;
         let re = sqrt(r2 + e2);
         let re2 = re * re;
@@ -134,13 +133,20 @@ fn kelvinlet_step(x: vec3<f32>, center: vec3<f32>, fraction: f32, o: u32) -> Def
 }
 
 fn kelvinlet_layer(x: vec3<f32>, o: u32) -> Deformed {
-    let steps = max(u32(floats[o + KELVINLET_STEPS]), 1u);
-    let center = load_vec3(o + KELVINLET_CENTER);
-    let shift = load_vec3(o + KELVINLET_SHIFT);
+    return kelvinlet_layer_of(x, o, u32(layer_float(o + KELVINLET_BRUSH)), u32(layer_float(o + KELVINLET_TERM_COUNT)));
+}
+
+// kelvinlet_layer with its brush and term count given: a generated stack
+// (nlst::gpu::specialised_stack_wgsl) passes them as literals, so the shader
+// keeps one brush's code and unrolls the terms.
+fn kelvinlet_layer_of(x: vec3<f32>, o: u32, brush: u32, n_terms: u32) -> Deformed {
+    let steps = max(u32(layer_float(o + KELVINLET_STEPS)), 1u);
+    let center = layer_vec3(o + KELVINLET_CENTER);
+    let shift = layer_vec3(o + KELVINLET_SHIFT);
     let fraction = 1.0 / f32(steps);
     var d = Deformed(x, IDENTITY3);
     for (var i = 0u; i < steps; i++) {
-        let s = kelvinlet_step(d.p, center + shift * (f32(i) * fraction), fraction, o);
+        let s = kelvinlet_step(d.p, center + shift * (f32(i) * fraction), fraction, o, brush, n_terms);
         d = Deformed(s.p, s.j * d.j);
     }
     return d;
@@ -153,8 +159,8 @@ struct Closest {
 
 // The point of joint `jo`'s bone nearest x.
 fn bone_closest(x: vec3<f32>, jo: u32) -> Closest {
-    let head = load_vec3(jo + JOINT_HEAD);
-    let ba = load_vec3(jo + JOINT_TAIL) - head;
+    let head = layer_vec3(jo + JOINT_HEAD);
+    let ba = layer_vec3(jo + JOINT_TAIL) - head;
     let len2 = dot(ba, ba);
     var h = 0.0;
     if (len2 > 0.0) {
@@ -168,14 +174,20 @@ fn bone_closest(x: vec3<f32>, jo: u32) -> Closest {
 // `bone_weights`: wⱼ = φⱼ/S, or below S = SKIN_FALLBACK_INFLUENCE the C¹
 // blend (φⱼ + β qⱼ)/(S + β) into the fallback weights qⱼ = ψⱼ/Σψ.
 fn skin_layer(x: vec3<f32>, o: u32) -> Deformed {
-    let n = u32(floats[o + SKIN_JOINT_COUNT]);
+    return skin_layer_of(x, o, layer_float(o + SKIN_MODE) != 0.0);
+}
+
+// skin_layer with its weight mode given (a literal in a generated stack: the
+// shader then keeps only that mode's code).
+fn skin_layer_of(x: vec3<f32>, o: u32, volume: bool) -> Deformed {
+    let n = u32(layer_float(o + SKIN_JOINT_COUNT));
     if (n == 0u) {
         return Deformed(x, IDENTITY3);
     }
-    if (floats[o + SKIN_MODE] != 0.0) {
+    if (volume) {
         return skin_volume(x, o, n);
     }
-    let support = floats[o + SKIN_SUPPORT];
+    let support = layer_float(o + SKIN_SUPPORT);
     let r2 = support * support;
     var sum = 0.0;
     var sum_grad = vec3<f32>(0.0);
@@ -230,8 +242,8 @@ fn skin_layer(x: vec3<f32>, o: u32) -> Deformed {
         }
         let w = (phi + beta * q) / total;
         let grad = (dphi + sum_grad * (dbeta * q) + dq * beta - total_grad * w) / total;
-        let m = load_mat3(jo + JOINT_MATRIX);
-        let mx = m * x + load_vec3(jo + JOINT_TRANSLATION);
+        let m = layer_mat3(jo + JOINT_MATRIX);
+        let mx = m * x + layer_vec3(jo + JOINT_TRANSLATION);
         p += mx * w;
         j += m * w + outer3(mx, grad);
     }
@@ -244,9 +256,9 @@ fn skin_layer(x: vec3<f32>, o: u32) -> Deformed {
 // joints (VOLUME_*).
 fn skin_volume(x: vec3<f32>, o: u32, n: u32) -> Deformed {
     let v = o + SKIN_JOINTS + JOINT_LEN * n;
-    let lo = load_vec3(v + VOLUME_MIN);
-    let cell = floats[v + VOLUME_CELL];
-    let dims = vec3<u32>(load_vec3(v + VOLUME_DIMS));
+    let lo = layer_vec3(v + VOLUME_MIN);
+    let cell = layer_float(v + VOLUME_CELL);
+    let dims = vec3<u32>(layer_vec3(v + VOLUME_DIMS));
     let entries = v + VOLUME_ENTRIES;
     let q = (x - lo) / cell;
     let hi = vec3<f32>(dims - vec3<u32>(1u));
@@ -283,14 +295,14 @@ fn skin_volume(x: vec3<f32>, o: u32, n: u32) -> Deformed {
         let vi = at.x + dims.x * (at.y + dims.y * at.z);
         for (var e = 0u; e < SKIN_VOLUME_JOINTS; e++) {
             let slot = entries + 2u * (vi * SKIN_VOLUME_JOINTS + e);
-            let w = floats[slot + 1u];
-            let joint = u32(floats[slot]);
+            let w = layer_float(slot + 1u);
+            let joint = u32(layer_float(slot));
             if (w == 0.0 || joint >= n) {
                 continue;
             }
             let jo = o + SKIN_JOINTS + JOINT_LEN * joint;
-            let m = load_mat3(jo + JOINT_MATRIX);
-            let mx = m * x + load_vec3(jo + JOINT_TRANSLATION);
+            let m = layer_mat3(jo + JOINT_MATRIX);
+            let mx = m * x + layer_vec3(jo + JOINT_TRANSLATION);
             p += mx * (w * b);
             j += m * (w * b) + outer3(mx, gb * w);
         }
@@ -349,9 +361,9 @@ fn bernstein_beyond(n: u32, s: f32, beyond: f32) -> Basis {
 // ffd.rs: outside the box each axis's basis continues along its tangent at
 // the face (C¹).
 fn lattice_layer(x: vec3<f32>, o: u32) -> Deformed {
-    let lo = load_vec3(o + LATTICE_MIN);
-    let size = load_vec3(o + LATTICE_MAX) - lo;
-    let res = vec3<u32>(load_vec3(o + LATTICE_RESOLUTION));
+    let lo = layer_vec3(o + LATTICE_MIN);
+    let size = layer_vec3(o + LATTICE_MAX) - lo;
+    let res = vec3<u32>(layer_vec3(o + LATTICE_RESOLUTION));
     let raw = (x - lo) / size;
     let st = clamp(raw, vec3<f32>(0.0), vec3<f32>(1.0));
     let beyond = raw - st;
@@ -364,7 +376,7 @@ fn lattice_layer(x: vec3<f32>, o: u32) -> Deformed {
     for (var iz = 0u; iz < res.z; iz++) {
         for (var iy = 0u; iy < res.y; iy++) {
             for (var ix = 0u; ix < res.x; ix++) {
-                let d = load_vec3(k);
+                let d = layer_vec3(k);
                 k += 3u;
                 u += d * (bx.b[ix] * by.b[iy] * bz.b[iz]);
                 let g = vec3<f32>(bx.db[ix] * by.b[iy] * bz.b[iz], bx.b[ix] * by.db[iy] * bz.b[iz], bx.b[ix] * by.b[iy] * bz.db[iz]);

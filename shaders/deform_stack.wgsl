@@ -40,7 +40,7 @@ fn deform(x: vec3<f32>) -> Deformed {
     var d = Deformed(x, IDENTITY3);
     for (var i = 0u; i < object_layout.deform_layer_count; i++) {
         let h = object_layout.deform_layers + 2u * i;
-        let l = deform_layer(words[h], d.p, object_layout.deform_floats + words[h + 1u]);
+        let l = deform_layer(words[h], d.p, words[h + 1u]);
         d = Deformed(l.p, l.j * d.j);
     }
     return d;

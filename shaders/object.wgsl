@@ -6,6 +6,30 @@
 @group(0) @binding(1) var<storage, read> floats: array<f32>;
 @group(0) @binding(2) var<uniform> object_layout: GpuLayout;
 @group(0) @binding(3) var<storage, read_write> deformed: array<vec4<f32>>;
+// The deformer stack's floats, `i` counted from the stack's first. Where
+// they fit (shader def NLST_LAYERS_UNIFORM, nlst::gpu::LAYER_UNIFORM_FLOATS)
+// from a uniform buffer: lavapipe reads a storage buffer inside a loop one
+// invocation at a time, a uniform buffer as one gather (docs/design.md,
+// "Where lavapipe spends its time"); else from the object's floats.
+#ifdef NLST_LAYERS_UNIFORM
+@group(0) @binding(4) var<uniform> layer_uniform: array<vec4<f32>, LAYER_UNIFORM_VEC4S>;
+
+fn layer_float(i: u32) -> f32 {
+    return layer_uniform[i >> 2u][i & 3u];
+}
+#else
+fn layer_float(i: u32) -> f32 {
+    return floats[object_layout.deform_floats + i];
+}
+#endif
+
+fn layer_vec3(i: u32) -> vec3<f32> {
+    return vec3<f32>(layer_float(i), layer_float(i + 1u), layer_float(i + 2u));
+}
+
+fn layer_mat3(i: u32) -> mat3x3<f32> {
+    return mat3x3<f32>(layer_vec3(i), layer_vec3(i + 3u), layer_vec3(i + 6u));
+}
 
 // Set where an instruction or deformer layer has a kind this shader does not
 // know (a corrupt or newer encoding): the pixel is flagged, never drawn as if

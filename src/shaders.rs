@@ -64,6 +64,12 @@ pub fn compose(count: usize) -> String {
     without_directives(&compose_with_directives(count))
 }
 
+/// As [`compose`], resolved for objects whose tracer key is `kinds`
+/// ([`trace_shader_defs`]: the kinds left out, and where the layer floats are).
+pub fn compose_for(count: usize, kinds: u32) -> String {
+    resolve(&compose_with_directives(count), &trace_shader_defs(kinds))
+}
+
 /// As [`compose`], keeping the `#ifndef NLST_NO_<KIND>` lines that Bevy's
 /// shader preprocessor resolves per pipeline.
 fn compose_with_directives(count: usize) -> String {
@@ -94,11 +100,16 @@ pub fn trace_shader() -> String {
     without_directives(&trace_shader_with_directives())
 }
 
-/// The shader defs of the tracer for objects whose deformer kinds are `kinds`
-/// (bits `1 << kind`): `NLST_NO_<KIND>` for each kind they lack, and
-/// `NLST_UNDEFORMED` where they have none (the tracer is then plain sphere
-/// tracing: with no layers NLST's curved ray is the straight one).
+/// The shader defs of the tracer for objects whose tracer key is `kinds`
+/// ([`nlst::gpu::GpuObject::tracer_key`]: deformer kinds as bits
+/// `1 << kind`, and where the layer floats are): `NLST_NO_<KIND>` for each
+/// kind they lack, `NLST_UNDEFORMED` where they have none (the tracer is then
+/// plain sphere tracing: with no layers NLST's curved ray is the straight
+/// one), and `NLST_LAYERS_UNIFORM` where the layer floats are read from the
+/// layer uniform buffer.
 pub fn trace_shader_defs(kinds: u32) -> Vec<String> {
+    let uniform = kinds & nlst::gpu::LAYERS_IN_UNIFORM_BIT != 0;
+    let kinds = kinds & !nlst::gpu::LAYERS_IN_UNIFORM_BIT;
     let mut defs: Vec<String> = nlst::gpu::DEFORMER_KINDS
         .iter()
         .filter(|(kind, _)| kinds & (1 << kind) == 0)
@@ -107,8 +118,15 @@ pub fn trace_shader_defs(kinds: u32) -> Vec<String> {
     if kinds == 0 {
         defs.push("NLST_UNDEFORMED".into());
     }
+    if uniform {
+        defs.push(LAYERS_UNIFORM_DEF.into());
+    }
     defs
 }
+
+/// The shader def with which shaders read the deformer layers' floats from
+/// the layer uniform buffer (binding 4 of the object's group).
+pub const LAYERS_UNIFORM_DEF: &str = "NLST_LAYERS_UNIFORM";
 
 /// The tracing shader for objects whose deformer kinds are `kinds`, in plain
 /// WGSL, resolved as the plugin's pipelines resolve it through
@@ -130,8 +148,8 @@ pub fn specialised_trace_shader_for_kinds(program: &SdfProgram, kinds: u32) -> S
 pub fn specialised_trace_shader_for(object: &nlst::gpu::GpuObject) -> Option<String> {
     let (code, constants) = object.sdf_program();
     let program = nlst::sdf::specialised_wgsl(code, constants)?;
-    let stack = nlst::gpu::specialised_stack_wgsl(&object.layer_kinds())?;
-    Some(resolved_for_kinds(&specialised_trace_shader_from(&program, Some(&stack)), object.deformer_kinds()))
+    let stack = nlst::gpu::specialised_stack_wgsl(&object.layer_structure())?;
+    Some(resolved_for_kinds(&specialised_trace_shader_from(&program, Some(&stack)), object.tracer_key()))
 }
 
 /// A tracing shader's directives resolved for objects whose deformer kinds
@@ -222,10 +240,24 @@ pub const HULL_UPDATE: &str = include_str!("../shaders/hull_update.wgsl");
 
 /// The GPU hull update: definitions, object, SDF and deform modules, entries.
 pub fn hull_update_shader() -> String {
-    let mut source = compose(5);
+    without_directives(&hull_update_shader_with_directives())
+}
+
+/// [`hull_update_shader`] with its directives, for the plugin's pipelines
+/// (shader def [`LAYERS_UNIFORM_DEF`] for objects whose layer floats are in
+/// the uniform buffer).
+pub fn hull_update_shader_with_directives() -> String {
+    let mut source = compose_with_directives(5);
     source.push_str("\n// ---- hull_update.wgsl ----\n");
     source.push_str(HULL_UPDATE);
     source
+}
+
+/// [`hull_update_shader`] for an object's layers read from the uniform buffer
+/// (`uniform`) or from its floats.
+pub fn hull_update_shader_for(uniform: bool) -> String {
+    let defs = if uniform { vec![LAYERS_UNIFORM_DEF.to_string()] } else { vec![] };
+    resolve(&hull_update_shader_with_directives(), &defs)
 }
 
 /// The hull raster shader for the plugin's pipelines (needs only the

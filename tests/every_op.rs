@@ -178,8 +178,14 @@ fn deformers() -> Vec<(String, Deformer)> {
     let volume = WeightVolume::bake(DVec3::new(-1.0, -0.4, -0.4), DVec3::new(1.0, 0.4, 0.4), 12, |x| {
         skin.bone_weights(x).into_iter().map(|(j, w, _)| (j as u32, w)).collect()
     });
-    let baked = LinearBlendSkin { weights: SkinWeights::Volume(std::sync::Arc::new(volume)), ..skin };
+    let baked = LinearBlendSkin { weights: SkinWeights::Volume(std::sync::Arc::new(volume)), ..skin.clone() };
     out.push(("skin, weight volume inside and out".into(), Deformer::Skin(baked)));
+    // A finer volume: more floats than the layer uniform holds.
+    let fine = WeightVolume::bake(DVec3::new(-1.0, -0.4, -0.4), DVec3::new(1.0, 0.4, 0.4), 24, |x| {
+        skin.bone_weights(x).into_iter().map(|(j, w, _)| (j as u32, w)).collect()
+    });
+    let baked = LinearBlendSkin { weights: SkinWeights::Volume(std::sync::Arc::new(fine)), ..skin };
+    out.push(("skin, fine weight volume".into(), Deformer::Skin(baked)));
     let mut lattice = FfdLattice::new(DVec3::new(-0.6, -0.8, -0.5), DVec3::new(0.6, 0.8, 0.5), UVec3::new(3, 4, 2));
     let mut rng = SmallRng::seed_from_u64(9);
     for z in 0..2 {
@@ -216,6 +222,7 @@ fn every_op_of_the_deformers_matches_the_cpu_on_the_gpu() {
     let sdf = SdfProgram::compile(&SdfNode::sphere(1.0)).unwrap();
     let samples = deformers();
     let (mut kinds, mut brushes, mut falloffs, mut steps) = ([false; 6], [false; 4], [false; 3], Vec::new());
+    let (mut from_uniform_checked, mut stored_only) = (0, Vec::new());
     for (name, layer) in &samples {
         layer.validate("layer").unwrap_or_else(|e| panic!("{name}: {e}"));
         kinds[kind_index(layer)] = true;
@@ -226,7 +233,27 @@ fn every_op_of_the_deformers_matches_the_cpu_on_the_gpu() {
         }
         let stack = DeformStack::new(vec![layer.clone()]);
         let at = points(DVec3::new(1.4, 1.0, 0.8), kind_index(layer) as u64);
-        let gpu_at = gpu.deform(&object(&sdf, &stack), &at.iter().map(|&p| f32s(p)).collect::<Vec<_>>());
+        let encoded = object(&sdf, &stack);
+        let at32: Vec<[f32; 3]> = at.iter().map(|&p| f32s(p)).collect();
+        let gpu_at = gpu.deform(&encoded, &at32);
+        // The layer floats from the uniform buffer too, where they fit (all
+        // but the fine weight volume): the same values at every point.
+        match gpu.deform_from_uniform(&encoded, &at32) {
+            Some(from_uniform) => {
+                from_uniform_checked += 1;
+                for (k, (a, b)) in gpu_at.iter().zip(&from_uniform).enumerate() {
+                    let close = |x: f32, y: f32| (x - y).abs() <= 1e-6 * (1.0 + x.abs());
+                    let same = a.position.iter().zip(&b.position).all(|(x, y)| close(*x, *y))
+                        && a.jacobian.iter().flatten().zip(b.jacobian.iter().flatten()).all(|(x, y)| close(*x, *y));
+                    assert!(
+                        same,
+                        "{name}, point {k}: storage {:?} {:?}, uniform {:?} {:?}",
+                        a.position, a.jacobian, b.position, b.jacobian
+                    );
+                }
+            }
+            None => stored_only.push(name.clone()),
+        }
         let (mut worst_position, mut worst_jacobian): (f64, f64) = (0.0, 0.0);
         for (p, g) in at.iter().zip(&gpu_at) {
             let (d, j) = stack.apply_with_jacobian(*p);
@@ -243,6 +270,9 @@ fn every_op_of_the_deformers_matches_the_cpu_on_the_gpu() {
         assert!(worst_jacobian < 1e-4, "{name}: GPU Jacobian differs by {worst_jacobian}");
     }
     assert!(kinds.iter().all(|&k| k), "a deformer kind has no sample: {kinds:?}");
+    // Only the fine weight volume is too large for the layer uniform.
+    assert_eq!(stored_only, ["skin, fine weight volume"], "layers read from storage only");
+    assert_eq!(from_uniform_checked, samples.len() - 1);
     assert!(brushes.iter().all(|&b| b) && falloffs.iter().all(|&f| f), "{brushes:?} {falloffs:?}");
     assert!(steps.contains(&1) && steps.iter().any(|&s| s > 1), "steps 1 and > 1: {steps:?}");
     // The whole stack layered, in order, as the tracers run it.

@@ -332,8 +332,8 @@ fn gpu_specialised_tracers_match_the_cpu() {
     // order draw another image.
     let (_, layered) = &scenes[2];
     let object = GpuObject::encode(&layered.sdf, &layered.scene.deformations, &layered.hull);
-    let mut swapped = object.layer_kinds();
-    assert!(swapped.len() >= 2 && swapped[0] != swapped[1], "the layered stack has two kinds of layer first");
+    let mut swapped = object.layer_structure();
+    assert!(swapped.len() >= 2 && swapped[0].kind != swapped[1].kind, "the layered stack has two kinds of layer first");
     swapped.swap(0, 1);
     let (code, constants) = object.sdf_program();
     let source = bevy_nlst::shaders::resolved_for_kinds(
@@ -341,13 +341,29 @@ fn gpu_specialised_tracers_match_the_cpu() {
             &bevy_nlst::nlst::sdf::specialised_wgsl(code, constants).unwrap(),
             Some(&bevy_nlst::nlst::gpu::specialised_stack_wgsl(&swapped).unwrap()),
         ),
-        object.deformer_kinds(),
+        object.tracer_key(),
     );
     let params =
         GpuTraceParams::new(&layered.scene.camera, SIZE, SIZE, &layered.scene.trace, &layered.sdf, trace_method::NLST);
     let cpu = layered.render(Method::Nlst, SIZE);
     let q = parity(&cpu.pixels, &Gpu::with_trace_shader(source).trace(&object, &params), layered.object_size());
     assert!(q.hit_mask_differs_pct > 1.0 || q.depth_within_pct < 90.0, "layers out of order must change the image");
+    // Negative control: the stack written out with the Kelvinlet's brush
+    // literal changed (grab to twist) draws another image: the literal, not
+    // the buffer, chooses the brush's code.
+    let mut rebrushed = object.layer_structure();
+    let kelvinlet = rebrushed.iter_mut().find(|l| l.kind == bevy_nlst::nlst::gpu::deformer_kind::KELVINLET).unwrap();
+    assert_eq!(kelvinlet.variant, bevy_nlst::nlst::gpu::brush_kind::GRAB);
+    kelvinlet.variant = bevy_nlst::nlst::gpu::brush_kind::TWIST;
+    let source = bevy_nlst::shaders::resolved_for_kinds(
+        &bevy_nlst::shaders::specialised_trace_shader_from(
+            &bevy_nlst::nlst::sdf::specialised_wgsl(code, constants).unwrap(),
+            Some(&bevy_nlst::nlst::gpu::specialised_stack_wgsl(&rebrushed).unwrap()),
+        ),
+        object.tracer_key(),
+    );
+    let q = parity(&cpu.pixels, &Gpu::with_trace_shader(source).trace(&object, &params), layered.object_size());
+    assert!(q.hit_mask_differs_pct > 0.5 || q.depth_within_pct < 95.0, "another brush's code must change the image");
     // Negative control: the twisted bar traced with the lbs chain's program
     // structure (its constants read as another shape's) is another image.
     let (_, bar) = &scenes[0];

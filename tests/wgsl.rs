@@ -57,6 +57,10 @@ fn the_hull_update_and_the_rectangles_validate() {
     for name in ["deform_vertices", "refit_chunks", "refit_nodes"] {
         assert!(module.entry_points.iter().any(|e| e.name == name), "{name}");
     }
+    // The variant that reads the layer floats from the uniform buffer.
+    let uniform = bevy_nlst::shaders::hull_update_shader_for(true);
+    assert!(uniform.contains("var<uniform> layer_uniform") && !hull_update_shader().contains("layer_uniform["));
+    validate(&uniform).unwrap_or_else(|e| panic!("hull_update.wgsl (layers uniform) does not validate:\n{e}"));
     let module = validate(&rects_shader()).unwrap_or_else(|e| panic!("rects.wgsl does not validate:\n{e}"));
     assert!(module.entry_points.iter().any(|e| e.name == "object_rects"));
     // One params buffer is a uniform at dynamic offsets and a storage array:
@@ -139,15 +143,21 @@ fn every_specialised_tracer_validates() {
         let module = validate(&source).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         assert!(module.entry_points.iter().any(|e| e.name == "trace_main"));
         // With its stack of layers written out too, as the plugin generates it.
-        let kinds: Vec<u32> =
-            nlst::gpu::GpuStack::encode(&scene.deformations).headers.iter().step_by(2).copied().collect();
-        let generated = nlst::gpu::specialised_stack_wgsl(&kinds).expect("known kinds");
-        let source = bevy_nlst::shaders::resolved_for_kinds(
-            &bevy_nlst::shaders::specialised_trace_shader_from(&program.specialised_wgsl(), Some(&generated)),
-            u32::MAX,
-        );
-        assert!(!source.contains("fn deform_layer("), "{}: the stack interpreter is still in", path.display());
-        validate(&source).unwrap_or_else(|e| panic!("{} (stack written out): {e}", path.display()));
+        let prepared = scene.clone().prepare().expect("prepared");
+        let object = nlst::gpu::GpuObject::encode(&prepared.sdf, &prepared.scene.deformations, &prepared.hull);
+        let generated = nlst::gpu::specialised_stack_wgsl(&object.layer_structure()).expect("known kinds");
+        // The layer floats read from the uniform buffer, and from storage.
+        for key in [u32::MAX, !nlst::gpu::LAYERS_IN_UNIFORM_BIT] {
+            let source = bevy_nlst::shaders::resolved_for_kinds(
+                &bevy_nlst::shaders::specialised_trace_shader_from(&program.specialised_wgsl(), Some(&generated)),
+                key,
+            );
+            assert!(!source.contains("fn deform_layer("), "{}: the stack interpreter is still in", path.display());
+            let uniform = source.contains("var<uniform> layer_uniform");
+            assert_eq!(uniform, key & nlst::gpu::LAYERS_IN_UNIFORM_BIT != 0, "{}", path.display());
+            validate(&source)
+                .unwrap_or_else(|e| panic!("{} (stack written out, uniform {uniform}): {e}", path.display()));
+        }
         checked += 1;
     }
     assert!(checked >= 5, "only {checked} scenes");

@@ -287,7 +287,7 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
         // As the plugin does: a tracer without the deformer kinds the object
         // lacks, its program and stack written out (and the interpreter it
         // draws with while that compiles).
-        let kinds = object.deformer_kinds();
+        let kinds = object.tracer_key();
         let tracer = gpu::Gpu::with_trace_shader(shaders::specialised_trace_shader_for(&object).expect("valid"));
         let ours = tracer.time_trace(&object, &params, repeats);
         // The work behind the time: evaluations per pixel the object hits.
@@ -297,6 +297,16 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
             |f: fn(&gpu::GpuPixel) -> u32| hits.iter().map(|p| f(p) as f64).sum::<f64>() / hits.len().max(1) as f64;
         let (jacobians, sdfs, steps) = (per_hit(|p| p.jac_evals), per_hit(|p| p.sdf_evals), per_hit(|p| p.steps));
         let forced = pixels.iter().filter(|p| p.forced).count();
+        // Lavapipe runs 8 neighbouring invocations in lock step: each group
+        // of 8 costs its slowest pixel 8 times.
+        let all: u64 = pixels.iter().map(|p| p.jac_evals as u64).sum();
+        let lockstep: u64 = pixels.chunks(8).map(|g| 8 * g.iter().map(|p| p.jac_evals as u64).max().unwrap_or(0)).sum();
+        let sdf_all: u64 = pixels.iter().map(|p| p.sdf_evals as u64).sum();
+        let sdf_lockstep: u64 =
+            pixels.chunks(8).map(|g| 8 * g.iter().map(|p| p.sdf_evals as u64).max().unwrap_or(0)).sum();
+        println!(
+            "  {case}: all pixels: {all} evaluations of D and J ({lockstep} in lock steps of 8), {sdf_all} of the SDF ({sdf_lockstep})"
+        );
         println!(
             "  {case}: {} hit pixels, per hit pixel {steps:.1} sphere steps, {jacobians:.1} evaluations of D and J, {sdfs:.1} of the SDF; {forced} pixels with forced substeps",
             hits.len()
@@ -402,6 +412,8 @@ fn main() {
         rows.extend(cpu_rows(frames));
     }
     let (size, repeats) = if quick { (128, 1) } else { (256, 3) };
+    // `--repeats N`: the median of N timed dispatches per shader.
+    let repeats = args::number(&args, "--repeats", repeats);
     println!("GPU: one trace dispatch at {size}x{size}, median of {repeats}, against the minimal shader ...");
     let gpu = gpu::Gpu::new();
     rows.extend(trace_rows(&gpu, size, repeats));

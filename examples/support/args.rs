@@ -14,3 +14,8 @@ pub fn out_dir(args: &[String], default: &str) -> PathBuf {
     std::fs::create_dir_all(&out).unwrap_or_else(|e| panic!("cannot create {}: {e}", out.display()));
     out
 }
+
+/// The number after `--name`, or `default`.
+pub fn number(args: &[String], name: &str, default: usize) -> usize {
+    args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).and_then(|s| s.parse().ok()).unwrap_or(default)
+}

@@ -46,8 +46,10 @@ impl Plugin for NlstRenderPlugin {
                 .add(Shader::from_wgsl(crate::shaders::trace_shader_with_directives(), "bevy_nlst/trace.wgsl")),
             baseline_trace: shaders
                 .add(Shader::from_wgsl(crate::shaders::baseline_trace_shader(), "bevy_nlst/baseline_trace.wgsl")),
-            hull_update: shaders
-                .add(Shader::from_wgsl(crate::shaders::hull_update_shader(), "bevy_nlst/hull_update.wgsl")),
+            hull_update: shaders.add(Shader::from_wgsl(
+                crate::shaders::hull_update_shader_with_directives(),
+                "bevy_nlst/hull_update.wgsl",
+            )),
             rects: shaders.add(Shader::from_wgsl(crate::shaders::rects_shader(), "bevy_nlst/rects.wgsl")),
             composite: shaders
                 .add(Shader::from_wgsl(crate::shaders::composite_shader_with_directives(), "bevy_nlst/composite.wgsl")),

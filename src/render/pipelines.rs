@@ -69,6 +69,8 @@ pub(crate) struct NlstPipelines {
     /// only for comparisons, and lavapipe takes minutes to compile a tracer).
     pub baseline_trace: Option<CachedComputePipelineId>,
     pub deform_vertices: CachedComputePipelineId,
+    /// As `deform_vertices`, the layer floats read from the layer uniform.
+    pub deform_vertices_uniform: CachedComputePipelineId,
     pub refit_chunks: CachedComputePipelineId,
     pub refit_nodes: CachedComputePipelineId,
     pub rects: CachedComputePipelineId,
@@ -186,11 +188,11 @@ impl NlstPipelines {
 }
 
 /// What an object's specialised tracer is generated from: its SDF program
-/// and the kinds of its deformer layers in order (made when the object is
+/// and its deformer layers' structure in order (made when the object is
 /// uploaded, so a frame only looks its tracer up).
 pub(crate) struct SpecialisedProgram {
-    /// Instruction words, the constants' bits, then the layer kinds: equal
-    /// for objects that can share a tracer.
+    /// Instruction words, the constants' bits, then the layers' structure
+    /// ([`nlst::gpu::LayerStructure`]): equal for objects that can share a tracer.
     key: Vec<u32>,
     /// The hash of `key`.
     hash: u64,
@@ -204,13 +206,13 @@ impl SpecialisedProgram {
     pub fn of(object: &nlst::gpu::GpuObject) -> Self {
         use std::hash::{BuildHasher, BuildHasherDefault, DefaultHasher};
         let (code, constants) = object.sdf_program();
-        let layers = object.layer_kinds();
+        let layers = object.layer_structure();
         let key: Vec<u32> = code
             .iter()
             .copied()
             .chain(constants.iter().map(|c| c.to_bits()))
             .chain([u32::MAX])
-            .chain(layers.iter().copied())
+            .chain(layers.iter().flat_map(|l| [l.kind, l.first, l.variant, l.terms]))
             .collect();
         let hash = BuildHasherDefault::<DefaultHasher>::default().hash_one(&key);
         SpecialisedProgram {
@@ -270,7 +272,8 @@ fn tonemap_shader_defs(tonemapping: Tonemapping, dither: DebandDither) -> Vec<Sh
 
 pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, pipeline_cache: Res<PipelineCache>) {
     let compute = ShaderStages::COMPUTE;
-    // Per object: words, floats, layout, and the deformed hull the GPU writes.
+    // Per object: words, floats, layout, the deformed hull the GPU writes, and
+    // the layer uniform (read by the pipelines of shader def NLST_LAYERS_UNIFORM).
     let object_layout = BindGroupLayoutDescriptor::new(
         "nlst_object_layout",
         &BindGroupLayoutEntries::sequential(
@@ -280,6 +283,7 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
                 storage_buffer_read_only_sized(false, None),
                 uniform_buffer_sized(false, None),
                 storage_buffer_sized(false, None),
+                uniform_buffer_sized(false, None),
             ),
         ),
     );
@@ -343,6 +347,14 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
         };
     let deform_vertices =
         queue("nlst_deform_vertices", vec![object_layout.clone()], &shaders.hull_update, "deform_vertices");
+    let deform_vertices_uniform = pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
+        label: Some("nlst_deform_vertices_uniform".into()),
+        layout: vec![object_layout.clone()],
+        shader: shaders.hull_update.clone(),
+        shader_defs: vec![crate::shaders::LAYERS_UNIFORM_DEF.into()],
+        entry_point: Some("deform_vertices".into()),
+        ..default()
+    });
     let refit_chunks = queue("nlst_refit_chunks", vec![object_layout.clone()], &shaders.hull_update, "refit_chunks");
     let refit_nodes = queue("nlst_refit_nodes", vec![object_layout.clone()], &shaders.hull_update, "refit_nodes");
     let rects = queue("nlst_rects", vec![rects_layout.clone()], &shaders.rects, "object_rects");
@@ -358,6 +370,7 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
         trace_shader: shaders.trace.clone(),
         baseline_trace: None,
         deform_vertices,
+        deform_vertices_uniform,
         refit_chunks,
         refit_nodes,
         rects,

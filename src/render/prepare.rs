@@ -30,6 +30,10 @@ pub(crate) struct CachedObject {
     generation: u64,
     stack_generation: u64,
     floats: Buffer,
+    /// Its stack's floats where the tracer reads them from a uniform buffer
+    /// ([`nlst::gpu::GpuObject::layers_in_uniform`]), else a stub.
+    layer_uniform: Buffer,
+    layers_in_uniform: bool,
     deformed: Buffer,
     pub bind_group: BindGroup,
     /// Its hull's triangles for the start-point raster.
@@ -45,16 +49,18 @@ pub(crate) struct CachedObject {
     vertices: u32,
     nodes: u32,
     chunks: u32,
-    /// Its deformer kinds, bits `1 << kind` (which trace pipeline it takes).
+    /// Its tracer key: deformer kinds as bits `1 << kind`, and where its
+    /// layer floats are (which trace pipeline it takes,
+    /// [`nlst::gpu::GpuObject::tracer_key`]).
     kinds: u32,
     /// Its SDF program (which specialised tracer it takes).
     program: SpecialisedProgram,
-    /// Bytes of its buffers (words, floats, layout, deformed).
+    /// Bytes of its buffers (words, floats, layout, deformed, layer uniform).
     bytes: u64,
 }
 
-/// Buffers each object holds (words, floats, layout, deformed).
-const OBJECT_BUFFERS: usize = 4;
+/// Buffers each object holds (words, floats, layout, deformed, layer uniform).
+const OBJECT_BUFFERS: usize = 5;
 
 /// Uploaded objects by main-world entity.
 #[derive(Resource, Default)]
@@ -105,9 +111,14 @@ pub(crate) fn prepare_objects(
             && c.generation == o.generation
         {
             if c.stack_generation != o.stack_generation {
-                // A new pose: rewrite the parameters in place, re-deform on the GPU.
-                let offset = 4 * o.gpu.layout.deform_floats as u64;
-                queue.write_buffer(&c.floats, offset, &f32_bytes(&o.stack.floats));
+                // A new pose: rewrite the parameters in place (where the
+                // shaders read them), re-deform on the GPU.
+                if c.layers_in_uniform {
+                    queue.write_buffer(&c.layer_uniform, 0, &f32_bytes(&o.stack.floats));
+                } else {
+                    let offset = 4 * o.gpu.layout.deform_floats as u64;
+                    queue.write_buffer(&c.floats, offset, &f32_bytes(&o.stack.floats));
+                }
                 c.stack_generation = o.stack_generation;
                 c.stale = true;
             }
@@ -120,6 +131,11 @@ pub(crate) fn prepare_objects(
         let gpu = o.gpu.with_stack(&o.stack);
         let floats = buffer("nlst_floats", &f32_bytes(&gpu.floats), BufferUsages::STORAGE | BufferUsages::COPY_DST);
         let layout = buffer("nlst_layout", &u32_bytes(&o.gpu.layout.to_words()), BufferUsages::UNIFORM);
+        let layer_uniform = buffer(
+            "nlst_layer_uniform",
+            &f32_bytes(&gpu.layer_uniform()),
+            BufferUsages::UNIFORM | BufferUsages::COPY_DST,
+        );
         let deformed = device.create_buffer(&BufferDescriptor {
             label: Some("nlst_deformed"),
             size: 16 * o.gpu.deformed_len() as u64,
@@ -134,6 +150,7 @@ pub(crate) fn prepare_objects(
                 floats.as_entire_binding(),
                 layout.as_entire_binding(),
                 deformed.as_entire_binding(),
+                layer_uniform.as_entire_binding(),
             )),
         );
         let raster = RasterDraw {
@@ -148,7 +165,7 @@ pub(crate) fn prepare_objects(
             ),
             triangles: o.gpu.layout.hull_triangle_count,
         };
-        let bytes = words.size() + floats.size() + layout.size() + deformed.size();
+        let bytes = words.size() + floats.size() + layout.size() + deformed.size() + layer_uniform.size();
         let bounds_slot = match cache.0.remove(&o.entity) {
             Some(old) => old.bounds_slot,
             None => bounds.allocate(),
@@ -159,6 +176,8 @@ pub(crate) fn prepare_objects(
                 generation: o.generation,
                 stack_generation: o.stack_generation,
                 floats,
+                layers_in_uniform: o.gpu.layers_in_uniform(),
+                layer_uniform,
                 deformed,
                 bind_group,
                 raster,
@@ -169,7 +188,7 @@ pub(crate) fn prepare_objects(
                 vertices: o.gpu.layout.hull_vertex_count,
                 nodes: o.gpu.layout.bvh_node_count,
                 chunks: o.gpu.refit_chunks(),
-                kinds: o.gpu.deformer_kinds(),
+                kinds: o.gpu.tracer_key(),
                 program: SpecialisedProgram::of(&o.gpu),
                 bytes,
             },
@@ -205,8 +224,9 @@ pub(crate) fn update_hulls_on_gpu(
 ) {
     let _timed = time.scope();
     let (Some(pipelines), Some(bounds_buffer)) = (pipelines, bounds.buffer.as_ref()) else { return };
-    let (Some(deform), Some(chunks), Some(refit)) = (
+    let (Some(deform), Some(deform_uniform), Some(chunks), Some(refit)) = (
         pipeline_cache.get_compute_pipeline(pipelines.deform_vertices),
+        pipeline_cache.get_compute_pipeline(pipelines.deform_vertices_uniform),
         pipeline_cache.get_compute_pipeline(pipelines.refit_chunks),
         pipeline_cache.get_compute_pipeline(pipelines.refit_nodes),
     ) else {
@@ -218,17 +238,19 @@ pub(crate) fn update_hulls_on_gpu(
     let mut encoder = device.create_command_encoder(&CommandEncoderDescriptor { label: Some("nlst_hull_update") });
     // Deform the vertices, box the refit's chunks, then the nodes: one pass
     // each, so each reads what the one before wrote.
+    // The vertices by the pipeline that reads the object's layer floats where
+    // they are.
     type Invocations = fn(&CachedObject) -> u32;
-    let steps: [(&str, &ComputePipeline, Invocations); 3] = [
-        ("nlst_deform_vertices", deform, |c| c.vertices),
-        ("nlst_refit_chunks", chunks, |c| c.chunks),
-        ("nlst_refit_nodes", refit, |c| c.nodes),
+    let steps: [(&str, [&ComputePipeline; 2], Invocations); 3] = [
+        ("nlst_deform_vertices", [deform, deform_uniform], |c| c.vertices),
+        ("nlst_refit_chunks", [chunks, chunks], |c| c.chunks),
+        ("nlst_refit_nodes", [refit, refit], |c| c.nodes),
     ];
     for (label, pipeline, invocations) in steps {
         let mut pass =
             encoder.begin_compute_pass(&ComputePassDescriptor { label: Some(label), timestamp_writes: None });
-        pass.set_pipeline(pipeline);
         for c in cache.0.values().filter(|c| c.stale) {
+            pass.set_pipeline(pipeline[c.layers_in_uniform as usize]);
             pass.set_bind_group(0, &c.bind_group, &[]);
             pass.dispatch_workgroups(invocations(c).div_ceil(64).max(1), 1, 1);
         }

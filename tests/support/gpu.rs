@@ -20,7 +20,7 @@ pub struct Gpu {
     view_layout: wgpu::BindGroupLayout,
     pipeline: wgpu::ComputePipeline,
     baseline: std::sync::OnceLock<wgpu::ComputePipeline>,
-    deform_vertices: wgpu::ComputePipeline,
+    deform_vertices: [wgpu::ComputePipeline; 2],
     refit_chunks: wgpu::ComputePipeline,
     refit_nodes: wgpu::ComputePipeline,
     raster: HullRaster,
@@ -72,8 +72,13 @@ impl Gpu {
         let layout = |entries: &[wgpu::BindGroupLayoutEntry]| {
             device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: None, entries })
         };
-        let object_layout =
-            layout(&[entry(0, storage(true)), entry(1, storage(true)), entry(2, uniform), entry(3, storage(false))]);
+        let object_layout = layout(&[
+            entry(0, storage(true)),
+            entry(1, storage(true)),
+            entry(2, uniform),
+            entry(3, storage(false)),
+            entry(4, uniform),
+        ]);
         let view_layout = layout(&[
             entry(0, uniform),
             entry(1, storage(false)),
@@ -94,7 +99,11 @@ impl Gpu {
         });
         let pipeline = compile(&device, &trace_layout, trace_source, "trace_main", &name);
         let update = bevy_nlst::shaders::hull_update_shader();
-        let deform_vertices = compile(&device, &update_layout, update.clone(), "deform_vertices", &name);
+        // Per object, the variant that reads its layer floats where they are.
+        let deform_vertices = [false, true].map(|uniform| {
+            let source = bevy_nlst::shaders::hull_update_shader_for(uniform);
+            compile(&device, &update_layout, source, "deform_vertices", &name)
+        });
         let refit_chunks = compile(&device, &update_layout, update.clone(), "refit_chunks", &name);
         let refit_nodes = compile(&device, &update_layout, update, "refit_nodes", &name);
         Gpu {
@@ -175,6 +184,7 @@ impl Gpu {
         let words = self.buffer(&u32_bytes(&object.words), storage);
         let floats = self.buffer(&f32_bytes(&object.floats), storage);
         let layout = self.buffer(&u32_bytes(&object.layout.to_words()), uniform);
+        let layer_uniform = self.buffer(&f32_bytes(&object.layer_uniform()), uniform);
         let deformed_bytes = 16 * object.deformed_len() as u64;
         let deformed = self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("deformed"),
@@ -223,11 +233,11 @@ impl Gpu {
                 .collect();
             self.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout, entries: &entries })
         };
-        let g0 = group(&self.object_layout, &[&words, &floats, &layout, &deformed]);
+        let g0 = group(&self.object_layout, &[&words, &floats, &layout, &deformed, &layer_uniform]);
         let g1 = group(&self.view_layout, &[&uniforms, &hit, &info, &owner, &rect]);
         let mut encoder = self.device.create_command_encoder(&Default::default());
         for (update, count) in [
-            (&self.deform_vertices, object.layout.hull_vertex_count),
+            (&self.deform_vertices[object.layers_in_uniform() as usize], object.layout.hull_vertex_count),
             (&self.refit_chunks, object.refit_chunks()),
             (&self.refit_nodes, object.layout.bvh_node_count),
         ] {

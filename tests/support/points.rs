@@ -13,6 +13,8 @@ pub struct GpuPoints {
     layout: wgpu::BindGroupLayout,
     sdf: wgpu::ComputePipeline,
     deform: wgpu::ComputePipeline,
+    /// `deform_points` reading the layer floats from the layer uniform.
+    deform_uniform: wgpu::ComputePipeline,
 }
 
 /// The SDF at a point: value and gradient.
@@ -35,11 +37,12 @@ impl GpuPoints {
 
     fn new() -> GpuPoints {
         let (device, queue, _) = vulkan_device("nlst every_op");
-        let entries: Vec<wgpu::BindGroupLayoutEntry> = [storage(true), storage(true), uniform(), storage(false)]
-            .into_iter()
-            .enumerate()
-            .map(|(i, ty)| compute_entry(i as u32, ty))
-            .collect();
+        let entries: Vec<wgpu::BindGroupLayoutEntry> =
+            [storage(true), storage(true), uniform(), storage(false), uniform()]
+                .into_iter()
+                .enumerate()
+                .map(|(i, ty)| compute_entry(i as u32, ty))
+                .collect();
         let layout =
             device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: None, entries: &entries });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -49,25 +52,31 @@ impl GpuPoints {
         });
         // Every shared module, so the SDF interpreter, the gradient and the
         // deformers are the tracers' own; then the two entry points.
-        let mut source = bevy_nlst::shaders::compose(bevy_nlst::shaders::MODULES.len());
-        source.push_str(include_str!("sdf_points.wgsl"));
-        source.push_str(include_str!("deform_points.wgsl"));
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("points"),
-            source: wgpu::ShaderSource::Wgsl(source.into()),
-        });
-        let pipeline = |entry: &str| {
+        // With the layer floats from storage, and from the layer uniform.
+        let module = |uniform: bool| {
+            let key = if uniform { u32::MAX } else { !bevy_nlst::nlst::gpu::LAYERS_IN_UNIFORM_BIT };
+            let mut source = bevy_nlst::shaders::compose_for(bevy_nlst::shaders::MODULES.len(), key);
+            source.push_str(include_str!("sdf_points.wgsl"));
+            source.push_str(include_str!("deform_points.wgsl"));
+            device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some("points"),
+                source: wgpu::ShaderSource::Wgsl(source.into()),
+            })
+        };
+        let (from_storage, from_uniform) = (module(false), module(true));
+        let pipeline = |module: &wgpu::ShaderModule, entry: &str| {
             device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(entry),
                 layout: Some(&pipeline_layout),
-                module: &module,
+                module,
                 entry_point: Some(entry),
                 compilation_options: Default::default(),
                 cache: None,
             })
         };
-        let (sdf, deform) = (pipeline("sdf_points"), pipeline("deform_points"));
-        GpuPoints { device, queue, layout, sdf, deform }
+        let (sdf, deform) = (pipeline(&from_storage, "sdf_points"), pipeline(&from_storage, "deform_points"));
+        let deform_uniform = pipeline(&from_uniform, "deform_points");
+        GpuPoints { device, queue, layout, sdf, deform, deform_uniform }
     }
 
     /// Runs `pipeline` over `inputs` (one vec4 each) with `outputs` vec4s per input.
@@ -85,6 +94,7 @@ impl GpuPoints {
         let words = init(&u32_bytes(&object.words), storage);
         let floats = init(&f32_bytes(&object.floats), storage);
         let layout = init(&u32_bytes(&object.layout.to_words()), wgpu::BufferUsages::UNIFORM);
+        let layer_uniform = init(&f32_bytes(&object.layer_uniform()), wgpu::BufferUsages::UNIFORM);
         let mut data: Vec<f32> = inputs.iter().flatten().copied().collect();
         data.resize(inputs.len() * 4 * (1 + outputs), f32::NAN);
         let bytes = (data.len() * 4) as u64;
@@ -95,7 +105,7 @@ impl GpuPoints {
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let entries: Vec<wgpu::BindGroupEntry> = [&words, &floats, &layout, &points]
+        let entries: Vec<wgpu::BindGroupEntry> = [&words, &floats, &layout, &points, &layer_uniform]
             .iter()
             .enumerate()
             .map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() })
@@ -130,10 +140,21 @@ impl GpuPoints {
             .collect()
     }
 
-    /// The object's deformer stack and its Jacobian at each point.
+    /// The object's deformer stack and its Jacobian at each point, the layer
+    /// floats read from the object's storage buffer.
     pub fn deform(&self, object: &GpuObject, points: &[[f32; 3]]) -> Vec<DeformAt> {
+        self.deform_by(&self.deform, object, points)
+    }
+
+    /// As [`Self::deform`], the layer floats read from the layer uniform
+    /// (as the tracers read them); `None` where they do not fit it.
+    pub fn deform_from_uniform(&self, object: &GpuObject, points: &[[f32; 3]]) -> Option<Vec<DeformAt>> {
+        object.layers_in_uniform().then(|| self.deform_by(&self.deform_uniform, object, points))
+    }
+
+    fn deform_by(&self, pipeline: &wgpu::ComputePipeline, object: &GpuObject, points: &[[f32; 3]]) -> Vec<DeformAt> {
         let inputs: Vec<[f32; 4]> = points.iter().map(|p| [p[0], p[1], p[2], 0.0]).collect();
-        self.run(object, &self.deform, &inputs, 4)
+        self.run(object, pipeline, &inputs, 4)
             .chunks_exact(4)
             .map(|c| DeformAt {
                 position: [c[0][0], c[0][1], c[0][2]],

@@ -36,6 +36,18 @@ pub const INFO_RASTER_BIT: u32 = 1 << 25;
 /// an entry; the other bits hold a triangle index plus one.
 pub const RASTER_ENTRY_BIT: u32 = 1 << 31;
 
+/// Floats of a deformer stack that the tracer reads from a uniform buffer
+/// instead of the object's storage buffer (16 KiB): lavapipe reads a storage
+/// buffer inside a loop one invocation at a time, a uniform buffer as one
+/// gather (docs/design.md, "Where lavapipe spends its time"). Larger stacks
+/// (skin weight volumes, fine lattices) stay in storage.
+pub const LAYER_UNIFORM_FLOATS: u32 = 4096;
+
+/// The bit of a tracer key ([`GpuObject::tracer_key`]) that says the
+/// object's layer floats are in the uniform buffer (shader def
+/// `NLST_LAYERS_UNIFORM`); the other bits are its deformer kinds.
+pub const LAYERS_IN_UNIFORM_BIT: u32 = 1 << 31;
+
 /// The gradient stencil step on the GPU for a shape of `size`: f32 needs a
 /// coarser step than the CPU's f64 one.
 pub fn gpu_gradient_step(size: f64) -> f32 {
@@ -175,6 +187,11 @@ pub struct GpuStack {
 }
 
 impl GpuStack {
+    /// Its layers' structure ([`LayerStructure`]), first layer first.
+    pub fn layer_structure(&self) -> Vec<LayerStructure> {
+        layer_structure(&self.headers, &self.floats)
+    }
+
     /// Encodes `stack`.
     pub fn encode(stack: &DeformStack) -> Self {
         let mut s = GpuStack::default();
@@ -274,7 +291,42 @@ impl GpuObject {
     pub fn deformer_kinds(&self) -> u32 {
         let l = &self.layout;
         (0..l.deform_layer_count)
-            .fold(0, |mask, i| mask | 1u32 << self.words[(l.deform_layers + 2 * i) as usize].min(31))
+            .fold(0, |mask, i| mask | 1u32 << self.words[(l.deform_layers + 2 * i) as usize].min(30))
+    }
+
+    /// Whether the tracer reads this object's layer floats from the uniform
+    /// buffer: it has layers, and they fit [`LAYER_UNIFORM_FLOATS`].
+    pub fn layers_in_uniform(&self) -> bool {
+        self.layout.deform_layer_count > 0 && self.layout.deform_floats_len <= LAYER_UNIFORM_FLOATS
+    }
+
+    /// What picks its tracer: its [`Self::deformer_kinds`], with
+    /// [`LAYERS_IN_UNIFORM_BIT`] where [`Self::layers_in_uniform`].
+    pub fn tracer_key(&self) -> u32 {
+        self.deformer_kinds() | if self.layers_in_uniform() { LAYERS_IN_UNIFORM_BIT } else { 0 }
+    }
+
+    /// The contents of its layer uniform buffer (binding 4): the stack's
+    /// floats padded to [`LAYER_UNIFORM_FLOATS`] where
+    /// [`Self::layers_in_uniform`], else four zeros (a binding the tracer
+    /// does not read). An animated stack rewrites the front in place.
+    pub fn layer_uniform(&self) -> Vec<f32> {
+        if !self.layers_in_uniform() {
+            return vec![0.0; 4];
+        }
+        let start = self.layout.deform_floats as usize;
+        let mut out = self.floats[start..start + self.layout.deform_floats_len as usize].to_vec();
+        out.resize(LAYER_UNIFORM_FLOATS as usize, 0.0);
+        out
+    }
+
+    /// Its deformer layers' structure, first layer first
+    /// ([`LayerStructure`]): what its specialised stack is generated from.
+    pub fn layer_structure(&self) -> Vec<LayerStructure> {
+        let l = &self.layout;
+        let headers = &self.words[l.deform_layers as usize..(l.deform_layers + 2 * l.deform_layer_count) as usize];
+        let floats = &self.floats[l.deform_floats as usize..(l.deform_floats + l.deform_floats_len) as usize];
+        layer_structure(headers, floats)
     }
 
     /// A sphere (centre, radius) around its hull's rest vertices, object
@@ -304,7 +356,9 @@ impl GpuObject {
     pub fn stack_fits(&self, stack: &GpuStack) -> bool {
         let l = &self.layout;
         let headers = &self.words[l.deform_layers as usize..(l.deform_layers + 2 * l.deform_layer_count) as usize];
-        headers == stack.headers.as_slice() && l.deform_floats_len as usize == stack.floats.len()
+        headers == stack.headers.as_slice()
+            && l.deform_floats_len as usize == stack.floats.len()
+            && self.layer_structure() == stack.layer_structure()
     }
 
     /// This object with `stack`'s parameters (which must [`Self::stack_fits`]).
@@ -314,6 +368,45 @@ impl GpuObject {
         o.floats[start..start + stack.floats.len()].copy_from_slice(&stack.floats);
         o
     }
+}
+
+/// A deformer layer as its specialised stack is written for it
+/// ([`specialised_stack_wgsl`]): its kind, where its floats start among the
+/// stack's, and the values among them that choose its code (a Kelvinlet's
+/// brush and term count, a skin's weight mode; 0 for other kinds). Layers of
+/// the same structure share a tracer; a pose that changes any of it is a new
+/// upload ([`GpuObject::stack_fits`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct LayerStructure {
+    /// [`deformer_kind`].
+    pub kind: u32,
+    /// Its first float among the stack's.
+    pub first: u32,
+    /// Kelvinlet: the brush ([`brush_kind`]); skin: 1 for a weight volume.
+    pub variant: u32,
+    /// Kelvinlet: the number of falloff terms.
+    pub terms: u32,
+}
+
+/// The structure of each layer of an encoded stack: `headers` its (kind,
+/// first float) pairs, `floats` its floats.
+fn layer_structure(headers: &[u32], floats: &[f32]) -> Vec<LayerStructure> {
+    let at = |i: u32| floats.get(i as usize).copied().unwrap_or(0.0);
+    headers
+        .chunks_exact(2)
+        .map(|h| {
+            let (kind, first) = (h[0], h[1]);
+            let (variant, terms) = match kind {
+                deformer_kind::KELVINLET => (
+                    at(first + layer_layout::kelvinlet::BRUSH) as u32,
+                    at(first + layer_layout::kelvinlet::TERM_COUNT) as u32,
+                ),
+                deformer_kind::SKIN => ((at(first + layer_layout::skin::MODE) != 0.0) as u32, 0),
+                _ => (0, 0),
+            };
+            LayerStructure { kind, first, variant, terms }
+        })
+        .collect()
 }
 
 fn kind(layer: &Deformer) -> u32 {
@@ -690,6 +783,7 @@ pub fn wgsl_definitions_all() -> String {
     s.push_str(&format!("const INFO_FORCED_BIT: u32 = {INFO_FORCED_BIT}u;\n"));
     s.push_str(&format!("const INFO_RASTER_BIT: u32 = {INFO_RASTER_BIT}u;\n"));
     s.push_str(&format!("const RASTER_ENTRY_BIT: u32 = {RASTER_ENTRY_BIT}u;\n"));
+    s.push_str(&format!("const LAYER_UNIFORM_VEC4S: u32 = {}u;\n", LAYER_UNIFORM_FLOATS / 4));
     s.push_str(&layer_layout::wgsl());
     s.push_str(&format!("const SKIN_FALLBACK_INFLUENCE: f32 = {:?};\n", crate::deform::FALLBACK_INFLUENCE as f32));
     s.push_str(&format!("const SKIN_FALLBACK_POWER: f32 = {:?};\n", crate::deform::FALLBACK_POWER as f32));
