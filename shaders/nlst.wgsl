@@ -238,7 +238,13 @@ fn trace_rigid() -> Result {
 
 @compute @workgroup_size(8, 8, 1)
 fn trace_main(@builtin(global_invocation_id) invocation: vec3<u32>) {
-    if (!begin_pixel(invocation)) {
+    var inside = false;
+    if (params.raster_starts != 0u) {
+        inside = begin_listed_pixel(invocation);
+    } else {
+        inside = begin_pixel(invocation);
+    }
+    if (!inside) {
         return;
     }
 #ifdef NLST_UNDEFORMED

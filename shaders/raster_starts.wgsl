@@ -8,6 +8,22 @@
 // RASTER_ENTRY_BIT).
 @group(2) @binding(0) var raster_entry: texture_2d<u32>;
 @group(2) @binding(1) var raster_next: texture_2d<u32>;
+// The pixels the raster shows a hull triangle at (raster_list.wgsl): the
+// count, then one pixel per entry (x | y << 16).
+@group(2) @binding(2) var<storage, read> pixel_list: array<u32>;
+
+// begin_pixel for a rasterised object, whose trace is dispatched over its
+// list of covered pixels (64 per workgroup), not its rectangle: no lane runs
+// for a pixel the raster showed empty.
+fn begin_listed_pixel(invocation: vec3<u32>) -> bool {
+    let index = (invocation.x / 8u) * 64u + invocation.y * 8u + invocation.x % 8u;
+    if (index >= pixel_list[0]) {
+        return false;
+    }
+    let packed = pixel_list[1u + index];
+    pixel = vec2<u32>(packed & 0xffffu, packed >> 16u);
+    return begin_ray();
+}
 
 // What the raster says about the ray.
 const RASTER_WALK: u32 = 0u;     // nothing certain: walk the BVH from the eye

@@ -236,7 +236,15 @@ fn begin_pixel(invocation: vec3<u32>) -> bool {
     // Only the object's screen rectangle is dispatched.
     let rect = rects[params.slot];
     pixel = invocation.xy + rect.xy;
-    if (invocation.x >= rect.z || invocation.y >= rect.w || pixel.x >= params.size.x || pixel.y >= params.size.y) {
+    if (invocation.x >= rect.z || invocation.y >= rect.w) {
+        return false;
+    }
+    return begin_ray();
+}
+
+// begin_pixel for `pixel`, already set; false outside the view.
+fn begin_ray() -> bool {
+    if (pixel.x >= params.size.x || pixel.y >= params.size.y) {
         return false;
     }
     let view = view_space_ray(pixel, params.size, params.view_from_clip, params.orthographic != 0u);

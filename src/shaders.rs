@@ -35,6 +35,9 @@ pub const RASTER_STARTS: &str = include_str!("../shaders/raster_starts.wgsl");
 /// (two passes), entry points `raster_vertex`, `raster_triangle`,
 /// `raster_behind_nearest`.
 pub const HULL_RASTER: &str = include_str!("../shaders/hull_raster.wgsl");
+/// `raster_list.wgsl`: the pixels a rasterised object's trace runs over,
+/// entry points `list_covered_pixels` and `list_dispatch`.
+pub const RASTER_LIST: &str = include_str!("../shaders/raster_list.wgsl");
 /// `inverse.wgsl`: the inverse-mapping baselines, entry point `trace_main`
 /// (`nlst::trace::inverse`).
 pub const INVERSE: &str = include_str!("../shaders/inverse.wgsl");
@@ -266,6 +269,14 @@ pub fn hull_raster_shader_with_directives() -> String {
     let mut source = nlst::gpu::wgsl_definitions_all();
     source.push_str("\n// ---- hull_raster.wgsl ----\n");
     source.push_str(HULL_RASTER);
+    source
+}
+
+/// The covered-pixel list shader (needs only the generated definitions).
+pub fn raster_list_shader() -> String {
+    let mut source = nlst::gpu::wgsl_definitions_all();
+    source.push_str("\n// ---- raster_list.wgsl ----\n");
+    source.push_str(RASTER_LIST);
     source
 }
 

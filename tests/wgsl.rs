@@ -49,6 +49,11 @@ fn the_hull_raster_validates_for_both_passes() {
         // The def picks what is drawn: every triangle in the second pass.
         assert_eq!(source.contains("let drawn = true;"), next);
     }
+    let module = validate(&bevy_nlst::shaders::raster_list_shader())
+        .unwrap_or_else(|e| panic!("raster_list.wgsl does not validate:\n{e}"));
+    for name in ["list_covered_pixels", "list_dispatch"] {
+        assert!(module.entry_points.iter().any(|e| e.name == name && e.stage == naga::ShaderStage::Compute), "{name}");
+    }
 }
 
 #[test]

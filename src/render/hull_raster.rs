@@ -3,11 +3,13 @@
 //! in a perspective view, two depth-tested passes of its triangles write, per
 //! pixel, the triangle of the nearest entry, and the nearest of the exits and
 //! the entries behind it; the tracer (`raster_starts.wgsl`, its bind group 2)
-//! takes its first segment from them instead of walking the BVH.
+//! takes its first segment from them instead of walking the BVH. Then
+//! (`raster_list.wgsl`) the pixels they cover are listed, and the tracer is
+//! dispatched over that list, not the object's rectangle.
 
 use bevy::prelude::*;
 use bevy::render::render_resource::binding_types::{
-    storage_buffer_read_only_sized, texture_2d, texture_depth_2d, uniform_buffer_sized,
+    storage_buffer_read_only_sized, storage_buffer_sized, texture_2d, texture_depth_2d, uniform_buffer_sized,
 };
 use bevy::render::render_resource::*;
 use bevy::render::renderer::RenderDevice;
@@ -25,14 +27,26 @@ pub(crate) struct HullRasterPipelines {
     pub params_layout: BindGroupLayoutDescriptor,
     /// Per view: the entries pass's depth, read by the second pass.
     pub behind_layout: BindGroupLayoutDescriptor,
-    /// Per view: the two triangle images, the tracer's bind group 2.
+    /// Per view: the two triangle images and the covered-pixel list, the
+    /// tracer's bind group 2.
     pub starts_layout: BindGroupLayoutDescriptor,
+    /// Per view: the images, the list and the tracer's dispatch over it (the
+    /// list passes' group 0; their group 1 is the tracer's).
+    pub list_layout: BindGroupLayoutDescriptor,
     entries: CachedRenderPipelineId,
     next: CachedRenderPipelineId,
+    list_covered: CachedComputePipelineId,
+    list_dispatch: CachedComputePipelineId,
 }
 
 impl HullRasterPipelines {
-    pub fn queue(shader: &Handle<Shader>, pipeline_cache: &PipelineCache) -> Self {
+    /// `list_shader` is `raster_list.wgsl`; `trace_layout` the tracer's group 1.
+    pub fn queue(
+        shader: &Handle<Shader>,
+        list_shader: &Handle<Shader>,
+        trace_layout: &BindGroupLayoutDescriptor,
+        pipeline_cache: &PipelineCache,
+    ) -> Self {
         let vertex = ShaderStages::VERTEX;
         let object_layout = BindGroupLayoutDescriptor::new(
             "nlst_raster_object_layout",
@@ -56,8 +70,27 @@ impl HullRasterPipelines {
         let uint = || texture_2d(TextureSampleType::Uint);
         let starts_layout = BindGroupLayoutDescriptor::new(
             "nlst_raster_starts_layout",
-            &BindGroupLayoutEntries::sequential(ShaderStages::COMPUTE, (uint(), uint())),
+            &BindGroupLayoutEntries::sequential(
+                ShaderStages::COMPUTE,
+                (uint(), uint(), storage_buffer_read_only_sized(false, None)),
+            ),
         );
+        let list_layout = BindGroupLayoutDescriptor::new(
+            "nlst_raster_list_layout",
+            &BindGroupLayoutEntries::sequential(
+                ShaderStages::COMPUTE,
+                (uint(), uint(), storage_buffer_sized(false, None), storage_buffer_sized(false, None)),
+            ),
+        );
+        let list_pipeline = |label: &'static str, entry: &'static str| {
+            pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
+                label: Some(label.into()),
+                layout: vec![list_layout.clone(), trace_layout.clone()],
+                shader: list_shader.clone(),
+                entry_point: Some(entry.into()),
+                ..default()
+            })
+        };
         let pipeline = |label: &'static str, next: bool, fragment: &'static str| {
             let mut layout = vec![object_layout.clone(), params_layout.clone()];
             if next {
@@ -98,6 +131,9 @@ impl HullRasterPipelines {
         HullRasterPipelines {
             entries: pipeline("nlst_raster_entries", false, "raster_triangle"),
             next: pipeline("nlst_raster_next", true, "raster_behind_nearest"),
+            list_covered: list_pipeline("nlst_raster_list_covered", "list_covered_pixels"),
+            list_dispatch: list_pipeline("nlst_raster_list_dispatch", "list_dispatch"),
+            list_layout,
             object_layout,
             params_layout,
             behind_layout,
@@ -105,10 +141,24 @@ impl HullRasterPipelines {
         }
     }
 
-    /// The two pipelines, once compiled.
-    pub fn ready<'a>(&self, pipeline_cache: &'a PipelineCache) -> Option<[&'a RenderPipeline; 2]> {
-        Some([pipeline_cache.get_render_pipeline(self.entries)?, pipeline_cache.get_render_pipeline(self.next)?])
+    /// The two passes' pipelines and the list's two, once compiled.
+    pub fn ready<'a>(&self, pipeline_cache: &'a PipelineCache) -> Option<RasterPipelines<'a>> {
+        Some(RasterPipelines {
+            passes: [pipeline_cache.get_render_pipeline(self.entries)?, pipeline_cache.get_render_pipeline(self.next)?],
+            list: [
+                pipeline_cache.get_compute_pipeline(self.list_covered)?,
+                pipeline_cache.get_compute_pipeline(self.list_dispatch)?,
+            ],
+        })
     }
+}
+
+/// The compiled pipelines: the two passes, then listing the covered pixels
+/// and writing the tracer's dispatch over them.
+#[derive(Clone, Copy)]
+pub(crate) struct RasterPipelines<'a> {
+    passes: [&'a RenderPipeline; 2],
+    list: [&'a ComputePipeline; 2],
 }
 
 /// A view's images: a triangle per pixel for each pass, and the two depth
@@ -119,6 +169,10 @@ pub(crate) struct RasterTargets {
     next: TextureView,
     entry_depth: TextureView,
     depth: TextureView,
+    /// The covered pixels: the count, then one pixel each (x | y << 16).
+    list: Buffer,
+    /// The tracer's indirect dispatch over the list.
+    pub list_args: Buffer,
     /// Their size in pixels.
     pub size: UVec2,
 }
@@ -147,18 +201,48 @@ impl RasterTargets {
             next: image("nlst_raster_next", TRIANGLE_FORMAT),
             entry_depth: image("nlst_raster_entry_depth", DEPTH_FORMAT),
             depth: image("nlst_raster_depth", DEPTH_FORMAT),
+            list: device.create_buffer(&BufferDescriptor {
+                label: Some("nlst_raster_list"),
+                size: 4 * (1 + size.x as u64 * size.y as u64),
+                usage: BufferUsages::STORAGE | BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }),
+            list_args: device.create_buffer(&BufferDescriptor {
+                label: Some("nlst_raster_list_args"),
+                size: 12,
+                usage: BufferUsages::STORAGE | BufferUsages::INDIRECT,
+                mapped_at_creation: false,
+            }),
             size,
         }
     }
 
-    /// Bytes of its images.
+    /// Bytes of its images and list.
     pub fn bytes(&self) -> u64 {
-        4 * 4 * self.size.x as u64 * self.size.y as u64
+        4 * 5 * self.size.x as u64 * self.size.y as u64 + 16
     }
 
     /// The tracer's bind group 2.
     pub fn starts_bind_group(&self, device: &RenderDevice, layout: &BindGroupLayout) -> BindGroup {
-        device.create_bind_group("nlst_raster_starts", layout, &BindGroupEntries::sequential((&self.entry, &self.next)))
+        device.create_bind_group(
+            "nlst_raster_starts",
+            layout,
+            &BindGroupEntries::sequential((&self.entry, &self.next, self.list.as_entire_binding())),
+        )
+    }
+
+    /// The list passes' group 0.
+    pub fn list_bind_group(&self, device: &RenderDevice, layout: &BindGroupLayout) -> BindGroup {
+        device.create_bind_group(
+            "nlst_raster_list",
+            layout,
+            &BindGroupEntries::sequential((
+                &self.entry,
+                &self.next,
+                self.list.as_entire_binding(),
+                self.list_args.as_entire_binding(),
+            )),
+        )
     }
 
     /// The second pass's bind group.
@@ -178,21 +262,29 @@ pub(crate) struct RasterDraw {
 pub(crate) struct RasterView {
     pub params: BindGroup,
     pub behind: BindGroup,
+    /// The list passes' group 0.
+    pub list: BindGroup,
 }
 
-/// The two passes for view entry `k` (parameters at `k·512`).
+/// The two passes for view entry `k` (parameters at `k·512`), then the list
+/// of the pixels they cover in its rectangle (dispatched over `rect_args` at
+/// `12·k`, the tracer's group 1 `trace_view`) and the tracer's dispatch over
+/// it (`targets.list_args`).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn encode(
     encoder: &mut CommandEncoder,
-    pipelines: [&RenderPipeline; 2],
+    pipelines: RasterPipelines,
     targets: &RasterTargets,
     view: &RasterView,
     draw: &RasterDraw,
+    trace_view: &BindGroup,
+    rect_args: &Buffer,
     k: usize,
 ) {
     let offset = [k as u32 * TRACE_PARAMS_BYTES as u32];
     let passes = [
-        (pipelines[0], &targets.entry, &targets.entry_depth, false),
-        (pipelines[1], &targets.next, &targets.depth, true),
+        (pipelines.passes[0], &targets.entry, &targets.entry_depth, false),
+        (pipelines.passes[1], &targets.next, &targets.depth, true),
     ];
     for (pipeline, color, depth, behind) in passes {
         let mut pass = encoder.begin_render_pass(&RenderPassDescriptor {
@@ -220,4 +312,13 @@ pub(crate) fn encode(
         }
         pass.draw(0..3 * draw.triangles, 0..1);
     }
+    encoder.clear_buffer(&targets.list, 0, Some(4));
+    let mut pass =
+        encoder.begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_raster_list"), timestamp_writes: None });
+    pass.set_bind_group(0, &view.list, &[]);
+    pass.set_bind_group(1, trace_view, &offset);
+    pass.set_pipeline(pipelines.list[0]);
+    pass.dispatch_workgroups_indirect(rect_args, 12 * k as u64);
+    pass.set_pipeline(pipelines.list[1]);
+    pass.dispatch_workgroups(1, 1, 1);
 }

@@ -30,6 +30,7 @@ pub(crate) struct NlstShaders {
     pub rects: Handle<Shader>,
     pub composite: Handle<Shader>,
     pub hull_raster: Handle<Shader>,
+    pub raster_list: Handle<Shader>,
 }
 
 /// Adds the render-world half of [`crate::NlstPlugin`].
@@ -53,6 +54,8 @@ impl Plugin for NlstRenderPlugin {
             rects: shaders.add(Shader::from_wgsl(crate::shaders::rects_shader(), "bevy_nlst/rects.wgsl")),
             composite: shaders
                 .add(Shader::from_wgsl(crate::shaders::composite_shader_with_directives(), "bevy_nlst/composite.wgsl")),
+            raster_list: shaders
+                .add(Shader::from_wgsl(crate::shaders::raster_list_shader(), "bevy_nlst/raster_list.wgsl")),
             hull_raster: shaders.add(Shader::from_wgsl(
                 crate::shaders::hull_raster_shader_with_directives(),
                 "bevy_nlst/hull_raster.wgsl",

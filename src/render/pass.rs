@@ -56,7 +56,16 @@ pub(crate) fn nlst_pass(
                 k += 1;
                 continue;
             };
-            hull_raster::encode(ctx.command_encoder(), raster, &passes.raster_targets, &passes.raster, draw, k);
+            hull_raster::encode(
+                ctx.command_encoder(),
+                raster,
+                &passes.raster_targets,
+                &passes.raster,
+                draw,
+                &passes.trace_bind_group,
+                &passes.args,
+                k,
+            );
         }
         let mut pass = ctx
             .command_encoder()
@@ -72,7 +81,12 @@ pub(crate) fn nlst_pass(
                 }
                 pass.set_bind_group(0, object, &[]);
                 pass.set_bind_group(1, &passes.trace_bind_group, &[k as u32 * TRACE_PARAMS_BYTES as u32]);
-                pass.dispatch_workgroups_indirect(&passes.args, 12 * k as u64);
+                if passes.objects[k].2.is_some() {
+                    // Over the pixels its raster covers (raster_list.wgsl).
+                    pass.dispatch_workgroups_indirect(&passes.raster_targets.list_args, 0);
+                } else {
+                    pass.dispatch_workgroups_indirect(&passes.args, 12 * k as u64);
+                }
             }
             k += 1;
             if k == passes.objects.len() || passes.objects[k].2.is_some() {

@@ -358,6 +358,7 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
     let refit_chunks = queue("nlst_refit_chunks", vec![object_layout.clone()], &shaders.hull_update, "refit_chunks");
     let refit_nodes = queue("nlst_refit_nodes", vec![object_layout.clone()], &shaders.hull_update, "refit_nodes");
     let rects = queue("nlst_rects", vec![rects_layout.clone()], &shaders.rects, "object_rects");
+    let trace_layout_for_raster = trace_layout.clone();
     commands.insert_resource(NlstPipelines {
         object_layout,
         trace_layout,
@@ -376,7 +377,12 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
         rects,
         baseline_shader: shaders.baseline_trace.clone(),
         composite_shader: shaders.composite.clone(),
-        raster: super::hull_raster::HullRasterPipelines::queue(&shaders.hull_raster, &pipeline_cache),
+        raster: super::hull_raster::HullRasterPipelines::queue(
+            &shaders.hull_raster,
+            &shaders.raster_list,
+            &trace_layout_for_raster,
+            &pipeline_cache,
+        ),
     });
 }
 

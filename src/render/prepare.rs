@@ -636,6 +636,7 @@ pub(crate) fn prepare_views(
                 &BindGroupEntries::single(params_entry.clone()),
             ),
             behind: entry.raster.behind_bind_group(&device, &layout(&pipelines.raster.behind_layout)),
+            list: entry.raster.list_bind_group(&device, &layout(&pipelines.raster.list_layout)),
         };
         time.add_specialised(std::mem::take(&mut pipelines.specialised_in_use));
         time.add_rasterised(view_traces.iter().filter(|(_, _, raster)| raster.is_some()).count());

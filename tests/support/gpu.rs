@@ -86,7 +86,7 @@ impl Gpu {
             entry(3, storage(false)),
             entry(4, storage(true)),
         ]);
-        let raster = HullRaster::new(&device);
+        let raster = HullRaster::new(&device, &view_layout);
         let trace_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: None,
             bind_group_layouts: &[Some(&object_layout), Some(&view_layout), Some(&raster.starts_layout)],
@@ -250,14 +250,29 @@ impl Gpu {
         let trace_pass = |encoder: &mut wgpu::CommandEncoder| {
             if rasterised {
                 let triangles = object.layout.hull_triangle_count;
-                self.raster.encode(&self.device, encoder, &targets, &words, &layout, &deformed, &uniforms, triangles);
+                self.raster.encode(
+                    &self.device,
+                    encoder,
+                    &targets,
+                    &words,
+                    &layout,
+                    &deformed,
+                    &uniforms,
+                    &g1,
+                    triangles,
+                );
             }
             let mut pass = encoder.begin_compute_pass(&Default::default());
             pass.set_pipeline(pipeline);
             pass.set_bind_group(0, &g0, &[]);
             pass.set_bind_group(1, &g1, &[]);
             pass.set_bind_group(2, &targets.starts, &[]);
-            pass.dispatch_workgroups(params.size[0].div_ceil(8), params.size[1].div_ceil(8), 1);
+            if rasterised {
+                // Over the pixels the raster covers, as in the plugin.
+                pass.dispatch_workgroups_indirect(&targets.list_args, 0);
+            } else {
+                pass.dispatch_workgroups(params.size[0].div_ceil(8), params.size[1].div_ceil(8), 1);
+            }
         };
         trace_pass(&mut encoder);
         encoder.copy_buffer_to_buffer(&hit, 0, &hit_read, 0, n * 16);

@@ -11,6 +11,10 @@ pub struct HullRaster {
     pub starts_layout: wgpu::BindGroupLayout,
     entries: wgpu::RenderPipeline,
     next: wgpu::RenderPipeline,
+    /// The covered-pixel list (`raster_list.wgsl`) and its layouts.
+    list_layout: wgpu::BindGroupLayout,
+    list_covered: wgpu::ComputePipeline,
+    list_dispatch: wgpu::ComputePipeline,
 }
 
 /// A view's images: the triangle per pixel of each pass, and two depth buffers
@@ -20,6 +24,11 @@ pub struct RasterTargets {
     next: wgpu::TextureView,
     entry_depth: wgpu::TextureView,
     depth: wgpu::TextureView,
+    size: [u32; 2],
+    /// The covered pixels: the count, then one pixel each.
+    list: wgpu::Buffer,
+    /// The tracer's indirect dispatch over the list.
+    pub list_args: wgpu::Buffer,
     /// The tracer's bind group 2.
     pub starts: wgpu::BindGroup,
 }
@@ -36,7 +45,8 @@ fn texture(sample_type: wgpu::TextureSampleType) -> wgpu::BindingType {
 }
 
 impl HullRaster {
-    pub fn new(device: &wgpu::Device) -> HullRaster {
+    /// `trace_view_layout`: the tracer's group 1, which the list pass shares.
+    pub fn new(device: &wgpu::Device, trace_view_layout: &wgpu::BindGroupLayout) -> HullRaster {
         use super::device::{storage, uniform};
         let vertex = wgpu::ShaderStages::VERTEX;
         let layout = |entries: &[wgpu::BindGroupLayoutEntry]| {
@@ -48,7 +58,34 @@ impl HullRaster {
         let peel_layout = layout(&[entry(0, wgpu::ShaderStages::FRAGMENT, texture(wgpu::TextureSampleType::Depth))]);
         let uint = texture(wgpu::TextureSampleType::Uint);
         let compute = wgpu::ShaderStages::COMPUTE;
-        let starts_layout = layout(&[entry(0, compute, uint), entry(1, compute, uint)]);
+        let starts_layout =
+            layout(&[entry(0, compute, uint), entry(1, compute, uint), entry(2, compute, storage(true))]);
+        let list_layout = layout(&[
+            entry(0, compute, uint),
+            entry(1, compute, uint),
+            entry(2, compute, storage(false)),
+            entry(3, compute, storage(false)),
+        ]);
+        let list_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("raster list"),
+            source: wgpu::ShaderSource::Wgsl(bevy_nlst::shaders::raster_list_shader().into()),
+        });
+        let list_pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: None,
+            bind_group_layouts: &[Some(&list_layout), Some(trace_view_layout)],
+            immediate_size: 0,
+        });
+        let list_pipeline = |entry: &str| {
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(entry),
+                layout: Some(&list_pipeline_layout),
+                module: &list_module,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        };
+        let (list_covered, list_dispatch) = (list_pipeline("list_covered_pixels"), list_pipeline("list_dispatch"));
         let modules = [false, true].map(|next| {
             device.create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some("hull raster"),
@@ -97,7 +134,17 @@ impl HullRaster {
         let entries = pipeline(false, "raster_triangle", &[Some(&object_layout), Some(&params_layout)]);
         let groups = [Some(&object_layout), Some(&params_layout), Some(&peel_layout)];
         let next = pipeline(true, "raster_behind_nearest", &groups);
-        HullRaster { object_layout, params_layout, peel_layout, starts_layout, entries, next }
+        HullRaster {
+            object_layout,
+            params_layout,
+            peel_layout,
+            starts_layout,
+            entries,
+            next,
+            list_layout,
+            list_covered,
+            list_dispatch,
+        }
     }
 
     /// Images of `size` pixels.
@@ -117,19 +164,45 @@ impl HullRaster {
                 .create_view(&Default::default())
         };
         let (entry, next) = (image(TRIANGLE_FORMAT), image(TRIANGLE_FORMAT));
+        let buffer = |size: u64, usage: wgpu::BufferUsages| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("raster list"),
+                size,
+                usage,
+                mapped_at_creation: false,
+            })
+        };
+        let list = buffer(
+            4 * (1 + size[0] as u64 * size[1] as u64),
+            wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+        );
+        let list_args = buffer(12, wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::INDIRECT);
         let starts = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("raster starts"),
             layout: &self.starts_layout,
             entries: &[
                 wgpu::BindGroupEntry { binding: 0, resource: wgpu::BindingResource::TextureView(&entry) },
                 wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::TextureView(&next) },
+                wgpu::BindGroupEntry { binding: 2, resource: list.as_entire_binding() },
             ],
         });
-        RasterTargets { entry, next, entry_depth: image(DEPTH_FORMAT), depth: image(DEPTH_FORMAT), starts }
+        RasterTargets {
+            entry,
+            next,
+            entry_depth: image(DEPTH_FORMAT),
+            depth: image(DEPTH_FORMAT),
+            size,
+            list,
+            list_args,
+            starts,
+        }
     }
 
     /// The two passes for one object: its buffers `words`, `layout` (the
-    /// uniform) and `deformed`, its `params` uniform, `triangles` of them.
+    /// uniform) and `deformed`, its `params` uniform, `triangles` of them;
+    /// then the list of the pixels they cover in its rectangle and the
+    /// tracer's dispatch over it (`targets.list_args`), with the tracer's
+    /// group 1 (`trace_view`: params, outputs, rectangles).
     #[allow(clippy::too_many_arguments)]
     pub fn encode(
         &self,
@@ -140,6 +213,7 @@ impl HullRaster {
         layout: &wgpu::Buffer,
         deformed: &wgpu::Buffer,
         params: &wgpu::Buffer,
+        trace_view: &wgpu::BindGroup,
         triangles: u32,
     ) {
         let group = |layout: &wgpu::BindGroupLayout, entries: &[wgpu::BindingResource]| {
@@ -189,5 +263,24 @@ impl HullRaster {
             }
             pass.draw(0..3 * triangles, 0..1);
         }
+        let list = group(
+            &self.list_layout,
+            &[
+                wgpu::BindingResource::TextureView(&targets.entry),
+                wgpu::BindingResource::TextureView(&targets.next),
+                targets.list.as_entire_binding(),
+                targets.list_args.as_entire_binding(),
+            ],
+        );
+        encoder.clear_buffer(&targets.list, 0, Some(4));
+        let mut pass = encoder.begin_compute_pass(&Default::default());
+        pass.set_bind_group(0, &list, &[]);
+        pass.set_bind_group(1, trace_view, &[]);
+        pass.set_pipeline(&self.list_covered);
+        // The harness traces the whole image as one rectangle.
+        let size = targets.size;
+        pass.dispatch_workgroups(size[0].div_ceil(8), size[1].div_ceil(8), 1);
+        pass.set_pipeline(&self.list_dispatch);
+        pass.dispatch_workgroups(1, 1, 1);
     }
 }
