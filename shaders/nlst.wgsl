@@ -82,7 +82,10 @@ fn trace_nlst() -> Result {
                     stage = 2u;
                     continue;
                 }
-                // k4 at xn: the embedded error estimate decides.
+                // k4 at xn: the embedded error estimate decides. Whether
+                // this evaluation ends up at x (accepted, or forced and not
+                // pulled back): then the next sphere step reuses it.
+                var at_x = false;
                 let e = (k1.dir * -5.0 + k2.dir * 6.0 + k3.dir * 8.0 + k.dir * -9.0) * (h / 72.0);
                 let rate = sig * length(e) / max(h * k1.dt, 1e-30);
                 var factor = 5.0;
@@ -93,6 +96,7 @@ fn trace_nlst() -> Result {
                     x = xn;
                     t = tn;
                     k1 = k;
+                    at_x = true;
                     remaining -= h;
                     h_carry = max(h * factor, h_min);
                     h *= factor;
@@ -107,8 +111,10 @@ fn trace_nlst() -> Result {
                     k1 = k;
                     remaining -= h;
                     h_carry = h_min;
+                    at_x = true;
                     if (back.ok && length(xn - back.x - x_ball) < r_step) {
                         x = xn - back.x;
+                        at_x = false;
                     }
                 } else {
                     h = max(h * factor, h_min);
@@ -123,7 +129,11 @@ fn trace_nlst() -> Result {
                     continue;
                 }
                 at = AT_STEP;
-                continue;
+                // First same as last: D and J at x are this evaluation's,
+                // so the sphere step below needs none of its own.
+                if (!at_x || stats.steps >= params.max_steps) {
+                    continue;
+                }
             }
             // AT_STEP: the sphere step from x.
             stats.steps += 1u;

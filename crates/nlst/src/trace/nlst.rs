@@ -30,7 +30,10 @@ fn slope(j: &DMat3, omega: DVec3, fold_det: f64) -> Option<Slope> {
 
 /// How integrating one sphere step ended.
 enum Advance {
-    Done(DVec3, f64),
+    /// At `(x̂, t)`, with `J(x̂)` where the last substep's evaluation was at
+    /// `x̂` itself (BS23 evaluates its last stage at the accepted point: the
+    /// next sphere step reuses it, "first same as last").
+    Done(DVec3, f64, Option<DMat3>),
     FoldOver,
     Budget,
 }
@@ -47,9 +50,13 @@ struct Tracer<'a> {
 
 impl Tracer<'_> {
     fn eval_slope(&mut self, x: DVec3) -> Option<Slope> {
+        self.eval_slope_and_jacobian(x).0
+    }
+
+    fn eval_slope_and_jacobian(&mut self, x: DVec3) -> (Option<Slope>, DMat3) {
         let j = self.target.deformation.jacobian(x);
         self.stats.jac_evals += 1;
-        slope(&j, self.ray.dir, self.settings.fold_det)
+        (slope(&j, self.ray.dir, self.settings.fold_det), j)
     }
 
     /// Advances `(x̂, t)` by rest arc length `r` from slope `k1` at `x̂`;
@@ -58,7 +65,7 @@ impl Tracer<'_> {
     fn advance(&mut self, x: DVec3, t: f64, r: f64, k1: Slope, sigma_max: f64, h_min: f64, near: bool) -> Advance {
         if near || self.settings.integrator == Integrator::Euler {
             self.stats.substeps += 1;
-            return Advance::Done(x + k1.dir * r, t + k1.dt * r);
+            return Advance::Done(x + k1.dir * r, t + k1.dt * r, None);
         }
         if self.settings.integrator == Integrator::Rk4 {
             self.stats.substeps += 1;
@@ -68,7 +75,7 @@ impl Tracer<'_> {
             let Some(k4) = self.eval_slope(x + k3.dir * h) else { return Advance::FoldOver };
             let dx = (k1.dir + k2.dir * 2.0 + k3.dir * 2.0 + k4.dir) * (h / 6.0);
             let dt = (k1.dt + 2.0 * k2.dt + 2.0 * k3.dt + k4.dt) * (h / 6.0);
-            return Advance::Done(x + dx, t + dt);
+            return Advance::Done(x + dx, t + dt, None);
         }
         self.bogacki_shampine(x, t, r, k1, sigma_max, h_min)
     }
@@ -99,6 +106,8 @@ impl Tracer<'_> {
         let centre = x;
         let mut remaining = r;
         let mut h = self.h.unwrap_or(r).min(r).max(h_min.min(r));
+        // J at x where the last accepted substep evaluated it there.
+        let mut j_at_x = None;
         while remaining > 1e-12 * r {
             if self.stats.substeps >= self.settings.max_substeps {
                 return Advance::Budget;
@@ -109,7 +118,8 @@ impl Tracer<'_> {
             let Some(k3) = self.eval_slope(x + k2.dir * (0.75 * h)) else { return Advance::FoldOver };
             let xn = x + (k1.dir * (2.0 / 9.0) + k2.dir * (1.0 / 3.0) + k3.dir * (4.0 / 9.0)) * h;
             let tn = t + (k1.dt * (2.0 / 9.0) + k2.dt / 3.0 + k3.dt * (4.0 / 9.0)) * h;
-            let Some(k4) = self.eval_slope(xn) else { return Advance::FoldOver };
+            let (k4, j4) = self.eval_slope_and_jacobian(xn);
+            let Some(k4) = k4 else { return Advance::FoldOver };
             let e = (k1.dir * -5.0 + k2.dir * 6.0 + k3.dir * 8.0 + k4.dir * -9.0) * (h / 72.0);
             let world_step = (h * k1.dt).max(1e-300);
             let rate = sigma_max * e.length() / world_step;
@@ -119,6 +129,7 @@ impl Tracer<'_> {
                 x = xn;
                 t = tn;
                 k1 = k4;
+                j_at_x = Some(j4);
                 remaining -= h;
                 self.h = Some((h * factor).max(h_min));
                 h *= factor;
@@ -130,17 +141,19 @@ impl Tracer<'_> {
                 remaining -= h;
                 let (p, j) = self.target.deformation.apply_with_jacobian(x);
                 self.stats.jac_evals += 1;
+                j_at_x = Some(j);
                 if let Some(dx) = solve(&j, p - self.ray.at(t))
                     && (x - dx - centre).length() < r
                 {
                     x -= dx;
+                    j_at_x = None;
                 }
                 self.h = Some(h_min);
             } else {
                 h = (h * factor).max(h_min);
             }
         }
-        Advance::Done(x, t)
+        Advance::Done(x, t, j_at_x)
     }
 }
 
@@ -154,6 +167,8 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
             Err(outcome) => return TraceResult::ended(outcome, tr.stats),
         };
         tr.h = None;
+        // J at x, where the last sphere step's integration left it.
+        let mut known_j: Option<DMat3> = None;
         loop {
             if tr.stats.steps >= settings.max_steps {
                 return TraceResult::ended(Outcome::BudgetExhausted, tr.stats);
@@ -161,9 +176,15 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
             tr.stats.steps += 1;
             let r = target.sdf.distance(x);
             tr.stats.sdf_evals += 1;
-            let (p, j) = target.deformation.apply_with_jacobian(x);
-            tr.stats.jac_evals += 1;
-            if !r.is_finite() || !p.is_finite() {
+            let (p, j) = match known_j.take() {
+                Some(j) => (None, j),
+                None => {
+                    tr.stats.jac_evals += 1;
+                    let (p, j) = target.deformation.apply_with_jacobian(x);
+                    (Some(p), j)
+                }
+            };
+            if !r.is_finite() || p.is_some_and(|p| !p.is_finite()) {
                 return TraceResult::ended(Outcome::Failed, tr.stats);
             }
             let Some(k1) = slope(&j, ray.dir, settings.fold_det) else {
@@ -179,7 +200,7 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
                     Sample { t, rest: x, distance: r },
                     index as u32,
                     true,
-                    Some((p, j)),
+                    p.map(|p| (p, j)),
                     tr.stats,
                 );
             }
@@ -187,13 +208,17 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
                 break;
             }
             match tr.advance(x, t, r, k1, sigma_max, eps, r < 3.0 * eps) {
-                Advance::Done(xn, tn) => (x, t) = (xn, tn),
+                Advance::Done(xn, tn, j) => {
+                    (x, t) = (xn, tn);
+                    known_j = j;
+                }
                 Advance::FoldOver => return TraceResult::ended(Outcome::FoldOver, tr.stats),
                 Advance::Budget => return TraceResult::ended(Outcome::BudgetExhausted, tr.stats),
             }
             if settings.newton_corrector {
                 let (p, j) = target.deformation.apply_with_jacobian(x);
                 tr.stats.jac_evals += 1;
+                known_j = None;
                 if let Some(dx) = solve(&j, p - ray.at(t)) {
                     x -= dx;
                 }
