@@ -261,10 +261,15 @@ fn trace_main(@builtin(global_invocation_id) invocation: vec3<u32>) {
     // No deformer layers: the ray is straight, NLST is sphere tracing.
     end_pixel(trace_rigid());
 #else
+#ifndef NLST_ONLY
+    // The undeformed method, for the parity tests' comparisons. The plugin's
+    // pipelines leave it out (shader def NLST_ONLY): lavapipe would run its
+    // code, a second hull walk among it, for every pixel NLST traces.
     if (params.method == TRACE_SPHERE) {
         end_pixel(trace_sphere());
-    } else {
-        end_pixel(trace_nlst());
+        return;
     }
+#endif
+    end_pixel(trace_nlst());
 #endif
 }

@@ -108,8 +108,10 @@ pub fn trace_shader() -> String {
 /// `1 << kind`, and where the layer floats are): `NLST_NO_<KIND>` for each
 /// kind they lack, `NLST_UNDEFORMED` where they have none (the tracer is then
 /// plain sphere tracing: with no layers NLST's curved ray is the straight
-/// one), and `NLST_LAYERS_UNIFORM` where the layer floats are read from the
-/// layer uniform buffer.
+/// one), `NLST_LAYERS_UNIFORM` where the layer floats are read from the
+/// layer uniform buffer, and `NLST_ONLY` (the undeformed method,
+/// [`nlst::gpu::trace_method::SPHERE`], left out: [`trace_shader`] keeps it
+/// for the parity tests).
 pub fn trace_shader_defs(kinds: u32) -> Vec<String> {
     let uniform = kinds & nlst::gpu::LAYERS_IN_UNIFORM_BIT != 0;
     let kinds = kinds & !nlst::gpu::LAYERS_IN_UNIFORM_BIT;
@@ -124,6 +126,8 @@ pub fn trace_shader_defs(kinds: u32) -> Vec<String> {
     if uniform {
         defs.push(LAYERS_UNIFORM_DEF.into());
     }
+    // NLST alone: the plugin never traces the undeformed method.
+    defs.push("NLST_ONLY".into());
     defs
 }
 
