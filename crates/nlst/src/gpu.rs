@@ -344,15 +344,10 @@ impl GpuObject {
         (centre.to_array(), points.map(|p| p.distance(centre)).fold(0.0, f32::max))
     }
 
-    /// The kinds of its deformer layers, first layer first.
-    pub fn layer_kinds(&self) -> Vec<u32> {
-        let l = &self.layout;
-        (0..l.deform_layer_count).map(|i| self.words[(l.deform_layers + 2 * i) as usize]).collect()
-    }
-
-    /// Whether `stack` has this object's stack's structure (the same layers and
-    /// parameter count), so that writing its floats at `layout.deform_floats`
-    /// is the whole update.
+    /// Whether `stack` has this object's stack's structure (the same layers,
+    /// parameter count and [`LayerStructure`]), so that writing its floats
+    /// at `layout.deform_floats` (or into the layer uniform) is the whole
+    /// update.
     pub fn stack_fits(&self, stack: &GpuStack) -> bool {
         let l = &self.layout;
         let headers = &self.words[l.deform_layers as usize..(l.deform_layers + 2 * l.deform_layer_count) as usize];
