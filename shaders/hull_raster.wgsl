@@ -1,10 +1,12 @@
 // The deformed hull rasterised from the view, for NLST's start points
-// (docs/design.md, "Start points"). Two passes of one vertex shader, each
-// keeping the nearest fragment per pixel: the entries (triangles a ray from
-// the eye meets from outside), then (shader def `NLST_RASTER_NEXT`) the exits
+// (docs/design.md, "Start points"). Three passes of one vertex shader: the
+// entries (triangles a ray from the eye meets from outside), keeping the
+// nearest fragment per pixel; then (shader def `NLST_RASTER_NEXT`) the exits
 // and the entries behind the first pass's nearest, so what wins there is the
-// nearest exit unless an entry comes before it (RASTER_ENTRY_BIT). Written
-// are triangle indices plus one (0: none), never positions: the tracer
+// nearest exit unless an entry comes before it (RASTER_ENTRY_BIT); then the
+// entries behind the first pass's nearest again, with no depth test, which
+// shows whether anything follows the first segment. Written are triangle
+// indices plus one (0: none), never positions: the tracer
 // (raster_starts.wgsl) recomputes each crossing with the BVH walk's own
 // ray/triangle test, so a rasterised start is the walked one to the bit.
 
@@ -12,7 +14,7 @@
 @group(0) @binding(1) var<uniform> object_layout: GpuLayout;
 @group(0) @binding(2) var<storage, read> deformed: array<vec4<f32>>;
 @group(1) @binding(0) var<uniform> params: TraceParams;
-// The entries pass's depth (the second pass only).
+// The entries pass's depth (the second and third passes).
 @group(2) @binding(0) var nearest_entry_depth: texture_depth_2d;
 
 struct RasterVertex {
@@ -67,7 +69,8 @@ fn raster_triangle(v: RasterVertex) -> @location(0) u32 {
 
 // The second pass: exits, and entries strictly behind the nearest one
 // (reverse Z: smaller depth is farther); the nearest of them wins the depth
-// test.
+// test. Also the third pass (entries only, no depth test): any entry behind
+// the nearest.
 @fragment
 fn raster_behind_nearest(v: RasterVertex) -> @location(0) u32 {
     if ((v.triangle & RASTER_ENTRY_BIT) != 0u) {

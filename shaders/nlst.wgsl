@@ -10,18 +10,31 @@ const AT_HIT: u32 = 2u;    // the refined hit point (its normal)
 // the SDF), so the deformer stack is inlined once, not at every use: the
 // sphere steps, the adaptive Bogacki–Shampine substeps of each (error per
 // world distance ≤ τ, error_rate(), FSAL) and the hit refinement.
-fn trace_nlst() -> Result {
-    begin_walk();
+//
+// `decided` (a constant at each call, so the shader compiler drops the code
+// it excludes): the ray is the raster's one segment with nothing behind it
+// (raster_list.wgsl), traced without the hull walk; where the raster's
+// segment does not hold up, the pixel is deferred to the walking tracer.
+fn trace_nlst(decided: bool) -> Result {
+    if (!decided) {
+        begin_walk();
+    }
     // The first segment from the rasterised hull where it can tell
     // (raster_starts.wgsl), the rest by the walk.
-    let raster = raster_start(ray_o, ray_d);
+    let raster = raster_start(ray_o, ray_d, decided);
     if (raster.kind == RASTER_EMPTY) {
         return ended(OUTCOME_MISS);
     }
+    if (decided && raster.kind != RASTER_SEGMENT) {
+        deferred_to_walk = true;
+        return ended(OUTCOME_MISS);
+    }
+    stats.decided = decided;
     let tau = error_rate();
-    for (var si = 0u; si < MAX_SEGMENTS; si++) {
+    let segments = select(MAX_SEGMENTS, 1u, decided);
+    for (var si = 0u; si < segments; si++) {
         var seg = raster.segment;
-        if (si > 0u || raster.kind != RASTER_SEGMENT) {
+        if (!decided && (si > 0u || raster.kind != RASTER_SEGMENT)) {
             seg = next_segment(ray_o, ray_d);
         }
         if (!seg.ok) {
@@ -250,7 +263,8 @@ fn trace_rigid() -> Result {
 fn trace_main(@builtin(global_invocation_id) invocation: vec3<u32>) {
     var inside = false;
     if (params.raster_starts != 0u) {
-        inside = begin_listed_pixel(invocation);
+        // The listed pixels the raster does not decide alone.
+        inside = begin_listed_pixel(invocation, false);
     } else {
         inside = begin_pixel(invocation);
     }
@@ -270,6 +284,24 @@ fn trace_main(@builtin(global_invocation_id) invocation: vec3<u32>) {
         return;
     }
 #endif
-    end_pixel(trace_nlst());
+    end_pixel(trace_nlst(false));
 #endif
+}
+
+// A rasterised object's pixels whose ray the raster decides (one segment,
+// nothing behind it): NLST without the hull walk, whose code lavapipe would
+// otherwise run for every one of them (docs/design.md, "Where lavapipe
+// spends its time"). Dispatched before trace_main, which takes the pixels
+// it defers.
+@compute @workgroup_size(8, 8, 1)
+fn trace_decided(@builtin(global_invocation_id) invocation: vec3<u32>) {
+    if (!begin_listed_pixel(invocation, true)) {
+        return;
+    }
+    let result = trace_nlst(true);
+    if (deferred_to_walk) {
+        defer_to_walk();
+        return;
+    }
+    end_pixel(result);
 }

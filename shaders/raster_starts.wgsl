@@ -8,21 +8,39 @@
 // RASTER_ENTRY_BIT).
 @group(2) @binding(0) var raster_entry: texture_2d<u32>;
 @group(2) @binding(1) var raster_next: texture_2d<u32>;
-// The pixels the raster shows a hull triangle at (raster_list.wgsl): the
-// count, then one pixel per entry (x | y << 16).
-@group(2) @binding(2) var<storage, read> pixel_list: array<u32>;
+// The pixels the raster shows a hull triangle at (raster_list.wgsl), in two
+// lists: the counts of the decided and of the walk list, then `n` slots for
+// each (x | y << 16 per pixel).
+@group(2) @binding(2) var<storage, read_write> pixel_list: array<atomic<u32>>;
 
-// begin_pixel for a rasterised object, whose trace is dispatched over its
-// list of covered pixels (64 per workgroup), not its rectangle: no lane runs
-// for a pixel the raster showed empty.
-fn begin_listed_pixel(invocation: vec3<u32>) -> bool {
+// The listed pixel the decided tracer could not take after all
+// (`defer_to_walk`).
+var<private> deferred_to_walk: bool;
+
+// Slots per list.
+fn list_slots() -> u32 {
+    return (arrayLength(&pixel_list) - 2u) / 2u;
+}
+
+// begin_pixel for a rasterised object, whose traces are dispatched over its
+// lists of covered pixels (64 per workgroup), not its rectangle: no lane runs
+// for a pixel the raster showed empty. `decided`: the pixels whose whole
+// ray the raster decides (one segment, nothing behind it), else the others.
+fn begin_listed_pixel(invocation: vec3<u32>, decided: bool) -> bool {
     let index = (invocation.x / 8u) * 64u + invocation.y * 8u + invocation.x % 8u;
-    if (index >= pixel_list[0]) {
+    if (index >= atomicLoad(&pixel_list[select(1u, 0u, decided)])) {
         return false;
     }
-    let packed = pixel_list[1u + index];
+    let packed = atomicLoad(&pixel_list[2u + select(list_slots(), 0u, decided) + index]);
     pixel = vec2<u32>(packed & 0xffffu, packed >> 16u);
+    deferred_to_walk = false;
     return begin_ray();
+}
+
+// Hands the decided tracer's pixel to the walk list (traced after it).
+fn defer_to_walk() {
+    let k = atomicAdd(&pixel_list[1], 1u);
+    atomicStore(&pixel_list[2u + list_slots() + k], pixel.x | (pixel.y << 16u));
 }
 
 // What the raster says about the ray.
@@ -35,7 +53,8 @@ struct RasterStart {
     segment: Segment,
 }
 
-fn raster_start(o: vec3<f32>, d: vec3<f32>) -> RasterStart {
+// `decided`: for the tracer without the walk (its walk state untouched).
+fn raster_start(o: vec3<f32>, d: vec3<f32>, decided: bool) -> RasterStart {
     var start = RasterStart(RASTER_WALK, Segment(0.0, vec3<f32>(0.0), false, 0.0, vec3<f32>(0.0), false));
     if (params.raster_starts == 0u) {
         return start;
@@ -60,9 +79,11 @@ fn raster_start(o: vec3<f32>, d: vec3<f32>) -> RasterStart {
     }
     // The entry, then the exit: the walk's first segment, its crossings
     // consumed as `next_segment` would have.
-    consume_crossing(b, crossing_scale(o));
-    walk_depth = 0u;
-    walk_emitted = true;
+    if (!decided) {
+        consume_crossing(b, crossing_scale(o));
+        walk_depth = 0u;
+        walk_emitted = true;
+    }
     stats.rasterised = true;
     start.kind = RASTER_SEGMENT;
     start.segment = Segment(f.t, f.rest, false, b.t, b.rest, true);

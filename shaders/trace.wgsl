@@ -25,6 +25,8 @@ struct Stats {
     forced: u32,
     // The first segment came from the rasterised hull (raster_starts.wgsl).
     rasterised: bool,
+    // The raster decided the whole ray: no walk (nlst.wgsl `trace_decided`).
+    decided: bool,
 }
 
 var<private> stats: Stats;
@@ -258,7 +260,7 @@ fn begin_ray() -> bool {
     ray_d = d / ray_scale;
     // Lengths along the ray scale into object space; angles do not.
     pixel_width = params.pixel_width * ray_scale;
-    stats = Stats(0u, 0u, 0u, 0u, 0u, false);
+    stats = Stats(0u, 0u, 0u, 0u, 0u, false, false);
     unknown_encoding = false;
     return ray_scale > 0.0 && ray_scale < 3.0e38;
 }
@@ -286,7 +288,8 @@ fn end_pixel(traced: Result) {
         normal = normalize(n);
     }
     out_hit[i] = vec4<f32>(result.t / ray_scale, normal);
-    let flags = select(0u, INFO_FORCED_BIT, stats.forced > 0u) | select(0u, INFO_RASTER_BIT, stats.rasterised);
+    let flags = select(0u, INFO_FORCED_BIT, stats.forced > 0u) | select(0u, INFO_RASTER_BIT, stats.rasterised)
+        | select(0u, INFO_DECIDED_BIT, stats.decided);
     out_info[i] = vec4<u32>(result.outcome | (result.segment << 8u) | flags, stats.steps, stats.sdf_evals, stats.jac_evals);
     out_owner[i] = vec2<u32>(params.stamp, params.slot);
 }

@@ -151,8 +151,12 @@ fn gpu_rasterised_start_points_give_the_walks_segments() {
         let hits = a.iter().filter(|p| p.outcome == Outcome::Hit as u32).count();
         let decided = a.iter().filter(|p| p.rasterised).count();
         let walked = b.iter().filter(|p| p.rasterised).count();
+        // Rays the raster decided whole (traced without the walk), of those
+        // that meet the hull (every such ray evaluates D at least once).
+        let covered = a.iter().filter(|p| p.jac_evals > 0).count();
+        let whole = a.iter().filter(|p| p.decided).count();
         println!(
-            "{name}: {differ} of {} pixels not bit-identical to the walk's, {outcomes} in outcome, depth at most {depth:.1e} apart; {hits} hits; the raster decided {:.1}% of the pixels",
+            "{name}: {differ} of {} pixels not bit-identical to the walk's, {outcomes} in outcome, depth at most {depth:.1e} apart; {hits} hits; the raster decided {:.1}% of the pixels, the whole ray of {whole} of the {covered} it covers",
             a.len(),
             100.0 * decided as f64 / a.len() as f64
         );
@@ -163,8 +167,11 @@ fn gpu_rasterised_start_points_give_the_walks_segments() {
         assert!(hits > 200, "{name}: the object must be in view");
         if name.contains("inside") {
             assert_eq!(decided, 0, "{name}: an eye inside the hull is the walk's case");
+            assert_eq!(whole, 0, "{name}: an eye inside the hull is the walk's case");
         } else {
             assert!(decided as f64 >= 0.95 * a.len() as f64, "{name}: the raster decided only {decided} pixels");
+            // Most rays meet the hull once: those need no walk.
+            assert!(whole as f64 >= 0.75 * covered as f64, "{name}: only {whole} of {covered} rays decided whole");
         }
     }
 }

@@ -2,10 +2,13 @@
 //! (`hull_raster.wgsl`, docs/design.md "Start points"): per deformed object
 //! in a perspective view, two depth-tested passes of its triangles write, per
 //! pixel, the triangle of the nearest entry, and the nearest of the exits and
-//! the entries behind it; the tracer (`raster_starts.wgsl`, its bind group 2)
-//! takes its first segment from them instead of walking the BVH. Then
-//! (`raster_list.wgsl`) the pixels they cover are listed, and the tracer is
-//! dispatched over that list, not the object's rectangle.
+//! the entries behind it, and a third marks where any entry lies behind the
+//! nearest; the tracer (`raster_starts.wgsl`, its bind group 2) takes its
+//! first segment from them instead of walking the BVH. Then
+//! (`raster_list.wgsl`) the pixels they cover are listed in two lists: those
+//! whose whole ray the raster decides go to the tracer without the walk
+//! (`trace_decided`), the others to the one with it (`trace_main`), each
+//! dispatched over its list, not the object's rectangle.
 
 use bevy::prelude::*;
 use bevy::render::render_resource::binding_types::{
@@ -19,22 +22,23 @@ use std::num::NonZeroU64;
 const TRIANGLE_FORMAT: TextureFormat = TextureFormat::R32Uint;
 const DEPTH_FORMAT: TextureFormat = TextureFormat::Depth32Float;
 
-/// The layouts and the two passes' pipelines.
+/// The layouts and the raster's and lists' pipelines.
 pub(crate) struct HullRasterPipelines {
     /// Per object: its triangles (words), layout and deformed vertices.
     pub object_layout: BindGroupLayoutDescriptor,
     /// Per view: the objects' trace parameters (dynamic offset).
     pub params_layout: BindGroupLayoutDescriptor,
-    /// Per view: the entries pass's depth, read by the second pass.
+    /// Per view: the entries pass's depth, read by the later passes.
     pub behind_layout: BindGroupLayoutDescriptor,
-    /// Per view: the two triangle images and the covered-pixel list, the
+    /// Per view: two triangle images and the covered-pixel lists, the
     /// tracer's bind group 2.
     pub starts_layout: BindGroupLayoutDescriptor,
-    /// Per view: the images, the list and the tracer's dispatch over it (the
-    /// list passes' group 0; their group 1 is the tracer's).
+    /// Per view: the images, the lists and the tracers' dispatches over them
+    /// (the list passes' group 0; their group 1 is the tracer's).
     pub list_layout: BindGroupLayoutDescriptor,
     entries: CachedRenderPipelineId,
     next: CachedRenderPipelineId,
+    behind: CachedRenderPipelineId,
     list_covered: CachedComputePipelineId,
     list_dispatch: CachedComputePipelineId,
 }
@@ -72,14 +76,14 @@ impl HullRasterPipelines {
             "nlst_raster_starts_layout",
             &BindGroupLayoutEntries::sequential(
                 ShaderStages::COMPUTE,
-                (uint(), uint(), storage_buffer_read_only_sized(false, None)),
+                (uint(), uint(), storage_buffer_sized(false, None)),
             ),
         );
         let list_layout = BindGroupLayoutDescriptor::new(
             "nlst_raster_list_layout",
             &BindGroupLayoutEntries::sequential(
                 ShaderStages::COMPUTE,
-                (uint(), uint(), storage_buffer_sized(false, None), storage_buffer_sized(false, None)),
+                (uint(), uint(), uint(), storage_buffer_sized(false, None), storage_buffer_sized(false, None)),
             ),
         );
         let list_pipeline = |label: &'static str, entry: &'static str| {
@@ -91,9 +95,12 @@ impl HullRasterPipelines {
                 ..default()
             })
         };
-        let pipeline = |label: &'static str, next: bool, fragment: &'static str| {
+        // `pass`: 0 the entries, 1 the nearest exit or entry behind them, 2
+        // any entry behind them (the first pass's vertices, no depth test).
+        let pipeline = |label: &'static str, pass: u32, fragment: &'static str| {
+            let next = pass == 1;
             let mut layout = vec![object_layout.clone(), params_layout.clone()];
-            if next {
+            if pass > 0 {
                 layout.push(behind_layout.clone());
             }
             let shader_defs: Vec<bevy::shader::ShaderDefVal> =
@@ -118,7 +125,7 @@ impl HullRasterPipelines {
                     })],
                 }),
                 // Reverse Z: the nearest crossing has the greatest depth.
-                depth_stencil: Some(DepthStencilState {
+                depth_stencil: (pass < 2).then(|| DepthStencilState {
                     format: DEPTH_FORMAT,
                     depth_write_enabled: Some(true),
                     depth_compare: Some(CompareFunction::Greater),
@@ -129,8 +136,9 @@ impl HullRasterPipelines {
             })
         };
         HullRasterPipelines {
-            entries: pipeline("nlst_raster_entries", false, "raster_triangle"),
-            next: pipeline("nlst_raster_next", true, "raster_behind_nearest"),
+            entries: pipeline("nlst_raster_entries", 0, "raster_triangle"),
+            next: pipeline("nlst_raster_next", 1, "raster_behind_nearest"),
+            behind: pipeline("nlst_raster_behind", 2, "raster_behind_nearest"),
             list_covered: list_pipeline("nlst_raster_list_covered", "list_covered_pixels"),
             list_dispatch: list_pipeline("nlst_raster_list_dispatch", "list_dispatch"),
             list_layout,
@@ -141,10 +149,14 @@ impl HullRasterPipelines {
         }
     }
 
-    /// The two passes' pipelines and the list's two, once compiled.
+    /// The three passes' pipelines and the lists' two, once compiled.
     pub fn ready<'a>(&self, pipeline_cache: &'a PipelineCache) -> Option<RasterPipelines<'a>> {
         Some(RasterPipelines {
-            passes: [pipeline_cache.get_render_pipeline(self.entries)?, pipeline_cache.get_render_pipeline(self.next)?],
+            passes: [
+                pipeline_cache.get_render_pipeline(self.entries)?,
+                pipeline_cache.get_render_pipeline(self.next)?,
+                pipeline_cache.get_render_pipeline(self.behind)?,
+            ],
             list: [
                 pipeline_cache.get_compute_pipeline(self.list_covered)?,
                 pipeline_cache.get_compute_pipeline(self.list_dispatch)?,
@@ -153,25 +165,28 @@ impl HullRasterPipelines {
     }
 }
 
-/// The compiled pipelines: the two passes, then listing the covered pixels
-/// and writing the tracer's dispatch over them.
+/// The compiled pipelines: the three passes, then listing the covered pixels
+/// and writing the tracers' dispatches over them.
 #[derive(Clone, Copy)]
 pub(crate) struct RasterPipelines<'a> {
-    passes: [&'a RenderPipeline; 2],
+    passes: [&'a RenderPipeline; 3],
     list: [&'a ComputePipeline; 2],
 }
 
 /// A view's images: a triangle per pixel for each pass, and the two depth
-/// buffers (the entries pass's is read by the second).
+/// buffers (the entries pass's is read by the later ones).
 #[derive(Clone)]
 pub(crate) struct RasterTargets {
     entry: TextureView,
     next: TextureView,
+    behind: TextureView,
     entry_depth: TextureView,
     depth: TextureView,
-    /// The covered pixels: the count, then one pixel each (x | y << 16).
+    /// The covered pixels: the two lists' counts, then each list's slots
+    /// (x | y << 16 per pixel).
     list: Buffer,
-    /// The tracer's indirect dispatch over the list.
+    /// The tracers' indirect dispatches: over the decided list (offset 0),
+    /// then over the walk list (offset [`WALK_ARGS`]).
     pub list_args: Buffer,
     /// Their size in pixels.
     pub size: UVec2,
@@ -199,17 +214,18 @@ impl RasterTargets {
         RasterTargets {
             entry: image("nlst_raster_entry", TRIANGLE_FORMAT),
             next: image("nlst_raster_next", TRIANGLE_FORMAT),
+            behind: image("nlst_raster_behind", TRIANGLE_FORMAT),
             entry_depth: image("nlst_raster_entry_depth", DEPTH_FORMAT),
             depth: image("nlst_raster_depth", DEPTH_FORMAT),
             list: device.create_buffer(&BufferDescriptor {
                 label: Some("nlst_raster_list"),
-                size: 4 * (1 + size.x as u64 * size.y as u64),
+                size: 4 * (2 + 2 * size.x as u64 * size.y as u64),
                 usage: BufferUsages::STORAGE | BufferUsages::COPY_DST,
                 mapped_at_creation: false,
             }),
             list_args: device.create_buffer(&BufferDescriptor {
                 label: Some("nlst_raster_list_args"),
-                size: 12,
+                size: 24,
                 usage: BufferUsages::STORAGE | BufferUsages::INDIRECT,
                 mapped_at_creation: false,
             }),
@@ -217,9 +233,9 @@ impl RasterTargets {
         }
     }
 
-    /// Bytes of its images and list.
+    /// Bytes of its images and lists.
     pub fn bytes(&self) -> u64 {
-        4 * 5 * self.size.x as u64 * self.size.y as u64 + 16
+        4 * 7 * self.size.x as u64 * self.size.y as u64 + 32
     }
 
     /// The tracer's bind group 2.
@@ -239,13 +255,14 @@ impl RasterTargets {
             &BindGroupEntries::sequential((
                 &self.entry,
                 &self.next,
+                &self.behind,
                 self.list.as_entire_binding(),
                 self.list_args.as_entire_binding(),
             )),
         )
     }
 
-    /// The second pass's bind group.
+    /// The later passes' bind group.
     pub fn behind_bind_group(&self, device: &RenderDevice, layout: &BindGroupLayout) -> BindGroup {
         device.create_bind_group("nlst_raster_behind", layout, &BindGroupEntries::single(&self.entry_depth))
     }
@@ -266,10 +283,13 @@ pub(crate) struct RasterView {
     pub list: BindGroup,
 }
 
-/// The two passes for view entry `k` (parameters at `k·512`), then the list
-/// of the pixels they cover in its rectangle (dispatched over `rect_args` at
-/// `12·k`, the tracer's group 1 `trace_view`) and the tracer's dispatch over
-/// it (`targets.list_args`).
+/// Where the walk list's dispatch is in [`RasterTargets::list_args`].
+pub(crate) const WALK_ARGS: u64 = 12;
+
+/// The three passes for view entry `k` (parameters at `k·512`), then the
+/// lists of the pixels they cover in its rectangle (dispatched over
+/// `rect_args` at `12·k`, the tracer's group 1 `trace_view`) and the
+/// tracers' dispatches over them (`targets.list_args`).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn encode(
     encoder: &mut CommandEncoder,
@@ -282,11 +302,9 @@ pub(crate) fn encode(
     k: usize,
 ) {
     let offset = [k as u32 * TRACE_PARAMS_BYTES as u32];
-    let passes = [
-        (pipelines.passes[0], &targets.entry, &targets.entry_depth, false),
-        (pipelines.passes[1], &targets.next, &targets.depth, true),
-    ];
-    for (pipeline, color, depth, behind) in passes {
+    let passes =
+        [(&targets.entry, Some(&targets.entry_depth)), (&targets.next, Some(&targets.depth)), (&targets.behind, None)];
+    for (pass_index, (color, depth)) in passes.into_iter().enumerate() {
         let mut pass = encoder.begin_render_pass(&RenderPassDescriptor {
             label: Some("nlst_hull_raster"),
             color_attachments: &[Some(RenderPassColorAttachment {
@@ -295,8 +313,8 @@ pub(crate) fn encode(
                 resolve_target: None,
                 ops: Operations { load: LoadOp::Clear(default()), store: StoreOp::Store },
             })],
-            depth_stencil_attachment: Some(RenderPassDepthStencilAttachment {
-                view: depth,
+            depth_stencil_attachment: depth.map(|view| RenderPassDepthStencilAttachment {
+                view,
                 depth_ops: Some(Operations { load: LoadOp::Clear(0.0), store: StoreOp::Store }),
                 stencil_ops: None,
             }),
@@ -304,21 +322,36 @@ pub(crate) fn encode(
             occlusion_query_set: None,
             multiview_mask: None,
         });
-        pass.set_pipeline(pipeline);
+        pass.set_pipeline(pipelines.passes[pass_index]);
         pass.set_bind_group(0, &draw.object, &[]);
         pass.set_bind_group(1, &view.params, &offset);
-        if behind {
+        if pass_index > 0 {
             pass.set_bind_group(2, &view.behind, &[]);
         }
         pass.draw(0..3 * draw.triangles, 0..1);
     }
-    encoder.clear_buffer(&targets.list, 0, Some(4));
+    encoder.clear_buffer(&targets.list, 0, Some(8));
     let mut pass =
         encoder.begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_raster_list"), timestamp_writes: None });
     pass.set_bind_group(0, &view.list, &[]);
     pass.set_bind_group(1, trace_view, &offset);
     pass.set_pipeline(pipelines.list[0]);
     pass.dispatch_workgroups_indirect(rect_args, 12 * k as u64);
+    write_dispatch(&mut pass, pipelines, view, trace_view, k);
+}
+
+/// Writes the tracers' dispatches over the lists as they now are: after the
+/// lists are made, and again after the decided tracer (which defers pixels
+/// to the walk list). Leaves the list passes' bind groups set.
+pub(crate) fn write_dispatch(
+    pass: &mut ComputePass,
+    pipelines: RasterPipelines,
+    view: &RasterView,
+    trace_view: &BindGroup,
+    k: usize,
+) {
+    pass.set_bind_group(0, &view.list, &[]);
+    pass.set_bind_group(1, trace_view, &[k as u32 * TRACE_PARAMS_BYTES as u32]);
     pass.set_pipeline(pipelines.list[1]);
     pass.dispatch_workgroups(1, 1, 1);
 }

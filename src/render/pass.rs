@@ -1,7 +1,8 @@
 //! The `Core3d` system, between the opaque and transparent passes: the
 //! objects' screen rectangles (one dispatch for the view), each object's trace
-//! over its rectangle (an indirect dispatch; the nearest hit wins), then one
-//! composite of the view's SDF pixels into its main colour and depth.
+//! over its rectangle or its rasterised hull's pixel lists (indirect
+//! dispatches; the nearest hit wins), then one composite of the view's SDF
+//! pixels into its main colour and depth.
 
 use bevy::prelude::*;
 use bevy::render::diagnostic::RecordDiagnostics;
@@ -70,23 +71,35 @@ pub(crate) fn nlst_pass(
         let mut pass = ctx
             .command_encoder()
             .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_trace"), timestamp_writes: None });
-        pass.set_bind_group(2, &passes.starts_bind_group, &[]);
         let mut current = None;
         loop {
-            let (object, pipeline, _) = &passes.objects[k];
-            if let Some(trace) = pipeline_cache.get_compute_pipeline(*pipeline) {
-                if current != Some(*pipeline) {
-                    pass.set_pipeline(trace);
-                    current = Some(*pipeline);
-                }
-                pass.set_bind_group(0, object, &[]);
-                pass.set_bind_group(1, &passes.trace_bind_group, &[k as u32 * TRACE_PARAMS_BYTES as u32]);
-                if passes.objects[k].2.is_some() {
-                    // Over the pixels its raster covers (raster_list.wgsl).
+            let (object, tracer, draw) = &passes.objects[k];
+            let main = pipeline_cache.get_compute_pipeline(tracer.main);
+            let decided = tracer.decided.and_then(|id| pipeline_cache.get_compute_pipeline(id));
+            match (main, draw, raster, decided) {
+                (Some(main), Some(_), Some(raster), Some(decided)) => {
+                    // Over the pixels its raster covers (raster_list.wgsl):
+                    // those whose ray it decides without the walk, then the
+                    // others, with those the first tracer deferred.
+                    pass.set_pipeline(decided);
+                    bind_tracer(&mut pass, passes, object, k);
                     pass.dispatch_workgroups_indirect(&passes.raster_targets.list_args, 0);
-                } else {
+                    hull_raster::write_dispatch(&mut pass, raster, &passes.raster, &passes.trace_bind_group, k);
+                    pass.set_pipeline(main);
+                    bind_tracer(&mut pass, passes, object, k);
+                    pass.dispatch_workgroups_indirect(&passes.raster_targets.list_args, hull_raster::WALK_ARGS);
+                    current = Some(tracer.main);
+                }
+                (Some(main), None, ..) => {
+                    if current != Some(tracer.main) {
+                        pass.set_pipeline(main);
+                        current = Some(tracer.main);
+                    }
+                    bind_tracer(&mut pass, passes, object, k);
                     pass.dispatch_workgroups_indirect(&passes.args, 12 * k as u64);
                 }
+                // Its tracer still compiling: not drawn this frame.
+                _ => {}
             }
             k += 1;
             if k == passes.objects.len() || passes.objects[k].2.is_some() {
@@ -108,4 +121,12 @@ pub(crate) fn nlst_pass(
     pass.draw(0..3, 0..1);
     drop(pass);
     span.end(ctx.command_encoder());
+}
+
+/// A tracer's bind groups for view entry `k`: its object, the view's outputs
+/// (parameters at `k·512`), the rasterised starts.
+fn bind_tracer(pass: &mut ComputePass, passes: &NlstViewPasses, object: &BindGroup, k: usize) {
+    pass.set_bind_group(0, object, &[]);
+    pass.set_bind_group(1, &passes.trace_bind_group, &[k as u32 * TRACE_PARAMS_BYTES as u32]);
+    pass.set_bind_group(2, &passes.starts_bind_group, &[]);
 }

@@ -55,11 +55,11 @@ pub(crate) struct NlstPipelines {
     pub composite_layout: BindGroupLayoutDescriptor,
     /// The NLST tracer per set of deformer kinds (bits `1 << kind`): each
     /// pipeline leaves out the kinds its objects lack. Queued on first use.
-    pub traces: HashMap<u32, CachedComputePipelineId>,
+    pub traces: HashMap<u32, Tracer>,
     /// By deformer kinds and the hash of program and layers, their key and tracer: `None`
     /// where no shader could be generated.
     #[allow(clippy::type_complexity)]
-    specialised: HashMap<(u32, u64), (Vec<u32>, Option<CachedComputePipelineId>)>,
+    specialised: HashMap<(u32, u64), (Vec<u32>, Option<Tracer>)>,
     /// Generated shaders so far (their asset ids are numbered from it).
     specialised_shaders: u128,
     /// Traces given their specialised tracer since the count was last taken.
@@ -81,7 +81,7 @@ pub(crate) struct NlstPipelines {
 }
 
 impl NlstPipelines {
-    /// The tracing pipeline for a [`nlst::gpu::trace_method`] value and an
+    /// The tracing pipelines for a [`nlst::gpu::trace_method`] value and an
     /// object's deformer kinds, queued on first use. With `program` (the
     /// object's SDF program, and how many programs may be specialised), the
     /// tracer generated for that program once it has compiled, the generic
@@ -92,7 +92,7 @@ impl NlstPipelines {
         kinds: u32,
         program: Option<(&SpecialisedProgram, usize)>,
         pipeline_cache: &mut PipelineCache,
-    ) -> CachedComputePipelineId {
+    ) -> Tracer {
         use nlst::gpu::trace_method::{INVERSE, REDUCED};
         if method != INVERSE && method != REDUCED {
             let generic = match self.traces.get(&kinds) {
@@ -122,15 +122,15 @@ impl NlstPipelines {
                 }
             };
             return match specialised {
-                Some(id) if pipeline_cache.get_compute_pipeline(id).is_some() => {
+                Some(tracer) if pipeline_cache.get_compute_pipeline(tracer.main).is_some() => {
                     self.specialised_in_use += 1;
-                    id
+                    tracer
                 }
                 _ => generic,
             };
         }
         let layout = self.trace_layouts();
-        *self.baseline_trace.get_or_insert_with(|| {
+        let main = *self.baseline_trace.get_or_insert_with(|| {
             pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
                 label: Some("nlst_baseline_trace".into()),
                 layout,
@@ -138,7 +138,8 @@ impl NlstPipelines {
                 entry_point: Some("trace_main".into()),
                 ..default()
             })
-        })
+        });
+        Tracer { main, decided: None }
     }
 
     /// Every tracer's bind groups: the object, the view, the rasterised starts.
@@ -146,23 +147,23 @@ impl NlstPipelines {
         vec![self.object_layout.clone(), self.trace_layout.clone(), self.raster.starts_layout.clone()]
     }
 
-    /// Queues the NLST tracer of `shader` for objects with deformer `kinds`.
-    fn queue_trace(
-        &self,
-        kinds: u32,
-        shader: Handle<Shader>,
-        label: &str,
-        pipeline_cache: &PipelineCache,
-    ) -> CachedComputePipelineId {
-        let shader_defs = crate::shaders::trace_shader_defs(kinds).into_iter().map(ShaderDefVal::from).collect();
-        pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
-            label: Some(format!("nlst_trace_{label}_{kinds:02x}").into()),
-            layout: self.trace_layouts(),
-            shader,
-            shader_defs,
-            entry_point: Some("trace_main".into()),
-            ..default()
-        })
+    /// Queues the NLST tracer of `shader` for objects with deformer `kinds`
+    /// (for deformed objects also its entry point without the hull walk).
+    fn queue_trace(&self, kinds: u32, shader: Handle<Shader>, label: &str, pipeline_cache: &PipelineCache) -> Tracer {
+        let shader_defs: Vec<ShaderDefVal> =
+            crate::shaders::trace_shader_defs(kinds).into_iter().map(ShaderDefVal::from).collect();
+        let queue = |entry: &'static str| {
+            pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
+                label: Some(format!("nlst_{entry}_{label}_{kinds:02x}").into()),
+                layout: self.trace_layouts(),
+                shader: shader.clone(),
+                shader_defs: shader_defs.clone(),
+                entry_point: Some(entry.into()),
+                ..default()
+            })
+        };
+        let deformed = kinds & !nlst::gpu::LAYERS_IN_UNIFORM_BIT != 0;
+        Tracer { main: queue("trace_main"), decided: deformed.then(|| queue("trace_decided")) }
     }
 
     /// Hands the tracer of `program` to the pipeline cache and queues it;
@@ -172,7 +173,7 @@ impl NlstPipelines {
         kinds: u32,
         program: &SpecialisedProgram,
         pipeline_cache: &mut PipelineCache,
-    ) -> Option<CachedComputePipelineId> {
+    ) -> Option<Tracer> {
         let (Some(module), Some(stack)) = (program.module.as_deref(), program.stack.as_deref()) else {
             warn_once!("bevy_nlst: an SDF program could not be specialised; it is traced by the interpreter");
             return None;
@@ -185,6 +186,17 @@ impl NlstPipelines {
         pipeline_cache.set_shader(handle.id(), Shader::from_wgsl(source, path));
         Some(self.queue_trace(kinds, handle, &format!("program{n}"), pipeline_cache))
     }
+}
+
+/// An object's tracing pipelines, two entry points of one shader:
+/// `trace_main` (any ray, with the hull walk) and, for deformed objects,
+/// `trace_decided` (the rays whose one segment the rasterised hull decides,
+/// without the walk: nlst.wgsl, docs/design.md "Where lavapipe spends its
+/// time").
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Tracer {
+    pub main: CachedComputePipelineId,
+    pub decided: Option<CachedComputePipelineId>,
 }
 
 /// What an object's specialised tracer is generated from: its SDF program

@@ -19,7 +19,7 @@ use nlst::gpu::{GpuTraceParams, TRACE_PARAMS_BYTES, f32_bytes, gpu_gradient_step
 
 use super::extract::ExtractedSdfObjects;
 use super::hull_raster::{RasterDraw, RasterTargets, RasterView};
-use super::pipelines::{CompositeKey, CompositeUniform, NlstPipelines, SpecialisedProgram};
+use super::pipelines::{CompositeKey, CompositeUniform, NlstPipelines, SpecialisedProgram, Tracer};
 use super::timing::RenderCpuTime;
 use crate::settings::NlstDebugView;
 
@@ -274,9 +274,10 @@ pub(crate) fn update_hulls_on_gpu(
 #[derive(Component)]
 pub(crate) struct NlstViewPasses {
     /// Per traced object, in entry order (entry `k`'s parameters are at
-    /// `k·512`): its object bind group and trace pipeline, and its hull's
-    /// triangles where its start points are rasterised.
-    pub objects: Vec<(BindGroup, CachedComputePipelineId, Option<RasterDraw>)>,
+    /// `k·512`): its object bind group and tracer, and its hull's triangles
+    /// where its start points are rasterised (its tracer's `decided` then
+    /// has compiled).
+    pub objects: Vec<(BindGroup, Tracer, Option<RasterDraw>)>,
     /// The tracers' bind group 2 (the rasterised starts).
     pub starts_bind_group: BindGroup,
     /// The raster passes' view bind groups and images.
@@ -471,19 +472,33 @@ pub(crate) fn prepare_views(
             (None, Some(m)) => m,
             _ => projection * view.world_from_view.to_matrix().inverse(),
         };
+        let (specialise, limit) = (objects.settings.specialise_programs, objects.settings.max_specialised_programs);
+        let tracers: Vec<Tracer> = traced
+            .iter()
+            .map(|(_, c)| {
+                let program = specialise.then_some((&c.program, limit));
+                pipelines.trace_for(method, c.kinds, program, &mut pipeline_cache)
+            })
+            .collect();
         // NLST's start points rasterised: perspective views, once the raster's
-        // pipelines have compiled (until then the tracer walks the hull).
+        // pipelines and the tracer without the walk have compiled (until then
+        // the tracer walks the hull).
         let rasterise = objects.settings.rasterise_starts
             && !orthographic
             && method == trace_method::NLST
             && pipelines.raster.ready(&pipeline_cache).is_some();
         // Large enough on screen for the raster to pay (only speed depends on it).
         let min_pixels = objects.settings.rasterise_starts_min_pixels as f32;
-        let rasterised = |o: &super::extract::ExtractedObject, c: &CachedObject| {
-            rasterise
-                && c.kinds != 0
-                && estimated_pixels(o, c.rest_sphere, eye, forward, projection.y_axis.y, size) >= min_pixels
-        };
+        let rasterised: Vec<bool> = traced
+            .iter()
+            .zip(&tracers)
+            .map(|((o, c), tracer)| {
+                rasterise
+                    && c.kinds != 0
+                    && tracer.decided.is_some_and(|id| pipeline_cache.get_compute_pipeline(id).is_some())
+                    && estimated_pixels(o, c.rest_sphere, eye, forward, projection.y_axis.y, size) >= min_pixels
+            })
+            .collect();
         let mut params: Vec<u32> = Vec::with_capacity(traced.len() * (TRACE_PARAMS_BYTES / 4) as usize);
         let mut materials: Vec<f32> = Vec::with_capacity(traced.len() * 12);
         for (k, (o, c)) in traced.iter().enumerate() {
@@ -519,7 +534,7 @@ pub(crate) fn prepare_views(
                     eye.to_array(),
                     &nlst::glam::DAffine3::from_cols_array(&o.world_from_object.to_cols_array().map(f64::from)),
                 ),
-                raster_starts: rasterised(o, c) as u32,
+                raster_starts: rasterised[k] as u32,
                 clip_from_view: projection.to_cols_array(),
             };
             params.extend(p.to_words());
@@ -614,14 +629,10 @@ pub(crate) fn prepare_views(
                 view_uniform.clone(),
             )),
         );
-        let (specialise, limit) = (objects.settings.specialise_programs, objects.settings.max_specialised_programs);
         let view_traces: Vec<_> = traced
             .iter()
-            .map(|(o, c)| {
-                let program = specialise.then_some((&c.program, limit));
-                let raster = rasterised(o, c).then(|| c.raster.clone());
-                (c.bind_group.clone(), pipelines.trace_for(method, c.kinds, program, &mut pipeline_cache), raster)
-            })
+            .zip(tracers.into_iter().zip(rasterised))
+            .map(|((_, c), (tracer, rasterised))| (c.bind_group.clone(), tracer, rasterised.then(|| c.raster.clone())))
             .collect();
         // The raster's images at the view's size only once the view rasterises.
         if view_traces.iter().any(|(_, _, raster)| raster.is_some()) && entry.raster.size != size {

@@ -1,7 +1,9 @@
 //! A headless wgpu device (lavapipe in CI) running the plugin's tracing shader
 //! on an encoded object: the GPU side of the GPU–CPU parity tests.
 
-use bevy_nlst::nlst::gpu::{GpuObject, GpuTraceParams, INFO_FORCED_BIT, INFO_RASTER_BIT, f32_bytes, u32_bytes};
+use bevy_nlst::nlst::gpu::{
+    GpuObject, GpuTraceParams, INFO_DECIDED_BIT, INFO_FORCED_BIT, INFO_RASTER_BIT, f32_bytes, u32_bytes,
+};
 use wgpu::util::DeviceExt;
 
 // A child module, so the examples that include this file get it too.
@@ -19,6 +21,11 @@ pub struct Gpu {
     object_layout: wgpu::BindGroupLayout,
     view_layout: wgpu::BindGroupLayout,
     pipeline: wgpu::ComputePipeline,
+    /// The same shader's `trace_decided`, for the pixels whose ray the
+    /// raster decides (compiled on first use; `pipeline` takes the rest).
+    decided: std::sync::OnceLock<wgpu::ComputePipeline>,
+    trace_source: String,
+    trace_layout: wgpu::PipelineLayout,
     baseline: std::sync::OnceLock<wgpu::ComputePipeline>,
     deform_vertices: [wgpu::ComputePipeline; 2],
     refit_chunks: wgpu::ComputePipeline,
@@ -40,6 +47,8 @@ pub struct GpuPixel {
     pub forced: bool,
     /// The first segment came from the rasterised hull (or it showed none).
     pub rasterised: bool,
+    /// The raster decided the whole ray: traced without the BVH walk.
+    pub decided: bool,
     pub steps: u32,
     pub sdf_evals: u32,
     pub jac_evals: u32,
@@ -97,7 +106,7 @@ impl Gpu {
             bind_group_layouts: &[Some(&object_layout)],
             immediate_size: 0,
         });
-        let pipeline = compile(&device, &trace_layout, trace_source, "trace_main", &name);
+        let pipeline = compile(&device, &trace_layout, trace_source.clone(), "trace_main", &name);
         let update = bevy_nlst::shaders::hull_update_shader();
         // Per object, the variant that reads its layer floats where they are.
         let deform_vertices = [false, true].map(|uniform| {
@@ -113,6 +122,9 @@ impl Gpu {
             object_layout,
             view_layout,
             pipeline,
+            decided: Default::default(),
+            trace_source,
+            trace_layout,
             baseline: Default::default(),
             deform_vertices,
             refit_chunks,
@@ -125,6 +137,13 @@ impl Gpu {
     /// As [`Self::with_trace_shader`], NLST's segments from the BVH walk alone.
     pub fn walking(trace_source: String) -> Gpu {
         Gpu { raster_starts: false, ..Self::with_trace_shader(trace_source) }
+    }
+
+    /// The tracer of the pixels whose ray the raster decides.
+    fn decided(&self) -> &wgpu::ComputePipeline {
+        self.decided.get_or_init(|| {
+            compile(&self.device, &self.trace_layout, self.trace_source.clone(), "trace_decided", &self.adapter)
+        })
     }
 
     /// The pipeline of `params.method` (the baselines' compiled on first use).
@@ -262,16 +281,26 @@ impl Gpu {
                     triangles,
                 );
             }
-            let mut pass = encoder.begin_compute_pass(&Default::default());
-            pass.set_pipeline(pipeline);
-            pass.set_bind_group(0, &g0, &[]);
-            pass.set_bind_group(1, &g1, &[]);
-            pass.set_bind_group(2, &targets.starts, &[]);
+            // Over the rectangle, or (`Some(offset)`) over a list's indirect dispatch.
+            let trace = |encoder: &mut wgpu::CommandEncoder, pipeline: &wgpu::ComputePipeline, list: Option<u64>| {
+                let mut pass = encoder.begin_compute_pass(&Default::default());
+                pass.set_pipeline(pipeline);
+                pass.set_bind_group(0, &g0, &[]);
+                pass.set_bind_group(1, &g1, &[]);
+                pass.set_bind_group(2, &targets.starts, &[]);
+                match list {
+                    Some(offset) => pass.dispatch_workgroups_indirect(&targets.list_args, offset),
+                    None => pass.dispatch_workgroups(params.size[0].div_ceil(8), params.size[1].div_ceil(8), 1),
+                }
+            };
             if rasterised {
-                // Over the pixels the raster covers, as in the plugin.
-                pass.dispatch_workgroups_indirect(&targets.list_args, 0);
+                // Over the pixels the raster covers, as in the plugin: the
+                // decided ones without the walk, then the others.
+                trace(encoder, self.decided(), Some(0));
+                self.raster.write_dispatch(encoder, &targets, &g1);
+                trace(encoder, pipeline, Some(hull_raster::WALK_ARGS));
             } else {
-                pass.dispatch_workgroups(params.size[0].div_ceil(8), params.size[1].div_ceil(8), 1);
+                trace(encoder, pipeline, None);
             }
         };
         trace_pass(&mut encoder);
@@ -303,9 +332,10 @@ impl Gpu {
                 t: f32::from_bits(h[4 * k]),
                 normal: [f32::from_bits(h[4 * k + 1]), f32::from_bits(h[4 * k + 2]), f32::from_bits(h[4 * k + 3])],
                 outcome: i[4 * k] & 0xff,
-                segment: (i[4 * k] & !(INFO_FORCED_BIT | INFO_RASTER_BIT)) >> 8,
+                segment: (i[4 * k] >> 8) & 0xffff,
                 forced: i[4 * k] & INFO_FORCED_BIT != 0,
                 rasterised: i[4 * k] & INFO_RASTER_BIT != 0,
+                decided: i[4 * k] & INFO_DECIDED_BIT != 0,
                 steps: i[4 * k + 1],
                 sdf_evals: i[4 * k + 2],
                 jac_evals: i[4 * k + 3],

@@ -1,16 +1,18 @@
 //! The deformed hull rasterised for NLST's start points (`hull_raster.wgsl`),
-//! in plain wgpu as the plugin's render pass runs it: the two passes and the
-//! per-pixel triangle images the tracer reads (its bind group 2).
+//! in plain wgpu as the plugin's render pass runs it: the three passes, the
+//! per-pixel triangle images the tracer reads (its bind group 2) and the
+//! lists of covered pixels the tracers are dispatched over.
 
-/// The pipelines of the two passes and the layouts of their bindings.
+/// The pipelines of the three passes and the list, and their layouts.
 pub struct HullRaster {
     object_layout: wgpu::BindGroupLayout,
     params_layout: wgpu::BindGroupLayout,
     peel_layout: wgpu::BindGroupLayout,
-    /// The tracer's bind group 2: the two triangle images.
+    /// The tracer's bind group 2: two triangle images and the pixel lists.
     pub starts_layout: wgpu::BindGroupLayout,
     entries: wgpu::RenderPipeline,
     next: wgpu::RenderPipeline,
+    behind: wgpu::RenderPipeline,
     /// The covered-pixel list (`raster_list.wgsl`) and its layouts.
     list_layout: wgpu::BindGroupLayout,
     list_covered: wgpu::ComputePipeline,
@@ -18,20 +20,27 @@ pub struct HullRaster {
 }
 
 /// A view's images: the triangle per pixel of each pass, and two depth buffers
-/// (the entries pass's is read by the second pass).
+/// (the entries pass's is read by the later passes).
 pub struct RasterTargets {
     entry: wgpu::TextureView,
     next: wgpu::TextureView,
+    behind: wgpu::TextureView,
     entry_depth: wgpu::TextureView,
     depth: wgpu::TextureView,
     size: [u32; 2],
-    /// The covered pixels: the count, then one pixel each.
+    /// The covered pixels: the two lists' counts, then each list's slots.
     list: wgpu::Buffer,
-    /// The tracer's indirect dispatch over the list.
+    /// The tracers' indirect dispatches: over the decided list (offset 0),
+    /// then over the walk list (offset [`WALK_ARGS`]).
     pub list_args: wgpu::Buffer,
+    /// The list passes' group 0.
+    list_group: wgpu::BindGroup,
     /// The tracer's bind group 2.
     pub starts: wgpu::BindGroup,
 }
+
+/// Where the walk list's dispatch is in `list_args`.
+pub const WALK_ARGS: u64 = 12;
 
 const TRIANGLE_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
@@ -59,12 +68,13 @@ impl HullRaster {
         let uint = texture(wgpu::TextureSampleType::Uint);
         let compute = wgpu::ShaderStages::COMPUTE;
         let starts_layout =
-            layout(&[entry(0, compute, uint), entry(1, compute, uint), entry(2, compute, storage(true))]);
+            layout(&[entry(0, compute, uint), entry(1, compute, uint), entry(2, compute, storage(false))]);
         let list_layout = layout(&[
             entry(0, compute, uint),
             entry(1, compute, uint),
-            entry(2, compute, storage(false)),
+            entry(2, compute, uint),
             entry(3, compute, storage(false)),
+            entry(4, compute, storage(false)),
         ]);
         let list_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("raster list"),
@@ -92,7 +102,8 @@ impl HullRaster {
                 source: wgpu::ShaderSource::Wgsl(bevy_nlst::shaders::hull_raster_shader(next).into()),
             })
         });
-        let pipeline = |next: bool, fragment: &str, groups: &[Option<&wgpu::BindGroupLayout>]| {
+        // `depth`: keep the nearest fragment (the third pass keeps any).
+        let pipeline = |next: bool, fragment: &str, groups: &[Option<&wgpu::BindGroupLayout>], depth: bool| {
             let module = &modules[next as usize];
             let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                 label: None,
@@ -109,7 +120,7 @@ impl HullRaster {
                     buffers: &[],
                 },
                 primitive: wgpu::PrimitiveState::default(),
-                depth_stencil: Some(wgpu::DepthStencilState {
+                depth_stencil: depth.then(|| wgpu::DepthStencilState {
                     format: DEPTH_FORMAT,
                     depth_write_enabled: Some(true),
                     depth_compare: Some(wgpu::CompareFunction::Greater),
@@ -131,9 +142,11 @@ impl HullRaster {
                 cache: None,
             })
         };
-        let entries = pipeline(false, "raster_triangle", &[Some(&object_layout), Some(&params_layout)]);
+        let entries = pipeline(false, "raster_triangle", &[Some(&object_layout), Some(&params_layout)], true);
         let groups = [Some(&object_layout), Some(&params_layout), Some(&peel_layout)];
-        let next = pipeline(true, "raster_behind_nearest", &groups);
+        let next = pipeline(true, "raster_behind_nearest", &groups, true);
+        // The entries pass's vertices, the second pass's fragments.
+        let behind = pipeline(false, "raster_behind_nearest", &groups, false);
         HullRaster {
             object_layout,
             params_layout,
@@ -141,6 +154,7 @@ impl HullRaster {
             starts_layout,
             entries,
             next,
+            behind,
             list_layout,
             list_covered,
             list_dispatch,
@@ -163,7 +177,7 @@ impl HullRaster {
                 })
                 .create_view(&Default::default())
         };
-        let (entry, next) = (image(TRIANGLE_FORMAT), image(TRIANGLE_FORMAT));
+        let (entry, next, behind) = (image(TRIANGLE_FORMAT), image(TRIANGLE_FORMAT), image(TRIANGLE_FORMAT));
         let buffer = |size: u64, usage: wgpu::BufferUsages| {
             device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("raster list"),
@@ -173,10 +187,22 @@ impl HullRaster {
             })
         };
         let list = buffer(
-            4 * (1 + size[0] as u64 * size[1] as u64),
+            4 * (2 + 2 * size[0] as u64 * size[1] as u64),
             wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
         );
-        let list_args = buffer(12, wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::INDIRECT);
+        let list_args = buffer(24, wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::INDIRECT);
+        let view = wgpu::BindingResource::TextureView;
+        let list_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("raster list"),
+            layout: &self.list_layout,
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: view(&entry) },
+                wgpu::BindGroupEntry { binding: 1, resource: view(&next) },
+                wgpu::BindGroupEntry { binding: 2, resource: view(&behind) },
+                wgpu::BindGroupEntry { binding: 3, resource: list.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 4, resource: list_args.as_entire_binding() },
+            ],
+        });
         let starts = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("raster starts"),
             layout: &self.starts_layout,
@@ -189,20 +215,22 @@ impl HullRaster {
         RasterTargets {
             entry,
             next,
+            behind,
             entry_depth: image(DEPTH_FORMAT),
             depth: image(DEPTH_FORMAT),
             size,
             list,
             list_args,
+            list_group,
             starts,
         }
     }
 
-    /// The two passes for one object: its buffers `words`, `layout` (the
+    /// The three passes for one object: its buffers `words`, `layout` (the
     /// uniform) and `deformed`, its `params` uniform, `triangles` of them;
-    /// then the list of the pixels they cover in its rectangle and the
-    /// tracer's dispatch over it (`targets.list_args`), with the tracer's
-    /// group 1 (`trace_view`: params, outputs, rectangles).
+    /// then the lists of the pixels they cover in its rectangle and the
+    /// tracers' dispatches over them (`targets.list_args`), with the
+    /// tracer's group 1 (`trace_view`: params, outputs, rectangles).
     #[allow(clippy::too_many_arguments)]
     pub fn encode(
         &self,
@@ -231,10 +259,11 @@ impl HullRaster {
         let view = group(&self.params_layout, &[params.as_entire_binding()]);
         let peel = group(&self.peel_layout, &[wgpu::BindingResource::TextureView(&targets.entry_depth)]);
         let passes = [
-            (&self.entries, &targets.entry, &targets.entry_depth, false),
-            (&self.next, &targets.next, &targets.depth, true),
+            (&self.entries, &targets.entry, Some(&targets.entry_depth)),
+            (&self.next, &targets.next, Some(&targets.depth)),
+            (&self.behind, &targets.behind, None),
         ];
-        for (pipeline, color, depth, behind) in passes {
+        for (k, (pipeline, color, depth)) in passes.into_iter().enumerate() {
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("hull raster"),
                 color_attachments: &[Some(wgpu::RenderPassColorAttachment {
@@ -246,8 +275,8 @@ impl HullRaster {
                         store: wgpu::StoreOp::Store,
                     },
                 })],
-                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: depth,
+                depth_stencil_attachment: depth.map(|view| wgpu::RenderPassDepthStencilAttachment {
+                    view,
                     depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(0.0), store: wgpu::StoreOp::Store }),
                     stencil_ops: None,
                 }),
@@ -258,28 +287,35 @@ impl HullRaster {
             pass.set_pipeline(pipeline);
             pass.set_bind_group(0, &object, &[]);
             pass.set_bind_group(1, &view, &[]);
-            if behind {
+            if k > 0 {
                 pass.set_bind_group(2, &peel, &[]);
             }
             pass.draw(0..3 * triangles, 0..1);
         }
-        let list = group(
-            &self.list_layout,
-            &[
-                wgpu::BindingResource::TextureView(&targets.entry),
-                wgpu::BindingResource::TextureView(&targets.next),
-                targets.list.as_entire_binding(),
-                targets.list_args.as_entire_binding(),
-            ],
-        );
-        encoder.clear_buffer(&targets.list, 0, Some(4));
+        encoder.clear_buffer(&targets.list, 0, Some(8));
         let mut pass = encoder.begin_compute_pass(&Default::default());
-        pass.set_bind_group(0, &list, &[]);
+        pass.set_bind_group(0, &targets.list_group, &[]);
         pass.set_bind_group(1, trace_view, &[]);
         pass.set_pipeline(&self.list_covered);
         // The harness traces the whole image as one rectangle.
         let size = targets.size;
         pass.dispatch_workgroups(size[0].div_ceil(8), size[1].div_ceil(8), 1);
+        drop(pass);
+        self.write_dispatch(encoder, targets, trace_view);
+    }
+
+    /// Writes the tracers' dispatches over the lists as they now are: after
+    /// the lists are made, and again after the decided tracer (which defers
+    /// pixels to the walk list).
+    pub fn write_dispatch(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        targets: &RasterTargets,
+        trace_view: &wgpu::BindGroup,
+    ) {
+        let mut pass = encoder.begin_compute_pass(&Default::default());
+        pass.set_bind_group(0, &targets.list_group, &[]);
+        pass.set_bind_group(1, trace_view, &[]);
         pass.set_pipeline(&self.list_dispatch);
         pass.dispatch_workgroups(1, 1, 1);
     }

@@ -32,6 +32,10 @@ pub const INFO_FORCED_BIT: u32 = 1 << 24;
 /// triangle (no BVH walk: [`GpuTraceParams::raster_starts`]).
 pub const INFO_RASTER_BIT: u32 = 1 << 25;
 
+/// The info word's bit where the raster decided the pixel's whole ray (one
+/// segment, nothing behind it) and the tracer without the BVH walk traced it.
+pub const INFO_DECIDED_BIT: u32 = 1 << 26;
+
 /// In the rasterised hull's images (`hull_raster.wgsl`), the bit that marks
 /// an entry; the other bits hold a triangle index plus one.
 pub const RASTER_ENTRY_BIT: u32 = 1 << 31;
@@ -777,6 +781,7 @@ pub fn wgsl_definitions_all() -> String {
     }
     s.push_str(&format!("const INFO_FORCED_BIT: u32 = {INFO_FORCED_BIT}u;\n"));
     s.push_str(&format!("const INFO_RASTER_BIT: u32 = {INFO_RASTER_BIT}u;\n"));
+    s.push_str(&format!("const INFO_DECIDED_BIT: u32 = {INFO_DECIDED_BIT}u;\n"));
     s.push_str(&format!("const RASTER_ENTRY_BIT: u32 = {RASTER_ENTRY_BIT}u;\n"));
     s.push_str(&format!("const LAYER_UNIFORM_VEC4S: u32 = {}u;\n", LAYER_UNIFORM_FLOATS / 4));
     s.push_str(&layer_layout::wgsl());
