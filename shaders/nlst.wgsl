@@ -5,11 +5,13 @@
 const AT_STEP: u32 = 0u;   // a sphere step's start x (its slope k1, the hit test)
 const AT_STAGE: u32 = 1u;  // a Bogacki–Shampine stage (k2, k3, k4)
 const AT_HIT: u32 = 2u;    // the refined hit point (its normal)
+const AT_START: u32 = 3u;  // the segment's start point (trace.wgsl `segment_start`)
 
 // nlst.rs `trace`, written as one loop around one evaluation of D (and one of
 // the SDF), so the deformer stack is inlined once, not at every use: the
-// sphere steps, the adaptive Bogacki–Shampine substeps of each (error per
-// world distance ≤ τ, error_rate(), FSAL) and the hit refinement.
+// segment's start point (Newton), the sphere steps, the adaptive
+// Bogacki–Shampine substeps of each (error per world distance ≤ τ,
+// error_rate(), FSAL) and the hit refinement.
 //
 // `decided` (a constant at each call, so the shader compiler drops the code
 // it excludes): the ray is the raster's one segment with nothing behind it
@@ -40,15 +42,26 @@ fn trace_nlst(decided: bool) -> Result {
         if (!seg.ok) {
             break;
         }
+#ifdef NLST_START_BEFORE_LOOP
+        // The start point by its own loop (a second copy of the deformer
+        // stack: faster to run, slower to compile; specialised tracers).
         let start = segment_start(seg);
         if (start.outcome != OUTCOME_MISS) {
             return ended(start.outcome);
         }
-        var x = start.x;
+        var newton = newton_begin(start.x);
+        var at = AT_STEP;
+#else
+        // The start point first, in the loop: Newton on D(x̂) = the entry,
+        // goal after goal.
+        var newton = newton_begin(start_guess(seg));
+        var at = AT_START;
+#endif
+        var goal = 1u;
+        var x = newton.x;
         var t = select(seg.t_enter, 0.0, seg.starts_inside);
         // The last accepted substep, carried to the next sphere step.
         var h_carry = 3.4e38;
-        var at = AT_STEP;
         // One sphere step's integration state.
         var k1 = Slope(vec3<f32>(0.0), 0.0, false);
         var k2 = k1;
@@ -65,132 +78,188 @@ fn trace_nlst(decided: bool) -> Result {
         var xn = x;
         var tn = t;
         var hit_g = vec3<f32>(0.0);
+        // The hit: J there, and the distance at the sphere step that found it.
+        var hit_j = IDENTITY3;
+        var hit_r = 0.0;
+        // The inner loop ends at a hit or past the segment's exit. A hit's
+        // gradient (four SDF evaluations) and refinement come after it, not
+        // in it, where lavapipe would run them at every evaluation
+        // (docs/design.md, "Where lavapipe spends its time"); a refined hit
+        // goes round once more for D at its refined point.
+        var found = false;
         loop {
-            var q = x;
-            if (at == AT_STAGE) {
-                q = select(select(xn, x + k2.dir * (0.75 * h), stage == 1u), x + k1.dir * (0.5 * h), stage == 0u);
-            }
-            if (at == AT_STEP && stats.steps >= params.max_steps) {
-                return ended(OUTCOME_BUDGET_EXHAUSTED);
-            }
-            let d = deform(q);
-            stats.jac_evals += 1u;
-            if (at == AT_HIT) {
-                return hit_result(t, hit_g, d.j, si);
-            }
-            if (at == AT_STAGE) {
-                let k = slope_of(d.j);
-                if (!k.ok) {
+            loop {
+                var q = x;
+#ifndef NLST_START_BEFORE_LOOP
+                if (at == AT_START) {
+                    q = newton.trial;
+                }
+#endif
+                if (at == AT_STAGE) {
+                    q = select(select(xn, x + k2.dir * (0.75 * h), stage == 1u), x + k1.dir * (0.5 * h), stage == 0u);
+                }
+                if (at == AT_STEP && stats.steps >= params.max_steps) {
+                    return ended(OUTCOME_BUDGET_EXHAUSTED);
+                }
+                let d = deform(q);
+                stats.jac_evals += 1u;
+                if (at == AT_HIT) {
+                    hit_j = d.j;
+                    found = true;
+                    break;
+                }
+                // J's factors, for the slope (a stage's, or the sphere step's k1)
+                // and a forced substep's step back: one evaluation, one solve.
+                let cj = cramer3(d.j);
+                let k = slope_from(cj);
+#ifndef NLST_START_BEFORE_LOOP
+                if (at == AT_START) {
+                    let state = newton_update(&newton, d, cj, start_goal(seg, goal), start_tolerance(seg), start_iterations(seg));
+                    if (state == NEWTON_FOLD) {
+                        return ended(OUTCOME_FOLD_OVER);
+                    }
+                    if (state == NEWTON_EVALUATE) {
+                        continue;
+                    }
+                    if (!(newton.residual < 3.0e38)) {
+                        return ended(OUTCOME_FAILED);
+                    }
+                    if (goal < start_goals(seg)) {
+                        goal += 1u;
+                        newton = newton_begin(newton.x);
+                        continue;
+                    }
+                    // The first sphere step evaluates D at x anew, as the CPU does.
+                    x = newton.x;
+                    x_ball = x;
+                    xn = x;
+                    at = AT_STEP;
+                    continue;
+                }
+#endif
+                if (at == AT_STAGE) {
+                    if (!k.ok) {
+                        return ended(OUTCOME_FOLD_OVER);
+                    }
+                    if (stage == 0u) {
+                        k2 = k;
+                        stage = 1u;
+                        continue;
+                    }
+                    if (stage == 1u) {
+                        k3 = k;
+                        xn = x + (k1.dir * (2.0 / 9.0) + k2.dir * (1.0 / 3.0) + k3.dir * (4.0 / 9.0)) * h;
+                        tn = t + (k1.dt * (2.0 / 9.0) + k2.dt / 3.0 + k3.dt * (4.0 / 9.0)) * h;
+                        stage = 2u;
+                        continue;
+                    }
+                    // k4 at xn: the embedded error estimate decides. Whether
+                    // this evaluation ends up at x (accepted, or forced and not
+                    // pulled back): then the next sphere step reuses it.
+                    var at_x = false;
+                    let e = (k1.dir * -5.0 + k2.dir * 6.0 + k3.dir * 8.0 + k.dir * -9.0) * (h / 72.0);
+                    let rate = sig * length(e) / max(h * k1.dt, 1e-30);
+                    var factor = 5.0;
+                    if (rate > 0.0) {
+                        factor = clamp(0.9 * sqrt(tau / rate), 0.2, 5.0);
+                    }
+                    if (rate <= tau) {
+                        x = xn;
+                        t = tn;
+                        k1 = k;
+                        at_x = true;
+                        remaining -= h;
+                        h_carry = max(h * factor, h_min);
+                        h *= factor;
+                    } else if (h <= h_min) {
+                        // A jump in J (nlst.rs `bogacki_shampine`): step across it,
+                        // then one Newton step back onto the ray, kept inside the
+                        // surface-free ball. D and J at xn are this evaluation's.
+                        stats.forced += 1u;
+                        let back = cramer_solve(cj, d.p - (ray_o + ray_d * tn));
+                        x = xn;
+                        t = tn;
+                        k1 = k;
+                        remaining -= h;
+                        h_carry = h_min;
+                        at_x = true;
+                        if (back.ok && length(xn - back.x - x_ball) < r_step) {
+                            x = xn - back.x;
+                            at_x = false;
+                        }
+                    } else {
+                        h = max(h * factor, h_min);
+                    }
+                    if (remaining > 1e-6 * r_step) {
+                        if (stats.substeps >= params.max_substeps) {
+                            return ended(OUTCOME_BUDGET_EXHAUSTED);
+                        }
+                        stats.substeps += 1u;
+                        h = min(h, remaining);
+                        stage = 0u;
+                        continue;
+                    }
+                    at = AT_STEP;
+                    // First same as last: D and J at x are this evaluation's,
+                    // so the sphere step below needs none of its own.
+                    if (!at_x || stats.steps >= params.max_steps) {
+                        continue;
+                    }
+                }
+                // AT_STEP: the sphere step from x.
+                stats.steps += 1u;
+                let r = sdf_distance(x);
+                stats.sdf_evals += 1u;
+                k1 = k;
+                if (!k1.ok) {
                     return ended(OUTCOME_FOLD_OVER);
                 }
-                if (stage == 0u) {
-                    k2 = k;
-                    stage = 1u;
-                    continue;
+                sig = sigma_max(d.j);
+                let eps_world = hit_epsilon(t);
+                let eps = eps_world / sig;
+                if (r < eps) {
+                    hit_j = d.j;
+                    hit_r = r;
+                    found = true;
+                    break;
                 }
-                if (stage == 1u) {
-                    k3 = k;
-                    xn = x + (k1.dir * (2.0 / 9.0) + k2.dir * (1.0 / 3.0) + k3.dir * (4.0 / 9.0)) * h;
-                    tn = t + (k1.dt * (2.0 / 9.0) + k2.dt / 3.0 + k3.dt * (4.0 / 9.0)) * h;
-                    stage = 2u;
-                    continue;
+                if (t > seg.t_exit + eps_world) {
+                    break;
                 }
-                // k4 at xn: the embedded error estimate decides. Whether
-                // this evaluation ends up at x (accepted, or forced and not
-                // pulled back): then the next sphere step reuses it.
-                var at_x = false;
-                let e = (k1.dir * -5.0 + k2.dir * 6.0 + k3.dir * 8.0 + k.dir * -9.0) * (h / 72.0);
-                let rate = sig * length(e) / max(h * k1.dt, 1e-30);
-                var factor = 5.0;
-                if (rate > 0.0) {
-                    factor = clamp(0.9 * sqrt(tau / rate), 0.2, 5.0);
-                }
-                if (rate <= tau) {
-                    x = xn;
-                    t = tn;
-                    k1 = k;
-                    at_x = true;
-                    remaining -= h;
-                    h_carry = max(h * factor, h_min);
-                    h *= factor;
-                } else if (h <= h_min) {
-                    // A jump in J (nlst.rs `bogacki_shampine`): step across it,
-                    // then one Newton step back onto the ray, kept inside the
-                    // surface-free ball. D and J at xn are this evaluation's.
-                    stats.forced += 1u;
-                    let back = solve3(d.j, d.p - (ray_o + ray_d * tn));
-                    x = xn;
-                    t = tn;
-                    k1 = k;
-                    remaining -= h;
-                    h_carry = h_min;
-                    at_x = true;
-                    if (back.ok && length(xn - back.x - x_ball) < r_step) {
-                        x = xn - back.x;
-                        at_x = false;
-                    }
-                } else {
-                    h = max(h * factor, h_min);
-                }
-                if (remaining > 1e-6 * r_step) {
-                    if (stats.substeps >= params.max_substeps) {
-                        return ended(OUTCOME_BUDGET_EXHAUSTED);
-                    }
+                if (r < 3.0 * eps) {
                     stats.substeps += 1u;
-                    h = min(h, remaining);
-                    stage = 0u;
+                    x += k1.dir * r;
+                    t += k1.dt * r;
                     continue;
                 }
-                at = AT_STEP;
-                // First same as last: D and J at x are this evaluation's,
-                // so the sphere step below needs none of its own.
-                if (!at_x || stats.steps >= params.max_steps) {
-                    continue;
+                if (stats.substeps >= params.max_substeps) {
+                    return ended(OUTCOME_BUDGET_EXHAUSTED);
                 }
+                stats.substeps += 1u;
+                r_step = r;
+                remaining = r;
+                h_min = eps;
+                x_ball = x;
+                h = max(min(h_carry, r), min(h_min, r));
+                stage = 0u;
+                at = AT_STAGE;
             }
-            // AT_STEP: the sphere step from x.
-            stats.steps += 1u;
-            let r = sdf_distance(x);
-            stats.sdf_evals += 1u;
-            k1 = slope_of(d.j);
-            if (!k1.ok) {
-                return ended(OUTCOME_FOLD_OVER);
-            }
-            sig = sigma_max(d.j);
-            let eps_world = hit_epsilon(t);
-            let eps = eps_world / sig;
-            if (r < eps) {
-                hit_g = sdf_gradient(x, params.gradient_step);
-                stats.sdf_evals += 4u;
-                let refined = refine_hit(x, t, r, hit_g, d.j);
-                if (!refined.ok) {
-                    return hit_result(t, hit_g, d.j, si);
-                }
-                x = refined.x;
-                t = refined.t;
-                at = AT_HIT;
-                continue;
-            }
-            if (t > seg.t_exit + eps_world) {
+            if (!found) {
                 break;
             }
-            if (r < 3.0 * eps) {
-                stats.substeps += 1u;
-                x += k1.dir * r;
-                t += k1.dt * r;
-                continue;
+            if (at == AT_STEP) {
+                hit_g = sdf_gradient(x, params.gradient_step);
+                stats.sdf_evals += 4u;
+                let refined = refine_along(x, t, hit_r, hit_g, k1);
+                if (refined.ok) {
+                    x = refined.x;
+                    t = refined.t;
+                    at = AT_HIT;
+                    found = false;
+                    continue;
+                }
             }
-            if (stats.substeps >= params.max_substeps) {
-                return ended(OUTCOME_BUDGET_EXHAUSTED);
-            }
-            stats.substeps += 1u;
-            r_step = r;
-            remaining = r;
-            h_min = eps;
-            x_ball = x;
-            h = max(min(h_carry, r), min(h_min, r));
-            stage = 0u;
-            at = AT_STAGE;
+            return hit_result(t, hit_g, hit_j, si);
         }
     }
     return ended(OUTCOME_MISS);

@@ -57,13 +57,29 @@ struct Solved {
 }
 
 fn solve3(m: mat3x3<f32>, b: vec3<f32>) -> Solved {
+    return cramer_solve(cramer3(m), b);
+}
+
+// solve3's factors of m (Cramer's rule), for solving with several right-hand
+// sides: the same operations, so the same bits as solve3.
+struct Cramer3 {
+    c0: vec3<f32>,
+    c1: vec3<f32>,
+    c2: vec3<f32>,
+    det: f32,
+    ok: bool,
+}
+
+fn cramer3(m: mat3x3<f32>) -> Cramer3 {
     let det = determinant(m);
     let n = length(m[0]) * length(m[0]) + length(m[1]) * length(m[1]) + length(m[2]) * length(m[2]);
-    if (!(abs(det) > 1e-7 * n * sqrt(n))) {
+    let ok = abs(det) > 1e-7 * n * sqrt(n);
+    return Cramer3(cross(m[1], m[2]), cross(m[2], m[0]), cross(m[0], m[1]), det, ok);
+}
+
+fn cramer_solve(c: Cramer3, b: vec3<f32>) -> Solved {
+    if (!c.ok) {
         return Solved(vec3<f32>(0.0), false);
     }
-    let c0 = cross(m[1], m[2]);
-    let c1 = cross(m[2], m[0]);
-    let c2 = cross(m[0], m[1]);
-    return Solved(vec3<f32>(dot(c0, b), dot(c1, b), dot(c2, b)) / det, true);
+    return Solved(vec3<f32>(dot(c.c0, b), dot(c.c1, b), dot(c.c2, b)) / c.det, true);
 }

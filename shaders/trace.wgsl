@@ -44,13 +44,13 @@ struct Slope {
     ok: bool,
 }
 
-// v̂ = J⁻¹ω (nlst.rs `slope`); not ok where J folds.
-fn slope_of(j: mat3x3<f32>) -> Slope {
-    let det = determinant(j);
-    if (!(det > params.fold_det)) {
+// v̂ = J⁻¹ω (nlst.rs `slope`) from J's factors (object.wgsl `cramer3`); not
+// ok where J folds.
+fn slope_from(c: Cramer3) -> Slope {
+    if (!(c.det > params.fold_det)) {
         return Slope(vec3<f32>(0.0), 0.0, false);
     }
-    let s = solve3(j, ray_d);
+    let s = cramer_solve(c, ray_d);
     let len = length(s.x);
     if (!s.ok || !(len > 0.0) || len > 3.0e38) {
         return Slope(vec3<f32>(0.0), 0.0, false);
@@ -129,6 +129,18 @@ fn refine_hit(x: vec3<f32>, t: f32, r: f32, g: vec3<f32>, j: mat3x3<f32>) -> Ref
     return Refined(x, t, false);
 }
 
+// refine_hit along a slope already known at x (`k`, ok: J⁻¹ω normalised).
+fn refine_along(x: vec3<f32>, t: f32, r: f32, g: vec3<f32>, k: Slope) -> Refined {
+    if (r > 0.0) {
+        let slope = dot(g, k.dir);
+        if (slope < -0.05 * length(g)) {
+            let ds = min(r / -slope, 16.0 * r);
+            return Refined(x + k.dir * ds, t + ds * k.dt, true);
+        }
+    }
+    return Refined(x, t, false);
+}
+
 // mod.rs `hit` for tracers that have not evaluated D at x yet.
 fn finish_hit(x: vec3<f32>, t: f32, r: f32, segment: u32) -> Result {
     let g = sdf_gradient(x, params.gradient_step);
@@ -151,79 +163,117 @@ fn finish_hit(x: vec3<f32>, t: f32, r: f32, segment: u32) -> Result {
     return ended(OUTCOME_FAILED);
 }
 
+// Damped Newton on D(x̂) = goal (inverse.rs `invert`), one evaluation of D
+// at a time (`newton_update`), so that NLST's tracer runs it inside the loop
+// around its one evaluation of D: a second inlined copy of the deformer
+// stack doubled lavapipe's compile time.
+struct Newton {
+    // The accepted iterate, and where D is evaluated next.
+    x: vec3<f32>,
+    trial: vec3<f32>,
+    step: vec3<f32>,
+    lambda: f32,
+    residual: f32,
+    first: bool,
+    done: u32,
+}
+
+// What `newton_update` says.
+const NEWTON_EVALUATE: u32 = 0u;   // evaluate D at `trial` next
+const NEWTON_CONVERGED: u32 = 1u;  // `x` is the answer (unless `residual` is not finite)
+const NEWTON_FOLD: u32 = 2u;       // J folds at `x`
+
+fn newton_begin(guess: vec3<f32>) -> Newton {
+    return Newton(guess, guess, vec3<f32>(0.0), 1.0, 0.0, true, 0u);
+}
+
+// One evaluation `d` of D at n.trial (`cj` the factors of its J): the
+// trial accepted (then the Newton step from it) or the line search halved.
+fn newton_update(n: ptr<function, Newton>, d: Deformed, cj: Cramer3, goal: vec3<f32>, tolerance: f32, iterations: u32) -> u32 {
+    let rn = length(d.p - goal);
+    if (!((*n).first || rn < (*n).residual || (*n).lambda < 1.0 / 64.0)) {
+        (*n).lambda *= 0.5;
+        (*n).trial = (*n).x - (*n).step * (*n).lambda;
+        return NEWTON_EVALUATE;
+    }
+    if (!(*n).first) {
+        (*n).done += 1u;
+    }
+    (*n).first = false;
+    (*n).x = (*n).trial;
+    (*n).residual = rn;
+    if ((*n).done >= iterations || rn <= tolerance) {
+        return NEWTON_CONVERGED;
+    }
+    if (!(cj.det > params.fold_det)) {
+        return NEWTON_FOLD;
+    }
+    let s = cramer_solve(cj, d.p - goal);
+    if (!s.ok) {
+        return NEWTON_FOLD;
+    }
+    (*n).step = s.x;
+    (*n).lambda = 1.0;
+    (*n).trial = (*n).x - s.x;
+    return NEWTON_EVALUATE;
+}
+
 struct Start {
     x: vec3<f32>,
     outcome: u32,
 }
 
-// Damped Newton on D(x̂) = target (inverse.rs `invert`), written as one loop
-// around one evaluation of D: the start guess, then each trial of the line search.
+// The whole of `invert` as one loop around one evaluation of D.
 fn invert(goal: vec3<f32>, guess: vec3<f32>, tolerance: f32, iterations: u32) -> Start {
-    var x = guess;
-    var jx = IDENTITY3;
-    var px = vec3<f32>(0.0);
-    var residual = 0.0;
-    var first = true;
-    var step = vec3<f32>(0.0);
-    var lambda = 1.0;
-    var done = 0u;
-    var trial = guess;
+    var n = newton_begin(guess);
     loop {
-        let d = deform(trial);
+        let d = deform(n.trial);
         stats.jac_evals += 1u;
-        let rn = length(d.p - goal);
-        if (first || rn < residual || lambda < 1.0 / 64.0) {
-            if (!first) {
-                done += 1u;
-            }
-            first = false;
-            x = trial;
-            jx = d.j;
-            px = d.p;
-            residual = rn;
-        } else {
-            lambda *= 0.5;
-            trial = x - step * lambda;
-            continue;
+        let state = newton_update(&n, d, cramer3(d.j), goal, tolerance, iterations);
+        if (state == NEWTON_FOLD) {
+            return Start(n.x, OUTCOME_FOLD_OVER);
         }
-        if (done >= iterations || residual <= tolerance) {
+        if (state == NEWTON_CONVERGED) {
             break;
         }
-        if (!(determinant(jx) > params.fold_det)) {
-            return Start(x, OUTCOME_FOLD_OVER);
-        }
-        let s = solve3(jx, px - goal);
-        if (!s.ok) {
-            return Start(x, OUTCOME_FOLD_OVER);
-        }
-        step = s.x;
-        lambda = 1.0;
-        trial = x - step;
     }
-    if (!(residual < 3.0e38)) {
-        return Start(x, OUTCOME_FAILED);
+    if (!(n.residual < 3.0e38)) {
+        return Start(n.x, OUTCOME_FAILED);
     }
-    return Start(x, OUTCOME_MISS);
+    return Start(n.x, OUTCOME_MISS);
 }
 
 // mod.rs `segment_start`: Newton from the hull's rest point at the entry, or,
-// for a ray starting inside, continuation from the exit back to the eye.
-// Either way one call of `invert`.
+// for a ray starting inside, continuation from the exit back to the eye
+// (`start_goals` goals, each solved from the last one's answer).
+fn start_goals(seg: Segment) -> u32 {
+    return select(1u, 16u, seg.starts_inside);
+}
+
+// The i-th goal, i = 1..=start_goals(seg).
+fn start_goal(seg: Segment, i: u32) -> vec3<f32> {
+    if (seg.starts_inside) {
+        return mix(ray_o + ray_d * seg.t_exit, ray_o, f32(i) / 16.0);
+    }
+    return ray_o + ray_d * seg.t_enter;
+}
+
+fn start_guess(seg: Segment) -> vec3<f32> {
+    return select(seg.rest_guess, seg.rest_exit, seg.starts_inside);
+}
+
+fn start_tolerance(seg: Segment) -> f32 {
+    return select(1e-7, 1e-6, seg.starts_inside) * max(params.object_size, 1.0);
+}
+
+fn start_iterations(seg: Segment) -> u32 {
+    return select(3u, 32u, seg.starts_inside);
+}
+
 fn segment_start(seg: Segment) -> Start {
-    let exit_point = ray_o + ray_d * seg.t_exit;
-    var x = select(seg.rest_guess, seg.rest_exit, seg.starts_inside);
-    let count = select(1u, 16u, seg.starts_inside);
-    let scale = max(params.object_size, 1.0);
-    for (var i = 1u; i <= count; i++) {
-        var goal = ray_o + ray_d * seg.t_enter;
-        var tolerance = 1e-7 * scale;
-        var iterations = 3u;
-        if (seg.starts_inside) {
-            goal = mix(exit_point, ray_o, f32(i) / 16.0);
-            tolerance = 1e-6 * scale;
-            iterations = 32u;
-        }
-        let s = invert(goal, x, tolerance, iterations);
+    var x = start_guess(seg);
+    for (var i = 1u; i <= start_goals(seg); i++) {
+        let s = invert(start_goal(seg, i), x, start_tolerance(seg), start_iterations(seg));
         if (s.outcome != OUTCOME_MISS) {
             return s;
         }

@@ -135,6 +135,22 @@ pub fn trace_shader_defs(kinds: u32) -> Vec<String> {
 /// the layer uniform buffer (binding 4 of the object's group).
 pub const LAYERS_UNIFORM_DEF: &str = "NLST_LAYERS_UNIFORM";
 
+/// The shader def with which a tracer finds each segment's start point by a
+/// loop of its own before NLST's loop (`trace.wgsl` `segment_start`), not in
+/// it: a second inlined copy of the deformer stack, which on lavapipe runs
+/// 10 to 20% faster and takes twice as long to compile. The plugin's
+/// specialised tracers have it; its interpreter, which draws while they
+/// compile, has not (docs/design.md, "Where lavapipe spends its time").
+pub const START_BEFORE_LOOP_DEF: &str = "NLST_START_BEFORE_LOOP";
+
+/// The shader defs of a specialised tracer for objects whose tracer key is
+/// `kinds`: [`trace_shader_defs`] and [`START_BEFORE_LOOP_DEF`].
+pub fn specialised_trace_shader_defs(kinds: u32) -> Vec<String> {
+    let mut defs = trace_shader_defs(kinds);
+    defs.push(START_BEFORE_LOOP_DEF.into());
+    defs
+}
+
 /// The tracing shader for objects whose deformer kinds are `kinds`, in plain
 /// WGSL, resolved as the plugin's pipelines resolve it through
 /// [`trace_shader_defs`].
@@ -143,20 +159,24 @@ pub fn trace_shader_for_kinds(kinds: u32) -> String {
 }
 
 /// As [`trace_shader_for_kinds`], the SDF program written out
-/// ([`specialised_trace_shader`]): what the plugin's specialised pipeline runs.
+/// ([`specialised_trace_shader`]) and the defs of
+/// [`specialised_trace_shader_defs`]: what the plugin's specialised pipeline
+/// runs.
 pub fn specialised_trace_shader_for_kinds(program: &SdfProgram, kinds: u32) -> String {
-    resolve(&specialised_trace_shader(program), &trace_shader_defs(kinds))
+    resolve(&specialised_trace_shader(program), &specialised_trace_shader_defs(kinds))
 }
 
 /// The tracer the plugin generates for an encoded object, in plain WGSL: its
 /// SDF program and its stack of layers written out
-/// ([`specialised_trace_shader_from`]), resolved for its deformer kinds.
+/// ([`specialised_trace_shader_from`]), resolved for its deformer kinds
+/// ([`specialised_trace_shader_defs`]).
 /// `None` where the encoding has no valid program or stack.
 pub fn specialised_trace_shader_for(object: &nlst::gpu::GpuObject) -> Option<String> {
     let (code, constants) = object.sdf_program();
     let program = nlst::sdf::specialised_wgsl(code, constants)?;
     let stack = nlst::gpu::specialised_stack_wgsl(&object.layer_structure())?;
-    Some(resolved_for_kinds(&specialised_trace_shader_from(&program, Some(&stack)), object.tracer_key()))
+    let source = specialised_trace_shader_from(&program, Some(&stack));
+    Some(resolve(&source, &specialised_trace_shader_defs(object.tracer_key())))
 }
 
 /// A tracing shader's directives resolved for objects whose deformer kinds

@@ -106,10 +106,11 @@ fn gpu_nlst_matches_cpu_nlst_on_every_scene() {
 fn gpu_rasterised_start_points_give_the_walks_segments() {
     // NLST's first segment from the rasterised hull (hull_raster.wgsl,
     // raster_starts.wgsl) against the BVH walk alone: the same outcome on
-    // every pixel and, but where a ray passes through an edge the two
-    // triangles share (the raster takes one, the walk the nearer), the same
-    // pixel to the bit; and the raster decides most pixels (where it cannot
-    // tell, the walk runs). Also an eye inside the hull (only the walk can tell) and a
+    // every pixel and, but on at most 0.1% of them (a ray through an edge
+    // two triangles share: the raster takes one, the walk the nearer; a close
+    // call below), the same pixel to the bit; and the raster decides most
+    // pixels (where it cannot tell, the walk runs), and the whole ray of most
+    // (traced without the walk). Also an eye inside the hull (only the walk can tell) and a
     // mirrored, turned placement (the side a ray meets, in object space).
     let raster = Gpu::shared();
     let walk = Gpu::walking(bevy_nlst::shaders::trace_shader());
@@ -161,7 +162,12 @@ fn gpu_rasterised_start_points_give_the_walks_segments() {
             100.0 * decided as f64 / a.len() as f64
         );
         assert_eq!(outcomes, 0, "{name}: rasterised starts changed what is hit");
-        assert!(depth <= 1e-5 * scene.object_size(), "{name}: depth {depth} apart");
+        // The rays the raster decides whole run through another entry point
+        // (`trace_decided`), compiled on its own: its floating point may
+        // contract differently, and where a pixel's refinement is a close call
+        // (a ray at a box's edge) that moves its hit within the tracer's hit
+        // tolerance. So the depth is held to the GPU–CPU bar, 1e-3 of the size.
+        assert!(depth <= 1e-3 * scene.object_size(), "{name}: depth {depth} apart");
         assert!(differ as f64 <= 1e-3 * a.len() as f64, "{name}: {differ} pixels differ");
         assert_eq!(walked, 0, "{name}: the walking tracer must not read the raster");
         assert!(hits > 200, "{name}: the object must be in view");

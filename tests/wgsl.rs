@@ -91,7 +91,13 @@ fn the_composite_validates_and_matches_its_rust_uniform() {
 #[test]
 fn the_tracer_has_its_entry_point_and_the_rust_layouts() {
     let module = validate(&trace_shader()).unwrap();
-    assert!(module.entry_points.iter().any(|e| e.name == "trace_main" && e.stage == naga::ShaderStage::Compute));
+    // The walking tracer, and the one for the rays the raster decides whole.
+    for entry in ["trace_main", "trace_decided"] {
+        assert!(
+            module.entry_points.iter().any(|e| e.name == entry && e.stage == naga::ShaderStage::Compute),
+            "{entry}"
+        );
+    }
     let size_of = |name: &str| {
         let (_, ty) =
             module.types.iter().find(|(_, t)| t.name.as_deref() == Some(name)).unwrap_or_else(|| panic!("{name}"));

@@ -98,7 +98,7 @@ impl NlstPipelines {
             let generic = match self.traces.get(&kinds) {
                 Some(id) => *id,
                 None => {
-                    let id = self.queue_trace(kinds, self.trace_shader.clone(), "generic", pipeline_cache);
+                    let id = self.queue_trace(kinds, self.trace_shader.clone(), "generic", false, pipeline_cache);
                     *self.traces.entry(kinds).or_insert(id)
                 }
             };
@@ -149,9 +149,21 @@ impl NlstPipelines {
 
     /// Queues the NLST tracer of `shader` for objects with deformer `kinds`
     /// (for deformed objects also its entry point without the hull walk).
-    fn queue_trace(&self, kinds: u32, shader: Handle<Shader>, label: &str, pipeline_cache: &PipelineCache) -> Tracer {
-        let shader_defs: Vec<ShaderDefVal> =
-            crate::shaders::trace_shader_defs(kinds).into_iter().map(ShaderDefVal::from).collect();
+    /// `specialised`: a generated shader ([`crate::shaders::specialised_trace_shader_defs`]).
+    fn queue_trace(
+        &self,
+        kinds: u32,
+        shader: Handle<Shader>,
+        label: &str,
+        specialised: bool,
+        pipeline_cache: &PipelineCache,
+    ) -> Tracer {
+        let defs = if specialised {
+            crate::shaders::specialised_trace_shader_defs(kinds)
+        } else {
+            crate::shaders::trace_shader_defs(kinds)
+        };
+        let shader_defs: Vec<ShaderDefVal> = defs.into_iter().map(ShaderDefVal::from).collect();
         let queue = |entry: &'static str| {
             pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
                 label: Some(format!("nlst_{entry}_{label}_{kinds:02x}").into()),
@@ -184,7 +196,7 @@ impl NlstPipelines {
         let source = crate::shaders::specialised_trace_shader_from(module, Some(stack));
         let path = format!("bevy_nlst/trace_specialised_{n}.wgsl");
         pipeline_cache.set_shader(handle.id(), Shader::from_wgsl(source, path));
-        Some(self.queue_trace(kinds, handle, &format!("program{n}"), pipeline_cache))
+        Some(self.queue_trace(kinds, handle, &format!("program{n}"), true, pipeline_cache))
     }
 }
 
