@@ -278,26 +278,30 @@ fn finish_hit_undeformed(t0: f32, r: f32, segment: u32) -> Result {
 }
 
 // sphere.rs `trace`'s inner loop: the straight ray from t_start to t_exit: a hit, a spent
-// budget, or OUTCOME_MISS where it leaves the interval.
+// budget, or OUTCOME_MISS where it leaves the interval. The loop ends at a
+// hit, whose gradient (four SDF evaluations) comes after it: in it,
+// lavapipe would run them at every step (docs/design.md, "Where lavapipe
+// spends its time").
 fn march_straight(t_start: f32, t_exit: f32, segment: u32) -> Result {
     var t = t_start;
+    var r = 0.0;
     loop {
         if (stats.steps >= params.max_steps) {
             return ended(OUTCOME_BUDGET_EXHAUSTED);
         }
         stats.steps += 1u;
-        let r = sdf_distance(ray_o + ray_d * t);
+        r = sdf_distance(ray_o + ray_d * t);
         stats.sdf_evals += 1u;
         let eps = hit_epsilon(t);
         if (r < eps) {
-            return finish_hit_undeformed(t, r, segment);
+            break;
         }
         if (t > t_exit + eps) {
             return ended(OUTCOME_MISS);
         }
         t += r;
     }
-    return ended(OUTCOME_MISS);
+    return finish_hit_undeformed(t, r, segment);
 }
 
 // sphere.rs: the undeformed shape, world space, the hull undeformed.
