@@ -56,8 +56,8 @@ fn trace_nlst(decided: bool) -> Result {
         // goal after goal.
         var newton = newton_begin(start_guess(seg));
         var at = AT_START;
-#endif
         var goal = 1u;
+#endif
         var x = newton.x;
         var t = select(seg.t_enter, 0.0, seg.starts_inside);
         // The last accepted substep, carried to the next sphere step.
