@@ -234,6 +234,10 @@ pub struct NlstDiagnostics {
     /// without deformer layers, needed no start points; see
     /// [`crate::settings::NlstSettings::rasterise_starts`]).
     pub rasterised_traces: usize,
+    /// Object traces into shadow maps in the last rendered frame: each object
+    /// that casts shadows once per shadow view (a directional light's cascade,
+    /// a point light's cube face, a spot light) whose render layers it shares.
+    pub shadow_traces: usize,
     /// GPU buffers the plugin held in the last rendered frame (each object's
     /// four, each view's, the shared bounds): steady while the scene is, so a
     /// leak shows here.

@@ -97,6 +97,10 @@ pub struct NlstSettings {
     /// outweighs the walk over a few pixels. Only speed depends on it: both
     /// ways give the same segments.
     pub rasterise_starts_min_pixels: u32,
+    /// Trace SDF objects into Bevy's shadow maps (directional cascades, point
+    /// light cube faces, spot lights), so they cast shadows as meshes do;
+    /// objects with `NotShadowCaster` never do. Off: no SDF object casts.
+    pub cast_shadows: bool,
 }
 
 impl Default for NlstSettings {
@@ -116,6 +120,7 @@ impl Default for NlstSettings {
             max_specialised_programs: 64,
             rasterise_starts: true,
             rasterise_starts_min_pixels: 4096,
+            cast_shadows: true,
         }
     }
 }

@@ -49,6 +49,10 @@ pub const COMPOSITE: &str = include_str!("../shaders/composite.wgsl");
 /// (Bevy's tonemapping and debanding in LDR views).
 pub const COMPOSITE_OUTPUT: &str = include_str!("../shaders/composite_output.wgsl");
 
+/// `shadow_depth.wgsl`: traced hits' depth into one of Bevy's shadow maps
+/// (needs the generated definitions and `view_ray.wgsl`).
+pub const SHADOW_DEPTH: &str = include_str!("../shaders/shadow_depth.wgsl");
+
 /// The shared modules in dependency order, with their names.
 pub const MODULES: [(&str, &str); 8] = [
     ("object", OBJECT),
@@ -341,5 +345,16 @@ pub fn composite_shader_with_directives() -> String {
     source.push_str(VIEW_RAY);
     source.push_str("\n// ---- composite.wgsl ----\n");
     source.push_str(COMPOSITE);
+    source
+}
+
+/// The shadow depth shader: the generated definitions, `view_ray.wgsl`, then
+/// `shadow_depth.wgsl`.
+pub fn shadow_depth_shader() -> String {
+    let mut source = nlst::gpu::wgsl_definitions_all();
+    source.push_str("\n// ---- view_ray.wgsl ----\n");
+    source.push_str(VIEW_RAY);
+    source.push_str("\n// ---- shadow_depth.wgsl ----\n");
+    source.push_str(SHADOW_DEPTH);
     source
 }

@@ -1001,3 +1001,154 @@ fn an_effector_animated_by_an_animation_player_moves_the_surface() {
     assert!(at.distance(moved) < 1e-5, "the clip moved the effector to {at}");
     s.assert_rest_and_grab("effector animation", &start, &end);
 }
+
+/// The light of a shadow scene.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum ShadowLight {
+    Directional,
+    Point,
+    Spot,
+}
+
+/// A mirror scene for shadows: an SDF sphere (x > 0) and a mesh sphere of
+/// the same size (x < 0), both unlit red, above a lit grey mesh floor, under a
+/// light with shadows whose direction or place has no x component, seen by a
+/// camera on the plane x = 0. Without ambient light the floor is black where
+/// a sphere shadows it. `sdf_casts`: false gives the SDF `NotShadowCaster`.
+fn shadow_scene(light: ShadowLight, sdf_casts: bool) -> (Image, NlstDiagnostics) {
+    use bevy::light::{CascadeShadowConfigBuilder, DirectionalLightShadowMap, NotShadowCaster, PointLightShadowMap};
+    const W: u32 = 128;
+    const H: u32 = 96;
+    let mut app = headless_app();
+    app.world_mut().insert_resource(GlobalAmbientLight { brightness: 0.0, ..default() });
+    app.world_mut().insert_resource(DirectionalLightShadowMap { size: 512 });
+    app.world_mut().insert_resource(PointLightShadowMap { size: 256 });
+    let red = Color::srgb(1.0, 0.0, 0.0);
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.6)).unwrap());
+    let sphere = app.world_mut().spawn((SdfShape(sdf), unlit_sdf(red), Transform::from_xyz(1.3, 0.0, 0.0))).id();
+    if !sdf_casts {
+        app.world_mut().entity_mut(sphere).insert(NotShadowCaster);
+    }
+    let mut materials = app.world_mut().resource_mut::<Assets<StandardMaterial>>();
+    let unlit_red = materials.add(StandardMaterial { base_color: red, unlit: true, ..default() });
+    let grey = materials.add(StandardMaterial {
+        base_color: Color::srgb(0.7, 0.7, 0.7),
+        perceptual_roughness: 1.0,
+        ..default()
+    });
+    let mut meshes = app.world_mut().resource_mut::<Assets<Mesh>>();
+    let ball = meshes.add(Sphere::new(0.6).mesh().uv(128, 64));
+    let floor = meshes.add(Plane3d::default().mesh().size(10.0, 10.0));
+    app.world_mut().spawn((Mesh3d(ball), MeshMaterial3d(unlit_red), Transform::from_xyz(-1.3, 0.0, 0.0)));
+    app.world_mut().spawn((Mesh3d(floor), MeshMaterial3d(grey), Transform::from_xyz(0.0, -0.9, 0.0)));
+    match light {
+        ShadowLight::Directional => {
+            app.world_mut().spawn((
+                DirectionalLight { illuminance: 5_000.0, shadow_maps_enabled: true, ..default() },
+                Transform::from_xyz(0.0, 4.0, -1.5).looking_at(Vec3::ZERO, Vec3::Y),
+                CascadeShadowConfigBuilder { num_cascades: 1, maximum_distance: 15.0, ..default() }.build(),
+            ));
+        }
+        ShadowLight::Point => {
+            app.world_mut().spawn((
+                PointLight { intensity: 2_000_000.0, range: 30.0, shadow_maps_enabled: true, ..default() },
+                Transform::from_xyz(0.0, 2.5, -0.5),
+            ));
+        }
+        ShadowLight::Spot => {
+            app.world_mut().spawn((
+                SpotLight {
+                    intensity: 4_000_000.0,
+                    range: 30.0,
+                    outer_angle: 1.2,
+                    inner_angle: 1.0,
+                    shadow_maps_enabled: true,
+                    ..default()
+                },
+                Transform::from_xyz(0.0, 3.0, -1.0).looking_at(Vec3::new(0.0, -0.9, 0.5), Vec3::Z),
+            ));
+        }
+    }
+    let (_, image) = spawn_camera(
+        &mut app,
+        W,
+        H,
+        Vec3::new(0.0, 3.5, 5.0),
+        Vec3::new(0.0, -0.9, 0.0),
+        TextureFormat::Rgba8UnormSrgb,
+    );
+    // Bevy's own shadow pipelines for a new light can take a few frames.
+    let shot = capture(&mut app, &image, 8);
+    let name = format!("plugin_shadow_{light:?}{}", if sdf_casts { "" } else { "_no_sdf_caster" });
+    save(&shot, &format!("{}/{name}.png", env!("CARGO_TARGET_TMPDIR")));
+    (shot, app.world().resource::<NlstDiagnostics>().clone())
+}
+
+/// Over the floor pixels whose mirror image is floor too: how many pairs
+/// agree on being in shadow, how many pairs, and how many shadowed floor
+/// pixels each half has (SDF half, mesh half). A floor pixel is shadowed
+/// below half the brightness of the lit floor (its 90th percentile).
+fn shadow_mask_agreement(shot: &Image) -> (usize, usize, usize, usize) {
+    let (w, h) = (shot.width(), shot.height());
+    let brightness = |p: [u8; 4]| p[0] as u32 + p[1] as u32 + p[2] as u32;
+    // Floor: neither the red spheres nor the blue clear colour.
+    let red = |p: [u8; 4]| p[0] > 150 && p[1] < 60 && p[2] < 60;
+    let blue = |p: [u8; 4]| p[2] > 200 && p[0] < 40 && p[1] < 40;
+    let floor = |p: [u8; 4]| !red(p) && !blue(p);
+    let mut levels: Vec<u32> = (0..h)
+        .flat_map(|y| (0..w).map(move |x| (x, y)))
+        .map(|(x, y)| pixel(shot, x, y))
+        .filter(|&p| floor(p))
+        .map(brightness)
+        .collect();
+    levels.sort_unstable();
+    let lit = levels.get(levels.len() * 9 / 10).copied().unwrap_or(0);
+    let shadowed = |p: [u8; 4]| brightness(p) * 2 < lit;
+    let (mut agree, mut pairs, mut sdf_shadow, mut mesh_shadow) = (0, 0, 0, 0);
+    for y in 0..h {
+        for x in w / 2..w {
+            let (a, b) = (pixel(shot, x, y), pixel(shot, w - 1 - x, y));
+            if !floor(a) || !floor(b) {
+                continue;
+            }
+            pairs += 1;
+            agree += (shadowed(a) == shadowed(b)) as usize;
+            sdf_shadow += shadowed(a) as usize;
+            mesh_shadow += shadowed(b) as usize;
+        }
+    }
+    (agree, pairs, sdf_shadow, mesh_shadow)
+}
+
+#[test]
+fn sdf_objects_cast_shadows_onto_meshes_as_meshes_do() {
+    // Each light's shadow views: a directional light's cascade (orthographic),
+    // a point light's six cube faces, a spot light's one view (perspective).
+    for light in [ShadowLight::Directional, ShadowLight::Point, ShadowLight::Spot] {
+        let (shot, diagnostics) = shadow_scene(light, true);
+        let (agree, pairs, sdf_shadow, mesh_shadow) = shadow_mask_agreement(&shot);
+        let agreement = agree as f64 / pairs.max(1) as f64;
+        println!(
+            "{light:?} light: shadow masks agree on {:.2}% of {pairs} floor pixel pairs (shadowed: SDF side {sdf_shadow}, \
+             mesh side {mesh_shadow}); {} shadow traces",
+            100.0 * agreement,
+            diagnostics.shadow_traces
+        );
+        assert!(pairs > 4000, "the floor must fill the view ({pairs} pairs)");
+        assert!(mesh_shadow > 150, "the mesh sphere must cast a visible shadow ({mesh_shadow} pixels)");
+        assert!(diagnostics.shadow_traces > 0, "the SDF sphere is traced into the shadow maps");
+        assert!(agreement >= 0.99, "{light:?}: the SDF's shadow differs from the mesh's: {:.2}%", 100.0 * agreement);
+        // The control: without the SDF in the shadow maps the check fails.
+        let (shot, diagnostics) = shadow_scene(light, false);
+        let (agree, pairs, sdf_shadow, mesh_shadow) = shadow_mask_agreement(&shot);
+        let control = agree as f64 / pairs.max(1) as f64;
+        println!(
+            "{light:?} light, the SDF a NotShadowCaster: {:.2}% agree (shadowed: SDF side {sdf_shadow}, mesh side \
+             {mesh_shadow})",
+            100.0 * control
+        );
+        assert_eq!(diagnostics.shadow_traces, 0, "a NotShadowCaster is not traced into shadow maps");
+        assert!(mesh_shadow > 150, "the mesh sphere still casts ({mesh_shadow} pixels)");
+        assert!(control < 0.99, "without the SDF's shadow the check must fail ({:.2}%)", 100.0 * control);
+    }
+}

@@ -2,7 +2,8 @@
 //! the modules it depends on.
 
 use bevy_nlst::shaders::{
-    MODULES, baseline_trace_shader, compose, composite_shader, hull_update_shader, rects_shader, trace_shader,
+    MODULES, baseline_trace_shader, compose, composite_shader, hull_update_shader, rects_shader, shadow_depth_shader,
+    trace_shader,
 };
 
 fn validate(source: &str) -> Result<naga::Module, String> {
@@ -86,6 +87,20 @@ fn the_composite_validates_and_matches_its_rust_uniform() {
     let (_, ty) = module.types.iter().find(|(_, t)| t.name.as_deref() == Some("CompositeUniform")).unwrap();
     let naga::TypeInner::Struct { span, .. } = ty.inner else { panic!() };
     assert_eq!(span as u64, bevy_nlst::render::composite_uniform_size());
+}
+
+#[test]
+fn the_shadow_depth_shader_validates_and_matches_its_rust_uniform() {
+    let module =
+        validate(&shadow_depth_shader()).unwrap_or_else(|e| panic!("shadow_depth.wgsl does not validate:\n{e}"));
+    for (name, stage) in
+        [("shadow_depth_vertex", naga::ShaderStage::Vertex), ("shadow_depth_fragment", naga::ShaderStage::Fragment)]
+    {
+        assert!(module.entry_points.iter().any(|e| e.name == name && e.stage == stage), "{name}");
+    }
+    let (_, ty) = module.types.iter().find(|(_, t)| t.name.as_deref() == Some("ShadowDepthUniform")).unwrap();
+    let naga::TypeInner::Struct { span, .. } = ty.inner else { panic!() };
+    assert_eq!(span as u64, bevy_nlst::render::shadow_depth_uniform_size());
 }
 
 #[test]

@@ -5,9 +5,9 @@ use std::any::TypeId;
 use std::collections::HashMap;
 use std::sync::Arc;
 
-use bevy::camera::visibility::VisibleEntities;
+use bevy::camera::visibility::{RenderLayers, VisibleEntities};
 
-use bevy::light::{DirectionalLight, GlobalAmbientLight, PointLight};
+use bevy::light::{DirectionalLight, GlobalAmbientLight, NotShadowCaster, PointLight, SpotLight};
 use bevy::math::Affine3A;
 use bevy::prelude::*;
 use bevy::render::Extract;
@@ -31,6 +31,10 @@ pub(crate) struct ExtractedObject {
     pub world_from_object: Affine3A,
     pub object_size: f32,
     pub material: SdfMaterial,
+    /// Traced into shadow maps (it has no `NotShadowCaster`).
+    pub casts_shadows: bool,
+    /// Its render layers: the lights whose shadow maps it is traced into share one.
+    pub layers: RenderLayers,
 }
 
 #[derive(Resource, Default)]
@@ -44,7 +48,14 @@ pub(crate) struct ExtractedSdfObjects {
     pub ambient: Vec4,
 }
 
-type DrawnShape<'a> = (Entity, &'a ComputedSdfHull, &'a SdfMaterial, &'a GlobalTransform, &'a ViewVisibility);
+type DrawnShape<'a> = (
+    Entity,
+    &'a ComputedSdfHull,
+    &'a SdfMaterial,
+    &'a GlobalTransform,
+    (&'a InheritedVisibility, &'a ViewVisibility),
+    (Has<NotShadowCaster>, Option<&'a RenderLayers>),
+);
 
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn extract_sdf_objects(
@@ -55,16 +66,23 @@ pub(crate) fn extract_sdf_objects(
     point: Extract<Query<(&PointLight, &GlobalTransform, &InheritedVisibility)>>,
     ambient: Extract<Option<Res<GlobalAmbientLight>>>,
     cameras: Extract<Query<(Entity, &VisibleEntities), With<Camera>>>,
+    spot: Extract<Query<&SpotLight>>,
     time: Res<super::timing::RenderCpuTime>,
 ) {
     time.next_frame();
     let _timed = time.scope();
     out.objects.clear();
-    for (entity, hull, material, transform, visible) in &shapes {
+    // Objects no camera sees may still cast a shadow into view.
+    let shadows = settings.as_deref().is_none_or(|s| s.cast_shadows)
+        && (directional.iter().any(|(l, ..)| l.shadow_maps_enabled)
+            || point.iter().any(|(l, ..)| l.shadow_maps_enabled)
+            || spot.iter().any(|l| l.shadow_maps_enabled));
+    for (entity, hull, material, transform, (shown, seen), (not_caster, layers)) in &shapes {
         let Some(state) = hull.state.as_ref() else { continue };
         let Some(gpu) = state.gpu.as_ref() else { continue };
-        // Seen by no camera (hidden, or outside every view and its layers).
-        if !visible.get() {
+        // Hidden, or seen by no camera (outside every view and its layers)
+        // and casting no shadow that a camera might see.
+        if !shown.get() || (!seen.get() && (not_caster || !shadows)) {
             continue;
         }
         out.objects.push(ExtractedObject {
@@ -76,6 +94,8 @@ pub(crate) fn extract_sdf_objects(
             world_from_object: transform.affine(),
             object_size: state.object_size,
             material: material.clone(),
+            casts_shadows: !not_caster,
+            layers: layers.cloned().unwrap_or_default(),
         });
     }
     for seen in out.visible.values_mut() {

@@ -3,7 +3,9 @@
 //! deformation changed; and one system in Bevy's `Core3d` schedule that, after
 //! the opaque pass and before the transparent one, finds each object's screen
 //! rectangle, traces it (indirect compute dispatches, nearest hit wins) and
-//! composites the view's SDF pixels into its colour and depth in one draw.
+//! composites the view's SDF pixels into its colour and depth in one draw;
+//! and, after Bevy's shadow passes, the same traces from each shadow view,
+//! their depth drawn into its shadow map.
 
 mod extract;
 mod hull_raster;
@@ -13,13 +15,14 @@ mod prepare;
 mod timing;
 
 use bevy::core_pipeline::core_3d::{main_opaque_pass_3d, main_transparent_pass_3d};
-use bevy::core_pipeline::schedule::Core3d;
+use bevy::core_pipeline::schedule::{Core3d, Core3dSystems};
+use bevy::pbr::{LATE_SHADOW_PASS, per_view_shadow_pass, shared_shadow_pass};
 use bevy::prelude::*;
 use bevy::render::render_resource::{ShaderType, SpecializedRenderPipelines};
 use bevy::render::{ExtractSchedule, Render, RenderApp, RenderStartup, RenderSystems};
 use bevy::shader::Shader;
 
-pub use pipelines::composite_uniform_size;
+pub use pipelines::{composite_uniform_size, shadow_depth_uniform_size};
 
 /// The shader handles, made from the composed sources at plugin build.
 #[derive(Resource, Clone)]
@@ -31,6 +34,7 @@ pub(crate) struct NlstShaders {
     pub composite: Handle<Shader>,
     pub hull_raster: Handle<Shader>,
     pub raster_list: Handle<Shader>,
+    pub shadow_depth: Handle<Shader>,
 }
 
 /// Adds the render-world half of [`crate::NlstPlugin`].
@@ -60,6 +64,8 @@ impl Plugin for NlstRenderPlugin {
                 crate::shaders::hull_raster_shader_with_directives(),
                 "bevy_nlst/hull_raster.wgsl",
             )),
+            shadow_depth: shaders
+                .add(Shader::from_wgsl(crate::shaders::shadow_depth_shader(), "bevy_nlst/shadow_depth.wgsl")),
         };
         let time = timing::RenderCpuTime::default();
         app.insert_resource(time.clone())
@@ -71,6 +77,7 @@ impl Plugin for NlstRenderPlugin {
             .init_resource::<extract::ExtractedSdfObjects>()
             .init_resource::<prepare::GpuObjectCache>()
             .init_resource::<prepare::ViewBufferCache>()
+            .init_resource::<prepare::ShadowBufferCache>()
             .init_resource::<prepare::ObjectBounds>()
             .init_resource::<SpecializedRenderPipelines<pipelines::NlstPipelines>>()
             .add_systems(RenderStartup, pipelines::init_pipelines)
@@ -81,10 +88,25 @@ impl Plugin for NlstRenderPlugin {
                     (prepare::prepare_objects, prepare::update_hulls_on_gpu)
                         .chain()
                         .in_set(RenderSystems::PrepareResources),
-                    prepare::prepare_views.in_set(RenderSystems::PrepareBindGroups),
+                    (prepare::prepare_shadow_views, prepare::prepare_views)
+                        .chain()
+                        .in_set(RenderSystems::PrepareBindGroups),
                 ),
             )
-            .add_systems(Core3d, pass::nlst_pass.after(main_opaque_pass_3d).before(main_transparent_pass_3d));
+            .add_systems(
+                Core3d,
+                (
+                    pass::nlst_pass.after(main_opaque_pass_3d).before(main_transparent_pass_3d),
+                    // Into the shadow maps after the meshes' shadow passes,
+                    // before the main pass samples them.
+                    pass::nlst_directional_shadow_pass
+                        .after(per_view_shadow_pass::<LATE_SHADOW_PASS>)
+                        .before(Core3dSystems::MainPass),
+                    pass::nlst_shared_shadow_pass
+                        .after(shared_shadow_pass::<LATE_SHADOW_PASS>)
+                        .before(Core3dSystems::MainPass),
+                ),
+            );
     }
 }
 

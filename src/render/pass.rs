@@ -1,9 +1,11 @@
-//! The `Core3d` system, between the opaque and transparent passes: the
+//! The `Core3d` systems. Between the opaque and transparent passes: the
 //! objects' screen rectangles (one dispatch for the view), each object's trace
 //! over its rectangle or its rasterised hull's pixel lists (indirect
 //! dispatches; the nearest hit wins), then one composite of the view's SDF
-//! pixels into its main colour and depth.
+//! pixels into its main colour and depth. After Bevy's shadow passes: the same
+//! traces from each shadow view, then their depth into its shadow map.
 
+use bevy::pbr::{ShadowView, ViewLightEntities};
 use bevy::prelude::*;
 use bevy::render::diagnostic::RecordDiagnostics;
 use bevy::render::render_resource::*;
@@ -13,7 +15,7 @@ use nlst::gpu::TRACE_PARAMS_BYTES;
 
 use super::hull_raster;
 use super::pipelines::NlstPipelines;
-use super::prepare::NlstViewPasses;
+use super::prepare::{NlstShadowPasses, NlstViewPasses, ViewTraces};
 
 pub(crate) fn nlst_pass(
     view: ViewQuery<(&ViewTarget, &ViewDepthTexture, &ViewUniformOffset, &NlstViewPasses)>,
@@ -26,10 +28,7 @@ pub(crate) fn nlst_pass(
     let (target, depth, view_offset, passes) = view.into_inner();
     // Pipelines compile asynchronously: skip frames until these exist (and
     // objects whose trace pipeline is still compiling).
-    let (Some(rects), Some(composite)) = (
-        pipeline_cache.get_compute_pipeline(pipelines.rects),
-        pipeline_cache.get_render_pipeline(passes.composite_pipeline),
-    ) else {
+    let Some(composite) = pipeline_cache.get_render_pipeline(passes.composite_pipeline) else {
         return;
     };
     // GPU time of all SDF objects of the view, as `render/nlst/elapsed_gpu` in
@@ -37,75 +36,9 @@ pub(crate) fn nlst_pass(
     let diagnostics = ctx.diagnostic_recorder();
     let diagnostics = diagnostics.as_deref();
     let span = diagnostics.time_span(ctx.command_encoder(), "nlst");
-    {
-        let mut pass = ctx
-            .command_encoder()
-            .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_rects"), timestamp_writes: None });
-        pass.set_pipeline(rects);
-        pass.set_bind_group(0, &passes.rects_bind_group, &[]);
-        pass.dispatch_workgroups((passes.objects.len() as u32).div_ceil(64), 1, 1);
-    }
-    // Per object its trace; before it, for a deformed object in a
-    // perspective view, the raster of its hull (its start points), which ends
-    // the compute pass that the traces before it share.
-    let raster = pipelines.raster.ready(&pipeline_cache);
-    let mut k = 0;
-    while k < passes.objects.len() {
-        if let Some(draw) = &passes.objects[k].2 {
-            // Prepared for a raster that has compiled: it stays compiled.
-            let Some(raster) = raster else {
-                k += 1;
-                continue;
-            };
-            hull_raster::encode(
-                ctx.command_encoder(),
-                raster,
-                &passes.raster_targets,
-                &passes.raster,
-                draw,
-                &passes.trace_bind_group,
-                &passes.args,
-                k,
-            );
-        }
-        let mut pass = ctx
-            .command_encoder()
-            .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_trace"), timestamp_writes: None });
-        let mut current = None;
-        loop {
-            let (object, tracer, draw) = &passes.objects[k];
-            let main = pipeline_cache.get_compute_pipeline(tracer.main);
-            let decided = tracer.decided.and_then(|id| pipeline_cache.get_compute_pipeline(id));
-            match (main, draw, raster, decided) {
-                (Some(main), Some(_), Some(raster), Some(decided)) => {
-                    // Over the pixels its raster covers (raster_list.wgsl):
-                    // those whose ray it decides without the walk, then the
-                    // others, with those the first tracer deferred.
-                    pass.set_pipeline(decided);
-                    bind_tracer(&mut pass, passes, object, k);
-                    pass.dispatch_workgroups_indirect(&passes.raster_targets.list_args, 0);
-                    hull_raster::write_dispatch(&mut pass, raster, &passes.raster, &passes.trace_bind_group, k);
-                    pass.set_pipeline(main);
-                    bind_tracer(&mut pass, passes, object, k);
-                    pass.dispatch_workgroups_indirect(&passes.raster_targets.list_args, hull_raster::WALK_ARGS);
-                    current = Some(tracer.main);
-                }
-                (Some(main), None, ..) => {
-                    if current != Some(tracer.main) {
-                        pass.set_pipeline(main);
-                        current = Some(tracer.main);
-                    }
-                    bind_tracer(&mut pass, passes, object, k);
-                    pass.dispatch_workgroups_indirect(&passes.args, 12 * k as u64);
-                }
-                // Its tracer still compiling: not drawn this frame.
-                _ => {}
-            }
-            k += 1;
-            if k == passes.objects.len() || passes.objects[k].2.is_some() {
-                break;
-            }
-        }
+    if !encode_traces(ctx.command_encoder(), &pipeline_cache, &pipelines, &passes.traces) {
+        span.end(ctx.command_encoder());
+        return;
     }
     let color = [Some(target.get_color_attachment())];
     let mut pass = ctx.command_encoder().begin_render_pass(&RenderPassDescriptor {
@@ -123,10 +56,149 @@ pub(crate) fn nlst_pass(
     span.end(ctx.command_encoder());
 }
 
+/// A camera's directional light cascades: each one's trace and depth.
+pub(crate) fn nlst_directional_shadow_pass(
+    view: ViewQuery<&ViewLightEntities>,
+    shadow_views: Query<(&ShadowView, &NlstShadowPasses)>,
+    pipeline_cache: Res<PipelineCache>,
+    pipelines: Res<NlstPipelines>,
+    time: Res<super::timing::RenderCpuTime>,
+    mut ctx: RenderContext,
+) {
+    let _timed = time.scope();
+    for light_view in view.into_inner().lights.iter().copied() {
+        if let Ok((shadow_view, passes)) = shadow_views.get(light_view) {
+            encode_shadow(&mut ctx, &pipeline_cache, &pipelines, shadow_view, passes);
+        }
+    }
+}
+
+/// A point light's cube face or a spot light (views of their own, shared by
+/// every camera): the trace and its depth.
+pub(crate) fn nlst_shared_shadow_pass(
+    view: ViewQuery<(&ShadowView, &NlstShadowPasses)>,
+    pipeline_cache: Res<PipelineCache>,
+    pipelines: Res<NlstPipelines>,
+    time: Res<super::timing::RenderCpuTime>,
+    mut ctx: RenderContext,
+) {
+    let _timed = time.scope();
+    let (shadow_view, passes) = view.into_inner();
+    encode_shadow(&mut ctx, &pipeline_cache, &pipelines, shadow_view, passes);
+}
+
+/// One shadow view's traces, then their hits' depth into its shadow map,
+/// kept where nearer than the meshes' (the per-pixel outputs are every
+/// shadow view's: each view's trace and depth go together).
+fn encode_shadow(
+    ctx: &mut RenderContext,
+    pipeline_cache: &PipelineCache,
+    pipelines: &NlstPipelines,
+    shadow_view: &ShadowView,
+    passes: &NlstShadowPasses,
+) {
+    let Some(depth) = pipeline_cache.get_render_pipeline(pipelines.shadow_depth) else { return };
+    if !encode_traces(ctx.command_encoder(), pipeline_cache, pipelines, &passes.traces) {
+        return;
+    }
+    let mut pass = ctx.command_encoder().begin_render_pass(&RenderPassDescriptor {
+        label: Some("nlst_shadow_depth"),
+        color_attachments: &[],
+        depth_stencil_attachment: Some(shadow_view.depth_attachment.get_attachment(StoreOp::Store)),
+        timestamp_writes: None,
+        occlusion_query_set: None,
+        multiview_mask: None,
+    });
+    pass.set_pipeline(depth);
+    pass.set_bind_group(0, &passes.depth_bind_group, &[]);
+    pass.draw(0..3, 0..1);
+}
+
+/// A view's traces: the rectangles, then per object its trace; before it, for
+/// a deformed object whose start points are rasterised, the raster of its
+/// hull, which ends the compute pass that the traces before it share. False
+/// (nothing encoded) until the rectangles' pipeline has compiled.
+fn encode_traces(
+    encoder: &mut CommandEncoder,
+    pipeline_cache: &PipelineCache,
+    pipelines: &NlstPipelines,
+    traces: &ViewTraces,
+) -> bool {
+    let Some(rects) = pipeline_cache.get_compute_pipeline(pipelines.rects) else {
+        return false;
+    };
+    {
+        let mut pass =
+            encoder.begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_rects"), timestamp_writes: None });
+        pass.set_pipeline(rects);
+        pass.set_bind_group(0, &traces.rects_bind_group, &[]);
+        pass.dispatch_workgroups((traces.objects.len() as u32).div_ceil(64), 1, 1);
+    }
+    let raster = pipelines.raster.ready(pipeline_cache);
+    let mut k = 0;
+    while k < traces.objects.len() {
+        if let Some(draw) = &traces.objects[k].2 {
+            // Prepared for a raster that has compiled: it stays compiled.
+            let Some(raster) = raster else {
+                k += 1;
+                continue;
+            };
+            hull_raster::encode(
+                encoder,
+                raster,
+                &traces.raster_targets,
+                &traces.raster,
+                draw,
+                &traces.trace_bind_group,
+                &traces.args,
+                k,
+            );
+        }
+        let mut pass =
+            encoder.begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_trace"), timestamp_writes: None });
+        let mut current = None;
+        loop {
+            let (object, tracer, draw) = &traces.objects[k];
+            let main = pipeline_cache.get_compute_pipeline(tracer.main);
+            let decided = tracer.decided.and_then(|id| pipeline_cache.get_compute_pipeline(id));
+            match (main, draw, raster, decided) {
+                (Some(main), Some(_), Some(raster), Some(decided)) => {
+                    // Over the pixels its raster covers (raster_list.wgsl):
+                    // those whose ray it decides without the walk, then the
+                    // others, with those the first tracer deferred.
+                    pass.set_pipeline(decided);
+                    bind_tracer(&mut pass, traces, object, k);
+                    pass.dispatch_workgroups_indirect(&traces.raster_targets.list_args, 0);
+                    hull_raster::write_dispatch(&mut pass, raster, &traces.raster, &traces.trace_bind_group, k);
+                    pass.set_pipeline(main);
+                    bind_tracer(&mut pass, traces, object, k);
+                    pass.dispatch_workgroups_indirect(&traces.raster_targets.list_args, hull_raster::WALK_ARGS);
+                    current = Some(tracer.main);
+                }
+                (Some(main), None, ..) => {
+                    if current != Some(tracer.main) {
+                        pass.set_pipeline(main);
+                        current = Some(tracer.main);
+                    }
+                    bind_tracer(&mut pass, traces, object, k);
+                    pass.dispatch_workgroups_indirect(&traces.args, 12 * k as u64);
+                }
+                // Its tracer still compiling: not drawn this frame.
+                _ => {}
+            }
+            k += 1;
+            if k == traces.objects.len() || traces.objects[k].2.is_some() {
+                break;
+            }
+        }
+    }
+    true
+}
+
 /// A tracer's bind groups for view entry `k`: its object, the view's outputs
 /// (parameters at `k·512`), the rasterised starts.
-fn bind_tracer(pass: &mut ComputePass, passes: &NlstViewPasses, object: &BindGroup, k: usize) {
+fn bind_tracer(pass: &mut ComputePass, traces: &ViewTraces, object: &BindGroup, k: usize) {
     pass.set_bind_group(0, object, &[]);
-    pass.set_bind_group(1, &passes.trace_bind_group, &[k as u32 * TRACE_PARAMS_BYTES as u32]);
-    pass.set_bind_group(2, &passes.starts_bind_group, &[]);
+    pass.set_bind_group(1, &traces.trace_bind_group, &[k as u32 * TRACE_PARAMS_BYTES as u32]);
+    pass.set_bind_group(2, &traces.starts_bind_group, &[]);
 }

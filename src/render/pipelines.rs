@@ -1,6 +1,6 @@
 //! Bind group layouts and pipelines: the GPU hull update (deform, refit), the
-//! screen rectangles, the trace (compute) and the composite (fullscreen,
-//! specialised on the view's format and sample count).
+//! screen rectangles, the trace (compute), the composite (fullscreen,
+//! specialised on the view's format and sample count) and the shadow depth.
 
 use std::collections::HashMap;
 use std::num::NonZeroU64;
@@ -42,6 +42,29 @@ pub(crate) struct CompositeUniform {
     pub lights: [super::CompositeLight; super::extract::MAX_LIGHTS],
 }
 
+/// Fields as in `ShadowDepthUniform` of `shadow_depth.wgsl`: a shadow view's
+/// rays as its trace formed them, and its frame stamp.
+#[derive(ShaderType, Clone, Debug, Default)]
+pub(crate) struct ShadowDepthUniform {
+    pub clip_from_world: Mat4,
+    pub view_from_clip: Mat4,
+    pub eye: Vec3,
+    pub orthographic: u32,
+    pub forward: Vec3,
+    pub stamp: u32,
+    pub right: Vec3,
+    pub _pad0: u32,
+    pub up: Vec3,
+    pub _pad1: u32,
+    pub size: UVec2,
+    pub _pad2: UVec2,
+}
+
+/// Bytes of the shadow depth uniform, for the layout test against the WGSL.
+pub fn shadow_depth_uniform_size() -> u64 {
+    ShadowDepthUniform::min_size().get()
+}
+
 /// Bytes of the composite's uniform, for the layout test against the WGSL.
 pub fn composite_uniform_size() -> u64 {
     CompositeUniform::min_size().get()
@@ -53,6 +76,10 @@ pub(crate) struct NlstPipelines {
     pub trace_layout: BindGroupLayoutDescriptor,
     pub rects_layout: BindGroupLayoutDescriptor,
     pub composite_layout: BindGroupLayoutDescriptor,
+    /// A shadow view's uniform and its traced pixels (`shadow_depth.wgsl`).
+    pub shadow_depth_layout: BindGroupLayoutDescriptor,
+    /// Traced depth into a shadow map (depth only, no colour).
+    pub shadow_depth: CachedRenderPipelineId,
     /// The NLST tracer per set of deformer kinds (bits `1 << kind`): each
     /// pipeline leaves out the kinds its objects lack. Queued on first use.
     pub traces: HashMap<u32, Tracer>,
@@ -359,6 +386,42 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
             ),
         ),
     );
+    let shadow_depth_layout = BindGroupLayoutDescriptor::new(
+        "nlst_shadow_depth_layout",
+        &BindGroupLayoutEntries::sequential(
+            ShaderStages::FRAGMENT,
+            (
+                uniform_buffer_sized(false, None),
+                storage_buffer_read_only_sized(false, None),
+                storage_buffer_read_only_sized(false, None),
+                storage_buffer_read_only_sized(false, None),
+            ),
+        ),
+    );
+    let shadow_depth = pipeline_cache.queue_render_pipeline(RenderPipelineDescriptor {
+        label: Some("nlst_shadow_depth".into()),
+        layout: vec![shadow_depth_layout.clone()],
+        vertex: VertexState {
+            shader: shaders.shadow_depth.clone(),
+            entry_point: Some("shadow_depth_vertex".into()),
+            ..default()
+        },
+        fragment: Some(FragmentState {
+            shader: shaders.shadow_depth.clone(),
+            entry_point: Some("shadow_depth_fragment".into()),
+            targets: vec![],
+            ..default()
+        }),
+        // Bevy's shadow maps: reverse Z, nearer is greater, no bias (receivers apply it).
+        depth_stencil: Some(DepthStencilState {
+            format: bevy::core_pipeline::core_3d::CORE_3D_DEPTH_FORMAT,
+            depth_write_enabled: Some(true),
+            depth_compare: Some(CompareFunction::GreaterEqual),
+            stencil: default(),
+            bias: default(),
+        }),
+        ..default()
+    });
     let queue =
         |label: &'static str, layout: Vec<BindGroupLayoutDescriptor>, shader: &Handle<Shader>, entry: &'static str| {
             pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
@@ -388,6 +451,8 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
         trace_layout,
         rects_layout,
         composite_layout,
+        shadow_depth_layout,
+        shadow_depth,
         traces: HashMap::new(),
         specialised: HashMap::new(),
         specialised_shaders: 0,

@@ -2,12 +2,16 @@
 //! deformer parameters rewritten in place when they change, and then the hull
 //! re-deformed on the GPU (`hull_update.wgsl`). Per view: one buffer of every
 //! object's trace parameters (written once a frame), the screen rectangles and
-//! indirect dispatches the GPU fills in, and the shared per-pixel outputs.
+//! indirect dispatches the GPU fills in, and the shared per-pixel outputs;
+//! the same for each of Bevy's shadow views, whose per-pixel outputs are one
+//! set for all of them.
 
 use std::collections::{HashMap, HashSet};
 use std::num::NonZeroU64;
 
+use bevy::camera::visibility::RenderLayers;
 use bevy::core_pipeline::tonemapping::{DebandDither, Tonemapping, TonemappingLuts, get_lut_bindings};
+use bevy::pbr::ShadowView;
 use bevy::prelude::*;
 use bevy::render::camera::{ExtractedCamera, TemporalJitter};
 use bevy::render::render_asset::RenderAssets;
@@ -19,7 +23,7 @@ use nlst::gpu::{GpuTraceParams, TRACE_PARAMS_BYTES, f32_bytes, gpu_gradient_step
 
 use super::extract::ExtractedSdfObjects;
 use super::hull_raster::{RasterDraw, RasterTargets, RasterView};
-use super::pipelines::{CompositeKey, CompositeUniform, NlstPipelines, SpecialisedProgram, Tracer};
+use super::pipelines::{CompositeKey, CompositeUniform, NlstPipelines, ShadowDepthUniform, SpecialisedProgram, Tracer};
 use super::timing::RenderCpuTime;
 use crate::settings::NlstDebugView;
 
@@ -270,9 +274,8 @@ pub(crate) fn update_hulls_on_gpu(
     queue.submit([encoder.finish()]);
 }
 
-/// What the `Core3d` pass does in a view.
-#[derive(Component)]
-pub(crate) struct NlstViewPasses {
+/// What the trace of a view's objects needs (camera views and shadow views alike).
+pub(crate) struct ViewTraces {
     /// Per traced object, in entry order (entry `k`'s parameters are at
     /// `k·512`): its object bind group and tracer, and its hull's triangles
     /// where its start points are rasterised (its tracer's `decided` then
@@ -283,11 +286,51 @@ pub(crate) struct NlstViewPasses {
     /// The raster passes' view bind groups and images.
     pub raster: RasterView,
     pub raster_targets: RasterTargets,
-    pub composite_pipeline: CachedRenderPipelineId,
     pub rects_bind_group: BindGroup,
     pub trace_bind_group: BindGroup,
-    pub composite_bind_group: BindGroup,
     pub args: Buffer,
+}
+
+/// What the `Core3d` pass does in a camera's view.
+#[derive(Component)]
+pub(crate) struct NlstViewPasses {
+    pub traces: ViewTraces,
+    pub composite_pipeline: CachedRenderPipelineId,
+    pub composite_bind_group: BindGroup,
+}
+
+/// What the shadow passes do in one of Bevy's shadow views (a directional
+/// light's cascade, a point light's cube face, a spot light).
+#[derive(Component)]
+pub(crate) struct NlstShadowPasses {
+    pub traces: ViewTraces,
+    pub depth_bind_group: BindGroup,
+}
+
+/// Per-pixel outputs of a trace: hit (t, normal), info, owner (frame stamp, slot).
+#[derive(Clone)]
+pub(crate) struct PixelBuffers {
+    pixels: u64,
+    hit: Buffer,
+    info: Buffer,
+    owner: Buffer,
+}
+
+impl PixelBuffers {
+    fn new(device: &RenderDevice, pixels: u64) -> Self {
+        let storage = BufferUsages::STORAGE;
+        PixelBuffers {
+            pixels,
+            hit: new_buffer(device, "nlst_hit", pixels * 16, storage),
+            info: new_buffer(device, "nlst_info", pixels * 16, storage),
+            // Zeroed at creation: stamp 0 is never a frame's.
+            owner: new_buffer(device, "nlst_owner", pixels * 8, storage),
+        }
+    }
+
+    fn bytes(&self) -> u64 {
+        self.hit.size() + self.info.size() + self.owner.size()
+    }
 }
 
 /// Per view: the buffers that outlive a frame and the view's frame stamp.
@@ -295,20 +338,30 @@ pub(crate) struct ViewBuffers {
     size: UVec2,
     capacity: u32,
     stamp: u32,
-    hit: Buffer,
-    info: Buffer,
-    owner: Buffer,
+    /// A camera view's own; every shadow view's the same ([`ShadowBufferCache`]).
+    pixels: PixelBuffers,
     params: Buffer,
     rects: Buffer,
     args: Buffer,
     count: Buffer,
     materials: Buffer,
     composite: UniformBuffer<CompositeUniform>,
+    shadow_depth: UniformBuffer<ShadowDepthUniform>,
     raster: RasterTargets,
 }
 
 #[derive(Resource, Default)]
 pub(crate) struct ViewBufferCache(HashMap<Entity, ViewBuffers>);
+
+/// Shadow views' buffers: their own small ones, and one set of per-pixel
+/// outputs that every shadow view traces into in turn (each its trace, then
+/// its depth into the shadow map), told apart by a stamp per view and frame.
+#[derive(Resource, Default)]
+pub(crate) struct ShadowBufferCache {
+    views: HashMap<Entity, ViewBuffers>,
+    pixels: Option<PixelBuffers>,
+    stamp: u32,
+}
 
 fn new_buffer(device: &RenderDevice, label: &'static str, bytes: u64, usage: BufferUsages) -> Buffer {
     device.create_buffer(&BufferDescriptor {
@@ -320,34 +373,34 @@ fn new_buffer(device: &RenderDevice, label: &'static str, bytes: u64, usage: Buf
 }
 
 impl ViewBuffers {
-    /// Its buffers and their bytes (the composite uniform counted as one).
-    fn memory(&self) -> (usize, u64) {
-        let all =
-            [&self.hit, &self.info, &self.owner, &self.params, &self.rects, &self.args, &self.count, &self.materials];
-        let composite = self.composite.buffer().map_or(0, |b| b.size());
-        let raster = self.raster.bytes();
-        (all.len() + 1, all.iter().map(|b| b.size()).sum::<u64>() + composite + raster)
+    /// Its buffers and their bytes (the uniforms counted as one each), the
+    /// per-pixel outputs only where `own_pixels`.
+    fn memory(&self, own_pixels: bool) -> (usize, u64) {
+        let all = [&self.params, &self.rects, &self.args, &self.count, &self.materials];
+        let uniforms =
+            [self.composite.buffer(), self.shadow_depth.buffer()].iter().flatten().map(|b| b.size()).sum::<u64>();
+        let pixels = if own_pixels { (3, self.pixels.bytes()) } else { (0, 0) };
+        (
+            all.len() + 2 + pixels.0,
+            all.iter().map(|b| b.size()).sum::<u64>() + uniforms + pixels.1 + self.raster.bytes(),
+        )
     }
 
-    fn new(device: &RenderDevice, size: UVec2, capacity: u32) -> Self {
-        let pixels = size.x as u64 * size.y as u64;
-        let storage = BufferUsages::STORAGE;
+    fn new(device: &RenderDevice, size: UVec2, capacity: u32, pixels: Option<PixelBuffers>) -> Self {
         let written = BufferUsages::STORAGE | BufferUsages::COPY_DST;
         let n = capacity as u64;
         ViewBuffers {
             size,
             capacity,
             stamp: 0,
-            hit: new_buffer(device, "nlst_hit", pixels * 16, storage),
-            info: new_buffer(device, "nlst_info", pixels * 16, storage),
-            // Zeroed at creation: stamp 0 is never a frame's.
-            owner: new_buffer(device, "nlst_owner", pixels * 8, storage),
+            pixels: pixels.unwrap_or_else(|| PixelBuffers::new(device, size.x as u64 * size.y as u64)),
             params: new_buffer(device, "nlst_params", n * TRACE_PARAMS_BYTES, written | BufferUsages::UNIFORM),
-            rects: new_buffer(device, "nlst_rects", n * 16, storage),
-            args: new_buffer(device, "nlst_args", n * 12, storage | BufferUsages::INDIRECT),
+            rects: new_buffer(device, "nlst_rects", n * 16, BufferUsages::STORAGE),
+            args: new_buffer(device, "nlst_args", n * 12, BufferUsages::STORAGE | BufferUsages::INDIRECT),
             count: new_buffer(device, "nlst_count", 16, BufferUsages::UNIFORM | BufferUsages::COPY_DST),
             materials: new_buffer(device, "nlst_materials", n * 48, written),
             composite: UniformBuffer::default(),
+            shadow_depth: UniformBuffer::default(),
             raster: RasterTargets::new(device, UVec2::ONE),
         }
     }
@@ -364,10 +417,8 @@ fn estimated_pixels(
     focal: f32,
     size: UVec2,
 ) -> f32 {
-    let m = o.world_from_object;
-    let scale = m.matrix3.x_axis.length().max(m.matrix3.y_axis.length()).max(m.matrix3.z_axis.length());
-    let r = 2.0 * radius * scale;
-    let depth = (Vec3::from(m.transform_point3a(Vec3::from(centre).into())) - eye).dot(forward);
+    let (centre, r) = world_sphere(o, (centre, radius));
+    let depth = (centre - eye).dot(forward);
     let pixels = (size.x as f32) * (size.y as f32);
     // Reaching the eye's plane (or not finite): the whole view.
     if depth.is_nan() || depth <= r {
@@ -375,6 +426,210 @@ fn estimated_pixels(
     }
     let r_px = r / depth * focal * 0.5 * size.y as f32;
     (std::f32::consts::PI * r_px * r_px).min(pixels)
+}
+
+/// Around an object as it may be deformed, world space: its rest hull's
+/// bounding sphere placed, the radius doubled for the deformation.
+fn world_sphere(o: &super::extract::ExtractedObject, (centre, radius): ([f32; 3], f32)) -> (Vec3, f32) {
+    let m = o.world_from_object;
+    let scale = m.matrix3.x_axis.length().max(m.matrix3.y_axis.length()).max(m.matrix3.z_axis.length());
+    (Vec3::from(m.transform_point3a(Vec3::from(centre).into())), 2.0 * radius * scale)
+}
+
+/// A view's rays as the tracer forms them (view_ray.wgsl), from the view's
+/// own matrices.
+struct ViewRays {
+    size: UVec2,
+    /// Where rays start: the eye (perspective), or the plane through it
+    /// across the view (orthographic).
+    eye: Vec3,
+    forward: Vec3,
+    right: Vec3,
+    up: Vec3,
+    projection: Mat4,
+    view_from_clip: Mat4,
+    clip_from_world: Mat4,
+    orthographic: bool,
+}
+
+impl ViewRays {
+    /// `None` for a view without pixels or an inverse projection.
+    fn of(view: &ExtractedView, jitter: Option<&TemporalJitter>) -> Option<Self> {
+        let size = UVec2::new(view.viewport.z, view.viewport.w);
+        // Jittered as Bevy jitters the view uniform (TAA), so the traced pixels
+        // sample where the meshes' do.
+        let mut projection = view.clip_from_view;
+        if let Some(jitter) = jitter {
+            jitter.jitter_projection(&mut projection, size.as_vec2());
+        }
+        let view_from_clip = projection.inverse();
+        if size.x == 0 || size.y == 0 || !view_from_clip.is_finite() {
+            return None;
+        }
+        let world_from_view = view.world_from_view.affine();
+        let clip_from_world = match (jitter, view.clip_from_world) {
+            (None, Some(m)) => m,
+            _ => projection * view.world_from_view.to_matrix().inverse(),
+        };
+        Some(ViewRays {
+            size,
+            eye: view.world_from_view.translation(),
+            forward: Vec3::from(-world_from_view.z_axis).normalize(),
+            right: Vec3::from(world_from_view.x_axis).normalize(),
+            up: Vec3::from(world_from_view.y_axis).normalize(),
+            projection,
+            view_from_clip,
+            clip_from_world,
+            // Bevy's test for an orthographic projection.
+            orthographic: projection.w_axis.w == 1.0,
+        })
+    }
+
+    /// The trace parameters of entry `k`, object `o`.
+    #[allow(clippy::too_many_arguments)]
+    fn params(
+        &self,
+        o: &super::extract::ExtractedObject,
+        c: &CachedObject,
+        k: usize,
+        settings: &nlst::trace::TraceSettings,
+        method: u32,
+        stamp: u32,
+        rasterised: bool,
+    ) -> GpuTraceParams {
+        let projection = self.projection;
+        let tan_half_fov = 1.0 / projection.y_axis.y;
+        // Orthographic pixels keep their width along the ray; a perspective
+        // pixel's grows with the angle.
+        let (pixel_angle, pixel_width) = if self.orthographic {
+            (0.0, 2.0 / (projection.y_axis.y * self.size.y as f32))
+        } else {
+            (2.0 * tan_half_fov.atan() / self.size.y as f32, 0.0)
+        };
+        let world_from_object = Mat4::from(o.world_from_object);
+        GpuTraceParams {
+            eye: self.eye.to_array(),
+            pixel_angle,
+            forward: self.forward.to_array(),
+            tan_half_fov,
+            right: self.right.to_array(),
+            aspect: projection.y_axis.y / projection.x_axis.x,
+            up: self.up.to_array(),
+            tolerance: settings.tolerance as f32,
+            size: self.size.to_array(),
+            max_steps: settings.max_steps,
+            max_substeps: settings.max_substeps,
+            hit_fraction: settings.hit_fraction as f32,
+            fold_det: settings.fold_det as f32,
+            object_size: o.object_size,
+            gradient_step: gpu_gradient_step(o.object_size as f64),
+            method,
+            step_factor: settings.step_factor as f32,
+            slot: k as u32,
+            bounds_slot: c.bounds_slot,
+            stamp,
+            orthographic: self.orthographic as u32,
+            pixel_width,
+            object_from_world: world_from_object.inverse().to_cols_array(),
+            world_from_object: world_from_object.to_cols_array(),
+            clip_from_world: self.clip_from_world.to_cols_array(),
+            view_from_clip: self.view_from_clip.to_cols_array(),
+            eye_object: nlst::gpu::eye_in_object_space(
+                self.eye.to_array(),
+                &nlst::glam::DAffine3::from_cols_array(&o.world_from_object.to_cols_array().map(f64::from)),
+            ),
+            raster_starts: rasterised as u32,
+            clip_from_view: projection.to_cols_array(),
+        }
+    }
+}
+
+/// What every view's preparation shares.
+struct TraceContext<'a> {
+    device: &'a RenderDevice,
+    queue: &'a RenderQueue,
+    pipeline_cache: &'a PipelineCache,
+    pipelines: &'a NlstPipelines,
+    bounds: &'a Buffer,
+}
+
+/// Writes a view's trace parameters and makes its trace's bind groups.
+/// `rasterised`: per object, whether its start points are rasterised (its
+/// hull's triangles go with it).
+fn view_traces(
+    cx: &TraceContext,
+    entry: &mut ViewBuffers,
+    traced: &[(&super::extract::ExtractedObject, &CachedObject)],
+    tracers: Vec<Tracer>,
+    rasterised: Vec<bool>,
+    params: &[u32],
+) -> ViewTraces {
+    let (device, pipeline_cache, pipelines) = (cx.device, cx.pipeline_cache, cx.pipelines);
+    cx.queue.write_buffer(&entry.params, 0, &u32_bytes(params));
+    cx.queue.write_buffer(&entry.count, 0, &u32_bytes(&[traced.len() as u32, 0, 0, 0]));
+    let params_entry = BufferBinding { buffer: &entry.params, offset: 0, size: NonZeroU64::new(TRACE_PARAMS_BYTES) };
+    let layout = |l: &BindGroupLayoutDescriptor| pipeline_cache.get_bind_group_layout(l);
+    let rects_bind_group = device.create_bind_group(
+        "nlst_rects",
+        &layout(&pipelines.rects_layout),
+        &BindGroupEntries::sequential((
+            entry.params.as_entire_binding(),
+            cx.bounds.as_entire_binding(),
+            entry.rects.as_entire_binding(),
+            entry.args.as_entire_binding(),
+            entry.count.as_entire_binding(),
+        )),
+    );
+    let trace_bind_group = device.create_bind_group(
+        "nlst_trace",
+        &layout(&pipelines.trace_layout),
+        &BindGroupEntries::sequential((
+            params_entry.clone(),
+            entry.pixels.hit.as_entire_binding(),
+            entry.pixels.info.as_entire_binding(),
+            entry.pixels.owner.as_entire_binding(),
+            entry.rects.as_entire_binding(),
+        )),
+    );
+    let objects: Vec<_> = traced
+        .iter()
+        .zip(tracers.into_iter().zip(rasterised))
+        .map(|((_, c), (tracer, rasterised))| (c.bind_group.clone(), tracer, rasterised.then(|| c.raster.clone())))
+        .collect();
+    // The raster's images at the view's size only once the view rasterises.
+    if objects.iter().any(|(_, _, raster)| raster.is_some()) && entry.raster.size != entry.size {
+        entry.raster = RasterTargets::new(device, entry.size);
+    }
+    let starts_bind_group = entry.raster.starts_bind_group(device, &layout(&pipelines.raster.starts_layout));
+    let raster = RasterView {
+        params: device.create_bind_group(
+            "nlst_raster_params",
+            &layout(&pipelines.raster.params_layout),
+            &BindGroupEntries::single(params_entry),
+        ),
+        behind: entry.raster.behind_bind_group(device, &layout(&pipelines.raster.behind_layout)),
+        list: entry.raster.list_bind_group(device, &layout(&pipelines.raster.list_layout)),
+    };
+    ViewTraces {
+        objects,
+        starts_bind_group,
+        raster,
+        raster_targets: entry.raster.clone(),
+        rects_bind_group,
+        trace_bind_group,
+        args: entry.args.clone(),
+    }
+}
+
+/// The trace settings, the defaults where the user's are invalid.
+fn trace_settings(objects: &ExtractedSdfObjects) -> nlst::trace::TraceSettings {
+    match objects.settings.trace_settings() {
+        Ok(s) => s,
+        Err(e) => {
+            warn_once!("bevy_nlst: invalid NlstSettings ({e}); using the defaults");
+            nlst::trace::TraceSettings::default()
+        }
+    }
 }
 
 /// What `prepare_views` reads of each view.
@@ -397,6 +652,7 @@ pub(crate) fn prepare_views(
     cache: Res<GpuObjectCache>,
     bounds: Res<ObjectBounds>,
     mut buffers: ResMut<ViewBufferCache>,
+    shadow_buffers: Res<ShadowBufferCache>,
     device: Res<RenderDevice>,
     queue: Res<RenderQueue>,
     pipelines: Option<ResMut<NlstPipelines>>,
@@ -414,13 +670,7 @@ pub(crate) fn prepare_views(
     };
     let method = trace_method::of(objects.settings.method.core()).unwrap_or(trace_method::NLST);
     buffers.0.retain(|e, _| views.contains(*e));
-    let settings = match objects.settings.trace_settings() {
-        Ok(s) => s,
-        Err(e) => {
-            warn_once!("bevy_nlst: invalid NlstSettings ({e}); using the defaults");
-            nlst::trace::TraceSettings::default()
-        }
-    };
+    let settings = trace_settings(&objects);
     let ready: Vec<(&super::extract::ExtractedObject, &CachedObject)> =
         objects.objects.iter().filter_map(|o| cache.0.get(&o.entity).filter(|c| c.ready).map(|c| (o, c))).collect();
     let mut traced = Vec::with_capacity(ready.len());
@@ -432,46 +682,23 @@ pub(crate) fn prepare_views(
             Some(seen) => traced.extend(ready.iter().filter(|(o, _)| seen.binary_search(&o.entity).is_ok())),
             None => traced.extend(ready.iter()),
         }
-        let size = UVec2::new(view.viewport.z, view.viewport.w);
-        // Jittered as Bevy jitters the view uniform (TAA), so the traced pixels
-        // sample where the meshes' do.
-        let mut projection = view.clip_from_view;
-        if let Some(jitter) = jitter {
-            jitter.jitter_projection(&mut projection, size.as_vec2());
-        }
-        let view_from_clip = projection.inverse();
-        if size.x == 0 || size.y == 0 || traced.is_empty() || !view_from_clip.is_finite() {
+        let rays = ViewRays::of(view, jitter);
+        let Some(rays) = rays.filter(|_| !traced.is_empty()) else {
             commands.entity(view_entity).remove::<NlstViewPasses>();
             continue;
-        }
+        };
+        let size = rays.size;
         traces += traced.len();
         let count = traced.len() as u32;
-        let entry =
-            buffers.0.entry(view_entity).or_insert_with(|| ViewBuffers::new(&device, size, count.next_power_of_two()));
+        let entry = buffers
+            .0
+            .entry(view_entity)
+            .or_insert_with(|| ViewBuffers::new(&device, size, count.next_power_of_two(), None));
         if entry.size != size || entry.capacity < count {
             let capacity = count.next_power_of_two().max(entry.capacity);
-            *entry = ViewBuffers::new(&device, size, capacity);
+            *entry = ViewBuffers::new(&device, size, capacity, None);
         }
         entry.stamp = entry.stamp.wrapping_add(1).max(1);
-        let world_from_view = view.world_from_view.affine();
-        let forward = Vec3::from(-world_from_view.z_axis).normalize();
-        let right = Vec3::from(world_from_view.x_axis).normalize();
-        let up = Vec3::from(world_from_view.y_axis).normalize();
-        let eye = view.world_from_view.translation();
-        let tan_half_fov = 1.0 / projection.y_axis.y;
-        let aspect = projection.y_axis.y / projection.x_axis.x;
-        // Bevy's test for an orthographic projection. Its pixels keep their
-        // width along the ray; a perspective pixel's grows with the angle.
-        let orthographic = projection.w_axis.w == 1.0;
-        let (pixel_angle, pixel_width) = if orthographic {
-            (0.0, 2.0 / (projection.y_axis.y * size.y as f32))
-        } else {
-            (2.0 * tan_half_fov.atan() / size.y as f32, 0.0)
-        };
-        let clip_from_world = match (jitter, view.clip_from_world) {
-            (None, Some(m)) => m,
-            _ => projection * view.world_from_view.to_matrix().inverse(),
-        };
         let (specialise, limit) = (objects.settings.specialise_programs, objects.settings.max_specialised_programs);
         let tracers: Vec<Tracer> = traced
             .iter()
@@ -484,11 +711,12 @@ pub(crate) fn prepare_views(
         // pipelines and the tracer without the walk have compiled (until then
         // the tracer walks the hull).
         let rasterise = objects.settings.rasterise_starts
-            && !orthographic
+            && !rays.orthographic
             && method == trace_method::NLST
             && pipelines.raster.ready(&pipeline_cache).is_some();
         // Large enough on screen for the raster to pay (only speed depends on it).
         let min_pixels = objects.settings.rasterise_starts_min_pixels as f32;
+        let focal = rays.projection.y_axis.y;
         let rasterised: Vec<bool> = traced
             .iter()
             .zip(&tracers)
@@ -496,57 +724,20 @@ pub(crate) fn prepare_views(
                 rasterise
                     && c.kinds != 0
                     && tracer.decided.is_some_and(|id| pipeline_cache.get_compute_pipeline(id).is_some())
-                    && estimated_pixels(o, c.rest_sphere, eye, forward, projection.y_axis.y, size) >= min_pixels
+                    && estimated_pixels(o, c.rest_sphere, rays.eye, rays.forward, focal, size) >= min_pixels
             })
             .collect();
         let mut params: Vec<u32> = Vec::with_capacity(traced.len() * (TRACE_PARAMS_BYTES / 4) as usize);
         let mut materials: Vec<f32> = Vec::with_capacity(traced.len() * 12);
         for (k, (o, c)) in traced.iter().enumerate() {
-            let world_from_object = Mat4::from(o.world_from_object);
-            let p = GpuTraceParams {
-                eye: eye.to_array(),
-                pixel_angle,
-                forward: forward.to_array(),
-                tan_half_fov,
-                right: right.to_array(),
-                aspect,
-                up: up.to_array(),
-                tolerance: settings.tolerance as f32,
-                size: size.to_array(),
-                max_steps: settings.max_steps,
-                max_substeps: settings.max_substeps,
-                hit_fraction: settings.hit_fraction as f32,
-                fold_det: settings.fold_det as f32,
-                object_size: o.object_size,
-                gradient_step: gpu_gradient_step(o.object_size as f64),
-                method,
-                step_factor: settings.step_factor as f32,
-                slot: k as u32,
-                bounds_slot: c.bounds_slot,
-                stamp: entry.stamp,
-                orthographic: orthographic as u32,
-                pixel_width,
-                object_from_world: world_from_object.inverse().to_cols_array(),
-                world_from_object: world_from_object.to_cols_array(),
-                clip_from_world: clip_from_world.to_cols_array(),
-                view_from_clip: view_from_clip.to_cols_array(),
-                eye_object: nlst::gpu::eye_in_object_space(
-                    eye.to_array(),
-                    &nlst::glam::DAffine3::from_cols_array(&o.world_from_object.to_cols_array().map(f64::from)),
-                ),
-                raster_starts: rasterised[k] as u32,
-                clip_from_view: projection.to_cols_array(),
-            };
-            params.extend(p.to_words());
+            params.extend(rays.params(o, c, k, &settings, method, entry.stamp, rasterised[k]).to_words());
             // `CompositeMaterial` of composite.wgsl: base colour, emissive, (roughness, metallic, unlit, 0).
             let m = &o.material;
             materials.extend(m.base_color.to_linear().to_f32_array());
             materials.extend(m.emissive.to_f32_array());
             materials.extend([m.perceptual_roughness, m.metallic, m.unlit as u32 as f32, 0.0]);
         }
-        queue.write_buffer(&entry.params, 0, &u32_bytes(&params));
         queue.write_buffer(&entry.materials, 0, &f32_bytes(&materials));
-        queue.write_buffer(&entry.count, 0, &u32_bytes(&[count, 0, 0, 0]));
         let debug = match objects.settings.debug_view {
             NlstDebugView::None | NlstDebugView::OnTop => 0,
             NlstDebugView::Normals => 1,
@@ -558,15 +749,15 @@ pub(crate) fn prepare_views(
             *slot = *light;
         }
         entry.composite.set(CompositeUniform {
-            clip_from_world,
-            view_from_clip,
-            eye,
+            clip_from_world: rays.clip_from_world,
+            view_from_clip: rays.view_from_clip,
+            eye: rays.eye,
             exposure: camera.exposure,
-            forward,
-            orthographic: orthographic as u32,
-            right,
+            forward: rays.forward,
+            orthographic: rays.orthographic as u32,
+            right: rays.right,
             max_steps: settings.max_steps as f32,
-            up,
+            up: rays.up,
             _pad0: 0,
             ambient: objects.ambient,
             size,
@@ -591,82 +782,180 @@ pub(crate) fn prepare_views(
         let (lut_view, lut_sampler) =
             get_lut_bindings(&gpu_images, &luts, tonemapping.unwrap_or(&Tonemapping::None), &fallback_image);
         let composite_pipeline = specializer.specialize(&pipeline_cache, &pipelines, key);
-        let params_entry =
-            BufferBinding { buffer: &entry.params, offset: 0, size: NonZeroU64::new(TRACE_PARAMS_BYTES) };
-        let rects_bind_group = device.create_bind_group(
-            "nlst_rects",
-            &pipeline_cache.get_bind_group_layout(&pipelines.rects_layout),
-            &BindGroupEntries::sequential((
-                entry.params.as_entire_binding(),
-                bounds_buffer.as_entire_binding(),
-                entry.rects.as_entire_binding(),
-                entry.args.as_entire_binding(),
-                entry.count.as_entire_binding(),
-            )),
-        );
-        let trace_bind_group = device.create_bind_group(
-            "nlst_trace",
-            &pipeline_cache.get_bind_group_layout(&pipelines.trace_layout),
-            &BindGroupEntries::sequential((
-                params_entry.clone(),
-                entry.hit.as_entire_binding(),
-                entry.info.as_entire_binding(),
-                entry.owner.as_entire_binding(),
-                entry.rects.as_entire_binding(),
-            )),
-        );
         let composite_bind_group = device.create_bind_group(
             "nlst_composite",
             &pipeline_cache.get_bind_group_layout(&pipelines.composite_layout),
             &BindGroupEntries::sequential((
                 composite_binding,
-                entry.hit.as_entire_binding(),
-                entry.info.as_entire_binding(),
-                entry.owner.as_entire_binding(),
+                entry.pixels.hit.as_entire_binding(),
+                entry.pixels.info.as_entire_binding(),
+                entry.pixels.owner.as_entire_binding(),
                 entry.materials.as_entire_binding(),
                 lut_view,
                 lut_sampler,
                 view_uniform.clone(),
             )),
         );
-        let view_traces: Vec<_> = traced
-            .iter()
-            .zip(tracers.into_iter().zip(rasterised))
-            .map(|((_, c), (tracer, rasterised))| (c.bind_group.clone(), tracer, rasterised.then(|| c.raster.clone())))
-            .collect();
-        // The raster's images at the view's size only once the view rasterises.
-        if view_traces.iter().any(|(_, _, raster)| raster.is_some()) && entry.raster.size != size {
-            entry.raster = RasterTargets::new(&device, size);
-        }
-        let layout = |l: &BindGroupLayoutDescriptor| pipeline_cache.get_bind_group_layout(l);
-        let starts_bind_group = entry.raster.starts_bind_group(&device, &layout(&pipelines.raster.starts_layout));
-        let raster = RasterView {
-            params: device.create_bind_group(
-                "nlst_raster_params",
-                &layout(&pipelines.raster.params_layout),
-                &BindGroupEntries::single(params_entry.clone()),
-            ),
-            behind: entry.raster.behind_bind_group(&device, &layout(&pipelines.raster.behind_layout)),
-            list: entry.raster.list_bind_group(&device, &layout(&pipelines.raster.list_layout)),
+        let cx = TraceContext {
+            device: &device,
+            queue: &queue,
+            pipeline_cache: &pipeline_cache,
+            pipelines: &pipelines,
+            bounds: bounds_buffer,
         };
+        let traces = view_traces(&cx, entry, &traced, tracers, rasterised, &params);
         time.add_specialised(std::mem::take(&mut pipelines.specialised_in_use));
-        time.add_rasterised(view_traces.iter().filter(|(_, _, raster)| raster.is_some()).count());
-        commands.entity(view_entity).insert(NlstViewPasses {
-            objects: view_traces,
-            starts_bind_group,
-            raster,
-            raster_targets: entry.raster.clone(),
-            composite_pipeline,
-            rects_bind_group,
-            trace_bind_group,
-            composite_bind_group,
-            args: entry.args.clone(),
-        });
+        time.add_rasterised(traces.objects.iter().filter(|(_, _, raster)| raster.is_some()).count());
+        commands.entity(view_entity).insert(NlstViewPasses { traces, composite_pipeline, composite_bind_group });
     }
     time.add_traces(traces);
-    let views = buffers.0.values().map(ViewBuffers::memory);
+    let views = buffers.0.values().map(|b| b.memory(true));
+    let shadow_views = shadow_buffers.views.values().map(|b| b.memory(false));
+    let shadow_pixels = shadow_buffers.pixels.iter().map(|p| (3, p.bytes()));
     let objects = cache.0.values().map(|c| (OBJECT_BUFFERS, c.bytes));
     let shared = (1, bounds_buffer.size());
-    let (count, bytes) = views.chain(objects).chain([shared]).fold((0, 0), |(n, b), (m, c)| (n + m, b + c));
+    let (count, bytes) = views
+        .chain(shadow_views)
+        .chain(shadow_pixels)
+        .chain(objects)
+        .chain([shared])
+        .fold((0, 0), |(n, b), (m, c)| (n + m, b + c));
     time.set_gpu_memory(count, bytes);
+}
+
+/// Every shadow view's trace of the objects that cast shadows into it: its
+/// rays from the view's own matrices (orthographic for a directional light's
+/// cascade, perspective for point and spot lights), the hull walked (no
+/// raster), the hits' depth written into the shadow map by the shadow passes.
+/// A directional light's rays start behind the objects nearest the light, as
+/// Bevy draws the meshes there without clipping their depth.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn prepare_shadow_views(
+    mut commands: Commands,
+    views: Query<(Entity, &ExtractedView, Option<&RenderLayers>), With<ShadowView>>,
+    objects: Res<ExtractedSdfObjects>,
+    cache: Res<GpuObjectCache>,
+    bounds: Res<ObjectBounds>,
+    mut buffers: ResMut<ShadowBufferCache>,
+    device: Res<RenderDevice>,
+    queue: Res<RenderQueue>,
+    pipelines: Option<ResMut<NlstPipelines>>,
+    mut pipeline_cache: ResMut<PipelineCache>,
+    time: Res<RenderCpuTime>,
+) {
+    let _timed = time.scope();
+    let (Some(mut pipelines), Some(bounds_buffer)) = (pipelines, bounds.buffer.as_ref()) else { return };
+    let buffers = &mut *buffers;
+    buffers.views.retain(|e, _| views.contains(*e));
+    let casting: Vec<(&super::extract::ExtractedObject, &CachedObject)> = objects
+        .objects
+        .iter()
+        .filter(|o| o.casts_shadows)
+        .filter_map(|o| cache.0.get(&o.entity).filter(|c| c.ready).map(|c| (o, c)))
+        .collect();
+    if casting.is_empty() || !objects.settings.cast_shadows {
+        for (entity, ..) in &views {
+            commands.entity(entity).remove::<NlstShadowPasses>();
+        }
+        return;
+    }
+    // One set of per-pixel outputs, as large as the largest shadow view.
+    let most = views.iter().map(|(_, v, _)| v.viewport.z as u64 * v.viewport.w as u64).max().unwrap_or(0);
+    if buffers.pixels.as_ref().is_none_or(|p| p.pixels < most) {
+        buffers.pixels = Some(PixelBuffers::new(&device, most));
+        // Views made with the old ones hold them: make them anew.
+        buffers.views.clear();
+    }
+    let Some(pixels) = buffers.pixels.clone() else { return };
+    let method = trace_method::of(objects.settings.method.core()).unwrap_or(trace_method::NLST);
+    let settings = trace_settings(&objects);
+    let (specialise, limit) = (objects.settings.specialise_programs, objects.settings.max_specialised_programs);
+    let mut traced = Vec::with_capacity(casting.len());
+    let mut traces = 0;
+    for (view_entity, view, layers) in &views {
+        // The objects in the light's render layers.
+        traced.clear();
+        let layers = layers.cloned().unwrap_or_default();
+        traced.extend(casting.iter().filter(|(o, _)| o.layers.intersects(&layers)));
+        let Some(mut rays) = ViewRays::of(view, None).filter(|_| !traced.is_empty()) else {
+            commands.entity(view_entity).remove::<NlstShadowPasses>();
+            continue;
+        };
+        if rays.orthographic {
+            // Rays from behind every object's near side, not the near plane.
+            let near = -(rays.view_from_clip * Vec4::new(0.0, 0.0, 1.0, 1.0)).z;
+            let behind = traced
+                .iter()
+                .map(|(o, c)| {
+                    let (centre, r) = world_sphere(o, c.rest_sphere);
+                    near - (centre - rays.eye).dot(rays.forward) + 2.0 * r
+                })
+                .fold(0.0f32, f32::max);
+            if behind.is_finite() {
+                rays.eye -= rays.forward * behind;
+            }
+        }
+        traces += traced.len();
+        let count = traced.len() as u32;
+        let entry = buffers
+            .views
+            .entry(view_entity)
+            .or_insert_with(|| ViewBuffers::new(&device, rays.size, count.next_power_of_two(), Some(pixels.clone())));
+        if entry.size != rays.size || entry.capacity < count {
+            let capacity = count.next_power_of_two().max(entry.capacity);
+            *entry = ViewBuffers::new(&device, rays.size, capacity, Some(pixels.clone()));
+        }
+        buffers.stamp = buffers.stamp.wrapping_add(1).max(1);
+        entry.stamp = buffers.stamp;
+        let tracers: Vec<Tracer> = traced
+            .iter()
+            .map(|(_, c)| {
+                let program = specialise.then_some((&c.program, limit));
+                pipelines.trace_for(method, c.kinds, program, &mut pipeline_cache)
+            })
+            .collect();
+        let mut params: Vec<u32> = Vec::with_capacity(traced.len() * (TRACE_PARAMS_BYTES / 4) as usize);
+        for (k, (o, c)) in traced.iter().enumerate() {
+            params.extend(rays.params(o, c, k, &settings, method, entry.stamp, false).to_words());
+        }
+        entry.shadow_depth.set(ShadowDepthUniform {
+            clip_from_world: rays.clip_from_world,
+            view_from_clip: rays.view_from_clip,
+            eye: rays.eye,
+            orthographic: rays.orthographic as u32,
+            forward: rays.forward,
+            stamp: entry.stamp,
+            right: rays.right,
+            _pad0: 0,
+            up: rays.up,
+            _pad1: 0,
+            size: rays.size,
+            _pad2: UVec2::ZERO,
+        });
+        entry.shadow_depth.write_buffer(&device, &queue);
+        let Some(uniform) = entry.shadow_depth.binding() else { continue };
+        let depth_bind_group = device.create_bind_group(
+            "nlst_shadow_depth",
+            &pipeline_cache.get_bind_group_layout(&pipelines.shadow_depth_layout),
+            &BindGroupEntries::sequential((
+                uniform,
+                entry.pixels.hit.as_entire_binding(),
+                entry.pixels.info.as_entire_binding(),
+                entry.pixels.owner.as_entire_binding(),
+            )),
+        );
+        let cx = TraceContext {
+            device: &device,
+            queue: &queue,
+            pipeline_cache: &pipeline_cache,
+            pipelines: &pipelines,
+            bounds: bounds_buffer,
+        };
+        let rasterised = vec![false; traced.len()];
+        let traces = view_traces(&cx, entry, &traced, tracers, rasterised, &params);
+        // Counted for camera views only.
+        pipelines.specialised_in_use = 0;
+        commands.entity(view_entity).insert(NlstShadowPasses { traces, depth_bind_group });
+    }
+    time.add_shadow_traces(traces);
 }

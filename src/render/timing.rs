@@ -22,6 +22,10 @@ pub(crate) struct RenderFrame {
     pub specialised_traces: usize,
     /// Of these, the traces whose start points came from the rasterised hull.
     pub rasterised_traces: usize,
+    /// Object traces queued into shadow maps (each casting object once per
+    /// shadow view: a directional light's cascade, a point light's cube face,
+    /// a spot light).
+    pub shadow_traces: usize,
     /// GPU buffers the plugin holds, and their bytes (objects and views).
     pub gpu_buffers: usize,
     /// Bytes of [`Self::gpu_buffers`].
@@ -59,6 +63,11 @@ impl RenderCpuTime {
         self.0.lock().unwrap_or_else(|e| e.into_inner())[0].traces += traces;
     }
 
+    /// Counts object traces into shadow maps queued this frame.
+    pub fn add_shadow_traces(&self, traces: usize) {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())[0].shadow_traces += traces;
+    }
+
     /// Records the GPU buffers the plugin holds this frame.
     pub fn set_gpu_memory(&self, buffers: usize, bytes: u64) {
         let mut t = self.0.lock().unwrap_or_else(|e| e.into_inner());
@@ -84,6 +93,7 @@ pub(crate) fn read_render_cpu_time(time: Res<RenderCpuTime>, mut diagnostics: Re
     diagnostics.traces = last.traces;
     diagnostics.specialised_traces = last.specialised_traces;
     diagnostics.rasterised_traces = last.rasterised_traces;
+    diagnostics.shadow_traces = last.shadow_traces;
     diagnostics.gpu_buffers = last.gpu_buffers;
     diagnostics.gpu_bytes = last.gpu_bytes;
 }
