@@ -42,12 +42,14 @@ pub const RASTER_LIST: &str = include_str!("../shaders/raster_list.wgsl");
 /// (`nlst::trace::inverse`).
 pub const INVERSE: &str = include_str!("../shaders/inverse.wgsl");
 
-/// `composite.wgsl`: colour and depth of one object into the view (needs only
-/// the generated definitions).
+/// `composite.wgsl`: which traced pixel each fragment of a view shows, where,
+/// with which normal, depth and material (needs the generated definitions and
+/// `view_ray.wgsl`).
 pub const COMPOSITE: &str = include_str!("../shaders/composite.wgsl");
-/// `composite_output.wgsl`: the composite's colour to the view's target
-/// (Bevy's tonemapping and debanding in LDR views).
-pub const COMPOSITE_OUTPUT: &str = include_str!("../shaders/composite_output.wgsl");
+/// `composite_lighting.wgsl`: the composite's fragment entry point, lit by
+/// Bevy's PBR functions with the view's bindings (Bevy's shader imports: it
+/// compiles in Bevy's pipeline cache only).
+pub const COMPOSITE_LIGHTING: &str = include_str!("../shaders/composite_lighting.wgsl");
 
 /// `shadow_depth.wgsl`: traced hits' depth into one of Bevy's shadow maps
 /// (needs the generated definitions and `view_ray.wgsl`).
@@ -327,24 +329,25 @@ pub fn rects_shader() -> String {
     source
 }
 
-/// The composite shader in plain WGSL (colour written as it is, as for an HDR
-/// view).
+/// The composite's own part in plain WGSL (for naga: no fragment entry
+/// point, which is Bevy's lighting): the generated definitions,
+/// `view_ray.wgsl`, then `composite.wgsl`.
 pub fn composite_shader() -> String {
-    without_directives(&composite_shader_with_directives())
-}
-
-/// The composite shader for the plugin's pipelines: `composite_output.wgsl`
-/// first (its Bevy imports, under `TONEMAP_IN_SHADER`, head the file), then the
-/// generated definitions and `composite.wgsl`.
-pub fn composite_shader_with_directives() -> String {
-    let mut source = String::from("// ---- composite_output.wgsl ----\n");
-    source.push_str(COMPOSITE_OUTPUT);
-    source.push('\n');
-    source.push_str(&nlst::gpu::wgsl_definitions_all());
+    let mut source = nlst::gpu::wgsl_definitions_all();
     source.push_str("\n// ---- view_ray.wgsl ----\n");
     source.push_str(VIEW_RAY);
     source.push_str("\n// ---- composite.wgsl ----\n");
     source.push_str(COMPOSITE);
+    source
+}
+
+/// The composite shader for the plugin's pipelines: `composite_lighting.wgsl`
+/// first (its Bevy imports head the file), then [`composite_shader`].
+pub fn composite_shader_with_lighting() -> String {
+    let mut source = String::from("// ---- composite_lighting.wgsl ----\n");
+    source.push_str(COMPOSITE_LIGHTING);
+    source.push('\n');
+    source.push_str(&composite_shader());
     source
 }
 

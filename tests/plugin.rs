@@ -1010,37 +1010,13 @@ enum ShadowLight {
     Spot,
 }
 
-/// A mirror scene for shadows: an SDF sphere (x > 0) and a mesh sphere of
-/// the same size (x < 0), both unlit red, above a lit grey mesh floor, under a
-/// light with shadows whose direction or place has no x component, seen by a
-/// camera on the plane x = 0. Without ambient light the floor is black where
-/// a sphere shadows it. `sdf_casts`: false gives the SDF `NotShadowCaster`.
-fn shadow_scene(light: ShadowLight, sdf_casts: bool) -> (Image, NlstDiagnostics) {
-    use bevy::light::{CascadeShadowConfigBuilder, DirectionalLightShadowMap, NotShadowCaster, PointLightShadowMap};
-    const W: u32 = 128;
-    const H: u32 = 96;
-    let mut app = headless_app();
-    app.world_mut().insert_resource(GlobalAmbientLight { brightness: 0.0, ..default() });
+/// A light with shadows whose direction or place has no x component (a
+/// directional light's one cascade, a point light, a spot light), with small
+/// shadow maps.
+fn spawn_shadow_light(app: &mut App, light: ShadowLight) {
+    use bevy::light::{CascadeShadowConfigBuilder, DirectionalLightShadowMap, PointLightShadowMap};
     app.world_mut().insert_resource(DirectionalLightShadowMap { size: 512 });
     app.world_mut().insert_resource(PointLightShadowMap { size: 256 });
-    let red = Color::srgb(1.0, 0.0, 0.0);
-    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.6)).unwrap());
-    let sphere = app.world_mut().spawn((SdfShape(sdf), unlit_sdf(red), Transform::from_xyz(1.3, 0.0, 0.0))).id();
-    if !sdf_casts {
-        app.world_mut().entity_mut(sphere).insert(NotShadowCaster);
-    }
-    let mut materials = app.world_mut().resource_mut::<Assets<StandardMaterial>>();
-    let unlit_red = materials.add(StandardMaterial { base_color: red, unlit: true, ..default() });
-    let grey = materials.add(StandardMaterial {
-        base_color: Color::srgb(0.7, 0.7, 0.7),
-        perceptual_roughness: 1.0,
-        ..default()
-    });
-    let mut meshes = app.world_mut().resource_mut::<Assets<Mesh>>();
-    let ball = meshes.add(Sphere::new(0.6).mesh().uv(128, 64));
-    let floor = meshes.add(Plane3d::default().mesh().size(10.0, 10.0));
-    app.world_mut().spawn((Mesh3d(ball), MeshMaterial3d(unlit_red), Transform::from_xyz(-1.3, 0.0, 0.0)));
-    app.world_mut().spawn((Mesh3d(floor), MeshMaterial3d(grey), Transform::from_xyz(0.0, -0.9, 0.0)));
     match light {
         ShadowLight::Directional => {
             app.world_mut().spawn((
@@ -1069,6 +1045,38 @@ fn shadow_scene(light: ShadowLight, sdf_casts: bool) -> (Image, NlstDiagnostics)
             ));
         }
     }
+}
+
+/// A mirror scene for shadows: an SDF sphere (x > 0) and a mesh sphere of
+/// the same size (x < 0), both unlit red, above a lit grey mesh floor, under a
+/// light with shadows whose direction or place has no x component, seen by a
+/// camera on the plane x = 0. Without ambient light the floor is black where
+/// a sphere shadows it. `sdf_casts`: false gives the SDF `NotShadowCaster`.
+fn shadow_scene(light: ShadowLight, sdf_casts: bool) -> (Image, NlstDiagnostics) {
+    use bevy::light::NotShadowCaster;
+    const W: u32 = 128;
+    const H: u32 = 96;
+    let mut app = headless_app();
+    app.world_mut().insert_resource(GlobalAmbientLight { brightness: 0.0, ..default() });
+    let red = Color::srgb(1.0, 0.0, 0.0);
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.6)).unwrap());
+    let sphere = app.world_mut().spawn((SdfShape(sdf), unlit_sdf(red), Transform::from_xyz(1.3, 0.0, 0.0))).id();
+    if !sdf_casts {
+        app.world_mut().entity_mut(sphere).insert(NotShadowCaster);
+    }
+    let mut materials = app.world_mut().resource_mut::<Assets<StandardMaterial>>();
+    let unlit_red = materials.add(StandardMaterial { base_color: red, unlit: true, ..default() });
+    let grey = materials.add(StandardMaterial {
+        base_color: Color::srgb(0.7, 0.7, 0.7),
+        perceptual_roughness: 1.0,
+        ..default()
+    });
+    let mut meshes = app.world_mut().resource_mut::<Assets<Mesh>>();
+    let ball = meshes.add(Sphere::new(0.6).mesh().uv(128, 64));
+    let floor = meshes.add(Plane3d::default().mesh().size(10.0, 10.0));
+    app.world_mut().spawn((Mesh3d(ball), MeshMaterial3d(unlit_red), Transform::from_xyz(-1.3, 0.0, 0.0)));
+    app.world_mut().spawn((Mesh3d(floor), MeshMaterial3d(grey), Transform::from_xyz(0.0, -0.9, 0.0)));
+    spawn_shadow_light(&mut app, light);
     let (_, image) = spawn_camera(
         &mut app,
         W,
@@ -1150,5 +1158,115 @@ fn sdf_objects_cast_shadows_onto_meshes_as_meshes_do() {
         assert_eq!(diagnostics.shadow_traces, 0, "a NotShadowCaster is not traced into shadow maps");
         assert!(mesh_shadow > 150, "the mesh sphere still casts ({mesh_shadow} pixels)");
         assert!(control < 0.99, "without the SDF's shadow the check must fail ({:.2}%)", 100.0 * control);
+    }
+}
+
+/// What shadows the SDF box in [`receiving_scene`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Caster {
+    Mesh,
+    Sdf,
+}
+
+/// A mirror scene for receiving shadows: a lit grey SDF box (x > 0) and a
+/// mesh box of the same size and material (x < 0), each with a sphere above
+/// it (the mesh box's a mesh, the SDF box's `caster`), all under a light
+/// with shadows whose direction or place has no x component. `receives`:
+/// false gives the SDF box `NotShadowReceiver`.
+fn receiving_scene(light: ShadowLight, caster: Caster, receives: bool) -> Image {
+    use bevy::light::NotShadowReceiver;
+    const N: u32 = 128;
+    let mut app = headless_app();
+    app.world_mut().insert_resource(GlobalAmbientLight { brightness: 100.0, ..default() });
+    let (grey, red) = (Color::srgb(0.7, 0.7, 0.7), Color::srgb(1.0, 0.0, 0.0));
+    let half = Vec3::new(1.1, 0.15, 1.1);
+    let mut sdfs = app.world_mut().resource_mut::<Assets<Sdf>>();
+    let slab = sdfs.add(Sdf::new(SdfNode::cuboid(half.as_dvec3())).unwrap());
+    let ball = sdfs.add(Sdf::new(SdfNode::sphere(0.45)).unwrap());
+    let sdf_box = app
+        .world_mut()
+        .spawn((
+            SdfShape(slab),
+            SdfMaterial { base_color: grey, perceptual_roughness: 1.0, ..default() },
+            Transform::from_xyz(1.3, -0.6, 0.0),
+        ))
+        .id();
+    if !receives {
+        app.world_mut().entity_mut(sdf_box).insert(NotShadowReceiver);
+    }
+    let mut materials = app.world_mut().resource_mut::<Assets<StandardMaterial>>();
+    let unlit_red = materials.add(StandardMaterial { base_color: red, unlit: true, ..default() });
+    let lit_grey = materials.add(StandardMaterial { base_color: grey, perceptual_roughness: 1.0, ..default() });
+    let mut meshes = app.world_mut().resource_mut::<Assets<Mesh>>();
+    let mesh_ball = meshes.add(Sphere::new(0.45).mesh().uv(128, 64));
+    let mesh_box = meshes.add(Cuboid::from_size(2.0 * half));
+    app.world_mut().spawn((Mesh3d(mesh_box), MeshMaterial3d(lit_grey), Transform::from_xyz(-1.3, -0.6, 0.0)));
+    app.world_mut().spawn((
+        Mesh3d(mesh_ball.clone()),
+        MeshMaterial3d(unlit_red.clone()),
+        Transform::from_xyz(-1.3, 0.3, 0.0),
+    ));
+    match caster {
+        Caster::Mesh => {
+            app.world_mut().spawn((Mesh3d(mesh_ball), MeshMaterial3d(unlit_red), Transform::from_xyz(1.3, 0.3, 0.0)));
+        }
+        Caster::Sdf => {
+            app.world_mut().spawn((SdfShape(ball), unlit_sdf(red), Transform::from_xyz(1.3, 0.3, 0.0)));
+        }
+    }
+    spawn_shadow_light(&mut app, light);
+    let (_, image) = spawn_camera(
+        &mut app,
+        N,
+        N,
+        Vec3::new(0.0, 2.4, 3.0),
+        Vec3::new(0.0, -0.6, 0.0),
+        TextureFormat::Rgba8UnormSrgb,
+    );
+    let shot = capture(&mut app, &image, 8);
+    let name = format!("plugin_receive_{light:?}_{caster:?}{}", if receives { "" } else { "_not_receiver" });
+    save(&shot, &format!("{}/{name}.png", env!("CARGO_TARGET_TMPDIR")));
+    shot
+}
+
+/// Mean |Δ| (of 255, over RGB) between the SDF box's pixels (right half,
+/// neither the red spheres nor the clear colour) and their mirror images on
+/// the mesh box, and how many pairs.
+fn box_mirror_difference(shot: &Image) -> (f64, usize) {
+    let n = shot.width();
+    let red = |p: [u8; 4]| p[0] > 150 && p[1] < 60 && p[2] < 60;
+    let blue = |p: [u8; 4]| p[2] > 200 && p[0] < 40 && p[1] < 40;
+    let (mut total, mut count) = (0.0, 0);
+    for y in 0..shot.height() {
+        for x in n / 2..n {
+            let (a, b) = (pixel(shot, x, y), pixel(shot, n - 1 - x, y));
+            if red(a) || red(b) || blue(a) || blue(b) {
+                continue;
+            }
+            total += (0..3).map(|c| (a[c] as f64 - b[c] as f64).abs()).sum::<f64>() / 3.0;
+            count += 1;
+        }
+    }
+    (total / count.max(1) as f64, count)
+}
+
+#[test]
+fn sdf_objects_receive_shadows_from_meshes_and_from_each_other() {
+    for light in [ShadowLight::Directional, ShadowLight::Point, ShadowLight::Spot] {
+        for caster in [Caster::Mesh, Caster::Sdf] {
+            let (mean, pairs) = box_mirror_difference(&receiving_scene(light, caster, true));
+            println!(
+                "{light:?} light, {caster:?} caster: SDF box vs mesh box, {pairs} pixel pairs, mean |Δ| {mean:.2}/255"
+            );
+            assert!(pairs > 3000, "both boxes must fill the view ({pairs} pairs)");
+            assert!(
+                mean <= 2.0,
+                "{light:?}, {caster:?} caster: the SDF box is shadowed unlike the mesh box ({mean:.2}/255)"
+            );
+        }
+        // The control: an SDF box that receives no shadow fails the check.
+        let (mean, _) = box_mirror_difference(&receiving_scene(light, Caster::Mesh, false));
+        println!("{light:?} light, the SDF box a NotShadowReceiver: mean |Δ| {mean:.2}/255");
+        assert!(mean > 2.0, "without receiving, the check must fail ({mean:.2}/255)");
     }
 }

@@ -78,12 +78,11 @@ fn the_hull_update_and_the_rectangles_validate() {
 
 #[test]
 fn the_composite_validates_and_matches_its_rust_uniform() {
+    // Its fragment entry point is Bevy's lighting (composite_lighting.wgsl,
+    // Bevy's imports): the plugin's tests compile and render it.
     let module = validate(&composite_shader()).unwrap_or_else(|e| panic!("composite.wgsl does not validate:\n{e}"));
-    for (name, stage) in
-        [("composite_vertex", naga::ShaderStage::Vertex), ("composite_fragment", naga::ShaderStage::Fragment)]
-    {
-        assert!(module.entry_points.iter().any(|e| e.name == name && e.stage == stage), "{name}");
-    }
+    assert!(module.entry_points.iter().any(|e| e.name == "composite_vertex" && e.stage == naga::ShaderStage::Vertex));
+    assert!(module.functions.iter().any(|(_, f)| f.name.as_deref() == Some("composite_pixel")));
     let (_, ty) = module.types.iter().find(|(_, t)| t.name.as_deref() == Some("CompositeUniform")).unwrap();
     let naga::TypeInner::Struct { span, .. } = ty.inner else { panic!() };
     assert_eq!(span as u64, bevy_nlst::render::composite_uniform_size());

@@ -1,5 +1,6 @@
 //! Main world to render world: each drawable object's encoding and stack
-//! (shared, not copied), placement and material; the lights; the settings.
+//! (shared, not copied), placement, material and shadow flags; which
+//! objects each camera sees; the settings.
 
 use std::any::TypeId;
 use std::collections::HashMap;
@@ -7,18 +8,14 @@ use std::sync::Arc;
 
 use bevy::camera::visibility::{RenderLayers, VisibleEntities};
 
-use bevy::light::{DirectionalLight, GlobalAmbientLight, NotShadowCaster, PointLight, SpotLight};
+use bevy::light::{DirectionalLight, NotShadowCaster, NotShadowReceiver, PointLight, SpotLight};
 use bevy::math::Affine3A;
 use bevy::prelude::*;
 use bevy::render::Extract;
 use nlst::gpu::{GpuObject, GpuStack};
 
-use super::CompositeLight;
 use crate::components::{ComputedSdfHull, SdfMaterial, SdfShape};
 use crate::settings::NlstSettings;
-
-/// Lights the composite takes, at most.
-pub(crate) const MAX_LIGHTS: usize = 8;
 
 pub(crate) struct ExtractedObject {
     pub entity: Entity,
@@ -33,6 +30,8 @@ pub(crate) struct ExtractedObject {
     pub material: SdfMaterial,
     /// Traced into shadow maps (it has no `NotShadowCaster`).
     pub casts_shadows: bool,
+    /// Darkened by shadow maps (it has no `NotShadowReceiver`).
+    pub receives_shadows: bool,
     /// Its render layers: the lights whose shadow maps it is traced into share one.
     pub layers: RenderLayers,
 }
@@ -44,8 +43,6 @@ pub(crate) struct ExtractedSdfObjects {
     /// visibility (render layers, frustum against the objects' `Aabb`).
     pub visible: HashMap<Entity, Vec<Entity>>,
     pub settings: NlstSettings,
-    pub lights: Vec<CompositeLight>,
-    pub ambient: Vec4,
 }
 
 type DrawnShape<'a> = (
@@ -54,7 +51,7 @@ type DrawnShape<'a> = (
     &'a SdfMaterial,
     &'a GlobalTransform,
     (&'a InheritedVisibility, &'a ViewVisibility),
-    (Has<NotShadowCaster>, Option<&'a RenderLayers>),
+    (Has<NotShadowCaster>, Has<NotShadowReceiver>, Option<&'a RenderLayers>),
 );
 
 #[allow(clippy::too_many_arguments)]
@@ -62,22 +59,20 @@ pub(crate) fn extract_sdf_objects(
     mut out: ResMut<ExtractedSdfObjects>,
     shapes: Extract<Query<DrawnShape>>,
     settings: Extract<Option<Res<NlstSettings>>>,
-    directional: Extract<Query<(&DirectionalLight, &GlobalTransform, &InheritedVisibility)>>,
-    point: Extract<Query<(&PointLight, &GlobalTransform, &InheritedVisibility)>>,
-    ambient: Extract<Option<Res<GlobalAmbientLight>>>,
+    lights: Extract<(Query<&DirectionalLight>, Query<&PointLight>, Query<&SpotLight>)>,
     cameras: Extract<Query<(Entity, &VisibleEntities), With<Camera>>>,
-    spot: Extract<Query<&SpotLight>>,
     time: Res<super::timing::RenderCpuTime>,
 ) {
     time.next_frame();
     let _timed = time.scope();
     out.objects.clear();
     // Objects no camera sees may still cast a shadow into view.
+    let (directional, point, spot) = &*lights;
     let shadows = settings.as_deref().is_none_or(|s| s.cast_shadows)
-        && (directional.iter().any(|(l, ..)| l.shadow_maps_enabled)
-            || point.iter().any(|(l, ..)| l.shadow_maps_enabled)
+        && (directional.iter().any(|l| l.shadow_maps_enabled)
+            || point.iter().any(|l| l.shadow_maps_enabled)
             || spot.iter().any(|l| l.shadow_maps_enabled));
-    for (entity, hull, material, transform, (shown, seen), (not_caster, layers)) in &shapes {
+    for (entity, hull, material, transform, (shown, seen), (not_caster, not_receiver, layers)) in &shapes {
         let Some(state) = hull.state.as_ref() else { continue };
         let Some(gpu) = state.gpu.as_ref() else { continue };
         // Hidden, or seen by no camera (outside every view and its layers)
@@ -95,6 +90,7 @@ pub(crate) fn extract_sdf_objects(
             object_size: state.object_size,
             material: material.clone(),
             casts_shadows: !not_caster,
+            receives_shadows: !not_receiver,
             layers: layers.cloned().unwrap_or_default(),
         });
     }
@@ -108,30 +104,4 @@ pub(crate) fn extract_sdf_objects(
     }
     out.visible.retain(|camera, _| cameras.contains(*camera));
     out.settings = settings.as_deref().cloned().unwrap_or_default();
-    out.lights.clear();
-    for (light, transform, visible) in &directional {
-        if visible.get() && out.lights.len() < MAX_LIGHTS {
-            let c = light.color.to_linear();
-            out.lights.push(CompositeLight {
-                vector: (-transform.forward().as_vec3()).extend(0.0),
-                color: Vec4::new(c.red, c.green, c.blue, 0.0) * light.illuminance,
-            });
-        }
-    }
-    for (light, transform, visible) in &point {
-        if visible.get() && out.lights.len() < MAX_LIGHTS {
-            let c = light.color.to_linear();
-            // Lumens to candela: an isotropic source spreads over 4π steradians.
-            let candela = light.intensity / (4.0 * std::f32::consts::PI);
-            let color = Vec3::new(c.red, c.green, c.blue) * candela;
-            out.lights.push(CompositeLight {
-                vector: transform.translation().extend(1.0),
-                color: color.extend(light.range.max(1e-3)),
-            });
-        }
-    }
-    out.ambient = ambient.as_deref().map_or(Vec4::ZERO, |a| {
-        let c = a.color.to_linear();
-        Vec4::new(c.red, c.green, c.blue, 1.0) * a.brightness
-    });
 }

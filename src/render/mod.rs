@@ -18,7 +18,7 @@ use bevy::core_pipeline::core_3d::{main_opaque_pass_3d, main_transparent_pass_3d
 use bevy::core_pipeline::schedule::{Core3d, Core3dSystems};
 use bevy::pbr::{LATE_SHADOW_PASS, per_view_shadow_pass, shared_shadow_pass};
 use bevy::prelude::*;
-use bevy::render::render_resource::{ShaderType, SpecializedRenderPipelines};
+use bevy::render::render_resource::SpecializedRenderPipelines;
 use bevy::render::{ExtractSchedule, Render, RenderApp, RenderStartup, RenderSystems};
 use bevy::shader::Shader;
 
@@ -57,7 +57,7 @@ impl Plugin for NlstRenderPlugin {
             )),
             rects: shaders.add(Shader::from_wgsl(crate::shaders::rects_shader(), "bevy_nlst/rects.wgsl")),
             composite: shaders
-                .add(Shader::from_wgsl(crate::shaders::composite_shader_with_directives(), "bevy_nlst/composite.wgsl")),
+                .add(Shader::from_wgsl(crate::shaders::composite_shader_with_lighting(), "bevy_nlst/composite.wgsl")),
             raster_list: shaders
                 .add(Shader::from_wgsl(crate::shaders::raster_list_shader(), "bevy_nlst/raster_list.wgsl")),
             hull_raster: shaders.add(Shader::from_wgsl(
@@ -80,7 +80,7 @@ impl Plugin for NlstRenderPlugin {
             .init_resource::<prepare::ShadowBufferCache>()
             .init_resource::<prepare::ObjectBounds>()
             .init_resource::<SpecializedRenderPipelines<pipelines::NlstPipelines>>()
-            .add_systems(RenderStartup, pipelines::init_pipelines)
+            .add_systems(RenderStartup, pipelines::init_pipelines.after(bevy::pbr::MeshPipelineSystems))
             .add_systems(ExtractSchedule, extract::extract_sdf_objects)
             .add_systems(
                 Render,
@@ -108,13 +108,4 @@ impl Plugin for NlstRenderPlugin {
                 ),
             );
     }
-}
-
-/// A light as the composite reads it.
-#[derive(ShaderType, Clone, Copy, Debug, Default)]
-pub(crate) struct CompositeLight {
-    /// Direction towards the light (w = 0) or its position (w = 1).
-    pub vector: Vec4,
-    /// Colour × illuminance (lux) or × candela; w: range.
-    pub color: Vec4,
 }

@@ -5,12 +5,12 @@
 //! pixels into its main colour and depth. After Bevy's shadow passes: the same
 //! traces from each shadow view, then their depth into its shadow map.
 
-use bevy::pbr::{ShadowView, ViewLightEntities};
+use bevy::pbr::{MeshViewBindGroup, ShadowView, ViewLightEntities};
 use bevy::prelude::*;
 use bevy::render::diagnostic::RecordDiagnostics;
 use bevy::render::render_resource::*;
 use bevy::render::renderer::{RenderContext, ViewQuery};
-use bevy::render::view::{ViewDepthTexture, ViewTarget, ViewUniformOffset};
+use bevy::render::view::{ViewDepthTexture, ViewTarget};
 use nlst::gpu::TRACE_PARAMS_BYTES;
 
 use super::hull_raster;
@@ -18,14 +18,14 @@ use super::pipelines::NlstPipelines;
 use super::prepare::{NlstShadowPasses, NlstViewPasses, ViewTraces};
 
 pub(crate) fn nlst_pass(
-    view: ViewQuery<(&ViewTarget, &ViewDepthTexture, &ViewUniformOffset, &NlstViewPasses)>,
+    view: ViewQuery<(&ViewTarget, &ViewDepthTexture, &MeshViewBindGroup, &NlstViewPasses)>,
     pipeline_cache: Res<PipelineCache>,
     pipelines: Res<NlstPipelines>,
     time: Res<super::timing::RenderCpuTime>,
     mut ctx: RenderContext,
 ) {
     let _timed = time.scope();
-    let (target, depth, view_offset, passes) = view.into_inner();
+    let (target, depth, mesh_view, passes) = view.into_inner();
     // Pipelines compile asynchronously: skip frames until these exist (and
     // objects whose trace pipeline is still compiling).
     let Some(composite) = pipeline_cache.get_render_pipeline(passes.composite_pipeline) else {
@@ -50,7 +50,10 @@ pub(crate) fn nlst_pass(
         multiview_mask: None,
     });
     pass.set_pipeline(composite);
-    pass.set_bind_group(0, &passes.composite_bind_group, &[view_offset.offset]);
+    // Bevy's view bindings (lights, shadow maps, the view), then ours.
+    pass.set_bind_group(0, &mesh_view.main, &mesh_view.main_offsets);
+    pass.set_bind_group(1, &mesh_view.binding_array, &[]);
+    pass.set_bind_group(2, &passes.composite_bind_group, &[]);
     pass.draw(0..3, 0..1);
     drop(pass);
     span.end(ctx.command_encoder());

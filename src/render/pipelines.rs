@@ -5,41 +5,37 @@
 use std::collections::HashMap;
 use std::num::NonZeroU64;
 
-use bevy::core_pipeline::tonemapping::{DebandDither, Tonemapping, get_lut_bind_group_layout_entries};
+use bevy::pbr::{
+    DfgLut, MeshPipeline, MeshPipelineKey, MeshPipelineViewLayoutKey, TONEMAPPING_LUT_SAMPLER_BINDING_INDEX,
+    TONEMAPPING_LUT_TEXTURE_BINDING_INDEX,
+};
 use bevy::prelude::*;
 use bevy::render::render_resource::binding_types::{
-    storage_buffer_read_only_sized, storage_buffer_sized, uniform_buffer, uniform_buffer_sized,
+    storage_buffer_read_only_sized, storage_buffer_sized, uniform_buffer_sized,
 };
 use bevy::render::render_resource::*;
-use bevy::render::view::ViewUniform;
 use nlst::gpu::TRACE_PARAMS_BYTES;
 
 use bevy::shader::ShaderDefVal;
 
 use super::NlstShaders;
 
-/// Fields as in `CompositeUniform` of `composite.wgsl`: the view's camera,
-/// lights and frame stamp.
+/// Fields as in `CompositeUniform` of `composite.wgsl`: the view's rays as
+/// the trace formed them, and its frame stamp.
 #[derive(ShaderType, Clone, Debug, Default)]
 pub(crate) struct CompositeUniform {
     pub clip_from_world: Mat4,
     pub view_from_clip: Mat4,
     pub eye: Vec3,
-    pub exposure: f32,
-    pub forward: Vec3,
     pub orthographic: u32,
-    pub right: Vec3,
+    pub forward: Vec3,
     pub max_steps: f32,
+    pub right: Vec3,
+    pub flags: u32,
     pub up: Vec3,
-    pub _pad0: u32,
-    pub ambient: Vec4,
+    pub stamp: u32,
     pub size: UVec2,
     pub origin: UVec2,
-    pub light_count: u32,
-    pub flags: u32,
-    pub stamp: u32,
-    pub _pad1: u32,
-    pub lights: [super::CompositeLight; super::extract::MAX_LIGHTS],
 }
 
 /// Fields as in `ShadowDepthUniform` of `shadow_depth.wgsl`: a shadow view's
@@ -103,6 +99,10 @@ pub(crate) struct NlstPipelines {
     pub rects: CachedComputePipelineId,
     baseline_shader: Handle<Shader>,
     composite_shader: Handle<Shader>,
+    /// Bevy's mesh pipeline: the views' bind group layouts the composite lights with.
+    mesh_pipeline: MeshPipeline,
+    /// Bevy's DFG lookup texture is in the view bindings (its `dfg_lut` feature).
+    dfg_lut: bool,
     /// The hull raster for NLST's start points.
     pub raster: super::hull_raster::HullRasterPipelines,
 }
@@ -281,47 +281,110 @@ const SPECIALISED_SHADER_IDS: u128 = 0x6e6c_7374_5f73_7065_6300_0000_0000_0000;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub(crate) struct CompositeKey {
+    /// The view's key as Bevy's mesh pipelines take it (`ViewKeyCache`): the
+    /// composite lights with the same view bindings and shader defs.
+    pub view: MeshPipelineKey,
     pub format: TextureFormat,
-    pub samples: u32,
     /// Off only for [`crate::settings::NlstDebugView::OnTop`].
     pub depth_test: bool,
-    /// An LDR view's tonemapping and debanding, applied in the composite as
-    /// StandardMaterial applies them in its shader; `None` in HDR views (Bevy's
-    /// tonemapping pass follows) and views without `Tonemapping`.
-    pub tonemap_in_shader: Option<(Tonemapping, DebandDither)>,
 }
 
-/// Binding indices of `composite_output.wgsl`: Bevy's tonemapping LUT, its
-/// sampler, and Bevy's view uniform (dynamic offset).
-const COMPOSITE_LUT_TEXTURE_BINDING: u32 = 5;
-const COMPOSITE_LUT_SAMPLER_BINDING: u32 = 6;
-
-/// The shader defs with which Bevy's mesh pipeline tonemaps in its shader.
-fn tonemap_shader_defs(tonemapping: Tonemapping, dither: DebandDither) -> Vec<ShaderDefVal> {
-    let method = match tonemapping {
-        Tonemapping::None => "TONEMAP_METHOD_NONE",
-        Tonemapping::Reinhard => "TONEMAP_METHOD_REINHARD",
-        Tonemapping::ReinhardLuminance => "TONEMAP_METHOD_REINHARD_LUMINANCE",
-        Tonemapping::AcesFitted => "TONEMAP_METHOD_ACES_FITTED",
-        Tonemapping::AgX => "TONEMAP_METHOD_AGX",
-        Tonemapping::SomewhatBoringDisplayTransform => "TONEMAP_METHOD_SOMEWHAT_BORING_DISPLAY_TRANSFORM",
-        Tonemapping::TonyMcMapface => "TONEMAP_METHOD_TONY_MC_MAPFACE",
-        Tonemapping::BlenderFilmic => "TONEMAP_METHOD_BLENDER_FILMIC",
-        Tonemapping::KhronosPbrNeutral => "TONEMAP_METHOD_PBR_NEUTRAL",
-    };
-    let mut defs = vec![
-        "TONEMAP_IN_SHADER".into(),
-        ShaderDefVal::UInt("TONEMAPPING_LUT_TEXTURE_BINDING_INDEX".into(), COMPOSITE_LUT_TEXTURE_BINDING),
-        ShaderDefVal::UInt("TONEMAPPING_LUT_SAMPLER_BINDING_INDEX".into(), COMPOSITE_LUT_SAMPLER_BINDING),
-        method.into(),
+/// The shader defs with which Bevy's mesh pipeline lights a view of `key`:
+/// the view's features (tonemapping in LDR views, SSAO, environment maps,
+/// prepasses, fog, the shadow filter) and what the renderer and Bevy's
+/// features make available (read off its view layout and resources, since
+/// Bevy's Cargo features are not ours to see).
+fn pbr_view_shader_defs(key: MeshPipelineKey, mesh: &MeshPipeline, dfg_lut: bool) -> Vec<ShaderDefVal> {
+    let mut defs: Vec<ShaderDefVal> = Vec::new();
+    if key.contains(MeshPipelineKey::TONEMAP_IN_SHADER) {
+        defs.push("TONEMAP_IN_SHADER".into());
+        defs.push(ShaderDefVal::UInt(
+            "TONEMAPPING_LUT_TEXTURE_BINDING_INDEX".into(),
+            TONEMAPPING_LUT_TEXTURE_BINDING_INDEX,
+        ));
+        defs.push(ShaderDefVal::UInt(
+            "TONEMAPPING_LUT_SAMPLER_BINDING_INDEX".into(),
+            TONEMAPPING_LUT_SAMPLER_BINDING_INDEX,
+        ));
+        let methods = [
+            (MeshPipelineKey::TONEMAP_METHOD_NONE, "TONEMAP_METHOD_NONE"),
+            (MeshPipelineKey::TONEMAP_METHOD_REINHARD, "TONEMAP_METHOD_REINHARD"),
+            (MeshPipelineKey::TONEMAP_METHOD_REINHARD_LUMINANCE, "TONEMAP_METHOD_REINHARD_LUMINANCE"),
+            (MeshPipelineKey::TONEMAP_METHOD_ACES_FITTED, "TONEMAP_METHOD_ACES_FITTED"),
+            (MeshPipelineKey::TONEMAP_METHOD_AGX, "TONEMAP_METHOD_AGX"),
+            (
+                MeshPipelineKey::TONEMAP_METHOD_SOMEWHAT_BORING_DISPLAY_TRANSFORM,
+                "TONEMAP_METHOD_SOMEWHAT_BORING_DISPLAY_TRANSFORM",
+            ),
+            (MeshPipelineKey::TONEMAP_METHOD_BLENDER_FILMIC, "TONEMAP_METHOD_BLENDER_FILMIC"),
+            (MeshPipelineKey::TONEMAP_METHOD_TONY_MC_MAPFACE, "TONEMAP_METHOD_TONY_MC_MAPFACE"),
+            (MeshPipelineKey::TONEMAP_METHOD_PBR_NEUTRAL, "TONEMAP_METHOD_PBR_NEUTRAL"),
+        ];
+        let method = key.intersection(MeshPipelineKey::TONEMAP_METHOD_RESERVED_BITS);
+        defs.extend(methods.iter().filter(|(bits, _)| *bits == method).map(|(_, def)| (*def).into()));
+        if key.contains(MeshPipelineKey::DEBAND_DITHER) {
+            defs.push("DEBAND_DITHER".into());
+        }
+    }
+    let features = [
+        (MeshPipelineKey::SCREEN_SPACE_AMBIENT_OCCLUSION, "SCREEN_SPACE_AMBIENT_OCCLUSION"),
+        (MeshPipelineKey::ENVIRONMENT_MAP, "ENVIRONMENT_MAP"),
+        (MeshPipelineKey::NORMAL_PREPASS, "NORMAL_PREPASS"),
+        (MeshPipelineKey::DEPTH_PREPASS, "DEPTH_PREPASS"),
+        (MeshPipelineKey::MOTION_VECTOR_PREPASS, "MOTION_VECTOR_PREPASS"),
+        (MeshPipelineKey::DEFERRED_PREPASS, "DEFERRED_PREPASS"),
+        (MeshPipelineKey::SCREEN_SPACE_REFLECTIONS, "SCREEN_SPACE_REFLECTIONS"),
+        (MeshPipelineKey::CONTACT_SHADOWS, "CONTACT_SHADOWS"),
+        (MeshPipelineKey::DISTANCE_FOG, "DISTANCE_FOG"),
+        (MeshPipelineKey::ATMOSPHERE, "ATMOSPHERE"),
     ];
-    if dither == DebandDither::Enabled {
-        defs.push("DEBAND_DITHER".into());
+    defs.extend(features.iter().filter(|(bit, _)| key.contains(*bit)).map(|(_, def)| (*def).into()));
+    // Irradiance volumes need binding arrays of 3D textures (not on the web).
+    let irradiance_volumes = cfg!(not(target_arch = "wasm32"));
+    if irradiance_volumes {
+        defs.push("IRRADIANCE_VOLUMES_ARE_USABLE".into());
+        if key.contains(MeshPipelineKey::IRRADIANCE_VOLUME) {
+            defs.push("IRRADIANCE_VOLUME".into());
+        }
+    }
+    if key.msaa_samples() > 1 {
+        defs.push("MULTISAMPLED".into());
+    }
+    let filter = key.intersection(MeshPipelineKey::SHADOW_FILTER_METHOD_RESERVED_BITS);
+    let filters = [
+        (MeshPipelineKey::SHADOW_FILTER_METHOD_HARDWARE_2X2, "SHADOW_FILTER_METHOD_HARDWARE_2X2"),
+        (MeshPipelineKey::SHADOW_FILTER_METHOD_GAUSSIAN, "SHADOW_FILTER_METHOD_GAUSSIAN"),
+        (MeshPipelineKey::SHADOW_FILTER_METHOD_TEMPORAL, "SHADOW_FILTER_METHOD_TEMPORAL"),
+    ];
+    defs.extend(filters.iter().filter(|(bits, _)| *bits == filter).map(|(_, def)| (*def).into()));
+    if mesh.binding_arrays_are_usable {
+        defs.push("MULTIPLE_LIGHT_PROBES_IN_ARRAY".into());
+        defs.push("MULTIPLE_LIGHTMAPS_IN_ARRAY".into());
+    }
+    if mesh.clustered_decals_are_usable {
+        defs.push("CLUSTERED_DECALS_ARE_USABLE".into());
+    }
+    // Bevy's optional lookup textures, where its features put them in the view bindings.
+    let layout = MeshPipelineViewLayoutKey::from(key);
+    if layout.contains(MeshPipelineViewLayoutKey::STBN) {
+        defs.push("BLUE_NOISE_TEXTURE".into());
+    }
+    if layout.contains(MeshPipelineViewLayoutKey::AREA_LIGHT_LUTS) {
+        defs.push("AREA_LIGHT_LUTS".into());
+    }
+    if dfg_lut {
+        defs.push("DFG_LUT".into());
     }
     defs
 }
 
-pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, pipeline_cache: Res<PipelineCache>) {
+pub(crate) fn init_pipelines(
+    mut commands: Commands,
+    shaders: Res<NlstShaders>,
+    pipeline_cache: Res<PipelineCache>,
+    mesh_pipeline: Res<MeshPipeline>,
+    dfg_lut: Option<Res<DfgLut>>,
+) {
     let compute = ShaderStages::COMPUTE;
     // Per object: words, floats, layout, the deformed hull the GPU writes, and
     // the layer uniform (read by the pipelines of shader def NLST_LAYERS_UNIFORM).
@@ -366,10 +429,8 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
             ),
         ),
     );
-    // The view's traced pixels and materials (0..=4), then what an LDR view's
-    // tonemapping reads (composite_output.wgsl): Bevy's LUT and sampler, and
-    // its view uniform at the view's offset.
-    let [lut_texture, lut_sampler] = get_lut_bind_group_layout_entries();
+    // Group 2 of the composite (0 and 1 are Bevy's mesh view bindings): the
+    // view's rays and stamp, its traced pixels and materials.
     let composite_layout = BindGroupLayoutDescriptor::new(
         "nlst_composite_layout",
         &BindGroupLayoutEntries::sequential(
@@ -380,9 +441,6 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
                 storage_buffer_read_only_sized(false, None),
                 storage_buffer_read_only_sized(false, None),
                 storage_buffer_read_only_sized(false, None),
-                lut_texture,
-                lut_sampler,
-                uniform_buffer::<ViewUniform>(true),
             ),
         ),
     );
@@ -466,6 +524,9 @@ pub(crate) fn init_pipelines(mut commands: Commands, shaders: Res<NlstShaders>, 
         rects,
         baseline_shader: shaders.baseline_trace.clone(),
         composite_shader: shaders.composite.clone(),
+        mesh_pipeline: mesh_pipeline.clone(),
+        // Bevy's DFG lookup texture is a real image only with its `dfg_lut` feature.
+        dfg_lut: dfg_lut.is_some_and(|lut| lut.texture != Handle::default()),
         raster: super::hull_raster::HullRasterPipelines::queue(
             &shaders.hull_raster,
             &shaders.raster_list,
@@ -479,18 +540,21 @@ impl SpecializedRenderPipeline for NlstPipelines {
     type Key = CompositeKey;
 
     fn specialize(&self, key: CompositeKey) -> RenderPipelineDescriptor {
+        let view_layout = self.mesh_pipeline.get_view_layout(key.view.into());
+        let shader_defs = pbr_view_shader_defs(key.view, &self.mesh_pipeline, self.dfg_lut);
         RenderPipelineDescriptor {
             label: Some("nlst_composite".into()),
-            layout: vec![self.composite_layout.clone()],
+            layout: vec![view_layout.main_layout, view_layout.binding_array_layout, self.composite_layout.clone()],
             vertex: VertexState {
                 shader: self.composite_shader.clone(),
                 entry_point: Some("composite_vertex".into()),
+                shader_defs: shader_defs.clone(),
                 ..default()
             },
             fragment: Some(FragmentState {
                 shader: self.composite_shader.clone(),
                 entry_point: Some("composite_fragment".into()),
-                shader_defs: key.tonemap_in_shader.map(|(t, d)| tonemap_shader_defs(t, d)).unwrap_or_default(),
+                shader_defs,
                 targets: vec![Some(ColorTargetState { format: key.format, blend: None, write_mask: ColorWrites::ALL })],
             }),
             // Reverse-Z: nearer is greater. Meshes and SDF objects occlude each other both ways.
@@ -505,7 +569,7 @@ impl SpecializedRenderPipeline for NlstPipelines {
                 stencil: default(),
                 bias: default(),
             }),
-            multisample: MultisampleState { count: key.samples, ..default() },
+            multisample: MultisampleState { count: key.view.msaa_samples(), ..default() },
             ..default()
         }
     }

@@ -10,15 +10,12 @@ use std::collections::{HashMap, HashSet};
 use std::num::NonZeroU64;
 
 use bevy::camera::visibility::RenderLayers;
-use bevy::core_pipeline::tonemapping::{DebandDither, Tonemapping, TonemappingLuts, get_lut_bindings};
-use bevy::pbr::ShadowView;
+use bevy::pbr::{ShadowView, ViewKeyCache};
 use bevy::prelude::*;
 use bevy::render::camera::{ExtractedCamera, TemporalJitter};
-use bevy::render::render_asset::RenderAssets;
 use bevy::render::render_resource::*;
 use bevy::render::renderer::{RenderDevice, RenderQueue};
-use bevy::render::texture::{FallbackImage, GpuImage};
-use bevy::render::view::{ExtractedView, Msaa, ViewTarget, ViewUniforms};
+use bevy::render::view::{ExtractedView, ViewTarget};
 use nlst::gpu::{GpuTraceParams, TRACE_PARAMS_BYTES, f32_bytes, gpu_gradient_step, trace_method, u32_bytes};
 
 use super::extract::ExtractedSdfObjects;
@@ -633,21 +630,12 @@ fn trace_settings(objects: &ExtractedSdfObjects) -> nlst::trace::TraceSettings {
 }
 
 /// What `prepare_views` reads of each view.
-type ViewItems = (
-    Entity,
-    &'static ExtractedView,
-    &'static ExtractedCamera,
-    &'static ViewTarget,
-    &'static Msaa,
-    Option<&'static Tonemapping>,
-    Option<&'static DebandDither>,
-    Option<&'static TemporalJitter>,
-);
+type ViewItems = (Entity, &'static ExtractedView, &'static ViewTarget, Option<&'static TemporalJitter>);
 
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn prepare_views(
     mut commands: Commands,
-    views: Query<ViewItems>,
+    views: Query<ViewItems, With<ExtractedCamera>>,
     objects: Res<ExtractedSdfObjects>,
     cache: Res<GpuObjectCache>,
     bounds: Res<ObjectBounds>,
@@ -659,13 +647,10 @@ pub(crate) fn prepare_views(
     mut pipeline_cache: ResMut<PipelineCache>,
     mut specializer: ResMut<SpecializedRenderPipelines<NlstPipelines>>,
     time: Res<RenderCpuTime>,
-    tonemapping: (Res<ViewUniforms>, Res<RenderAssets<GpuImage>>, Res<TonemappingLuts>, Res<FallbackImage>),
+    view_keys: Res<ViewKeyCache>,
 ) {
     let _timed = time.scope();
-    let (view_uniforms, gpu_images, luts, fallback_image) = tonemapping;
-    let (Some(mut pipelines), Some(bounds_buffer), Some(view_uniform)) =
-        (pipelines, bounds.buffer.as_ref(), view_uniforms.uniforms.binding())
-    else {
+    let (Some(mut pipelines), Some(bounds_buffer)) = (pipelines, bounds.buffer.as_ref()) else {
         return;
     };
     let method = trace_method::of(objects.settings.method.core()).unwrap_or(trace_method::NLST);
@@ -675,7 +660,7 @@ pub(crate) fn prepare_views(
         objects.objects.iter().filter_map(|o| cache.0.get(&o.entity).filter(|c| c.ready).map(|c| (o, c))).collect();
     let mut traced = Vec::with_capacity(ready.len());
     let mut traces = 0;
-    for (view_entity, view, camera, target, msaa, tonemapping, dither, jitter) in &views {
+    for (view_entity, view, target, jitter) in &views {
         // What this view's camera sees (its render layers, its frustum).
         traced.clear();
         match objects.visible.get(&view.retained_view_entity.main_entity.id()) {
@@ -731,11 +716,17 @@ pub(crate) fn prepare_views(
         let mut materials: Vec<f32> = Vec::with_capacity(traced.len() * 12);
         for (k, (o, c)) in traced.iter().enumerate() {
             params.extend(rays.params(o, c, k, &settings, method, entry.stamp, rasterised[k]).to_words());
-            // `CompositeMaterial` of composite.wgsl: base colour, emissive, (roughness, metallic, unlit, 0).
+            // `CompositeMaterial` of composite.wgsl: base colour, emissive,
+            // (roughness, metallic, unlit, receives shadows).
             let m = &o.material;
             materials.extend(m.base_color.to_linear().to_f32_array());
             materials.extend(m.emissive.to_f32_array());
-            materials.extend([m.perceptual_roughness, m.metallic, m.unlit as u32 as f32, 0.0]);
+            materials.extend([
+                m.perceptual_roughness,
+                m.metallic,
+                m.unlit as u32 as f32,
+                o.receives_shadows as u32 as f32,
+            ]);
         }
         queue.write_buffer(&entry.materials, 0, &f32_bytes(&materials));
         let debug = match objects.settings.debug_view {
@@ -744,43 +735,32 @@ pub(crate) fn prepare_views(
             NlstDebugView::Steps => 2,
             NlstDebugView::Flags => 3,
         };
-        let mut lights = [super::CompositeLight::default(); super::extract::MAX_LIGHTS];
-        for (slot, light) in lights.iter_mut().zip(&objects.lights) {
-            *slot = *light;
-        }
         entry.composite.set(CompositeUniform {
             clip_from_world: rays.clip_from_world,
             view_from_clip: rays.view_from_clip,
             eye: rays.eye,
-            exposure: camera.exposure,
-            forward: rays.forward,
             orthographic: rays.orthographic as u32,
-            right: rays.right,
+            forward: rays.forward,
             max_steps: settings.max_steps as f32,
+            right: rays.right,
+            flags: debug << 8,
             up: rays.up,
-            _pad0: 0,
-            ambient: objects.ambient,
+            stamp: entry.stamp,
             size,
             origin: view.viewport.xy(),
-            light_count: objects.lights.len() as u32,
-            flags: debug << 8,
-            stamp: entry.stamp,
-            _pad1: 0,
-            lights,
         });
         entry.composite.write_buffer(&device, &queue);
         let Some(composite_binding) = entry.composite.binding() else { continue };
-        let key = CompositeKey {
-            format: target.main_texture_format(),
-            samples: msaa.samples(),
-            depth_test: objects.settings.debug_view != NlstDebugView::OnTop,
-            // As Bevy's mesh pipeline decides it: LDR views with `Tonemapping`.
-            tonemap_in_shader: tonemapping
-                .filter(|_| !camera.hdr)
-                .map(|t| (*t, dither.copied().unwrap_or(DebandDither::Disabled))),
+        // Lit as the view's meshes are: with their key (until Bevy has one, not drawn).
+        let Some(view_key) = view_keys.get(&view.retained_view_entity) else {
+            commands.entity(view_entity).remove::<NlstViewPasses>();
+            continue;
         };
-        let (lut_view, lut_sampler) =
-            get_lut_bindings(&gpu_images, &luts, tonemapping.unwrap_or(&Tonemapping::None), &fallback_image);
+        let key = CompositeKey {
+            view: *view_key,
+            format: target.main_texture_format(),
+            depth_test: objects.settings.debug_view != NlstDebugView::OnTop,
+        };
         let composite_pipeline = specializer.specialize(&pipeline_cache, &pipelines, key);
         let composite_bind_group = device.create_bind_group(
             "nlst_composite",
@@ -791,9 +771,6 @@ pub(crate) fn prepare_views(
                 entry.pixels.info.as_entire_binding(),
                 entry.pixels.owner.as_entire_binding(),
                 entry.materials.as_entire_binding(),
-                lut_view,
-                lut_sampler,
-                view_uniform.clone(),
             )),
         );
         let cx = TraceContext {
