@@ -56,6 +56,10 @@ const SHOWS_DEBUG: u32 = 2u;
 
 struct CompositePixel {
     shows: u32,
+    // A traced hit (SHOWS_SURFACE, or a debug view's colour over one), and
+    // its object's entry in the view.
+    hit: bool,
+    slot: u32,
     // The hit, world space, and its normal facing the eye.
     position: vec3<f32>,
     normal: vec3<f32>,
@@ -75,6 +79,7 @@ fn heat(x: f32) -> vec3<f32> {
 fn composite_pixel(frag_xy: vec2<f32>) -> CompositePixel {
     var out: CompositePixel;
     out.shows = SHOWS_NOTHING;
+    out.hit = false;
     // The draw covers the target; the view's pixels are its viewport's.
     let target_px = vec2<i32>(frag_xy) - vec2<i32>(u.origin);
     if (any(target_px < vec2<i32>(0)) || any(vec2<u32>(target_px) >= u.size)) {
@@ -112,6 +117,8 @@ fn composite_pixel(frag_xy: vec2<f32>) -> CompositePixel {
     // Normals face the camera (a ray can end on a back-facing hit at silhouettes).
     out.normal = select(hit.yzw, -hit.yzw, dot(hit.yzw, dir) > 0.0);
     out.material = materials[owner.y];
+    out.slot = owner.y;
+    out.hit = true;
     out.shows = SHOWS_SURFACE;
     if (debug == DEBUG_NORMALS) {
         out.shows = SHOWS_DEBUG;

@@ -101,6 +101,11 @@ pub struct NlstSettings {
     /// light cube faces, spot lights), so they cast shadows as meshes do;
     /// objects with `NotShadowCaster` never do. Off: no SDF object casts.
     pub cast_shadows: bool,
+    /// Write SDF objects into a camera's depth, normal and motion-vector
+    /// prepasses where it has them (`DepthPrepass`, `NormalPrepass`,
+    /// `MotionVectorPrepass`), so SSAO, contact shadows, depth of field and
+    /// TAA see them. Off: those effects ignore SDF objects.
+    pub write_prepasses: bool,
 }
 
 impl Default for NlstSettings {
@@ -121,6 +126,7 @@ impl Default for NlstSettings {
             rasterise_starts: true,
             rasterise_starts_min_pixels: 4096,
             cast_shadows: true,
+            write_prepasses: true,
         }
     }
 }

@@ -50,6 +50,9 @@ pub const COMPOSITE: &str = include_str!("../shaders/composite.wgsl");
 /// Bevy's PBR functions with the view's bindings (Bevy's shader imports: it
 /// compiles in Bevy's pipeline cache only).
 pub const COMPOSITE_LIGHTING: &str = include_str!("../shaders/composite_lighting.wgsl");
+/// `composite_prepass.wgsl`: the composite's prepass entry point (depth,
+/// normals, motion vectors into Bevy's prepass textures; Bevy's shader defs).
+pub const COMPOSITE_PREPASS: &str = include_str!("../shaders/composite_prepass.wgsl");
 
 /// `shadow_depth.wgsl`: traced hits' depth into one of Bevy's shadow maps
 /// (needs the generated definitions and `view_ray.wgsl`).
@@ -342,12 +345,15 @@ pub fn composite_shader() -> String {
 }
 
 /// The composite shader for the plugin's pipelines: `composite_lighting.wgsl`
-/// first (its Bevy imports head the file), then [`composite_shader`].
+/// first (its Bevy imports head the file), then [`composite_shader`] and
+/// `composite_prepass.wgsl`.
 pub fn composite_shader_with_lighting() -> String {
     let mut source = String::from("// ---- composite_lighting.wgsl ----\n");
     source.push_str(COMPOSITE_LIGHTING);
     source.push('\n');
     source.push_str(&composite_shader());
+    source.push_str("\n// ---- composite_prepass.wgsl ----\n");
+    source.push_str(COMPOSITE_PREPASS);
     source
 }
 

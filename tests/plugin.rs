@@ -1270,3 +1270,91 @@ fn sdf_objects_receive_shadows_from_meshes_and_from_each_other() {
         assert!(mean > 2.0, "without receiving, the check must fail ({mean:.2}/255)");
     }
 }
+
+/// An SDF sphere (x > 0) and a mesh sphere (x < 0) resting on a mesh floor,
+/// lit by ambient light only, seen by a camera with a depth and normal
+/// prepass and SSAO: the floor darkens where each sphere meets it.
+fn ssao_scene(settings: NlstSettings) -> Image {
+    use bevy::core_pipeline::prepass::{DepthPrepass, NormalPrepass};
+    use bevy::pbr::ScreenSpaceAmbientOcclusion;
+    const N: u32 = 128;
+    let mut app = headless_app();
+    app.world_mut().insert_resource(settings);
+    app.world_mut().insert_resource(GlobalAmbientLight { brightness: 1_500.0, ..default() });
+    // A little light from above, so the spheres show their shape.
+    app.world_mut().spawn((
+        DirectionalLight { illuminance: 600.0, ..default() },
+        Transform::from_xyz(0.0, 4.0, 1.0).looking_at(Vec3::ZERO, Vec3::Y),
+    ));
+    let grey = Color::srgb(0.7, 0.7, 0.7);
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.6)).unwrap());
+    app.world_mut().spawn((
+        SdfShape(sdf),
+        SdfMaterial { base_color: grey, perceptual_roughness: 1.0, ..default() },
+        Transform::from_xyz(1.0, 0.0, 0.0),
+    ));
+    let material = app.world_mut().resource_mut::<Assets<StandardMaterial>>().add(StandardMaterial {
+        base_color: grey,
+        perceptual_roughness: 1.0,
+        ..default()
+    });
+    let mut meshes = app.world_mut().resource_mut::<Assets<Mesh>>();
+    let ball = meshes.add(Sphere::new(0.6).mesh().uv(128, 64));
+    let floor = meshes.add(Plane3d::default().mesh().size(10.0, 10.0));
+    app.world_mut().spawn((Mesh3d(ball), MeshMaterial3d(material.clone()), Transform::from_xyz(-1.0, 0.0, 0.0)));
+    app.world_mut().spawn((Mesh3d(floor), MeshMaterial3d(material), Transform::from_xyz(0.0, -0.6, 0.0)));
+    let (camera, image) = spawn_camera(
+        &mut app,
+        N,
+        N,
+        Vec3::new(0.0, 1.5, 3.2),
+        Vec3::new(0.0, -0.4, 0.0),
+        TextureFormat::Rgba8UnormSrgb,
+    );
+    app.world_mut().entity_mut(camera).insert((DepthPrepass, NormalPrepass, ScreenSpaceAmbientOcclusion::default()));
+    let shot = capture(&mut app, &image, 8);
+    let name = if settings_writes(&app) { "plugin_prepass_ssao" } else { "plugin_prepass_ssao_not_written" };
+    save(&shot, &format!("{}/{name}.png", env!("CARGO_TARGET_TMPDIR")));
+    shot
+}
+
+fn settings_writes(app: &App) -> bool {
+    app.world().resource::<NlstSettings>().write_prepasses
+}
+
+/// Over the band where the spheres meet the floor (the rows from the image's
+/// centre to three quarters down): the mean brightness of 0..=255 of the SDF
+/// half's pixels and of the mesh half's, and the mean |Δ| between mirrored pixels.
+fn contact_occlusion(shot: &Image) -> (f64, f64, f64) {
+    let n = shot.width();
+    let (mut sdf, mut mesh, mut diff, mut count) = (0.0, 0.0, 0.0, 0);
+    let bright = |p: [u8; 4]| (p[0] as f64 + p[1] as f64 + p[2] as f64) / 3.0;
+    for y in shot.height() / 2..shot.height() * 3 / 4 {
+        for x in n / 2..n {
+            let (a, b) = (pixel(shot, x, y), pixel(shot, n - 1 - x, y));
+            sdf += bright(a);
+            mesh += bright(b);
+            diff += (0..3).map(|c| (a[c] as f64 - b[c] as f64).abs()).sum::<f64>() / 3.0;
+            count += 1;
+        }
+    }
+    let c = count.max(1) as f64;
+    (sdf / c, mesh / c, diff / c)
+}
+
+#[test]
+fn ssao_with_a_depth_and_normal_prepass_sees_sdf_objects() {
+    let (sdf, mesh, diff) = contact_occlusion(&ssao_scene(NlstSettings::default()));
+    println!(
+        "prepass written: contact band brightness SDF side {sdf:.1}, mesh side {mesh:.1}; mirrored mean |Δ| {diff:.2}/255"
+    );
+    let (sdf_off, mesh_off, diff_off) =
+        contact_occlusion(&ssao_scene(NlstSettings { write_prepasses: false, ..default() }));
+    println!(
+        "control, prepass not written: SDF side {sdf_off:.1}, mesh side {mesh_off:.1}; mirrored mean |Δ| {diff_off:.2}/255"
+    );
+    assert!(diff <= 2.0, "SSAO darkens the floor by the SDF sphere unlike by the mesh sphere ({diff:.2}/255)");
+    // The control: SSAO that does not see the SDF leaves its floor brighter,
+    // so the check can fail.
+    assert!(diff_off > 2.0 && sdf_off > mesh_off, "without the prepass the check must fail ({diff_off:.2}/255)");
+}

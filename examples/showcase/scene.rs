@@ -1,6 +1,7 @@
 //! The showcase scene, shared by the showcase and the frame-time benchmark.
 
 use bevy::camera::RenderTarget;
+use bevy::light::{CascadeShadowConfigBuilder, DirectionalLightShadowMap};
 use bevy::prelude::*;
 use bevy::render::render_resource::TextureFormat;
 use bevy_nlst::prelude::*;
@@ -59,15 +60,25 @@ pub fn setup(
     commands.spawn((
         Mesh3d(meshes.add(Cuboid::from_length(0.6))),
         MeshMaterial3d(materials.add(Color::srgb(0.3, 0.4, 0.9))),
-        Transform::from_xyz(0.6, 0.3, 0.9),
+        Transform::from_xyz(0.9, 0.3, 0.7),
     ));
+    // The sun casts shadows: SDF objects onto the floor and each other (the
+    // column onto the blob), the cube onto the worm. Two cascades of 1024².
     commands.spawn((
-        DirectionalLight { illuminance: 8_000.0, ..default() },
-        Transform::from_xyz(3.0, 6.0, 4.0).looking_at(Vec3::ZERO, Vec3::Y),
+        DirectionalLight { illuminance: 8_000.0, shadow_maps_enabled: true, ..default() },
+        Transform::from_xyz(-4.0, 5.0, 3.0).looking_at(Vec3::ZERO, Vec3::Y),
+        CascadeShadowConfigBuilder {
+            num_cascades: 2,
+            first_cascade_far_bound: 6.0,
+            maximum_distance: 14.0,
+            ..default()
+        }
+        .build(),
     ));
+    commands.insert_resource(DirectionalLightShadowMap { size: 1024 });
     commands
-        .spawn((PointLight { intensity: 400_000.0, range: 20.0, ..default() }, Transform::from_xyz(-2.5, 2.5, 2.0)));
-    commands.insert_resource(GlobalAmbientLight { brightness: 400.0, ..default() });
+        .spawn((PointLight { intensity: 150_000.0, range: 20.0, ..default() }, Transform::from_xyz(-2.5, 2.5, 2.0)));
+    commands.insert_resource(GlobalAmbientLight { brightness: 250.0, ..default() });
 }
 
 /// Where the blob's grab effector rests, in the blob's space.

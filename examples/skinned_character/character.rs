@@ -40,10 +40,13 @@ pub fn setup(
         Mesh3d(meshes.add(Plane3d::default().mesh().size(6.0, 6.0))),
         MeshMaterial3d(materials.add(Color::srgb(0.55, 0.55, 0.6))),
     ));
+    // Both worms cast shadows onto the floor (one cascade of 1024² over the scene).
     commands.spawn((
-        DirectionalLight { illuminance: 8_000.0, ..default() },
+        DirectionalLight { illuminance: 8_000.0, shadow_maps_enabled: true, ..default() },
         Transform::from_xyz(2.0, 6.0, 5.0).looking_at(Vec3::ZERO, Vec3::Y),
+        bevy::light::CascadeShadowConfigBuilder { num_cascades: 1, maximum_distance: 12.0, ..default() }.build(),
     ));
+    commands.insert_resource(bevy::light::DirectionalLightShadowMap { size: 1024 });
     commands.insert_resource(GlobalAmbientLight { brightness: 500.0, ..default() });
 }
 

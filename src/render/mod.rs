@@ -15,6 +15,7 @@ mod prepare;
 mod timing;
 
 use bevy::core_pipeline::core_3d::{main_opaque_pass_3d, main_transparent_pass_3d};
+use bevy::core_pipeline::prepass::node::late_prepass;
 use bevy::core_pipeline::schedule::{Core3d, Core3dSystems};
 use bevy::pbr::{LATE_SHADOW_PASS, per_view_shadow_pass, shared_shadow_pass};
 use bevy::prelude::*;
@@ -78,6 +79,7 @@ impl Plugin for NlstRenderPlugin {
             .init_resource::<prepare::GpuObjectCache>()
             .init_resource::<prepare::ViewBufferCache>()
             .init_resource::<prepare::ShadowBufferCache>()
+            .init_resource::<prepare::PreviousPlacements>()
             .init_resource::<prepare::ObjectBounds>()
             .init_resource::<SpecializedRenderPipelines<pipelines::NlstPipelines>>()
             .add_systems(RenderStartup, pipelines::init_pipelines.after(bevy::pbr::MeshPipelineSystems))
@@ -96,6 +98,14 @@ impl Plugin for NlstRenderPlugin {
             .add_systems(
                 Core3d,
                 (
+                    // The traces after Bevy's prepass, their depth, normals
+                    // and motion into its prepass textures (where the view has
+                    // them) before SSAO and the rest read them; the colour
+                    // after the opaque meshes.
+                    (pass::nlst_trace_pass, pass::nlst_prepass)
+                        .chain()
+                        .after(late_prepass)
+                        .in_set(Core3dSystems::Prepass),
                     pass::nlst_pass.after(main_opaque_pass_3d).before(main_transparent_pass_3d),
                     // Into the shadow maps after the meshes' shadow passes,
                     // before the main pass samples them.

@@ -1,10 +1,12 @@
-//! The `Core3d` systems. Between the opaque and transparent passes: the
-//! objects' screen rectangles (one dispatch for the view), each object's trace
-//! over its rectangle or its rasterised hull's pixel lists (indirect
-//! dispatches; the nearest hit wins), then one composite of the view's SDF
+//! The `Core3d` systems. After Bevy's prepass: the objects' screen
+//! rectangles (one dispatch for the view), each object's trace over its
+//! rectangle or its rasterised hull's pixel lists (indirect dispatches; the
+//! nearest hit wins), and where the view has prepasses, the hits into them.
+//! Between the opaque and transparent passes: one composite of the view's SDF
 //! pixels into its main colour and depth. After Bevy's shadow passes: the same
 //! traces from each shadow view, then their depth into its shadow map.
 
+use bevy::core_pipeline::prepass::{DeferredPrepass, ViewPrepassTextures};
 use bevy::pbr::{MeshViewBindGroup, ShadowView, ViewLightEntities};
 use bevy::prelude::*;
 use bevy::render::diagnostic::RecordDiagnostics;
@@ -17,29 +19,90 @@ use super::hull_raster;
 use super::pipelines::NlstPipelines;
 use super::prepare::{NlstShadowPasses, NlstViewPasses, ViewTraces};
 
-pub(crate) fn nlst_pass(
-    view: ViewQuery<(&ViewTarget, &ViewDepthTexture, &MeshViewBindGroup, &NlstViewPasses)>,
+/// A camera view's traces, after Bevy's prepass.
+pub(crate) fn nlst_trace_pass(
+    view: ViewQuery<&NlstViewPasses>,
     pipeline_cache: Res<PipelineCache>,
     pipelines: Res<NlstPipelines>,
     time: Res<super::timing::RenderCpuTime>,
     mut ctx: RenderContext,
 ) {
     let _timed = time.scope();
-    let (target, depth, mesh_view, passes) = view.into_inner();
-    // Pipelines compile asynchronously: skip frames until these exist (and
-    // objects whose trace pipeline is still compiling).
-    let Some(composite) = pipeline_cache.get_render_pipeline(passes.composite_pipeline) else {
-        return;
-    };
+    let passes = view.into_inner();
     // GPU time of all SDF objects of the view, as `render/nlst/elapsed_gpu` in
     // the `DiagnosticsStore` when `RenderDiagnosticsPlugin` is added (timestamp queries).
     let diagnostics = ctx.diagnostic_recorder();
     let diagnostics = diagnostics.as_deref();
     let span = diagnostics.time_span(ctx.command_encoder(), "nlst");
-    if !encode_traces(ctx.command_encoder(), &pipeline_cache, &pipelines, &passes.traces) {
-        span.end(ctx.command_encoder());
-        return;
+    encode_traces(ctx.command_encoder(), &pipeline_cache, &pipelines, &passes.traces);
+    span.end(ctx.command_encoder());
+}
+
+/// Where the view has Bevy's depth, normal or motion vector prepass: the
+/// traced hits into those textures, then, as Bevy's prepass does, the depth
+/// copied where the main pass samples it.
+pub(crate) fn nlst_prepass(
+    view: ViewQuery<(
+        &ViewDepthTexture,
+        &ViewPrepassTextures,
+        &MeshViewBindGroup,
+        &NlstViewPasses,
+        Has<DeferredPrepass>,
+    )>,
+    pipeline_cache: Res<PipelineCache>,
+    time: Res<super::timing::RenderCpuTime>,
+    mut ctx: RenderContext,
+) {
+    let _timed = time.scope();
+    let (depth, textures, mesh_view, passes, deferred) = view.into_inner();
+    let Some((id, motion)) = &passes.prepass else { return };
+    let Some(pipeline) = pipeline_cache.get_render_pipeline(*id) else { return };
+    // Bevy's prepass attachments: normals, then motion vectors.
+    let mut color = vec![
+        textures.normal.as_ref().map(|t| t.get_attachment()),
+        textures.motion_vectors.as_ref().map(|t| t.get_attachment()),
+    ];
+    while color.last().is_some_and(Option::is_none) {
+        color.pop();
     }
+    let mut pass = ctx.command_encoder().begin_render_pass(&RenderPassDescriptor {
+        label: Some("nlst_prepass"),
+        color_attachments: &color,
+        depth_stencil_attachment: Some(depth.get_attachment(StoreOp::Store)),
+        timestamp_writes: None,
+        occlusion_query_set: None,
+        multiview_mask: None,
+    });
+    pass.set_pipeline(pipeline);
+    // No view bindings: they hold the textures this pass writes.
+    pass.set_bind_group(0, &mesh_view.empty, &[]);
+    pass.set_bind_group(1, &mesh_view.empty, &[]);
+    pass.set_bind_group(2, &passes.composite_bind_group, &[]);
+    pass.set_bind_group(3, motion, &[]);
+    pass.draw(0..3, 0..1);
+    drop(pass);
+    if !deferred && let Some(prepass_depth) = &textures.depth {
+        ctx.command_encoder().copy_texture_to_texture(
+            depth.texture.as_image_copy(),
+            prepass_depth.texture.texture.as_image_copy(),
+            textures.size,
+        );
+    }
+}
+
+/// A camera view's SDF pixels into its colour and depth, after the opaque meshes.
+pub(crate) fn nlst_pass(
+    view: ViewQuery<(&ViewTarget, &ViewDepthTexture, &MeshViewBindGroup, &NlstViewPasses)>,
+    pipeline_cache: Res<PipelineCache>,
+    time: Res<super::timing::RenderCpuTime>,
+    mut ctx: RenderContext,
+) {
+    let _timed = time.scope();
+    let (target, depth, mesh_view, passes) = view.into_inner();
+    // Pipelines compile asynchronously: skip frames until it exists.
+    let Some(composite) = pipeline_cache.get_render_pipeline(passes.composite_pipeline) else {
+        return;
+    };
     let color = [Some(target.get_color_attachment())];
     let mut pass = ctx.command_encoder().begin_render_pass(&RenderPassDescriptor {
         label: Some("nlst_composite"),
@@ -55,8 +118,6 @@ pub(crate) fn nlst_pass(
     pass.set_bind_group(1, &mesh_view.binding_array, &[]);
     pass.set_bind_group(2, &passes.composite_bind_group, &[]);
     pass.draw(0..3, 0..1);
-    drop(pass);
-    span.end(ctx.command_encoder());
 }
 
 /// A camera's directional light cascades: each one's trace and depth.

@@ -5,6 +5,7 @@
 use std::collections::HashMap;
 use std::num::NonZeroU64;
 
+use bevy::core_pipeline::prepass::{MOTION_VECTOR_PREPASS_FORMAT, NORMAL_PREPASS_FORMAT};
 use bevy::pbr::{
     DfgLut, MeshPipeline, MeshPipelineKey, MeshPipelineViewLayoutKey, TONEMAPPING_LUT_SAMPLER_BINDING_INDEX,
     TONEMAPPING_LUT_TEXTURE_BINDING_INDEX,
@@ -36,6 +37,14 @@ pub(crate) struct CompositeUniform {
     pub stamp: u32,
     pub size: UVec2,
     pub origin: UVec2,
+}
+
+/// Fields as in `PrepassMotion` of `composite_prepass.wgsl`: this frame's and
+/// the previous frame's unjittered projections.
+#[derive(ShaderType, Clone, Debug, Default)]
+pub(crate) struct PrepassMotion {
+    pub unjittered_clip_from_world: Mat4,
+    pub previous_clip_from_world: Mat4,
 }
 
 /// Fields as in `ShadowDepthUniform` of `shadow_depth.wgsl`: a shadow view's
@@ -72,6 +81,9 @@ pub(crate) struct NlstPipelines {
     pub trace_layout: BindGroupLayoutDescriptor,
     pub rects_layout: BindGroupLayoutDescriptor,
     pub composite_layout: BindGroupLayoutDescriptor,
+    /// Group 3 of the composite's prepass: the view's projections and each
+    /// entry's motion (`composite_prepass.wgsl`).
+    pub motion_layout: BindGroupLayoutDescriptor,
     /// A shadow view's uniform and its traced pixels (`shadow_depth.wgsl`).
     pub shadow_depth_layout: BindGroupLayoutDescriptor,
     /// Traced depth into a shadow map (depth only, no colour).
@@ -287,6 +299,9 @@ pub(crate) struct CompositeKey {
     pub format: TextureFormat,
     /// Off only for [`crate::settings::NlstDebugView::OnTop`].
     pub depth_test: bool,
+    /// The prepass (depth, and normals and motion vectors where the view has
+    /// those prepasses) rather than the main pass's colour and depth.
+    pub prepass: bool,
 }
 
 /// The shader defs with which Bevy's mesh pipeline lights a view of `key`:
@@ -444,6 +459,13 @@ pub(crate) fn init_pipelines(
             ),
         ),
     );
+    let motion_layout = BindGroupLayoutDescriptor::new(
+        "nlst_motion_layout",
+        &BindGroupLayoutEntries::sequential(
+            ShaderStages::FRAGMENT,
+            (uniform_buffer_sized(false, None), storage_buffer_read_only_sized(false, None)),
+        ),
+    );
     let shadow_depth_layout = BindGroupLayoutDescriptor::new(
         "nlst_shadow_depth_layout",
         &BindGroupLayoutEntries::sequential(
@@ -509,6 +531,7 @@ pub(crate) fn init_pipelines(
         trace_layout,
         rects_layout,
         composite_layout,
+        motion_layout,
         shadow_depth_layout,
         shadow_depth,
         traces: HashMap::new(),
@@ -542,9 +565,29 @@ impl SpecializedRenderPipeline for NlstPipelines {
     fn specialize(&self, key: CompositeKey) -> RenderPipelineDescriptor {
         let view_layout = self.mesh_pipeline.get_view_layout(key.view.into());
         let shader_defs = pbr_view_shader_defs(key.view, &self.mesh_pipeline, self.dfg_lut);
+        let mut layout = vec![view_layout.main_layout, view_layout.binding_array_layout, self.composite_layout.clone()];
+        let (label, entry_point, targets) = if key.prepass {
+            // The view bindings hold the prepass textures it writes: none of them.
+            layout = vec![view_layout.empty_layout.clone(), view_layout.empty_layout, self.composite_layout.clone()];
+            layout.push(self.motion_layout.clone());
+            // Bevy's prepass attachments: normals at 0, motion vectors at 1.
+            let target =
+                |on: bool, format| on.then_some(ColorTargetState { format, blend: None, write_mask: ColorWrites::ALL });
+            let mut targets = vec![
+                target(key.view.contains(MeshPipelineKey::NORMAL_PREPASS), NORMAL_PREPASS_FORMAT),
+                target(key.view.contains(MeshPipelineKey::MOTION_VECTOR_PREPASS), MOTION_VECTOR_PREPASS_FORMAT),
+            ];
+            while targets.last().is_some_and(Option::is_none) {
+                targets.pop();
+            }
+            ("nlst_composite_prepass", "composite_prepass_fragment", targets)
+        } else {
+            let target = ColorTargetState { format: key.format, blend: None, write_mask: ColorWrites::ALL };
+            ("nlst_composite", "composite_fragment", vec![Some(target)])
+        };
         RenderPipelineDescriptor {
-            label: Some("nlst_composite".into()),
-            layout: vec![view_layout.main_layout, view_layout.binding_array_layout, self.composite_layout.clone()],
+            label: Some(label.into()),
+            layout,
             vertex: VertexState {
                 shader: self.composite_shader.clone(),
                 entry_point: Some("composite_vertex".into()),
@@ -553,9 +596,9 @@ impl SpecializedRenderPipeline for NlstPipelines {
             },
             fragment: Some(FragmentState {
                 shader: self.composite_shader.clone(),
-                entry_point: Some("composite_fragment".into()),
+                entry_point: Some(entry_point.into()),
                 shader_defs,
-                targets: vec![Some(ColorTargetState { format: key.format, blend: None, write_mask: ColorWrites::ALL })],
+                targets,
             }),
             // Reverse-Z: nearer is greater. Meshes and SDF objects occlude each other both ways.
             depth_stencil: Some(DepthStencilState {

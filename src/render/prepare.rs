@@ -10,7 +10,9 @@ use std::collections::{HashMap, HashSet};
 use std::num::NonZeroU64;
 
 use bevy::camera::visibility::RenderLayers;
-use bevy::pbr::{ShadowView, ViewKeyCache};
+use bevy::core_pipeline::prepass::PreviousViewData;
+use bevy::math::Affine3A;
+use bevy::pbr::{MeshPipelineKey, ShadowView, ViewKeyCache};
 use bevy::prelude::*;
 use bevy::render::camera::{ExtractedCamera, TemporalJitter};
 use bevy::render::render_resource::*;
@@ -20,7 +22,9 @@ use nlst::gpu::{GpuTraceParams, TRACE_PARAMS_BYTES, f32_bytes, gpu_gradient_step
 
 use super::extract::ExtractedSdfObjects;
 use super::hull_raster::{RasterDraw, RasterTargets, RasterView};
-use super::pipelines::{CompositeKey, CompositeUniform, NlstPipelines, ShadowDepthUniform, SpecialisedProgram, Tracer};
+use super::pipelines::{
+    CompositeKey, CompositeUniform, NlstPipelines, PrepassMotion, ShadowDepthUniform, SpecialisedProgram, Tracer,
+};
 use super::timing::RenderCpuTime;
 use crate::settings::NlstDebugView;
 
@@ -294,7 +298,15 @@ pub(crate) struct NlstViewPasses {
     pub traces: ViewTraces,
     pub composite_pipeline: CachedRenderPipelineId,
     pub composite_bind_group: BindGroup,
+    /// Where the view has Bevy's depth, normal or motion vector prepass: the
+    /// composite's prepass pipeline and its group 3 (the objects' motion).
+    pub prepass: Option<(CachedRenderPipelineId, BindGroup)>,
 }
+
+/// Each object's placement when the last frame was prepared: motion vectors
+/// are this frame's positions less those.
+#[derive(Resource, Default)]
+pub(crate) struct PreviousPlacements(HashMap<Entity, Affine3A>);
 
 /// What the shadow passes do in one of Bevy's shadow views (a directional
 /// light's cascade, a point light's cube face, a spot light).
@@ -344,6 +356,9 @@ pub(crate) struct ViewBuffers {
     materials: Buffer,
     composite: UniformBuffer<CompositeUniform>,
     shadow_depth: UniformBuffer<ShadowDepthUniform>,
+    /// The prepass's projections, and per entry its object's motion (`mat4`).
+    motion: UniformBuffer<PrepassMotion>,
+    motions: Buffer,
     raster: RasterTargets,
 }
 
@@ -398,6 +413,8 @@ impl ViewBuffers {
             materials: new_buffer(device, "nlst_materials", n * 48, written),
             composite: UniformBuffer::default(),
             shadow_depth: UniformBuffer::default(),
+            motion: UniformBuffer::default(),
+            motions: new_buffer(device, "nlst_motions", n * 64, written),
             raster: RasterTargets::new(device, UVec2::ONE),
         }
     }
@@ -630,7 +647,13 @@ fn trace_settings(objects: &ExtractedSdfObjects) -> nlst::trace::TraceSettings {
 }
 
 /// What `prepare_views` reads of each view.
-type ViewItems = (Entity, &'static ExtractedView, &'static ViewTarget, Option<&'static TemporalJitter>);
+type ViewItems = (
+    Entity,
+    &'static ExtractedView,
+    &'static ViewTarget,
+    Option<&'static TemporalJitter>,
+    Option<&'static PreviousViewData>,
+);
 
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn prepare_views(
@@ -648,6 +671,7 @@ pub(crate) fn prepare_views(
     mut specializer: ResMut<SpecializedRenderPipelines<NlstPipelines>>,
     time: Res<RenderCpuTime>,
     view_keys: Res<ViewKeyCache>,
+    mut previous: ResMut<PreviousPlacements>,
 ) {
     let _timed = time.scope();
     let (Some(mut pipelines), Some(bounds_buffer)) = (pipelines, bounds.buffer.as_ref()) else {
@@ -660,7 +684,7 @@ pub(crate) fn prepare_views(
         objects.objects.iter().filter_map(|o| cache.0.get(&o.entity).filter(|c| c.ready).map(|c| (o, c))).collect();
     let mut traced = Vec::with_capacity(ready.len());
     let mut traces = 0;
-    for (view_entity, view, target, jitter) in &views {
+    for (view_entity, view, target, jitter, previous_view) in &views {
         // What this view's camera sees (its render layers, its frustum).
         traced.clear();
         match objects.visible.get(&view.retained_view_entity.main_entity.id()) {
@@ -760,8 +784,39 @@ pub(crate) fn prepare_views(
             view: *view_key,
             format: target.main_texture_format(),
             depth_test: objects.settings.debug_view != NlstDebugView::OnTop,
+            prepass: false,
         };
         let composite_pipeline = specializer.specialize(&pipeline_cache, &pipelines, key);
+        let prepasses =
+            MeshPipelineKey::DEPTH_PREPASS | MeshPipelineKey::NORMAL_PREPASS | MeshPipelineKey::MOTION_VECTOR_PREPASS;
+        let prepass = (objects.settings.write_prepasses && view_key.intersects(prepasses)).then(|| {
+            let key = CompositeKey { prepass: true, depth_test: true, ..key };
+            // Where each object's points were a frame ago, as a map of this
+            // frame's world (objects new this frame: where they are).
+            let motions: Vec<f32> = traced
+                .iter()
+                .flat_map(|(o, _)| {
+                    let before = previous.0.get(&o.entity).copied().unwrap_or(o.world_from_object);
+                    (Mat4::from(before) * Mat4::from(o.world_from_object.inverse())).to_cols_array()
+                })
+                .collect();
+            queue.write_buffer(&entry.motions, 0, &f32_bytes(&motions));
+            let unjittered = view.clip_from_view * view.world_from_view.to_matrix().inverse();
+            entry.motion.set(PrepassMotion {
+                unjittered_clip_from_world: unjittered,
+                previous_clip_from_world: previous_view.map_or(unjittered, |p| p.clip_from_world),
+            });
+            entry.motion.write_buffer(&device, &queue);
+            let motion_bind_group = entry.motion.binding().map(|uniform| {
+                device.create_bind_group(
+                    "nlst_motion",
+                    &pipeline_cache.get_bind_group_layout(&pipelines.motion_layout),
+                    &BindGroupEntries::sequential((uniform, entry.motions.as_entire_binding())),
+                )
+            });
+            (specializer.specialize(&pipeline_cache, &pipelines, key), motion_bind_group)
+        });
+        let prepass = prepass.and_then(|(id, group)| Some((id, group?)));
         let composite_bind_group = device.create_bind_group(
             "nlst_composite",
             &pipeline_cache.get_bind_group_layout(&pipelines.composite_layout),
@@ -783,8 +838,16 @@ pub(crate) fn prepare_views(
         let traces = view_traces(&cx, entry, &traced, tracers, rasterised, &params);
         time.add_specialised(std::mem::take(&mut pipelines.specialised_in_use));
         time.add_rasterised(traces.objects.iter().filter(|(_, _, raster)| raster.is_some()).count());
-        commands.entity(view_entity).insert(NlstViewPasses { traces, composite_pipeline, composite_bind_group });
+        commands.entity(view_entity).insert(NlstViewPasses {
+            traces,
+            composite_pipeline,
+            composite_bind_group,
+            prepass,
+        });
     }
+    // This frame's placements are the next frame's previous ones.
+    previous.0.clear();
+    previous.0.extend(objects.objects.iter().map(|o| (o.entity, o.world_from_object)));
     time.add_traces(traces);
     let views = buffers.0.values().map(|b| b.memory(true));
     let shadow_views = shadow_buffers.views.values().map(|b| b.memory(false));
