@@ -18,6 +18,11 @@ struct CompositeUniform {
     // The view's size, and its viewport's origin in the target.
     size: vec2<u32>,
     origin: vec2<u32>,
+    // MSAA samples per pixel.
+    samples: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 // An object's material (SdfMaterial), by its slot in the view.
@@ -69,6 +74,69 @@ struct CompositePixel {
     // The debug view's colour; over a lit surface, how much of it (flags).
     debug_color: vec3<f32>,
     debug_mix: f32,
+    // The MSAA samples it covers (all, but at silhouettes).
+    mask: u32,
+}
+
+// The standard sample positions of 2, 4 and 8 samples (Vulkan's and
+// Direct3D's), sample `i`'s, from the pixel's centre in pixels (y down).
+fn sample_offset(count: u32, i: u32) -> vec2<f32> {
+    var p = vec2<f32>(8.0);
+    if (count == 2u) {
+        p = select(vec2<f32>(4.0), vec2<f32>(12.0), i == 0u);
+    } else if (count == 4u) {
+        var four = array<vec2<f32>, 4>(vec2<f32>(6.0, 2.0), vec2<f32>(14.0, 6.0), vec2<f32>(2.0, 10.0), vec2<f32>(10.0, 14.0));
+        p = four[i];
+    } else if (count == 8u) {
+        var eight = array<vec2<f32>, 8>(
+            vec2<f32>(9.0, 5.0), vec2<f32>(7.0, 11.0), vec2<f32>(13.0, 9.0), vec2<f32>(5.0, 3.0),
+            vec2<f32>(3.0, 13.0), vec2<f32>(1.0, 7.0), vec2<f32>(11.0, 15.0), vec2<f32>(15.0, 1.0),
+        );
+        p = eight[i];
+    }
+    return p / 16.0 - vec2<f32>(0.5);
+}
+
+// The samples inside a straight silhouette at signed distance `sigma` from
+// the pixel's centre (pixels, positive outside), its outward normal `edge`
+// in the image (docs/design.md, "Silhouettes").
+fn silhouette_mask(sigma: f32, edge: vec2<f32>) -> u32 {
+    var mask = 0u;
+    for (var i = 0u; i < min(u.samples, 32u); i++) {
+        if (dot(sample_offset(u.samples, i), edge) + sigma < 0.0) {
+            mask |= 1u << i;
+        }
+    }
+    return mask;
+}
+
+// A world normal as an outward direction in the image (pixels, y down);
+// zero where it faces the camera (no silhouette).
+fn image_edge(normal: vec3<f32>) -> vec2<f32> {
+    let e = vec2<f32>(dot(normal, u.right), -dot(normal, u.up));
+    return select(vec2<f32>(0.0), normalize(e), length(e) > 0.05);
+}
+
+// A neighbour of `px` in the view (`offset` one of the four), and whether
+// this frame's trace stamped it.
+struct Neighbour {
+    index: u32,
+    ok: bool,
+}
+
+fn neighbour(px: vec2<u32>, offset: vec2<i32>) -> Neighbour {
+    let q = vec2<i32>(px) + offset;
+    if (any(q < vec2<i32>(0)) || any(vec2<u32>(q) >= u.size)) {
+        return Neighbour(0u, false);
+    }
+    let i = u32(q.y) * u.size.x + u32(q.x);
+    return Neighbour(i, owners[i].x == u.stamp);
+}
+
+// The k-th of the four neighbours' offsets (right, left, down, up).
+fn neighbour_offset(k: u32) -> vec2<i32> {
+    let sign = select(1, -1, (k & 1u) != 0u);
+    return select(vec2<i32>(0, sign), vec2<i32>(sign, 0), k < 2u);
 }
 
 fn heat(x: f32) -> vec3<f32> {
@@ -80,6 +148,7 @@ fn composite_pixel(frag_xy: vec2<f32>) -> CompositePixel {
     var out: CompositePixel;
     out.shows = SHOWS_NOTHING;
     out.hit = false;
+    out.mask = 0xffffffffu;
     // The draw covers the target; the view's pixels are its viewport's.
     let target_px = vec2<i32>(frag_xy) - vec2<i32>(u.origin);
     if (any(target_px < vec2<i32>(0)) || any(vec2<u32>(target_px) >= u.size)) {
@@ -95,6 +164,9 @@ fn composite_pixel(frag_xy: vec2<f32>) -> CompositePixel {
     let info = infos[i];
     let outcome = info.x & 0xffu;
     let debug = u.flags >> DEBUG_SHIFT;
+    if (outcome == OUTCOME_MISS && (info.x & INFO_FRINGE_BIT) != 0u && u.samples > 1u && debug == 0u) {
+        return fringe_pixel(px, i);
+    }
     if (outcome != OUTCOME_HIT) {
         // Flagged pixels show in the Flags view, at the near plane.
         if (debug == DEBUG_FLAGS && (outcome == OUTCOME_FOLD_OVER || outcome == OUTCOME_BUDGET_EXHAUSTED)) {
@@ -120,6 +192,9 @@ fn composite_pixel(frag_xy: vec2<f32>) -> CompositePixel {
     out.slot = owner.y;
     out.hit = true;
     out.shows = SHOWS_SURFACE;
+    if (u.samples > 1u && debug == 0u) {
+        out.mask = inner_mask(px, out.normal, owner.y);
+    }
     if (debug == DEBUG_NORMALS) {
         out.shows = SHOWS_DEBUG;
         out.debug_color = hit.yzw * 0.5 + vec3<f32>(0.5);
@@ -132,6 +207,67 @@ fn composite_pixel(frag_xy: vec2<f32>) -> CompositePixel {
         // NLST stepped across a jump in J here: orange over the lit colour.
         out.debug_color = vec3<f32>(1.0, 0.55, 0.0);
         out.debug_mix = 0.75;
+    }
+    return out;
+}
+
+// A hit beside a fringe: the silhouette lies between them, the fringe's
+// distance from its own centre, so this one's is that less the step between
+// them across the edge (its normal, `normal`, gives the edge's direction).
+fn inner_mask(px: vec2<u32>, normal: vec3<f32>, slot: u32) -> u32 {
+    let edge = image_edge(normal);
+    if (all(edge == vec2<f32>(0.0))) {
+        return 0xffffffffu;
+    }
+    var sigma = -3.4e38;
+    for (var k = 0u; k < 4u; k++) {
+        let o = neighbour_offset(k);
+        let n = neighbour(px, o);
+        // A fringe of the same object.
+        if (n.ok && owners[n.index].y == slot
+            && (infos[n.index].x & (0xffu | INFO_FRINGE_BIT)) == (OUTCOME_MISS | INFO_FRINGE_BIT)) {
+            sigma = max(sigma, hits[n.index].y - abs(dot(vec2<f32>(o), edge)));
+        }
+    }
+    if (sigma < -2.0) {
+        return 0xffffffffu;
+    }
+    return silhouette_mask(min(sigma, 0.0), edge);
+}
+
+// A fringe (a miss within a pixel of the surface): the samples inside the
+// silhouette, shaded with a neighbouring hit's normal and material at the
+// ray's closest approach; nothing where no neighbour hit.
+fn fringe_pixel(px: vec2<u32>, i: u32) -> CompositePixel {
+    var out: CompositePixel;
+    out.shows = SHOWS_NOTHING;
+    out.hit = false;
+    out.mask = 0u;
+    for (var k = 0u; k < 4u; k++) {
+        let n = neighbour(px, neighbour_offset(k));
+        // A hit of the object that passed nearest.
+        if (!n.ok || owners[n.index].y != owners[i].y || (infos[n.index].x & 0xffu) != OUTCOME_HIT) {
+            continue;
+        }
+        let normal = hits[n.index].yzw;
+        let edge = image_edge(normal);
+        if (all(edge == vec2<f32>(0.0))) {
+            continue;
+        }
+        out.mask = silhouette_mask(hits[i].y, edge);
+        if (out.mask == 0u) {
+            return out;
+        }
+        let view = view_space_ray(px, u.size, u.view_from_clip, u.orthographic != 0u);
+        let dir = view_to_world(view.dir, u.right, u.up, u.forward);
+        out.position = u.eye + view_to_world(view.origin, u.right, u.up, u.forward) + dir * hits[i].x;
+        let clip = u.clip_from_world * vec4<f32>(out.position, 1.0);
+        out.depth = clamp(clip.z / clip.w, 0.0, 1.0);
+        out.normal = normal;
+        out.material = materials[owners[n.index].y];
+        out.slot = owners[n.index].y;
+        out.shows = SHOWS_SURFACE;
+        return out;
     }
     return out;
 }

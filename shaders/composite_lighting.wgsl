@@ -21,6 +21,8 @@
 struct FragmentOut {
     @location(0) color: vec4<f32>,
     @builtin(frag_depth) depth: f32,
+    // At silhouettes under MSAA, the samples the object covers.
+    @builtin(sample_mask) mask: u32,
 }
 
 // The PBR input of a traced hit: its material as StandardMaterial's fields
@@ -60,7 +62,7 @@ fn pbr_input_of(pixel: CompositePixel, frag_xy: vec2<f32>) -> pbr_types::PbrInpu
 @fragment
 fn composite_fragment(@builtin(position) position: vec4<f32>) -> FragmentOut {
     let pixel = composite_pixel(position.xy);
-    if (pixel.shows == SHOWS_NOTHING) {
+    if (pixel.shows == SHOWS_NOTHING || pixel.mask == 0u) {
         discard;
     }
     var input = pbr_input_of(pixel, position.xy);
@@ -76,5 +78,6 @@ fn composite_fragment(@builtin(position) position: vec4<f32>) -> FragmentOut {
     var out: FragmentOut;
     out.color = vec4<f32>(pbr_functions::main_pass_post_lighting_processing(input, color).rgb, 1.0);
     out.depth = pixel.depth;
+    out.mask = pixel.mask;
     return out;
 }

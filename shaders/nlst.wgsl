@@ -215,6 +215,7 @@ fn trace_nlst(decided: bool) -> Result {
                     return ended(OUTCOME_FOLD_OVER);
                 }
                 sig = sigma_max(d.j);
+                note_closest(r * sig, t);
                 let eps_world = hit_epsilon(t);
                 let eps = eps_world / sig;
                 if (r < eps) {
@@ -292,6 +293,7 @@ fn march_straight(t_start: f32, t_exit: f32, segment: u32) -> Result {
         stats.steps += 1u;
         r = sdf_distance(ray_o + ray_d * t);
         stats.sdf_evals += 1u;
+        note_closest(r, t);
         let eps = hit_epsilon(t);
         if (r < eps) {
             break;

@@ -7,7 +7,9 @@
 // Every object of a view writes into the same per-pixel buffers; the nearest
 // hit wins, and a pixel stamped with an older frame is empty (no clearing).
 @group(1) @binding(0) var<uniform> params: TraceParams;
-// Per pixel: (world t, world normal.xyz).
+// Per pixel: (world t, world normal.xyz); for a fringe (INFO_FRINGE_BIT), a
+// miss within a pixel of the surface: (world t, footprints, 0, 0) of its
+// closest approach.
 @group(1) @binding(1) var<storage, read_write> out_hit: array<vec4<f32>>;
 // Per pixel: (outcome | segment << 8, steps, SDF evaluations, Jacobian evaluations).
 @group(1) @binding(2) var<storage, read_write> out_info: array<vec4<u32>>;
@@ -37,6 +39,10 @@ var<private> ray_scale: f32;
 // The pixel's width where the ray starts, object units (0: perspective).
 var<private> pixel_width: f32;
 var<private> pixel: vec2<u32>;
+// The ray's closest approach to the surface so far: (distance in pixel
+// footprints, object-space t) (trace/mod.rs `Closest`). A miss within a
+// pixel of the surface keeps it, for the composite's silhouette coverage.
+var<private> closest: vec2<f32>;
 
 struct Slope {
     dir: vec3<f32>,
@@ -76,6 +82,14 @@ fn sigma_max(j: mat3x3<f32>) -> f32 {
 // The pixel footprint at object-space distance `t` (trace/mod.rs `Ray::footprint`).
 fn footprint(t: f32) -> f32 {
     return pixel_width + t * params.pixel_angle;
+}
+
+// A sphere step's distance `distance` (object units) at `t` (mod.rs `Closest::note`).
+fn note_closest(distance: f32, t: f32) {
+    let q = distance / max(footprint(t), 1e-30);
+    if (q < closest.x) {
+        closest = vec2<f32>(q, t);
+    }
 }
 
 fn hit_epsilon(t: f32) -> f32 {
@@ -311,6 +325,7 @@ fn begin_ray() -> bool {
     // Lengths along the ray scale into object space; angles do not.
     pixel_width = params.pixel_width * ray_scale;
     stats = Stats(0u, 0u, 0u, 0u, 0u, false, false);
+    closest = vec2<f32>(3.4e38, 0.0);
     unknown_encoding = false;
     return ray_scale > 0.0 && ray_scale < 3.0e38;
 }
@@ -323,12 +338,18 @@ fn end_pixel(traced: Result) {
         result = ended(OUTCOME_FAILED);
     }
     let i = pixel.y * params.size.x + pixel.x;
+    // A miss that passed within a pixel of the surface: a silhouette's fringe.
+    let fringe = result.outcome == OUTCOME_MISS && closest.x < 1.0;
     let owner = out_owner[i];
     if (owner.x == params.stamp) {
-        let held = out_info[i].x & 0xffu;
+        let held_info = out_info[i].x;
+        let held = held_info & 0xffu;
         let nearer = result.outcome == OUTCOME_HIT && (held != OUTCOME_HIT || result.t / ray_scale < out_hit[i].x);
         let flagged = result.outcome != OUTCOME_MISS && result.outcome != OUTCOME_HIT && held == OUTCOME_MISS;
-        if (!nearer && !flagged) {
+        // Of two misses, the one that passed nearer a surface.
+        let closer = fringe && held == OUTCOME_MISS
+            && ((held_info & INFO_FRINGE_BIT) == 0u || closest.x < out_hit[i].y);
+        if (!nearer && !flagged && !closer) {
             return;
         }
     }
@@ -337,9 +358,10 @@ fn end_pixel(traced: Result) {
     if (length(n) > 0.0) {
         normal = normalize(n);
     }
-    out_hit[i] = vec4<f32>(result.t / ray_scale, normal);
+    // A fringe's (world t, footprints) of its closest approach.
+    out_hit[i] = select(vec4<f32>(result.t / ray_scale, normal), vec4<f32>(closest.y / ray_scale, closest.x, 0.0, 0.0), fringe);
     let flags = select(0u, INFO_FORCED_BIT, stats.forced > 0u) | select(0u, INFO_RASTER_BIT, stats.rasterised)
-        | select(0u, INFO_DECIDED_BIT, stats.decided);
+        | select(0u, INFO_DECIDED_BIT, stats.decided) | select(0u, INFO_FRINGE_BIT, fringe);
     out_info[i] = vec4<u32>(result.outcome | (result.segment << 8u) | flags, stats.steps, stats.sdf_evals, stats.jac_evals);
     out_owner[i] = vec2<u32>(params.stamp, params.slot);
 }

@@ -18,6 +18,13 @@ struct Parity {
     depth_within_pct: f64,
     both_hit: usize,
     normal_median_deg: f64,
+    /// Of the pixels both miss: where one is a fringe (within a pixel of the
+    /// surface) and the other not, %.
+    fringe_differs_pct: f64,
+    /// Of the pixels both call a fringe: closest approaches within 0.05
+    /// footprints of each other, %, and how many.
+    fringe_within_pct: f64,
+    both_fringe: usize,
 }
 
 fn parity(cpu: &[bevy_nlst::nlst::trace::TraceResult], gpu: &[GpuPixel], size: f64) -> Parity {
@@ -25,8 +32,18 @@ fn parity(cpu: &[bevy_nlst::nlst::trace::TraceResult], gpu: &[GpuPixel], size: f
     let mut both = 0;
     let mut within = 0;
     let mut normal_errors = Vec::new();
+    let (mut both_miss, mut fringe_differ, mut both_fringe, mut fringe_within) = (0, 0, 0, 0);
     for (c, g) in cpu.iter().zip(gpu) {
         let (ch, gh) = (c.outcome == Outcome::Hit, g.outcome == Outcome::Hit as u32);
+        if c.outcome == Outcome::Miss && g.outcome == Outcome::Miss as u32 {
+            both_miss += 1;
+            if c.is_fringe() != g.fringe {
+                fringe_differ += 1;
+            } else if g.fringe {
+                both_fringe += 1;
+                fringe_within += ((g.normal[0] as f64) - c.closest.footprints).abs().le(&0.05) as usize;
+            }
+        }
         if ch != gh {
             differ += 1;
         } else if ch {
@@ -44,6 +61,9 @@ fn parity(cpu: &[bevy_nlst::nlst::trace::TraceResult], gpu: &[GpuPixel], size: f
         depth_within_pct: 100.0 * within as f64 / both.max(1) as f64,
         both_hit: both,
         normal_median_deg: normal_errors.get(normal_errors.len() / 2).copied().unwrap_or(0.0),
+        fringe_differs_pct: 100.0 * fringe_differ as f64 / both_miss.max(1) as f64,
+        fringe_within_pct: 100.0 * fringe_within as f64 / both_fringe.max(1) as f64,
+        both_fringe,
     }
 }
 
@@ -78,10 +98,18 @@ fn assert_prepared_parity(
         gpu_sdf,
         cpu.summary().sdf_evals_per_px
     );
+    println!(
+        "{name}: fringes differ on {:.2}% of both-miss pixels; closest approach within 0.05 footprints on {:.2}% of {} both-fringe pixels",
+        p.fringe_differs_pct, p.fringe_within_pct, p.both_fringe
+    );
     assert!(p.both_hit > 500, "{name}: the object must be on screen");
     assert!(p.hit_mask_differs_pct <= 0.2, "{name}: hit masks differ on {}%", p.hit_mask_differs_pct);
     assert!(p.depth_within_pct >= 99.5, "{name}: depth agrees on only {}%", p.depth_within_pct);
     assert!(p.normal_median_deg <= 1.0, "{name}: normals differ by {}°", p.normal_median_deg);
+    // The silhouette's fringe (the composite's MSAA coverage) as the CPU's.
+    assert!(p.both_fringe > 20, "{name}: the silhouette must have fringe pixels ({})", p.both_fringe);
+    assert!(p.fringe_differs_pct <= 1.0, "{name}: fringes differ on {:.2}% of both-miss pixels", p.fringe_differs_pct);
+    assert!(p.fringe_within_pct >= 99.0, "{name}: closest approaches agree on {:.2}%", p.fringe_within_pct);
     assert!(pixels.iter().map(GpuPixel::evals).max() > Some(0));
     for px in &pixels {
         assert!(px.t.is_finite() && px.normal.iter().all(|v| v.is_finite()), "{name}: non-finite GPU output {px:?}");

@@ -1358,3 +1358,90 @@ fn ssao_with_a_depth_and_normal_prepass_sees_sdf_objects() {
     // so the check can fail.
     assert!(diff_off > 2.0 && sdf_off > mesh_off, "without the prepass the check must fail ({diff_off:.2}/255)");
 }
+
+/// Per pixel of an `n × n` perspective camera (Bevy's default vertical
+/// field of view, π/4) at `eye` looking at the origin: the fraction of a 4×4
+/// grid of rays in the pixel that meet the sphere of `radius` at `centre`
+/// (16× supersampled, by the ray/sphere distance: independent of any tracer).
+fn sphere_coverage(n: u32, eye: Vec3, centre: Vec3, radius: f32) -> Vec<f32> {
+    let grid: Vec<Vec2> = (0..16).map(|k| Vec2::new((k % 4) as f32 + 0.5, (k / 4) as f32 + 0.5) / 4.0).collect();
+    sphere_coverage_at(n, eye, centre, radius, &grid)
+}
+
+/// As [`sphere_coverage`], the fraction of rays at `samples` (positions in
+/// the pixel, 0..1, y down) that meet the sphere.
+fn sphere_coverage_at(n: u32, eye: Vec3, centre: Vec3, radius: f32, samples: &[Vec2]) -> Vec<f32> {
+    let forward = (-eye).normalize();
+    let right = forward.cross(Vec3::Y).normalize();
+    let up = right.cross(forward);
+    let tan = (std::f32::consts::FRAC_PI_4 / 2.0).tan();
+    let mut coverage = vec![0.0; (n * n) as usize];
+    for y in 0..n {
+        for x in 0..n {
+            let mut inside = 0;
+            for s in samples {
+                let u = (x as f32 + s.x) / n as f32 * 2.0 - 1.0;
+                let v = 1.0 - (y as f32 + s.y) / n as f32 * 2.0;
+                let d = (forward + right * u * tan + up * v * tan).normalize();
+                let to_centre = centre - eye;
+                let along = to_centre.dot(d);
+                if along > 0.0 && (to_centre - d * along).length() < radius {
+                    inside += 1;
+                }
+            }
+            coverage[(y * n + x) as usize] = inside as f32 / samples.len() as f32;
+        }
+    }
+    coverage
+}
+
+/// An unlit white SDF sphere on black with `msaa`: each pixel's coverage
+/// (its linear value), and the mean |Δ| against the 16× supersampled
+/// coverage over the silhouette pixels (those partly covered), how many, and
+/// the mean |Δ| of exact coverage at the four standard sample positions (the
+/// best 4× MSAA can do).
+fn sphere_coverage_error(msaa: Msaa) -> (f64, usize, f64) {
+    const N: u32 = 96;
+    let (eye, radius) = (Vec3::new(0.0, 0.0, 4.0), 0.9);
+    let mut app = headless_app();
+    let sphere = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(radius as f64)).unwrap());
+    app.world_mut().spawn((SdfShape(sphere), unlit_sdf(Color::WHITE)));
+    let (camera, image) = spawn_camera(&mut app, N, N, eye, Vec3::ZERO, TextureFormat::Rgba8UnormSrgb);
+    app.world_mut()
+        .entity_mut(camera)
+        .insert((msaa, Camera { clear_color: ClearColorConfig::Custom(Color::BLACK), ..default() }));
+    let shot = capture(&mut app, &image, 2);
+    save(&shot, &format!("{}/plugin_msaa_{msaa:?}.png", env!("CARGO_TARGET_TMPDIR")));
+    let reference = sphere_coverage(N, eye, Vec3::ZERO, radius);
+    let standard = [Vec2::new(0.375, 0.125), Vec2::new(0.875, 0.375), Vec2::new(0.125, 0.625), Vec2::new(0.625, 0.875)];
+    let best = sphere_coverage_at(N, eye, Vec3::ZERO, radius, &standard);
+    let (mut total, mut count, mut floor) = (0.0, 0, 0.0);
+    for y in 0..N {
+        for x in 0..N {
+            let truth = reference[(y * N + x) as usize];
+            if truth == 0.0 || truth == 1.0 {
+                continue;
+            }
+            let drawn = Color::srgb_u8(pixel(&shot, x, y)[0], 0, 0).to_linear().red;
+            total += (drawn - truth).abs() as f64;
+            floor += (best[(y * N + x) as usize] - truth).abs() as f64;
+            count += 1;
+        }
+    }
+    let c = count.max(1) as f64;
+    (total / c, count, floor / c)
+}
+
+#[test]
+fn msaa_antialiases_sdf_silhouettes_like_a_supersampled_reference() {
+    let (error, pixels, best) = sphere_coverage_error(Msaa::Sample4);
+    let (aliased, ..) = sphere_coverage_error(Msaa::Off);
+    println!(
+        "MSAA 4x: coverage error on {pixels} silhouette pixels against 16x supersampling: mean {error:.3} \
+         (exact coverage at the 4 standard samples: {best:.3}; without MSAA: {aliased:.3})"
+    );
+    assert!(pixels > 100, "the sphere's silhouette must be on screen ({pixels} pixels)");
+    assert!(error <= 0.1, "silhouette coverage is off by {error:.3} on average");
+    // The control: one sample per pixel is off by far more.
+    assert!(aliased > 0.15, "without MSAA the check must fail ({aliased:.3})");
+}

@@ -37,6 +37,10 @@ pub(crate) struct CompositeUniform {
     pub stamp: u32,
     pub size: UVec2,
     pub origin: UVec2,
+    pub samples: u32,
+    pub _pad0: u32,
+    pub _pad1: u32,
+    pub _pad2: u32,
 }
 
 /// Fields as in `PrepassMotion` of `composite_prepass.wgsl`: this frame's and

@@ -759,6 +759,11 @@ pub(crate) fn prepare_views(
             NlstDebugView::Steps => 2,
             NlstDebugView::Flags => 3,
         };
+        // Lit as the view's meshes are: with their key (until Bevy has one, not drawn).
+        let Some(view_key) = view_keys.get(&view.retained_view_entity) else {
+            commands.entity(view_entity).remove::<NlstViewPasses>();
+            continue;
+        };
         entry.composite.set(CompositeUniform {
             clip_from_world: rays.clip_from_world,
             view_from_clip: rays.view_from_clip,
@@ -772,14 +777,13 @@ pub(crate) fn prepare_views(
             stamp: entry.stamp,
             size,
             origin: view.viewport.xy(),
+            samples: view_key.msaa_samples(),
+            _pad0: 0,
+            _pad1: 0,
+            _pad2: 0,
         });
         entry.composite.write_buffer(&device, &queue);
         let Some(composite_binding) = entry.composite.binding() else { continue };
-        // Lit as the view's meshes are: with their key (until Bevy has one, not drawn).
-        let Some(view_key) = view_keys.get(&view.retained_view_entity) else {
-            commands.entity(view_entity).remove::<NlstViewPasses>();
-            continue;
-        };
         let key = CompositeKey {
             view: *view_key,
             format: target.main_texture_format(),

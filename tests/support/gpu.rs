@@ -2,7 +2,8 @@
 //! on an encoded object: the GPU side of the GPU–CPU parity tests.
 
 use bevy_nlst::nlst::gpu::{
-    GpuObject, GpuTraceParams, INFO_DECIDED_BIT, INFO_FORCED_BIT, INFO_RASTER_BIT, f32_bytes, u32_bytes,
+    GpuObject, GpuTraceParams, INFO_DECIDED_BIT, INFO_FORCED_BIT, INFO_FRINGE_BIT, INFO_RASTER_BIT, f32_bytes,
+    u32_bytes,
 };
 use wgpu::util::DeviceExt;
 
@@ -49,6 +50,9 @@ pub struct GpuPixel {
     pub rasterised: bool,
     /// The raster decided the whole ray: traced without the BVH walk.
     pub decided: bool,
+    /// A miss within a pixel of the surface: `t` and `normal[0]` hold its
+    /// closest approach's world t and distance in footprints.
+    pub fringe: bool,
     pub steps: u32,
     pub sdf_evals: u32,
     pub jac_evals: u32,
@@ -336,6 +340,7 @@ impl Gpu {
                 forced: i[4 * k] & INFO_FORCED_BIT != 0,
                 rasterised: i[4 * k] & INFO_RASTER_BIT != 0,
                 decided: i[4 * k] & INFO_DECIDED_BIT != 0,
+                fringe: i[4 * k] & INFO_FRINGE_BIT != 0,
                 steps: i[4 * k + 1],
                 sdf_evals: i[4 * k + 2],
                 jac_evals: i[4 * k + 3],

@@ -36,6 +36,12 @@ pub const INFO_RASTER_BIT: u32 = 1 << 25;
 /// segment, nothing behind it) and the tracer without the BVH walk traced it.
 pub const INFO_DECIDED_BIT: u32 = 1 << 26;
 
+/// The info word's bit of a *fringe*: a miss whose ray passed within a pixel
+/// footprint of the surface ([`crate::trace::Closest`]); its hit word then
+/// holds the closest approach's world `t` and distance in footprints, which
+/// the composite turns into the silhouette's coverage.
+pub const INFO_FRINGE_BIT: u32 = 1 << 27;
+
 /// In the rasterised hull's images (`hull_raster.wgsl`), the bit that marks
 /// an entry; the other bits hold a triangle index plus one.
 pub const RASTER_ENTRY_BIT: u32 = 1 << 31;
@@ -782,6 +788,7 @@ pub fn wgsl_definitions_all() -> String {
     s.push_str(&format!("const INFO_FORCED_BIT: u32 = {INFO_FORCED_BIT}u;\n"));
     s.push_str(&format!("const INFO_RASTER_BIT: u32 = {INFO_RASTER_BIT}u;\n"));
     s.push_str(&format!("const INFO_DECIDED_BIT: u32 = {INFO_DECIDED_BIT}u;\n"));
+    s.push_str(&format!("const INFO_FRINGE_BIT: u32 = {INFO_FRINGE_BIT}u;\n"));
     s.push_str(&format!("const RASTER_ENTRY_BIT: u32 = {RASTER_ENTRY_BIT}u;\n"));
     s.push_str(&format!("const LAYER_UNIFORM_VEC4S: u32 = {}u;\n", LAYER_UNIFORM_FLOATS / 4));
     s.push_str(&layer_layout::wgsl());

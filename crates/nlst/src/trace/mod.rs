@@ -273,11 +273,47 @@ pub struct TraceResult {
     pub segment: u32,
     /// The work done.
     pub stats: TraceStats,
+    /// Where the ray passed closest to the surface (sphere tracing and NLST;
+    /// the composite's silhouette coverage on misses).
+    pub closest: Closest,
 }
 
 impl TraceResult {
     fn ended(outcome: Outcome, stats: TraceStats) -> Self {
         TraceResult { outcome, stats, ..Default::default() }
+    }
+
+    /// A miss that passed within a pixel footprint of the surface: a
+    /// silhouette's fringe, partly covered (docs/design.md, "Silhouettes").
+    pub fn is_fringe(&self) -> bool {
+        self.outcome == Outcome::Miss && self.closest.footprints < 1.0
+    }
+}
+
+/// A ray's closest approach to the surface over its sphere steps: the
+/// smallest distance bound there, in pixel footprints at that distance, and
+/// the ray parameter where it was.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Closest {
+    /// Distance in footprints (`∞` before any step).
+    pub footprints: f64,
+    /// Ray parameter (world distance from the origin).
+    pub t: f64,
+}
+
+impl Default for Closest {
+    fn default() -> Self {
+        Closest { footprints: f64::INFINITY, t: 0.0 }
+    }
+}
+
+impl Closest {
+    /// A sphere step's distance bound `distance` at ray parameter `t`.
+    pub fn note(&mut self, distance: f64, t: f64, ray: &Ray) {
+        let q = distance / ray.footprint(t).max(1e-30);
+        if q < self.footprints {
+            *self = Closest { footprints: q, t };
+        }
     }
 }
 
@@ -349,6 +385,7 @@ impl Placement {
     /// An object-space result in the world: `t` in world units, the normal by
     /// the inverse transpose.
     pub fn result_to_world(&self, mut r: TraceResult, scale: f64) -> TraceResult {
+        r.closest.t /= scale;
         if r.outcome == Outcome::Hit {
             r.t /= scale;
             r.normal = world_normal(r.normal, &self.world_from_object.matrix3);
@@ -434,7 +471,7 @@ fn hit(
         }
     }
     stats.residual = (p - ray.at(t)).length();
-    TraceResult { outcome: Outcome::Hit, t, normal: world_normal(g, &j), rest: x, segment, stats }
+    TraceResult { outcome: Outcome::Hit, t, normal: world_normal(g, &j), rest: x, segment, stats, ..Default::default() }
 }
 
 /// Rest-space start of a hull segment: the interpolated entry refined by up to

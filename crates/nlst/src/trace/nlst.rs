@@ -5,7 +5,7 @@
 use glam::{DMat3, DVec3};
 
 use super::{
-    Integrator, Outcome, Ray, Sample, TraceResult, TraceSettings, TraceStats, TraceTarget, hit, hit_epsilon,
+    Closest, Integrator, Outcome, Ray, Sample, TraceResult, TraceSettings, TraceStats, TraceTarget, hit, hit_epsilon,
     segment_start,
 };
 use crate::deform::{Deformation, is_folded};
@@ -159,6 +159,7 @@ impl Tracer<'_> {
 
 pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -> TraceResult {
     let mut tr = Tracer { target, ray, settings, stats: TraceStats::default(), h: None };
+    let mut closest = Closest::default();
     let size = target.sdf.size();
     for (index, seg) in target.hull.segments(ray.origin, ray.dir).iter().enumerate() {
         tr.stats.segments += 1;
@@ -191,6 +192,7 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
                 return TraceResult::ended(Outcome::FoldOver, tr.stats);
             };
             let sigma_max = singular_values(&j)[0];
+            closest.note(r * sigma_max, t, ray);
             let eps_world = hit_epsilon(ray, t, settings, size);
             let eps = eps_world / sigma_max;
             if r < eps {
@@ -225,5 +227,5 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
             }
         }
     }
-    TraceResult::ended(Outcome::Miss, tr.stats)
+    TraceResult { closest, ..TraceResult::ended(Outcome::Miss, tr.stats) }
 }

@@ -1,10 +1,13 @@
 //! Ordinary sphere tracing of the undeformed shape: the cost floor.
 
-use super::{MAX_REFINE, Outcome, Ray, TraceResult, TraceSettings, TraceStats, TraceTarget, hit_epsilon, world_normal};
+use super::{
+    Closest, MAX_REFINE, Outcome, Ray, TraceResult, TraceSettings, TraceStats, TraceTarget, hit_epsilon, world_normal,
+};
 use glam::DMat3;
 
 pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -> TraceResult {
     let mut stats = TraceStats::default();
+    let mut closest = Closest::default();
     let size = target.sdf.size();
     for (index, seg) in target.rest_hull.segments(ray.origin, ray.dir).iter().enumerate() {
         stats.segments += 1;
@@ -20,6 +23,7 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
             if !r.is_finite() {
                 return TraceResult::ended(Outcome::Failed, stats);
             }
+            closest.note(r, t, ray);
             let eps = hit_epsilon(ray, t, settings, size);
             if r < eps {
                 return undeformed_hit(target, ray, t, r, index as u32, stats);
@@ -30,7 +34,7 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
             t += r;
         }
     }
-    TraceResult::ended(Outcome::Miss, stats)
+    TraceResult { closest, ..TraceResult::ended(Outcome::Miss, stats) }
 }
 
 /// The same hit refinement as the deformed tracers', with `J = I`.
@@ -48,5 +52,6 @@ fn undeformed_hit(
     if r > 0.0 && slope < -0.05 * g.length() {
         t += (r / -slope).min(MAX_REFINE * r);
     }
-    TraceResult { outcome: Outcome::Hit, t, normal: world_normal(g, &DMat3::IDENTITY), rest: ray.at(t), segment, stats }
+    let normal = world_normal(g, &DMat3::IDENTITY);
+    TraceResult { outcome: Outcome::Hit, t, normal, rest: ray.at(t), segment, stats, ..Default::default() }
 }
