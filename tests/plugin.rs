@@ -332,6 +332,12 @@ fn lit_scene(ambient: f32, look: Look) -> Image {
 
 /// As [`lit_scene`], the camera's projection jittered by `jitter` pixels (TAA's `TemporalJitter`).
 fn lit_scene_with(ambient: f32, look: Look, jitter: Option<Vec2>) -> Image {
+    lit_scene_configured(ambient, look, jitter, "", &|_| {})
+}
+
+/// As [`lit_scene_with`], the camera given more components by `configure`
+/// (the shot named with `label`).
+fn lit_scene_configured(ambient: f32, look: Look, jitter: Option<Vec2>, label: &str, configure: &CameraSetup) -> Image {
     const N: u32 = 96;
     let mut app = headless_app();
     app.world_mut().insert_resource(GlobalAmbientLight { brightness: ambient, ..default() });
@@ -362,13 +368,15 @@ fn lit_scene_with(ambient: f32, look: Look, jitter: Option<Vec2>) -> Image {
     if let Some(offset) = jitter {
         app.world_mut().entity_mut(camera).insert(bevy::render::camera::TemporalJitter { offset });
     }
-    let shot = capture(&mut app, &image, 3);
+    configure(&mut app.world_mut().entity_mut(camera));
+    // Enough frames for a temporal filter to settle.
+    let shot = capture(&mut app, &image, if label.is_empty() { 3 } else { 24 });
     let name = format!(
         "plugin_lit_{ambient}_{:?}_{}{}",
         look.tonemapping,
         if look.hdr { "hdr" } else { "ldr" },
         if jitter.is_some() { "_jittered" } else { "" }
-    );
+    ) + label;
     save(&shot, &format!("{}/{name}.png", env!("CARGO_TARGET_TMPDIR")));
     shot
 }
@@ -1444,4 +1452,47 @@ fn msaa_antialiases_sdf_silhouettes_like_a_supersampled_reference() {
     assert!(error <= 0.1, "silhouette coverage is off by {error:.3} on average");
     // The control: one sample per pixel is off by far more.
     assert!(aliased > 0.15, "without MSAA the check must fail ({aliased:.3})");
+}
+
+/// Components added to a test camera.
+type CameraSetup = dyn Fn(&mut EntityWorldMut);
+
+#[test]
+fn fxaa_smaa_and_taa_treat_sdf_objects_as_meshes() {
+    use bevy::anti_alias::{fxaa::Fxaa, smaa::Smaa, taa::TemporalAntiAliasing};
+    let plain = lit_scene(500.0, Look::PLAIN);
+    let methods: [(&str, &CameraSetup); 3] = [
+        ("_fxaa", &|c| {
+            c.insert(Fxaa::default());
+        }),
+        ("_smaa", &|c| {
+            c.insert(Smaa::default());
+        }),
+        ("_taa", &|c| {
+            c.insert(TemporalAntiAliasing::default());
+        }),
+    ];
+    for (label, configure) in methods {
+        let shot = lit_scene_configured(500.0, Look::PLAIN, None, label, configure);
+        let (mean, worst, count) = mirror_difference(&shot, &shot);
+        // The filter changed the SDF sphere's silhouette as it changed the mesh's.
+        let changed = |x_range: std::ops::Range<u32>| {
+            (0..shot.height())
+                .flat_map(|y| x_range.clone().map(move |x| (x, y)))
+                .filter(|&(x, y)| pixel(&shot, x, y) != pixel(&plain, x, y))
+                .count()
+        };
+        let n = shot.width();
+        let (sdf_changed, mesh_changed) = (changed(n / 2..n), changed(0..n / 2));
+        println!(
+            "{label}: SDF vs mesh sphere mean |Δ| {mean:.2}/255 (worst {worst:.0}) over {count} pairs; pixels the \
+             filter changed: SDF side {sdf_changed}, mesh side {mesh_changed}"
+        );
+        assert!(count > 800, "{label}: both spheres must be on screen ({count} pairs)");
+        assert!(mean <= 2.0, "{label}: the SDF sphere is filtered unlike the mesh ({mean:.2}/255)");
+        assert!(
+            sdf_changed as f64 >= 0.5 * mesh_changed as f64 && mesh_changed > 20,
+            "{label}: the filter must act on the SDF sphere as on the mesh ({sdf_changed} vs {mesh_changed} pixels)"
+        );
+    }
 }
