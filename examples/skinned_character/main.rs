@@ -25,8 +25,8 @@ const FRAMES: u32 = 4;
 const STEP: Duration = Duration::from_millis(125);
 
 /// An HDR camera: its tonemapping is a pass over the whole image, meshes and
-/// SDF objects alike (LDR views tonemap meshes in their own shaders, which the
-/// SDF composite does not yet).
+/// SDF objects alike (an LDR camera would work as well: the composite then
+/// tonemaps in its shader as the meshes do).
 fn camera() -> impl Bundle {
     (
         Camera3d::default(),
