@@ -99,6 +99,10 @@ pub(crate) struct NlstPipelines {
     /// where no shader could be generated.
     #[allow(clippy::type_complexity)]
     specialised: HashMap<(u32, u64), (Vec<u32>, Option<Tracer>)>,
+    /// By a deformed tracer's `trace_main`: how to queue its `trace_decided`,
+    /// and the id once queued ([`Self::with_decided`]).
+    decided_recipes: HashMap<CachedComputePipelineId, ComputePipelineDescriptor>,
+    decided: HashMap<CachedComputePipelineId, CachedComputePipelineId>,
     /// Generated shaders so far (their asset ids are numbered from it).
     specialised_shaders: u128,
     /// Traces given their specialised tracer since the count was last taken.
@@ -190,11 +194,13 @@ impl NlstPipelines {
         vec![self.object_layout.clone(), self.trace_layout.clone(), self.raster.starts_layout.clone()]
     }
 
-    /// Queues the NLST tracer of `shader` for objects with deformer `kinds`
-    /// (for deformed objects also its entry point without the hull walk).
+    /// Queues the NLST tracer of `shader` for objects with deformer `kinds`;
+    /// for deformed objects keeps how to queue its entry point without the
+    /// hull walk, which [`Self::with_decided`] queues once an object of it is
+    /// rasterised (most never are: small on screen, or orthographic views).
     /// `specialised`: a generated shader ([`crate::shaders::specialised_trace_shader_defs`]).
     fn queue_trace(
-        &self,
+        &mut self,
         kinds: u32,
         shader: Handle<Shader>,
         label: &str,
@@ -207,18 +213,29 @@ impl NlstPipelines {
             crate::shaders::trace_shader_defs(kinds)
         };
         let shader_defs: Vec<ShaderDefVal> = defs.into_iter().map(ShaderDefVal::from).collect();
-        let queue = |entry: &'static str| {
-            pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
-                label: Some(format!("nlst_{entry}_{label}_{kinds:02x}").into()),
-                layout: self.trace_layouts(),
-                shader: shader.clone(),
-                shader_defs: shader_defs.clone(),
-                entry_point: Some(entry.into()),
-                ..default()
-            })
+        let descriptor = |entry: &'static str| ComputePipelineDescriptor {
+            label: Some(format!("nlst_{entry}_{label}_{kinds:02x}").into()),
+            layout: self.trace_layouts(),
+            shader: shader.clone(),
+            shader_defs: shader_defs.clone(),
+            entry_point: Some(entry.into()),
+            ..default()
         };
-        let deformed = kinds & !nlst::gpu::LAYERS_IN_UNIFORM_BIT != 0;
-        Tracer { main: queue("trace_main"), decided: deformed.then(|| queue("trace_decided")) }
+        let main = pipeline_cache.queue_compute_pipeline(descriptor("trace_main"));
+        if kinds & !nlst::gpu::LAYERS_IN_UNIFORM_BIT != 0 {
+            self.decided_recipes.insert(main, descriptor("trace_decided"));
+        }
+        Tracer { main, decided: None }
+    }
+
+    /// `tracer` with its entry point for the rays the raster decides whole,
+    /// queued on first use; unchanged for an undeformed object's tracer (it
+    /// has none).
+    pub fn with_decided(&mut self, tracer: Tracer, pipeline_cache: &PipelineCache) -> Tracer {
+        let Some(recipe) = self.decided_recipes.get(&tracer.main) else { return tracer };
+        let id =
+            *self.decided.entry(tracer.main).or_insert_with(|| pipeline_cache.queue_compute_pipeline(recipe.clone()));
+        Tracer { decided: Some(id), ..tracer }
     }
 
     /// Hands the tracer of `program` to the pipeline cache and queues it;
@@ -244,10 +261,11 @@ impl NlstPipelines {
 }
 
 /// An object's tracing pipelines, two entry points of one shader:
-/// `trace_main` (any ray, with the hull walk) and, for deformed objects,
-/// `trace_decided` (the rays whose one segment the rasterised hull decides,
-/// without the walk: nlst.wgsl, docs/design.md "Where lavapipe spends its
-/// time").
+/// `trace_main` (any ray, with the hull walk) and, for deformed objects
+/// whose start points are rasterised, `trace_decided` (the rays whose one
+/// segment the rasterised hull decides, without the walk: nlst.wgsl,
+/// docs/design.md "Where lavapipe spends its time"), `None` until queued by
+/// [`NlstPipelines::with_decided`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) struct Tracer {
     pub main: CachedComputePipelineId,
@@ -540,6 +558,8 @@ pub(crate) fn init_pipelines(
         shadow_depth,
         traces: HashMap::new(),
         specialised: HashMap::new(),
+        decided_recipes: HashMap::new(),
+        decided: HashMap::new(),
         specialised_shaders: 0,
         specialised_in_use: 0,
         trace_shader: shaders.trace.clone(),

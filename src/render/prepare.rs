@@ -709,7 +709,7 @@ pub(crate) fn prepare_views(
         }
         entry.stamp = entry.stamp.wrapping_add(1).max(1);
         let (specialise, limit) = (objects.settings.specialise_programs, objects.settings.max_specialised_programs);
-        let tracers: Vec<Tracer> = traced
+        let mut tracers: Vec<Tracer> = traced
             .iter()
             .map(|(_, c)| {
                 let program = specialise.then_some((&c.program, limit));
@@ -717,8 +717,9 @@ pub(crate) fn prepare_views(
             })
             .collect();
         // NLST's start points rasterised: perspective views, once the raster's
-        // pipelines and the tracer without the walk have compiled (until then
-        // the tracer walks the hull).
+        // pipelines and the tracer without the walk (queued the first time one
+        // of its objects is large enough) have compiled; until then the tracer
+        // walks the hull.
         let rasterise = objects.settings.rasterise_starts
             && !rays.orthographic
             && method == trace_method::NLST
@@ -728,12 +729,15 @@ pub(crate) fn prepare_views(
         let focal = rays.projection.y_axis.y;
         let rasterised: Vec<bool> = traced
             .iter()
-            .zip(&tracers)
+            .zip(&mut tracers)
             .map(|((o, c), tracer)| {
-                rasterise
+                let wanted = rasterise
                     && c.kinds != 0
-                    && tracer.decided.is_some_and(|id| pipeline_cache.get_compute_pipeline(id).is_some())
-                    && estimated_pixels(o, c.rest_sphere, rays.eye, rays.forward, focal, size) >= min_pixels
+                    && estimated_pixels(o, c.rest_sphere, rays.eye, rays.forward, focal, size) >= min_pixels;
+                if wanted {
+                    *tracer = pipelines.with_decided(*tracer, &pipeline_cache);
+                }
+                wanted && tracer.decided.is_some_and(|id| pipeline_cache.get_compute_pipeline(id).is_some())
             })
             .collect();
         let mut params: Vec<u32> = Vec::with_capacity(traced.len() * (TRACE_PARAMS_BYTES / 4) as usize);
