@@ -239,7 +239,8 @@ pub struct NlstDiagnostics {
     /// a point light's cube face, a spot light) whose render layers it shares.
     pub shadow_traces: usize,
     /// GPU buffers the plugin held in the last rendered frame (each object's
-    /// four, each view's, the shared bounds): steady while the scene is, so a
+    /// five, each camera's and shadow view's, the shadow views' shared
+    /// per-pixel outputs, the shared bounds): steady while the scene is, so a
     /// leak shows here.
     pub gpu_buffers: usize,
     /// Bytes of [`Self::gpu_buffers`].

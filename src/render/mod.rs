@@ -1,11 +1,12 @@
-//! The render world: extraction of traced objects and lights; GPU buffers that
-//! change only with their objects; the GPU hull update of objects whose
-//! deformation changed; and one system in Bevy's `Core3d` schedule that, after
-//! the opaque pass and before the transparent one, finds each object's screen
-//! rectangle, traces it (indirect compute dispatches, nearest hit wins) and
-//! composites the view's SDF pixels into its colour and depth in one draw;
-//! and, after Bevy's shadow passes, the same traces from each shadow view,
-//! their depth drawn into its shadow map.
+//! The render world: extraction of traced objects; GPU buffers that change
+//! only with their objects; the GPU hull update of objects whose deformation
+//! changed; and systems in Bevy's `Core3d` schedule: after Bevy's prepass,
+//! each object's screen rectangle and its trace (indirect compute dispatches,
+//! nearest hit wins), and the hits into the view's prepasses where it has
+//! them; after the opaque pass, one draw compositing the view's SDF pixels
+//! into its colour and depth, lit by Bevy's PBR functions; and after Bevy's
+//! shadow passes, the same traces from each shadow view, their depth drawn
+//! into its shadow map.
 
 mod extract;
 mod hull_raster;
