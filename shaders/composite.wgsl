@@ -139,6 +139,11 @@ fn neighbour_offset(k: u32) -> vec2<i32> {
     return select(vec2<i32>(0, sign), vec2<i32>(sign, 0), k < 2u);
 }
 
+// Pixel `px`'s ray in the world.
+fn pixel_ray(px: vec2<u32>) -> ViewRay {
+    return world_ray(px, u.size, u.view_from_clip, u.orthographic != 0u, u.eye, mat3x3<f32>(u.right, u.up, u.forward));
+}
+
 fn heat(x: f32) -> vec3<f32> {
     return clamp(vec3<f32>(4.0 * x - 2.0, 2.0 - abs(4.0 * x - 2.0), 2.0 - 4.0 * x), vec3<f32>(0.0), vec3<f32>(1.0));
 }
@@ -181,13 +186,11 @@ fn composite_pixel(frag_xy: vec2<f32>) -> CompositePixel {
     if (!(hit.x >= 0.0 && hit.x < 3.0e38)) {
         return out;
     }
-    let view = view_space_ray(px, u.size, u.view_from_clip, u.orthographic != 0u);
-    let dir = view_to_world(view.dir, u.right, u.up, u.forward);
-    out.position = u.eye + view_to_world(view.origin, u.right, u.up, u.forward) + dir * hit.x;
-    let clip = u.clip_from_world * vec4<f32>(out.position, 1.0);
-    out.depth = clamp(clip.z / clip.w, 0.0, 1.0);
+    let ray = pixel_ray(px);
+    out.position = ray.origin + ray.dir * hit.x;
+    out.depth = clip_depth(u.clip_from_world, out.position);
     // Normals face the camera (a ray can end on a back-facing hit at silhouettes).
-    out.normal = select(hit.yzw, -hit.yzw, dot(hit.yzw, dir) > 0.0);
+    out.normal = select(hit.yzw, -hit.yzw, dot(hit.yzw, ray.dir) > 0.0);
     out.material = materials[owner.y];
     out.slot = owner.y;
     out.hit = true;
@@ -258,11 +261,9 @@ fn fringe_pixel(px: vec2<u32>, i: u32) -> CompositePixel {
         if (out.mask == 0u) {
             return out;
         }
-        let view = view_space_ray(px, u.size, u.view_from_clip, u.orthographic != 0u);
-        let dir = view_to_world(view.dir, u.right, u.up, u.forward);
-        out.position = u.eye + view_to_world(view.origin, u.right, u.up, u.forward) + dir * hits[i].x;
-        let clip = u.clip_from_world * vec4<f32>(out.position, 1.0);
-        out.depth = clamp(clip.z / clip.w, 0.0, 1.0);
+        let ray = pixel_ray(px);
+        out.position = ray.origin + ray.dir * hits[i].x;
+        out.depth = clip_depth(u.clip_from_world, out.position);
         out.normal = normal;
         out.material = materials[owners[n.index].y];
         out.slot = owners[n.index].y;

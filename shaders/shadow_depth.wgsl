@@ -48,11 +48,8 @@ fn shadow_depth_fragment(@builtin(position) position: vec4<f32>) -> @builtin(fra
     if (!(t >= 0.0 && t < 3.0e38)) {
         discard;
     }
-    let view = view_space_ray(px, u.size, u.view_from_clip, u.orthographic != 0u);
-    let dir = view_to_world(view.dir, u.right, u.up, u.forward);
-    let p = u.eye + view_to_world(view.origin, u.right, u.up, u.forward) + dir * t;
-    let clip = u.clip_from_world * vec4<f32>(p, 1.0);
+    let ray = world_ray(px, u.size, u.view_from_clip, u.orthographic != 0u, u.eye, mat3x3<f32>(u.right, u.up, u.forward));
     // Nearer than the near plane (a directional light's casters between it
     // and the light): on the near plane, as Bevy clamps the meshes' depth there.
-    return clamp(clip.z / clip.w, 0.0, 1.0);
+    return clip_depth(u.clip_from_world, ray.origin + ray.dir * t);
 }

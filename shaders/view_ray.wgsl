@@ -6,7 +6,8 @@
 // alike; view space keeps the numbers small wherever the camera stands.
 
 struct ViewRay {
-    // View space: x right, y up, z backwards (towards the eye).
+    // View space (x right, y up, z backwards, towards the eye), or the world
+    // (`world_ray`).
     origin: vec3<f32>,
     dir: vec3<f32>,
 }
@@ -27,4 +28,25 @@ fn view_space_ray(pixel: vec2<u32>, size: vec2<u32>, view_from_clip: mat4x4<f32>
 // A view-space vector in the world, given the view's basis.
 fn view_to_world(v: vec3<f32>, right: vec3<f32>, up: vec3<f32>, forward: vec3<f32>) -> vec3<f32> {
     return right * v.x + up * v.y - forward * v.z;
+}
+
+// A pixel's ray in the world, as the trace formed it: from the view's eye
+// (or, orthographic, its plane), `basis` the view's right, up and forward.
+fn world_ray(
+    pixel: vec2<u32>,
+    size: vec2<u32>,
+    view_from_clip: mat4x4<f32>,
+    orthographic: bool,
+    eye: vec3<f32>,
+    basis: mat3x3<f32>,
+) -> ViewRay {
+    let view = view_space_ray(pixel, size, view_from_clip, orthographic);
+    let origin = eye + view_to_world(view.origin, basis[0], basis[1], basis[2]);
+    return ViewRay(origin, view_to_world(view.dir, basis[0], basis[1], basis[2]));
+}
+
+// A world point's reverse-Z depth, on the near plane where nearer.
+fn clip_depth(clip_from_world: mat4x4<f32>, p: vec3<f32>) -> f32 {
+    let clip = clip_from_world * vec4<f32>(p, 1.0);
+    return clamp(clip.z / clip.w, 0.0, 1.0);
 }
