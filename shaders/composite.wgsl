@@ -65,6 +65,9 @@ struct CompositePixel {
     // its object's entry in the view.
     hit: bool,
     slot: u32,
+    // The pixel whose traced hit it shows: its own, or a fringe's
+    // neighbour's (the deformation's motion is that hit's).
+    source: u32,
     // The hit, world space, and its normal facing the eye.
     position: vec3<f32>,
     normal: vec3<f32>,
@@ -193,6 +196,7 @@ fn composite_pixel(frag_xy: vec2<f32>) -> CompositePixel {
     out.normal = select(hit.yzw, -hit.yzw, dot(hit.yzw, ray.dir) > 0.0);
     out.material = materials[owner.y];
     out.slot = owner.y;
+    out.source = i;
     out.hit = true;
     out.shows = SHOWS_SURFACE;
     if (u.samples > 1u && debug == 0u) {
@@ -267,6 +271,7 @@ fn fringe_pixel(px: vec2<u32>, i: u32) -> CompositePixel {
         out.normal = normal;
         out.material = materials[owners[n.index].y];
         out.slot = owners[n.index].y;
+        out.source = n.index;
         out.shows = SHOWS_SURFACE;
         return out;
     }

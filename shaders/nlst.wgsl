@@ -260,7 +260,7 @@ fn trace_nlst(decided: bool) -> Result {
                     continue;
                 }
             }
-            return hit_result(t, hit_g, hit_j, si);
+            return hit_result(t, x, hit_g, hit_j, si);
         }
     }
     return ended(OUTCOME_MISS);
@@ -275,7 +275,7 @@ fn finish_hit_undeformed(t0: f32, r: f32, segment: u32) -> Result {
     if (r > 0.0 && slope < -0.05 * length(g)) {
         t += min(r / -slope, 16.0 * r);
     }
-    return hit_result(t, g, IDENTITY3, segment);
+    return hit_result(t, ray_o + ray_d * t, g, IDENTITY3, segment);
 }
 
 // sphere.rs `trace`'s inner loop: the straight ray from t_start to t_exit: a hit, a spent

@@ -11,6 +11,15 @@
 // from a uniform buffer: lavapipe reads a storage buffer inside a loop one
 // invocation at a time, a uniform buffer as one gather (docs/design.md,
 // "Where lavapipe spends its time"); else from the object's floats.
+// The deformation's motion (NLST_LAYERS_PREVIOUS, deformation_motion.wgsl)
+// reads the previous frame's floats of the stack instead.
+#ifdef NLST_LAYERS_PREVIOUS
+@group(0) @binding(4) var<storage, read> previous_layers: array<f32>;
+
+fn layer_float(i: u32) -> f32 {
+    return previous_layers[i];
+}
+#else
 #ifdef NLST_LAYERS_UNIFORM
 @group(0) @binding(4) var<uniform> layer_uniform: array<vec4<f32>, LAYER_UNIFORM_VEC4S>;
 
@@ -21,6 +30,7 @@ fn layer_float(i: u32) -> f32 {
 fn layer_float(i: u32) -> f32 {
     return floats[object_layout.deform_floats + i];
 }
+#endif
 #endif
 
 fn layer_vec3(i: u32) -> vec3<f32> {

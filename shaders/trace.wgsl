@@ -17,6 +17,10 @@
 @group(1) @binding(3) var<storage, read_write> out_owner: array<vec2<u32>>;
 // Per slot: the traced screen rectangle (origin.xy, extent.xy), from rects.wgsl.
 @group(1) @binding(4) var<storage, read> rects: array<vec4<u32>>;
+// Per pixel, where `params.write_rest` (a deformed object in a view with
+// motion vectors): its hit's rest point (xyz, 1), from which
+// deformation_motion.wgsl finds where the point was a frame ago.
+@group(1) @binding(5) var<storage, read_write> out_rest: array<vec4<f32>>;
 
 struct Stats {
     steps: u32,
@@ -105,21 +109,24 @@ struct Result {
     outcome: u32,
     t: f32,
     normal: vec3<f32>,
+    // The rest-space hit point.
+    rest: vec3<f32>,
     segment: u32,
 }
 
 fn ended(outcome: u32) -> Result {
-    return Result(outcome, 0.0, vec3<f32>(0.0), 0u);
+    return Result(outcome, 0.0, vec3<f32>(0.0), vec3<f32>(0.0), 0u);
 }
 
-// mod.rs `hit` given the gradient `g` and Jacobian `j` at the (refined) hit.
-fn hit_result(t: f32, g: vec3<f32>, j: mat3x3<f32>, segment: u32) -> Result {
+// mod.rs `hit` at rest point `x` given the gradient `g` and Jacobian `j` at
+// the (refined) hit.
+fn hit_result(t: f32, x: vec3<f32>, g: vec3<f32>, j: mat3x3<f32>, segment: u32) -> Result {
     let n = solve3(transpose(j), g);
     var normal = vec3<f32>(0.0);
     if (n.ok && length(n.x) > 0.0) {
         normal = normalize(n.x);
     }
-    return Result(OUTCOME_HIT, t, normal, segment);
+    return Result(OUTCOME_HIT, t, normal, x, segment);
 }
 
 // mod.rs `hit`'s refinement: the forward Newton step along the curve of slope
@@ -166,11 +173,11 @@ fn finish_hit(x: vec3<f32>, t: f32, r: f32, segment: u32) -> Result {
         let d = deform(at.x);
         stats.jac_evals += 1u;
         if (refined) {
-            return hit_result(at.t, g, d.j, segment);
+            return hit_result(at.t, at.x, g, d.j, segment);
         }
         at = refine_hit(x, t, r, g, d.j);
         if (!at.ok) {
-            return hit_result(t, g, d.j, segment);
+            return hit_result(t, x, g, d.j, segment);
         }
         refined = true;
     }
@@ -364,6 +371,9 @@ fn end_pixel(traced: Result) {
         | select(0u, INFO_DECIDED_BIT, stats.decided) | select(0u, INFO_FRINGE_BIT, fringe);
     out_info[i] = vec4<u32>(result.outcome | (result.segment << 8u) | flags, stats.steps, stats.sdf_evals, stats.jac_evals);
     out_owner[i] = vec2<u32>(params.stamp, params.slot);
+    if (params.write_rest != 0u && result.outcome == OUTCOME_HIT) {
+        out_rest[i] = vec4<f32>(result.rest, 1.0);
+    }
 }
 
 // The SDF gradient by the tetrahedron stencil, as SdfProgram::gradient on the

@@ -296,6 +296,31 @@ pub fn hull_update_shader_for(uniform: bool) -> String {
     resolve(&hull_update_shader_with_directives(), &defs)
 }
 
+/// `deformation_motion.wgsl`: where each deformed hit's rest point was a
+/// frame ago (the stack with the previous frame's floats), for the
+/// motion-vector prepass; entry point `previous_points`.
+pub const DEFORMATION_MOTION: &str = include_str!("../shaders/deformation_motion.wgsl");
+
+/// The shader def with which shaders read the deformer layers' floats of the
+/// previous frame (binding 4 of the object's group a storage buffer of them).
+pub const LAYERS_PREVIOUS_DEF: &str = "NLST_LAYERS_PREVIOUS";
+
+/// The deformation's motion shader for the plugin's pipeline (shader def
+/// [`LAYERS_PREVIOUS_DEF`]): definitions, object, SDF and deform modules,
+/// then `deformation_motion.wgsl`.
+pub fn deformation_motion_shader_with_directives() -> String {
+    let mut source = compose_with_directives(5);
+    source.push_str("\n// ---- deformation_motion.wgsl ----\n");
+    source.push_str(DEFORMATION_MOTION);
+    source
+}
+
+/// [`deformation_motion_shader_with_directives`] resolved as the plugin's
+/// pipeline resolves it, in plain WGSL.
+pub fn deformation_motion_shader() -> String {
+    resolve(&deformation_motion_shader_with_directives(), &[LAYERS_PREVIOUS_DEF.to_string()])
+}
+
 /// The hull raster shader for the plugin's pipelines (needs only the
 /// generated definitions; shader def `NLST_RASTER_NEXT` for the second pass).
 pub fn hull_raster_shader_with_directives() -> String {

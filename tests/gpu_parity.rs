@@ -5,6 +5,7 @@
 
 mod support;
 
+use bevy_nlst::nlst::glam::DVec3;
 use bevy_nlst::nlst::deform::DeformStack;
 use bevy_nlst::nlst::gpu::{GpuObject, GpuTraceParams, trace_method};
 use bevy_nlst::nlst::scene::Scene;
@@ -81,12 +82,32 @@ fn assert_prepared_parity(
     let name = scene.scene.name.clone();
     let cpu = scene.render(Method::Nlst, SIZE);
     let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
-    let params =
+    let mut params =
         GpuTraceParams::new(&scene.scene.camera, SIZE, SIZE, &scene.scene.trace, &scene.sdf, trace_method::NLST);
+    // The hits' rest points too (what the deformation's motion vectors start from).
+    params.write_rest = 1;
     let start = std::time::Instant::now();
     let pixels = gpu.trace(&object, &params);
     println!("{name}: traced {SIZE}x{SIZE} in {:.2} s", start.elapsed().as_secs_f64());
     let p = parity(&cpu.pixels, &pixels, scene.object_size());
+    let (mut rest_both, mut rest_within, mut rest_missing) = (0, 0, 0);
+    for (c, g) in cpu.pixels.iter().zip(&pixels) {
+        if c.outcome != Outcome::Hit || g.outcome != Outcome::Hit as u32 {
+            continue;
+        }
+        rest_both += 1;
+        match g.rest {
+            Some(r) if (DVec3::from(r.map(f64::from)) - c.rest).length() <= 1e-3 * scene.object_size() => {
+                rest_within += 1
+            }
+            Some(_) => {}
+            None => rest_missing += 1,
+        }
+    }
+    let rest_within_pct = 100.0 * rest_within as f64 / rest_both.max(1) as f64;
+    println!("{name}: rest points within 1e-3 of the object's size on {rest_within_pct:.2}% of {rest_both} both-hit pixels");
+    assert_eq!(rest_missing, 0, "{name}: every GPU hit writes its rest point");
+    assert!(rest_within_pct >= 99.5, "{name}: rest points agree on only {rest_within_pct:.2}%");
     let gpu_sdf = pixels.iter().map(|p| p.sdf_evals as f64).sum::<f64>() / pixels.len() as f64;
     let later = pixels.iter().filter(|p| p.outcome == Outcome::Hit as u32 && p.segment > 0).count();
     println!(

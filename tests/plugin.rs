@@ -863,10 +863,15 @@ struct GrabbedSphere {
 const EFFECTOR_VIEW: u32 = 64;
 
 fn grabbed_sphere_app() -> GrabbedSphere {
+    grabbed_sphere_app_with(|_| {})
+}
+
+/// As [`grabbed_sphere_app`], `setup` run before the app is finished.
+fn grabbed_sphere_app_with(setup: impl FnOnce(&mut App)) -> GrabbedSphere {
     let scene = load_scene("grabbed_sphere");
     let Deformer::Kelvinlet(k) = &scene.deformations.layers[0] else { panic!("a Kelvinlet scene") };
     let KelvinletBrush::Grab { displacement } = k.brush else { panic!("a grab") };
-    let mut app = headless_app();
+    let mut app = support::app::headless_app_with(setup);
     let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(scene.shape.clone()).unwrap());
     let shape = app.world_mut().spawn((SdfShape(sdf), unlit_sdf(Color::srgb(0.0, 1.0, 0.0)))).id();
     let c = &scene.camera;
@@ -1494,5 +1499,236 @@ fn fxaa_smaa_and_taa_treat_sdf_objects_as_meshes() {
             sdf_changed as f64 >= 0.5 * mesh_changed as f64 && mesh_changed > 20,
             "{label}: the filter must act on the SDF sphere as on the mesh ({sdf_changed} vs {mesh_changed} pixels)"
         );
+    }
+}
+
+/// The motion-vector readback of [`motion_vector_prepass_follows_rigid_and_deformation_motion`]:
+/// each frame, after the main passes, the view's prepass motion vectors
+/// (`Rg16Float`, not copyable) copied by a compute pass into a storage
+/// buffer, behind a header holding the frame's tag, which Bevy's
+/// `Readback` brings back to the main world.
+mod motion_readback {
+    use bevy::core_pipeline::core_3d::main_transparent_pass_3d;
+    use bevy::core_pipeline::prepass::ViewPrepassTextures;
+    use bevy::core_pipeline::schedule::Core3d;
+    use bevy::prelude::*;
+    use bevy::render::render_asset::RenderAssets;
+    use bevy::render::render_resource::*;
+    use bevy::render::renderer::{RenderContext, RenderDevice, RenderQueue, ViewQuery};
+    use bevy::render::storage::{GpuShaderBuffer, ShaderBuffer};
+    use bevy::render::{Extract, ExtractSchedule, RenderApp};
+
+    /// The frame's tag (main world), extracted with the frame.
+    #[derive(Resource, Clone, Copy, Default)]
+    pub struct FrameTag(pub u32);
+
+    /// The buffer the motion vectors go into (render world).
+    #[derive(Resource)]
+    struct Target(Handle<ShaderBuffer>);
+
+    const COPY: &str = "
+@group(0) @binding(0) var motion: texture_2d<f32>;
+@group(0) @binding(1) var<storage, read_write> out: array<vec2<f32>>;
+@compute @workgroup_size(8, 8, 1)
+fn main(@builtin(global_invocation_id) id: vec3<u32>) {
+    let size = textureDimensions(motion);
+    if (id.x >= size.x || id.y >= size.y) { return; }
+    // After the header (16 bytes).
+    out[2u + id.y * size.x + id.x] = textureLoad(motion, vec2<i32>(id.xy), 0).xy;
+}";
+
+    /// Adds the readback of an `n × n` view's motion vectors: returns the
+    /// buffer, whose `Readback` entity the caller spawns.
+    pub fn add(app: &mut App, n: u32) -> Handle<ShaderBuffer> {
+        let bytes = 16 + 8 * (n * n) as usize;
+        let usage = bevy::asset::RenderAssetUsages::RENDER_WORLD;
+        let buffer = app.world_mut().resource_mut::<Assets<ShaderBuffer>>().add(ShaderBuffer::with_size(bytes, usage));
+        app.init_resource::<FrameTag>();
+        let render = app.sub_app_mut(RenderApp);
+        render.insert_resource(Target(buffer.clone())).init_resource::<FrameTag>();
+        render.add_systems(ExtractSchedule, |tag: Extract<Res<FrameTag>>, mut out: ResMut<FrameTag>| *out = **tag);
+        render.add_systems(Core3d, copy_motion_vectors.after(main_transparent_pass_3d));
+        buffer
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn copy_motion_vectors(
+        view: ViewQuery<&ViewPrepassTextures>,
+        target: Res<Target>,
+        tag: Res<FrameTag>,
+        buffers: Res<RenderAssets<GpuShaderBuffer>>,
+        device: Res<RenderDevice>,
+        queue: Res<RenderQueue>,
+        mut pipeline: Local<Option<(BindGroupLayout, ComputePipeline)>>,
+        mut ctx: RenderContext,
+    ) {
+        let textures = view.into_inner();
+        let (Some(motion), Some(buffer)) = (textures.motion_vectors.as_ref(), buffers.get(&target.0)) else { return };
+        let (layout, pipeline) = pipeline.get_or_insert_with(|| {
+            let layout = device.create_bind_group_layout(
+                "motion_readback",
+                &BindGroupLayoutEntries::sequential(
+                    ShaderStages::COMPUTE,
+                    (
+                        binding_types::texture_2d(TextureSampleType::Float { filterable: false }),
+                        binding_types::storage_buffer_sized(false, None),
+                    ),
+                ),
+            );
+            let module = device.create_and_validate_shader_module(ShaderModuleDescriptor {
+                label: Some("motion_readback"),
+                source: ShaderSource::Wgsl(COPY.into()),
+            });
+            let pipeline_layout = device.create_pipeline_layout(&PipelineLayoutDescriptor {
+                label: None,
+                bind_group_layouts: &[Some(&layout)],
+                immediate_size: 0,
+            });
+            let pipeline = device.create_compute_pipeline(&RawComputePipelineDescriptor {
+                label: Some("motion_readback"),
+                layout: Some(&pipeline_layout),
+                module: &module,
+                entry_point: Some("main"),
+                compilation_options: default(),
+                cache: None,
+            });
+            (layout, pipeline)
+        });
+        let bind_group = device.create_bind_group(
+            "motion_readback",
+            layout,
+            &BindGroupEntries::sequential((&motion.texture.default_view, buffer.buffer.as_entire_binding())),
+        );
+        queue.write_buffer(&buffer.buffer, 0, bytemuck_u32s(&[tag.0, 0, 0, 0]).as_slice());
+        let size = motion.texture.texture.size();
+        let mut pass = ctx.command_encoder().begin_compute_pass(&ComputePassDescriptor::default());
+        pass.set_pipeline(pipeline);
+        pass.set_bind_group(0, &bind_group, &[]);
+        pass.dispatch_workgroups(size.width.div_ceil(8), size.height.div_ceil(8), 1);
+    }
+
+    fn bytemuck_u32s(words: &[u32]) -> Vec<u8> {
+        words.iter().flat_map(|w| w.to_le_bytes()).collect()
+    }
+
+    /// A readback's tag and motion vectors.
+    pub fn decode(data: &[u8]) -> (u32, Vec<[f32; 2]>) {
+        let f = |i: usize| f32::from_le_bytes(data[4 * i..4 * i + 4].try_into().unwrap());
+        let tag = u32::from_le_bytes(data[0..4].try_into().unwrap());
+        (tag, (4..data.len() / 4).step_by(2).map(|i| [f(i), f(i + 1)]).collect())
+    }
+}
+
+#[test]
+fn motion_vector_prepass_follows_rigid_and_deformation_motion() {
+    // The grabbed-sphere scene's sphere with a KelvinletEffector child, and a
+    // camera with depth and motion-vector prepasses. Every frame flips
+    // between two states: the brush at rest with the sphere at the origin,
+    // and the brush grabbed with the sphere moved a little. The motion
+    // vectors of each frame must be where each traced point is now less
+    // where the same material point was a frame ago, both placed and
+    // projected by the camera: the CPU's NLST gives each pixel's rest point,
+    // the CPU's stacks of the two states where it went. The control: the
+    // rigid motion alone, which misses the grab, must fail the check. Then
+    // the state is held: from the first still frame on, no motion at all.
+    use bevy::core_pipeline::prepass::{DepthPrepass, MotionVectorPrepass};
+    use bevy::render::gpu_readback::{Readback, ReadbackComplete};
+    use nlst::deform::{DeformStack, Deformation};
+    let n = EFFECTOR_VIEW;
+    let mut buffer = None;
+    let mut s = grabbed_sphere_app_with(|app| buffer = Some(motion_readback::add(app, n)));
+    let buffer = buffer.unwrap();
+    let camera = {
+        let mut q = s.app.world_mut().query_filtered::<Entity, With<Camera3d>>();
+        q.single(s.app.world()).unwrap()
+    };
+    s.app.world_mut().entity_mut(camera).insert((DepthPrepass, MotionVectorPrepass));
+    let frames: std::sync::Arc<std::sync::Mutex<Vec<(u32, Vec<[f32; 2]>)>>> = Default::default();
+    let sink = frames.clone();
+    s.app.world_mut().spawn(Readback::buffer(buffer)).observe(move |done: On<ReadbackComplete>| {
+        sink.lock().unwrap().push(motion_readback::decode(&done.data));
+    });
+    let effector = (s.effector(), Transform::from_translation(s.center), DeformerOf(s.shape), ChildOf(s.shape));
+    let brush = s.app.world_mut().spawn(effector).id();
+    // The two states: (the brush's local position, the sphere's translation).
+    let states = [(s.center, Vec3::ZERO), (s.center + s.displacement, Vec3::new(0.06, -0.03, 0.02))];
+    let mut stacks = [DeformStack::default(), DeformStack::default()];
+    // Flipping for 24 frames, then held.
+    const FLIPPED: u32 = 24;
+    let state_of = |tag: u32| if tag < FLIPPED { tag as usize % 2 } else { 1 };
+    for tag in 0..FLIPPED + 6 {
+        let (at, offset) = states[state_of(tag)];
+        s.app.world_mut().entity_mut(brush).insert(Transform::from_translation(at));
+        s.app.world_mut().entity_mut(s.shape).insert(Transform::from_translation(offset));
+        s.app.world_mut().resource_mut::<motion_readback::FrameTag>().0 = tag;
+        s.app.update();
+        let layer = s.app.world().get::<SdfDeformer>(brush).unwrap();
+        stacks[state_of(tag)] = DeformStack::new(vec![layer.deformer.clone()]);
+    }
+    let world = s.app.world_mut();
+    let mut q = world.query::<(&Camera, &GlobalTransform)>();
+    let (cam, cam_at) = q.single(world).unwrap();
+    let clip_from_world = cam.clip_from_view() * cam_at.to_matrix().inverse();
+    let frames = frames.lock().unwrap();
+    // The last flipped frame of each state, and the first still one.
+    let flipped = |state: usize| {
+        frames.iter().filter(|(tag, _)| (12..FLIPPED).contains(tag) && state_of(*tag) == state).max_by_key(|(t, _)| *t)
+    };
+    let still = frames.iter().filter(|(tag, _)| *tag >= FLIPPED).min_by_key(|(t, _)| *t);
+    let project = |p: DVec3| {
+        let c = clip_from_world * p.as_vec3().extend(1.0);
+        Vec2::new(c.x, c.y) / c.w
+    };
+    for (label, frame) in [("flipped", flipped(0)), ("flipped", flipped(1)), ("still", still)] {
+        let Some((tag, motion)) = frame else { panic!("no {label} motion vectors read back") };
+        let (now, before) = (state_of(*tag), state_of(tag - 1));
+        let (offset_now, offset_before) = (states[now].1.as_dvec3(), states[before].1.as_dvec3());
+        // The CPU's NLST of this state: the sphere's space is the world less its offset.
+        let mut scene = s.scene.clone();
+        scene.deformations = stacks[now].clone();
+        scene.camera.eye -= offset_now;
+        scene.camera.target -= offset_now;
+        let frame = scene.prepare().unwrap().render(nlst::trace::Method::Nlst, n);
+        let hit = |x: i64, y: i64| {
+            (0..n as i64).contains(&x)
+                && (0..n as i64).contains(&y)
+                && frame.pixels[(y * n as i64 + x) as usize].outcome == nlst::trace::Outcome::Hit
+        };
+        let (mut inside, mut agree, mut rigid_agree, mut deforming) = (0, 0, 0, 0);
+        let mut worst = 0.0f32;
+        for y in 0..n as i64 {
+            for x in 0..n as i64 {
+                // Inside the silhouette (GPU and CPU masks may differ at its edge).
+                if ![(0, 0), (1, 0), (-1, 0), (0, 1), (0, -1)].iter().all(|(dx, dy)| hit(x + dx, y + dy)) {
+                    continue;
+                }
+                let rest = frame.pixels[(y * n as i64 + x) as usize].rest;
+                let world_now = stacks[now].apply(rest) + offset_now;
+                let world_before = stacks[before].apply(rest) + offset_before;
+                let uv = |a: Vec2, b: Vec2| (a - b) * Vec2::new(0.5, -0.5);
+                let expected = uv(project(world_now), project(world_before));
+                let rigid = uv(project(world_now), project(world_now - offset_now + offset_before));
+                let got = Vec2::from(motion[(y * n as i64 + x) as usize]);
+                // A tenth of a pixel.
+                let tolerance = 0.1 / n as f32;
+                inside += 1;
+                agree += ((got - expected).length() <= tolerance) as usize;
+                rigid_agree += ((rigid - expected).length() <= tolerance) as usize;
+                deforming += ((rigid - expected).length() > 4.0 * tolerance) as usize;
+                worst = worst.max((got - expected).length() * n as f32);
+            }
+        }
+        let pct = |k: usize| 100.0 * k as f64 / inside.max(1) as f64;
+        println!(
+            "motion vectors, {label} frame {tag} (state {now}): within 0.1 px of the expected motion on {:.2}% of {inside} inner pixels (worst {worst:.3} px); the rigid motion alone on {:.2}%; the deformation moves {deforming} pixels by more than 0.4 px",
+            pct(agree),
+            pct(rigid_agree)
+        );
+        assert!(inside > 300, "the sphere must cover the view ({inside} pixels)");
+        assert!(pct(agree) >= 99.0, "{label}: motion vectors agree on only {:.2}%", pct(agree));
+        if label == "flipped" {
+            assert!(deforming > 100, "the grab must move the surface ({deforming} pixels)");
+            assert!(pct(rigid_agree) < 90.0, "the control must fail: the rigid motion agrees on {:.2}%", pct(rigid_agree));
+        }
     }
 }

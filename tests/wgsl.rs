@@ -77,6 +77,16 @@ fn the_hull_update_and_the_rectangles_validate() {
 }
 
 #[test]
+fn the_deformation_motion_validates_and_reads_the_previous_floats() {
+    let source = bevy_nlst::shaders::deformation_motion_shader();
+    let module = validate(&source).unwrap_or_else(|e| panic!("deformation_motion.wgsl does not validate:\n{e}"));
+    assert!(module.entry_points.iter().any(|e| e.name == "previous_points" && e.stage == naga::ShaderStage::Compute));
+    // The stack reads the previous frame's floats, not this frame's.
+    assert!(source.contains("return previous_layers[i]") && !source.contains("layer_uniform["));
+    assert!(!source.contains("floats[object_layout.deform_floats + i]"));
+}
+
+#[test]
 fn the_composite_validates_and_matches_its_rust_uniform() {
     // Its fragment entry point is Bevy's lighting (composite_lighting.wgsl,
     // Bevy's imports): the plugin's tests compile and render it.

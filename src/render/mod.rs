@@ -37,6 +37,7 @@ pub(crate) struct NlstShaders {
     pub hull_raster: Handle<Shader>,
     pub raster_list: Handle<Shader>,
     pub shadow_depth: Handle<Shader>,
+    pub deformation_motion: Handle<Shader>,
 }
 
 /// Adds the render-world half of [`crate::NlstPlugin`].
@@ -68,6 +69,10 @@ impl Plugin for NlstRenderPlugin {
             )),
             shadow_depth: shaders
                 .add(Shader::from_wgsl(crate::shaders::shadow_depth_shader(), "bevy_nlst/shadow_depth.wgsl")),
+            deformation_motion: shaders.add(Shader::from_wgsl(
+                crate::shaders::deformation_motion_shader_with_directives(),
+                "bevy_nlst/deformation_motion.wgsl",
+            )),
         };
         let time = timing::RenderCpuTime::default();
         app.insert_resource(time.clone())

@@ -34,8 +34,36 @@ pub(crate) fn nlst_trace_pass(
     let diagnostics = ctx.diagnostic_recorder();
     let diagnostics = diagnostics.as_deref();
     let span = diagnostics.time_span(ctx.command_encoder(), "nlst");
-    encode_traces(ctx.command_encoder(), &pipeline_cache, &pipelines, &passes.traces);
+    if encode_traces(ctx.command_encoder(), &pipeline_cache, &pipelines, &passes.traces) {
+        encode_deformation_motion(ctx.command_encoder(), &pipeline_cache, &pipelines, &passes.traces);
+    }
     span.end(ctx.command_encoder());
+}
+
+/// Where the view's prepass writes a deformation's motion: per deformed
+/// entry, where each of its hits was a frame ago (`deformation_motion.wgsl`,
+/// over the entry's rectangle), once the traces have written the hits.
+fn encode_deformation_motion(
+    encoder: &mut CommandEncoder,
+    pipeline_cache: &PipelineCache,
+    pipelines: &NlstPipelines,
+    traces: &ViewTraces,
+) {
+    let Some(pipeline) = pipelines.deformation_motion_id().and_then(|id| pipeline_cache.get_compute_pipeline(id))
+    else {
+        return;
+    };
+    if traces.deformation_motion.is_empty() {
+        return;
+    }
+    let mut pass = encoder
+        .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_deformation_motion"), timestamp_writes: None });
+    pass.set_pipeline(pipeline);
+    for (k, object) in &traces.deformation_motion {
+        pass.set_bind_group(0, object, &[]);
+        pass.set_bind_group(1, &traces.trace_bind_group, &[*k as u32 * TRACE_PARAMS_BYTES as u32]);
+        pass.dispatch_workgroups_indirect(&traces.args, 12 * *k as u64);
+    }
 }
 
 /// Where the view has Bevy's depth, normal or motion vector prepass: the

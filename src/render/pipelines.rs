@@ -85,9 +85,17 @@ pub(crate) struct NlstPipelines {
     pub trace_layout: BindGroupLayoutDescriptor,
     pub rects_layout: BindGroupLayoutDescriptor,
     pub composite_layout: BindGroupLayoutDescriptor,
-    /// Group 3 of the composite's prepass: the view's projections and each
-    /// entry's motion (`composite_prepass.wgsl`).
+    /// Group 3 of the composite's prepass: the view's projections, each
+    /// entry's motion and the deformed hits' previous points
+    /// (`composite_prepass.wgsl`).
     pub motion_layout: BindGroupLayoutDescriptor,
+    /// Group 0 of the deformation's motion: an object's bindings with its
+    /// stack's previous floats at binding 4 (`deformation_motion.wgsl`).
+    pub deformation_motion_object_layout: BindGroupLayoutDescriptor,
+    /// Where each deformed hit's rest point was a frame ago, queued when a
+    /// view first has motion vectors.
+    deformation_motion: Option<CachedComputePipelineId>,
+    deformation_motion_shader: Handle<Shader>,
     /// A shadow view's uniform and its traced pixels (`shadow_depth.wgsl`).
     pub shadow_depth_layout: BindGroupLayoutDescriptor,
     /// Traced depth into a shadow map (depth only, no colour).
@@ -226,6 +234,29 @@ impl NlstPipelines {
             self.decided_recipes.insert(main, descriptor("trace_decided"));
         }
         Tracer { main, decided: None }
+    }
+
+    /// The deformation's motion pipeline, queued on first use (views with
+    /// motion vectors only); `None` until it has compiled.
+    pub fn deformation_motion<'a>(&mut self, pipeline_cache: &'a PipelineCache) -> Option<&'a ComputePipeline> {
+        let layout = vec![self.deformation_motion_object_layout.clone(), self.trace_layout.clone()];
+        let shader = self.deformation_motion_shader.clone();
+        let id = *self.deformation_motion.get_or_insert_with(|| {
+            pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
+                label: Some("nlst_deformation_motion".into()),
+                layout,
+                shader,
+                shader_defs: vec![crate::shaders::LAYERS_PREVIOUS_DEF.into()],
+                entry_point: Some("previous_points".into()),
+                ..default()
+            })
+        });
+        pipeline_cache.get_compute_pipeline(id)
+    }
+
+    /// The deformation's motion pipeline once queued.
+    pub fn deformation_motion_id(&self) -> Option<CachedComputePipelineId> {
+        self.deformation_motion
     }
 
     /// `tracer` with its entry point for the rays the raster decides whole,
@@ -450,6 +481,8 @@ pub(crate) fn init_pipelines(
                 storage_buffer_sized(false, None),
                 storage_buffer_sized(false, None),
                 storage_buffer_read_only_sized(false, None),
+                // The hits' rest points (deformed objects in views with motion vectors).
+                storage_buffer_sized(false, None),
             ),
         ),
     );
@@ -485,7 +518,24 @@ pub(crate) fn init_pipelines(
         "nlst_motion_layout",
         &BindGroupLayoutEntries::sequential(
             ShaderStages::FRAGMENT,
-            (uniform_buffer_sized(false, None), storage_buffer_read_only_sized(false, None)),
+            (
+                uniform_buffer_sized(false, None),
+                storage_buffer_read_only_sized(false, None),
+                storage_buffer_read_only_sized(false, None),
+            ),
+        ),
+    );
+    let deformation_motion_object_layout = BindGroupLayoutDescriptor::new(
+        "nlst_deformation_motion_object_layout",
+        &BindGroupLayoutEntries::sequential(
+            compute,
+            (
+                storage_buffer_read_only_sized(false, None),
+                storage_buffer_read_only_sized(false, None),
+                uniform_buffer_sized(false, None),
+                storage_buffer_sized(false, None),
+                storage_buffer_read_only_sized(false, None),
+            ),
         ),
     );
     let shadow_depth_layout = BindGroupLayoutDescriptor::new(
@@ -554,6 +604,9 @@ pub(crate) fn init_pipelines(
         rects_layout,
         composite_layout,
         motion_layout,
+        deformation_motion_object_layout,
+        deformation_motion: None,
+        deformation_motion_shader: shaders.deformation_motion.clone(),
         shadow_depth_layout,
         shadow_depth,
         traces: HashMap::new(),

@@ -10,7 +10,7 @@ use std::collections::{HashMap, HashSet};
 use std::num::NonZeroU64;
 
 use bevy::camera::visibility::RenderLayers;
-use bevy::core_pipeline::prepass::PreviousViewData;
+use bevy::core_pipeline::prepass::{MotionVectorPrepass, PreviousViewData};
 use bevy::math::Affine3A;
 use bevy::pbr::{MeshPipelineKey, ShadowView, ViewKeyCache};
 use bevy::prelude::*;
@@ -30,6 +30,10 @@ use crate::settings::NlstDebugView;
 
 /// Bytes of one object's deformed bounds in [`ObjectBounds`]: min and max as `vec4`s.
 const BOUNDS_BYTES: u64 = 32;
+
+/// Bytes of one entry's `ObjectMotion` (`composite_prepass.wgsl`): two
+/// `mat4x4<f32>` and a `vec4<u32>`.
+const OBJECT_MOTION_BYTES: u64 = 144;
 
 pub(crate) struct CachedObject {
     generation: u64,
@@ -62,6 +66,51 @@ pub(crate) struct CachedObject {
     program: SpecialisedProgram,
     /// Bytes of its buffers (words, floats, layout, deformed, layer uniform).
     bytes: u64,
+    /// Objects with deformer layers: its stack a frame ago, for the
+    /// deformation's own motion vectors.
+    previous: Option<PreviousStack>,
+}
+
+/// A deformer stack's floats of the previous frame, on the GPU, where the
+/// deformation's motion pass (`deformation_motion.wgsl`) reads them: written
+/// only while some camera has a motion-vector prepass (docs/design.md,
+/// "Prepasses").
+struct PreviousStack {
+    buffer: Buffer,
+    /// The object's bindings with `buffer` at binding 4.
+    bind_group: BindGroup,
+    /// This frame's floats: the next frame's previous ones.
+    current: Vec<f32>,
+    /// `buffer` holds the previous frame's floats (false until a frame with
+    /// motion vectors has seen the object).
+    valid: bool,
+    /// `buffer` differs from `current`: written again next frame even if the
+    /// stack stays still, or its motion would never end.
+    differs: bool,
+}
+
+impl PreviousStack {
+    /// Advances a frame: `floats` are this frame's, `changed` whether they
+    /// changed since the last one; `tracked` whether any view wants them.
+    fn advance(&mut self, queue: &RenderQueue, floats: &[f32], changed: bool, tracked: bool) {
+        if !tracked {
+            self.valid = false;
+        } else if !self.valid || floats.len() != self.current.len() {
+            // First frame seen: no motion of its own yet.
+            queue.write_buffer(&self.buffer, 0, &f32_bytes(floats));
+            self.current = floats.to_vec();
+            self.valid = true;
+            self.differs = false;
+        } else if changed {
+            queue.write_buffer(&self.buffer, 0, &f32_bytes(&self.current));
+            self.current.clear();
+            self.current.extend_from_slice(floats);
+            self.differs = true;
+        } else if self.differs {
+            queue.write_buffer(&self.buffer, 0, &f32_bytes(&self.current));
+            self.differs = false;
+        }
+    }
 }
 
 /// Buffers each object holds (words, floats, layout, deformed, layer uniform).
@@ -93,6 +142,7 @@ impl ObjectBounds {
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn prepare_objects(
     objects: Res<ExtractedSdfObjects>,
+    motion_views: Query<(), (With<ExtractedCamera>, With<MotionVectorPrepass>)>,
     mut cache: ResMut<GpuObjectCache>,
     mut bounds: ResMut<ObjectBounds>,
     device: Res<RenderDevice>,
@@ -111,11 +161,17 @@ pub(crate) fn prepare_objects(
         }
         keep
     });
+    // The stacks' previous floats kept only while a view has motion vectors.
+    let tracked = objects.settings.write_prepasses && !motion_views.is_empty();
     for o in &objects.objects {
         if let Some(c) = cache.0.get_mut(&o.entity)
             && c.generation == o.generation
         {
-            if c.stack_generation != o.stack_generation {
+            let changed = c.stack_generation != o.stack_generation;
+            if let Some(previous) = &mut c.previous {
+                previous.advance(&queue, &o.stack.floats, changed, tracked);
+            }
+            if changed {
                 // A new pose: rewrite the parameters in place (where the
                 // shaders read them), re-deform on the GPU.
                 if c.layers_in_uniform {
@@ -171,6 +227,29 @@ pub(crate) fn prepare_objects(
             triangles: o.gpu.layout.hull_triangle_count,
         };
         let bytes = words.size() + floats.size() + layout.size() + deformed.size() + layer_uniform.size();
+        let mut previous = (o.gpu.tracer_key() & !nlst::gpu::LAYERS_IN_UNIFORM_BIT != 0).then(|| {
+            let buffer = new_buffer(
+                &device,
+                "nlst_previous_layers",
+                4 * o.stack.floats.len() as u64,
+                BufferUsages::STORAGE | BufferUsages::COPY_DST,
+            );
+            let bind_group = device.create_bind_group(
+                "nlst_deformation_motion_object",
+                &pipeline_cache.get_bind_group_layout(&pipelines.deformation_motion_object_layout),
+                &BindGroupEntries::sequential((
+                    words.as_entire_binding(),
+                    floats.as_entire_binding(),
+                    layout.as_entire_binding(),
+                    deformed.as_entire_binding(),
+                    buffer.as_entire_binding(),
+                )),
+            );
+            PreviousStack { buffer, bind_group, current: Vec::new(), valid: false, differs: false }
+        });
+        if let Some(previous) = &mut previous {
+            previous.advance(&queue, &o.stack.floats, false, tracked);
+        }
         let bounds_slot = match cache.0.remove(&o.entity) {
             Some(old) => old.bounds_slot,
             None => bounds.allocate(),
@@ -196,6 +275,7 @@ pub(crate) fn prepare_objects(
                 kinds: o.gpu.tracer_key(),
                 program: SpecialisedProgram::of(&o.gpu),
                 bytes,
+                previous,
             },
         );
     }
@@ -290,6 +370,10 @@ pub(crate) struct ViewTraces {
     pub rects_bind_group: BindGroup,
     pub trace_bind_group: BindGroup,
     pub args: Buffer,
+    /// Per deformed entry whose motion the view's prepass writes: its entry
+    /// and its object's bind group with the previous stack
+    /// (`deformation_motion.wgsl`, after the trace).
+    pub deformation_motion: Vec<(usize, BindGroup)>,
 }
 
 /// What the `Core3d` pass does in a camera's view.
@@ -316,13 +400,16 @@ pub(crate) struct NlstShadowPasses {
     pub depth_bind_group: BindGroup,
 }
 
-/// Per-pixel outputs of a trace: hit (t, normal), info, owner (frame stamp, slot).
+/// Per-pixel outputs of a trace: hit (t, normal), info, owner (frame stamp,
+/// slot), and where a view's prepass writes a deformation's motion, the hits'
+/// rest points (else a stub).
 #[derive(Clone)]
 pub(crate) struct PixelBuffers {
     pixels: u64,
     hit: Buffer,
     info: Buffer,
     owner: Buffer,
+    rest: Buffer,
 }
 
 impl PixelBuffers {
@@ -334,11 +421,20 @@ impl PixelBuffers {
             info: new_buffer(device, "nlst_info", pixels * 16, storage),
             // Zeroed at creation: stamp 0 is never a frame's.
             owner: new_buffer(device, "nlst_owner", pixels * 8, storage),
+            rest: new_buffer(device, "nlst_rest", 16, storage),
+        }
+    }
+
+    /// The rest points' buffer at full size, from the first frame a view
+    /// needs it.
+    fn with_rest(&mut self, device: &RenderDevice) {
+        if self.rest.size() < self.pixels * 16 {
+            self.rest = new_buffer(device, "nlst_rest", self.pixels * 16, BufferUsages::STORAGE);
         }
     }
 
     fn bytes(&self) -> u64 {
-        self.hit.size() + self.info.size() + self.owner.size()
+        self.hit.size() + self.info.size() + self.owner.size() + self.rest.size()
     }
 }
 
@@ -356,7 +452,8 @@ pub(crate) struct ViewBuffers {
     materials: Buffer,
     composite: UniformBuffer<CompositeUniform>,
     shadow_depth: UniformBuffer<ShadowDepthUniform>,
-    /// The prepass's projections, and per entry its object's motion (`mat4`).
+    /// The prepass's projections, and per entry its object's motion
+    /// (`ObjectMotion` of `composite_prepass.wgsl`, [`OBJECT_MOTION_BYTES`]).
     motion: UniformBuffer<PrepassMotion>,
     motions: Buffer,
     raster: RasterTargets,
@@ -391,7 +488,7 @@ impl ViewBuffers {
         let all = [&self.params, &self.rects, &self.args, &self.count, &self.materials];
         let uniforms =
             [self.composite.buffer(), self.shadow_depth.buffer()].iter().flatten().map(|b| b.size()).sum::<u64>();
-        let pixels = if own_pixels { (3, self.pixels.bytes()) } else { (0, 0) };
+        let pixels = if own_pixels { (4, self.pixels.bytes()) } else { (0, 0) };
         (
             all.len() + 2 + pixels.0,
             all.iter().map(|b| b.size()).sum::<u64>() + uniforms + pixels.1 + self.raster.bytes(),
@@ -414,7 +511,7 @@ impl ViewBuffers {
             composite: UniformBuffer::default(),
             shadow_depth: UniformBuffer::default(),
             motion: UniformBuffer::default(),
-            motions: new_buffer(device, "nlst_motions", n * 64, written),
+            motions: new_buffer(device, "nlst_motions", n * OBJECT_MOTION_BYTES, written),
             raster: RasterTargets::new(device, UVec2::ONE),
         }
     }
@@ -553,6 +650,8 @@ impl ViewRays {
                 &nlst::glam::DAffine3::from_cols_array(&o.world_from_object.to_cols_array().map(f64::from)),
             ),
             raster_starts: rasterised as u32,
+            // Set by the caller for entries whose deformation's motion is written.
+            write_rest: 0,
             clip_from_view: projection.to_cols_array(),
         }
     }
@@ -603,6 +702,7 @@ fn view_traces(
             entry.pixels.info.as_entire_binding(),
             entry.pixels.owner.as_entire_binding(),
             entry.rects.as_entire_binding(),
+            entry.pixels.rest.as_entire_binding(),
         )),
     );
     let objects: Vec<_> = traced
@@ -632,6 +732,7 @@ fn view_traces(
         rects_bind_group,
         trace_bind_group,
         args: entry.args.clone(),
+        deformation_motion: Vec::new(),
     }
 }
 
@@ -740,10 +841,29 @@ pub(crate) fn prepare_views(
                 wanted && tracer.decided.is_some_and(|id| pipeline_cache.get_compute_pipeline(id).is_some())
             })
             .collect();
+        // Lit as the view's meshes are: with their key (until Bevy has one, not drawn).
+        let Some(view_key) = view_keys.get(&view.retained_view_entity) else {
+            commands.entity(view_entity).remove::<NlstViewPasses>();
+            continue;
+        };
+        // A deformation's own motion where the view has motion vectors, once
+        // its pass has compiled and the object's previous stack is known.
+        let motion_vectors =
+            objects.settings.write_prepasses && view_key.contains(MeshPipelineKey::MOTION_VECTOR_PREPASS);
+        let motion_ready = motion_vectors && pipelines.deformation_motion(&pipeline_cache).is_some();
+        let deformation_motion: Vec<Option<&BindGroup>> = traced
+            .iter()
+            .map(|(_, c)| c.previous.as_ref().filter(|p| motion_ready && p.valid).map(|p| &p.bind_group))
+            .collect();
+        if deformation_motion.iter().any(Option::is_some) {
+            entry.pixels.with_rest(&device);
+        }
         let mut params: Vec<u32> = Vec::with_capacity(traced.len() * (TRACE_PARAMS_BYTES / 4) as usize);
         let mut materials: Vec<f32> = Vec::with_capacity(traced.len() * 12);
         for (k, (o, c)) in traced.iter().enumerate() {
-            params.extend(rays.params(o, c, k, &settings, method, entry.stamp, rasterised[k]).to_words());
+            let mut entry_params = rays.params(o, c, k, &settings, method, entry.stamp, rasterised[k]);
+            entry_params.write_rest = deformation_motion[k].is_some() as u32;
+            params.extend(entry_params.to_words());
             // `CompositeMaterial` of composite.wgsl: base colour, emissive,
             // (roughness, metallic, unlit, receives shadows).
             let m = &o.material;
@@ -762,11 +882,6 @@ pub(crate) fn prepare_views(
             NlstDebugView::Normals => 1,
             NlstDebugView::Steps => 2,
             NlstDebugView::Flags => 3,
-        };
-        // Lit as the view's meshes are: with their key (until Bevy has one, not drawn).
-        let Some(view_key) = view_keys.get(&view.retained_view_entity) else {
-            commands.entity(view_entity).remove::<NlstViewPasses>();
-            continue;
         };
         entry.composite.set(CompositeUniform {
             clip_from_world: rays.clip_from_world,
@@ -799,16 +914,21 @@ pub(crate) fn prepare_views(
             MeshPipelineKey::DEPTH_PREPASS | MeshPipelineKey::NORMAL_PREPASS | MeshPipelineKey::MOTION_VECTOR_PREPASS;
         let prepass = (objects.settings.write_prepasses && view_key.intersects(prepasses)).then(|| {
             let key = CompositeKey { prepass: true, depth_test: true, ..key };
-            // Where each object's points were a frame ago, as a map of this
-            // frame's world (objects new this frame: where they are).
-            let motions: Vec<f32> = traced
+            // Where each object's points were a frame ago: as a map of this
+            // frame's world (its rigid motion), its previous placement, and
+            // whether its deformation's own motion was found (objects new
+            // this frame: where they are).
+            let motions: Vec<u32> = traced
                 .iter()
-                .flat_map(|(o, _)| {
-                    let before = previous.0.get(&o.entity).copied().unwrap_or(o.world_from_object);
-                    (Mat4::from(before) * Mat4::from(o.world_from_object.inverse())).to_cols_array()
+                .zip(&deformation_motion)
+                .flat_map(|((o, _), deformed)| {
+                    let before = Mat4::from(previous.0.get(&o.entity).copied().unwrap_or(o.world_from_object));
+                    let rigid = before * Mat4::from(o.world_from_object.inverse());
+                    let matrices = rigid.to_cols_array().into_iter().chain(before.to_cols_array()).map(f32::to_bits);
+                    matrices.chain([deformed.is_some() as u32, 0, 0, 0])
                 })
                 .collect();
-            queue.write_buffer(&entry.motions, 0, &f32_bytes(&motions));
+            queue.write_buffer(&entry.motions, 0, &u32_bytes(&motions));
             let unjittered = view.clip_from_view * view.world_from_view.to_matrix().inverse();
             entry.motion.set(PrepassMotion {
                 unjittered_clip_from_world: unjittered,
@@ -819,7 +939,11 @@ pub(crate) fn prepare_views(
                 device.create_bind_group(
                     "nlst_motion",
                     &pipeline_cache.get_bind_group_layout(&pipelines.motion_layout),
-                    &BindGroupEntries::sequential((uniform, entry.motions.as_entire_binding())),
+                    &BindGroupEntries::sequential((
+                        uniform,
+                        entry.motions.as_entire_binding(),
+                        entry.pixels.rest.as_entire_binding(),
+                    )),
                 )
             });
             (specializer.specialize(&pipeline_cache, &pipelines, key), motion_bind_group)
@@ -843,7 +967,12 @@ pub(crate) fn prepare_views(
             pipelines: &pipelines,
             bounds: bounds_buffer,
         };
-        let traces = view_traces(&cx, entry, &traced, tracers, rasterised, &params);
+        let mut traces = view_traces(&cx, entry, &traced, tracers, rasterised, &params);
+        traces.deformation_motion = deformation_motion
+            .iter()
+            .enumerate()
+            .filter_map(|(k, group)| group.map(|group| (k, group.clone())))
+            .collect();
         time.add_specialised(std::mem::take(&mut pipelines.specialised_in_use));
         time.add_rasterised(traces.objects.iter().filter(|(_, _, raster)| raster.is_some()).count());
         commands.entity(view_entity).insert(NlstViewPasses {
@@ -859,8 +988,11 @@ pub(crate) fn prepare_views(
     time.add_traces(traces);
     let views = buffers.0.values().map(|b| b.memory(true));
     let shadow_views = shadow_buffers.views.values().map(|b| b.memory(false));
-    let shadow_pixels = shadow_buffers.pixels.iter().map(|p| (3, p.bytes()));
-    let objects = cache.0.values().map(|c| (OBJECT_BUFFERS, c.bytes));
+    let shadow_pixels = shadow_buffers.pixels.iter().map(|p| (4, p.bytes()));
+    let objects = cache.0.values().map(|c| match &c.previous {
+        Some(p) => (OBJECT_BUFFERS + 1, c.bytes + p.buffer.size()),
+        None => (OBJECT_BUFFERS, c.bytes),
+    });
     let shared = (1, bounds_buffer.size());
     let (count, bytes) = views
         .chain(shadow_views)

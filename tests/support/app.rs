@@ -9,9 +9,16 @@ use bevy_nlst::prelude::*;
 
 /// An app with the default plugins (no window, no log) and the NLST plugin.
 pub fn headless_app() -> App {
+    headless_app_with(|_| {})
+}
+
+/// As [`headless_app`], `setup` run before the app is finished (the render
+/// app can be reached only until then: pipelined rendering takes it away).
+pub fn headless_app_with(setup: impl FnOnce(&mut App)) -> App {
     let mut app = App::new();
     app.add_plugins(bevy_nlst::headless::headless_default_plugins().disable::<bevy::log::LogPlugin>())
         .add_plugins(NlstPlugin);
+    setup(&mut app);
     app.finish();
     app.cleanup();
     app

@@ -56,6 +56,8 @@ pub struct GpuPixel {
     pub steps: u32,
     pub sdf_evals: u32,
     pub jac_evals: u32,
+    /// The hit's rest point, where [`GpuTraceParams::write_rest`] asked for it.
+    pub rest: Option<[f32; 3]>,
 }
 
 impl GpuPixel {
@@ -98,6 +100,7 @@ impl Gpu {
             entry(2, storage(false)),
             entry(3, storage(false)),
             entry(4, storage(true)),
+            entry(5, storage(false)),
         ]);
         let raster = HullRaster::new(&device, &view_layout);
         let trace_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -237,6 +240,7 @@ impl Gpu {
             })
         };
         let (hit, info, owner) = (make("hit", n * 16), make("info", n * 16), make("owner", n * 8));
+        let rest = make("rest", n * 16);
         let read = |label, size: u64| {
             self.device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
@@ -248,6 +252,7 @@ impl Gpu {
         let pipeline = self.pipeline(params);
         let (hit_read, info_read, hull_read) =
             (read("hit read", n * 16), read("info read", n * 16), read("hull read", deformed_bytes));
+        let rest_read = read("rest read", n * 16);
         let group = |layout: &wgpu::BindGroupLayout, buffers: &[&wgpu::Buffer]| {
             let entries: Vec<wgpu::BindGroupEntry> = buffers
                 .iter()
@@ -257,7 +262,7 @@ impl Gpu {
             self.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout, entries: &entries })
         };
         let g0 = group(&self.object_layout, &[&words, &floats, &layout, &deformed, &layer_uniform]);
-        let g1 = group(&self.view_layout, &[&uniforms, &hit, &info, &owner, &rect]);
+        let g1 = group(&self.view_layout, &[&uniforms, &hit, &info, &owner, &rect, &rest]);
         let mut encoder = self.device.create_command_encoder(&Default::default());
         for (update, count) in [
             (&self.deform_vertices[object.layers_in_uniform() as usize], object.layout.hull_vertex_count),
@@ -311,15 +316,16 @@ impl Gpu {
         encoder.copy_buffer_to_buffer(&hit, 0, &hit_read, 0, n * 16);
         encoder.copy_buffer_to_buffer(&info, 0, &info_read, 0, n * 16);
         encoder.copy_buffer_to_buffer(&deformed, 0, &hull_read, 0, deformed_bytes);
+        encoder.copy_buffer_to_buffer(&rest, 0, &rest_read, 0, n * 16);
         self.queue.submit([encoder.finish()]);
-        for b in [&hit_read, &info_read, &hull_read] {
+        for b in [&hit_read, &info_read, &hull_read, &rest_read] {
             b.map_async(wgpu::MapMode::Read, .., |r| r.expect("map"));
         }
         self.device.poll(wgpu::PollType::wait_indefinitely()).expect("poll");
         let words_of = |b: &wgpu::Buffer| -> Vec<u32> {
             b.get_mapped_range(..).chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
         };
-        let (h, i) = (words_of(&hit_read), words_of(&info_read));
+        let (h, i, r) = (words_of(&hit_read), words_of(&info_read), words_of(&rest_read));
         let hull = words_of(&hull_read).chunks_exact(4).map(|c| [0, 1, 2, 3].map(|k| f32::from_bits(c[k]))).collect();
         let times: Vec<f64> = (0..repeats)
             .map(|_| {
@@ -344,6 +350,8 @@ impl Gpu {
                 steps: i[4 * k + 1],
                 sdf_evals: i[4 * k + 2],
                 jac_evals: i[4 * k + 3],
+                // Written where the params ask, for hits; w = 1 then (the buffer starts zeroed).
+                rest: (f32::from_bits(r[4 * k + 3]) == 1.0).then(|| [0, 1, 2].map(|c| f32::from_bits(r[4 * k + c]))),
             })
             .collect();
         ((pixels, hull), bevy_nlst::nlst::bench::median(times))

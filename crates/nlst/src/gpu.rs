@@ -653,6 +653,11 @@ crate::gpu_struct::gpu_struct! {
         /// The projection (clip space from view space), column-major: where the
         /// hull is rasterised. [`Self::view_from_clip`] is its inverse.
         pub clip_from_view: [f32; 16],
+        /// 1 where the tracer writes each hit's rest point into the view's
+        /// rest buffer (`trace.wgsl` `out_rest`): a deformed object in a view
+        /// with motion vectors, whose previous pose the deformation's motion
+        /// is computed from (docs/design.md, "Prepasses"). 0: not written.
+        pub write_rest: u32,
     }
 }
 
@@ -744,6 +749,7 @@ impl GpuTraceParams {
             view_from_clip: clip_from_view.inverse().as_mat4().to_cols_array(),
             eye_object: f(camera.eye),
             raster_starts: 0,
+            write_rest: 0,
             clip_from_view: clip_from_view.as_mat4().to_cols_array(),
         }
     }
