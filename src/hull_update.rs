@@ -30,6 +30,13 @@ pub(crate) struct HullState {
     pub(crate) gpu: Option<Arc<GpuObject>>,
     /// The current deformer parameters (they fit `gpu`'s stack layout).
     pub(crate) stack: Arc<GpuStack>,
+    /// The same stack as the core's deformation (CPU queries: ray casts and
+    /// picking, `ray_cast.rs`).
+    pub(crate) deformation: Arc<DeformStack>,
+    /// The deformed hull of the last topology build, deformed by the stack of
+    /// [`Self::hull_stack_generation`]; later poses re-deform it on demand.
+    pub(crate) hull: Option<Arc<DeformedHull>>,
+    pub(crate) hull_stack_generation: u64,
     /// Rest-space size of the shape (its bounds diagonal).
     pub(crate) object_size: f32,
     pub(crate) triangles: usize,
@@ -119,6 +126,7 @@ pub fn update_hulls(
             && stack.validate().is_ok()
         {
             state.stack = Arc::new(encoded);
+            state.deformation = Arc::new(stack);
             state.stack_generation += 1;
             state.method = settings.method;
             restacked += 1;
@@ -147,6 +155,9 @@ pub fn update_hulls(
             rest: rest.clone(),
             gpu: None,
             stack: Arc::new(encoded),
+            deformation: Arc::new(stack.clone()),
+            hull: None,
+            hull_stack_generation: stack_generation + 1,
             object_size: sdf.program().size() as f32,
             triangles: 0,
             generation: generation + 1,
@@ -171,6 +182,7 @@ pub fn update_hulls(
                 }
                 state.triangles = deformed.triangles.len();
                 state.gpu = Some(Arc::new(GpuObject::encode(sdf.program(), &stack, &deformed)));
+                state.hull = Some(Arc::new(deformed));
             }
         }
         // Culling bounds where they are known on the CPU: without layers the

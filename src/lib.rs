@@ -27,6 +27,9 @@ pub mod components;
 pub mod effector;
 pub mod headless;
 mod hull_update;
+#[cfg(feature = "picking")]
+pub mod picking;
+pub mod ray_cast;
 
 pub use hull_update::NlstDiagnostics;
 pub mod render;
@@ -45,6 +48,9 @@ pub mod prelude {
         ComputedSdfHull, DeformationHull, DeformerOf, SdfDeformer, SdfMaterial, SdfShape, ShapeDeformers,
     };
     pub use crate::effector::{EffectorBrush, EffectorFalloff, KelvinletEffector};
+    #[cfg(feature = "picking")]
+    pub use crate::picking::NlstPickingPlugin;
+    pub use crate::ray_cast::{SdfRayCast, SdfRayCastSettings, SdfRayHit};
     pub use crate::settings::{NlstDebugView, NlstMethod, NlstSettings};
     pub use crate::skin::{SdfSkin, SdfSkinWeights};
     pub use crate::{NlstDiagnostics, NlstPlugin, NlstSystems};

@@ -5,8 +5,8 @@
 
 mod support;
 
-use bevy_nlst::nlst::glam::DVec3;
 use bevy_nlst::nlst::deform::DeformStack;
+use bevy_nlst::nlst::glam::DVec3;
 use bevy_nlst::nlst::gpu::{GpuObject, GpuTraceParams, trace_method};
 use bevy_nlst::nlst::scene::Scene;
 use bevy_nlst::nlst::trace::{Method, Outcome};
@@ -105,7 +105,9 @@ fn assert_prepared_parity(
         }
     }
     let rest_within_pct = 100.0 * rest_within as f64 / rest_both.max(1) as f64;
-    println!("{name}: rest points within 1e-3 of the object's size on {rest_within_pct:.2}% of {rest_both} both-hit pixels");
+    println!(
+        "{name}: rest points within 1e-3 of the object's size on {rest_within_pct:.2}% of {rest_both} both-hit pixels"
+    );
     assert_eq!(rest_missing, 0, "{name}: every GPU hit writes its rest point");
     assert!(rest_within_pct >= 99.5, "{name}: rest points agree on only {rest_within_pct:.2}%");
     let gpu_sdf = pixels.iter().map(|p| p.sdf_evals as f64).sum::<f64>() / pixels.len() as f64;

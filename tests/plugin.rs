@@ -9,6 +9,7 @@ use bevy::render::render_resource::TextureFormat;
 use bevy_nlst::prelude::*;
 use nlst::glam::DVec3;
 use support::app::{capture, headless_app, pixel, save, spawn_camera};
+use support::prepass_readback;
 
 fn unlit_sdf(color: Color) -> SdfMaterial {
     SdfMaterial { base_color: color, unlit: true, ..default() }
@@ -1502,123 +1503,6 @@ fn fxaa_smaa_and_taa_treat_sdf_objects_as_meshes() {
     }
 }
 
-/// The motion-vector readback of [`motion_vector_prepass_follows_rigid_and_deformation_motion`]:
-/// each frame, after the main passes, the view's prepass motion vectors
-/// (`Rg16Float`, not copyable) copied by a compute pass into a storage
-/// buffer, behind a header holding the frame's tag, which Bevy's
-/// `Readback` brings back to the main world.
-mod motion_readback {
-    use bevy::core_pipeline::core_3d::main_transparent_pass_3d;
-    use bevy::core_pipeline::prepass::ViewPrepassTextures;
-    use bevy::core_pipeline::schedule::Core3d;
-    use bevy::prelude::*;
-    use bevy::render::render_asset::RenderAssets;
-    use bevy::render::render_resource::*;
-    use bevy::render::renderer::{RenderContext, RenderDevice, RenderQueue, ViewQuery};
-    use bevy::render::storage::{GpuShaderBuffer, ShaderBuffer};
-    use bevy::render::{Extract, ExtractSchedule, RenderApp};
-
-    /// The frame's tag (main world), extracted with the frame.
-    #[derive(Resource, Clone, Copy, Default)]
-    pub struct FrameTag(pub u32);
-
-    /// The buffer the motion vectors go into (render world).
-    #[derive(Resource)]
-    struct Target(Handle<ShaderBuffer>);
-
-    const COPY: &str = "
-@group(0) @binding(0) var motion: texture_2d<f32>;
-@group(0) @binding(1) var<storage, read_write> out: array<vec2<f32>>;
-@compute @workgroup_size(8, 8, 1)
-fn main(@builtin(global_invocation_id) id: vec3<u32>) {
-    let size = textureDimensions(motion);
-    if (id.x >= size.x || id.y >= size.y) { return; }
-    // After the header (16 bytes).
-    out[2u + id.y * size.x + id.x] = textureLoad(motion, vec2<i32>(id.xy), 0).xy;
-}";
-
-    /// Adds the readback of an `n × n` view's motion vectors: returns the
-    /// buffer, whose `Readback` entity the caller spawns.
-    pub fn add(app: &mut App, n: u32) -> Handle<ShaderBuffer> {
-        let bytes = 16 + 8 * (n * n) as usize;
-        let usage = bevy::asset::RenderAssetUsages::RENDER_WORLD;
-        let buffer = app.world_mut().resource_mut::<Assets<ShaderBuffer>>().add(ShaderBuffer::with_size(bytes, usage));
-        app.init_resource::<FrameTag>();
-        let render = app.sub_app_mut(RenderApp);
-        render.insert_resource(Target(buffer.clone())).init_resource::<FrameTag>();
-        render.add_systems(ExtractSchedule, |tag: Extract<Res<FrameTag>>, mut out: ResMut<FrameTag>| *out = **tag);
-        render.add_systems(Core3d, copy_motion_vectors.after(main_transparent_pass_3d));
-        buffer
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn copy_motion_vectors(
-        view: ViewQuery<&ViewPrepassTextures>,
-        target: Res<Target>,
-        tag: Res<FrameTag>,
-        buffers: Res<RenderAssets<GpuShaderBuffer>>,
-        device: Res<RenderDevice>,
-        queue: Res<RenderQueue>,
-        mut pipeline: Local<Option<(BindGroupLayout, ComputePipeline)>>,
-        mut ctx: RenderContext,
-    ) {
-        let textures = view.into_inner();
-        let (Some(motion), Some(buffer)) = (textures.motion_vectors.as_ref(), buffers.get(&target.0)) else { return };
-        let (layout, pipeline) = pipeline.get_or_insert_with(|| {
-            let layout = device.create_bind_group_layout(
-                "motion_readback",
-                &BindGroupLayoutEntries::sequential(
-                    ShaderStages::COMPUTE,
-                    (
-                        binding_types::texture_2d(TextureSampleType::Float { filterable: false }),
-                        binding_types::storage_buffer_sized(false, None),
-                    ),
-                ),
-            );
-            let module = device.create_and_validate_shader_module(ShaderModuleDescriptor {
-                label: Some("motion_readback"),
-                source: ShaderSource::Wgsl(COPY.into()),
-            });
-            let pipeline_layout = device.create_pipeline_layout(&PipelineLayoutDescriptor {
-                label: None,
-                bind_group_layouts: &[Some(&layout)],
-                immediate_size: 0,
-            });
-            let pipeline = device.create_compute_pipeline(&RawComputePipelineDescriptor {
-                label: Some("motion_readback"),
-                layout: Some(&pipeline_layout),
-                module: &module,
-                entry_point: Some("main"),
-                compilation_options: default(),
-                cache: None,
-            });
-            (layout, pipeline)
-        });
-        let bind_group = device.create_bind_group(
-            "motion_readback",
-            layout,
-            &BindGroupEntries::sequential((&motion.texture.default_view, buffer.buffer.as_entire_binding())),
-        );
-        queue.write_buffer(&buffer.buffer, 0, bytemuck_u32s(&[tag.0, 0, 0, 0]).as_slice());
-        let size = motion.texture.texture.size();
-        let mut pass = ctx.command_encoder().begin_compute_pass(&ComputePassDescriptor::default());
-        pass.set_pipeline(pipeline);
-        pass.set_bind_group(0, &bind_group, &[]);
-        pass.dispatch_workgroups(size.width.div_ceil(8), size.height.div_ceil(8), 1);
-    }
-
-    fn bytemuck_u32s(words: &[u32]) -> Vec<u8> {
-        words.iter().flat_map(|w| w.to_le_bytes()).collect()
-    }
-
-    /// A readback's tag and motion vectors.
-    pub fn decode(data: &[u8]) -> (u32, Vec<[f32; 2]>) {
-        let f = |i: usize| f32::from_le_bytes(data[4 * i..4 * i + 4].try_into().unwrap());
-        let tag = u32::from_le_bytes(data[0..4].try_into().unwrap());
-        (tag, (4..data.len() / 4).step_by(2).map(|i| [f(i), f(i + 1)]).collect())
-    }
-}
-
 #[test]
 fn motion_vector_prepass_follows_rigid_and_deformation_motion() {
     // The grabbed-sphere scene's sphere with a KelvinletEffector child, and a
@@ -1632,22 +1516,19 @@ fn motion_vector_prepass_follows_rigid_and_deformation_motion() {
     // rigid motion alone, which misses the grab, must fail the check. Then
     // the state is held: from the first still frame on, no motion at all.
     use bevy::core_pipeline::prepass::{DepthPrepass, MotionVectorPrepass};
-    use bevy::render::gpu_readback::{Readback, ReadbackComplete};
     use nlst::deform::{DeformStack, Deformation};
     let n = EFFECTOR_VIEW;
     let mut buffer = None;
-    let mut s = grabbed_sphere_app_with(|app| buffer = Some(motion_readback::add(app, n)));
+    let mut s = grabbed_sphere_app_with(|app| {
+        buffer = Some(prepass_readback::add(app, n, prepass_readback::Read::MotionVectors))
+    });
     let buffer = buffer.unwrap();
     let camera = {
         let mut q = s.app.world_mut().query_filtered::<Entity, With<Camera3d>>();
         q.single(s.app.world()).unwrap()
     };
     s.app.world_mut().entity_mut(camera).insert((DepthPrepass, MotionVectorPrepass));
-    let frames: std::sync::Arc<std::sync::Mutex<Vec<(u32, Vec<[f32; 2]>)>>> = Default::default();
-    let sink = frames.clone();
-    s.app.world_mut().spawn(Readback::buffer(buffer)).observe(move |done: On<ReadbackComplete>| {
-        sink.lock().unwrap().push(motion_readback::decode(&done.data));
-    });
+    let frames = prepass_readback::collect(&mut s.app, buffer);
     let effector = (s.effector(), Transform::from_translation(s.center), DeformerOf(s.shape), ChildOf(s.shape));
     let brush = s.app.world_mut().spawn(effector).id();
     // The two states: (the brush's local position, the sphere's translation).
@@ -1660,7 +1541,7 @@ fn motion_vector_prepass_follows_rigid_and_deformation_motion() {
         let (at, offset) = states[state_of(tag)];
         s.app.world_mut().entity_mut(brush).insert(Transform::from_translation(at));
         s.app.world_mut().entity_mut(s.shape).insert(Transform::from_translation(offset));
-        s.app.world_mut().resource_mut::<motion_readback::FrameTag>().0 = tag;
+        s.app.world_mut().resource_mut::<prepass_readback::FrameTag>().0 = tag;
         s.app.update();
         let layer = s.app.world().get::<SdfDeformer>(brush).unwrap();
         stacks[state_of(tag)] = DeformStack::new(vec![layer.deformer.clone()]);
@@ -1728,7 +1609,231 @@ fn motion_vector_prepass_follows_rigid_and_deformation_motion() {
         assert!(pct(agree) >= 99.0, "{label}: motion vectors agree on only {:.2}%", pct(agree));
         if label == "flipped" {
             assert!(deforming > 100, "the grab must move the surface ({deforming} pixels)");
-            assert!(pct(rigid_agree) < 90.0, "the control must fail: the rigid motion agrees on {:.2}%", pct(rigid_agree));
+            assert!(
+                pct(rigid_agree) < 90.0,
+                "the control must fail: the rigid motion agrees on {:.2}%",
+                pct(rigid_agree)
+            );
         }
     }
+}
+
+/// A pointer grid for the picking test: (pointer, pixel position).
+#[derive(Resource, Default)]
+struct PickGrid(Vec<(bevy::picking::pointer::PointerId, Vec2)>);
+
+/// The SDF backend's hits of the last frame, per pointer: (entity, depth).
+#[derive(Resource, Default)]
+struct PickHits(std::collections::HashMap<bevy::picking::pointer::PointerId, (Entity, f32)>);
+
+/// Each grid pointer's ray from the camera into bevy_picking's `RayMap`, as
+/// a window's pointer would give it (a headless app has no window).
+fn grid_rays(
+    grid: Res<PickGrid>,
+    cameras: Query<(Entity, &Camera, &GlobalTransform)>,
+    mut rays: ResMut<bevy::picking::backend::ray::RayMap>,
+) {
+    for (camera_entity, camera, at) in &cameras {
+        for &(pointer, position) in &grid.0 {
+            if let Ok(ray) = camera.viewport_to_world(at, position) {
+                rays.map.insert(bevy::picking::backend::ray::RayId::new(camera_entity, pointer), ray);
+            }
+        }
+    }
+}
+
+/// This frame's hits only.
+fn collect_hits(mut reader: MessageReader<bevy::picking::backend::PointerHits>, mut hits: ResMut<PickHits>) {
+    hits.0.clear();
+    for message in reader.read() {
+        for (entity, data) in &message.picks {
+            hits.0.insert(message.pointer, (*entity, data.depth));
+        }
+    }
+}
+
+#[test]
+fn picking_hits_sdf_objects_where_the_gpu_image_shows_them() {
+    // The grabbed-sphere scene's sphere, turned and moved, grabbed by an
+    // effector, seen by a camera with a depth prepass; a pointer at the
+    // centre of every second pixel. Each pointer's ray goes through
+    // bevy_picking (its RayMap, then the SDF backend, then the hover map).
+    // Where the GPU image shows the object, the backend's hit distance must
+    // be the distance to the image's depth at that pixel within 1e-3 of the
+    // object's size; where it shows background, no hit; every hit pointer
+    // hovers the object, and `Pointer<Over>` reaches it.
+    use bevy::picking::PickingSystems;
+    use bevy::picking::pointer::{Location, PointerId, PointerLocation};
+    let n = EFFECTOR_VIEW;
+    let mut buffer = None;
+    let mut s = grabbed_sphere_app_with(|app| {
+        buffer = Some(prepass_readback::add(app, n, prepass_readback::Read::Depth));
+        app.add_plugins(NlstPickingPlugin).init_resource::<PickGrid>().init_resource::<PickHits>().add_systems(
+            PreUpdate,
+            (
+                grid_rays.after(PickingSystems::ProcessInput).before(PickingSystems::Backend),
+                collect_hits.after(PickingSystems::Backend),
+            ),
+        );
+    });
+    let camera = {
+        let mut q = s.app.world_mut().query_filtered::<Entity, With<Camera3d>>();
+        q.single(s.app.world()).unwrap()
+    };
+    s.app.world_mut().entity_mut(camera).insert(bevy::core_pipeline::prepass::DepthPrepass);
+    let frames = prepass_readback::collect(&mut s.app, buffer.unwrap());
+    let placed = Transform::from_xyz(0.1, -0.05, 0.0).with_rotation(Quat::from_rotation_z(0.3));
+    s.app.world_mut().entity_mut(s.shape).insert(placed);
+    let effector = (s.effector(), Transform::from_translation(s.center), DeformerOf(s.shape), ChildOf(s.shape));
+    let brush = s.app.world_mut().spawn(effector).id();
+    let overs = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let counter = overs.clone();
+    s.app.world_mut().entity_mut(s.shape).observe(move |_: On<Pointer<Over>>| {
+        counter.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    });
+    for _ in 0..3 {
+        s.app.update();
+    }
+    s.app.world_mut().entity_mut(brush).insert(Transform::from_translation(s.center + s.displacement));
+    let target = bevy::camera::NormalizedRenderTarget::Image(s.image.clone().into());
+    let mut grid = Vec::new();
+    for k in 0..(n / 2) * (n / 2) {
+        let position = Vec2::new((2 * (k % (n / 2))) as f32 + 0.5, (2 * (k / (n / 2))) as f32 + 0.5);
+        let pointer = PointerId::Custom(bevy::asset::uuid::Uuid::from_u128(k as u128 + 1));
+        s.app.world_mut().spawn((pointer, PointerLocation::new(Location { target: target.clone(), position })));
+        grid.push((pointer, position));
+    }
+    s.app.world_mut().resource_mut::<PickGrid>().0 = grid.clone();
+    for _ in 0..8 {
+        s.app.update();
+    }
+    let world = s.app.world_mut();
+    let mut q = world.query::<(&Camera, &GlobalTransform)>();
+    let (cam, cam_at) = q.single(world).unwrap();
+    let (cam, cam_at) = (cam.clone(), *cam_at);
+    let world_from_clip = (cam.clip_from_view() * cam_at.to_matrix().inverse()).inverse();
+    let size = s.scene.prepare().unwrap().object_size() as f32;
+    let frames = frames.lock().unwrap();
+    let (_, depth) = frames.last().expect("the prepass depth read back");
+    let hits = &s.app.world().resource::<PickHits>().0;
+    let hover = s.app.world().resource::<bevy::picking::hover::HoverMap>();
+    let (mut shown, mut agree, mut background, mut background_hits, mut missed, mut hovered) = (0, 0, 0, 0, 0, 0);
+    let mut worst = 0.0f32;
+    for (pointer, position) in &grid {
+        let (x, y) = (position.x as u32, position.y as u32);
+        let d = depth[(y * n + x) as usize][0];
+        let hit = hits.get(pointer);
+        if d == 0.0 {
+            background += 1;
+            background_hits += hit.is_some() as usize;
+            continue;
+        }
+        shown += 1;
+        let ndc = Vec2::new(position.x / n as f32 * 2.0 - 1.0, 1.0 - position.y / n as f32 * 2.0);
+        let p = world_from_clip * ndc.extend(d).extend(1.0);
+        let gpu_point = p.truncate() / p.w;
+        let ray = cam.viewport_to_world(&cam_at, *position).unwrap();
+        let gpu_distance = (gpu_point - ray.origin).length();
+        let Some(&(entity, distance)) = hit else {
+            missed += 1;
+            continue;
+        };
+        assert_eq!(entity, s.shape);
+        let off = (distance - gpu_distance).abs();
+        worst = worst.max(off / size);
+        agree += (off <= 1e-3 * size) as usize;
+        hovered += hover.get(pointer).is_some_and(|h| h.contains_key(&s.shape)) as usize;
+    }
+    let overs = overs.load(std::sync::atomic::Ordering::Relaxed);
+    println!(
+        "picking: {shown} pointers over the object: {agree} hits within 1e-3 of the size of the GPU depth (worst {worst:.2e} of the size), {missed} missed; {background} over background: {background_hits} hit; {hovered} hover the object, {overs} Pointer<Over>"
+    );
+    assert!(shown > 150 && background > 150, "the grid must cover object and background ({shown}, {background})");
+    let pct = 100.0 * agree as f64 / shown as f64;
+    assert!(pct >= 99.0, "hit distances agree with the GPU depth on only {pct:.2}%");
+    // Silhouette pixels where the CPU's and the GPU's masks differ (parity: ≤ 0.2%).
+    assert!(
+        missed * 100 <= shown && background_hits * 100 <= background,
+        "{missed} missed, {background_hits} false hits"
+    );
+    assert_eq!(hovered, shown - missed, "every hit pointer hovers the object");
+    assert!(overs >= hovered, "Pointer<Over> reached the object {overs} times for {hovered} hovering pointers");
+}
+
+#[test]
+fn sdf_ray_casts_and_contains_agree_on_the_deformed_shape() {
+    // Two independent answers for a turned, scaled, grabbed sphere: the ray
+    // cast (the core's NLST) from each end of a segment through it gives
+    // where the segment enters and leaves the surface; `contains` (Newton
+    // inversion of the deformation, then the rest SDF's sign) must say
+    // inside for points between them and outside beyond, on many segments.
+    // The control: the rest shape's sign (no inversion) gets many wrong.
+    let mut s = grabbed_sphere_app();
+    let placed = Transform::from_xyz(0.2, 0.1, -0.1)
+        .with_rotation(Quat::from_rotation_y(0.7))
+        .with_scale(Vec3::new(1.2, 1.0, 0.9));
+    s.app.world_mut().entity_mut(s.shape).insert(placed);
+    let effector = (s.effector(), Transform::from_translation(s.center), DeformerOf(s.shape), ChildOf(s.shape));
+    let brush = s.app.world_mut().spawn(effector).id();
+    for _ in 0..2 {
+        s.app.update();
+    }
+    s.app.world_mut().entity_mut(brush).insert(Transform::from_translation(s.center + s.displacement));
+    for _ in 0..2 {
+        s.app.update();
+    }
+    let shape = s.shape;
+    let rest_sdf = Sdf::new(s.scene.shape.clone()).unwrap();
+    let size = rest_sdf.program().size() as f32;
+    let centre = placed.transform_point(s.center + 0.5 * s.displacement);
+    let mut state: bevy::ecs::system::SystemState<SdfRayCast> = bevy::ecs::system::SystemState::new(s.app.world_mut());
+    let mut cast = state.get_mut(s.app.world_mut()).unwrap();
+    let (mut segments, mut points, mut agree, mut rest_agree) = (0, 0, 0, 0);
+    let mut rng = 12345u64;
+    let mut next = || {
+        rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (rng >> 33) as f32 / (1u64 << 31) as f32 * 2.0 - 1.0
+    };
+    for _ in 0..60 {
+        let dir = Vec3::new(next(), next(), next()).normalize_or(Vec3::X);
+        let through = centre + 0.3 * Vec3::new(next(), next(), next());
+        let (a, b) = (through - 3.0 * dir, through + 3.0 * dir);
+        let settings = SdfRayCastSettings { angular_tolerance: 1e-4, ..default() };
+        let forward = cast.cast_ray(Ray3d::new(a, Dir3::new(b - a).unwrap()), &settings);
+        let back = cast.cast_ray(Ray3d::new(b, Dir3::new(a - b).unwrap()), &settings);
+        let (Some((e1, enter)), Some((e2, leave))) = (forward, back) else { continue };
+        assert!(e1 == shape && e2 == shape);
+        let (t_in, t_out) = (enter.distance, (b - a).length() - leave.distance);
+        if t_out - t_in < 0.1 * size {
+            continue;
+        }
+        segments += 1;
+        // Hits lie on the surface; normals are unit and face the ray's origin side.
+        assert!((enter.normal.length() - 1.0).abs() < 1e-3 && enter.normal.dot(b - a) < 0.0, "{enter:?}");
+        let margin = 2e-3 * size;
+        for k in 0..40 {
+            let t = (k as f32 + 0.5) / 40.0 * (b - a).length();
+            if (t - t_in).abs() < margin || (t - t_out).abs() < margin {
+                continue;
+            }
+            let p = a + dir * t;
+            let expected = t > t_in && t < t_out;
+            points += 1;
+            agree += (cast.contains(shape, p) == expected) as usize;
+            let rest_inside =
+                rest_sdf.program().distance(placed.compute_affine().inverse().transform_point3(p).as_dvec3()) < 0.0;
+            rest_agree += (rest_inside == expected) as usize;
+        }
+    }
+    let pct = |k: usize| 100.0 * k as f64 / points.max(1) as f64;
+    println!(
+        "contains: {segments} segments, {points} points: agrees with the ray casts' entry and exit on {:.2}%; the rest shape's sign on {:.2}%",
+        pct(agree),
+        pct(rest_agree)
+    );
+    assert!(segments >= 40 && points > 1000, "{segments} segments, {points} points");
+    assert!(pct(agree) >= 99.5, "contains agrees on only {:.2}%", pct(agree));
+    assert!(pct(rest_agree) < 97.0, "the control must fail: the rest shape agrees on {:.2}%", pct(rest_agree));
+    // Not an SDF object, or a point far away: not inside.
+    assert!(!cast.contains(brush, centre) && !cast.contains(shape, Vec3::splat(1e6)));
 }

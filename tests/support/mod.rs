@@ -3,3 +3,4 @@
 pub mod app;
 pub mod gpu;
 pub mod points;
+pub mod prepass_readback;

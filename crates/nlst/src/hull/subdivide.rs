@@ -45,6 +45,17 @@ pub struct DeformedHull {
     pub(super) bounds: Aabb,
 }
 
+impl std::fmt::Debug for DeformedHull {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DeformedHull")
+            .field("vertices", &self.world.len())
+            .field("triangles", &self.triangles.len())
+            .field("margin", &self.margin)
+            .field("bounds", &self.bounds)
+            .finish_non_exhaustive()
+    }
+}
+
 /// Interpolation points along an edge for its linearisation error.
 const EDGE_SAMPLES: [f64; 3] = [0.25, 0.5, 0.75];
 
