@@ -145,9 +145,7 @@ pub fn update_effectors(
 ) {
     for (entity, mut effector, global, shape, mut layer) in &mut effectors {
         let Ok(shape_global) = globals.get(shape.0) else { continue };
-        // In f64, so a shape far from the origin keeps its effector's motion.
-        let f64_affine = |g: &GlobalTransform| DAffine3::from_cols_array(&g.affine().to_cols_array().map(f64::from));
-        let local = f64_affine(shape_global).inverse() * f64_affine(global);
+        let local = pose_in_shape(global, shape_global).unwrap_or(DAffine3::NAN);
         let now = Transform::from_matrix(nlst::glam::DMat4::from(local).as_mat4());
         if !(now.is_finite() && now.scale.min_element() > 0.0) {
             if warned.insert(entity) {
@@ -169,4 +167,12 @@ pub fn update_effectors(
             layer.deformer = deformer;
         }
     }
+}
+
+/// An effector's pose in its shape's local space, in f64 (a shape far from
+/// the origin keeps its effector's motion); `None` where not finite.
+pub(crate) fn pose_in_shape(effector: &GlobalTransform, shape: &GlobalTransform) -> Option<DAffine3> {
+    let f64_affine = |g: &GlobalTransform| DAffine3::from_cols_array(&g.affine().to_cols_array().map(f64::from));
+    let local = f64_affine(shape).inverse() * f64_affine(effector);
+    local.is_finite().then_some(local)
 }

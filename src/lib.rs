@@ -36,6 +36,7 @@ pub mod render;
 pub mod settings;
 pub mod shaders;
 pub mod skin;
+pub mod warp_effector;
 
 pub use nlst;
 
@@ -53,6 +54,7 @@ pub mod prelude {
     pub use crate::ray_cast::{SdfRayCast, SdfRayCastSettings, SdfRayHit};
     pub use crate::settings::{NlstDebugView, NlstMethod, NlstSettings};
     pub use crate::skin::{SdfSkin, SdfSkinWeights};
+    pub use crate::warp_effector::{BendEffector, BendSpan, TwistEffector};
     pub use crate::{NlstDiagnostics, NlstPlugin, NlstSystems};
     pub use nlst;
     pub use nlst::deform::{
@@ -72,7 +74,8 @@ pub struct NlstPlugin;
 pub enum NlstSystems {
     /// [`skin::SdfSkin`] layers posed from their joints, after transform propagation.
     UpdateSkins,
-    /// [`effector::KelvinletEffector`] layers from their poses, after the skins.
+    /// [`effector::KelvinletEffector`], [`warp_effector::TwistEffector`] and
+    /// [`warp_effector::BendEffector`] layers from their poses, after the skins.
     UpdateEffectors,
     /// Deformer stacks to hulls and GPU encodings, after the skins.
     UpdateHulls,
@@ -94,6 +97,8 @@ impl Plugin for NlstPlugin {
             .register_type::<settings::NlstSettings>()
             .register_type::<skin::SdfSkin>()
             .register_type::<effector::KelvinletEffector>()
+            .register_type::<warp_effector::TwistEffector>()
+            .register_type::<warp_effector::BendEffector>()
             .configure_sets(
                 PostUpdate,
                 (NlstSystems::UpdateSkins, NlstSystems::UpdateEffectors, NlstSystems::UpdateHulls)
@@ -101,7 +106,10 @@ impl Plugin for NlstPlugin {
                     .after(bevy::transform::TransformSystems::Propagate),
             )
             .add_systems(PostUpdate, skin::update_skins.in_set(NlstSystems::UpdateSkins))
-            .add_systems(PostUpdate, effector::update_effectors.in_set(NlstSystems::UpdateEffectors))
+            .add_systems(
+                PostUpdate,
+                (effector::update_effectors, warp_effector::update_warp_effectors).in_set(NlstSystems::UpdateEffectors),
+            )
             .add_systems(PostUpdate, hull_update::update_hulls.in_set(NlstSystems::UpdateHulls))
             .add_plugins(render::NlstRenderPlugin);
     }

@@ -1837,3 +1837,89 @@ fn sdf_ray_casts_and_contains_agree_on_the_deformed_shape() {
     // Not an SDF object, or a point far away: not inside.
     assert!(!cast.contains(brush, centre) && !cast.contains(shape, Vec3::splat(1e6)));
 }
+
+#[test]
+fn twist_and_bend_effector_entities_warp_their_shape_where_the_cpu_says() {
+    // The twisted-bar and bend-past-half-turn scenes' shapes, each bent by a
+    // TwistEffector / BendEffector entity, a child of the shape, placed and
+    // turned off the axes: the layer it writes is the warp with the entity's
+    // origin and axes, and the GPU image matches the CPU's NLST of the scene
+    // with that warp; the plain shape's image (the control) does not.
+    let n = 64;
+    let turned = Transform::from_xyz(0.1, 0.15, -0.05).with_rotation(Quat::from_euler(EulerRot::XYZ, 0.2, 0.4, 0.3));
+    for (name, twist) in [("twisted_bar", true), ("stability/bend_past_half_turn", false)] {
+        let mut scene = load_scene(name);
+        scene.camera.fov_y_degrees = 45.0;
+        let mut app = headless_app();
+        let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(scene.shape.clone()).unwrap());
+        let shape = app.world_mut().spawn((SdfShape(sdf), unlit_sdf(Color::srgb(0.0, 1.0, 0.0)))).id();
+        let (x, y) = (turned.rotation * Vec3::X, turned.rotation * Vec3::Y);
+        let warp = match (twist, &scene.deformations.layers[0]) {
+            (true, Deformer::Twist(t)) => {
+                let rate = t.rate as f32;
+                app.world_mut().spawn((TwistEffector { rate }, turned, DeformerOf(shape), ChildOf(shape)));
+                Deformer::Twist(TwistWarp { origin: turned.translation.as_dvec3(), axis: y.as_dvec3(), rate: t.rate })
+            }
+            (false, Deformer::Bend(b)) => {
+                let region =
+                    b.region.map(|r| BendSpan { start: r.start as f32, end: r.end as f32, ramp: r.ramp as f32 });
+                let effector = BendEffector { curvature: b.curvature as f32, region };
+                app.world_mut().spawn((effector, turned, DeformerOf(shape), ChildOf(shape)));
+                Deformer::Bend(BendWarp {
+                    origin: turned.translation.as_dvec3(),
+                    axis: y.as_dvec3(),
+                    toward: x.as_dvec3(),
+                    curvature: b.curvature as f32 as f64,
+                    region: b.region.map(|r| BendRegion {
+                        start: r.start as f32 as f64,
+                        end: r.end as f32 as f64,
+                        ramp: r.ramp as f32 as f64,
+                    }),
+                })
+            }
+            _ => panic!("{name}: a twist or a bend scene"),
+        };
+        let c = &scene.camera;
+        let (_, image) =
+            spawn_camera(&mut app, n, n, c.eye.as_vec3(), c.target.as_vec3(), TextureFormat::Rgba8UnormSrgb);
+        let shot = capture(&mut app, &image, 3);
+        save(
+            &shot,
+            &format!("{}/plugin_{}_effector.png", env!("CARGO_TARGET_TMPDIR"), if twist { "twist" } else { "bend" }),
+        );
+        // The layer the entity wrote: the warp of its frame.
+        let mut layers = app.world_mut().query::<&SdfDeformer>();
+        let written = layers.single(app.world()).unwrap().deformer.clone();
+        let (a, b) = (format!("{written:?}"), format!("{warp:?}"));
+        let close = match (&written, &warp) {
+            (Deformer::Twist(w), Deformer::Twist(e)) => {
+                (w.origin - e.origin).length() < 1e-6 && (w.axis - e.axis).length() < 1e-6 && w.rate == e.rate
+            }
+            (Deformer::Bend(w), Deformer::Bend(e)) => {
+                (w.origin - e.origin).length() < 1e-6
+                    && (w.axis - e.axis).length() < 1e-6
+                    && (w.toward - e.toward).length() < 1e-6
+                    && w.curvature == e.curvature
+                    && w.region == e.region
+            }
+            _ => false,
+        };
+        assert!(close, "{name}: wrote {a}, expected {b}");
+        let mut expected = scene.clone();
+        expected.deformations = nlst::deform::DeformStack::new(vec![written]);
+        let warped = cpu_hit_mask(&expected, scene.camera.clone(), n);
+        let mut plain = scene.clone();
+        plain.deformations = nlst::deform::DeformStack::default();
+        let plain = cpu_hit_mask(&plain, scene.camera.clone(), n);
+        let wrong = mask_differences(&shot, UVec2::ZERO, n, &warped);
+        let control = mask_differences(&shot, UVec2::ZERO, n, &plain);
+        let shown = warped.iter().filter(|&&h| h).count();
+        println!(
+            "{name}: the effector's warp: {wrong} of {} pixels off the CPU ({shown} show it); the plain shape's mask: {control}",
+            n * n
+        );
+        assert!(shown > 300, "{name}: the shape must be on screen ({shown} pixels)");
+        assert!(wrong * 200 <= (n * n) as usize, "{name}: {wrong} pixels off the CPU");
+        assert!(control > 20 * wrong.max(1), "{name}: the control must fail ({control} pixels off the plain shape)");
+    }
+}
