@@ -113,10 +113,14 @@ impl ComputedSdfHull {
 
 /// One layer of a shape's deformation: a Kelvinlet brush, a lattice, a twist, a
 /// bend, skinning or an affine map, in the shape's local (rest) space. Layers
-/// apply in ascending `order` (ties: entity order).
-#[derive(Component, Reflect, Clone, Debug)]
+/// apply in ascending `order` (ties: entity order, which a world saved and
+/// loaded again need not keep: give layers whose order matters their own).
+///
+/// Reflected as one value, saved and loaded with a world by serde (the
+/// deformer's fields as in the core's scene files).
+#[derive(Component, Reflect, Clone, Debug, serde::Serialize, serde::Deserialize)]
 #[reflect(opaque)]
-#[reflect(Component, Clone, Debug)]
+#[reflect(Component, Clone, Debug, Serialize, Deserialize)]
 pub struct SdfDeformer {
     /// The deformation.
     pub deformer: Deformer,

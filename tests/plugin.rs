@@ -1923,3 +1923,131 @@ fn twist_and_bend_effector_entities_warp_their_shape_where_the_cpu_says() {
         assert!(control > 20 * wrong.max(1), "{name}: the control must fail ({control} pixels off the plain shape)");
     }
 }
+
+/// The entities of the world-serialization round trip: a shape loaded from
+/// a file, a twist layer, a grab effector (moved from its rest) and a bend
+/// effector. Returns the shape.
+fn spawn_authored_blob(app: &mut App) -> Entity {
+    let shape: Handle<Sdf> = app.world().resource::<AssetServer>().load("shapes/blob.sdf.ron");
+    let material = SdfMaterial { base_color: Color::srgb(0.2, 0.9, 0.4), unlit: true, ..default() };
+    let blob = app.world_mut().spawn((SdfShape(shape), material, Transform::from_xyz(0.1, 0.0, 0.0))).id();
+    let twist = TwistWarp { origin: DVec3::ZERO, axis: DVec3::X, rate: 0.8 };
+    app.world_mut().spawn((SdfDeformer::new(Deformer::Twist(twist), 0), DeformerOf(blob)));
+    let rest = Transform::from_xyz(0.0, 0.5, 0.0);
+    let grab = KelvinletEffector { radius: 0.45, rest: Some(rest), ..default() };
+    // Distinct orders: ties go by entity, which a loaded world need not keep.
+    let layer =
+        |order| SdfDeformer::new(Deformer::Twist(TwistWarp { origin: DVec3::ZERO, axis: DVec3::Y, rate: 0.0 }), order);
+    app.world_mut().spawn((grab, layer(1), Transform::from_xyz(0.25, 0.8, 0.1), DeformerOf(blob), ChildOf(blob)));
+    let bend = BendEffector { curvature: 0.6, region: Some(BendSpan { start: -0.3, end: 0.3, ramp: 0.2 }) };
+    let turned = Transform::from_xyz(0.0, -0.2, 0.0).with_rotation(Quat::from_rotation_z(0.4));
+    app.world_mut().spawn((bend, layer(2), turned, DeformerOf(blob), ChildOf(blob)));
+    blob
+}
+
+/// Renders `app`'s SDF objects from the round trip's camera, once the blob's
+/// file has loaded and its hull is built.
+fn render_authored(app: &mut App, name: &str) -> Image {
+    let n = 96;
+    let (_, image) =
+        spawn_camera(app, n, n, Vec3::new(0.0, 0.4, 3.2), Vec3::new(0.0, 0.1, 0.0), TextureFormat::Rgba8UnormSrgb);
+    for _ in 0..100 {
+        app.update();
+        let mut hulls = app.world_mut().query::<&ComputedSdfHull>();
+        if hulls.iter(app.world()).any(|h| h.triangle_count() > 0) {
+            break;
+        }
+    }
+    let shot = capture(app, &image, 4);
+    save(&shot, &format!("{}/plugin_scene_{name}.png", env!("CARGO_TARGET_TMPDIR")));
+    shot
+}
+
+#[test]
+fn scene_round_trip_keeps_shapes_deformers_and_effectors() {
+    // A world with a shape loaded from a file, a twist layer, a moved grab
+    // effector and a turned bend effector is saved as a DynamicWorld in RON
+    // (the authored components, with both sides of each relationship, as
+    // Bevy writes a world without running the relationship hooks) and loaded
+    // into a fresh app: the loaded world renders the same image. The control: the shape alone
+    // (its layers not loaded) renders another.
+    use bevy::world_serialization::serde::WorldDeserializer;
+    use bevy::world_serialization::{DynamicWorld, DynamicWorldBuilder};
+    use serde::de::DeserializeSeed;
+    let mut original = headless_app();
+    let blob = spawn_authored_blob(&mut original);
+    let before = render_authored(&mut original, "saved");
+    let mut entities = vec![blob];
+    let mut layers = original.world_mut().query_filtered::<Entity, With<DeformerOf>>();
+    entities.extend(layers.iter(original.world()));
+    let text = {
+        let world = original.world();
+        let registry = world.resource::<AppTypeRegistry>().read();
+        let saved: DynamicWorld = DynamicWorldBuilder::from_world(world, &registry)
+            .deny_all_components()
+            .allow_component::<SdfShape>()
+            .allow_component::<SdfMaterial>()
+            .allow_component::<DeformationHull>()
+            .allow_component::<SdfDeformer>()
+            .allow_component::<DeformerOf>()
+            .allow_component::<ShapeDeformers>()
+            .allow_component::<KelvinletEffector>()
+            .allow_component::<TwistEffector>()
+            .allow_component::<BendEffector>()
+            .allow_component::<Transform>()
+            .allow_component::<ChildOf>()
+            .allow_component::<Children>()
+            .extract_entities(entities.into_iter())
+            .build();
+        saved.serialize(&registry).expect("the world serializes")
+    };
+    std::fs::write(format!("{}/plugin_scene.ron", env!("CARGO_TARGET_TMPDIR")), &text).unwrap();
+    for name in ["SdfShape", "SdfDeformer", "KelvinletEffector", "BendEffector", "blob.sdf.ron", "Twist"] {
+        assert!(text.contains(name), "the saved world names {name}:\n{text}");
+    }
+    let load = |text: &str, keep_layers: bool| {
+        let mut app = headless_app();
+        let dynamic = {
+            let world = app.world();
+            let registry = world.resource::<AppTypeRegistry>().read();
+            let mut server = world.resource::<AssetServer>().clone();
+            let mut deserializer = ron::de::Deserializer::from_str(text).expect("RON");
+            WorldDeserializer { type_registry: &registry, load_from_path: &mut server }
+                .deserialize(&mut deserializer)
+                .expect("the world deserializes")
+        };
+        let mut map = Default::default();
+        dynamic.write_to_world(app.world_mut(), &mut map).expect("the world is written");
+        if !keep_layers {
+            let mut layers = app.world_mut().query_filtered::<Entity, With<DeformerOf>>();
+            let layers: Vec<Entity> = layers.iter(app.world()).collect();
+            for e in layers {
+                app.world_mut().despawn(e);
+            }
+        }
+        app
+    };
+    let mut loaded = load(&text, true);
+    let after = render_authored(&mut loaded, "loaded");
+    let mut bare = load(&text, false);
+    let plain = render_authored(&mut bare, "bare");
+    let differ = |a: &Image, b: &Image| {
+        (0..a.height())
+            .flat_map(|y| (0..a.width()).map(move |x| (x, y)))
+            .filter(|&(x, y)| pixel(a, x, y) != pixel(b, x, y))
+            .count()
+    };
+    let shown = (0..before.height())
+        .flat_map(|y| (0..before.width()).map(move |x| (x, y)))
+        .filter(|&(x, y)| pixel(&before, x, y)[..3] != [0, 0, 255])
+        .count();
+    let (same, control) = (differ(&before, &after), differ(&before, &plain));
+    println!(
+        "scene round trip: {} bytes of RON; the loaded world's image differs from the saved one's on {same} of {} pixels ({shown} show the blob); the shape without its layers on {control}",
+        text.len(),
+        before.width() * before.height()
+    );
+    assert!(shown > 1000, "the blob must be on screen ({shown} pixels)");
+    assert_eq!(same, 0, "the loaded world must render the same image");
+    assert!(control > 100, "the control must fail: the bare shape differs on only {control} pixels");
+}
