@@ -79,16 +79,16 @@ pub fn update_warp_effectors(
     globals: Query<&GlobalTransform>,
     mut warned: Local<bevy::platform::collections::HashSet<Entity>>,
 ) {
-    let mut warn_once = |entity: Entity, kind: &str| {
-        if warned.insert(entity) {
+    // The entity's pose in its shape's space; a warning (once) where it has none.
+    let mut pose = |entity: Entity, global: &GlobalTransform, shape: &DeformerOf, kind: &str| {
+        let pose = globals.get(shape.0).ok().and_then(|s| pose_in_shape(global, s));
+        if pose.is_none() && warned.insert(entity) {
             warn!("{kind} {entity}: its pose in its shape's space is not finite; the layer keeps its last warp");
         }
+        pose
     };
     for (entity, twist, global, shape, mut layer) in &mut twists {
-        let Some(pose) = globals.get(shape.0).ok().and_then(|s| pose_in_shape(global, s)) else {
-            warn_once(entity, "TwistEffector");
-            continue;
-        };
+        let Some(pose) = pose(entity, global, shape, "TwistEffector") else { continue };
         let warp = TwistWarp {
             origin: pose.translation,
             axis: pose.matrix3.y_axis.normalize_or_zero(),
@@ -97,10 +97,7 @@ pub fn update_warp_effectors(
         set_layer(&mut layer, Deformer::Twist(warp));
     }
     for (entity, bend, global, shape, mut layer) in &mut bends {
-        let Some(pose) = globals.get(shape.0).ok().and_then(|s| pose_in_shape(global, s)) else {
-            warn_once(entity, "BendEffector");
-            continue;
-        };
+        let Some(pose) = pose(entity, global, shape, "BendEffector") else { continue };
         let warp = BendWarp {
             origin: pose.translation,
             axis: pose.matrix3.y_axis.normalize_or_zero(),

@@ -456,19 +456,23 @@ pub(crate) fn init_pipelines(
     let compute = ShaderStages::COMPUTE;
     // Per object: words, floats, layout, the deformed hull the GPU writes, and
     // the layer uniform (read by the pipelines of shader def NLST_LAYERS_UNIFORM).
-    let object_layout = BindGroupLayoutDescriptor::new(
-        "nlst_object_layout",
-        &BindGroupLayoutEntries::sequential(
-            compute,
-            (
-                storage_buffer_read_only_sized(false, None),
-                storage_buffer_read_only_sized(false, None),
-                uniform_buffer_sized(false, None),
-                storage_buffer_sized(false, None),
-                uniform_buffer_sized(false, None),
+    // Binding 4 as the shaders that read the layer floats there declare it.
+    let object_layout_with = |label: &'static str, layers: BindGroupLayoutEntryBuilder| {
+        BindGroupLayoutDescriptor::new(
+            label,
+            &BindGroupLayoutEntries::sequential(
+                compute,
+                (
+                    storage_buffer_read_only_sized(false, None),
+                    storage_buffer_read_only_sized(false, None),
+                    uniform_buffer_sized(false, None),
+                    storage_buffer_sized(false, None),
+                    layers,
+                ),
             ),
-        ),
-    );
+        )
+    };
+    let object_layout = object_layout_with("nlst_object_layout", uniform_buffer_sized(false, None));
     // Per view: one params entry per object (dynamic offset), the shared
     // per-pixel outputs, and the objects' screen rectangles.
     let trace_layout = BindGroupLayoutDescriptor::new(
@@ -525,19 +529,9 @@ pub(crate) fn init_pipelines(
             ),
         ),
     );
-    let deformation_motion_object_layout = BindGroupLayoutDescriptor::new(
-        "nlst_deformation_motion_object_layout",
-        &BindGroupLayoutEntries::sequential(
-            compute,
-            (
-                storage_buffer_read_only_sized(false, None),
-                storage_buffer_read_only_sized(false, None),
-                uniform_buffer_sized(false, None),
-                storage_buffer_sized(false, None),
-                storage_buffer_read_only_sized(false, None),
-            ),
-        ),
-    );
+    // The same with the stack's previous floats at binding 4 (NLST_LAYERS_PREVIOUS).
+    let deformation_motion_object_layout =
+        object_layout_with("nlst_deformation_motion_object_layout", storage_buffer_read_only_sized(false, None));
     let shadow_depth_layout = BindGroupLayoutDescriptor::new(
         "nlst_shadow_depth_layout",
         &BindGroupLayoutEntries::sequential(
