@@ -27,6 +27,7 @@ pub mod components;
 pub mod effector;
 pub mod headless;
 mod hull_update;
+pub mod lattice_cage;
 #[cfg(feature = "picking")]
 pub mod picking;
 pub mod ray_cast;
@@ -49,6 +50,7 @@ pub mod prelude {
         ComputedSdfHull, DeformationHull, DeformerOf, SdfDeformer, SdfMaterial, SdfShape, ShapeDeformers,
     };
     pub use crate::effector::{EffectorBrush, EffectorFalloff, KelvinletEffector};
+    pub use crate::lattice_cage::{LatticeCage, LatticePoint};
     #[cfg(feature = "picking")]
     pub use crate::picking::NlstPickingPlugin;
     pub use crate::ray_cast::{SdfRayCast, SdfRayCastSettings, SdfRayHit};
@@ -74,8 +76,9 @@ pub struct NlstPlugin;
 pub enum NlstSystems {
     /// [`skin::SdfSkin`] layers posed from their joints, after transform propagation.
     UpdateSkins,
-    /// [`effector::KelvinletEffector`], [`warp_effector::TwistEffector`] and
-    /// [`warp_effector::BendEffector`] layers from their poses, after the skins.
+    /// [`effector::KelvinletEffector`], [`warp_effector::TwistEffector`],
+    /// [`warp_effector::BendEffector`] and [`lattice_cage::LatticeCage`]
+    /// layers from their poses, after the skins.
     UpdateEffectors,
     /// Deformer stacks to hulls and GPU encodings, after the skins.
     UpdateHulls,
@@ -99,6 +102,8 @@ impl Plugin for NlstPlugin {
             .register_type::<effector::KelvinletEffector>()
             .register_type::<warp_effector::TwistEffector>()
             .register_type::<warp_effector::BendEffector>()
+            .register_type::<lattice_cage::LatticeCage>()
+            .register_type::<lattice_cage::LatticePoint>()
             .configure_sets(
                 PostUpdate,
                 (NlstSystems::UpdateSkins, NlstSystems::UpdateEffectors, NlstSystems::UpdateHulls)
@@ -108,7 +113,8 @@ impl Plugin for NlstPlugin {
             .add_systems(PostUpdate, skin::update_skins.in_set(NlstSystems::UpdateSkins))
             .add_systems(
                 PostUpdate,
-                (effector::update_effectors, warp_effector::update_warp_effectors).in_set(NlstSystems::UpdateEffectors),
+                (effector::update_effectors, warp_effector::update_warp_effectors, lattice_cage::update_lattice_cages)
+                    .in_set(NlstSystems::UpdateEffectors),
             )
             .add_systems(PostUpdate, hull_update::update_hulls.in_set(NlstSystems::UpdateHulls))
             .add_plugins(render::NlstRenderPlugin);

@@ -2051,3 +2051,67 @@ fn scene_round_trip_keeps_shapes_deformers_and_effectors() {
     assert_eq!(same, 0, "the loaded world must render the same image");
     assert!(control > 100, "the control must fail: the bare shape differs on only {control} pixels");
 }
+
+#[test]
+fn lattice_cage_point_entities_bend_their_shape_where_the_cpu_says() {
+    // The ffd_box scene's box and lattice, the lattice a LatticeCage on a
+    // moved shape, its moved control points entities placed at rest plus
+    // the scene's offsets: the layer written is the scene's lattice, and the
+    // GPU image matches the CPU's NLST of the scene; the points at rest
+    // (the control) show the plain box. A cage of resolution 40 is refused
+    // with its last layer kept, not allocated.
+    let n = 64;
+    let scene = load_scene("ffd_box");
+    let Deformer::Lattice(lattice) = &scene.deformations.layers[0] else { panic!("a lattice scene") };
+    let mut app = headless_app();
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(scene.shape.clone()).unwrap());
+    let offset = Vec3::new(0.2, -0.1, 0.0);
+    let material = unlit_sdf(Color::srgb(0.0, 1.0, 0.0));
+    let shape = app.world_mut().spawn((SdfShape(sdf), material, Transform::from_translation(offset))).id();
+    let cage = LatticeCage { min: lattice.min.as_vec3(), max: lattice.max.as_vec3(), resolution: lattice.resolution };
+    let (cage_entity, points) = {
+        let mut commands = app.world_mut().commands();
+        let spawned = cage.spawn(&mut commands, shape);
+        app.world_mut().flush();
+        spawned
+    };
+    assert_eq!(points.len(), (lattice.resolution.x * lattice.resolution.y * lattice.resolution.z) as usize);
+    let c = &scene.camera;
+    let (eye, target) = (c.eye.as_vec3() + offset, c.target.as_vec3() + offset);
+    let (_, image) = spawn_camera(&mut app, n, n, eye, target, TextureFormat::Rgba8UnormSrgb);
+    let at_rest = capture(&mut app, &image, 3);
+    for (k, d) in lattice.displacements.iter().enumerate() {
+        let index = app.world().get::<LatticePoint>(points[k]).unwrap().0;
+        assert_eq!(lattice.index(index), k);
+        let moved = cage.rest_point(index) + d.as_vec3();
+        app.world_mut().entity_mut(points[k]).insert(Transform::from_translation(moved));
+    }
+    let moved = capture(&mut app, &image, 3);
+    save(&moved, concat!(env!("CARGO_TARGET_TMPDIR"), "/plugin_lattice_cage.png"));
+    let Deformer::Lattice(written) = &app.world().get::<SdfDeformer>(cage_entity).unwrap().deformer else {
+        panic!("the cage writes a lattice")
+    };
+    let worst =
+        written.displacements.iter().zip(&lattice.displacements).map(|(a, b)| (*a - *b).length()).fold(0.0, f64::max);
+    // Equal to f32's precision (the cage's box and the points' poses are f32).
+    let box_off = (written.min - lattice.min).length().max((written.max - lattice.max).length());
+    assert!(box_off < 1e-6 && worst < 1e-6, "{written:?}");
+    let bent = cpu_hit_mask(&scene, scene.camera.clone(), n);
+    let mut plain = scene.clone();
+    plain.deformations = nlst::deform::DeformStack::default();
+    let plain = cpu_hit_mask(&plain, scene.camera.clone(), n);
+    let (moved_wrong, rest_wrong) =
+        (mask_differences(&moved, UVec2::ZERO, n, &bent), mask_differences(&at_rest, UVec2::ZERO, n, &plain));
+    let control = mask_differences(&moved, UVec2::ZERO, n, &plain);
+    println!(
+        "lattice cage: moved points {moved_wrong} of {} pixels off the CPU's NLST of the scene, at rest {rest_wrong} off the plain box; the moved image {control} off the plain box",
+        n * n
+    );
+    assert!(moved_wrong * 200 <= (n * n) as usize && rest_wrong * 200 <= (n * n) as usize);
+    assert!(control > 20 * moved_wrong.max(1), "the control must fail ({control} pixels)");
+    // Out of range: refused, the last lattice kept, nothing allocated.
+    app.world_mut().get_mut::<LatticeCage>(cage_entity).unwrap().resolution = UVec3::splat(40);
+    app.update();
+    let kept = &app.world().get::<SdfDeformer>(cage_entity).unwrap().deformer;
+    assert!(matches!(kept, Deformer::Lattice(l) if l.resolution == lattice.resolution), "{kept:?}");
+}
