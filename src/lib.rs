@@ -25,6 +25,8 @@
 pub mod asset;
 pub mod components;
 pub mod effector;
+#[cfg(feature = "gizmos")]
+pub mod gizmos;
 pub mod headless;
 mod hull_update;
 pub mod lattice_cage;
@@ -50,6 +52,8 @@ pub mod prelude {
         ComputedSdfHull, DeformationHull, DeformerOf, SdfDeformer, SdfMaterial, SdfShape, ShapeDeformers,
     };
     pub use crate::effector::{EffectorBrush, EffectorFalloff, KelvinletEffector};
+    #[cfg(feature = "gizmos")]
+    pub use crate::gizmos::{NlstGizmos, NlstGizmosPlugin};
     pub use crate::lattice_cage::{LatticeCage, LatticePoint};
     #[cfg(feature = "picking")]
     pub use crate::picking::NlstPickingPlugin;

@@ -63,6 +63,31 @@ impl Default for SdfRayCastSettings<'_> {
 #[derive(Default)]
 pub struct PosedHulls(HashMap<Entity, (u64, u64, Arc<DeformedHull>)>);
 
+impl PosedHulls {
+    /// `entity`'s hull in the pose of `state`: the topology build's own, or
+    /// re-deformed on first use after the pose changed and kept until it
+    /// changes again.
+    pub(crate) fn of(&mut self, entity: Entity, state: &HullState) -> Option<Arc<DeformedHull>> {
+        let built = state.hull.as_ref()?;
+        if state.stack_generation == state.hull_stack_generation {
+            return Some(built.clone());
+        }
+        Some(match self.0.get(&entity) {
+            Some((g, s, hull)) if *g == state.generation && *s == state.stack_generation => hull.clone(),
+            _ => {
+                let hull = Arc::new(built.redeform(&*state.deformation));
+                self.0.insert(entity, (state.generation, state.stack_generation, hull.clone()));
+                hull
+            }
+        })
+    }
+
+    /// Forgets the entities `keep` says are gone.
+    pub(crate) fn retain(&mut self, keep: impl Fn(Entity) -> bool) {
+        self.0.retain(|e, _| keep(*e));
+    }
+}
+
 /// A system parameter for ray casts and containment tests against SDF
 /// objects as they are deformed now.
 ///
@@ -165,7 +190,7 @@ impl SdfRayCast<'_, '_> {
 
     fn forget_despawned(&mut self) {
         let shapes = &self.shapes;
-        self.hulls.0.retain(|e, _| shapes.contains(*e));
+        self.hulls.retain(|e| shapes.contains(e));
     }
 
     /// `entity`'s shape, state, hull in its current pose and placement.
@@ -175,20 +200,8 @@ impl SdfRayCast<'_, '_> {
             return None;
         }
         let state = computed.state.as_ref().filter(|s| s.gpu.is_some())?;
-        let built = state.hull.as_ref()?;
         let sdf = self.sdfs.get(&shape.0)?;
-        let hull = if state.stack_generation == state.hull_stack_generation {
-            built.clone()
-        } else {
-            match self.hulls.0.get(&entity) {
-                Some((g, s, hull)) if *g == state.generation && *s == state.stack_generation => hull.clone(),
-                _ => {
-                    let hull = Arc::new(built.redeform(&*state.deformation));
-                    self.hulls.0.insert(entity, (state.generation, state.stack_generation, hull.clone()));
-                    hull
-                }
-            }
-        };
+        let hull = self.hulls.of(entity, state)?;
         let affine = transform.affine();
         let world_from_object = DAffine3::from_cols_array(&affine.to_cols_array().map(f64::from));
         Some(Posed { sdf, state, hull, placement: Placement { world_from_object } })

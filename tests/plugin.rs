@@ -2115,3 +2115,103 @@ fn lattice_cage_point_entities_bend_their_shape_where_the_cpu_says() {
     let kept = &app.world().get::<SdfDeformer>(cage_entity).unwrap().deformer;
     assert!(matches!(kept, Deformer::Lattice(l) if l.resolution == lattice.resolution), "{kept:?}");
 }
+
+/// The pixels of `shot` of colour `rgb` (within 40 per channel).
+fn pixels_of(shot: &Image, rgb: [u8; 3]) -> Vec<UVec2> {
+    (0..shot.height())
+        .flat_map(|y| (0..shot.width()).map(move |x| UVec2::new(x, y)))
+        .filter(|p| {
+            let c = pixel(shot, p.x, p.y);
+            (0..3).all(|i| (c[i] as i32 - rgb[i] as i32).abs() <= 40)
+        })
+        .collect()
+}
+
+#[test]
+fn gizmos_draw_effectors_and_hulls_where_they_are() {
+    // The grabbed-sphere scene's sphere grabbed by an effector entity, seen
+    // with NlstGizmosPlugin. Effector gizmos (magenta): every such pixel lies
+    // on the projection of the effector's radius sphere or of its motion
+    // arrow. Hull gizmos (red): the wireframe's extent holds the traced
+    // silhouette (the hull encloses the surface) and is not much larger.
+    // Each kind switched off (the control) draws no pixel of its colour.
+    let shoot = |effectors: bool, hulls: bool| {
+        let mut s = grabbed_sphere_app_with(|app| {
+            app.add_plugins(NlstGizmosPlugin);
+        });
+        *s.app.world_mut().resource_mut::<NlstGizmos>() = NlstGizmos {
+            effectors,
+            hulls,
+            lattices: false,
+            bounds: false,
+            hull_color: Color::srgb(1.0, 0.0, 0.0),
+            effector_color: Color::srgb(1.0, 0.0, 1.0),
+        };
+        let mut effector = s.effector();
+        effector.radius = 0.3;
+        let brush = s
+            .app
+            .world_mut()
+            .spawn((effector, Transform::from_translation(s.center), DeformerOf(s.shape), ChildOf(s.shape)))
+            .id();
+        for _ in 0..2 {
+            s.app.update();
+        }
+        s.app.world_mut().entity_mut(brush).insert(Transform::from_translation(s.center + s.displacement));
+        let shot = capture(&mut s.app, &s.image, 3);
+        let mut q = s.app.world_mut().query::<(&Camera, &GlobalTransform)>();
+        let (camera, at) = q.single(s.app.world()).unwrap();
+        let project = |p: Vec3| camera.world_to_viewport(at, p).unwrap();
+        let rest = project(s.center);
+        let now = project(s.center + s.displacement);
+        // The radius sphere's projected radius, in pixels (at its centre's depth).
+        let side = (s.center + s.displacement) + at.right() * 0.3;
+        let radius_px = (project(side) - now).length();
+        (shot, rest, now, radius_px)
+    };
+    let (effector_shot, rest, now, radius_px) = shoot(true, false);
+    save(&effector_shot, concat!(env!("CARGO_TARGET_TMPDIR"), "/plugin_gizmos_effector.png"));
+    let magenta = pixels_of(&effector_shot, [255, 0, 255]);
+    let segment_distance = |p: Vec2| {
+        let d = now - rest;
+        let t = ((p - rest).dot(d) / d.length_squared().max(1e-9)).clamp(0.0, 1.0);
+        (p - (rest + d * t)).length()
+    };
+    let off: Vec<_> = magenta
+        .iter()
+        .map(|p| p.as_vec2() + 0.5)
+        .filter(|&p| (p - now).length() > radius_px + 3.0 && segment_distance(p) > 3.0)
+        .collect();
+    let (hull_shot, ..) = shoot(false, true);
+    save(&hull_shot, concat!(env!("CARGO_TARGET_TMPDIR"), "/plugin_gizmos_hull.png"));
+    let red = pixels_of(&hull_shot, [255, 0, 0]);
+    // The silhouette from the effector shot (the same pose; at 64² the
+    // wireframe covers the whole surface).
+    let green = pixels_of(&effector_shot, [0, 255, 0]);
+    let extent = |ps: &[UVec2]| ps.iter().fold((UVec2::MAX, UVec2::ZERO), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+    let ((red_lo, red_hi), (green_lo, green_hi)) = (extent(&red), extent(&green));
+    let (none_effectors, none_hulls) = {
+        let (shot, ..) = shoot(false, false);
+        (pixels_of(&shot, [255, 0, 255]).len(), pixels_of(&shot, [255, 0, 0]).len())
+    };
+    println!(
+        "gizmos: {} effector pixels, {} off its sphere ({radius_px:.1} px) and arrow; hull wireframe {} pixels spanning {red_lo}..{red_hi}, the silhouette {green_lo}..{green_hi}; switched off: {none_effectors} and {none_hulls}",
+        magenta.len(),
+        off.len(),
+        red.len()
+    );
+    assert!(magenta.len() > 30, "the effector's gizmos must show ({} pixels)", magenta.len());
+    assert!(off.is_empty(), "effector gizmo pixels off the sphere and arrow: {off:?}");
+    assert!(red.len() > 100 && green.len() > 300, "{} hull pixels, {} surface pixels", red.len(), green.len());
+    let within = |v: u32, lo: u32, hi: u32| v + 1 >= lo && v <= hi + 1;
+    assert!(
+        within(green_lo.x, red_lo.x, red_hi.x)
+            && within(green_hi.x, red_lo.x, red_hi.x)
+            && within(green_lo.y, red_lo.y, red_hi.y)
+            && within(green_hi.y, red_lo.y, red_hi.y),
+        "the hull's wireframe must hold the silhouette"
+    );
+    let (grow, span) = ((red_hi - red_lo).as_vec2(), (green_hi - green_lo).as_vec2());
+    assert!(grow.cmple(span * 1.35 + 2.0).all(), "the hull's wireframe spans {grow}, the silhouette {span}");
+    assert_eq!((none_effectors, none_hulls), (0, 0), "switched off, nothing drawn");
+}
