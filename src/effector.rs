@@ -145,16 +145,17 @@ pub fn update_effectors(
 ) {
     for (entity, mut effector, global, shape, mut layer) in &mut effectors {
         let Ok(shape_global) = globals.get(shape.0) else { continue };
-        let local = pose_in_shape(global, shape_global).unwrap_or(DAffine3::NAN);
-        let now = Transform::from_matrix(nlst::glam::DMat4::from(local).as_mat4());
-        if !(now.is_finite() && now.scale.min_element() > 0.0) {
+        let now = pose_in_shape(global, shape_global)
+            .map(|local| Transform::from_matrix(nlst::glam::DMat4::from(local).as_mat4()))
+            .filter(|now| now.is_finite() && now.scale.min_element() > 0.0);
+        let Some(now) = now else {
             if warned.insert(entity) {
                 warn!(
                     "KelvinletEffector {entity}: its pose in its shape's space is not finite or not scaled positively; the layer keeps its last brush"
                 );
             }
             continue;
-        }
+        };
         let rest = match effector.rest {
             Some(rest) => rest,
             None => {

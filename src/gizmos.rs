@@ -92,7 +92,7 @@ fn draw_gizmos(
     cages: Query<(&LatticeCage, &DeformerOf, Option<&Children>)>,
     points: Query<(&LatticePoint, &GlobalTransform)>,
     globals: Query<&GlobalTransform>,
-    mut hulls: Local<PosedHulls>,
+    mut hulls: ResMut<PosedHulls>,
 ) {
     if settings.hulls {
         hulls.retain(|e| shapes.contains(e));

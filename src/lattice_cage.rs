@@ -52,7 +52,7 @@ pub struct LatticePoint(pub UVec3);
 impl LatticeCage {
     /// The rest position of point `index`, in the shape's space.
     pub fn rest_point(&self, index: UVec3) -> Vec3 {
-        self.lattice().rest_point(index).as_vec3()
+        FfdLattice::grid_point(self.min.as_dvec3(), self.max.as_dvec3(), self.resolution, index).as_vec3()
     }
 
     fn lattice(&self) -> FfdLattice {

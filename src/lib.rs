@@ -94,6 +94,7 @@ impl Plugin for NlstPlugin {
             .init_asset_loader::<asset::SdfLoader>()
             .init_resource::<settings::NlstSettings>()
             .init_resource::<NlstDiagnostics>()
+            .init_resource::<ray_cast::PosedHulls>()
             .register_type::<components::SdfShape>()
             .register_type::<components::SdfMaterial>()
             .register_type::<components::DeformationHull>()

@@ -58,9 +58,10 @@ impl Default for SdfRayCastSettings<'_> {
     }
 }
 
-/// Each shape's hull in its current pose, by entity: (hull generation,
-/// stack generation, hull).
-#[derive(Default)]
+/// Each queried shape's hull in its current pose, by entity: (hull
+/// generation, stack generation, hull). One for the app, so ray casts,
+/// picking and gizmos re-deform a pose once between them.
+#[derive(Resource, Default)]
 pub struct PosedHulls(HashMap<Entity, (u64, u64, Arc<DeformedHull>)>);
 
 impl PosedHulls {
@@ -116,7 +117,7 @@ pub struct SdfRayCast<'w, 's> {
     >,
     sdfs: Res<'w, Assets<Sdf>>,
     settings: Res<'w, NlstSettings>,
-    hulls: Local<'s, PosedHulls>,
+    hulls: ResMut<'w, PosedHulls>,
 }
 
 /// What a query needs of one shape.

@@ -8,6 +8,7 @@
 
 use std::collections::{HashMap, HashSet};
 use std::num::NonZeroU64;
+use std::sync::Arc;
 
 use bevy::camera::visibility::RenderLayers;
 use bevy::core_pipeline::prepass::{MotionVectorPrepass, PreviousViewData};
@@ -18,7 +19,7 @@ use bevy::render::camera::{ExtractedCamera, TemporalJitter};
 use bevy::render::render_resource::*;
 use bevy::render::renderer::{RenderDevice, RenderQueue};
 use bevy::render::view::{ExtractedView, ViewTarget};
-use nlst::gpu::{GpuTraceParams, TRACE_PARAMS_BYTES, f32_bytes, gpu_gradient_step, trace_method, u32_bytes};
+use nlst::gpu::{GpuStack, GpuTraceParams, TRACE_PARAMS_BYTES, f32_bytes, gpu_gradient_step, trace_method, u32_bytes};
 
 use super::extract::ExtractedSdfObjects;
 use super::hull_raster::{RasterDraw, RasterTargets, RasterView};
@@ -79,8 +80,8 @@ struct PreviousStack {
     buffer: Buffer,
     /// The object's bindings with `buffer` at binding 4.
     bind_group: BindGroup,
-    /// This frame's floats: the next frame's previous ones.
-    current: Vec<f32>,
+    /// This frame's stack (as extracted): the next frame's previous one.
+    current: Option<Arc<GpuStack>>,
     /// `buffer` holds the previous frame's floats (false until a frame with
     /// motion vectors has seen the object).
     valid: bool,
@@ -90,25 +91,27 @@ struct PreviousStack {
 }
 
 impl PreviousStack {
-    /// Advances a frame: `floats` are this frame's, `changed` whether they
-    /// changed since the last one; `tracked` whether any view wants them.
-    fn advance(&mut self, queue: &RenderQueue, floats: &[f32], changed: bool, tracked: bool) {
+    /// Advances a frame: `stack` is this frame's, `changed` whether it
+    /// changed since the last one; `tracked` whether any view wants it.
+    fn advance(&mut self, queue: &RenderQueue, stack: &Arc<GpuStack>, changed: bool, tracked: bool) {
+        let before = self.current.replace(stack.clone()).filter(|c| c.floats.len() == stack.floats.len());
         if !tracked {
             self.valid = false;
-        } else if !self.valid || floats.len() != self.current.len() {
-            // First frame seen: no motion of its own yet.
-            queue.write_buffer(&self.buffer, 0, &f32_bytes(floats));
-            self.current = floats.to_vec();
-            self.valid = true;
-            self.differs = false;
-        } else if changed {
-            queue.write_buffer(&self.buffer, 0, &f32_bytes(&self.current));
-            self.current.clear();
-            self.current.extend_from_slice(floats);
-            self.differs = true;
-        } else if self.differs {
-            queue.write_buffer(&self.buffer, 0, &f32_bytes(&self.current));
-            self.differs = false;
+            return;
+        }
+        match before {
+            Some(before) if self.valid => {
+                if changed || self.differs {
+                    queue.write_buffer(&self.buffer, 0, &f32_bytes(&before.floats));
+                }
+                self.differs = changed;
+            }
+            // First frame seen (or a new layout): no motion of its own yet.
+            _ => {
+                queue.write_buffer(&self.buffer, 0, &f32_bytes(&stack.floats));
+                self.valid = true;
+                self.differs = false;
+            }
         }
     }
 }
@@ -169,7 +172,7 @@ pub(crate) fn prepare_objects(
         {
             let changed = c.stack_generation != o.stack_generation;
             if let Some(previous) = &mut c.previous {
-                previous.advance(&queue, &o.stack.floats, changed, tracked);
+                previous.advance(&queue, &o.stack, changed, tracked);
             }
             if changed {
                 // A new pose: rewrite the parameters in place (where the
@@ -245,10 +248,10 @@ pub(crate) fn prepare_objects(
                     buffer.as_entire_binding(),
                 )),
             );
-            PreviousStack { buffer, bind_group, current: Vec::new(), valid: false, differs: false }
+            PreviousStack { buffer, bind_group, current: None, valid: false, differs: false }
         });
         if let Some(previous) = &mut previous {
-            previous.advance(&queue, &o.stack.floats, false, tracked);
+            previous.advance(&queue, &o.stack, false, tracked);
         }
         let bounds_slot = match cache.0.remove(&o.entity) {
             Some(old) => old.bounds_slot,

@@ -106,8 +106,14 @@ impl FfdLattice {
 
     /// The rest position of control point `(i, j, k)`.
     pub fn rest_point(&self, ijk: UVec3) -> DVec3 {
-        let t = ijk.as_dvec3() / (self.resolution - UVec3::ONE).as_dvec3();
-        self.min + (self.max - self.min) * t
+        Self::grid_point(self.min, self.max, self.resolution, ijk)
+    }
+
+    /// The rest position of control point `(i, j, k)` of a lattice over
+    /// `min..max` with `resolution` points per axis (each at least 2).
+    pub fn grid_point(min: DVec3, max: DVec3, resolution: UVec3, ijk: UVec3) -> DVec3 {
+        let t = ijk.as_dvec3() / (resolution - UVec3::ONE).as_dvec3();
+        min + (max - min) * t
     }
 
     /// Moves control point `(i, j, k)` by `offset` (adds to its displacement).
