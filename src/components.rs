@@ -116,10 +116,13 @@ impl ComputedSdfHull {
 /// apply in ascending `order` (ties: entity order, which a world saved and
 /// loaded again need not keep: give layers whose order matters their own).
 ///
-/// Reflected as one value, saved and loaded with a world by serde (the
-/// deformer's fields as in the core's scene files).
+/// Reflected field by field (an inspector edits a brush's radius or a
+/// lattice's displacements; a skin's baked weight grid is one value), and
+/// saved and loaded with a world by serde, in the fields of the core's scene
+/// files. A layer made invalid (by an edit or a load) is reported with a
+/// warning and in [`ComputedSdfHull::error`], and its object is not drawn
+/// until the layer is valid again.
 #[derive(Component, Reflect, Clone, Debug, serde::Serialize, serde::Deserialize)]
-#[reflect(opaque)]
 #[reflect(Component, Clone, Debug, Serialize, Deserialize)]
 pub struct SdfDeformer {
     /// The deformation.
@@ -132,6 +135,13 @@ impl SdfDeformer {
     /// A layer at `order`.
     pub fn new(deformer: Deformer, order: i32) -> Self {
         SdfDeformer { deformer, order }
+    }
+
+    /// A layer at `order` that does nothing until something writes it: spawn
+    /// it with an effector (whose system writes its deformation) to give the
+    /// effector's layer that place in the stack.
+    pub fn identity(order: i32) -> Self {
+        SdfDeformer { deformer: Deformer::Affine(nlst::glam::DAffine3::IDENTITY), order }
     }
 }
 
@@ -151,5 +161,15 @@ impl ShapeDeformers {
     /// The deformer entities, in no particular order.
     pub fn entities(&self) -> &[Entity] {
         &self.0
+    }
+
+    /// How many deformer entities the shape has.
+    pub fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    /// Whether the shape has no deformer entities.
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
     }
 }

@@ -9,10 +9,12 @@
 //! use bevy_nlst::prelude::*;
 //!
 //! fn setup(mut commands: Commands, mut sdfs: ResMut<Assets<Sdf>>) {
-//!     let shape = sdfs.add(Sdf::new(SdfNode::capsule(Vec3::NEG_Y.as_dvec3(), Vec3::Y.as_dvec3(), 0.3)).unwrap());
+//!     let shape = sdfs.add(Sdf::new(SdfNode::cylinder(0.3, 1.0)).unwrap());
 //!     let worm = commands.spawn((SdfShape(shape), Transform::default())).id();
-//!     let twist = TwistWarp { origin: nlst::glam::DVec3::ZERO, axis: nlst::glam::DVec3::Y, rate: 1.0 };
-//!     commands.spawn((SdfDeformer::new(Deformer::Twist(twist), 0), DeformerOf(worm)));
+//!     // A twist about the worm's axis (the effector's local Y), a child of it.
+//!     commands.spawn((TwistEffector { rate: 1.0 }, DeformerOf(worm), ChildOf(worm)));
+//!     // A grab at its top: move this entity's Transform to pull.
+//!     commands.spawn((KelvinletEffector { radius: 0.4, ..default() }, Transform::from_xyz(0.0, 1.0, 0.0), DeformerOf(worm), ChildOf(worm)));
 //! }
 //! App::new().add_plugins((DefaultPlugins, NlstPlugin)).add_systems(Startup, setup).run();
 //! ```
@@ -29,6 +31,8 @@ pub mod effector;
 pub mod gizmos;
 pub mod headless;
 mod hull_update;
+#[cfg(feature = "inspector")]
+pub mod inspector;
 pub mod lattice_cage;
 #[cfg(feature = "picking")]
 pub mod picking;
@@ -54,10 +58,13 @@ pub mod prelude {
     pub use crate::effector::{EffectorBrush, EffectorFalloff, KelvinletEffector};
     #[cfg(feature = "gizmos")]
     pub use crate::gizmos::{NlstGizmos, NlstGizmosPlugin};
+    #[cfg(feature = "inspector")]
+    pub use crate::inspector::{NlstInspector, NlstInspectorPlugin};
     pub use crate::lattice_cage::{LatticeCage, LatticePoint};
     #[cfg(feature = "picking")]
     pub use crate::picking::NlstPickingPlugin;
     pub use crate::ray_cast::{SdfRayCast, SdfRayCastSettings, SdfRayHit};
+    pub use crate::render::NlstObjectStats;
     pub use crate::settings::{NlstDebugView, NlstMethod, NlstSettings};
     pub use crate::skin::{SdfSkin, SdfSkinWeights};
     pub use crate::warp_effector::{BendEffector, BendSpan, TwistEffector};

@@ -52,7 +52,7 @@ pub enum NlstDebugView {
 }
 
 /// Settings of every SDF object's tracing.
-#[derive(Resource, Reflect, Clone, Debug)]
+#[derive(Resource, Reflect, Clone, Debug, PartialEq)]
 #[reflect(Resource, Default)]
 pub struct NlstSettings {
     /// The tracer.
@@ -106,6 +106,11 @@ pub struct NlstSettings {
     /// `MotionVectorPrepass`), so SSAO, contact shadows, depth of field and
     /// TAA see them. Off: those effects ignore SDF objects.
     pub write_prepasses: bool,
+    /// Count per SDF object what its pixels cost on the GPU (pixels held and
+    /// hit, SDF and Jacobian evaluations, fold-overs) into its
+    /// [`crate::render::NlstObjectStats`]: one small pass per camera view and
+    /// a read back. The inspector turns it on.
+    pub object_stats: bool,
 }
 
 impl Default for NlstSettings {
@@ -127,6 +132,7 @@ impl Default for NlstSettings {
             rasterise_starts_min_pixels: 4096,
             cast_shadows: true,
             write_prepasses: true,
+            object_stats: false,
         }
     }
 }

@@ -330,6 +330,17 @@ pub fn hull_raster_shader_with_directives() -> String {
     source
 }
 
+/// `object_stats.wgsl`: per-object GPU figures for inspectors.
+pub const OBJECT_STATS: &str = include_str!("../shaders/object_stats.wgsl");
+
+/// The per-object figures' shader (needs only the generated definitions).
+pub fn object_stats_shader() -> String {
+    let mut source = nlst::gpu::wgsl_definitions_all();
+    source.push_str("\n// ---- object_stats.wgsl ----\n");
+    source.push_str(OBJECT_STATS);
+    source
+}
+
 /// The covered-pixel list shader (needs only the generated definitions).
 pub fn raster_list_shader() -> String {
     let mut source = nlst::gpu::wgsl_definitions_all();

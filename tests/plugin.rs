@@ -2215,3 +2215,234 @@ fn gizmos_draw_effectors_and_hulls_where_they_are() {
     assert!(grow.cmple(span * 1.35 + 2.0).all(), "the hull's wireframe spans {grow}, the silhouette {span}");
     assert_eq!((none_effectors, none_hulls), (0, 0), "switched off, nothing drawn");
 }
+
+/// Where egui drew a text that `text` accepts in `output`: its label's centre.
+fn egui_text_where(
+    output: &bevy_nlst::inspector::egui::FullOutput,
+    text: &dyn Fn(&str) -> bool,
+) -> Option<bevy_nlst::inspector::egui::Pos2> {
+    use bevy_nlst::inspector::egui::epaint::Shape;
+    fn find(shape: &Shape, text: &dyn Fn(&str) -> bool) -> Option<bevy_nlst::inspector::egui::Pos2> {
+        match shape {
+            Shape::Text(t) if text(t.galley.text()) => Some(t.pos + t.galley.rect.center().to_vec2()),
+            Shape::Vec(shapes) => shapes.iter().find_map(|s| find(s, text)),
+            _ => None,
+        }
+    }
+    output.shapes.iter().find_map(|c| find(&c.shape, text))
+}
+
+/// Where egui drew exactly `text`.
+fn egui_text_centre(
+    output: &bevy_nlst::inspector::egui::FullOutput,
+    text: &str,
+) -> Option<bevy_nlst::inspector::egui::Pos2> {
+    egui_text_where(output, &|t| t == text)
+}
+
+/// Runs the inspector's contents on `world` in egui `frames` times with
+/// `events` in the first, returning the last frame's output.
+fn run_inspector_ui(
+    ctx: &bevy_nlst::inspector::egui::Context,
+    world: &mut World,
+    events: Vec<bevy_nlst::inspector::egui::Event>,
+) -> bevy_nlst::inspector::egui::FullOutput {
+    use bevy_nlst::inspector::egui;
+    let input = egui::RawInput {
+        screen_rect: Some(egui::Rect::from_min_size(egui::Pos2::ZERO, egui::vec2(480.0, 4000.0))),
+        events,
+        ..default()
+    };
+    let mut output = ctx.run_ui(input, |ui| bevy_nlst::inspector::inspector_ui(ui, world));
+    // No renderer here to take the font atlas.
+    output.textures_delta.clear();
+    output
+}
+
+/// Clicks egui at the centre of the label `text` (pointer moved, pressed,
+/// released over two frames), as a user would.
+fn click_inspector_label(ctx: &bevy_nlst::inspector::egui::Context, world: &mut World, text: &str) {
+    click_inspector_where(ctx, world, &|t| t == text, text);
+}
+
+/// Clicks the first label that `text` accepts.
+fn click_inspector_where(
+    ctx: &bevy_nlst::inspector::egui::Context,
+    world: &mut World,
+    text: &dyn Fn(&str) -> bool,
+    what: &str,
+) {
+    use bevy_nlst::inspector::egui;
+    let output = run_inspector_ui(ctx, world, Vec::new());
+    let pos = egui_text_where(&output, text).unwrap_or_else(|| panic!("the inspector shows no label {what:?}"));
+    let button = |pressed| egui::Event::PointerButton {
+        pos,
+        button: egui::PointerButton::Primary,
+        pressed,
+        modifiers: egui::Modifiers::NONE,
+    };
+    let _ = run_inspector_ui(ctx, world, vec![egui::Event::PointerMoved(pos), button(true)]);
+    let _ = run_inspector_ui(ctx, world, vec![button(false)]);
+    // Whatever the click opened has finished opening (egui animates it).
+    for _ in 0..30 {
+        let _ = run_inspector_ui(ctx, world, Vec::new());
+    }
+}
+
+#[test]
+fn inspector_runs_headless_for_100_frames_and_edits_through_its_panel() {
+    // The plugin with its inspector, the round trip's authored blob (a twist
+    // layer, a grab and a bend effector) and a lattice cage: 100 frames
+    // rendered headless, the panel drawn over the image. Then the panel
+    // itself, clicked as a user would (egui input at its labels' places):
+    // a gizmo toggle, a settings flag, the method's chooser, and a
+    // layer's field through reflection.
+    use bevy_nlst::inspector::{NlstInspector, NlstInspectorPlugin, egui};
+    let mut app = support::app::headless_app_with(|app| {
+        app.add_plugins(NlstInspectorPlugin);
+    });
+    let blob = spawn_authored_blob(&mut app);
+    let boxed =
+        app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::cuboid(DVec3::splat(0.3))).unwrap());
+    let cube = app.world_mut().spawn((SdfShape(boxed), Transform::from_xyz(-0.9, 0.0, 0.0), Name::new("cube"))).id();
+    let cage = LatticeCage { min: Vec3::splat(-0.4), max: Vec3::splat(0.4), resolution: UVec3::splat(2) };
+    cage.spawn(&mut app.world_mut().commands(), cube);
+    app.world_mut().flush();
+    let n = 128;
+    let (_, image) =
+        spawn_camera(&mut app, n, n, Vec3::new(0.0, 0.4, 3.2), Vec3::new(0.0, 0.1, 0.0), TextureFormat::Rgba8UnormSrgb);
+    for _ in 0..100 {
+        app.update();
+    }
+    let with_panel = capture(&mut app, &image, 0);
+    save(&with_panel, &format!("{}/plugin_inspector_open.png", env!("CARGO_TARGET_TMPDIR")));
+    app.world_mut().resource_mut::<NlstInspector>().open = false;
+    let without = capture(&mut app, &image, 4);
+    save(&without, &format!("{}/plugin_inspector_closed.png", env!("CARGO_TARGET_TMPDIR")));
+    // The panel's window sits at the top left: there the images differ; with
+    // it closed, the objects show.
+    let differ = |x0: u32, y0: u32, x1: u32, y1: u32| {
+        let mut count = 0;
+        for y in y0..y1 {
+            for x in x0..x1 {
+                count += usize::from(pixel(&with_panel, x, y) != pixel(&without, x, y));
+            }
+        }
+        count
+    };
+    let panel = differ(8, 8, 40, 40);
+    assert!(panel > 32 * 32 * 9 / 10, "the panel covers its corner of the image: {panel} of 1,024 pixels changed");
+    let green =
+        (0..n).flat_map(|y| (0..n).map(move |x| (x, y))).filter(|&(x, y)| pixel(&without, x, y)[1] > 200).count();
+    assert!(green > 200, "the blob is drawn: {green} green pixels");
+
+    // The panel's own widgets, on the app's world.
+    let ctx = egui::Context::default();
+    let world = app.world_mut();
+    assert!(!world.resource::<NlstGizmos>().hulls);
+    click_inspector_label(&ctx, world, "hulls");
+    assert!(world.resource::<NlstGizmos>().hulls, "clicking the panel's \"hulls\" box turns the hull gizmos on");
+    assert!(world.resource::<NlstSettings>().rasterise_starts);
+    click_inspector_label(&ctx, world, "rasterise starts");
+    assert!(!world.resource::<NlstSettings>().rasterise_starts, "clicking \"rasterise starts\" turns it off");
+    // The method's chooser: open it, choose the undeformed tracer.
+    click_inspector_label(&ctx, world, "Nlst");
+    click_inspector_label(&ctx, world, "Undeformed");
+    assert_eq!(world.resource::<NlstSettings>().method, NlstMethod::Undeformed, "the chooser sets the method");
+    // Each object opens (its header clicked) on its figures and layers.
+    click_inspector_where(&ctx, world, &|t| t.starts_with("cube ("), "cube");
+    click_inspector_where(&ctx, world, &|t| t.starts_with("SDF object "), "the blob");
+    let output = run_inspector_ui(&ctx, world, Vec::new());
+    for label in [
+        "hull triangles",
+        "Kelvinlet effector ",
+        "bend effector ",
+        "layer ",
+        "lattice cage ",
+        "rate",
+        "curvature",
+        "radius",
+    ] {
+        let shown = egui_text_where(&output, &|t| t == label || (label.ends_with(' ') && t.starts_with(label)));
+        if shown.is_none() {
+            let all = std::cell::RefCell::new(Vec::new());
+            egui_text_where(&output, &|t| {
+                all.borrow_mut().push(t.to_string());
+                false
+            });
+            panic!("the inspector shows no {label:?}, only {all:?}");
+        }
+    }
+    let triangles = world.get::<ComputedSdfHull>(cube).unwrap().triangle_count();
+    assert!(
+        triangles > 0 && egui_text_centre(&output, &triangles.to_string()).is_some(),
+        "the cube's {triangles} triangles shown"
+    );
+    // Deformer layers reflect field by field: the twist layer's rate by its path.
+    let twist_layer = world
+        .query::<(Entity, &SdfDeformer)>()
+        .iter(world)
+        .find(|(_, d)| d.order == 0 && matches!(d.deformer, Deformer::Twist(_)))
+        .map(|(e, _)| e)
+        .expect("the twist layer");
+    let before = world.get::<ComputedSdfHull>(blob).unwrap().stack_generation();
+    {
+        use bevy::reflect::GetPath;
+        let mut layer = world.get_mut::<SdfDeformer>(twist_layer).unwrap();
+        *layer.reflect_path_mut("deformer.0.rate").unwrap().try_downcast_mut::<f64>().unwrap() = 0.3;
+    }
+    app.world_mut().resource_mut::<NlstSettings>().method = NlstMethod::Nlst;
+    app.update();
+    let world = app.world();
+    assert!(matches!(&world.get::<SdfDeformer>(twist_layer).unwrap().deformer, Deformer::Twist(t) if t.rate == 0.3));
+    assert!(world.get::<ComputedSdfHull>(blob).unwrap().stack_generation() > before, "the edited layer is re-encoded");
+}
+
+#[test]
+fn inspector_object_stats_count_each_objects_pixels_where_the_image_shows_them() {
+    // The grabbed sphere (green) and a plain sphere beside it (red), with the
+    // per-object figures on: each object's hit pixels read back from the GPU
+    // equal the pixels of its colour in the image, and the grabbed one's the
+    // CPU's NLST hits of its scene; each hit cost at least one SDF
+    // evaluation, and only the deformed object evaluates Jacobians.
+    const N: u32 = 96;
+    let scene = load_scene("grabbed_sphere");
+    let cam = scene.camera.clone();
+    let mut app = headless_app();
+    app.world_mut().resource_mut::<NlstSettings>().object_stats = true;
+    let grabbed = spawn_scene(&mut app, &scene, unlit_sdf(Color::srgb(0.0, 1.0, 0.0)));
+    let ball = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.4)).unwrap());
+    let plain = app
+        .world_mut()
+        .spawn((SdfShape(ball), unlit_sdf(Color::srgb(1.0, 0.0, 0.0)), Transform::from_xyz(-1.9, -0.6, 0.0)))
+        .id();
+    let (_, image) =
+        spawn_camera(&mut app, N, N, cam.eye.as_vec3(), cam.target.as_vec3(), TextureFormat::Rgba8UnormSrgb);
+    let shot = capture(&mut app, &image, 3);
+    // The figures come back a frame or two after their frame; the scene is still.
+    for _ in 0..10 {
+        app.update();
+    }
+    save(&shot, &format!("{}/plugin_object_stats.png", env!("CARGO_TARGET_TMPDIR")));
+    let count = |rgb: [u8; 3]| (0..N * N).filter(|i| pixel(&shot, i % N, i / N)[..3] == rgb).count() as u64;
+    let (green, red) = (count([0, 255, 0]), count([255, 0, 0]));
+    let stats = |e: Entity| *app.world().get::<NlstObjectStats>(e).expect("the object's figures");
+    let (g, r) = (stats(grabbed), stats(plain));
+    println!("grabbed: {g:?}, {green} green pixels; plain: {r:?}, {red} red pixels");
+    let cpu = scene.prepare().unwrap().render(nlst::trace::Method::Nlst, N);
+    let cpu_hits = cpu.pixels.iter().filter(|p| p.outcome == nlst::trace::Outcome::Hit).count() as u64;
+    assert!(green > 500 && red > 100, "both objects are on screen");
+    assert_eq!(g.hit_pixels, green, "the grabbed sphere's hits are its pixels in the image");
+    assert_eq!(r.hit_pixels, red, "the plain sphere's hits are its pixels in the image");
+    assert!(
+        g.hit_pixels.abs_diff(cpu_hits) <= cpu_hits / 100,
+        "GPU hits {} against the CPU's {cpu_hits}",
+        g.hit_pixels
+    );
+    for s in [g, r] {
+        assert!(s.pixels >= s.hit_pixels && s.sdf_evaluations >= s.hit_pixels, "{s:?}");
+        assert_eq!(s.fold_over_pixels, 0, "no fold-over in these scenes: {s:?}");
+    }
+    assert!(g.jacobian_evaluations >= g.hit_pixels, "the grab's Jacobian along every hit ray: {g:?}");
+    assert_eq!(r.jacobian_evaluations, 0, "no deformation, no Jacobian: {r:?}");
+}

@@ -77,6 +77,20 @@ fn the_hull_update_and_the_rectangles_validate() {
 }
 
 #[test]
+fn the_object_stats_pass_validates() {
+    let module = validate(&bevy_nlst::shaders::object_stats_shader())
+        .unwrap_or_else(|e| panic!("object_stats.wgsl does not validate:\n{e}"));
+    assert!(
+        module.entry_points.iter().any(|e| e.name == "count_object_pixels" && e.stage == naga::ShaderStage::Compute)
+    );
+    // One word per figure of `NlstObjectStats`, as the reader decodes them.
+    assert!(
+        bevy_nlst::shaders::OBJECT_STATS
+            .contains(&format!("const OBJECT_STATS_WORDS: u32 = {}u;", bevy_nlst::render::OBJECT_STATS_WORDS))
+    );
+}
+
+#[test]
 fn the_deformation_motion_validates_and_reads_the_previous_floats() {
     let source = bevy_nlst::shaders::deformation_motion_shader();
     let module = validate(&source).unwrap_or_else(|e| panic!("deformation_motion.wgsl does not validate:\n{e}"));

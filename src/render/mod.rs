@@ -10,6 +10,7 @@
 
 mod extract;
 mod hull_raster;
+mod object_stats;
 mod pass;
 mod pipelines;
 mod prepare;
@@ -24,6 +25,7 @@ use bevy::render::render_resource::SpecializedRenderPipelines;
 use bevy::render::{ExtractSchedule, Render, RenderApp, RenderStartup, RenderSystems};
 use bevy::shader::Shader;
 
+pub use object_stats::{NlstObjectStats, OBJECT_STATS_WORDS};
 pub use pipelines::{composite_uniform_size, shadow_depth_uniform_size};
 
 /// The shader handles, made from the composed sources at plugin build.
@@ -38,6 +40,7 @@ pub(crate) struct NlstShaders {
     pub raster_list: Handle<Shader>,
     pub shadow_depth: Handle<Shader>,
     pub deformation_motion: Handle<Shader>,
+    pub object_stats: Handle<Shader>,
 }
 
 /// Adds the render-world half of [`crate::NlstPlugin`].
@@ -73,13 +76,21 @@ impl Plugin for NlstRenderPlugin {
                 crate::shaders::deformation_motion_shader_with_directives(),
                 "bevy_nlst/deformation_motion.wgsl",
             )),
+            object_stats: shaders
+                .add(Shader::from_wgsl(crate::shaders::object_stats_shader(), "bevy_nlst/object_stats.wgsl")),
         };
         let time = timing::RenderCpuTime::default();
+        let object_stats = object_stats::ObjectStatsShared::default();
         app.insert_resource(time.clone())
-            .add_systems(PostUpdate, timing::read_render_cpu_time.after(crate::NlstSystems::UpdateHulls));
+            .insert_resource(object_stats.clone())
+            .register_type::<NlstObjectStats>()
+            .add_systems(PostUpdate, timing::read_render_cpu_time.after(crate::NlstSystems::UpdateHulls))
+            .add_systems(PostUpdate, object_stats::read_object_stats.after(crate::NlstSystems::UpdateHulls));
         let Some(render_app) = app.get_sub_app_mut(RenderApp) else { return };
         render_app
             .insert_resource(time)
+            .insert_resource(object_stats)
+            .init_resource::<object_stats::PendingObjectStats>()
             .insert_resource(handles)
             .init_resource::<extract::ExtractedSdfObjects>()
             .init_resource::<prepare::GpuObjectCache>()
@@ -99,6 +110,8 @@ impl Plugin for NlstRenderPlugin {
                     (prepare::prepare_shadow_views, prepare::prepare_views)
                         .chain()
                         .in_set(RenderSystems::PrepareBindGroups),
+                    // After the frame's submission: its per-object figures mapped.
+                    object_stats::map_object_stats.in_set(RenderSystems::Cleanup),
                 ),
             )
             .add_systems(

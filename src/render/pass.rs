@@ -25,6 +25,7 @@ pub(crate) fn nlst_trace_pass(
     pipeline_cache: Res<PipelineCache>,
     pipelines: Res<NlstPipelines>,
     time: Res<super::timing::RenderCpuTime>,
+    object_stats: Res<super::object_stats::PendingObjectStats>,
     mut ctx: RenderContext,
 ) {
     let _timed = time.scope();
@@ -36,8 +37,40 @@ pub(crate) fn nlst_trace_pass(
     let span = diagnostics.time_span(ctx.command_encoder(), "nlst");
     if encode_traces(ctx.command_encoder(), &pipeline_cache, &pipelines, &passes.traces) {
         encode_deformation_motion(ctx.command_encoder(), &pipeline_cache, &pipelines, &passes.traces);
+        if let Some(stats) = &passes.traces.object_stats
+            && encode_object_stats(ctx.command_encoder(), &pipeline_cache, &pipelines, &passes.traces, stats)
+        {
+            object_stats.push(stats.staging.clone(), stats.entities.clone());
+        }
     }
     span.end(ctx.command_encoder());
+}
+
+/// Per entry, what its pixels cost (`object_stats.wgsl`, over its
+/// rectangle), counted after the traces and copied where the CPU reads it.
+fn encode_object_stats(
+    encoder: &mut CommandEncoder,
+    pipeline_cache: &PipelineCache,
+    pipelines: &NlstPipelines,
+    traces: &ViewTraces,
+    stats: &super::object_stats::ViewObjectStats,
+) -> bool {
+    let Some(pipeline) = pipelines.object_stats_id().and_then(|id| pipeline_cache.get_compute_pipeline(id)) else {
+        return false;
+    };
+    encoder.clear_buffer(&stats.counts, 0, None);
+    {
+        let mut pass = encoder
+            .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_object_stats"), timestamp_writes: None });
+        pass.set_pipeline(pipeline);
+        pass.set_bind_group(0, &stats.bind_group, &[]);
+        for k in 0..traces.objects.len() {
+            pass.set_bind_group(1, &traces.trace_bind_group, &[k as u32 * TRACE_PARAMS_BYTES as u32]);
+            pass.dispatch_workgroups_indirect(&traces.args, 12 * k as u64);
+        }
+    }
+    encoder.copy_buffer_to_buffer(&stats.counts, 0, &stats.staging, 0, stats.counts.size());
+    true
 }
 
 /// Where the view's prepass writes a deformation's motion: per deformed

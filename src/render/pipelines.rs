@@ -96,6 +96,12 @@ pub(crate) struct NlstPipelines {
     /// view first has motion vectors.
     deformation_motion: Option<CachedComputePipelineId>,
     deformation_motion_shader: Handle<Shader>,
+    /// Group 0 of the per-object figures: the view's counters (`object_stats.wgsl`).
+    pub object_stats_layout: BindGroupLayoutDescriptor,
+    /// Counting what each object's pixels cost, queued when some view first
+    /// asks for the figures.
+    object_stats: Option<CachedComputePipelineId>,
+    object_stats_shader: Handle<Shader>,
     /// A shadow view's uniform and its traced pixels (`shadow_depth.wgsl`).
     pub shadow_depth_layout: BindGroupLayoutDescriptor,
     /// Traced depth into a shadow map (depth only, no colour).
@@ -252,6 +258,28 @@ impl NlstPipelines {
             })
         });
         pipeline_cache.get_compute_pipeline(id)
+    }
+
+    /// The per-object figures' pipeline, queued on first use; `None` until
+    /// it has compiled.
+    pub fn object_stats<'a>(&mut self, pipeline_cache: &'a PipelineCache) -> Option<&'a ComputePipeline> {
+        let layout = vec![self.object_stats_layout.clone(), self.trace_layout.clone()];
+        let shader = self.object_stats_shader.clone();
+        let id = *self.object_stats.get_or_insert_with(|| {
+            pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
+                label: Some("nlst_object_stats".into()),
+                layout,
+                shader,
+                entry_point: Some("count_object_pixels".into()),
+                ..default()
+            })
+        });
+        pipeline_cache.get_compute_pipeline(id)
+    }
+
+    /// The per-object figures' pipeline once queued.
+    pub fn object_stats_id(&self) -> Option<CachedComputePipelineId> {
+        self.object_stats
     }
 
     /// The deformation's motion pipeline once queued.
@@ -601,6 +629,12 @@ pub(crate) fn init_pipelines(
         deformation_motion_object_layout,
         deformation_motion: None,
         deformation_motion_shader: shaders.deformation_motion.clone(),
+        object_stats_layout: BindGroupLayoutDescriptor::new(
+            "nlst_object_stats_layout",
+            &BindGroupLayoutEntries::single(ShaderStages::COMPUTE, storage_buffer_sized(false, None)),
+        ),
+        object_stats: None,
+        object_stats_shader: shaders.object_stats.clone(),
         shadow_depth_layout,
         shadow_depth,
         traces: HashMap::new(),

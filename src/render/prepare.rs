@@ -377,6 +377,9 @@ pub(crate) struct ViewTraces {
     /// and its object's bind group with the previous stack
     /// (`deformation_motion.wgsl`, after the trace).
     pub deformation_motion: Vec<(usize, BindGroup)>,
+    /// Camera views, while `NlstSettings::object_stats`: the per-object
+    /// figures' counters (`object_stats.wgsl`, after the trace).
+    pub object_stats: Option<super::object_stats::ViewObjectStats>,
 }
 
 /// What the `Core3d` pass does in a camera's view.
@@ -736,7 +739,38 @@ fn view_traces(
         trace_bind_group,
         args: entry.args.clone(),
         deformation_motion: Vec::new(),
+        object_stats: None,
     }
+}
+
+/// A camera view's per-object counters this frame and where they are read.
+fn view_object_stats(
+    device: &RenderDevice,
+    pipeline_cache: &PipelineCache,
+    pipelines: &NlstPipelines,
+    traced: &[(&super::extract::ExtractedObject, &CachedObject)],
+) -> super::object_stats::ViewObjectStats {
+    let size = (traced.len() * super::object_stats::OBJECT_STATS_WORDS * 4) as u64;
+    let counts = device.create_buffer(&BufferDescriptor {
+        label: Some("nlst_object_stats"),
+        size,
+        usage: BufferUsages::STORAGE | BufferUsages::COPY_SRC | BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    // One per frame: the last one may still be waiting to be mapped.
+    let staging = device.create_buffer(&BufferDescriptor {
+        label: Some("nlst_object_stats_staging"),
+        size,
+        usage: BufferUsages::MAP_READ | BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let bind_group = device.create_bind_group(
+        "nlst_object_stats",
+        &pipeline_cache.get_bind_group_layout(&pipelines.object_stats_layout),
+        &BindGroupEntries::single(counts.as_entire_binding()),
+    );
+    let entities = traced.iter().map(|(o, _)| o.entity).collect();
+    super::object_stats::ViewObjectStats { counts, staging, bind_group, entities }
 }
 
 /// The trace settings, the defaults where the user's are invalid.
@@ -971,6 +1005,9 @@ pub(crate) fn prepare_views(
             bounds: bounds_buffer,
         };
         let mut traces = view_traces(&cx, entry, &traced, tracers, rasterised, &params);
+        if objects.settings.object_stats && !traced.is_empty() && pipelines.object_stats(&pipeline_cache).is_some() {
+            traces.object_stats = Some(view_object_stats(&device, &pipeline_cache, &pipelines, &traced));
+        }
         traces.deformation_motion = deformation_motion
             .iter()
             .enumerate()

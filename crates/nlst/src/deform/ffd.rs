@@ -18,6 +18,7 @@ use super::error::{DeformError, require};
 /// In RON only the moved control points are listed:
 /// `(min: (-1,-1,-1), max: (1,1,1), resolution: (3,3,3), moves: [(index: (2,2,1), offset: (0.5,0,0))])`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "reflect", derive(bevy_reflect::Reflect), reflect(Clone, Debug, PartialEq))]
 #[serde(try_from = "FfdSpec", into = "FfdSpec")]
 pub struct FfdLattice {
     /// Lower corner of the lattice box.

@@ -16,6 +16,7 @@ use crate::math::{frobenius, outer, skew};
 
 /// What a Kelvinlet brush does at its centre.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "reflect", derive(bevy_reflect::Reflect), reflect(Clone, Debug, PartialEq))]
 #[serde(deny_unknown_fields)]
 pub enum KelvinletBrush {
     /// Moves the centre by `displacement`, dragging space elastically.
@@ -46,6 +47,7 @@ pub enum KelvinletBrush {
 
 /// How fast a brush fades with distance `d` from its centre.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "reflect", derive(bevy_reflect::Reflect), reflect(Clone, Debug, PartialEq))]
 pub enum KelvinletFalloff {
     /// One Kelvinlet of radius `ε`: fades as `1/d` (grab) or `1/d²`.
     #[default]
@@ -78,6 +80,7 @@ fn one() -> u32 {
 
 /// A regularized Kelvinlet brush.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "reflect", derive(bevy_reflect::Reflect), reflect(Clone, Debug, PartialEq))]
 #[serde(deny_unknown_fields)]
 pub struct Kelvinlet {
     /// The brush centre (rest space of this layer).

@@ -30,6 +30,7 @@ pub const MAX_SKIN_JOINTS: usize = 1024;
 /// One bone: its rest-space segment (for the weight field) and its joint
 /// matrix `Mⱼ = world(joint) · inverse_bind_pose`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "reflect", derive(bevy_reflect::Reflect), reflect(Clone, Debug, PartialEq))]
 #[serde(deny_unknown_fields)]
 pub struct SkinJoint {
     /// Rest-space start of the bone.
@@ -42,6 +43,8 @@ pub struct SkinJoint {
 
 /// Where a skin's weights come from.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
+// One value to reflection: a baked grid is data, not something to edit by hand.
+#[cfg_attr(feature = "reflect", derive(bevy_reflect::Reflect), reflect(opaque, Clone, Debug, PartialEq))]
 pub enum SkinWeights {
     /// Automatic, from the bone segments: bone `j` has influence
     /// `φⱼ = (1 − dⱼ²/R²)₊³`, `dⱼ` the distance to its segment, `R` the skin's
@@ -74,6 +77,7 @@ impl PartialEq for SkinWeights {
 
 /// Linear blend skinning with a weight field over space ([`SkinWeights`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "reflect", derive(bevy_reflect::Reflect), reflect(Clone, Debug, PartialEq))]
 #[serde(deny_unknown_fields)]
 pub struct LinearBlendSkin {
     /// The bones.

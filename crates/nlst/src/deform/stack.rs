@@ -8,6 +8,7 @@ use super::{BendWarp, DeformError, Deformation, FfdLattice, Kelvinlet, LinearBle
 /// One layer of a deformation stack: the closed set both the CPU and the GPU
 /// interpret.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "reflect", derive(bevy_reflect::Reflect), reflect(Clone, Debug, PartialEq))]
 pub enum Deformer {
     /// A regularized Kelvinlet brush.
     Kelvinlet(Kelvinlet),

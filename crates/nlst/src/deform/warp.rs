@@ -10,6 +10,7 @@ use crate::math::outer;
 /// Rotates space about an axis by an angle growing linearly along it:
 /// `θ = rate · ((x̂ − origin)·axis)`. Volume preserving (`det J = 1`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "reflect", derive(bevy_reflect::Reflect), reflect(Clone, Debug, PartialEq))]
 #[serde(deny_unknown_fields)]
 pub struct TwistWarp {
     /// A point on the axis.
@@ -58,6 +59,7 @@ impl Deformation for TwistWarp {
 /// rigid continuation), so `det J = 1 − κ x s′(y)` and a bend of any angle
 /// leaves the rest of the shape unbent. `s′` is continuous, so `J` is too.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "reflect", derive(bevy_reflect::Reflect), reflect(Clone, Debug, PartialEq))]
 #[serde(deny_unknown_fields)]
 pub struct BendWarp {
     /// A point on the bent line (it stays fixed).
@@ -79,6 +81,7 @@ pub struct BendWarp {
 /// over `ramp` beyond each end (a ramp keeps `J` continuous: a curvature that
 /// stops at once, as in Barr's bend region, makes `J` jump there).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "reflect", derive(bevy_reflect::Reflect), reflect(Clone, Debug, PartialEq))]
 #[serde(deny_unknown_fields)]
 pub struct BendRegion {
     /// Where full curvature begins, `start < end`.
