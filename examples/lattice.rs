@@ -21,8 +21,8 @@ fn main() {
     app.add_systems(Startup, setup).add_systems(Update, animate);
     let eye = Transform::from_xyz(1.6, 1.6, 3.2).looking_at(Vec3::new(0.0, 0.9, 0.0), Vec3::Y);
     // Fewer headless frames than the others: on lavapipe a lattice's frame
-    // costs seconds (see the README's examples).
-    window_or_frames::run(app, windowed, "lattice", eye, 16, &[4, 9, 15]);
+    // costs many seconds (see the README's examples).
+    window_or_frames::run(app, windowed, "lattice", eye, 10, &[4, 9]);
 }
 
 /// The cage, so the animation finds its points' rest positions.
@@ -53,8 +53,8 @@ fn animate(time: Res<Time>, cages: Query<(&Cage, &Children)>, mut points: Query<
             let Ok((point, mut transform)) = points.get_mut(child) else { continue };
             let rest = cage.rest_point(point.0);
             let offset = match point.0.y {
-                2 => Vec3::new(0.35 * (1.6 * t).sin(), 0.0, 0.2 * (1.1 * t).cos()),
-                1 => Vec3::new(rest.x, 0.0, rest.z) * 0.45 * (2.0 * t).sin(),
+                2 => Vec3::new(0.45 * (3.5 * t).sin(), 0.0, 0.25 * (2.5 * t).sin()),
+                1 => Vec3::new(rest.x, 0.0, rest.z) * 0.5 * (4.0 * t).sin(),
                 _ => Vec3::ZERO,
             };
             transform.translation = rest + offset;

@@ -1,7 +1,8 @@
 //! How the small feature examples run: in a window where there is a display,
 //! else headless, writing a few frames to `out/<name>/` as PNG (saying where,
 //! and how long each took: a software renderer compiles the tracers first).
-//! `NLST_EXAMPLE_TRACE=1` prints each headless update's time and counters.
+//! `NLST_EXAMPLE_TRACE=1` prints each headless update's time and counters,
+//! and at the end each object's GPU figures.
 
 use std::time::Duration;
 
@@ -35,6 +36,9 @@ pub fn run(mut app: App, windowed: bool, name: &str, eye: Transform, frames: usi
         app.run();
         return;
     }
+    let trace = std::env::var_os("NLST_EXAMPLE_TRACE").is_some();
+    // Each object's GPU figures, printed at the end.
+    app.world_mut().resource_mut::<NlstSettings>().object_stats |= trace;
     app.finish();
     app.cleanup();
     let target = Image::new_target_texture(SIZE, SIZE, TextureFormat::Rgba8UnormSrgb, None);
@@ -55,7 +59,7 @@ pub fn run(mut app: App, windowed: bool, name: &str, eye: Transform, frames: usi
         } else {
             let t = std::time::Instant::now();
             app.update();
-            if std::env::var_os("NLST_EXAMPLE_TRACE").is_some() {
+            if trace {
                 let d = app.world().resource::<NlstDiagnostics>();
                 println!(
                     "{name}: update {frame}: {:.2} s; hulls rebuilt {}, re-posed {}; traces {} ({} specialised, {} \
@@ -73,6 +77,17 @@ pub fn run(mut app: App, windowed: bool, name: &str, eye: Transform, frames: usi
     }
     let d = app.world().resource::<NlstDiagnostics>();
     println!("{name}: last frame's plugin CPU time {:.2} ms ({} object traces)", d.cpu_ms(), d.traces);
+    let mut stats = app.world_mut().query::<(Entity, &NlstObjectStats)>();
+    for (entity, s) in stats.iter(app.world()) {
+        let per_pixel = |n: u64| n as f64 / s.pixels.max(1) as f64;
+        println!(
+            "{name}: object {entity}: {} pixels ({} hit), {:.1} SDF and {:.1} Jacobian evaluations per pixel",
+            s.pixels,
+            s.hit_pixels,
+            per_pixel(s.sdf_evaluations),
+            per_pixel(s.jacobian_evaluations)
+        );
+    }
 }
 
 /// A floor and a sun, as the other examples light their objects.
