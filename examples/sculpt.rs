@@ -3,7 +3,8 @@
 //! spawned where the pointer hit the surface (a child of the blob) and
 //! dragged in the camera's plane, grabbing the surface along. Hold Shift
 //! while pressing to twist instead. The mouse wheel sizes the brush (the
-//! stroke under way, and the next ones). Every stroke stays.
+//! stroke under way, and the next ones). Every stroke stays. The inspector
+//! shows each stroke's effector (a press on its window does not sculpt).
 //!
 //! With a display it opens a window. Otherwise it plays a scripted session
 //! (two grabs and a twist, each picked with `SdfRayCast` at a pixel as a
@@ -53,6 +54,7 @@ fn main() {
         .add_systems(Startup, setup)
         .add_systems(Update, resize_brush);
     if windowed {
+        app.add_plugins(NlstInspectorPlugin);
         app.add_systems(Startup, |mut commands: Commands| {
             commands.spawn((Camera3d::default(), bevy::camera::Hdr, camera_transform()));
         });

@@ -109,6 +109,12 @@ impl ComputedSdfHull {
     pub fn stack_generation(&self) -> u64 {
         self.state.as_ref().map_or(0, |s| s.stack_generation)
     }
+
+    /// CPU time of the object's last hull update (its triangles chosen
+    /// anew, or a new pose encoded), milliseconds.
+    pub fn update_ms(&self) -> f64 {
+        self.state.as_ref().map_or(0.0, |s| s.update_ms)
+    }
 }
 
 /// One layer of a shape's deformation: a Kelvinlet brush, a lattice, a twist, a

@@ -43,6 +43,9 @@ pub(crate) struct HullState {
     pub(crate) generation: u64,
     pub(crate) stack_generation: u64,
     pub(crate) error: Option<String>,
+    /// CPU time of the object's last update (a topology build or a re-encoded
+    /// pose), ms.
+    pub(crate) update_ms: f64,
 }
 
 fn hull_settings(hull: &DeformationHull, sdf: &Sdf, detail: f32) -> HullSettings {
@@ -117,6 +120,7 @@ pub fn update_hulls(
             continue;
         }
         let Some(sdf) = sdfs.get(&shape.0) else { continue };
+        let object_start = std::time::Instant::now();
         let stack = gather_stack(layers.as_deref(), &deformers, settings.method);
         let encoded = GpuStack::encode(&stack);
         // The same layers in a new pose: only the parameters travel.
@@ -129,6 +133,7 @@ pub fn update_hulls(
             state.deformation = Arc::new(stack);
             state.stack_generation += 1;
             state.method = settings.method;
+            state.update_ms = object_start.elapsed().as_secs_f64() * 1e3;
             restacked += 1;
             continue;
         }
@@ -163,6 +168,7 @@ pub fn update_hulls(
             generation: generation + 1,
             stack_generation: stack_generation + 1,
             error: rest.is_none().then(|| "the hull could not be built".to_string()),
+            update_ms: 0.0,
         };
         if let Some(rest) = rest {
             if let Err(e) = stack.validate() {
@@ -195,6 +201,7 @@ pub fn update_hulls(
                 commands.entity(entity).try_remove::<Aabb>();
             }
         }
+        state.update_ms = object_start.elapsed().as_secs_f64() * 1e3;
         computed.state = Some(state);
         rebuilt += 1;
     }

@@ -127,6 +127,7 @@ fn objects_ui(ui: &mut egui::Ui, world: &mut World) {
                 egui::Grid::new(("figures", entity)).show(ui, |ui| {
                     row(ui, "hull triangles", hull.triangle_count().to_string());
                     row(ui, "hull built / posed", format!("{} / {} times", hull.generation(), hull.stack_generation()));
+                    row(ui, "last hull update", format!("{:.3} ms", hull.update_ms()));
                     if let Some(e) = hull.error() {
                         row(ui, "error", e.to_string());
                     }
@@ -137,6 +138,7 @@ fn objects_ui(ui: &mut egui::Ui, world: &mut World) {
                         row(ui, "SDF evaluations / pixel", format!("{:.1}", per_pixel(s.sdf_evaluations)));
                         row(ui, "Jacobian evaluations / pixel", format!("{:.1}", per_pixel(s.jacobian_evaluations)));
                         row(ui, "fold-over pixels", s.fold_over_pixels.to_string());
+                        row(ui, "GPU (traces)", format!("{:.3} ms", s.gpu_ms));
                     }
                 });
             }

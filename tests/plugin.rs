@@ -2404,7 +2404,8 @@ fn inspector_object_stats_count_each_objects_pixels_where_the_image_shows_them()
     // per-object figures on: each object's hit pixels read back from the GPU
     // equal the pixels of its colour in the image, and the grabbed one's the
     // CPU's NLST hits of its scene; each hit cost at least one SDF
-    // evaluation, and only the deformed object evaluates Jacobians.
+    // evaluation, only the deformed object evaluates Jacobians, and (with
+    // timestamps) each trace is timed.
     const N: u32 = 96;
     let scene = load_scene("grabbed_sphere");
     let cam = scene.camera.clone();
@@ -2445,4 +2446,10 @@ fn inspector_object_stats_count_each_objects_pixels_where_the_image_shows_them()
     }
     assert!(g.jacobian_evaluations >= g.hit_pixels, "the grab's Jacobian along every hit ray: {g:?}");
     assert_eq!(r.jacobian_evaluations, 0, "no deformation, no Jacobian: {r:?}");
+    // Each trace timed where the device has timestamps: the grab's, with
+    // 14 times the plain sphere's hits, takes longer.
+    let device = app.world().resource::<bevy::render::renderer::RenderDevice>();
+    if device.features().contains(bevy::render::render_resource::WgpuFeatures::TIMESTAMP_QUERY) {
+        assert!(g.gpu_ms > 0.0 && r.gpu_ms > 0.0 && g.gpu_ms > r.gpu_ms, "GPU times {} and {} ms", g.gpu_ms, r.gpu_ms);
+    }
 }

@@ -21,7 +21,7 @@ pub const OBJECT_STATS_WORDS: usize = 5;
 /// over every camera view that traced it (added while
 /// [`crate::settings::NlstSettings::object_stats`] is on; zero where no view
 /// traced it). Pixels held by a nearer object count for that one.
-#[derive(Component, Reflect, Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Component, Reflect, Clone, Copy, Debug, Default, PartialEq)]
 #[reflect(Component, Default, Debug, PartialEq)]
 pub struct NlstObjectStats {
     /// Pixels the object holds in the image: its hits, and misses in its
@@ -35,6 +35,10 @@ pub struct NlstObjectStats {
     pub jacobian_evaluations: u64,
     /// Pixels whose ray met a fold-over (`det J` at or below the setting).
     pub fold_over_pixels: u64,
+    /// GPU time of its traces (their compute passes, timestamped; the raster
+    /// of its start points not included), ms; 0 where the device has no
+    /// timestamp queries.
+    pub gpu_ms: f64,
 }
 
 impl NlstObjectStats {
@@ -51,9 +55,15 @@ impl NlstObjectStats {
 /// counts are copied, and which main-world entity each entry is.
 pub(crate) struct ViewObjectStats {
     pub counts: Buffer,
+    /// The counts, then (where timed) each entry's start and end timestamps.
     pub staging: Buffer,
     pub bind_group: BindGroup,
     pub entities: Vec<Entity>,
+    /// Where the device has timestamp queries: two per entry, and where they
+    /// are resolved.
+    pub times: Option<(wgpu::QuerySet, Buffer)>,
+    /// Nanoseconds per timestamp tick.
+    pub period_ns: f32,
 }
 
 /// Shared by both worlds: per main-world entity, the render frame its figures
@@ -72,13 +82,13 @@ pub(crate) struct ReadBack {
 #[derive(Resource, Default)]
 pub(crate) struct PendingObjectStats {
     frame: u64,
-    staging: Mutex<Vec<(Buffer, Vec<Entity>)>>,
+    staging: Mutex<Vec<(Buffer, Vec<Entity>, f32)>>,
 }
 
 impl PendingObjectStats {
     /// Queues a view's staging buffer, encoded this frame.
-    pub fn push(&self, staging: Buffer, entities: Vec<Entity>) {
-        self.staging.lock().unwrap_or_else(|e| e.into_inner()).push((staging, entities));
+    pub fn push(&self, staging: Buffer, entities: Vec<Entity>, period_ns: f32) {
+        self.staging.lock().unwrap_or_else(|e| e.into_inner()).push((staging, entities, period_ns));
     }
 }
 
@@ -88,7 +98,7 @@ pub(crate) fn map_object_stats(mut pending: ResMut<PendingObjectStats>, shared: 
     pending.frame += 1;
     let frame = pending.frame;
     let queued: Vec<_> = pending.staging.get_mut().unwrap_or_else(|e| e.into_inner()).drain(..).collect();
-    for (staging, entities) in queued {
+    for (staging, entities, period_ns) in queued {
         let shared = shared.0.clone();
         let buffer = staging.clone();
         staging.slice(..).map_async(MapMode::Read, move |mapped| {
@@ -104,12 +114,19 @@ pub(crate) fn map_object_stats(mut pending: ResMut<PendingObjectStats>, shared: 
             buffer.unmap();
             let mut read = shared.lock().unwrap_or_else(|e| e.into_inner());
             read.newest = read.newest.max(frame);
-            for (entity, counts) in entities.iter().zip(words.chunks_exact(OBJECT_STATS_WORDS)) {
+            let (counts, times) = words.split_at((entities.len() * OBJECT_STATS_WORDS).min(words.len()));
+            for (k, (entity, counts)) in entities.iter().zip(counts.chunks_exact(OBJECT_STATS_WORDS)).enumerate() {
                 let slot = read.by_entity.entry(*entity).or_insert((frame, NlstObjectStats::default()));
                 if slot.0 != frame {
                     *slot = (frame, NlstObjectStats::default());
                 }
                 slot.1.add(counts);
+                // Two u64 timestamps per entry, as four words.
+                if let Some(t) = times.get(4 * k..4 * k + 4) {
+                    let at = |lo: u32, hi: u32| u64::from(lo) | (u64::from(hi) << 32);
+                    let ticks = at(t[2], t[3]).saturating_sub(at(t[0], t[1]));
+                    slot.1.gpu_ms += ticks as f64 * f64::from(period_ns) * 1e-6;
+                }
             }
         });
     }

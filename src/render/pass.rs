@@ -35,12 +35,13 @@ pub(crate) fn nlst_trace_pass(
     let diagnostics = ctx.diagnostic_recorder();
     let diagnostics = diagnostics.as_deref();
     let span = diagnostics.time_span(ctx.command_encoder(), "nlst");
-    if encode_traces(ctx.command_encoder(), &pipeline_cache, &pipelines, &passes.traces) {
+    let timestamps = passes.traces.object_stats.as_ref().and_then(|s| s.times.as_ref()).map(|t| &t.0);
+    if encode_traces(ctx.command_encoder(), &pipeline_cache, &pipelines, &passes.traces, timestamps) {
         encode_deformation_motion(ctx.command_encoder(), &pipeline_cache, &pipelines, &passes.traces);
         if let Some(stats) = &passes.traces.object_stats
             && encode_object_stats(ctx.command_encoder(), &pipeline_cache, &pipelines, &passes.traces, stats)
         {
-            object_stats.push(stats.staging.clone(), stats.entities.clone());
+            object_stats.push(stats.staging.clone(), stats.entities.clone(), stats.period_ns);
         }
     }
     span.end(ctx.command_encoder());
@@ -70,6 +71,10 @@ fn encode_object_stats(
         }
     }
     encoder.copy_buffer_to_buffer(&stats.counts, 0, &stats.staging, 0, stats.counts.size());
+    if let Some((query_set, resolved)) = &stats.times {
+        encoder.resolve_query_set(query_set, 0..2 * traces.objects.len() as u32, resolved, 0);
+        encoder.copy_buffer_to_buffer(resolved, 0, &stats.staging, stats.counts.size(), resolved.size());
+    }
     true
 }
 
@@ -223,7 +228,7 @@ fn encode_shadow(
     passes: &NlstShadowPasses,
 ) {
     let Some(depth) = pipeline_cache.get_render_pipeline(pipelines.shadow_depth) else { return };
-    if !encode_traces(ctx.command_encoder(), pipeline_cache, pipelines, &passes.traces) {
+    if !encode_traces(ctx.command_encoder(), pipeline_cache, pipelines, &passes.traces, None) {
         return;
     }
     let mut pass = ctx.command_encoder().begin_render_pass(&RenderPassDescriptor {
@@ -241,14 +246,24 @@ fn encode_shadow(
 
 /// A view's traces: the rectangles, then per object its trace; before it, for
 /// a deformed object whose start points are rasterised, the raster of its
-/// hull, which ends the compute pass that the traces before it share. False
+/// hull, which ends the compute pass that the traces before it share. With
+/// `timestamps` (the per-object figures), each object's trace has a pass of
+/// its own, timed at its start and end (queries `2k`, `2k + 1`). False
 /// (nothing encoded) until the rectangles' pipeline has compiled.
 fn encode_traces(
     encoder: &mut CommandEncoder,
     pipeline_cache: &PipelineCache,
     pipelines: &NlstPipelines,
     traces: &ViewTraces,
+    timestamps: Option<&wgpu::QuerySet>,
 ) -> bool {
+    let timed = |k: usize| {
+        timestamps.map(|query_set| wgpu::ComputePassTimestampWrites {
+            query_set,
+            beginning_of_pass_write_index: Some(2 * k as u32),
+            end_of_pass_write_index: Some(2 * k as u32 + 1),
+        })
+    };
     let Some(rects) = pipeline_cache.get_compute_pipeline(pipelines.rects) else {
         return false;
     };
@@ -265,6 +280,13 @@ fn encode_traces(
         if let Some(draw) = &traces.objects[k].2 {
             // Prepared for a raster that has compiled: it stays compiled.
             let Some(raster) = raster else {
+                // Not traced this frame: its queries still written (zero time).
+                if timestamps.is_some() {
+                    encoder.begin_compute_pass(&ComputePassDescriptor {
+                        label: Some("nlst_trace_skipped"),
+                        timestamp_writes: timed(k),
+                    });
+                }
                 k += 1;
                 continue;
             };
@@ -279,8 +301,8 @@ fn encode_traces(
                 k,
             );
         }
-        let mut pass =
-            encoder.begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_trace"), timestamp_writes: None });
+        let mut pass = encoder
+            .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_trace"), timestamp_writes: timed(k) });
         let mut current = None;
         loop {
             let (object, tracer, draw) = &traces.objects[k];
@@ -312,7 +334,7 @@ fn encode_traces(
                 _ => {}
             }
             k += 1;
-            if k == traces.objects.len() || traces.objects[k].2.is_some() {
+            if k == traces.objects.len() || traces.objects[k].2.is_some() || timestamps.is_some() {
                 break;
             }
         }

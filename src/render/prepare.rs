@@ -746,11 +746,28 @@ fn view_traces(
 /// A camera view's per-object counters this frame and where they are read.
 fn view_object_stats(
     device: &RenderDevice,
+    queue: &RenderQueue,
     pipeline_cache: &PipelineCache,
     pipelines: &NlstPipelines,
     traced: &[(&super::extract::ExtractedObject, &CachedObject)],
 ) -> super::object_stats::ViewObjectStats {
     let size = (traced.len() * super::object_stats::OBJECT_STATS_WORDS * 4) as u64;
+    // Each entry's trace timed where the device can (two u64 per entry).
+    let times = device.features().contains(WgpuFeatures::TIMESTAMP_QUERY).then(|| {
+        let query_set = device.wgpu_device().create_query_set(&wgpu::QuerySetDescriptor {
+            label: Some("nlst_object_times"),
+            ty: wgpu::QueryType::Timestamp,
+            count: 2 * traced.len() as u32,
+        });
+        let resolved = device.create_buffer(&BufferDescriptor {
+            label: Some("nlst_object_times"),
+            size: 16 * traced.len() as u64,
+            usage: BufferUsages::QUERY_RESOLVE | BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        (query_set, resolved)
+    });
+    let times_size = times.as_ref().map_or(0, |(_, b)| b.size());
     let counts = device.create_buffer(&BufferDescriptor {
         label: Some("nlst_object_stats"),
         size,
@@ -760,7 +777,7 @@ fn view_object_stats(
     // One per frame: the last one may still be waiting to be mapped.
     let staging = device.create_buffer(&BufferDescriptor {
         label: Some("nlst_object_stats_staging"),
-        size,
+        size: size + times_size,
         usage: BufferUsages::MAP_READ | BufferUsages::COPY_DST,
         mapped_at_creation: false,
     });
@@ -770,7 +787,8 @@ fn view_object_stats(
         &BindGroupEntries::single(counts.as_entire_binding()),
     );
     let entities = traced.iter().map(|(o, _)| o.entity).collect();
-    super::object_stats::ViewObjectStats { counts, staging, bind_group, entities }
+    let period_ns = queue.get_timestamp_period();
+    super::object_stats::ViewObjectStats { counts, staging, bind_group, entities, times, period_ns }
 }
 
 /// The trace settings, the defaults where the user's are invalid.
@@ -1006,7 +1024,7 @@ pub(crate) fn prepare_views(
         };
         let mut traces = view_traces(&cx, entry, &traced, tracers, rasterised, &params);
         if objects.settings.object_stats && !traced.is_empty() && pipelines.object_stats(&pipeline_cache).is_some() {
-            traces.object_stats = Some(view_object_stats(&device, &pipeline_cache, &pipelines, &traced));
+            traces.object_stats = Some(view_object_stats(&device, &queue, &pipeline_cache, &pipelines, &traced));
         }
         traces.deformation_motion = deformation_motion
             .iter()
