@@ -2,8 +2,8 @@
 //! with Bevy's gizmos: each object's deformed hull as a wireframe (re-deformed
 //! on the CPU once per pose while shown, as for ray casts), its rest bounds,
 //! each Kelvinlet effector's radius and motion, each twist and bend
-//! effector's axis, each lattice cage's control points and grid. What is
-//! drawn is chosen by the [`NlstGizmos`] resource.
+//! effector's axis, each lattice cage's control points and grid, each skin's
+//! bones as posed. What is drawn is chosen by the [`NlstGizmos`] resource.
 
 use bevy::color::palettes::css;
 use bevy::prelude::*;
@@ -12,6 +12,7 @@ use crate::components::{ComputedSdfHull, DeformerOf, SdfShape};
 use crate::effector::KelvinletEffector;
 use crate::lattice_cage::{LatticeCage, LatticePoint};
 use crate::ray_cast::PosedHulls;
+use crate::skin::SdfSkin;
 use crate::warp_effector::{BendEffector, TwistEffector};
 
 /// Draws [`NlstGizmos`] after the hulls are updated.
@@ -42,6 +43,8 @@ pub struct NlstGizmos {
     pub effectors: bool,
     /// Lattice cages: their control points and the grid between them.
     pub lattices: bool,
+    /// Skins: each bone's segment as its joint poses it, a dot at its head.
+    pub skins: bool,
     /// The hull wireframes' colour.
     pub hull_color: Color,
     /// The effectors' and lattices' colour.
@@ -55,6 +58,7 @@ impl Default for NlstGizmos {
             bounds: false,
             effectors: true,
             lattices: true,
+            skins: true,
             hull_color: css::DEEP_SKY_BLUE.into(),
             effector_color: css::ORANGE.into(),
         }
@@ -63,7 +67,7 @@ impl Default for NlstGizmos {
 
 impl NlstGizmos {
     fn any(&self) -> bool {
-        self.hulls || self.bounds || self.effectors || self.lattices
+        self.hulls || self.bounds || self.effectors || self.lattices || self.skins
     }
 }
 
@@ -91,6 +95,7 @@ fn draw_gizmos(
     effectors: Effectors,
     cages: Query<(&LatticeCage, &DeformerOf, Option<&Children>)>,
     points: Query<(&LatticePoint, &GlobalTransform)>,
+    skins: Query<(&SdfSkin, &DeformerOf)>,
     globals: Query<&GlobalTransform>,
     mut hulls: ResMut<PosedHulls>,
 ) {
@@ -166,4 +171,30 @@ fn draw_gizmos(
             }
         }
     }
+    if settings.skins {
+        for (skin, shape) in &skins {
+            for (head, tail) in posed_bones(skin, shape.0, &globals) {
+                gizmos.line(head, tail, settings.effector_color);
+                gizmos.sphere(Isometry3d::from_translation(head), 0.02, settings.effector_color);
+            }
+        }
+    }
+}
+
+/// A skin's bones in the world as its joints pose them: each bone's
+/// bind-space segment through its joint's matrix (the pose `update_skins`
+/// gives the layer, relative to the skin's root), placed by its shape.
+fn posed_bones(skin: &SdfSkin, shape: Entity, globals: &Query<&GlobalTransform>) -> Vec<(Vec3, Vec3)> {
+    let Ok(shape_at) = globals.get(shape) else { return Vec::new() };
+    let frame = skin.root.and_then(|root| globals.get(root).ok()).unwrap_or(shape_at);
+    let to_shape = shape_at.affine() * frame.affine().inverse();
+    skin.joints
+        .iter()
+        .zip(&skin.inverse_bindposes)
+        .zip(&skin.bones)
+        .filter_map(|((&joint, bind), [head, tail])| {
+            let posed = to_shape * globals.get(joint).ok()?.affine() * bevy::math::Affine3A::from_mat4(*bind);
+            Some((posed.transform_point3(*head), posed.transform_point3(*tail)))
+        })
+        .collect()
 }

@@ -2143,6 +2143,7 @@ fn gizmos_draw_effectors_and_hulls_where_they_are() {
             effectors,
             hulls,
             lattices: false,
+            skins: false,
             bounds: false,
             hull_color: Color::srgb(1.0, 0.0, 0.0),
             effector_color: Color::srgb(1.0, 0.0, 1.0),

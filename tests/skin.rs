@@ -35,7 +35,12 @@ struct Character {
 struct Ready(Option<Entity>);
 
 fn character(volume: bool) -> Character {
-    let mut app = headless_app();
+    character_with(volume, |_| {})
+}
+
+/// As [`character`], with `setup` run on the app before it is finished.
+fn character_with(volume: bool, setup: impl FnOnce(&mut App)) -> Character {
+    let mut app = support::app::headless_app_with(setup);
     app.init_resource::<Ready>();
     let scene = app.world().resource::<AssetServer>().load(GltfAssetLabel::Scene(0).from_asset(GLTF));
     app.world_mut().spawn(WorldAssetRoot(scene)).observe(|ready: On<WorldInstanceReady>, mut r: ResMut<Ready>| {
@@ -327,4 +332,91 @@ fn elbow_at_150_degrees_is_flagged_and_finite() {
     }
     assert!(red > 0, "fold-over pixels are flagged red in the Flags view");
     assert!(lit > 300, "the rest of the arm is drawn ({lit} pixels)");
+}
+
+#[test]
+fn gizmos_draw_the_skin_bones_on_the_posed_skeleton() {
+    // The worm's skeleton posed at t = 0.9, seen with NlstGizmosPlugin drawing
+    // only the skins' bones, in magenta: every magenta pixel lies within 3 px
+    // of a bone projected from Bevy's own joint matrices (GlobalTransform ·
+    // inverse bind pose, as its vertex skinning uses them) and each bone's
+    // head is drawn; with the skin gizmos off (the control), none is.
+    let shoot = |skins: bool| {
+        let mut c = character_with(false, |app| {
+            app.add_plugins(NlstGizmosPlugin);
+        });
+        *c.app.world_mut().resource_mut::<NlstGizmos>() = NlstGizmos {
+            hulls: false,
+            bounds: false,
+            effectors: false,
+            lattices: false,
+            skins,
+            effector_color: Color::srgb(1.0, 0.0, 1.0),
+            ..default()
+        };
+        // Bones lie inside the body: drawn over it.
+        let mut store = c.app.world_mut().resource_mut::<GizmoConfigStore>();
+        store.config_mut::<DefaultGizmoConfigGroup>().0.depth_bias = -1.0;
+        c.at(0.9);
+        let BevySkinning { matrices, .. } = c.bevy_joint_matrices();
+        let skin = c.app.world().get::<SdfSkin>(c.skin).unwrap().clone();
+        let bones: Vec<(Vec3, Vec3)> = matrices
+            .iter()
+            .zip(&skin.bones)
+            .map(|(m, [h, t])| (m.transform_point3(*h), m.transform_point3(*t)))
+            .collect();
+        let (lo, hi) =
+            bones.iter().fold((Vec3::MAX, Vec3::MIN), |(lo, hi), (h, t)| (lo.min(h.min(*t)), hi.max(h.max(*t))));
+        let centre = (lo + hi) / 2.0;
+        let n = 96;
+        let image = Image::new_target_texture(n, n, TextureFormat::Rgba8UnormSrgb, None);
+        let image = c.app.world_mut().resource_mut::<Assets<Image>>().add(image);
+        let eye = centre + Vec3::new(0.0, 0.5, 2.5 * (hi - lo).length().max(1.0));
+        let camera = c
+            .app
+            .world_mut()
+            .spawn((
+                Camera3d::default(),
+                Camera { clear_color: ClearColorConfig::Custom(Color::srgb(0.0, 0.0, 1.0)), ..default() },
+                RenderTarget::Image(image.clone().into()),
+                Transform::from_translation(eye).looking_at(centre, Vec3::Y),
+                bevy::core_pipeline::tonemapping::Tonemapping::None,
+                Msaa::Off,
+            ))
+            .id();
+        let shot = capture(&mut c.app, &image, 4);
+        let world = c.app.world();
+        let (view, at) = (world.get::<Camera>(camera).unwrap(), world.get::<GlobalTransform>(camera).unwrap());
+        let projected: Vec<(Vec2, Vec2)> = bones
+            .iter()
+            .filter_map(|(h, t)| Some((view.world_to_viewport(at, *h).ok()?, view.world_to_viewport(at, *t).ok()?)))
+            .collect();
+        (shot, projected)
+    };
+    let (shot, bones) = shoot(true);
+    save(&shot, concat!(env!("CARGO_TARGET_TMPDIR"), "/skin_gizmo_bones.png"));
+    let magenta: Vec<Vec2> = (0..shot.width() * shot.height())
+        .filter(|i| pixel(&shot, i % shot.width(), i / shot.width())[..3] == [255, 0, 255])
+        .map(|i| Vec2::new((i % shot.width()) as f32 + 0.5, (i / shot.width()) as f32 + 0.5))
+        .collect();
+    let distance = |p: Vec2, (a, b): (Vec2, Vec2)| {
+        let d = b - a;
+        let t = ((p - a).dot(d) / d.length_squared().max(1e-9)).clamp(0.0, 1.0);
+        (p - (a + d * t)).length()
+    };
+    let off = magenta.iter().filter(|&&p| bones.iter().all(|&b| distance(p, b) > 3.0)).count();
+    let heads_drawn = bones.iter().filter(|(h, _)| magenta.iter().any(|p| (*p - *h).length() < 3.0)).count();
+    println!(
+        "{} bones; {} magenta pixels, {off} off every bone; {heads_drawn} heads drawn",
+        bones.len(),
+        magenta.len()
+    );
+    assert!(bones.len() >= 2 && magenta.len() > 20, "the bones are drawn");
+    assert_eq!(off, 0, "every bone pixel lies on a posed bone");
+    assert_eq!(heads_drawn, bones.len(), "each bone's head is drawn");
+    let (control, _) = shoot(false);
+    let none = (0..control.width() * control.height())
+        .filter(|i| pixel(&control, i % control.width(), i / control.width())[..3] == [255, 0, 255])
+        .count();
+    assert_eq!(none, 0, "with the skin gizmos off, no bone is drawn");
 }
