@@ -30,13 +30,7 @@ fn main() {
     window_or_frames::run(app, windowed, "effectors", eye, 40, &[8, 20, 32]);
 }
 
-fn setup(
-    mut commands: Commands,
-    mut sdfs: ResMut<Assets<Sdf>>,
-    mut meshes: ResMut<Assets<Mesh>>,
-    mut materials: ResMut<Assets<StandardMaterial>>,
-) {
-    window_or_frames::stage(&mut commands, &mut meshes, &mut materials);
+fn setup(mut commands: Commands, mut sdfs: ResMut<Assets<Sdf>>) {
     let ball = sdfs.add(Sdf::new(SdfNode::sphere(0.5)).expect("a valid sphere"));
     let bar = sdfs.add(Sdf::new(SdfNode::rounded_box(Vec3::new(0.25, 0.7, 0.25).as_dvec3(), 0.05)).expect("valid"));
     let orange = SdfMaterial { base_color: Color::srgb(0.9, 0.5, 0.25), ..default() };

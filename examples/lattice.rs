@@ -29,13 +29,7 @@ fn main() {
 #[derive(Component)]
 struct Cage(LatticeCage);
 
-fn setup(
-    mut commands: Commands,
-    mut sdfs: ResMut<Assets<Sdf>>,
-    mut meshes: ResMut<Assets<Mesh>>,
-    mut materials: ResMut<Assets<StandardMaterial>>,
-) {
-    window_or_frames::stage(&mut commands, &mut meshes, &mut materials);
+fn setup(mut commands: Commands, mut sdfs: ResMut<Assets<Sdf>>) {
     let half = Vec3::new(0.35, 0.8, 0.35);
     let shape = sdfs.add(Sdf::new(SdfNode::rounded_box(half.as_dvec3(), 0.08)).expect("a valid box"));
     let material = SdfMaterial { base_color: Color::srgb(0.75, 0.7, 0.3), ..default() };

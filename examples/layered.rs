@@ -24,13 +24,7 @@ fn main() {
 #[derive(Component)]
 struct Swing;
 
-fn setup(
-    mut commands: Commands,
-    mut sdfs: ResMut<Assets<Sdf>>,
-    mut meshes: ResMut<Assets<Mesh>>,
-    mut materials: ResMut<Assets<StandardMaterial>>,
-) {
-    window_or_frames::stage(&mut commands, &mut meshes, &mut materials);
+fn setup(mut commands: Commands, mut sdfs: ResMut<Assets<Sdf>>) {
     let bar = SdfNode::rounded_box(Vec3::new(0.22, 0.8, 0.12).as_dvec3(), 0.04);
     let shape = sdfs.add(Sdf::new(bar).expect("a valid box"));
     for (x, twist_order, bend_order, color) in

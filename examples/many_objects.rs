@@ -37,14 +37,7 @@ fn main() {
     window_or_frames::run(app, windowed, "many_objects", eye, 40, &[8, 32]);
 }
 
-fn setup(
-    mut commands: Commands,
-    side: Res<Side>,
-    mut sdfs: ResMut<Assets<Sdf>>,
-    mut meshes: ResMut<Assets<Mesh>>,
-    mut materials: ResMut<Assets<StandardMaterial>>,
-) {
-    window_or_frames::stage(&mut commands, &mut meshes, &mut materials);
+fn setup(mut commands: Commands, side: Res<Side>, mut sdfs: ResMut<Assets<Sdf>>) {
     // One asset shared by every blob: one hull topology, one tracer.
     let blob = sdfs.add(Sdf::new(SdfNode::sphere(0.2).smooth_union(SdfNode::torus(0.2, 0.06), 0.05)).expect("valid"));
     let n = side.0;

@@ -14,12 +14,13 @@ use bevy_nlst::prelude::*;
 /// Headless frames' size.
 pub const SIZE: u32 = 384;
 
-/// An app with a window (and the inspector) or headless plugins, and the NLST plugin.
+/// An app with a window (and the inspector) or headless plugins, the NLST
+/// plugin, and a floor and a sun.
 pub fn app() -> (App, bool) {
     let mut app = App::new();
     // Headless, each update is 1/20 s of the animation.
     let windowed = bevy_nlst::headless::add_window_or_headless_plugins(&mut app, Duration::from_millis(50));
-    app.add_plugins(NlstPlugin);
+    app.add_plugins(NlstPlugin).add_systems(Startup, stage);
     if windowed {
         app.add_plugins(NlstInspectorPlugin);
     }
@@ -91,7 +92,7 @@ pub fn run(mut app: App, windowed: bool, name: &str, eye: Transform, frames: usi
 }
 
 /// A floor and a sun, as the other examples light their objects.
-pub fn stage(commands: &mut Commands, meshes: &mut Assets<Mesh>, materials: &mut Assets<StandardMaterial>) {
+fn stage(mut commands: Commands, mut meshes: ResMut<Assets<Mesh>>, mut materials: ResMut<Assets<StandardMaterial>>) {
     commands.spawn((
         Mesh3d(meshes.add(Plane3d::default().mesh().size(8.0, 8.0))),
         MeshMaterial3d(materials.add(Color::srgb(0.5, 0.52, 0.58))),
