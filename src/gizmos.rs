@@ -8,11 +8,10 @@
 use bevy::color::palettes::css;
 use bevy::prelude::*;
 
-use crate::components::{ComputedSdfHull, DeformerOf, SdfShape};
+use crate::components::{ComputedSdfHull, DeformerOf, SdfDeformer, SdfShape};
 use crate::effector::KelvinletEffector;
 use crate::lattice_cage::{LatticeCage, LatticePoint};
 use crate::ray_cast::PosedHulls;
-use crate::skin::SdfSkin;
 use crate::warp_effector::{BendEffector, TwistEffector};
 
 /// Draws [`NlstGizmos`] after the hulls are updated.
@@ -43,7 +42,7 @@ pub struct NlstGizmos {
     pub effectors: bool,
     /// Lattice cages: their control points and the grid between them.
     pub lattices: bool,
-    /// Skins: each bone's segment as its joint poses it, a dot at its head.
+    /// Skin layers: each bone's segment as its joint poses it, a dot at its head.
     pub skins: bool,
     /// The hull wireframes' colour.
     pub hull_color: Color,
@@ -95,7 +94,7 @@ fn draw_gizmos(
     effectors: Effectors,
     cages: Query<(&LatticeCage, &DeformerOf, Option<&Children>)>,
     points: Query<(&LatticePoint, &GlobalTransform)>,
-    skins: Query<(&SdfSkin, &DeformerOf)>,
+    layers: Query<(&SdfDeformer, &DeformerOf)>,
     globals: Query<&GlobalTransform>,
     mut hulls: ResMut<PosedHulls>,
 ) {
@@ -172,29 +171,17 @@ fn draw_gizmos(
         }
     }
     if settings.skins {
-        for (skin, shape) in &skins {
-            for (head, tail) in posed_bones(skin, shape.0, &globals) {
+        // The pose the layer holds (as traced), from the shape's space.
+        for (layer, shape) in &layers {
+            let (nlst::deform::Deformer::Skin(skin), Ok(shape_at)) = (&layer.deformer, globals.get(shape.0)) else {
+                continue;
+            };
+            for joint in &skin.joints {
+                let [head, tail] = [joint.head, joint.tail]
+                    .map(|p| shape_at.transform_point(joint.matrix.transform_point3(p).as_vec3()));
                 gizmos.line(head, tail, settings.effector_color);
                 gizmos.sphere(Isometry3d::from_translation(head), 0.02, settings.effector_color);
             }
         }
     }
-}
-
-/// A skin's bones in the world as its joints pose them: each bone's
-/// bind-space segment through its joint's matrix (the pose `update_skins`
-/// gives the layer, relative to the skin's root), placed by its shape.
-fn posed_bones(skin: &SdfSkin, shape: Entity, globals: &Query<&GlobalTransform>) -> Vec<(Vec3, Vec3)> {
-    let Ok(shape_at) = globals.get(shape) else { return Vec::new() };
-    let frame = skin.root.and_then(|root| globals.get(root).ok()).unwrap_or(shape_at);
-    let to_shape = shape_at.affine() * frame.affine().inverse();
-    skin.joints
-        .iter()
-        .zip(&skin.inverse_bindposes)
-        .zip(&skin.bones)
-        .filter_map(|((&joint, bind), [head, tail])| {
-            let posed = to_shape * globals.get(joint).ok()?.affine() * bevy::math::Affine3A::from_mat4(*bind);
-            Some((posed.transform_point3(*head), posed.transform_point3(*tail)))
-        })
-        .collect()
 }

@@ -239,22 +239,21 @@ fn edit_named(ui: &mut egui::Ui, name: &str, value: &mut dyn PartialReflect) -> 
 
 /// Numbers, small vectors and enums without fields fit on one row.
 fn is_inline(value: &dyn PartialReflect) -> bool {
-    if as_number(value).is_some() {
+    if is_number(value) {
         return true;
     }
     match value.reflect_ref() {
-        ReflectRef::Struct(s) => {
-            s.field_len() <= 4 && (0..s.field_len()).all(|i| s.field_at(i).is_some_and(|f| as_number(f).is_some()))
-        }
+        ReflectRef::Struct(s) => is_vector(s),
         ReflectRef::Enum(e) => e.field_len() == 0,
         ReflectRef::Opaque(_) => true,
         _ => false,
     }
 }
 
-fn as_number(value: &dyn PartialReflect) -> Option<()> {
-    let any = value.try_as_reflect()?.as_any();
-    (any.is::<f32>() || any.is::<f64>() || any.is::<u32>() || any.is::<i32>() || any.is::<usize>()).then_some(())
+fn is_number(value: &dyn PartialReflect) -> bool {
+    value.try_as_reflect().map(|v| v.as_any()).is_some_and(|any| {
+        any.is::<f32>() || any.is::<f64>() || any.is::<u32>() || any.is::<i32>() || any.is::<usize>()
+    })
 }
 
 /// A value on one row where it fits (a number, a vector's components, an
@@ -315,8 +314,9 @@ fn edit_value(ui: &mut egui::Ui, value: &mut dyn PartialReflect) -> bool {
     }
 }
 
+/// At most four fields, all numbers: a vector, a quaternion, a colour.
 fn is_vector(s: &dyn Struct) -> bool {
-    s.field_len() <= 4 && (0..s.field_len()).all(|i| s.field_at(i).is_some_and(|f| as_number(f).is_some()))
+    s.field_len() <= 4 && (0..s.field_len()).all(|i| s.field_at(i).is_some_and(is_number))
 }
 
 /// The variants of an enum whose variants all have no fields, else none.
