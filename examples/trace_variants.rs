@@ -33,9 +33,14 @@ fn main() {
     plain.hull = plain.undeformed_hull.redeform(&DeformStack::default());
     let bar = load("twisted_bar");
     let sphere = load("grabbed_sphere");
-    for (case, scene, shape, radius) in
-        [("undeformed bar", &plain, 0.0, 1.5), ("twisted bar", &bar, 0.0, 1.5), ("grabbed sphere", &sphere, 1.0, 1.01)]
-    {
+    let lattice = load("ffd_box");
+    // The minimal shader's shape and bounding radius, where it has the case's shape.
+    for (case, scene, minimal_shape) in [
+        ("undeformed bar", &plain, Some((0.0, 1.5))),
+        ("twisted bar", &bar, Some((0.0, 1.5))),
+        ("grabbed sphere", &sphere, Some((1.0, 1.01))),
+        ("lattice box", &lattice, None),
+    ] {
         let stack = &scene.scene.deformations;
         let object = GpuObject::encode(&scene.sdf, stack, &scene.hull).with_stack(&GpuStack::encode(stack));
         let params =
@@ -58,6 +63,7 @@ fn main() {
             let ms = tracer.time_trace(&object, &params, 3);
             println!("{case}: {name}: compile + first dispatch {compile:.1} s, trace {ms:.2} ms");
         }
+        let Some((shape, radius)) = minimal_shape else { continue };
         let constants =
             [("shape", shape), ("bound_x", 0.0), ("bound_y", 0.0), ("bound_z", 0.0), ("bound_radius", radius)];
         let ms = probe.time_shader(&minimal, &constants, &params, 3);

@@ -361,9 +361,18 @@ fn bernstein_beyond(n: u32, s: f32, beyond: f32) -> Basis {
 // ffd.rs: outside the box each axis's basis continues along its tangent at
 // the face (C¹).
 fn lattice_layer(x: vec3<f32>, o: u32) -> Deformed {
+    let res = vec3<u32>(layer_vec3(o + LATTICE_RESOLUTION));
+    return lattice_layer_of(x, o, res.x, res.y, res.z);
+}
+
+// lattice_layer with the control points per axis given: where they are
+// literals (a specialised stack, gpu_specialised_stack.rs) every loop below
+// has constant bounds and the basis arrays constant indices, which the
+// shader compiler unrolls and keeps in registers.
+fn lattice_layer_of(x: vec3<f32>, o: u32, rx: u32, ry: u32, rz: u32) -> Deformed {
+    let res = vec3<u32>(rx, ry, rz);
     let lo = layer_vec3(o + LATTICE_MIN);
     let size = layer_vec3(o + LATTICE_MAX) - lo;
-    let res = vec3<u32>(layer_vec3(o + LATTICE_RESOLUTION));
     let raw = (x - lo) / size;
     let st = clamp(raw, vec3<f32>(0.0), vec3<f32>(1.0));
     let beyond = raw - st;

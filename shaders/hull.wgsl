@@ -24,8 +24,12 @@ struct Segment {
 
 const FAR: f32 = 3.4e38;
 
-// The walk through the ray's crossings: those at t < walk_t are consumed.
+// The walk through the ray's crossings: those at t ≤ walk_t are consumed, and
+// so are those on the side of the last one consumed up to walk_same_until
+// (its duplicates on triangles that share its edge).
 var<private> walk_t: f32;
+var<private> walk_same_until: f32;
+var<private> walk_front: bool;
 var<private> walk_depth: u32;
 var<private> walk_emitted: bool;
 var<private> walk_done: bool;
@@ -134,7 +138,7 @@ fn nearest_crossings(o: vec3<f32>, d: vec3<f32>, t_min: f32) -> Known {
         }
         for (var i = 0u; i < prims; i++) {
             let c = triangle_crossing(words[object_layout.bvh_prims + first + i], o, d);
-            if (!(c.ok && c.t > t_min)) {
+            if (!(c.ok && c.t > t_min) || (c.front == walk_front && c.t <= walk_same_until)) {
                 continue;
             }
             if (c.front) {
@@ -159,6 +163,8 @@ fn nearest_crossings(o: vec3<f32>, d: vec3<f32>, t_min: f32) -> Known {
 
 fn begin_walk() {
     walk_t = 0.0;
+    walk_same_until = 0.0;
+    walk_front = false;
     walk_depth = 0u;
     walk_emitted = false;
     walk_done = false;
@@ -201,9 +207,14 @@ fn crossing_scale(o: vec3<f32>) -> f32 {
     return 1e-5 * (1.0 + length(o));
 }
 
-// Consumes the walk's crossings up to `c`: the walk resumes behind it.
+// Consumes the walk's crossings up to `c`: the walk resumes behind it, and
+// skips `c`'s duplicates within `scale`, but not a crossing of the other side
+// there: a hull folded into layers thinner than `scale` (the GPU's is far
+// coarser than the CPU's f64 one) keeps every layer's entry and exit.
 fn consume_crossing(c: Crossing, scale: f32) {
-    walk_t = max(walk_t, c.t + scale);
+    walk_t = max(walk_t, c.t);
+    walk_same_until = c.t + scale;
+    walk_front = c.front;
 }
 
 // The next crossing in t order.

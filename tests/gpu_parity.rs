@@ -364,7 +364,7 @@ fn gpu_specialised_tracers_match_the_cpu() {
     // The plugin traces each program structure with its program and its stack
     // of layers written out as straight-line WGSL (both interpreters
     // replaced), once that compiles.
-    let scenes: Vec<_> = ["twisted_bar", "lbs_chain", "layered_stack"]
+    let scenes: Vec<_> = ["twisted_bar", "lbs_chain", "layered_stack", "ffd_box"]
         .iter()
         .map(|name| {
             let path = format!("{}/crates/nlst/scenes/{name}.ron", env!("CARGO_MANIFEST_DIR"));

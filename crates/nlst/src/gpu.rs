@@ -387,7 +387,8 @@ pub struct LayerStructure {
     pub kind: u32,
     /// Its first float among the stack's.
     pub first: u32,
-    /// Kelvinlet: the brush ([`brush_kind`]); skin: 1 for a weight volume.
+    /// Kelvinlet: the brush ([`brush_kind`]); skin: 1 for a weight volume;
+    /// lattice: its control points along x, y and z, 8 bits each.
     pub variant: u32,
     /// Kelvinlet: the number of falloff terms.
     pub terms: u32,
@@ -407,6 +408,10 @@ fn layer_structure(headers: &[u32], floats: &[f32]) -> Vec<LayerStructure> {
                     at(first + layer_layout::kelvinlet::TERM_COUNT) as u32,
                 ),
                 deformer_kind::SKIN => ((at(first + layer_layout::skin::MODE) != 0.0) as u32, 0),
+                deformer_kind::LATTICE => {
+                    let axis = |i: u32| (at(first + layer_layout::lattice::RESOLUTION + i) as u32).min(255);
+                    (axis(0) | axis(1) << 8 | axis(2) << 16, 0)
+                }
                 _ => (0, 0),
             };
             LayerStructure { kind, first, variant, terms }

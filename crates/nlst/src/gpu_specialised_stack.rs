@@ -2,8 +2,9 @@
 //! (`deform_stack.wgsl`): the layer functions of `deform.wgsl` called in the
 //! stack's order, each layer's kind, first float and code-choosing values
 //! ([`super::LayerStructure`]) written as literals, so the tracer has no loop
-//! over the layers, no switch on their kinds, no read of their headers, and
-//! only the code of each layer's brush or weight mode (lavapipe runs every
+//! over the layers, no switch on their kinds, no read of their headers, only
+//! the code of each layer's brush or weight mode, and a lattice's loops over
+//! its control points with constant bounds (lavapipe runs every
 //! branch of a shader whether taken or not: docs/design.md, "Where lavapipe
 //! spends its time"). The layers' other floats are still read from the
 //! object's buffers, where an animated stack rewrites them, so one generated
@@ -29,6 +30,10 @@ pub fn specialised_stack_wgsl(layers: &[LayerStructure]) -> Option<String> {
                 format!("kelvinlet_layer_of({input}, {first}u, {}u, {}u)", layer.variant, layer.terms)
             }
             deformer_kind::SKIN => format!("skin_layer_of({input}, {first}u, {})", layer.variant != 0),
+            deformer_kind::LATTICE => {
+                let axis = |i: u32| (layer.variant >> (8 * i)) & 0xff;
+                format!("lattice_layer_of({input}, {first}u, {}u, {}u, {}u)", axis(0), axis(1), axis(2))
+            }
             _ => format!("{}_layer({input}, {first}u)", name.to_lowercase()),
         };
         if i == 0 {
@@ -67,5 +72,21 @@ mod tests {
         assert_ne!(grab.layer_structure(), twist.layer_structure(), "another brush is another tracer");
         let code = specialised_stack_wgsl(&twist.layer_structure()).expect("known kinds");
         assert!(code.contains(&format!("kelvinlet_layer_of(x, 0u, {}u, ", brush_kind::TWIST)), "{code}");
+    }
+
+    #[test]
+    fn a_lattices_resolution_is_part_of_its_structure_and_its_points_are_not() {
+        use crate::deform::FfdLattice;
+        use glam::UVec3;
+        let lattice = |resolution: UVec3, push: f64| {
+            let mut l = FfdLattice::new(DVec3::splat(-1.0), DVec3::splat(1.0), resolution);
+            l.displacements[1] = DVec3::X * push;
+            GpuStack::encode(&DeformStack::new(vec![Deformer::Lattice(l)]))
+        };
+        let a = lattice(UVec3::new(2, 4, 3), 0.1);
+        assert_eq!(a.layer_structure(), lattice(UVec3::new(2, 4, 3), 0.4).layer_structure(), "a new pose shares the tracer");
+        assert_ne!(a.layer_structure(), lattice(UVec3::new(2, 3, 4), 0.1).layer_structure(), "another grid, another tracer");
+        let code = specialised_stack_wgsl(&a.layer_structure()).expect("known kinds");
+        assert!(code.contains("lattice_layer_of(x, 0u, 2u, 4u, 3u)"), "{code}");
     }
 }
