@@ -84,8 +84,16 @@ mod tests {
             GpuStack::encode(&DeformStack::new(vec![Deformer::Lattice(l)]))
         };
         let a = lattice(UVec3::new(2, 4, 3), 0.1);
-        assert_eq!(a.layer_structure(), lattice(UVec3::new(2, 4, 3), 0.4).layer_structure(), "a new pose shares the tracer");
-        assert_ne!(a.layer_structure(), lattice(UVec3::new(2, 3, 4), 0.1).layer_structure(), "another grid, another tracer");
+        assert_eq!(
+            a.layer_structure(),
+            lattice(UVec3::new(2, 4, 3), 0.4).layer_structure(),
+            "a new pose shares the tracer"
+        );
+        assert_ne!(
+            a.layer_structure(),
+            lattice(UVec3::new(2, 3, 4), 0.1).layer_structure(),
+            "another grid, another tracer"
+        );
         let code = specialised_stack_wgsl(&a.layer_structure()).expect("known kinds");
         assert!(code.contains("lattice_layer_of(x, 0u, 2u, 4u, 3u)"), "{code}");
     }
