@@ -533,3 +533,61 @@ fn gpu_flags_unknown_opcodes_and_deformer_kinds() {
         assert!(hit == 0 && failed >= hits, "{name}: {hit} hits, {failed} flagged");
     }
 }
+
+/// A shape moved far out inside its own SDF (a `Translate` in the shape, not
+/// a placement): in f32 its primitives, hull and layers would sit at
+/// coordinates whose rounding is larger than the tracers' thresholds. It is
+/// traced rebased (docs/design.md, "Rebased objects"): program, layers and
+/// hull in a space whose origin is the shape's centre, the rays moved there
+/// in f64. Against the CPU, which traces the scene as written in f64; the
+/// control traces the same scene un-rebased.
+#[test]
+fn gpu_a_shape_far_out_inside_its_sdf_is_rebased_and_draws_as_the_cpu() {
+    use bevy_nlst::nlst::glam::DAffine3;
+    use bevy_nlst::nlst::hull::{DeformedHull, RestHull};
+    // Every number exactly representable in f32, so both sides trace one scene.
+    let text = r#"Scene(
+        name: "far_inside_its_sdf",
+        shape: Translate(offset: (400000.0, -300000.0, 200000.0), child: Sphere(radius: 1.0)),
+        deformations: [
+            Kelvinlet((
+                center: (400000.0, -299999.0, 200000.0),
+                radius: 0.6,
+                poisson_ratio: 0.4,
+                brush: Grab(displacement: (0.4375, 0.5, 0.0)),
+            )),
+        ],
+        camera: (eye: (400000.5, -299999.0, 200004.5), target: (400000.125, -299999.75, 200000.0), fov_y_degrees: 45.0),
+    )"#;
+    let scene = Scene::from_ron(text, "gpu_parity.rs").unwrap().prepare().unwrap();
+    let cpu = scene.render(Method::Nlst, SIZE);
+    let settings = &scene.scene.trace;
+    let gpu = Gpu::shared();
+
+    let origin = scene.sdf.rebase_origin().expect("a shape far from its origin is rebased");
+    assert!((origin - DVec3::new(400000.0, -300000.0, 200000.0)).length() < 1e-6, "{origin}");
+    let sdf = scene.sdf.rebased(origin);
+    let stack = scene.scene.deformations.moved_by(-origin);
+    let rest = RestHull::build(&sdf, &scene.scene.hull).unwrap();
+    let hull = DeformedHull::new(&rest, &stack, &scene.scene.hull);
+    let object = GpuObject::encode(&sdf, &stack, &hull);
+    let params = GpuTraceParams::new(&scene.scene.camera, SIZE, SIZE, settings, &sdf, trace_method::NLST)
+        .placed(&DAffine3::from_translation(origin));
+    let rebased = parity(&cpu.pixels, &gpu.trace(&object, &params), scene.object_size());
+
+    let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
+    let params = GpuTraceParams::new(&scene.scene.camera, SIZE, SIZE, settings, &scene.sdf, trace_method::NLST);
+    let in_place = parity(&cpu.pixels, &gpu.trace(&object, &params), scene.object_size());
+    for (name, p) in [("rebased", &rebased), ("in place (control)", &in_place)] {
+        println!(
+            "far inside its SDF, {name}: masks differ on {:.3}%, depth within 1e-3 on {:.2}% of {}",
+            p.hit_mask_differs_pct, p.depth_within_pct, p.both_hit
+        );
+    }
+    assert!(rebased.both_hit > 2000, "{}", rebased.both_hit);
+    assert!(rebased.hit_mask_differs_pct <= 0.2 && rebased.depth_within_pct >= 99.5);
+    assert!(
+        in_place.hit_mask_differs_pct > 1.0 || in_place.depth_within_pct < 99.0,
+        "the control must show what f32 loses there"
+    );
+}

@@ -287,3 +287,58 @@ fn newton_inverts_a_stack_and_reports_fold_over() {
     assert!(evals <= 32 * 8 + 1);
     assert!(is_folded(&folding.jacobian(DVec3::new(0.6, 0.0, 0.0)), DEFAULT_FOLD_DET));
 }
+
+/// A deformation moved with its shape (a rebased object, docs/design.md
+/// "Rebased objects") is the same map of the moved space: `D′(x + v) =
+/// D(x) + v` and `J′(x + v) = J(x)`, for every kind of layer. A skin is that
+/// where its weights sum to one: bone weights do to f64's precision, a baked
+/// volume's to f32's (its vertices' weights are stored in f32), and there
+/// `D′(x + v) = D(x) + v·Σw(x)`, checked as such.
+#[test]
+fn every_layer_moved_with_its_shape_is_the_same_deformation_there() {
+    let mut layers: Vec<(String, Deformer)> =
+        kelvinlets().into_iter().map(|(name, k)| (name, Deformer::Kelvinlet(k))).collect();
+    layers.push(("skin".into(), Deformer::Skin(skin())));
+    layers.push(("lattice".into(), Deformer::Lattice(lattice())));
+    layers.push(("twist".into(), Deformer::Twist(twist())));
+    let region = Some(BendRegion { start: -0.2, end: 0.5, ramp: 0.3 });
+    layers.push(("bend".into(), Deformer::Bend(BendWarp { region, ..bend() })));
+    let affine = DAffine3::from_scale_rotation_translation(
+        DVec3::new(1.2, 0.9, 1.1),
+        DQuat::from_axis_angle(DVec3::new(0.3, 1.0, 0.2).normalize(), 0.7),
+        DVec3::new(0.2, -0.1, 0.4),
+    );
+    layers.push(("affine".into(), Deformer::Affine(affine)));
+    let stack = DeformStack::new(layers.iter().map(|(_, l)| l.clone()).collect());
+    let v = DVec3::new(4096.0, -2048.0, 1024.5);
+    let mut rng = SmallRng::seed_from_u64(12);
+    let baked = volume_skin();
+    let moved = Deformer::Skin(baked.clone()).moved_by(v);
+    let mut off_one = 0.0f64;
+    for _ in 0..200 {
+        let x = DVec3::new(rng.random_range(-1.5..1.5), rng.random_range(-1.5..1.5), rng.random_range(-1.5..1.5));
+        let sum: f64 = baked.weights(x).iter().map(|w| w.1).sum();
+        off_one = off_one.max((sum - 1.0).abs());
+        let (p, j) = baked.apply_with_jacobian(x);
+        let (q, k) = moved.apply_with_jacobian(x + v);
+        assert!((q - v * sum - p).length() <= 1e-9 * v.length(), "skin with a weight volume at {x}");
+        let grad: DVec3 = baked.weights(x).iter().map(|w| w.2).sum();
+        let expected = j + DMat3::from_cols(v * grad.x, v * grad.y, v * grad.z);
+        assert!(frobenius(&(k - expected)) <= 1e-9 * frobenius(&expected).max(1.0), "skin with a weight volume at {x}");
+    }
+    assert!(off_one < 1e-6, "a baked volume's weights sum to one within f32: {off_one}");
+    for (name, d) in layers.iter().map(|(n, l)| (n.as_str(), DeformStack::new(vec![l.clone()]))).chain([("the stack", stack)]) {
+        let moved = d.moved_by(v);
+        for _ in 0..200 {
+            let x = DVec3::new(rng.random_range(-1.5..1.5), rng.random_range(-1.5..1.5), rng.random_range(-1.5..1.5));
+            let (p, j) = d.apply_with_jacobian(x);
+            let (q, k) = moved.apply_with_jacobian(x + v);
+            assert!((q - v - p).length() <= 1e-9 * v.length(), "{name} at {x}: {} against {p}", q - v);
+            assert!(frobenius(&(k - j)) <= 1e-9 * frobenius(&j).max(1.0), "{name} at {x}: J {k} against {j}");
+        }
+        // Moving it back is the original.
+        let back = moved.moved_by(-v);
+        let x = DVec3::new(0.3, -0.2, 0.5);
+        assert!((back.apply_with_jacobian(x).0 - d.apply_with_jacobian(x).0).length() <= 1e-9 * v.length(), "{name}");
+    }
+}

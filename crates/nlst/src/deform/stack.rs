@@ -3,7 +3,10 @@
 use glam::{DAffine3, DMat3, DVec3};
 use serde::{Deserialize, Serialize};
 
-use super::{BendWarp, DeformError, Deformation, FfdLattice, Kelvinlet, LinearBlendSkin, TwistWarp};
+use super::{
+    BendWarp, DeformError, Deformation, FfdLattice, Kelvinlet, LinearBlendSkin, SkinJoint, SkinWeights, TwistWarp,
+    WeightVolume,
+};
 
 /// One layer of a deformation stack: the closed set both the CPU and the GPU
 /// interpret.
@@ -26,6 +29,36 @@ pub enum Deformer {
 }
 
 impl Deformer {
+    /// The same deformation of space moved by `by`: `D′(x) = D(x − by) + by`,
+    /// computed in f64. A shape far from its own origin is traced on the GPU
+    /// in a space whose origin is near it (docs/design.md, "Rebased
+    /// objects"); its layers move with it.
+    pub fn moved_by(&self, by: DVec3) -> Deformer {
+        // x ↦ A·x + t, moved: A·(x − by) + t + by.
+        let affine = |m: &DAffine3| DAffine3 { matrix3: m.matrix3, translation: m.translation + by - m.matrix3 * by };
+        match self {
+            Deformer::Kelvinlet(k) => Deformer::Kelvinlet(Kelvinlet { center: k.center + by, ..k.clone() }),
+            Deformer::Skin(skin) => Deformer::Skin(LinearBlendSkin {
+                joints: skin
+                    .joints
+                    .iter()
+                    .map(|j| SkinJoint { head: j.head + by, tail: j.tail + by, matrix: affine(&j.matrix) })
+                    .collect(),
+                support: skin.support,
+                weights: match &skin.weights {
+                    SkinWeights::Bones => SkinWeights::Bones,
+                    SkinWeights::Volume(v) => {
+                        SkinWeights::Volume(std::sync::Arc::new(WeightVolume { min: v.min + by, ..(**v).clone() }))
+                    }
+                },
+            }),
+            Deformer::Lattice(l) => Deformer::Lattice(FfdLattice { min: l.min + by, max: l.max + by, ..l.clone() }),
+            Deformer::Twist(t) => Deformer::Twist(TwistWarp { origin: t.origin + by, ..*t }),
+            Deformer::Bend(b) => Deformer::Bend(BendWarp { origin: b.origin + by, ..b.clone() }),
+            Deformer::Affine(m) => Deformer::Affine(affine(m)),
+        }
+    }
+
     /// The variant's name as written in RON.
     pub fn kind(&self) -> &'static str {
         match self {
@@ -82,6 +115,11 @@ impl DeformStack {
     /// A stack of these layers.
     pub fn new(layers: Vec<Deformer>) -> Self {
         DeformStack { layers }
+    }
+
+    /// Every layer moved by `by` ([`Deformer::moved_by`]).
+    pub fn moved_by(&self, by: DVec3) -> DeformStack {
+        DeformStack { layers: self.layers.iter().map(|l| l.moved_by(by)).collect() }
     }
 
     /// Checks every layer; errors name `deformations[i].Kind.field`.

@@ -227,6 +227,41 @@ impl SdfProgram {
         Ok(SdfProgram { code: c.code, constants: c.constants, stack_depth: c.max_depth, bounds })
     }
 
+    /// Where a GPU should trace this shape from, if not from its own origin:
+    /// the centre of its bounds where that lies more than the shape's size
+    /// away, since f32 coordinates there would lose detail the tracers'
+    /// size-relative thresholds resolve (docs/design.md, "Rebased objects").
+    pub fn rebase_origin(&self) -> Option<DVec3> {
+        let size = self.size();
+        let centre = self.bounds.center();
+        (self.bounds.is_bounded() && centre.is_finite() && centre.length() > size).then_some(centre)
+    }
+
+    /// The same shape in a space whose origin is `origin`: `f′(p) = f(p +
+    /// origin)`. Each primitive's translation is recomputed in f64 (`M·origin
+    /// + c`), so near the shape the program evaluates small numbers.
+    pub fn rebased(&self, origin: DVec3) -> SdfProgram {
+        let mut constants = self.constants.clone();
+        for &word in &self.code {
+            let (v, offset) = Op::decode(word);
+            if !Op::from_u32(v).is_some_and(Op::is_primitive) {
+                continue;
+            }
+            let m = DMat3::from_cols_array(&std::array::from_fn(|i| f64::from(constants[offset + i])));
+            let c = DVec3::from_array(std::array::from_fn(|i| f64::from(constants[offset + 9 + i])));
+            let moved = m * origin + c;
+            for (i, v) in moved.to_array().into_iter().enumerate() {
+                constants[offset + 9 + i] = v as f32;
+            }
+        }
+        let bounds = if self.bounds.is_bounded() {
+            Aabb { min: self.bounds.min - origin, max: self.bounds.max - origin }
+        } else {
+            self.bounds
+        };
+        SdfProgram { code: self.code.clone(), constants, stack_depth: self.stack_depth, bounds }
+    }
+
     /// Rebuilds a program from its encoding (e.g. read back from a GPU buffer),
     /// checking every instruction: opcodes, operand ranges, stack balance.
     pub fn from_encoding(code: Vec<u32>, constants: Vec<f32>, bounds: Aabb) -> Result<Self, SdfError> {
@@ -295,6 +330,27 @@ mod tests {
             (b.min - DVec3::new(2.0, -1.0, -1.0)).length() < 1e-9
                 && (b.max - DVec3::new(4.0, 1.0, 1.0)).length() < 1e-9
         );
+    }
+
+    #[test]
+    fn a_rebased_program_is_the_shape_in_the_moved_space() {
+        let far = DVec3::new(4.0e5, -3.0e5, 2.0e5);
+        let node = SdfNode::torus(0.8, 0.25)
+            .rotate(DVec3::new(1.0, 0.2, 0.0), 0.6)
+            .smooth_union(SdfNode::capsule(DVec3::ZERO, DVec3::new(0.0, 1.2, 0.3), 0.2).scale(1.5), 0.1)
+            .translate(far);
+        let p = SdfProgram::compile(&node).unwrap();
+        let origin = p.rebase_origin().expect("far from its origin");
+        assert!((origin - far).length() < 2.0, "{origin}");
+        let r = p.rebased(origin);
+        assert!((r.bounds().center()).length() < 1e-6 && (r.size() - p.size()).abs() < 1e-9);
+        for x in [DVec3::ZERO, DVec3::new(0.7, 0.1, -0.3), DVec3::new(-1.0, 2.0, 0.5)] {
+            let (a, b) = (p.distance(x + origin), r.distance(x));
+            // The rebased constants are f32 roundings of small numbers, not of 4e5.
+            assert!((a - b).abs() < 1e-6, "{x}: {a} against {b}");
+        }
+        // Near its origin a shape is not rebased.
+        assert_eq!(SdfProgram::compile(&SdfNode::sphere(1.0).translate(DVec3::X * 0.5)).unwrap().rebase_origin(), None);
     }
 
     #[test]
