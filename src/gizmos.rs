@@ -102,7 +102,8 @@ fn draw_gizmos(
         hulls.retain(|e| shapes.contains(e));
         for (entity, computed, placed, _) in &shapes {
             let Some(hull) = computed.state.as_ref().and_then(|state| hulls.of(entity, state)) else { continue };
-            let world = |i: u32| placed.transform_point(hull.world[i as usize].as_vec3());
+            let origin = computed.state.as_ref().map_or(nlst::glam::DVec3::ZERO, |s| s.origin());
+            let world = |i: u32| placed.transform_point((hull.world[i as usize] + origin).as_vec3());
             for t in &hull.triangles {
                 let [a, b, c] = t.map(world);
                 gizmos.linestrip([a, b, c, a], settings.hull_color);

@@ -11,8 +11,10 @@ use std::sync::Arc;
 use bevy::camera::primitives::Aabb;
 use bevy::prelude::*;
 use nlst::deform::{DeformStack, Deformer};
+use nlst::glam::DVec3;
 use nlst::gpu::{GpuObject, GpuStack};
 use nlst::hull::{DeformedHull, HullSettings, RestHull};
+use nlst::sdf::SdfProgram;
 
 use crate::asset::Sdf;
 use crate::components::{ComputedSdfHull, DeformationHull, DeformerOf, SdfDeformer, SdfShape, ShapeDeformers};
@@ -37,6 +39,11 @@ pub(crate) struct HullState {
     /// [`Self::hull_stack_generation`]; later poses re-deform it on demand.
     pub(crate) hull: Option<Arc<DeformedHull>>,
     pub(crate) hull_stack_generation: u64,
+    /// Where the shape lies far from its own origin: the origin it is traced
+    /// from and its program there (docs/design.md, "Rebased objects"). The
+    /// rest hull, `gpu`, `stack`, `deformation` and `hull` are all in that
+    /// space; the object's placement gains the translation by it.
+    pub(crate) rebased: Option<(DVec3, Arc<SdfProgram>)>,
     /// Rest-space size of the shape (its bounds diagonal).
     pub(crate) object_size: f32,
     pub(crate) triangles: usize,
@@ -46,6 +53,14 @@ pub(crate) struct HullState {
     /// CPU time of the object's last update (a topology build or a re-encoded
     /// pose), ms.
     pub(crate) update_ms: f64,
+}
+
+impl HullState {
+    /// The origin the object is traced from in its shape's space (zero where
+    /// it is not rebased).
+    pub(crate) fn origin(&self) -> DVec3 {
+        self.rebased.as_ref().map_or(DVec3::ZERO, |(o, _)| *o)
+    }
 }
 
 fn hull_settings(hull: &DeformationHull, sdf: &Sdf, detail: f32) -> HullSettings {
@@ -121,7 +136,12 @@ pub fn update_hulls(
         }
         let Some(sdf) = sdfs.get(&shape.0) else { continue };
         let object_start = std::time::Instant::now();
+        let origin = sdf.program().rebase_origin();
         let stack = gather_stack(layers.as_deref(), &deformers, settings.method);
+        let stack = match origin {
+            Some(o) => stack.moved_by(-o),
+            None => stack,
+        };
         let encoded = GpuStack::encode(&stack);
         // The same layers in a new pose: only the parameters travel.
         if !rest_stale
@@ -143,9 +163,14 @@ pub fn update_hulls(
         // The rest hull depends on the shape and the detail only.
         let reusable = previous
             .filter(|s| !asset_changed && s.asset == id && s.hull_detail == settings.hull_detail && !hull.is_changed());
+        let rebased = match reusable {
+            Some(s) => s.rebased.clone(),
+            None => origin.map(|o| (o, Arc::new(sdf.program().rebased(o)))),
+        };
+        let program = rebased.as_ref().map_or(sdf.program(), |(_, p)| &**p);
         let rest = match reusable {
             Some(s) => s.rest.clone(),
-            None => match RestHull::build(sdf.program(), &hull_settings) {
+            None => match RestHull::build(program, &hull_settings) {
                 Ok(r) => Some(Arc::new(r)),
                 Err(e) => {
                     warn!("SDF object {entity}: no hull, so it is not drawn: {e}");
@@ -163,6 +188,7 @@ pub fn update_hulls(
             deformation: Arc::new(stack.clone()),
             hull: None,
             hull_stack_generation: stack_generation + 1,
+            rebased: rebased.clone(),
             object_size: sdf.program().size() as f32,
             triangles: 0,
             generation: generation + 1,
@@ -187,7 +213,7 @@ pub fn update_hulls(
                     );
                 }
                 state.triangles = deformed.triangles.len();
-                state.gpu = Some(Arc::new(GpuObject::encode(sdf.program(), &stack, &deformed)));
+                state.gpu = Some(Arc::new(GpuObject::encode(program, &stack, &deformed)));
                 state.hull = Some(Arc::new(deformed));
             }
         }
@@ -195,7 +221,7 @@ pub fn update_hulls(
         // rest hull's box encloses the shape.
         match (&state.rest, stack.layers.is_empty() && state.gpu.is_some()) {
             (Some(rest), true) => {
-                commands.entity(entity).try_insert(rest_bounds(rest));
+                commands.entity(entity).try_insert(rest_bounds(rest, origin.unwrap_or_default()));
             }
             _ => {
                 commands.entity(entity).try_remove::<Aabb>();
@@ -210,10 +236,11 @@ pub fn update_hulls(
     diagnostics.hull_update_ms = start.elapsed().as_secs_f64() * 1e3;
 }
 
-/// The box around a rest hull's vertices.
-fn rest_bounds(rest: &RestHull) -> Aabb {
+/// The box around a rest hull's vertices, in the shape's space (the rest
+/// hull is in the space of `origin`).
+fn rest_bounds(rest: &RestHull, origin: DVec3) -> Aabb {
     let (lo, hi) = rest.positions.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), p| {
-        let p = p.as_vec3();
+        let p = (*p + origin).as_vec3();
         (lo.min(p), hi.max(p))
     });
     if lo.cmple(hi).all() { Aabb::from_min_max(lo, hi) } else { Aabb::from_min_max(Vec3::ZERO, Vec3::ZERO) }

@@ -122,7 +122,8 @@ pub struct SdfRayCast<'w, 's> {
 
 /// What a query needs of one shape.
 struct Posed<'a> {
-    sdf: &'a Sdf,
+    /// The shape's program, rebased where its hull is.
+    program: &'a nlst::sdf::SdfProgram,
     state: &'a HullState,
     hull: Arc<DeformedHull>,
     placement: Placement,
@@ -145,7 +146,7 @@ impl SdfRayCast<'_, '_> {
             }
             let Some(posed) = self.posed(entity, settings.include_hidden) else { continue };
             let target = TraceTarget {
-                sdf: posed.sdf.program(),
+                sdf: posed.program,
                 deformation: &posed.state.deformation,
                 hull: &posed.hull,
                 rest_hull: &posed.hull,
@@ -179,12 +180,12 @@ impl SdfRayCast<'_, '_> {
         }) else {
             return false;
         };
-        let size = posed.sdf.program().size();
+        let size = posed.program.size();
         let inverse = InverseSettings { tolerance: 1e-7 * size, ..InverseSettings::default() };
         let (from, from_rest) = (posed.hull.world[nearest], posed.hull.rest[nearest]);
         let mut evals = 0;
         match invert_along(&*posed.state.deformation, from, from_rest, local, 8, &inverse, &mut evals) {
-            Ok(rest) => posed.sdf.program().distance(rest) < 0.0,
+            Ok(rest) => posed.program.distance(rest) < 0.0,
             Err(_) => false,
         }
     }
@@ -204,7 +205,10 @@ impl SdfRayCast<'_, '_> {
         let sdf = self.sdfs.get(&shape.0)?;
         let hull = self.hulls.of(entity, state)?;
         let affine = transform.affine();
-        let world_from_object = DAffine3::from_cols_array(&affine.to_cols_array().map(f64::from));
-        Some(Posed { sdf, state, hull, placement: Placement { world_from_object } })
+        // A rebased object's hull and stack are in the space of its origin.
+        let world_from_object = DAffine3::from_cols_array(&affine.to_cols_array().map(f64::from))
+            * DAffine3::from_translation(state.origin());
+        let program = state.rebased.as_ref().map_or(sdf.program(), |(_, p)| &**p);
+        Some(Posed { program, state, hull, placement: Placement { world_from_object } })
     }
 }

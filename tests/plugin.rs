@@ -824,6 +824,60 @@ fn an_object_far_from_the_origin_draws_as_the_cpu_places_it() {
 }
 
 #[test]
+fn a_shape_far_out_inside_its_own_sdf_draws_as_the_cpu_traces_it() {
+    // Not a placement: the asset itself holds the shape 5·10⁵ units out, and
+    // its grab effector's centre with it. The plugin traces it rebased (the
+    // program, layers and hull in a space whose origin is the shape's
+    // centre: docs/design.md, "Rebased objects"); the CPU traces the scene as
+    // written, in f64. Every number is one f32 holds exactly. Also a ray cast
+    // (the CPU path through the same rebased state) finds the surface where
+    // the image shows it.
+    const N: u32 = 64;
+    let text = r#"Scene(
+        name: "far_inside_its_sdf",
+        shape: Translate(offset: (400000.0, -300000.0, 200000.0), child: Sphere(radius: 1.0)),
+        deformations: [
+            Kelvinlet((
+                center: (400000.0, -299999.0, 200000.0),
+                radius: 0.6,
+                poisson_ratio: 0.4,
+                brush: Grab(displacement: (0.4375, 0.5, 0.0)),
+            )),
+        ],
+        camera: (eye: (400000.5, -299999.0, 200004.5), target: (400000.125, -299999.75, 200000.0), fov_y_degrees: 45.0),
+    )"#;
+    let scene = nlst::scene::Scene::from_ron(text, "plugin.rs").unwrap();
+    let prepared = scene.clone().prepare().unwrap();
+    let c = &scene.camera;
+    let mut app = headless_app();
+    let shape = spawn_scene(&mut app, &scene, unlit_sdf(Color::srgb(0.0, 1.0, 0.0)));
+    let (_, image) = spawn_camera(&mut app, N, N, c.eye.as_vec3(), c.target.as_vec3(), TextureFormat::Rgba8UnormSrgb);
+    let shot = capture(&mut app, &image, 3);
+    save(&shot, &format!("{}/plugin_far_inside_its_sdf.png", env!("CARGO_TARGET_TMPDIR")));
+    let frame = prepared.render(nlst::trace::Method::Nlst, N);
+    let mask: Vec<bool> = frame.pixels.iter().map(|p| p.outcome == nlst::trace::Outcome::Hit).collect();
+    let wrong = mask_differences(&shot, UVec2::ZERO, N, &mask);
+    let hits = mask.iter().filter(|&&h| h).count();
+    println!("a shape 5e5 out inside its SDF: {wrong} of {} pixels differ from the CPU ({hits} hits)", N * N);
+    assert!(hits > 500);
+    assert!(wrong * 400 <= (N * N) as usize, "{wrong} pixels differ from the CPU");
+
+    // The ray cast through the middle pixel meets the surface the CPU meets.
+    let centre = frame.pixels[(N / 2 * N + N / 2) as usize];
+    assert_eq!(centre.outcome, nlst::trace::Outcome::Hit);
+    let ray = c.ray(N / 2, N / 2, N, N);
+    let mut state: bevy::ecs::system::SystemState<bevy_nlst::ray_cast::SdfRayCast> =
+        bevy::ecs::system::SystemState::new(app.world_mut());
+    let ray3 = Ray3d::new(ray.origin.as_vec3(), Dir3::new(ray.dir.as_vec3()).unwrap());
+    let hit =
+        state.get_mut(app.world_mut()).unwrap().cast_ray(ray3, &bevy_nlst::ray_cast::SdfRayCastSettings::default());
+    let (entity, hit) = hit.expect("the ray cast meets the shape");
+    assert_eq!(entity, shape);
+    println!("ray cast at {} against the CPU's t {}", hit.distance, centre.t);
+    assert!((hit.distance as f64 - centre.t).abs() < 1e-3, "{} against {}", hit.distance, centre.t);
+}
+
+#[test]
 fn a_jittered_projection_moves_sdf_objects_with_the_meshes() {
     // TAA's jitter (`TemporalJitter`) shifts the projection by a subpixel
     // offset: the mirrored mesh and SDF spheres of the lighting test, both

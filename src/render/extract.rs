@@ -86,7 +86,9 @@ pub(crate) fn extract_sdf_objects(
             stack_generation: state.stack_generation,
             gpu: gpu.clone(),
             stack: state.stack.clone(),
-            world_from_object: transform.affine(),
+            // A rebased object's space starts at its origin (docs/design.md,
+            // "Rebased objects"); f32 holds that origin exactly.
+            world_from_object: transform.affine() * Affine3A::from_translation(state.origin().as_vec3()),
             object_size: state.object_size,
             material: material.clone(),
             casts_shadows: !not_caster,

@@ -327,7 +327,9 @@ fn every_layer_moved_with_its_shape_is_the_same_deformation_there() {
         assert!(frobenius(&(k - expected)) <= 1e-9 * frobenius(&expected).max(1.0), "skin with a weight volume at {x}");
     }
     assert!(off_one < 1e-6, "a baked volume's weights sum to one within f32: {off_one}");
-    for (name, d) in layers.iter().map(|(n, l)| (n.as_str(), DeformStack::new(vec![l.clone()]))).chain([("the stack", stack)]) {
+    for (name, d) in
+        layers.iter().map(|(n, l)| (n.as_str(), DeformStack::new(vec![l.clone()]))).chain([("the stack", stack)])
+    {
         let moved = d.moved_by(v);
         for _ in 0..200 {
             let x = DVec3::new(rng.random_range(-1.5..1.5), rng.random_range(-1.5..1.5), rng.random_range(-1.5..1.5));

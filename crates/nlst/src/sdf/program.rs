@@ -231,9 +231,11 @@ impl SdfProgram {
     /// the centre of its bounds where that lies more than the shape's size
     /// away, since f32 coordinates there would lose detail the tracers'
     /// size-relative thresholds resolve (docs/design.md, "Rebased objects").
+    /// The point is one f32 holds exactly, so a placement composed with the
+    /// translation by it in f32 (the plugin's) holds it exactly too.
     pub fn rebase_origin(&self) -> Option<DVec3> {
         let size = self.size();
-        let centre = self.bounds.center();
+        let centre = self.bounds.center().as_vec3().as_dvec3();
         (self.bounds.is_bounded() && centre.is_finite() && centre.length() > size).then_some(centre)
     }
 
