@@ -87,6 +87,13 @@ fn trace_nlst(decided: bool) -> Result {
         // (docs/design.md, "Where lavapipe spends its time"); a refined hit
         // goes round once more for D at its refined point.
         var found = false;
+        // Whether the inner loop ended for a reason of its own: llvmpipe
+        // (lavapipe) ends every loop of a group of 8 invocations, without a
+        // word, once their loops together have run 65,535 iterations (Mesa's
+        // LP_MAX_TGSI_LOOP_ITERATIONS). A pixel whose loop it ends so is
+        // flagged, not drawn where it stopped (docs/design.md, "Where
+        // lavapipe spends its time"). Other devices have no such limit.
+        var left = false;
         loop {
             loop {
                 var q = x;
@@ -225,6 +232,7 @@ fn trace_nlst(decided: bool) -> Result {
                     break;
                 }
                 if (t > seg.t_exit + eps_world) {
+                    left = true;
                     break;
                 }
                 if (r < 3.0 * eps) {
@@ -244,6 +252,9 @@ fn trace_nlst(decided: bool) -> Result {
                 h = max(min(h_carry, r), min(h_min, r));
                 stage = 0u;
                 at = AT_STAGE;
+            }
+            if (!found && !left) {
+                return ended(OUTCOME_BUDGET_EXHAUSTED);
             }
             if (!found) {
                 break;

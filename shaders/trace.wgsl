@@ -337,32 +337,12 @@ fn begin_ray() -> bool {
     return ray_scale > 0.0 && ray_scale < 3.0e38;
 }
 
-// llvmpipe (lavapipe) ends every loop of an invocation group, without a
-// word, once the group's loops together have run 65,535 iterations (Mesa's
-// LP_MAX_TGSI_LOOP_ITERATIONS): a ray traced past that would come back a
-// miss or a hit wherever its loops stopped. After it, a loop runs its body
-// once and stops, so a loop of a count the compiler cannot know (2 here, from
-// the parameters) that runs fewer times says so; the pixel is then flagged as
-// budget-exhausted (docs/design.md, "Where lavapipe spends its time"). Other
-// devices have no such limit.
-fn loops_were_cut() -> bool {
-    let n = min(params.size.x, 1u) + 1u;
-    var runs = 0u;
-    for (var i = 0u; i < n; i++) {
-        // Not an induction variable: the compiler cannot replace it by n.
-        runs = runs * 2u + 1u;
-    }
-    return runs != (1u << n) - 1u;
-}
-
 // Writes the pixel unless an earlier object of the view holds a nearer hit
 // (or this one missed where another was judged).
 fn end_pixel(traced: Result) {
     var result = traced;
     if (unknown_encoding) {
         result = ended(OUTCOME_FAILED);
-    } else if (loops_were_cut()) {
-        result = ended(OUTCOME_BUDGET_EXHAUSTED);
     }
     let i = pixel.y * params.size.x + pixel.x;
     // A miss that passed within a pixel of the surface: a silhouette's fringe.

@@ -103,8 +103,8 @@ fn check(scene: nlst::scene::Scene) -> Result<(), TestCaseError> {
 /// 50 radians across it, whose start points are found by continuation from
 /// exits a thousand units out. On llvmpipe a group of 8 such pixels runs more
 /// loop iterations than the driver allows (65,535, after which it stops every
-/// loop without a word); the tracer detects that and flags the pixels
-/// (`loops_were_cut` in trace.wgsl). Every pixel is flagged or agrees with
+/// loop without a word); NLST's loop notes that it did not end for a
+/// reason of its own and flags the pixel. Every pixel is flagged or agrees with
 /// the CPU: none is a silent miss.
 #[test]
 fn fuzz_gpu_a_trace_past_the_drivers_loop_limit_is_flagged_not_a_silent_miss() {
