@@ -545,21 +545,8 @@ fn gpu_flags_unknown_opcodes_and_deformer_kinds() {
 fn gpu_a_shape_far_out_inside_its_sdf_is_rebased_and_draws_as_the_cpu() {
     use bevy_nlst::nlst::glam::DAffine3;
     use bevy_nlst::nlst::hull::{DeformedHull, RestHull};
-    // Every number exactly representable in f32, so both sides trace one scene.
-    let text = r#"Scene(
-        name: "far_inside_its_sdf",
-        shape: Translate(offset: (400000.0, -300000.0, 200000.0), child: Sphere(radius: 1.0)),
-        deformations: [
-            Kelvinlet((
-                center: (400000.0, -299999.0, 200000.0),
-                radius: 0.6,
-                poisson_ratio: 0.4,
-                brush: Grab(displacement: (0.4375, 0.5, 0.0)),
-            )),
-        ],
-        camera: (eye: (400000.5, -299999.0, 200004.5), target: (400000.125, -299999.75, 200000.0), fov_y_degrees: 45.0),
-    )"#;
-    let scene = Scene::from_ron(text, "gpu_parity.rs").unwrap().prepare().unwrap();
+    let path = format!("{}/assets/tests/far_inside_its_sdf.ron", env!("CARGO_MANIFEST_DIR"));
+    let scene = Scene::load(path).unwrap().prepare().unwrap();
     let cpu = scene.render(Method::Nlst, SIZE);
     let settings = &scene.scene.trace;
     let gpu = Gpu::shared();

@@ -833,20 +833,8 @@ fn a_shape_far_out_inside_its_own_sdf_draws_as_the_cpu_traces_it() {
     // (the CPU path through the same rebased state) finds the surface where
     // the image shows it.
     const N: u32 = 64;
-    let text = r#"Scene(
-        name: "far_inside_its_sdf",
-        shape: Translate(offset: (400000.0, -300000.0, 200000.0), child: Sphere(radius: 1.0)),
-        deformations: [
-            Kelvinlet((
-                center: (400000.0, -299999.0, 200000.0),
-                radius: 0.6,
-                poisson_ratio: 0.4,
-                brush: Grab(displacement: (0.4375, 0.5, 0.0)),
-            )),
-        ],
-        camera: (eye: (400000.5, -299999.0, 200004.5), target: (400000.125, -299999.75, 200000.0), fov_y_degrees: 45.0),
-    )"#;
-    let scene = nlst::scene::Scene::from_ron(text, "plugin.rs").unwrap();
+    let path = format!("{}/assets/tests/far_inside_its_sdf.ron", env!("CARGO_MANIFEST_DIR"));
+    let scene = nlst::scene::Scene::load(path).unwrap();
     let prepared = scene.clone().prepare().unwrap();
     let c = &scene.camera;
     let mut app = headless_app();

@@ -344,8 +344,12 @@ mod tests {
         let p = SdfProgram::compile(&node).unwrap();
         let origin = p.rebase_origin().expect("far from its origin");
         assert!((origin - far).length() < 2.0, "{origin}");
+        assert_eq!(origin.as_vec3().as_dvec3(), origin, "a point f32 holds exactly");
         let r = p.rebased(origin);
-        assert!((r.bounds().center()).length() < 1e-6 && (r.size() - p.size()).abs() < 1e-9);
+        // Its bounds' centre is off zero by at most the rounding of the origin to f32.
+        let rounding = f64::from(f32::EPSILON) * far.length();
+        assert!(r.bounds().center().length() <= rounding, "{}", r.bounds().center());
+        assert!((r.size() - p.size()).abs() < 1e-9);
         for x in [DVec3::ZERO, DVec3::new(0.7, 0.1, -0.3), DVec3::new(-1.0, 2.0, 0.5)] {
             let (a, b) = (p.distance(x + origin), r.distance(x));
             // The rebased constants are f32 roundings of small numbers, not of 4e5.
