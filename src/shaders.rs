@@ -324,9 +324,17 @@ pub fn deformation_motion_shader() -> String {
 /// The hull raster shader for the plugin's pipelines (needs only the
 /// generated definitions; shader def `NLST_RASTER_NEXT` for the second pass).
 pub fn hull_raster_shader_with_directives() -> String {
+    definitions_and(&[("hull_raster", HULL_RASTER)])
+}
+
+/// The generated definitions, then each `(name, source)` module under a
+/// `// ---- name.wgsl ----` header.
+fn definitions_and(modules: &[(&str, &str)]) -> String {
     let mut source = nlst::gpu::wgsl_definitions_all();
-    source.push_str("\n// ---- hull_raster.wgsl ----\n");
-    source.push_str(HULL_RASTER);
+    for (name, module) in modules {
+        source.push_str(&format!("\n// ---- {name}.wgsl ----\n"));
+        source.push_str(module);
+    }
     source
 }
 
@@ -335,18 +343,12 @@ pub const OBJECT_STATS: &str = include_str!("../shaders/object_stats.wgsl");
 
 /// The per-object figures' shader (needs only the generated definitions).
 pub fn object_stats_shader() -> String {
-    let mut source = nlst::gpu::wgsl_definitions_all();
-    source.push_str("\n// ---- object_stats.wgsl ----\n");
-    source.push_str(OBJECT_STATS);
-    source
+    definitions_and(&[("object_stats", OBJECT_STATS)])
 }
 
 /// The covered-pixel list shader (needs only the generated definitions).
 pub fn raster_list_shader() -> String {
-    let mut source = nlst::gpu::wgsl_definitions_all();
-    source.push_str("\n// ---- raster_list.wgsl ----\n");
-    source.push_str(RASTER_LIST);
-    source
+    definitions_and(&[("raster_list", RASTER_LIST)])
 }
 
 /// The hull raster shader in plain WGSL, for the entries pass or (`next`) the
@@ -362,22 +364,14 @@ pub const RECTS: &str = include_str!("../shaders/rects.wgsl");
 
 /// The screen-rectangle shader (needs only the generated definitions).
 pub fn rects_shader() -> String {
-    let mut source = nlst::gpu::wgsl_definitions_all();
-    source.push_str("\n// ---- rects.wgsl ----\n");
-    source.push_str(RECTS);
-    source
+    definitions_and(&[("rects", RECTS)])
 }
 
 /// The composite's own part in plain WGSL (for naga: no fragment entry
 /// point, which is Bevy's lighting): the generated definitions,
 /// `view_ray.wgsl`, then `composite.wgsl`.
 pub fn composite_shader() -> String {
-    let mut source = nlst::gpu::wgsl_definitions_all();
-    source.push_str("\n// ---- view_ray.wgsl ----\n");
-    source.push_str(VIEW_RAY);
-    source.push_str("\n// ---- composite.wgsl ----\n");
-    source.push_str(COMPOSITE);
-    source
+    definitions_and(&[("view_ray", VIEW_RAY), ("composite", COMPOSITE)])
 }
 
 /// The composite shader for the plugin's pipelines: `composite_lighting.wgsl`
@@ -396,10 +390,5 @@ pub fn composite_shader_with_lighting() -> String {
 /// The shadow depth shader: the generated definitions, `view_ray.wgsl`, then
 /// `shadow_depth.wgsl`.
 pub fn shadow_depth_shader() -> String {
-    let mut source = nlst::gpu::wgsl_definitions_all();
-    source.push_str("\n// ---- view_ray.wgsl ----\n");
-    source.push_str(VIEW_RAY);
-    source.push_str("\n// ---- shadow_depth.wgsl ----\n");
-    source.push_str(SHADOW_DEPTH);
-    source
+    definitions_and(&[("view_ray", VIEW_RAY), ("shadow_depth", SHADOW_DEPTH)])
 }

@@ -247,17 +247,14 @@ impl NlstPipelines {
     pub fn deformation_motion<'a>(&mut self, pipeline_cache: &'a PipelineCache) -> Option<&'a ComputePipeline> {
         let layout = vec![self.deformation_motion_object_layout.clone(), self.trace_layout.clone()];
         let shader = self.deformation_motion_shader.clone();
-        let id = *self.deformation_motion.get_or_insert_with(|| {
-            pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
-                label: Some("nlst_deformation_motion".into()),
-                layout,
-                shader,
-                shader_defs: vec![crate::shaders::LAYERS_PREVIOUS_DEF.into()],
-                entry_point: Some("previous_points".into()),
-                ..default()
-            })
-        });
-        pipeline_cache.get_compute_pipeline(id)
+        queued_once(&mut self.deformation_motion, pipeline_cache, || ComputePipelineDescriptor {
+            label: Some("nlst_deformation_motion".into()),
+            layout,
+            shader,
+            shader_defs: vec![crate::shaders::LAYERS_PREVIOUS_DEF.into()],
+            entry_point: Some("previous_points".into()),
+            ..default()
+        })
     }
 
     /// The per-object figures' pipeline, queued on first use; `None` until
@@ -265,16 +262,13 @@ impl NlstPipelines {
     pub fn object_stats<'a>(&mut self, pipeline_cache: &'a PipelineCache) -> Option<&'a ComputePipeline> {
         let layout = vec![self.object_stats_layout.clone(), self.trace_layout.clone()];
         let shader = self.object_stats_shader.clone();
-        let id = *self.object_stats.get_or_insert_with(|| {
-            pipeline_cache.queue_compute_pipeline(ComputePipelineDescriptor {
-                label: Some("nlst_object_stats".into()),
-                layout,
-                shader,
-                entry_point: Some("count_object_pixels".into()),
-                ..default()
-            })
-        });
-        pipeline_cache.get_compute_pipeline(id)
+        queued_once(&mut self.object_stats, pipeline_cache, || ComputePipelineDescriptor {
+            label: Some("nlst_object_stats".into()),
+            layout,
+            shader,
+            entry_point: Some("count_object_pixels".into()),
+            ..default()
+        })
     }
 
     /// The per-object figures' pipeline once queued.
@@ -721,4 +715,15 @@ impl SpecializedRenderPipeline for NlstPipelines {
             ..default()
         }
     }
+}
+
+/// The pipeline `slot` holds, queued from `descriptor` on first use; `None`
+/// until it has compiled.
+fn queued_once<'a>(
+    slot: &mut Option<CachedComputePipelineId>,
+    pipeline_cache: &'a PipelineCache,
+    descriptor: impl FnOnce() -> ComputePipelineDescriptor,
+) -> Option<&'a ComputePipeline> {
+    let id = *slot.get_or_insert_with(|| pipeline_cache.queue_compute_pipeline(descriptor()));
+    pipeline_cache.get_compute_pipeline(id)
 }
