@@ -1,11 +1,11 @@
 // The deformed hull rasterised from the view, for NLST's start points
-// (docs/design.md, "Start points"). Three passes of one vertex shader: the
+// (docs/design.md, "Start points"). Two passes of one vertex shader: the
 // entries (triangles a ray from the eye meets from outside), keeping the
 // nearest fragment per pixel; then (shader def `NLST_RASTER_NEXT`) the exits
 // and the entries behind the first pass's nearest, so what wins there is the
-// nearest exit unless an entry comes before it (RASTER_ENTRY_BIT); then the
-// entries behind the first pass's nearest again, with no depth test, which
-// shows whether anything follows the first segment. Written are triangle
+// nearest exit unless an entry comes before it (RASTER_ENTRY_BIT); each entry
+// behind the nearest also marks its pixel, won or not, which shows whether
+// anything follows the first segment. Written are triangle
 // indices plus one (0: none), never positions: the tracer
 // (raster_starts.wgsl) recomputes each crossing with the BVH walk's own
 // ray/triangle test, so a rasterised start is the walked one to the bit.
@@ -14,8 +14,13 @@
 @group(0) @binding(1) var<uniform> object_layout: GpuLayout;
 @group(0) @binding(2) var<storage, read> deformed: array<vec4<f32>>;
 @group(1) @binding(0) var<uniform> params: TraceParams;
-// The entries pass's depth (the second and third passes).
+// The entries pass's depth (the second pass).
 @group(2) @binding(0) var nearest_entry_depth: texture_depth_2d;
+// Per pixel (row-major over the images): an entry lies behind the nearest
+// (cleared before the second pass). Written by every such fragment, whether
+// or not it wins the depth test: a shader with side effects runs before the
+// depth test unless it asks for early tests.
+@group(2) @binding(1) var<storage, read_write> raster_behind: array<atomic<u32>>;
 
 struct RasterVertex {
     @invariant @builtin(position) position: vec4<f32>,
@@ -69,15 +74,16 @@ fn raster_triangle(v: RasterVertex) -> @location(0) u32 {
 
 // The second pass: exits, and entries strictly behind the nearest one
 // (reverse Z: smaller depth is farther); the nearest of them wins the depth
-// test. Also the third pass (entries only, no depth test): any entry behind
-// the nearest.
+// test, and each such entry marks its pixel in `raster_behind`.
 @fragment
 fn raster_behind_nearest(v: RasterVertex) -> @location(0) u32 {
     if ((v.triangle & RASTER_ENTRY_BIT) != 0u) {
-        let nearest = textureLoad(nearest_entry_depth, vec2<i32>(v.position.xy), 0);
+        let at = vec2<u32>(v.position.xy);
+        let nearest = textureLoad(nearest_entry_depth, vec2<i32>(at), 0);
         if (v.position.z >= nearest) {
             discard;
         }
+        atomicStore(&raster_behind[at.y * textureDimensions(nearest_entry_depth).x + at.x], 1u);
     }
     return v.triangle;
 }

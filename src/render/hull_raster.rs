@@ -2,8 +2,8 @@
 //! (`hull_raster.wgsl`, docs/design.md "Start points"): per deformed object
 //! in a perspective view, two depth-tested passes of its triangles write, per
 //! pixel, the triangle of the nearest entry, and the nearest of the exits and
-//! the entries behind it, and a third marks where any entry lies behind the
-//! nearest; the tracer (`raster_starts.wgsl`, its bind group 2) takes its
+//! the entries behind it, the second also marking where any entry lies
+//! behind the nearest; the tracer (`raster_starts.wgsl`, its bind group 2) takes its
 //! first segment from them instead of walking the BVH. Then
 //! (`raster_list.wgsl`) the pixels they cover are listed in two lists: those
 //! whose whole ray the raster decides go to the tracer without the walk
@@ -28,7 +28,8 @@ pub(crate) struct HullRasterPipelines {
     pub object_layout: BindGroupLayoutDescriptor,
     /// Per view: the objects' trace parameters (dynamic offset).
     pub params_layout: BindGroupLayoutDescriptor,
-    /// Per view: the entries pass's depth, read by the later passes.
+    /// Per view: the entries pass's depth, read by the second pass, and the
+    /// marks it writes of entries behind the nearest.
     pub behind_layout: BindGroupLayoutDescriptor,
     /// Per view: two triangle images and the covered-pixel lists, the
     /// tracer's bind group 2.
@@ -38,7 +39,6 @@ pub(crate) struct HullRasterPipelines {
     pub list_layout: BindGroupLayoutDescriptor,
     entries: CachedRenderPipelineId,
     next: CachedRenderPipelineId,
-    behind: CachedRenderPipelineId,
     list_covered: CachedComputePipelineId,
     list_dispatch: CachedComputePipelineId,
 }
@@ -69,7 +69,10 @@ impl HullRasterPipelines {
         );
         let behind_layout = BindGroupLayoutDescriptor::new(
             "nlst_raster_behind_layout",
-            &BindGroupLayoutEntries::single(ShaderStages::FRAGMENT, texture_depth_2d()),
+            &BindGroupLayoutEntries::sequential(
+                ShaderStages::FRAGMENT,
+                (texture_depth_2d(), storage_buffer_sized(false, None)),
+            ),
         );
         let uint = || texture_2d(TextureSampleType::Uint);
         let starts_layout = BindGroupLayoutDescriptor::new(
@@ -83,7 +86,13 @@ impl HullRasterPipelines {
             "nlst_raster_list_layout",
             &BindGroupLayoutEntries::sequential(
                 ShaderStages::COMPUTE,
-                (uint(), uint(), uint(), storage_buffer_sized(false, None), storage_buffer_sized(false, None)),
+                (
+                    uint(),
+                    uint(),
+                    storage_buffer_read_only_sized(false, None),
+                    storage_buffer_sized(false, None),
+                    storage_buffer_sized(false, None),
+                ),
             ),
         );
         let list_pipeline = |label: &'static str, entry: &'static str| {
@@ -95,12 +104,11 @@ impl HullRasterPipelines {
                 ..default()
             })
         };
-        // `pass`: 0 the entries, 1 the nearest exit or entry behind them, 2
-        // any entry behind them (the first pass's vertices, no depth test).
-        let pipeline = |label: &'static str, pass: u32, fragment: &'static str| {
-            let next = pass == 1;
+        // `next`: the second pass (the nearest exit or entry behind the
+        // entries), else the entries.
+        let pipeline = |label: &'static str, next: bool, fragment: &'static str| {
             let mut layout = vec![object_layout.clone(), params_layout.clone()];
-            if pass > 0 {
+            if next {
                 layout.push(behind_layout.clone());
             }
             let shader_defs: Vec<bevy::shader::ShaderDefVal> =
@@ -125,7 +133,7 @@ impl HullRasterPipelines {
                     })],
                 }),
                 // Reverse Z: the nearest crossing has the greatest depth.
-                depth_stencil: (pass < 2).then(|| DepthStencilState {
+                depth_stencil: Some(DepthStencilState {
                     format: DEPTH_FORMAT,
                     depth_write_enabled: Some(true),
                     depth_compare: Some(CompareFunction::Greater),
@@ -136,9 +144,8 @@ impl HullRasterPipelines {
             })
         };
         HullRasterPipelines {
-            entries: pipeline("nlst_raster_entries", 0, "raster_triangle"),
-            next: pipeline("nlst_raster_next", 1, "raster_behind_nearest"),
-            behind: pipeline("nlst_raster_behind", 2, "raster_behind_nearest"),
+            entries: pipeline("nlst_raster_entries", false, "raster_triangle"),
+            next: pipeline("nlst_raster_next", true, "raster_behind_nearest"),
             list_covered: list_pipeline("nlst_raster_list_covered", "list_covered_pixels"),
             list_dispatch: list_pipeline("nlst_raster_list_dispatch", "list_dispatch"),
             list_layout,
@@ -149,14 +156,10 @@ impl HullRasterPipelines {
         }
     }
 
-    /// The three passes' pipelines and the lists' two, once compiled.
+    /// The two passes' pipelines and the lists' two, once compiled.
     pub fn ready<'a>(&self, pipeline_cache: &'a PipelineCache) -> Option<RasterPipelines<'a>> {
         Some(RasterPipelines {
-            passes: [
-                pipeline_cache.get_render_pipeline(self.entries)?,
-                pipeline_cache.get_render_pipeline(self.next)?,
-                pipeline_cache.get_render_pipeline(self.behind)?,
-            ],
+            passes: [pipeline_cache.get_render_pipeline(self.entries)?, pipeline_cache.get_render_pipeline(self.next)?],
             list: [
                 pipeline_cache.get_compute_pipeline(self.list_covered)?,
                 pipeline_cache.get_compute_pipeline(self.list_dispatch)?,
@@ -165,21 +168,22 @@ impl HullRasterPipelines {
     }
 }
 
-/// The compiled pipelines: the three passes, then listing the covered pixels
+/// The compiled pipelines: the two passes, then listing the covered pixels
 /// and writing the tracers' dispatches over them.
 #[derive(Clone, Copy)]
 pub(crate) struct RasterPipelines<'a> {
-    passes: [&'a RenderPipeline; 3],
+    passes: [&'a RenderPipeline; 2],
     list: [&'a ComputePipeline; 2],
 }
 
-/// A view's images: a triangle per pixel for each pass, and the two depth
-/// buffers (the entries pass's is read by the later ones).
+/// A view's images: a triangle per pixel for each pass, the two depth
+/// buffers (the entries pass's is read by the second), and the second's
+/// per-pixel marks of entries behind the nearest.
 #[derive(Clone)]
 pub(crate) struct RasterTargets {
     entry: TextureView,
     next: TextureView,
-    behind: TextureView,
+    behind: Buffer,
     entry_depth: TextureView,
     depth: TextureView,
     /// The covered pixels: the two lists' counts, then each list's slots
@@ -214,7 +218,12 @@ impl RasterTargets {
         RasterTargets {
             entry: image("nlst_raster_entry", TRIANGLE_FORMAT),
             next: image("nlst_raster_next", TRIANGLE_FORMAT),
-            behind: image("nlst_raster_behind", TRIANGLE_FORMAT),
+            behind: device.create_buffer(&BufferDescriptor {
+                label: Some("nlst_raster_behind"),
+                size: 4 * size.x as u64 * size.y as u64,
+                usage: BufferUsages::STORAGE | BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }),
             entry_depth: image("nlst_raster_entry_depth", DEPTH_FORMAT),
             depth: image("nlst_raster_depth", DEPTH_FORMAT),
             list: device.create_buffer(&BufferDescriptor {
@@ -255,16 +264,20 @@ impl RasterTargets {
             &BindGroupEntries::sequential((
                 &self.entry,
                 &self.next,
-                &self.behind,
+                self.behind.as_entire_binding(),
                 self.list.as_entire_binding(),
                 self.list_args.as_entire_binding(),
             )),
         )
     }
 
-    /// The later passes' bind group.
+    /// The second pass's bind group.
     pub fn behind_bind_group(&self, device: &RenderDevice, layout: &BindGroupLayout) -> BindGroup {
-        device.create_bind_group("nlst_raster_behind", layout, &BindGroupEntries::single(&self.entry_depth))
+        device.create_bind_group(
+            "nlst_raster_behind",
+            layout,
+            &BindGroupEntries::sequential((&self.entry_depth, self.behind.as_entire_binding())),
+        )
     }
 }
 
@@ -286,7 +299,7 @@ pub(crate) struct RasterView {
 /// Where the walk list's dispatch is in [`RasterTargets::list_args`].
 pub(crate) const WALK_ARGS: u64 = 12;
 
-/// The three passes for view entry `k` (parameters at `k·512`), then the
+/// The two passes for view entry `k` (parameters at `k·512`), then the
 /// lists of the pixels they cover in its rectangle (dispatched over
 /// `rect_args` at `12·k`, the tracer's group 1 `trace_view`) and the
 /// tracers' dispatches over them (`targets.list_args`).
@@ -302,8 +315,9 @@ pub(crate) fn encode(
     k: usize,
 ) {
     let offset = [k as u32 * TRACE_PARAMS_BYTES as u32];
-    let passes =
-        [(&targets.entry, Some(&targets.entry_depth)), (&targets.next, Some(&targets.depth)), (&targets.behind, None)];
+    // The second pass's marks, cleared as the passes clear their images.
+    encoder.clear_buffer(&targets.behind, 0, None);
+    let passes = [(&targets.entry, &targets.entry_depth), (&targets.next, &targets.depth)];
     for (pass_index, (color, depth)) in passes.into_iter().enumerate() {
         let mut pass = encoder.begin_render_pass(&RenderPassDescriptor {
             label: Some("nlst_hull_raster"),
@@ -313,8 +327,8 @@ pub(crate) fn encode(
                 resolve_target: None,
                 ops: Operations { load: LoadOp::Clear(default()), store: StoreOp::Store },
             })],
-            depth_stencil_attachment: depth.map(|view| RenderPassDepthStencilAttachment {
-                view,
+            depth_stencil_attachment: Some(RenderPassDepthStencilAttachment {
+                view: depth,
                 depth_ops: Some(Operations { load: LoadOp::Clear(0.0), store: StoreOp::Store }),
                 stencil_ops: None,
             }),

@@ -1,9 +1,9 @@
 //! The deformed hull rasterised for NLST's start points (`hull_raster.wgsl`),
-//! in plain wgpu as the plugin's render pass runs it: the three passes, the
+//! in plain wgpu as the plugin's render pass runs it: the two passes, the
 //! per-pixel triangle images the tracer reads (its bind group 2) and the
 //! lists of covered pixels the tracers are dispatched over.
 
-/// The pipelines of the three passes and the list, and their layouts.
+/// The pipelines of the two passes and the list, and their layouts.
 pub struct HullRaster {
     object_layout: wgpu::BindGroupLayout,
     params_layout: wgpu::BindGroupLayout,
@@ -12,7 +12,6 @@ pub struct HullRaster {
     pub starts_layout: wgpu::BindGroupLayout,
     entries: wgpu::RenderPipeline,
     next: wgpu::RenderPipeline,
-    behind: wgpu::RenderPipeline,
     /// The covered-pixel list (`raster_list.wgsl`) and its layouts.
     list_layout: wgpu::BindGroupLayout,
     list_covered: wgpu::ComputePipeline,
@@ -20,11 +19,14 @@ pub struct HullRaster {
 }
 
 /// A view's images: the triangle per pixel of each pass, and two depth buffers
-/// (the entries pass's is read by the later passes).
+/// (the entries pass's is read by the second), and the second's per-pixel
+/// marks of entries behind the nearest.
 pub struct RasterTargets {
     entry: wgpu::TextureView,
     next: wgpu::TextureView,
-    behind: wgpu::TextureView,
+    behind: wgpu::Buffer,
+    /// The second pass's group 2: the entries pass's depth and `behind`.
+    peel: wgpu::BindGroup,
     entry_depth: wgpu::TextureView,
     depth: wgpu::TextureView,
     size: [u32; 2],
@@ -64,7 +66,9 @@ impl HullRaster {
         let object_layout =
             layout(&[entry(0, vertex, storage(true)), entry(1, vertex, uniform()), entry(2, vertex, storage(true))]);
         let params_layout = layout(&[entry(0, vertex, uniform())]);
-        let peel_layout = layout(&[entry(0, wgpu::ShaderStages::FRAGMENT, texture(wgpu::TextureSampleType::Depth))]);
+        let fragment = wgpu::ShaderStages::FRAGMENT;
+        let peel_layout =
+            layout(&[entry(0, fragment, texture(wgpu::TextureSampleType::Depth)), entry(1, fragment, storage(false))]);
         let uint = texture(wgpu::TextureSampleType::Uint);
         let compute = wgpu::ShaderStages::COMPUTE;
         let starts_layout =
@@ -72,7 +76,7 @@ impl HullRaster {
         let list_layout = layout(&[
             entry(0, compute, uint),
             entry(1, compute, uint),
-            entry(2, compute, uint),
+            entry(2, compute, storage(true)),
             entry(3, compute, storage(false)),
             entry(4, compute, storage(false)),
         ]);
@@ -102,8 +106,8 @@ impl HullRaster {
                 source: wgpu::ShaderSource::Wgsl(bevy_nlst::shaders::hull_raster_shader(next).into()),
             })
         });
-        // `depth`: keep the nearest fragment (the third pass keeps any).
-        let pipeline = |next: bool, fragment: &str, groups: &[Option<&wgpu::BindGroupLayout>], depth: bool| {
+        // Each pass keeps the nearest fragment.
+        let pipeline = |next: bool, fragment: &str, groups: &[Option<&wgpu::BindGroupLayout>]| {
             let module = &modules[next as usize];
             let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
                 label: None,
@@ -120,7 +124,7 @@ impl HullRaster {
                     buffers: &[],
                 },
                 primitive: wgpu::PrimitiveState::default(),
-                depth_stencil: depth.then(|| wgpu::DepthStencilState {
+                depth_stencil: Some(wgpu::DepthStencilState {
                     format: DEPTH_FORMAT,
                     depth_write_enabled: Some(true),
                     depth_compare: Some(wgpu::CompareFunction::Greater),
@@ -142,11 +146,9 @@ impl HullRaster {
                 cache: None,
             })
         };
-        let entries = pipeline(false, "raster_triangle", &[Some(&object_layout), Some(&params_layout)], true);
+        let entries = pipeline(false, "raster_triangle", &[Some(&object_layout), Some(&params_layout)]);
         let groups = [Some(&object_layout), Some(&params_layout), Some(&peel_layout)];
-        let next = pipeline(true, "raster_behind_nearest", &groups, true);
-        // The entries pass's vertices, the second pass's fragments.
-        let behind = pipeline(false, "raster_behind_nearest", &groups, false);
+        let next = pipeline(true, "raster_behind_nearest", &groups);
         HullRaster {
             object_layout,
             params_layout,
@@ -154,7 +156,6 @@ impl HullRaster {
             starts_layout,
             entries,
             next,
-            behind,
             list_layout,
             list_covered,
             list_dispatch,
@@ -177,7 +178,7 @@ impl HullRaster {
                 })
                 .create_view(&Default::default())
         };
-        let (entry, next, behind) = (image(TRIANGLE_FORMAT), image(TRIANGLE_FORMAT), image(TRIANGLE_FORMAT));
+        let (entry, next) = (image(TRIANGLE_FORMAT), image(TRIANGLE_FORMAT));
         let buffer = |size: u64, usage: wgpu::BufferUsages| {
             device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("raster list"),
@@ -191,6 +192,19 @@ impl HullRaster {
             wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
         );
         let list_args = buffer(24, wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::INDIRECT);
+        let behind = buffer(
+            4 * size[0].max(1) as u64 * size[1].max(1) as u64,
+            wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+        );
+        let entry_depth = image(DEPTH_FORMAT);
+        let peel = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("raster peel"),
+            layout: &self.peel_layout,
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: wgpu::BindingResource::TextureView(&entry_depth) },
+                wgpu::BindGroupEntry { binding: 1, resource: behind.as_entire_binding() },
+            ],
+        });
         let view = wgpu::BindingResource::TextureView;
         let list_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("raster list"),
@@ -198,7 +212,7 @@ impl HullRaster {
             entries: &[
                 wgpu::BindGroupEntry { binding: 0, resource: view(&entry) },
                 wgpu::BindGroupEntry { binding: 1, resource: view(&next) },
-                wgpu::BindGroupEntry { binding: 2, resource: view(&behind) },
+                wgpu::BindGroupEntry { binding: 2, resource: behind.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: 3, resource: list.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: 4, resource: list_args.as_entire_binding() },
             ],
@@ -216,7 +230,8 @@ impl HullRaster {
             entry,
             next,
             behind,
-            entry_depth: image(DEPTH_FORMAT),
+            peel,
+            entry_depth,
             depth: image(DEPTH_FORMAT),
             size,
             list,
@@ -226,7 +241,7 @@ impl HullRaster {
         }
     }
 
-    /// The three passes for one object: its buffers `words`, `layout` (the
+    /// The two passes for one object: its buffers `words`, `layout` (the
     /// uniform) and `deformed`, its `params` uniform, `triangles` of them;
     /// then the lists of the pixels they cover in its rectangle and the
     /// tracers' dispatches over them (`targets.list_args`), with the
@@ -243,6 +258,7 @@ impl HullRaster {
         params: &wgpu::Buffer,
         trace_view: &wgpu::BindGroup,
         triangles: u32,
+        rect_extent: [u32; 2],
     ) {
         let group = |layout: &wgpu::BindGroupLayout, entries: &[wgpu::BindingResource]| {
             let entries: Vec<wgpu::BindGroupEntry> = entries
@@ -257,12 +273,10 @@ impl HullRaster {
             &[words.as_entire_binding(), layout.as_entire_binding(), deformed.as_entire_binding()],
         );
         let view = group(&self.params_layout, &[params.as_entire_binding()]);
-        let peel = group(&self.peel_layout, &[wgpu::BindingResource::TextureView(&targets.entry_depth)]);
-        let passes = [
-            (&self.entries, &targets.entry, Some(&targets.entry_depth)),
-            (&self.next, &targets.next, Some(&targets.depth)),
-            (&self.behind, &targets.behind, None),
-        ];
+        // The second pass's marks, cleared as the passes clear their images.
+        encoder.clear_buffer(&targets.behind, 0, None);
+        let passes =
+            [(&self.entries, &targets.entry, &targets.entry_depth), (&self.next, &targets.next, &targets.depth)];
         for (k, (pipeline, color, depth)) in passes.into_iter().enumerate() {
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("hull raster"),
@@ -275,8 +289,8 @@ impl HullRaster {
                         store: wgpu::StoreOp::Store,
                     },
                 })],
-                depth_stencil_attachment: depth.map(|view| wgpu::RenderPassDepthStencilAttachment {
-                    view,
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: depth,
                     depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(0.0), store: wgpu::StoreOp::Store }),
                     stencil_ops: None,
                 }),
@@ -288,7 +302,7 @@ impl HullRaster {
             pass.set_bind_group(0, &object, &[]);
             pass.set_bind_group(1, &view, &[]);
             if k > 0 {
-                pass.set_bind_group(2, &peel, &[]);
+                pass.set_bind_group(2, &targets.peel, &[]);
             }
             pass.draw(0..3 * triangles, 0..1);
         }
@@ -297,9 +311,8 @@ impl HullRaster {
         pass.set_bind_group(0, &targets.list_group, &[]);
         pass.set_bind_group(1, trace_view, &[]);
         pass.set_pipeline(&self.list_covered);
-        // The harness traces the whole image as one rectangle.
-        let size = targets.size;
-        pass.dispatch_workgroups(size[0].div_ceil(8), size[1].div_ceil(8), 1);
+        // Over the traced rectangle (the whole image, or the object's).
+        pass.dispatch_workgroups(rect_extent[0].div_ceil(8), rect_extent[1].div_ceil(8), 1);
         drop(pass);
         self.write_dispatch(encoder, targets, trace_view);
     }
