@@ -288,11 +288,32 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
         // lacks, its program and stack written out (and the interpreter it
         // draws with while that compiles).
         let kinds = object.tracer_key();
-        let tracer = gpu::Gpu::with_trace_shader(shaders::specialised_trace_shader_for(&object).expect("valid"));
+        // Over the object's screen rectangle, as the plugin dispatches it.
+        let mut tracer = gpu::Gpu::with_trace_shader(shaders::specialised_trace_shader_for(&object).expect("valid"));
+        tracer.in_screen_rect = true;
         let ours = tracer.time_trace(&object, &params, repeats);
         // The work behind the time: evaluations per pixel the object hits.
-        let pixels = tracer.trace(&object, &params);
+        let (pixels, hull) = tracer.trace_with_hull(&object, &params);
         let hits: Vec<_> = pixels.iter().filter(|p| p.outcome == nlst::trace::Outcome::Hit as u32).collect();
+        // The rectangle (from the deformed hull's root box) leaves out no
+        // pixel the whole image draws: outside it, only plain misses.
+        let root = object.layout.hull_vertex_count as usize;
+        let [x, y, w, h] =
+            gpu::screen_rect(&params, [0, 1, 2].map(|k| hull[root][k]), [0, 1, 2].map(|k| hull[root + 1][k]));
+        tracer.in_screen_rect = false;
+        let whole = tracer.trace(&object, &params);
+        tracer.in_screen_rect = true;
+        let outside = whole
+            .iter()
+            .enumerate()
+            .filter(|&(i, p)| {
+                let (px, py) = (i as u32 % size, i as u32 / size);
+                let inside = px >= x && px < x + w && py >= y && py < y + h;
+                !inside && (p.outcome != nlst::trace::Outcome::Miss as u32 || p.fringe)
+            })
+            .count();
+        assert_eq!(outside, 0, "{case}: {outside} pixels drawn outside the screen rectangle {:?}", [x, y, w, h]);
+        println!("  {case}: traced over its screen rectangle {w}x{h} at ({x}, {y}), as the plugin does");
         let per_hit =
             |f: fn(&gpu::GpuPixel) -> u32| hits.iter().map(|p| f(p) as f64).sum::<f64>() / hits.len().max(1) as f64;
         let (jacobians, sdfs, steps) = (per_hit(|p| p.jac_evals), per_hit(|p| p.sdf_evals), per_hit(|p| p.steps));
@@ -311,7 +332,8 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
             "  {case}: {} hit pixels, per hit pixel {steps:.1} sphere steps, {jacobians:.1} evaluations of D and J, {sdfs:.1} of the SDF; {forced} pixels with forced substeps",
             hits.len()
         );
-        let interpreter = gpu::Gpu::with_trace_shader(shaders::trace_shader_for_kinds(kinds));
+        let mut interpreter = gpu::Gpu::with_trace_shader(shaders::trace_shader_for_kinds(kinds));
+        interpreter.in_screen_rect = true;
         let interpreted = interpreter.time_trace(&object, &params, repeats);
         let constants = [
             ("shape", shape),

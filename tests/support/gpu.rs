@@ -35,6 +35,10 @@ pub struct Gpu {
     /// NLST's first segments from the rasterised hull in perspective views
     /// (as the plugin traces them); false: from the BVH walk alone.
     pub raster_starts: bool,
+    /// Trace (and list the raster's pixels) over the object's screen
+    /// rectangle from its deformed bounds, as the plugin does (`rects.wgsl`,
+    /// mirrored by [`screen_rect`]); false: over the whole image.
+    pub in_screen_rect: bool,
 }
 
 /// What the shader wrote for one pixel.
@@ -138,6 +142,7 @@ impl Gpu {
             refit_nodes,
             raster,
             raster_starts: true,
+            in_screen_rect: false,
         }
     }
 
@@ -228,8 +233,50 @@ impl Gpu {
         params.raster_starts = rasterised as u32;
         let params = &params;
         let uniforms = self.buffer(&u32_bytes(&params.to_words()), uniform);
-        // The whole image is one rectangle (the plugin's come from rects.wgsl).
-        let rect = self.buffer(&u32_bytes(&[0, 0, params.size[0], params.size[1]]), storage);
+        let mut encoder = self.device.create_command_encoder(&Default::default());
+        let g0_update = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: None,
+            layout: &self.object_layout,
+            entries: &[&words, &floats, &layout, &deformed, &layer_uniform]
+                .iter()
+                .enumerate()
+                .map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() })
+                .collect::<Vec<_>>(),
+        });
+        for (update, count) in [
+            (&self.deform_vertices[object.layers_in_uniform() as usize], object.layout.hull_vertex_count),
+            (&self.refit_chunks, object.refit_chunks()),
+            (&self.refit_nodes, object.layout.bvh_node_count),
+        ] {
+            let mut pass = encoder.begin_compute_pass(&Default::default());
+            pass.set_pipeline(update);
+            pass.set_bind_group(0, &g0_update, &[]);
+            pass.dispatch_workgroups(count.div_ceil(64).max(1), 1, 1);
+        }
+        // The whole image is one rectangle, or the object's screen rectangle
+        // from the bounds the GPU just deformed (the BVH's root box).
+        let mut rect_words = [0, 0, params.size[0], params.size[1]];
+        if self.in_screen_rect {
+            let root = 16 * object.layout.hull_vertex_count as u64;
+            let bounds = self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("bounds read"),
+                size: 32,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            encoder.copy_buffer_to_buffer(&deformed, root, &bounds, 0, 32);
+            self.queue.submit([encoder.finish()]);
+            bounds.map_async(wgpu::MapMode::Read, .., |r| r.expect("map"));
+            self.device.poll(wgpu::PollType::wait_indefinitely()).expect("poll");
+            let f: Vec<f32> = bounds
+                .get_mapped_range(..)
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
+            rect_words = screen_rect(params, [f[0], f[1], f[2]], [f[4], f[5], f[6]]);
+            encoder = self.device.create_command_encoder(&Default::default());
+        }
+        let rect = self.buffer(&u32_bytes(&rect_words), storage);
         let out_usage = storage | wgpu::BufferUsages::COPY_SRC;
         let make = |label, size: u64| {
             self.device.create_buffer(&wgpu::BufferDescriptor {
@@ -261,19 +308,8 @@ impl Gpu {
                 .collect();
             self.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout, entries: &entries })
         };
-        let g0 = group(&self.object_layout, &[&words, &floats, &layout, &deformed, &layer_uniform]);
+        let g0 = g0_update;
         let g1 = group(&self.view_layout, &[&uniforms, &hit, &info, &owner, &rect, &rest]);
-        let mut encoder = self.device.create_command_encoder(&Default::default());
-        for (update, count) in [
-            (&self.deform_vertices[object.layers_in_uniform() as usize], object.layout.hull_vertex_count),
-            (&self.refit_chunks, object.refit_chunks()),
-            (&self.refit_nodes, object.layout.bvh_node_count),
-        ] {
-            let mut pass = encoder.begin_compute_pass(&Default::default());
-            pass.set_pipeline(update);
-            pass.set_bind_group(0, &g0, &[]);
-            pass.dispatch_workgroups(count.div_ceil(64).max(1), 1, 1);
-        }
         let targets = self.raster.targets(&self.device, params.size);
         let trace_pass = |encoder: &mut wgpu::CommandEncoder| {
             if rasterised {
@@ -288,6 +324,7 @@ impl Gpu {
                     &uniforms,
                     &g1,
                     triangles,
+                    [rect_words[2], rect_words[3]],
                 );
             }
             // Over the rectangle, or (`Some(offset)`) over a list's indirect dispatch.
@@ -299,7 +336,7 @@ impl Gpu {
                 pass.set_bind_group(2, &targets.starts, &[]);
                 match list {
                     Some(offset) => pass.dispatch_workgroups_indirect(&targets.list_args, offset),
-                    None => pass.dispatch_workgroups(params.size[0].div_ceil(8), params.size[1].div_ceil(8), 1),
+                    None => pass.dispatch_workgroups(rect_words[2].div_ceil(8), rect_words[3].div_ceil(8), 1),
                 }
             };
             if rasterised {
@@ -407,6 +444,47 @@ impl Gpu {
             .collect();
         bevy_nlst::nlst::bench::median(times[1..].to_vec())
     }
+}
+
+/// An object's screen rectangle (origin.xy, extent.xy) from its bounds in
+/// object space, as the plugin's `rects.wgsl` computes it: the eight corners
+/// projected; a box reaching behind the camera covers the view; an empty box
+/// or rectangle is `[0; 4]`. The corners reach clip space as
+/// `hull_raster.wgsl` takes vertices there (from the eye, through the view's
+/// basis and `clip_from_view`): these parameters leave `clip_from_world` to
+/// the plugin.
+pub fn screen_rect(params: &GpuTraceParams, lo: [f32; 3], hi: [f32; 3]) -> [u32; 4] {
+    use bevy_nlst::nlst::glam::{Mat4, Vec2, Vec3};
+    if (0..3).any(|k| lo[k] > hi[k]) {
+        return [0; 4];
+    }
+    let world_from_object = Mat4::from_cols_array(&params.world_from_object);
+    let clip_from_view = Mat4::from_cols_array(&params.clip_from_view);
+    let (right, up, forward) = (Vec3::from(params.right), Vec3::from(params.up), Vec3::from(params.forward));
+    let eye = Vec3::from(params.eye_object);
+    let (mut ndc_lo, mut ndc_hi) = (Vec2::splat(3.4e38), Vec2::splat(-3.4e38));
+    for c in 0..8 {
+        let pick = |k: usize| if c & (1 << k) != 0 { hi[k] } else { lo[k] };
+        let w = world_from_object.transform_vector3(Vec3::new(pick(0), pick(1), pick(2)) - eye);
+        let clip = clip_from_view * Vec3::new(w.dot(right), w.dot(up), -w.dot(forward)).extend(1.0);
+        // NaN counts as behind the camera, as in rects.wgsl.
+        if clip.w.is_nan() || clip.w <= 1e-6 {
+            return [0, 0, params.size[0], params.size[1]];
+        }
+        let ndc = clip.truncate().truncate() / clip.w;
+        ndc_lo = ndc_lo.min(ndc);
+        ndc_hi = ndc_hi.max(ndc);
+    }
+    let s = Vec2::new(params.size[0] as f32, params.size[1] as f32);
+    let x0 = ((ndc_lo.x * 0.5 + 0.5) * s.x).floor().clamp(0.0, s.x);
+    let x1 = ((ndc_hi.x * 0.5 + 0.5) * s.x).ceil().clamp(0.0, s.x);
+    let y0 = ((0.5 - ndc_hi.y * 0.5) * s.y).floor().clamp(0.0, s.y);
+    let y1 = ((0.5 - ndc_lo.y * 0.5) * s.y).ceil().clamp(0.0, s.y);
+    let positive = |v: f32| v > 0.0;
+    if !(positive(x1 - x0) && positive(y1 - y0)) {
+        return [0; 4];
+    }
+    [x0 as u32, y0 as u32, (x1 - x0) as u32, (y1 - y0) as u32]
 }
 
 /// Compiles one entry point (lavapipe: minutes cold for a tracer, then Mesa's disk cache).
