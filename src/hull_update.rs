@@ -202,8 +202,14 @@ pub fn update_hulls(
                 state.error = Some(e.to_string());
             } else {
                 // Triangles where the deformation bends now; later poses of the
-                // same layers keep them (the GPU moves the vertices).
-                let deformed = DeformedHull::new(&rest, &stack, &hull_settings);
+                // same layers keep them (the GPU moves the vertices). Without
+                // layers nothing bends: the decimated hull draws the same
+                // shape with a fraction of the triangles.
+                let deformed = if stack.layers.is_empty() {
+                    DeformedHull::new(&rest.simplified(program, &hull_settings), &stack, &hull_settings)
+                } else {
+                    DeformedHull::new(&rest, &stack, &hull_settings)
+                };
                 if deformed.stats.dropped_triangles > 0 {
                     warn!(
                         "SDF object {entity}: the deformation sent {} hull triangles beyond ±{:e} (where f32 cannot \

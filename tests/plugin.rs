@@ -451,17 +451,30 @@ fn ldr_and_hdr_views_tonemap_sdf_objects_like_meshes() {
 fn the_hull_detail_setting_refines_every_hull() {
     let mut app = headless_app();
     let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::torus(0.8, 0.3)).unwrap());
-    let shape = app.world_mut().spawn(SdfShape(sdf)).id();
+    // One twisted (drawn through the meshed hull), one without layers (its
+    // hull decimated to within a fraction of a cell).
+    let twisted = app.world_mut().spawn(SdfShape(sdf.clone())).id();
+    let twist = TwistWarp { origin: DVec3::ZERO, axis: DVec3::Y, rate: 0.3 };
+    app.world_mut().spawn((SdfDeformer::new(Deformer::Twist(twist), 0), DeformerOf(twisted)));
+    let plain = app.world_mut().spawn(SdfShape(sdf)).id();
     app.update();
-    let coarse = app.world().get::<ComputedSdfHull>(shape).unwrap().triangle_count();
+    let triangles =
+        |app: &App| [twisted, plain].map(|e| app.world().get::<ComputedSdfHull>(e).unwrap().triangle_count());
+    let coarse = triangles(&app);
     app.world_mut().resource_mut::<NlstSettings>().hull_detail = 2.0;
     app.update();
-    let fine = app.world().get::<ComputedSdfHull>(shape).unwrap().triangle_count();
-    assert!(coarse > 100 && fine > 3 * coarse, "{coarse} → {fine} triangles");
+    let fine = triangles(&app);
+    println!("twisted: {} → {} triangles; without layers: {} → {}", coarse[0], fine[0], coarse[1], fine[1]);
+    // Half the cell: four times the surface-nets triangles.
+    assert!(coarse[0] > 100 && fine[0] > 3 * coarse[0], "twisted: {} → {} triangles", coarse[0], fine[0]);
+    // Half the decimation's error: on a curved surface a chord's sag grows
+    // with its length squared, so about twice the triangles.
+    assert!(coarse[1] > 100 && 2 * fine[1] > 3 * coarse[1], "without layers: {} → {} triangles", coarse[1], fine[1]);
+    assert!(coarse[1] * 4 < coarse[0], "without layers, the hull is decimated: {} against {}", coarse[1], coarse[0]);
     // Nothing changed: no rebuild.
-    let generation = app.world().get::<ComputedSdfHull>(shape).unwrap().generation();
+    let generation = app.world().get::<ComputedSdfHull>(plain).unwrap().generation();
     app.update();
-    assert_eq!(app.world().get::<ComputedSdfHull>(shape).unwrap().generation(), generation);
+    assert_eq!(app.world().get::<ComputedSdfHull>(plain).unwrap().generation(), generation);
 }
 
 #[test]

@@ -361,7 +361,9 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
     // The undeformed method: the same tracer with no layers (the hull unbent).
     let mut plain = scene("twisted_bar");
     plain.scene.deformations = DeformStack::default();
-    plain.hull = plain.undeformed_hull.redeform(&DeformStack::default());
+    // As the plugin builds an object without layers: from the decimated hull.
+    let decimated = plain.rest_hull.simplified(&plain.sdf, &plain.scene.hull);
+    plain.hull = nlst::hull::DeformedHull::new(&decimated, &DeformStack::default(), &plain.scene.hull);
     time("trace_undeformed", &plain, &DeformStack::default(), 0.0, [0.0, 0.0, 0.0, 1.5]);
     time("trace_nlst_twisted_bar", &bar, &bar.scene.deformations, 0.0, [0.0, 0.0, 0.0, 1.5]);
     time("trace_nlst_grabbed_sphere", &sphere, &sphere.scene.deformations, 1.0, [0.0, 0.0, 0.0, 1.01]);

@@ -107,6 +107,14 @@ fn unbounded_shapes_and_bad_hull_settings_are_refused() {
     assert!(matches!(RestHull::build(&sphere, &fine), Err(HullError::TooFine { .. })));
     let nan = HullSettings { cell_size: Some(f64::NAN), ..Default::default() };
     assert!(matches!(RestHull::build(&sphere, &nan), Err(HullError::InvalidSettings { field: "cell_size", .. })));
+    for bad in [f64::NAN, -0.1, 1.5] {
+        let settings = HullSettings { simplify_error: bad, ..Default::default() };
+        let e = RestHull::build(&sphere, &settings).unwrap_err();
+        assert!(matches!(e, HullError::InvalidSettings { field: "simplify_error", .. }), "{bad}: {e}");
+        // Given straight to the decimation, the hull is kept as it is.
+        let meshed = RestHull::build(&sphere, &HullSettings::default()).unwrap();
+        assert_eq!(meshed.simplified(&sphere, &settings), meshed, "{bad}");
+    }
 }
 
 #[test]

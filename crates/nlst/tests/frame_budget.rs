@@ -1,7 +1,8 @@
 //! The paths that keep a frame cheap, on the CPU, against the reference:
 //! hulls whose triangles were chosen for another pose (the GPU re-deforms them
-//! each frame instead of subdividing anew), their refit BVH, and objects placed
-//! by a transform applied to the rays instead of to the hull.
+//! each frame instead of subdividing anew), their refit BVH, objects placed
+//! by a transform applied to the rays instead of to the hull, and the
+//! decimated hull of an undeformed shape.
 
 use glam::{DAffine3, DQuat, DVec3};
 use nlst::deform::{DeformStack, Deformer};
@@ -128,4 +129,53 @@ fn a_placed_object_looks_as_if_its_transform_were_a_deformer() {
     // And the placement is not a no-op: unplaced, the image differs.
     let unplaced = Frame::render(&s.target(), camera, SIZE, SIZE, Method::Nlst, &s.scene.trace);
     assert!(compare(&expected.image(), &unplaced.image(), s.object_size()).hit_miss_pct > 5.0);
+}
+
+#[test]
+fn an_undeformed_shape_draws_through_its_decimated_hull_what_it_draws_through_the_meshed_one() {
+    let mut rng = SmallRng::seed_from_u64(11);
+    println!("| scene | triangles meshed | decimated | margin meshed | decimated | hit/miss % | depth p99 |");
+    for name in ["twisted_bar", "grabbed_sphere", "pinched_torus", "lbs_chain", "ffd_box", "layered_stack", "reentry"] {
+        let s = scene(name);
+        let coarse = s.rest_hull.simplified(&s.sdf, &s.scene.hull);
+        assert!(
+            coarse.triangles.len() * 4 <= s.rest_hull.triangles.len(),
+            "{name}: {} of {} triangles kept",
+            coarse.triangles.len(),
+            s.rest_hull.triangles.len()
+        );
+        // The margin is a lower bound of the distance anywhere on the hull.
+        assert!(coarse.margin > 0.0 && coarse.margin <= s.rest_hull.margin, "{name}: margin {}", coarse.margin);
+        for _ in 0..20_000 {
+            let t = coarse.triangles[rng.random_range(0..coarse.triangles.len())];
+            let [a, b, c] = t.map(|i| coarse.positions[i as usize]);
+            let (mut u, mut v): (f64, f64) = (rng.random(), rng.random());
+            if u + v > 1.0 {
+                (u, v) = (1.0 - u, 1.0 - v);
+            }
+            let p = a + (b - a) * u + (c - a) * v;
+            let f = s.sdf.distance(p);
+            assert!(f >= coarse.margin, "{name}: f = {f} at {p} on the hull, below its margin {}", coarse.margin);
+        }
+        // Drawn as the plugin draws an object without layers: NLST, no stack.
+        let none = DeformStack::default();
+        let hull = DeformedHull::new(&coarse, &none, &s.scene.hull);
+        let draw = |hull: &DeformedHull| {
+            let target = TraceTarget { deformation: &none, hull, rest_hull: hull, ..s.target() };
+            Frame::render(&target, &s.scene.camera, SIZE, SIZE, Method::Nlst, &s.scene.trace).image()
+        };
+        let m = compare(&draw(&s.undeformed_hull), &draw(&hull), s.object_size());
+        println!(
+            "| {name} | {} | {} | {:.4} | {:.4} | {:.4} | {:.2e} |",
+            s.rest_hull.triangles.len(),
+            coarse.triangles.len(),
+            s.rest_hull.margin,
+            coarse.margin,
+            m.hit_miss_pct,
+            m.depth_err_p99
+        );
+        assert!(m.both_hit > 1000, "{name}: on screen");
+        assert!(m.hit_miss_pct <= 0.1, "{name}: hit/miss {}%", m.hit_miss_pct);
+        assert!(m.depth_err_p99 <= 1e-3, "{name}: p99 {}", m.depth_err_p99);
+    }
 }

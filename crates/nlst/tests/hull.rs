@@ -37,6 +37,7 @@ fn rest_hulls_are_closed_outward_and_outside_the_shape() {
         let sdf = SdfProgram::compile(&s.shape).unwrap();
         let hull = RestHull::build(&sdf, &s.hull).unwrap();
         assert_closed(&hull.triangles, name);
+        assert_closed(&hull.simplified(&sdf, &s.hull).triangles, &format!("{name}, decimated"));
         let h = sdf.gradient_step();
         for t in &hull.triangles {
             let [a, b, c] = t.map(|i| hull.positions[i as usize]);

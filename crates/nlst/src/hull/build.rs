@@ -51,7 +51,9 @@ pub struct RestHull {
     pub positions: Vec<DVec3>,
     /// Triangles, counter-clockwise seen from outside.
     pub triangles: Vec<[u32; 3]>,
-    /// The offset `δ` of the hull from the surface.
+    /// The hull's clearance from the surface, which subdivision keeps: the
+    /// offset `δ` it was meshed at, or once decimated the least SDF value
+    /// measured on it (at most `δ`).
     pub margin: f64,
     /// The surface-nets cell size `c`.
     pub cell_size: f64,
@@ -123,6 +125,52 @@ impl RestHull {
         Ok(hull)
     }
 
+    /// The hull for drawing the shape undeformed: as few triangles as keep
+    /// its surface within `settings.simplify_error` cells of this one
+    /// (meshopt's edge collapse; docs/design.md, "The decimated hull of an
+    /// undeformed shape"), with `margin` a lower bound of the SDF over it
+    /// (sampled half a cell apart). Not for a deformed shape: a hull whose
+    /// triangles are chosen once and then deformed to other poses needs the
+    /// meshed hull's density (a twist bends flat faces too). Where that bound is not positive (meshopt's error is
+    /// an estimate, and a thin part may poke through a large triangle), or
+    /// nothing is gained, this hull is returned as it is.
+    pub fn simplified(&self, sdf: &SdfProgram, settings: &HullSettings) -> RestHull {
+        let error = settings.simplify_error * self.cell_size;
+        if !(error > 0.0 && error <= self.cell_size) || self.triangles.is_empty() {
+            return self.clone();
+        }
+        let points: Vec<[f32; 3]> = self.positions.iter().map(|p| p.as_vec3().to_array()).collect();
+        let indices: Vec<u32> = self.triangles.iter().flatten().copied().collect();
+        let options = meshopt::SimplifyOptions::ErrorAbsolute;
+        let kept = meshopt::simplify_decoder(&indices, &points, 0, error as f32, options, None);
+        if kept.is_empty() || kept.len() >= indices.len() {
+            return self.clone();
+        }
+        // Only the vertices the kept triangles use, in order of first use.
+        let mut slot = vec![u32::MAX; self.positions.len()];
+        let mut positions = Vec::new();
+        let triangles = kept
+            .chunks_exact(3)
+            .map(|t| {
+                [t[0], t[1], t[2]].map(|i| {
+                    let i = i as usize;
+                    if slot[i] == u32::MAX {
+                        slot[i] = positions.len() as u32;
+                        positions.push(self.positions[i]);
+                    }
+                    slot[i]
+                })
+            })
+            .collect();
+        let mut coarse = RestHull { positions, triangles, margin: self.margin, cell_size: self.cell_size };
+        let clearance = coarse.clearance(sdf, 0.5 * self.cell_size);
+        if clearance.is_nan() || clearance <= 0.0 {
+            return self.clone();
+        }
+        coarse.margin = clearance.min(self.margin);
+        coarse
+    }
+
     /// The lowest SDF value at the hull's vertices and triangle centroids and
     /// edge midpoints: positive when the hull stays outside the shape.
     pub fn min_distance(&self, sdf: &SdfProgram) -> f64 {
@@ -135,6 +183,29 @@ impl RestHull {
             for p in [(a + b + c) / 3.0, (a + b) * 0.5, (b + c) * 0.5, (c + a) * 0.5] {
                 lowest = lowest.min(sdf.distance(p));
             }
+        }
+        lowest
+    }
+
+    /// A lower bound on the SDF over the whole hull, for a distance that is
+    /// 1-Lipschitz (what sphere tracing assumes): each triangle sampled on a
+    /// grid of sub-triangles with edges at most `spacing`, less the farthest
+    /// any point of a sub-triangle lies from its nearest corner (at most its
+    /// longest edge / √3).
+    fn clearance(&self, sdf: &SdfProgram, spacing: f64) -> f64 {
+        let mut lowest = f64::INFINITY;
+        for t in &self.triangles {
+            let [a, b, c] = t.map(|i| self.positions[i as usize]);
+            let longest = (b - a).length().max((c - b).length()).max((a - c).length());
+            let n = ((longest / spacing).ceil() as usize).clamp(1, 256);
+            let mut sampled = f64::INFINITY;
+            for i in 0..=n {
+                for j in 0..=n - i {
+                    let (u, v) = (i as f64 / n as f64, j as f64 / n as f64);
+                    sampled = sampled.min(sdf.distance(a + (b - a) * u + (c - a) * v));
+                }
+            }
+            lowest = lowest.min(sampled - longest / n as f64 / 3f64.sqrt());
         }
         lowest
     }

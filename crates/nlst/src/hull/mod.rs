@@ -2,7 +2,8 @@
 //! that, deformed each frame, gives every ray its start points.
 //!
 //! - [`RestHull::build`]: the offset surface `f = δ`, meshed by surface nets at
-//!   cell size `c` with `δ ≥ c·√3`, checked to enclose the shape.
+//!   cell size `c` with `δ ≥ c·√3`, checked to enclose the shape;
+//!   [`RestHull::simplified`] decimates it for drawing the shape undeformed.
 //! - [`DeformedHull::new`]: deforms the hull's vertices and subdivides edges
 //!   where the deformation bends more than the margin allows.
 //! - [`DeformedHull::redeform`]: the same triangles and BVH topology under a
@@ -39,6 +40,10 @@ pub struct HullSettings {
     pub error_fraction: f64,
     /// Subdivision stops adding triangles beyond this many.
     pub max_triangles: usize,
+    /// How far, as a fraction of `cell_size`, decimating the hull of an
+    /// undeformed shape may move its surface ([`RestHull::simplified`]; 0:
+    /// keep every surface-nets triangle); at most 1.
+    pub simplify_error: f64,
 }
 
 /// Most subdivision rounds a hull accepts (each can quadruple its triangles).
@@ -67,6 +72,9 @@ impl HullSettings {
         if !(self.error_fraction.is_finite() && self.error_fraction >= 1e-3) {
             return invalid("error_fraction", format!("must be a finite number >= 0.001, got {}", self.error_fraction));
         }
+        if !(self.simplify_error.is_finite() && (0.0..=1.0).contains(&self.simplify_error)) {
+            return invalid("simplify_error", format!("must be in 0..=1, got {}", self.simplify_error));
+        }
         if !(1..=MAX_HULL_TRIANGLES).contains(&self.max_triangles) {
             return invalid(
                 "max_triangles",
@@ -79,7 +87,14 @@ impl HullSettings {
 
 impl Default for HullSettings {
     fn default() -> Self {
-        HullSettings { cell_size: None, margin: None, max_levels: 5, error_fraction: 0.5, max_triangles: 1 << 20 }
+        HullSettings {
+            cell_size: None,
+            margin: None,
+            max_levels: 5,
+            error_fraction: 0.5,
+            max_triangles: 1 << 20,
+            simplify_error: 0.5,
+        }
     }
 }
 
