@@ -2,8 +2,8 @@
 //! (shared, not copied), placement, material and shadow flags; which
 //! objects each camera sees; the settings.
 
+use bevy::ecs::entity::EntityHashMap;
 use std::any::TypeId;
-use std::collections::HashMap;
 use std::sync::Arc;
 
 use bevy::camera::visibility::{RenderLayers, VisibleEntities};
@@ -41,7 +41,7 @@ pub(crate) struct ExtractedSdfObjects {
     pub objects: Vec<ExtractedObject>,
     /// Per camera (main-world entity), the SDF objects it sees, sorted: Bevy's
     /// visibility (render layers, frustum against the objects' `Aabb`).
-    pub visible: HashMap<Entity, Vec<Entity>>,
+    pub visible: EntityHashMap<Vec<Entity>>,
     pub settings: NlstSettings,
 }
 

@@ -2,7 +2,7 @@
 //! screen rectangles, the trace (compute), the composite (fullscreen,
 //! specialised on the view's format and sample count) and the shadow depth.
 
-use std::collections::HashMap;
+use bevy::platform::collections::HashMap;
 use std::num::NonZeroU64;
 
 use bevy::core_pipeline::prepass::{MOTION_VECTOR_PREPASS_FORMAT, NORMAL_PREPASS_FORMAT};
@@ -631,10 +631,10 @@ pub(crate) fn init_pipelines(
         object_stats_shader: shaders.object_stats.clone(),
         shadow_depth_layout,
         shadow_depth,
-        traces: HashMap::new(),
-        specialised: HashMap::new(),
-        decided_recipes: HashMap::new(),
-        decided: HashMap::new(),
+        traces: HashMap::default(),
+        specialised: HashMap::default(),
+        decided_recipes: HashMap::default(),
+        decided: HashMap::default(),
         specialised_shaders: 0,
         specialised_in_use: 0,
         trace_shader: shaders.trace.clone(),

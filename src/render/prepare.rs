@@ -6,12 +6,12 @@
 //! the same for each of Bevy's shadow views, whose per-pixel outputs are one
 //! set for all of them.
 
-use std::collections::{HashMap, HashSet};
 use std::num::NonZeroU64;
 use std::sync::Arc;
 
 use bevy::camera::visibility::RenderLayers;
 use bevy::core_pipeline::prepass::{MotionVectorPrepass, PreviousViewData};
+use bevy::ecs::entity::{EntityHashMap, EntityHashSet};
 use bevy::math::Affine3A;
 use bevy::pbr::{MeshPipelineKey, ShadowView, ViewKeyCache};
 use bevy::prelude::*;
@@ -121,7 +121,7 @@ const OBJECT_BUFFERS: usize = 5;
 
 /// Uploaded objects by main-world entity.
 #[derive(Resource, Default)]
-pub(crate) struct GpuObjectCache(pub HashMap<Entity, CachedObject>);
+pub(crate) struct GpuObjectCache(pub EntityHashMap<CachedObject>);
 
 /// Every object's deformed bounds (object space), by bounds slot: what the
 /// screen rectangles are computed from, on the GPU.
@@ -156,7 +156,7 @@ pub(crate) fn prepare_objects(
 ) {
     let _timed = time.scope();
     let Some(pipelines) = pipelines else { return };
-    let live: HashSet<Entity> = objects.objects.iter().map(|o| o.entity).collect();
+    let live: EntityHashSet = objects.objects.iter().map(|o| o.entity).collect();
     cache.0.retain(|e, c| {
         let keep = live.contains(e);
         if !keep {
@@ -396,7 +396,7 @@ pub(crate) struct NlstViewPasses {
 /// Each object's placement when the last frame was prepared: motion vectors
 /// are this frame's positions less those.
 #[derive(Resource, Default)]
-pub(crate) struct PreviousPlacements(HashMap<Entity, Affine3A>);
+pub(crate) struct PreviousPlacements(EntityHashMap<Affine3A>);
 
 /// What the shadow passes do in one of Bevy's shadow views (a directional
 /// light's cascade, a point light's cube face, a spot light).
@@ -463,17 +463,23 @@ pub(crate) struct ViewBuffers {
     motion: UniformBuffer<PrepassMotion>,
     motions: Buffer,
     raster: RasterTargets,
+    /// What `count` and `materials` hold, so they are written only when it
+    /// changes: each `queue.write_buffer` allocates a staging buffer, which
+    /// costs more the more buffers the device holds (docs/design.md,
+    /// "Buffers").
+    written_count: Option<u32>,
+    written_materials: Vec<f32>,
 }
 
 #[derive(Resource, Default)]
-pub(crate) struct ViewBufferCache(HashMap<Entity, ViewBuffers>);
+pub(crate) struct ViewBufferCache(EntityHashMap<ViewBuffers>);
 
 /// Shadow views' buffers: their own small ones, and one set of per-pixel
 /// outputs that every shadow view traces into in turn (each its trace, then
 /// its depth into the shadow map), told apart by a stamp per view and frame.
 #[derive(Resource, Default)]
 pub(crate) struct ShadowBufferCache {
-    views: HashMap<Entity, ViewBuffers>,
+    views: EntityHashMap<ViewBuffers>,
     pixels: Option<PixelBuffers>,
     stamp: u32,
 }
@@ -519,6 +525,8 @@ impl ViewBuffers {
             motion: UniformBuffer::default(),
             motions: new_buffer(device, "nlst_motions", n * OBJECT_MOTION_BYTES, written),
             raster: RasterTargets::new(device, UVec2::ONE),
+            written_count: None,
+            written_materials: Vec::new(),
         }
     }
 }
@@ -685,7 +693,11 @@ fn view_traces(
 ) -> ViewTraces {
     let (device, pipeline_cache, pipelines) = (cx.device, cx.pipeline_cache, cx.pipelines);
     cx.queue.write_buffer(&entry.params, 0, &u32_bytes(params));
-    cx.queue.write_buffer(&entry.count, 0, &u32_bytes(&[traced.len() as u32, 0, 0, 0]));
+    let count = traced.len() as u32;
+    if entry.written_count != Some(count) {
+        cx.queue.write_buffer(&entry.count, 0, &u32_bytes(&[count, 0, 0, 0]));
+        entry.written_count = Some(count);
+    }
     let params_entry = BufferBinding { buffer: &entry.params, offset: 0, size: NonZeroU64::new(TRACE_PARAMS_BYTES) };
     let layout = |l: &BindGroupLayoutDescriptor| pipeline_cache.get_bind_group_layout(l);
     let rects_bind_group = device.create_bind_group(
@@ -931,7 +943,10 @@ pub(crate) fn prepare_views(
                 o.receives_shadows as u32 as f32,
             ]);
         }
-        queue.write_buffer(&entry.materials, 0, &f32_bytes(&materials));
+        if entry.written_materials != materials {
+            queue.write_buffer(&entry.materials, 0, &f32_bytes(&materials));
+            entry.written_materials = materials;
+        }
         let debug = match objects.settings.debug_view {
             NlstDebugView::None | NlstDebugView::OnTop => 0,
             NlstDebugView::Normals => 1,
