@@ -3,8 +3,8 @@
 //! in a perspective view, two depth-tested passes of its triangles write, per
 //! pixel, the triangle of the nearest entry, and the nearest of the exits and
 //! the entries behind it, the second also marking where any entry lies
-//! behind the nearest; the tracer (`raster_starts.wgsl`, its bind group 2) takes its
-//! first segment from them instead of walking the BVH. Then
+//! behind the nearest; the tracer (`raster_starts.wgsl`, its bind group 2)
+//! takes its first segment from them instead of walking the BVH. Then
 //! (`raster_list.wgsl`) the pixels they cover are listed in two lists: those
 //! whose whole ray the raster decides go to the tracer without the walk
 //! (`trace_decided`), the others to the one with it (`trace_main`), each

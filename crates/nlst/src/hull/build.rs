@@ -131,9 +131,10 @@ impl RestHull {
     /// undeformed shape"), with `margin` a lower bound of the SDF over it
     /// (sampled half a cell apart). Not for a deformed shape: a hull whose
     /// triangles are chosen once and then deformed to other poses needs the
-    /// meshed hull's density (a twist bends flat faces too). Where that bound is not positive (meshopt's error is
-    /// an estimate, and a thin part may poke through a large triangle), or
-    /// nothing is gained, this hull is returned as it is.
+    /// meshed hull's density (a twist bends flat faces too). Where that bound
+    /// is not positive (meshopt's error is an estimate, and a thin part may
+    /// poke through a large triangle), or nothing is gained, this hull is
+    /// returned as it is.
     pub fn simplified(&self, sdf: &SdfProgram, settings: &HullSettings) -> RestHull {
         let error = settings.simplify_error * self.cell_size;
         if !(error > 0.0 && error <= self.cell_size) || self.triangles.is_empty() {
