@@ -6,6 +6,7 @@
 //! cargo run --release --example frame_budget -- --out out/frame_budget          # full
 //! cargo run --release --example frame_budget -- --out out/frame_budget --quick  # about 3 min on lavapipe
 //! cargo run --release --example frame_budget -- --out out/frame_budget --gpu-only  # the trace rows alone
+//! cargo run --release --example frame_budget -- --out out/frame_budget --cpu-only  # the CPU rows alone
 //! ```
 //!
 //! Prints a table and writes `DIR/frame_budget.csv`
@@ -430,6 +431,8 @@ fn main() {
     let out = args::out_dir(&args, "out/frame_budget");
     // `--gpu-only`: the trace rows alone (they do not depend on the Rust build profile).
     let gpu_only = args::flag(&args, "--gpu-only");
+    // `--cpu-only`: the CPU rows alone.
+    let cpu_only = args::flag(&args, "--cpu-only");
     let frames = if quick { 10 } else { 30 };
     let mut rows = Vec::new();
     if !gpu_only {
@@ -438,9 +441,11 @@ fn main() {
     let (size, repeats) = if quick { (128, 1) } else { (256, 3) };
     // `--repeats N`: the median of N timed dispatches per shader.
     let repeats = args::number(&args, "--repeats", repeats);
-    println!("GPU: one trace dispatch at {size}x{size}, median of {repeats}, against the minimal shader ...");
-    let gpu = gpu::Gpu::new();
-    rows.extend(trace_rows(&gpu, size, repeats));
+    if !cpu_only {
+        println!("GPU: one trace dispatch at {size}x{size}, median of {repeats}, against the minimal shader ...");
+        let gpu = gpu::Gpu::new();
+        rows.extend(trace_rows(&gpu, size, repeats));
+    }
 
     let path = out.join("frame_budget.csv");
     let mut csv = std::fs::File::create(&path).unwrap_or_else(|e| panic!("cannot write {}: {e}", path.display()));

@@ -15,6 +15,7 @@ mod pass;
 mod pipelines;
 mod prepare;
 mod timing;
+mod uploads;
 
 use bevy::core_pipeline::core_3d::{main_opaque_pass_3d, main_transparent_pass_3d};
 use bevy::core_pipeline::prepass::node::late_prepass;
@@ -100,6 +101,7 @@ impl Plugin for NlstRenderPlugin {
             .init_resource::<prepare::ObjectBounds>()
             .init_resource::<SpecializedRenderPipelines<pipelines::NlstPipelines>>()
             .add_systems(RenderStartup, pipelines::init_pipelines.after(bevy::pbr::MeshPipelineSystems))
+            .add_systems(RenderStartup, uploads::init_frame_uploads)
             .add_systems(ExtractSchedule, extract::extract_sdf_objects)
             .add_systems(
                 Render,
@@ -107,11 +109,12 @@ impl Plugin for NlstRenderPlugin {
                     (prepare::prepare_objects, prepare::update_hulls_on_gpu)
                         .chain()
                         .in_set(RenderSystems::PrepareResources),
-                    (prepare::prepare_shadow_views, prepare::prepare_views)
+                    (prepare::prepare_shadow_views, prepare::prepare_views, uploads::finish_frame_uploads)
                         .chain()
                         .in_set(RenderSystems::PrepareBindGroups),
                     // After the frame's submission: its per-object figures mapped.
                     object_stats::map_object_stats.in_set(RenderSystems::Cleanup),
+                    uploads::recall_frame_uploads.in_set(RenderSystems::Cleanup),
                 ),
             )
             .add_systems(

@@ -303,6 +303,9 @@ fn encode_traces(
         }
         let mut pass = encoder
             .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_trace"), timestamp_writes: timed(k) });
+        // Every tracer has the same layout: the starts stay bound across
+        // them (the raster's list pass, between, binds its own and rebinds).
+        pass.set_bind_group(2, &traces.starts_bind_group, &[]);
         let mut current = None;
         loop {
             let (object, tracer, draw) = &traces.objects[k];
@@ -319,6 +322,7 @@ fn encode_traces(
                     hull_raster::write_dispatch(&mut pass, raster, &traces.raster, &traces.trace_bind_group, k);
                     pass.set_pipeline(main);
                     bind_tracer(&mut pass, traces, object, k);
+                    pass.set_bind_group(2, &traces.starts_bind_group, &[]);
                     pass.dispatch_workgroups_indirect(&traces.raster_targets.list_args, hull_raster::WALK_ARGS);
                     current = Some(tracer.main);
                 }
@@ -343,9 +347,8 @@ fn encode_traces(
 }
 
 /// A tracer's bind groups for view entry `k`: its object, the view's outputs
-/// (parameters at `k·512`), the rasterised starts.
+/// (parameters at `k·512`); the rasterised starts are bound once per pass.
 fn bind_tracer(pass: &mut ComputePass, traces: &ViewTraces, object: &BindGroup, k: usize) {
     pass.set_bind_group(0, object, &[]);
     pass.set_bind_group(1, &traces.trace_bind_group, &[k as u32 * TRACE_PARAMS_BYTES as u32]);
-    pass.set_bind_group(2, &traces.starts_bind_group, &[]);
 }

@@ -27,6 +27,7 @@ use super::pipelines::{
     CompositeKey, CompositeUniform, NlstPipelines, PrepassMotion, ShadowDepthUniform, SpecialisedProgram, Tracer,
 };
 use super::timing::RenderCpuTime;
+use super::uploads::{FrameUploads, StagedUniform};
 use crate::settings::NlstDebugView;
 
 /// Bytes of one object's deformed bounds in [`ObjectBounds`]: min and max as `vec4`s.
@@ -93,7 +94,14 @@ struct PreviousStack {
 impl PreviousStack {
     /// Advances a frame: `stack` is this frame's, `changed` whether it
     /// changed since the last one; `tracked` whether any view wants it.
-    fn advance(&mut self, queue: &RenderQueue, stack: &Arc<GpuStack>, changed: bool, tracked: bool) {
+    fn advance(
+        &mut self,
+        device: &RenderDevice,
+        uploads: &mut FrameUploads,
+        stack: &Arc<GpuStack>,
+        changed: bool,
+        tracked: bool,
+    ) {
         let before = self.current.replace(stack.clone()).filter(|c| c.floats.len() == stack.floats.len());
         if !tracked {
             self.valid = false;
@@ -102,13 +110,13 @@ impl PreviousStack {
         match before {
             Some(before) if self.valid => {
                 if changed || self.differs {
-                    queue.write_buffer(&self.buffer, 0, &f32_bytes(&before.floats));
+                    uploads.write(device, &self.buffer, 0, &f32_bytes(&before.floats));
                 }
                 self.differs = changed;
             }
             // First frame seen (or a new layout): no motion of its own yet.
             _ => {
-                queue.write_buffer(&self.buffer, 0, &f32_bytes(&stack.floats));
+                uploads.write(device, &self.buffer, 0, &f32_bytes(&stack.floats));
                 self.valid = true;
                 self.differs = false;
             }
@@ -149,7 +157,7 @@ pub(crate) fn prepare_objects(
     mut cache: ResMut<GpuObjectCache>,
     mut bounds: ResMut<ObjectBounds>,
     device: Res<RenderDevice>,
-    queue: Res<RenderQueue>,
+    mut uploads: ResMut<FrameUploads>,
     pipelines: Option<Res<NlstPipelines>>,
     pipeline_cache: Res<PipelineCache>,
     time: Res<RenderCpuTime>,
@@ -172,16 +180,16 @@ pub(crate) fn prepare_objects(
         {
             let changed = c.stack_generation != o.stack_generation;
             if let Some(previous) = &mut c.previous {
-                previous.advance(&queue, &o.stack, changed, tracked);
+                previous.advance(&device, &mut uploads, &o.stack, changed, tracked);
             }
             if changed {
                 // A new pose: rewrite the parameters in place (where the
                 // shaders read them), re-deform on the GPU.
                 if c.layers_in_uniform {
-                    queue.write_buffer(&c.layer_uniform, 0, &f32_bytes(&o.stack.floats));
+                    uploads.write(&device, &c.layer_uniform, 0, &f32_bytes(&o.stack.floats));
                 } else {
                     let offset = 4 * o.gpu.layout.deform_floats as u64;
-                    queue.write_buffer(&c.floats, offset, &f32_bytes(&o.stack.floats));
+                    uploads.write(&device, &c.floats, offset, &f32_bytes(&o.stack.floats));
                 }
                 c.stack_generation = o.stack_generation;
                 c.stale = true;
@@ -251,7 +259,7 @@ pub(crate) fn prepare_objects(
             PreviousStack { buffer, bind_group, current: None, valid: false, differs: false }
         });
         if let Some(previous) = &mut previous {
-            previous.advance(&queue, &o.stack, false, tracked);
+            previous.advance(&device, &mut uploads, &o.stack, false, tracked);
         }
         let bounds_slot = match cache.0.remove(&o.entity) {
             Some(old) => old.bounds_slot,
@@ -299,13 +307,14 @@ pub(crate) fn prepare_objects(
 }
 
 /// The GPU hull update of every object whose deformation changed: deform the
-/// rest vertices, refit the BVH, copy the root box into [`ObjectBounds`]. One
+/// rest vertices, refit the BVH, copy the root box into [`ObjectBounds`].
+/// Recorded after the new poses' uploads, in the frame's uploads'
 /// submission, before the frame's passes.
 pub(crate) fn update_hulls_on_gpu(
     mut cache: ResMut<GpuObjectCache>,
     bounds: Res<ObjectBounds>,
     device: Res<RenderDevice>,
-    queue: Res<RenderQueue>,
+    mut uploads: ResMut<FrameUploads>,
     pipelines: Option<Res<NlstPipelines>>,
     pipeline_cache: Res<PipelineCache>,
     time: Res<RenderCpuTime>,
@@ -323,7 +332,7 @@ pub(crate) fn update_hulls_on_gpu(
     if !cache.0.values().any(|c| c.stale) {
         return;
     }
-    let mut encoder = device.create_command_encoder(&CommandEncoderDescriptor { label: Some("nlst_hull_update") });
+    let encoder = uploads.encoder(&device);
     // Deform the vertices, box the refit's chunks, then the nodes: one pass
     // each, so each reads what the one before wrote.
     // The vertices by the pipeline that reads the object's layer floats where
@@ -355,7 +364,6 @@ pub(crate) fn update_hulls_on_gpu(
         c.stale = false;
         c.ready = true;
     }
-    queue.submit([encoder.finish()]);
 }
 
 /// What the trace of a view's objects needs (camera views and shadow views alike).
@@ -456,19 +464,20 @@ pub(crate) struct ViewBuffers {
     args: Buffer,
     count: Buffer,
     materials: Buffer,
-    composite: UniformBuffer<CompositeUniform>,
-    shadow_depth: UniformBuffer<ShadowDepthUniform>,
+    composite: StagedUniform<CompositeUniform>,
+    shadow_depth: StagedUniform<ShadowDepthUniform>,
     /// The prepass's projections, and per entry its object's motion
     /// (`ObjectMotion` of `composite_prepass.wgsl`, [`OBJECT_MOTION_BYTES`]).
-    motion: UniformBuffer<PrepassMotion>,
+    motion: StagedUniform<PrepassMotion>,
     motions: Buffer,
     raster: RasterTargets,
     /// What `count` and `materials` hold, so they are written only when it
-    /// changes: each `queue.write_buffer` allocates a staging buffer, which
-    /// costs more the more buffers the device holds (docs/design.md,
-    /// "Buffers").
+    /// changes.
     written_count: Option<u32>,
     written_materials: Vec<f32>,
+    /// The trace parameters' words, kept from frame to frame: a fresh
+    /// vector this large would be mapped (and page-faulted) anew each frame.
+    params_words: Vec<u32>,
 }
 
 #[derive(Resource, Default)]
@@ -520,13 +529,14 @@ impl ViewBuffers {
             args: new_buffer(device, "nlst_args", n * 12, BufferUsages::STORAGE | BufferUsages::INDIRECT),
             count: new_buffer(device, "nlst_count", 16, BufferUsages::UNIFORM | BufferUsages::COPY_DST),
             materials: new_buffer(device, "nlst_materials", n * 48, written),
-            composite: UniformBuffer::default(),
-            shadow_depth: UniformBuffer::default(),
-            motion: UniformBuffer::default(),
+            composite: StagedUniform::default(),
+            shadow_depth: StagedUniform::default(),
+            motion: StagedUniform::default(),
             motions: new_buffer(device, "nlst_motions", n * OBJECT_MOTION_BYTES, written),
             raster: RasterTargets::new(device, UVec2::ONE),
             written_count: None,
             written_materials: Vec::new(),
+            params_words: Vec::new(),
         }
     }
 }
@@ -674,7 +684,7 @@ impl ViewRays {
 /// What every view's preparation shares.
 struct TraceContext<'a> {
     device: &'a RenderDevice,
-    queue: &'a RenderQueue,
+    uploads: &'a mut FrameUploads,
     pipeline_cache: &'a PipelineCache,
     pipelines: &'a NlstPipelines,
     bounds: &'a Buffer,
@@ -684,7 +694,7 @@ struct TraceContext<'a> {
 /// `rasterised`: per object, whether its start points are rasterised (its
 /// hull's triangles go with it).
 fn view_traces(
-    cx: &TraceContext,
+    cx: &mut TraceContext,
     entry: &mut ViewBuffers,
     traced: &[(&super::extract::ExtractedObject, &CachedObject)],
     tracers: Vec<Tracer>,
@@ -692,10 +702,10 @@ fn view_traces(
     params: &[u32],
 ) -> ViewTraces {
     let (device, pipeline_cache, pipelines) = (cx.device, cx.pipeline_cache, cx.pipelines);
-    cx.queue.write_buffer(&entry.params, 0, &u32_bytes(params));
+    cx.uploads.write(device, &entry.params, 0, &u32_bytes(params));
     let count = traced.len() as u32;
     if entry.written_count != Some(count) {
-        cx.queue.write_buffer(&entry.count, 0, &u32_bytes(&[count, 0, 0, 0]));
+        cx.uploads.write(device, &entry.count, 0, &u32_bytes(&[count, 0, 0, 0]));
         entry.written_count = Some(count);
     }
     let params_entry = BufferBinding { buffer: &entry.params, offset: 0, size: NonZeroU64::new(TRACE_PARAMS_BYTES) };
@@ -834,6 +844,7 @@ pub(crate) fn prepare_views(
     shadow_buffers: Res<ShadowBufferCache>,
     device: Res<RenderDevice>,
     queue: Res<RenderQueue>,
+    mut uploads: ResMut<FrameUploads>,
     pipelines: Option<ResMut<NlstPipelines>>,
     mut pipeline_cache: ResMut<PipelineCache>,
     mut specializer: ResMut<SpecializedRenderPipelines<NlstPipelines>>,
@@ -925,7 +936,8 @@ pub(crate) fn prepare_views(
         if deformation_motion.iter().any(Option::is_some) {
             entry.pixels.with_rest(&device);
         }
-        let mut params: Vec<u32> = Vec::with_capacity(traced.len() * (TRACE_PARAMS_BYTES / 4) as usize);
+        let mut params = std::mem::take(&mut entry.params_words);
+        params.clear();
         let mut materials: Vec<f32> = Vec::with_capacity(traced.len() * 12);
         for (k, (o, c)) in traced.iter().enumerate() {
             let mut entry_params = rays.params(o, c, k, &settings, method, entry.stamp, rasterised[k]);
@@ -944,7 +956,7 @@ pub(crate) fn prepare_views(
             ]);
         }
         if entry.written_materials != materials {
-            queue.write_buffer(&entry.materials, 0, &f32_bytes(&materials));
+            uploads.write(&device, &entry.materials, 0, &f32_bytes(&materials));
             entry.written_materials = materials;
         }
         let debug = match objects.settings.debug_view {
@@ -953,7 +965,7 @@ pub(crate) fn prepare_views(
             NlstDebugView::Steps => 2,
             NlstDebugView::Flags => 3,
         };
-        entry.composite.set(CompositeUniform {
+        let composite = CompositeUniform {
             clip_from_world: rays.clip_from_world,
             view_from_clip: rays.view_from_clip,
             eye: rays.eye,
@@ -970,8 +982,8 @@ pub(crate) fn prepare_views(
             _pad0: 0,
             _pad1: 0,
             _pad2: 0,
-        });
-        entry.composite.write_buffer(&device, &queue);
+        };
+        entry.composite.write(&composite, &device, &mut uploads);
         let Some(composite_binding) = entry.composite.binding() else { continue };
         let key = CompositeKey {
             view: *view_key,
@@ -998,13 +1010,13 @@ pub(crate) fn prepare_views(
                     matrices.chain([deformed.is_some() as u32, 0, 0, 0])
                 })
                 .collect();
-            queue.write_buffer(&entry.motions, 0, &u32_bytes(&motions));
+            uploads.write(&device, &entry.motions, 0, &u32_bytes(&motions));
             let unjittered = view.clip_from_view * view.world_from_view.to_matrix().inverse();
-            entry.motion.set(PrepassMotion {
+            let motion = PrepassMotion {
                 unjittered_clip_from_world: unjittered,
                 previous_clip_from_world: previous_view.map_or(unjittered, |p| p.clip_from_world),
-            });
-            entry.motion.write_buffer(&device, &queue);
+            };
+            entry.motion.write(&motion, &device, &mut uploads);
             let motion_bind_group = entry.motion.binding().map(|uniform| {
                 device.create_bind_group(
                     "nlst_motion",
@@ -1030,14 +1042,15 @@ pub(crate) fn prepare_views(
                 entry.materials.as_entire_binding(),
             )),
         );
-        let cx = TraceContext {
+        let mut cx = TraceContext {
             device: &device,
-            queue: &queue,
+            uploads: &mut uploads,
             pipeline_cache: &pipeline_cache,
             pipelines: &pipelines,
             bounds: bounds_buffer,
         };
-        let mut traces = view_traces(&cx, entry, &traced, tracers, rasterised, &params);
+        let mut traces = view_traces(&mut cx, entry, &traced, tracers, rasterised, &params);
+        entry.params_words = params;
         if objects.settings.object_stats && !traced.is_empty() && pipelines.object_stats(&pipeline_cache).is_some() {
             traces.object_stats = Some(view_object_stats(&device, &queue, &pipeline_cache, &pipelines, &traced));
         }
@@ -1091,7 +1104,7 @@ pub(crate) fn prepare_shadow_views(
     bounds: Res<ObjectBounds>,
     mut buffers: ResMut<ShadowBufferCache>,
     device: Res<RenderDevice>,
-    queue: Res<RenderQueue>,
+    mut uploads: ResMut<FrameUploads>,
     pipelines: Option<ResMut<NlstPipelines>>,
     mut pipeline_cache: ResMut<PipelineCache>,
     time: Res<RenderCpuTime>,
@@ -1167,11 +1180,12 @@ pub(crate) fn prepare_shadow_views(
                 pipelines.trace_for(method, c.kinds, program, &mut pipeline_cache)
             })
             .collect();
-        let mut params: Vec<u32> = Vec::with_capacity(traced.len() * (TRACE_PARAMS_BYTES / 4) as usize);
+        let mut params = std::mem::take(&mut entry.params_words);
+        params.clear();
         for (k, (o, c)) in traced.iter().enumerate() {
             params.extend(rays.params(o, c, k, &settings, method, entry.stamp, false).to_words());
         }
-        entry.shadow_depth.set(ShadowDepthUniform {
+        let shadow_depth = ShadowDepthUniform {
             clip_from_world: rays.clip_from_world,
             view_from_clip: rays.view_from_clip,
             eye: rays.eye,
@@ -1184,8 +1198,8 @@ pub(crate) fn prepare_shadow_views(
             _pad1: 0,
             size: rays.size,
             _pad2: UVec2::ZERO,
-        });
-        entry.shadow_depth.write_buffer(&device, &queue);
+        };
+        entry.shadow_depth.write(&shadow_depth, &device, &mut uploads);
         let Some(uniform) = entry.shadow_depth.binding() else { continue };
         let depth_bind_group = device.create_bind_group(
             "nlst_shadow_depth",
@@ -1197,15 +1211,16 @@ pub(crate) fn prepare_shadow_views(
                 entry.pixels.owner.as_entire_binding(),
             )),
         );
-        let cx = TraceContext {
+        let mut cx = TraceContext {
             device: &device,
-            queue: &queue,
+            uploads: &mut uploads,
             pipeline_cache: &pipeline_cache,
             pipelines: &pipelines,
             bounds: bounds_buffer,
         };
         let rasterised = vec![false; traced.len()];
-        let traces = view_traces(&cx, entry, &traced, tracers, rasterised, &params);
+        let traces = view_traces(&mut cx, entry, &traced, tracers, rasterised, &params);
+        entry.params_words = params;
         // Counted for camera views only.
         pipelines.specialised_in_use = 0;
         commands.entity(view_entity).insert(NlstShadowPasses { traces, depth_bind_group });
