@@ -2509,3 +2509,61 @@ fn inspector_object_stats_count_each_objects_pixels_where_the_image_shows_them()
         assert!(g.gpu_ms > 0.0 && r.gpu_ms > 0.0 && g.gpu_ms > r.gpu_ms, "GPU times {} and {} ms", g.gpu_ms, r.gpu_ms);
     }
 }
+
+/// Bytes the device holds in the staging belt's chunks (wgpu names their
+/// allocations by this label).
+fn staging_belt_bytes(app: &App) -> u64 {
+    let device = app.world().resource::<bevy::render::renderer::RenderDevice>();
+    let Some(report) = device.wgpu_device().generate_allocator_report() else { return 0 };
+    report.allocations.iter().filter(|a| a.name.contains("StagingBelt")).map(|a| a.size).sum()
+}
+
+#[test]
+fn per_frame_writes_go_through_a_staging_belt_that_stops_growing() {
+    let mut app = headless_app();
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.2)).unwrap());
+    let mut grabs = Vec::new();
+    for i in 0..30 {
+        let at = Vec3::new((i % 6) as f32 * 0.5 - 1.25, (i / 6) as f32 * 0.5 - 1.0, 0.0);
+        let shape = app
+            .world_mut()
+            .spawn((SdfShape(sdf.clone()), unlit_sdf(Color::srgb(0.0, 1.0, 0.0)), Transform::from_translation(at)))
+            .id();
+        if i % 3 == 0 {
+            let grab = Kelvinlet::grab(DVec3::new(0.0, 0.2, 0.0), 0.15, DVec3::new(0.0, 0.1, 0.0));
+            grabs.push(app.world_mut().spawn((SdfDeformer::new(Deformer::Kelvinlet(grab), 0), DeformerOf(shape))).id());
+        }
+    }
+    let (_, image) =
+        spawn_camera(&mut app, 64, 64, Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, TextureFormat::Rgba8UnormSrgb);
+    // Every object moves and every grab changes, every frame.
+    let mut frame = 0;
+    let mut run = |app: &mut App, frames: usize| {
+        for _ in 0..frames {
+            frame += 1;
+            let t = frame as f32 * 0.05;
+            let mut shapes = app.world_mut().query_filtered::<&mut Transform, With<SdfShape>>();
+            for mut transform in shapes.iter_mut(app.world_mut()) {
+                transform.rotation = Quat::from_rotation_y(t);
+            }
+            for &grab in &grabs {
+                if let Some(mut d) = app.world_mut().get_mut::<SdfDeformer>(grab) {
+                    let pull = DVec3::new(0.05 * (t as f64).sin(), 0.1, 0.0);
+                    d.deformer = Deformer::Kelvinlet(Kelvinlet::grab(DVec3::new(0.0, 0.2, 0.0), 0.15, pull));
+                }
+            }
+            app.update();
+        }
+    };
+    run(&mut app, 40);
+    let settled = staging_belt_bytes(&app);
+    run(&mut app, 160);
+    let later = staging_belt_bytes(&app);
+    let shot = capture(&mut app, &image, 1);
+    save(&shot, concat!(env!("CARGO_TARGET_TMPDIR"), "/plugin_staging_belt.png"));
+    println!("staging belt: {settled} bytes after 40 frames, {later} after 200");
+    assert!(green_pixels(&shot) > 300, "the objects are drawn: {} pixels", green_pixels(&shot));
+    assert!(settled > 0, "the frame's writes are staged through the belt");
+    // A belt whose chunks never came back would add one (256 KiB) a frame.
+    assert!(later <= settled, "the belt grew from {settled} to {later} bytes over 160 frames");
+}
