@@ -25,7 +25,8 @@
 //!   screen; the tracer specialised on the object's deformer kinds, as the
 //!   plugin's pipelines are, and on the object's SDF program), each dispatch
 //!   submitted alone and waited for, against `minimal_shader` (`minimal.wgsl`)
-//!   timed the same way on the same device. The `*_interpreter` rows: the
+//!   timed the same way on the same device, the two in turn (the median of
+//!   each over the rounds). The `*_interpreter` rows: the
 //!   same with the generic SDF interpreter, which draws while an object's
 //!   specialised tracer compiles.
 
@@ -292,7 +293,6 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
         // Over the object's screen rectangle, as the plugin dispatches it.
         let mut tracer = gpu::Gpu::with_trace_shader(shaders::specialised_trace_shader_for(&object).expect("valid"));
         tracer.in_screen_rect = true;
-        let ours = tracer.time_trace(&object, &params, repeats);
         // The work behind the time: evaluations per pixel the object hits.
         let (pixels, hull) = tracer.trace_with_hull(&object, &params);
         let hits: Vec<_> = pixels.iter().filter(|p| p.outcome == nlst::trace::Outcome::Hit as u32).collect();
@@ -343,7 +343,15 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
             ("bound_z", bound[2]),
             ("bound_radius", bound[3]),
         ];
-        let baseline = gpu.time_shader(&minimal, &constants, &params, repeats);
+        // The tracer and the minimal shader in turn, one timed dispatch each
+        // per round: lavapipe's times drift by a third over a run, and both
+        // then drift alike.
+        let (mut ours, mut baseline) = (Vec::new(), Vec::new());
+        for _ in 0..repeats {
+            ours.push(tracer.time_trace(&object, &params, 1));
+            baseline.push(gpu.time_shader(&minimal, &constants, &params, 1));
+        }
+        let (ours, baseline) = (median(ours), median(baseline));
         println!("  {case}: {ours:.2} ms (interpreter {interpreted:.2} ms), minimal shader {baseline:.2} ms");
         for (case, ms) in [(case, ours), (interpreter_case(case), interpreted)] {
             rows.push(Row {
