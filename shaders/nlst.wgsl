@@ -347,6 +347,14 @@ fn trace_rigid() -> Result {
 
 @compute @workgroup_size(8, 8, 1)
 fn trace_main(@builtin(global_invocation_id) invocation: vec3<u32>) {
+#ifdef NLST_UNDEFORMED
+    // No deformer layers: the ray is straight, NLST is sphere tracing. Such
+    // objects are never rasterised: without the list's code, which lavapipe
+    // would run for every group of pixels, the trace takes a tenth less.
+    if (begin_pixel(invocation)) {
+        end_pixel(trace_rigid());
+    }
+#else
     var inside = false;
     if (params.raster_starts != 0u) {
         // The listed pixels the raster does not decide alone.
@@ -357,10 +365,6 @@ fn trace_main(@builtin(global_invocation_id) invocation: vec3<u32>) {
     if (!inside) {
         return;
     }
-#ifdef NLST_UNDEFORMED
-    // No deformer layers: the ray is straight, NLST is sphere tracing.
-    end_pixel(trace_rigid());
-#else
 #ifndef NLST_ONLY
     // The undeformed method, for the parity tests' comparisons. The plugin's
     // pipelines leave it out (shader def NLST_ONLY): lavapipe would run its
