@@ -46,18 +46,14 @@ impl FrameUploads {
     /// The frame's encoder: commands recorded here run after the copies
     /// recorded before them, before the frame's passes.
     pub fn encoder(&mut self, device: &RenderDevice) -> &mut CommandEncoder {
-        self.encoder.get_or_insert_with(|| {
-            device.create_command_encoder(&CommandEncoderDescriptor { label: Some("nlst_frame_uploads") })
-        })
+        frame_encoder(&mut self.encoder, device)
     }
 
     /// Writes `bytes` (a multiple of 4 long, as every buffer the plugin
     /// writes is of 32-bit words) into `target` at `offset`.
     pub fn write(&mut self, device: &RenderDevice, target: &Buffer, offset: u64, bytes: &[u8]) {
         let Some(size) = NonZeroU64::new(bytes.len() as u64) else { return };
-        let encoder = self.encoder.get_or_insert_with(|| {
-            device.create_command_encoder(&CommandEncoderDescriptor { label: Some("nlst_frame_uploads") })
-        });
+        let encoder = frame_encoder(&mut self.encoder, device);
         self.belt.write_buffer(encoder, target, offset, size).copy_from_slice(bytes);
     }
 
@@ -77,6 +73,13 @@ impl FrameUploads {
             self.belt.recall();
         }
     }
+}
+
+/// The frame's encoder in `slot`, made on first use.
+fn frame_encoder<'a>(slot: &'a mut Option<CommandEncoder>, device: &RenderDevice) -> &'a mut CommandEncoder {
+    slot.get_or_insert_with(|| {
+        device.create_command_encoder(&CommandEncoderDescriptor { label: Some("nlst_frame_uploads") })
+    })
 }
 
 /// Render world, at start-up.
