@@ -19,6 +19,7 @@ use nlst::sdf::SdfProgram;
 use crate::asset::Sdf;
 use crate::components::{ComputedSdfHull, DeformationHull, DeformerOf, SdfDeformer, SdfShape, ShapeDeformers};
 use crate::settings::{NlstMethod, NlstSettings};
+use crate::shared_hulls::SharedHulls;
 
 /// What the last build of a hull used and produced.
 #[derive(Clone, Debug)]
@@ -106,17 +107,23 @@ pub fn update_hulls(
     deformers: Query<&SdfDeformer>,
     settings: Res<NlstSettings>,
     mut diagnostics: ResMut<NlstDiagnostics>,
+    mut shared_hulls: ResMut<SharedHulls>,
     mut commands: Commands,
 ) {
     let start = std::time::Instant::now();
     let (mut rebuilt, mut restacked) = (0, 0);
-    let modified: HashSet<AssetId<Sdf>> = asset_events
-        .read()
-        .filter_map(|e| match e {
-            AssetEvent::Modified { id } | AssetEvent::LoadedWithDependencies { id } => Some(*id),
-            _ => None,
-        })
-        .collect();
+    let mut modified: HashSet<AssetId<Sdf>> = HashSet::new();
+    for event in asset_events.read() {
+        match event {
+            AssetEvent::Modified { id } | AssetEvent::LoadedWithDependencies { id } => {
+                modified.insert(*id);
+                shared_hulls.forget(*id);
+            }
+            AssetEvent::Removed { id } | AssetEvent::Unused { id } => shared_hulls.forget(*id),
+            AssetEvent::Added { .. } => {}
+        }
+    }
+    shared_hulls.built = 0;
     let mut moved: HashSet<Entity> = changed_deformers.iter().map(|d| d.0).collect();
     moved.extend(detached.read());
     for (entity, shape, hull, mut computed, layers) in &mut shapes {
@@ -160,24 +167,17 @@ pub fn update_hulls(
         let hull_settings = hull_settings(&hull, sdf, settings.hull_detail);
         let previous = computed.state.as_ref();
         let (generation, stack_generation) = previous.map_or((0, 0), |s| (s.generation, s.stack_generation));
-        // The rest hull depends on the shape and the detail only.
-        let reusable = previous
-            .filter(|s| !asset_changed && s.asset == id && s.hull_detail == settings.hull_detail && !hull.is_changed());
-        let rebased = match reusable {
-            Some(s) => s.rebased.clone(),
-            None => origin.map(|o| (o, Arc::new(sdf.program().rebased(o)))),
+        // The rest hull depends on the shape and the detail only: shared by
+        // every object of the shape, meshed once.
+        let shared = shared_hulls.get(id, sdf, &hull_settings);
+        let rest = match &shared.rest {
+            Ok(r) => Some(r.clone()),
+            Err(e) => {
+                warn!("SDF object {entity}: no hull, so it is not drawn: {e}");
+                None
+            }
         };
-        let program = rebased.as_ref().map_or(sdf.program(), |(_, p)| &**p);
-        let rest = match reusable {
-            Some(s) => s.rest.clone(),
-            None => match RestHull::build(program, &hull_settings) {
-                Ok(r) => Some(Arc::new(r)),
-                Err(e) => {
-                    warn!("SDF object {entity}: no hull, so it is not drawn: {e}");
-                    None
-                }
-            },
-        };
+        let rebased = shared.rebased.clone();
         let mut state = HullState {
             asset: id,
             hull_detail: settings.hull_detail,
@@ -204,12 +204,16 @@ pub fn update_hulls(
                 // Triangles where the deformation bends now; later poses of the
                 // same layers keep them (the GPU moves the vertices). Without
                 // layers nothing bends: the decimated hull draws the same
-                // shape with a fraction of the triangles.
-                let deformed = if stack.layers.is_empty() {
-                    DeformedHull::new(&rest.simplified(program, &hull_settings), &stack, &hull_settings)
+                // shape with a fraction of the triangles, and is the same for
+                // every object of the shape.
+                let built = if stack.layers.is_empty() {
+                    shared.undeformed(sdf)
                 } else {
-                    DeformedHull::new(&rest, &stack, &hull_settings)
+                    let deformed = DeformedHull::new(&rest, &stack, &hull_settings);
+                    let gpu = Arc::new(GpuObject::encode(shared.program(sdf), &stack, &deformed));
+                    Some((Arc::new(deformed), gpu))
                 };
+                let Some((deformed, gpu)) = built else { continue };
                 if deformed.stats.dropped_triangles > 0 {
                     warn!(
                         "SDF object {entity}: the deformation sent {} hull triangles beyond ±{:e} (where f32 cannot \
@@ -219,8 +223,8 @@ pub fn update_hulls(
                     );
                 }
                 state.triangles = deformed.triangles.len();
-                state.gpu = Some(Arc::new(GpuObject::encode(program, &stack, &deformed)));
-                state.hull = Some(Arc::new(deformed));
+                state.gpu = Some(gpu);
+                state.hull = Some(deformed);
             }
         }
         // Culling bounds where they are known on the CPU: without layers the
@@ -237,6 +241,10 @@ pub fn update_hulls(
         computed.state = Some(state);
         rebuilt += 1;
     }
+    // Hulls whose last object went: dropped, so their memory goes with it.
+    shared_hulls.drop_unused();
+    diagnostics.rest_hulls_built = shared_hulls.built;
+    diagnostics.shared_hulls = shared_hulls.len();
     diagnostics.hulls_rebuilt = rebuilt;
     diagnostics.stacks_updated = restacked;
     diagnostics.hull_update_ms = start.elapsed().as_secs_f64() * 1e3;
@@ -265,6 +273,13 @@ impl NlstDiagnostics {
 pub struct NlstDiagnostics {
     /// Hulls whose triangles were chosen anew (shape, detail or layers changed).
     pub hulls_rebuilt: usize,
+    /// Of [`Self::hulls_rebuilt`], the rest hulls meshed (the others were
+    /// shared: every object of one shape at one [`DeformationHull`] setting
+    /// uses the same rest hull, and without layers the same decimated hull).
+    pub rest_hulls_built: usize,
+    /// Rest hulls held for the objects of the scene: one per shape and hull
+    /// setting in use.
+    pub shared_hulls: usize,
     /// Objects whose deformer parameters were re-encoded (a new pose).
     pub stacks_updated: usize,
     /// CPU time of the hull update system, milliseconds.

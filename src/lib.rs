@@ -42,6 +42,7 @@ pub use hull_update::NlstDiagnostics;
 pub mod render;
 pub mod settings;
 pub mod shaders;
+mod shared_hulls;
 pub mod skin;
 pub mod warp_effector;
 
@@ -101,6 +102,7 @@ impl Plugin for NlstPlugin {
             .init_asset_loader::<asset::SdfLoader>()
             .init_resource::<settings::NlstSettings>()
             .init_resource::<NlstDiagnostics>()
+            .init_resource::<shared_hulls::SharedHulls>()
             .init_resource::<ray_cast::PosedHulls>()
             .register_type::<components::SdfShape>()
             .register_type::<components::SdfMaterial>()

@@ -119,3 +119,83 @@ fn a_moving_effector_re_deforms_the_hull_on_the_gpu_and_matches_the_cpu() {
     assert!(d <= 0.5, "the GPU-deformed hull draws the new pose");
     assert!(mask_difference(&after, &old) > 1.0, "and the pose did change the image");
 }
+
+/// Three rigid copies of the grabbed sphere's shape in a row above one with
+/// its Kelvinlet layer: all of one asset (`shared`) or each of its own.
+fn spawn_instances(app: &mut App, scene: &nlst::scene::Scene, shared: bool) -> Vec<Entity> {
+    let material = SdfMaterial { base_color: Color::srgb(0.0, 1.0, 0.0), unlit: true, ..default() };
+    let one = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(scene.shape.clone()).unwrap());
+    let mut shapes = Vec::new();
+    for (k, at) in
+        [Vec3::new(-0.9, 0.9, 0.0), Vec3::new(0.0, 0.9, 0.0), Vec3::new(0.9, 0.9, 0.0), Vec3::new(0.0, -0.3, 0.0)]
+            .into_iter()
+            .enumerate()
+    {
+        let sdf = match shared {
+            true => one.clone(),
+            false => app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(scene.shape.clone()).unwrap()),
+        };
+        let placed = Transform::from_translation(at).with_scale(Vec3::splat(0.35));
+        let shape = app.world_mut().spawn((SdfShape(sdf), material.clone(), placed)).id();
+        if k == 3 {
+            app.world_mut().spawn((SdfDeformer::new(scene.deformations.layers[0].clone(), 0), DeformerOf(shape)));
+        }
+        shapes.push(shape);
+    }
+    shapes
+}
+
+#[test]
+fn instances_of_one_shape_mesh_it_once_and_draw_what_separate_assets_draw() {
+    let scene = load_scene("grabbed_sphere");
+    let diagnostics = |app: &App| app.world().resource::<NlstDiagnostics>().clone();
+    let (mut images, mut buffers) = (Vec::new(), Vec::new());
+    for shared in [true, false] {
+        let mut app = headless_app();
+        let (_, image) = spawn_camera(&mut app, N, N, EYE, TARGET, TextureFormat::Rgba8UnormSrgb);
+        app.update();
+        let shapes = spawn_instances(&mut app, &scene, shared);
+        app.update();
+        let d = diagnostics(&app);
+        assert_eq!(d.hulls_rebuilt, 4, "every object gets its hull");
+        // Shared: one rest hull for the four; each asset of its own: four.
+        let meshed = if shared { 1 } else { 4 };
+        assert_eq!((d.rest_hulls_built, d.shared_hulls), (meshed, meshed), "shared: {shared}");
+        let rigid: Vec<usize> =
+            shapes[..3].iter().map(|&e| app.world().get::<ComputedSdfHull>(e).unwrap().triangle_count()).collect();
+        assert!(rigid.iter().all(|&t| t > 0 && t == rigid[0]), "the same decimated hull: {rigid:?}");
+        let drawn = capture(&mut app, &image, 4);
+        buffers.push(diagnostics(&app).gpu_buffers);
+        if shared {
+            save(&drawn, concat!(env!("CARGO_TARGET_TMPDIR"), "/frame_budget_instances.png"));
+            // A changed asset: meshed again, once, for all four.
+            let id = app.world().get::<SdfShape>(shapes[0]).unwrap().0.id();
+            let bigger = Sdf::new(SdfNode::sphere(1.2)).unwrap();
+            *app.world_mut().resource_mut::<Assets<Sdf>>().get_mut(id).unwrap() = bigger;
+            app.update();
+            let d = diagnostics(&app);
+            assert_eq!((d.hulls_rebuilt, d.rest_hulls_built, d.shared_hulls), (4, 1, 1));
+            let changed = capture(&mut app, &image, 4);
+            let grown = green(&changed) as f64 / green(&drawn) as f64;
+            assert!(grown > 1.2, "the new shape is drawn (green pixels ×{grown:.2})");
+            // The last object gone, the hull goes too.
+            for e in shapes {
+                app.world_mut().despawn(e);
+            }
+            app.update();
+            assert_eq!(diagnostics(&app).shared_hulls, 0);
+        }
+        images.push(drawn);
+    }
+    let (shared, separate) = (&images[0], &images[1]);
+    let differ = (0..N * N).filter(|&i| pixel(shared, i % N, i / N) != pixel(separate, i % N, i / N)).count();
+    println!("shared vs separate assets: {differ} of {} pixels differ; {} green", N * N, green(shared));
+    assert!(green(shared) > 800, "all four on screen");
+    assert_eq!(differ, 0, "sharing the hulls changes nothing drawn");
+    // The three rigid instances upload the shape's five buffers once.
+    assert_eq!(buffers[1] - buffers[0], 2 * 5, "GPU buffers shared vs separate: {buffers:?}");
+}
+
+fn green(image: &Image) -> usize {
+    (0..N * N).filter(|&i| pixel(image, i % N, i / N)[..3] == [0, 255, 0]).count()
+}

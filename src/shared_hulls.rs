@@ -1,0 +1,100 @@
+//! The hulls that depend on a shape alone, built once per shape and shared
+//! by every object drawn with it: the rest hull (the meshed offset surface)
+//! for every object, and for objects without deformer layers also their
+//! decimated hull and its GPU encoding. A thousand props of one asset then
+//! mesh it once, not a thousand times (docs/design.md, "Shared hulls").
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use bevy::prelude::*;
+use nlst::deform::DeformStack;
+use nlst::glam::DVec3;
+use nlst::gpu::GpuObject;
+use nlst::hull::{DeformedHull, HullSettings, RestHull};
+use nlst::sdf::SdfProgram;
+
+use crate::asset::Sdf;
+
+/// A shape's hulls at one set of hull settings.
+pub(crate) struct SharedHull {
+    settings: HullSettings,
+    /// Where the shape lies far from its own origin: the origin it is traced
+    /// from and its program there (docs/design.md, "Rebased objects").
+    pub(crate) rebased: Option<(DVec3, Arc<SdfProgram>)>,
+    /// The rest hull, or why it could not be built.
+    pub(crate) rest: Result<Arc<RestHull>, String>,
+    /// Without layers: the decimated hull and its encoding, on first use.
+    undeformed: Option<(Arc<DeformedHull>, Arc<GpuObject>)>,
+}
+
+impl SharedHull {
+    /// The program the hulls are built from: the rebased one where there is one.
+    pub(crate) fn program<'a>(&'a self, sdf: &'a Sdf) -> &'a SdfProgram {
+        self.rebased.as_ref().map_or(sdf.program(), |(_, p)| &**p)
+    }
+
+    /// The hull and encoding of the shape drawn without layers: the rest hull
+    /// decimated (nothing bends), built the first time an object asks.
+    pub(crate) fn undeformed(&mut self, sdf: &Sdf) -> Option<(Arc<DeformedHull>, Arc<GpuObject>)> {
+        if self.undeformed.is_none() {
+            let rest = self.rest.as_ref().ok()?;
+            let program = self.rebased.as_ref().map_or(sdf.program(), |(_, p)| &**p);
+            let stack = DeformStack::default();
+            let hull = DeformedHull::new(&rest.simplified(program, &self.settings), &stack, &self.settings);
+            let gpu = GpuObject::encode(program, &stack, &hull);
+            self.undeformed = Some((Arc::new(hull), Arc::new(gpu)));
+        }
+        self.undeformed.clone()
+    }
+}
+
+/// Every shape's shared hulls, by asset and hull settings.
+#[derive(Resource, Default)]
+pub(crate) struct SharedHulls {
+    shapes: HashMap<AssetId<Sdf>, Vec<SharedHull>>,
+    /// Rest hulls meshed in the current frame.
+    pub(crate) built: usize,
+}
+
+impl SharedHulls {
+    /// The hulls of `sdf` (asset `id`) at `settings`, meshed if no object has
+    /// them yet.
+    pub(crate) fn get(&mut self, id: AssetId<Sdf>, sdf: &Sdf, settings: &HullSettings) -> &mut SharedHull {
+        let hulls = self.shapes.entry(id).or_default();
+        let found = hulls.iter().position(|h| h.settings == *settings);
+        let index = match found {
+            Some(index) => index,
+            None => {
+                let rebased = sdf.program().rebase_origin().map(|o| (o, Arc::new(sdf.program().rebased(o))));
+                let program = rebased.as_ref().map_or(sdf.program(), |(_, p)| &**p);
+                let rest = RestHull::build(program, settings).map(Arc::new).map_err(|e| e.to_string());
+                self.built += 1;
+                hulls.push(SharedHull { settings: settings.clone(), rebased, rest, undeformed: None });
+                hulls.len() - 1
+            }
+        };
+        &mut hulls[index]
+    }
+
+    /// Forgets a shape's hulls (its asset changed or went away): objects
+    /// that still hold them keep them until they rebuild.
+    pub(crate) fn forget(&mut self, id: AssetId<Sdf>) {
+        self.shapes.remove(&id);
+    }
+
+    /// Drops the hulls no object holds any more (the cache holds the only
+    /// reference to their rest hull; every object that uses a shared hull
+    /// holds its rest hull).
+    pub(crate) fn drop_unused(&mut self) {
+        self.shapes.retain(|_, hulls| {
+            hulls.retain(|h| h.rest.as_ref().map_or(false, |r| Arc::strong_count(r) > 1));
+            !hulls.is_empty()
+        });
+    }
+
+    /// Shapes and settings with hulls held, for diagnostics.
+    pub(crate) fn len(&self) -> usize {
+        self.shapes.values().map(Vec::len).sum()
+    }
+}
