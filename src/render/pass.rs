@@ -307,6 +307,9 @@ fn encode_traces(
         // them (the raster's list pass, between, binds its own and rebinds).
         pass.set_bind_group(2, &traces.starts_bind_group, &[]);
         let mut current = None;
+        // The object bound at group 0: objects that share their buffers
+        // (one shape without layers) follow one another in the entry list.
+        let mut bound = None;
         loop {
             let (object, tracer, draw) = &traces.objects[k];
             let main = pipeline_cache.get_compute_pipeline(tracer.main);
@@ -325,13 +328,18 @@ fn encode_traces(
                     pass.set_bind_group(2, &traces.starts_bind_group, &[]);
                     pass.dispatch_workgroups_indirect(&traces.raster_targets.list_args, hull_raster::WALK_ARGS);
                     current = Some(tracer.main);
+                    bound = Some(object.id());
                 }
                 (Some(main), None, ..) => {
                     if current != Some(tracer.main) {
                         pass.set_pipeline(main);
                         current = Some(tracer.main);
                     }
-                    bind_tracer(&mut pass, traces, object, k);
+                    if bound != Some(object.id()) {
+                        pass.set_bind_group(0, object, &[]);
+                        bound = Some(object.id());
+                    }
+                    pass.set_bind_group(1, &traces.trace_bind_group, &[k as u32 * TRACE_PARAMS_BYTES as u32]);
                     pass.dispatch_workgroups_indirect(&traces.args, 12 * k as u64);
                 }
                 // Its tracer still compiling: not drawn this frame.

@@ -6,8 +6,9 @@
 //! the same for each of Bevy's shadow views, whose per-pixel outputs are one
 //! set for all of them.
 
+use std::collections::{HashMap, HashSet};
 use std::num::NonZeroU64;
-use std::sync::Arc;
+use std::sync::{Arc, Weak};
 
 use bevy::camera::visibility::RenderLayers;
 use bevy::core_pipeline::prepass::{MotionVectorPrepass, PreviousViewData};
@@ -19,7 +20,9 @@ use bevy::render::camera::{ExtractedCamera, TemporalJitter};
 use bevy::render::render_resource::*;
 use bevy::render::renderer::{RenderDevice, RenderQueue};
 use bevy::render::view::{ExtractedView, ViewTarget};
-use nlst::gpu::{GpuStack, GpuTraceParams, TRACE_PARAMS_BYTES, f32_bytes, gpu_gradient_step, trace_method, u32_bytes};
+use nlst::gpu::{
+    GpuObject, GpuStack, GpuTraceParams, TRACE_PARAMS_BYTES, f32_bytes, gpu_gradient_step, trace_method, u32_bytes,
+};
 
 use super::extract::ExtractedSdfObjects;
 use super::hull_raster::{RasterDraw, RasterTargets, RasterView};
@@ -37,18 +40,29 @@ const BOUNDS_BYTES: u64 = 32;
 /// `mat4x4<f32>` and a `vec4<u32>`.
 const OBJECT_MOTION_BYTES: u64 = 144;
 
-pub(crate) struct CachedObject {
-    generation: u64,
-    stack_generation: u64,
+/// An object's buffers and bind groups on the GPU: its own, or shared by
+/// the objects without layers that draw one shape ([`GpuObjectCache`]).
+#[derive(Clone)]
+struct ObjectBuffers {
     floats: Buffer,
     /// Its stack's floats where the tracer reads them from a uniform buffer
     /// ([`nlst::gpu::GpuObject::layers_in_uniform`]), else a stub.
     layer_uniform: Buffer,
-    layers_in_uniform: bool,
     deformed: Buffer,
-    pub bind_group: BindGroup,
+    bind_group: BindGroup,
     /// Its hull's triangles for the start-point raster.
     raster: RasterDraw,
+    /// Bytes of its buffers (words, floats, layout, deformed, layer uniform).
+    bytes: u64,
+}
+
+pub(crate) struct CachedObject {
+    generation: u64,
+    stack_generation: u64,
+    buffers: ObjectBuffers,
+    /// Where the buffers are shared: the key of [`GpuObjectCache::shared`].
+    shared: Option<usize>,
+    layers_in_uniform: bool,
     /// Around its rest hull, object space: (centre, radius).
     rest_sphere: ([f32; 3], f32),
     /// Where its deformed bounds go in [`ObjectBounds`].
@@ -66,8 +80,6 @@ pub(crate) struct CachedObject {
     kinds: u32,
     /// Its SDF program (which specialised tracer it takes).
     program: SpecialisedProgram,
-    /// Bytes of its buffers (words, floats, layout, deformed, layer uniform).
-    bytes: u64,
     /// Objects with deformer layers: its stack a frame ago, for the
     /// deformation's own motion vectors.
     previous: Option<PreviousStack>,
@@ -129,7 +141,14 @@ const OBJECT_BUFFERS: usize = 5;
 
 /// Uploaded objects by main-world entity.
 #[derive(Resource, Default)]
-pub(crate) struct GpuObjectCache(pub EntityHashMap<CachedObject>);
+pub(crate) struct GpuObjectCache {
+    pub objects: EntityHashMap<CachedObject>,
+    /// The buffers of objects without layers, by their encoding (its
+    /// address): every object that draws one shape without layers has the
+    /// main world's one encoding of it (docs/design.md, "Shared hulls"),
+    /// and so shares one upload, one bind group and one refit hull.
+    shared: HashMap<usize, (Weak<GpuObject>, ObjectBuffers)>,
+}
 
 /// Every object's deformed bounds (object space), by bounds slot: what the
 /// screen rectangles are computed from, on the GPU.
@@ -150,6 +169,56 @@ impl ObjectBounds {
     }
 }
 
+/// Uploads an object's encoding: its buffers and bind groups, and its words
+/// and layout buffers (which the deformation's motion pass binds too).
+fn upload_object(
+    device: &RenderDevice,
+    pipelines: &NlstPipelines,
+    pipeline_cache: &PipelineCache,
+    o: &super::extract::ExtractedObject,
+) -> (ObjectBuffers, Buffer, Buffer) {
+    let buffer = |label: &str, contents: &[u8], usage| {
+        device.create_buffer_with_data(&BufferInitDescriptor { label: Some(label), contents, usage })
+    };
+    let words = buffer("nlst_words", &u32_bytes(&o.gpu.words), BufferUsages::STORAGE);
+    let gpu = o.gpu.with_stack(&o.stack);
+    let floats = buffer("nlst_floats", &f32_bytes(&gpu.floats), BufferUsages::STORAGE | BufferUsages::COPY_DST);
+    let layout = buffer("nlst_layout", &u32_bytes(&o.gpu.layout.to_words()), BufferUsages::UNIFORM);
+    let layer_uniform =
+        buffer("nlst_layer_uniform", &f32_bytes(&gpu.layer_uniform()), BufferUsages::UNIFORM | BufferUsages::COPY_DST);
+    let deformed = device.create_buffer(&BufferDescriptor {
+        label: Some("nlst_deformed"),
+        size: 16 * o.gpu.deformed_len() as u64,
+        usage: BufferUsages::STORAGE | BufferUsages::COPY_SRC,
+        mapped_at_creation: false,
+    });
+    let bind_group = device.create_bind_group(
+        "nlst_object",
+        &pipeline_cache.get_bind_group_layout(&pipelines.object_layout),
+        &BindGroupEntries::sequential((
+            words.as_entire_binding(),
+            floats.as_entire_binding(),
+            layout.as_entire_binding(),
+            deformed.as_entire_binding(),
+            layer_uniform.as_entire_binding(),
+        )),
+    );
+    let raster = RasterDraw {
+        object: device.create_bind_group(
+            "nlst_raster_object",
+            &pipeline_cache.get_bind_group_layout(&pipelines.raster.object_layout),
+            &BindGroupEntries::sequential((
+                words.as_entire_binding(),
+                layout.as_entire_binding(),
+                deformed.as_entire_binding(),
+            )),
+        ),
+        triangles: o.gpu.layout.hull_triangle_count,
+    };
+    let bytes = words.size() + floats.size() + layout.size() + deformed.size() + layer_uniform.size();
+    (ObjectBuffers { floats, layer_uniform, deformed, bind_group, raster, bytes }, words, layout)
+}
+
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn prepare_objects(
     objects: Res<ExtractedSdfObjects>,
@@ -165,17 +234,20 @@ pub(crate) fn prepare_objects(
     let _timed = time.scope();
     let Some(pipelines) = pipelines else { return };
     let live: EntityHashSet = objects.objects.iter().map(|o| o.entity).collect();
-    cache.0.retain(|e, c| {
+    cache.objects.retain(|e, c| {
         let keep = live.contains(e);
         if !keep {
             bounds.free.push(c.bounds_slot);
         }
         keep
     });
+    // Shared buffers whose encoding the main world dropped (every object
+    // still using them holds them).
+    cache.shared.retain(|_, (gpu, _)| gpu.strong_count() > 0);
     // The stacks' previous floats kept only while a view has motion vectors.
     let tracked = objects.settings.write_prepasses && !motion_views.is_empty();
     for o in &objects.objects {
-        if let Some(c) = cache.0.get_mut(&o.entity)
+        if let Some(c) = cache.objects.get_mut(&o.entity)
             && c.generation == o.generation
         {
             let changed = c.stack_generation != o.stack_generation;
@@ -186,59 +258,35 @@ pub(crate) fn prepare_objects(
                 // A new pose: rewrite the parameters in place (where the
                 // shaders read them), re-deform on the GPU.
                 if c.layers_in_uniform {
-                    uploads.write(&device, &c.layer_uniform, 0, &f32_bytes(&o.stack.floats));
+                    uploads.write(&device, &c.buffers.layer_uniform, 0, &f32_bytes(&o.stack.floats));
                 } else {
                     let offset = 4 * o.gpu.layout.deform_floats as u64;
-                    uploads.write(&device, &c.floats, offset, &f32_bytes(&o.stack.floats));
+                    uploads.write(&device, &c.buffers.floats, offset, &f32_bytes(&o.stack.floats));
                 }
                 c.stack_generation = o.stack_generation;
                 c.stale = true;
             }
             continue;
         }
-        let buffer = |label: &str, contents: &[u8], usage| {
-            device.create_buffer_with_data(&BufferInitDescriptor { label: Some(label), contents, usage })
+        // Without layers, the objects of one shape share its buffers.
+        let key =
+            (o.gpu.layout.deform_layer_count == 0 && o.stack.floats.is_empty()).then(|| Arc::as_ptr(&o.gpu) as usize);
+        let shared = key
+            .and_then(|k| cache.shared.get(&k))
+            .filter(|(gpu, _)| gpu.upgrade().is_some_and(|gpu| Arc::ptr_eq(&gpu, &o.gpu)))
+            .map(|(_, b)| b.clone());
+        let (buffers, words, layout) = match shared {
+            Some(b) => (b, None, None),
+            None => {
+                let (b, words, layout) = upload_object(&device, &pipelines, &pipeline_cache, o);
+                if let Some(k) = key {
+                    cache.shared.insert(k, (Arc::downgrade(&o.gpu), b.clone()));
+                }
+                (b, Some(words), Some(layout))
+            }
         };
-        let words = buffer("nlst_words", &u32_bytes(&o.gpu.words), BufferUsages::STORAGE);
-        let gpu = o.gpu.with_stack(&o.stack);
-        let floats = buffer("nlst_floats", &f32_bytes(&gpu.floats), BufferUsages::STORAGE | BufferUsages::COPY_DST);
-        let layout = buffer("nlst_layout", &u32_bytes(&o.gpu.layout.to_words()), BufferUsages::UNIFORM);
-        let layer_uniform = buffer(
-            "nlst_layer_uniform",
-            &f32_bytes(&gpu.layer_uniform()),
-            BufferUsages::UNIFORM | BufferUsages::COPY_DST,
-        );
-        let deformed = device.create_buffer(&BufferDescriptor {
-            label: Some("nlst_deformed"),
-            size: 16 * o.gpu.deformed_len() as u64,
-            usage: BufferUsages::STORAGE | BufferUsages::COPY_SRC,
-            mapped_at_creation: false,
-        });
-        let bind_group = device.create_bind_group(
-            "nlst_object",
-            &pipeline_cache.get_bind_group_layout(&pipelines.object_layout),
-            &BindGroupEntries::sequential((
-                words.as_entire_binding(),
-                floats.as_entire_binding(),
-                layout.as_entire_binding(),
-                deformed.as_entire_binding(),
-                layer_uniform.as_entire_binding(),
-            )),
-        );
-        let raster = RasterDraw {
-            object: device.create_bind_group(
-                "nlst_raster_object",
-                &pipeline_cache.get_bind_group_layout(&pipelines.raster.object_layout),
-                &BindGroupEntries::sequential((
-                    words.as_entire_binding(),
-                    layout.as_entire_binding(),
-                    deformed.as_entire_binding(),
-                )),
-            ),
-            triangles: o.gpu.layout.hull_triangle_count,
-        };
-        let bytes = words.size() + floats.size() + layout.size() + deformed.size() + layer_uniform.size();
-        let mut previous = (o.gpu.tracer_key() & !nlst::gpu::LAYERS_IN_UNIFORM_BIT != 0).then(|| {
+        let own = words.zip(layout).filter(|_| o.gpu.tracer_key() & !nlst::gpu::LAYERS_IN_UNIFORM_BIT != 0);
+        let mut previous = own.map(|(words, layout)| {
             let buffer = new_buffer(
                 &device,
                 "nlst_previous_layers",
@@ -250,9 +298,9 @@ pub(crate) fn prepare_objects(
                 &pipeline_cache.get_bind_group_layout(&pipelines.deformation_motion_object_layout),
                 &BindGroupEntries::sequential((
                     words.as_entire_binding(),
-                    floats.as_entire_binding(),
+                    buffers.floats.as_entire_binding(),
                     layout.as_entire_binding(),
-                    deformed.as_entire_binding(),
+                    buffers.deformed.as_entire_binding(),
                     buffer.as_entire_binding(),
                 )),
             );
@@ -261,21 +309,18 @@ pub(crate) fn prepare_objects(
         if let Some(previous) = &mut previous {
             previous.advance(&device, &mut uploads, &o.stack, false, tracked);
         }
-        let bounds_slot = match cache.0.remove(&o.entity) {
+        let bounds_slot = match cache.objects.remove(&o.entity) {
             Some(old) => old.bounds_slot,
             None => bounds.allocate(),
         };
-        cache.0.insert(
+        cache.objects.insert(
             o.entity,
             CachedObject {
                 generation: o.generation,
                 stack_generation: o.stack_generation,
-                floats,
+                buffers,
+                shared: key,
                 layers_in_uniform: o.gpu.layers_in_uniform(),
-                layer_uniform,
-                deformed,
-                bind_group,
-                raster,
                 rest_sphere: o.gpu.rest_bounding_sphere(),
                 bounds_slot,
                 stale: true,
@@ -285,7 +330,6 @@ pub(crate) fn prepare_objects(
                 chunks: o.gpu.refit_chunks(),
                 kinds: o.gpu.tracer_key(),
                 program: SpecialisedProgram::of(&o.gpu),
-                bytes,
                 previous,
             },
         );
@@ -300,7 +344,7 @@ pub(crate) fn prepare_objects(
             mapped_at_creation: false,
         }));
         bounds.capacity = capacity;
-        for c in cache.0.values_mut() {
+        for c in cache.objects.values_mut() {
             c.stale = true;
         }
     }
@@ -329,9 +373,14 @@ pub(crate) fn update_hulls_on_gpu(
     ) else {
         return;
     };
-    if !cache.0.values().any(|c| c.stale) {
+    if !cache.objects.values().any(|c| c.stale) {
         return;
     }
+    // Shared buffers are deformed and refit once (for the first of their
+    // stale objects); every object's bounds are copied to its own slot.
+    let mut once = HashSet::new();
+    let updated: Vec<&CachedObject> =
+        cache.objects.values().filter(|c| c.stale && c.shared.is_none_or(|k| once.insert(k))).collect();
     let encoder = uploads.encoder(&device);
     // Deform the vertices, box the refit's chunks, then the nodes: one pass
     // each, so each reads what the one before wrote.
@@ -346,16 +395,17 @@ pub(crate) fn update_hulls_on_gpu(
     for (label, pipeline, invocations) in steps {
         let mut pass =
             encoder.begin_compute_pass(&ComputePassDescriptor { label: Some(label), timestamp_writes: None });
-        for c in cache.0.values().filter(|c| c.stale) {
+        for c in &updated {
             pass.set_pipeline(pipeline[c.layers_in_uniform as usize]);
-            pass.set_bind_group(0, &c.bind_group, &[]);
+            pass.set_bind_group(0, &c.buffers.bind_group, &[]);
             pass.dispatch_workgroups(invocations(c).div_ceil(64).max(1), 1, 1);
         }
     }
-    for c in cache.0.values_mut().filter(|c| c.stale) {
+    drop(updated);
+    for c in cache.objects.values_mut().filter(|c| c.stale) {
         // Node 0 is the root: its box bounds the whole deformed hull.
         encoder.copy_buffer_to_buffer(
-            &c.deformed,
+            &c.buffers.deformed,
             16 * c.vertices as u64,
             bounds_buffer,
             c.bounds_slot as u64 * BOUNDS_BYTES,
@@ -736,7 +786,9 @@ fn view_traces(
     let objects: Vec<_> = traced
         .iter()
         .zip(tracers.into_iter().zip(rasterised))
-        .map(|((_, c), (tracer, rasterised))| (c.bind_group.clone(), tracer, rasterised.then(|| c.raster.clone())))
+        .map(|((_, c), (tracer, rasterised))| {
+            (c.buffers.bind_group.clone(), tracer, rasterised.then(|| c.buffers.raster.clone()))
+        })
         .collect();
     // The raster's images at the view's size only once the view rasterises.
     if objects.iter().any(|(_, _, raster)| raster.is_some()) && entry.raster.size != entry.size {
@@ -859,8 +911,11 @@ pub(crate) fn prepare_views(
     let method = trace_method::of(objects.settings.method.core()).unwrap_or(trace_method::NLST);
     buffers.0.retain(|e, _| views.contains(*e));
     let settings = trace_settings(&objects);
-    let ready: Vec<(&super::extract::ExtractedObject, &CachedObject)> =
-        objects.objects.iter().filter_map(|o| cache.0.get(&o.entity).filter(|c| c.ready).map(|c| (o, c))).collect();
+    let ready: Vec<(&super::extract::ExtractedObject, &CachedObject)> = objects
+        .objects
+        .iter()
+        .filter_map(|o| cache.objects.get(&o.entity).filter(|c| c.ready).map(|c| (o, c)))
+        .collect();
     let mut traced = Vec::with_capacity(ready.len());
     let mut traces = 0;
     for (view_entity, view, target, jitter, previous_view) in &views {
@@ -1075,9 +1130,12 @@ pub(crate) fn prepare_views(
     let views = buffers.0.values().map(|b| b.memory(true));
     let shadow_views = shadow_buffers.views.values().map(|b| b.memory(false));
     let shadow_pixels = shadow_buffers.pixels.iter().map(|p| (4, p.bytes()));
-    let objects = cache.0.values().map(|c| match &c.previous {
-        Some(p) => (OBJECT_BUFFERS + 1, c.bytes + p.buffer.size()),
-        None => (OBJECT_BUFFERS, c.bytes),
+    // Shared buffers once.
+    let mut counted = HashSet::new();
+    let objects = cache.objects.values().map(|c| match (&c.previous, c.shared) {
+        (Some(p), _) => (OBJECT_BUFFERS + 1, c.buffers.bytes + p.buffer.size()),
+        (None, Some(k)) if !counted.insert(k) => (0, 0),
+        (None, _) => (OBJECT_BUFFERS, c.buffers.bytes),
     });
     let shared = (1, bounds_buffer.size());
     let (count, bytes) = views
@@ -1117,7 +1175,7 @@ pub(crate) fn prepare_shadow_views(
         .objects
         .iter()
         .filter(|o| o.casts_shadows)
-        .filter_map(|o| cache.0.get(&o.entity).filter(|c| c.ready).map(|c| (o, c)))
+        .filter_map(|o| cache.objects.get(&o.entity).filter(|c| c.ready).map(|c| (o, c)))
         .collect();
     if casting.is_empty() || !objects.settings.cast_shadows {
         for (entity, ..) in &views {
