@@ -15,6 +15,10 @@
 //! - `cpu_ms`: the plugin's systems per frame, main and render world
 //!   ([`NlstDiagnostics::cpu_ms`]: skins, hull updates, extraction, buffers,
 //!   command encoding), median over the measured frames.
+//! - `spawn_rigid`: the plugin's CPU to spawn 1,000 instances of a shape
+//!   already on screen in one frame: that frame's hull update and the render
+//!   world's frame that uploads them (they share the shape's hulls and GPU
+//!   buffers).
 //! - `animated_skin16` against `bevy_skinned_mesh`: the same 64 snakes (16
 //!   joints, moved by the same system) as Bevy skinned meshes; `baseline_ms`
 //!   is the whole frame's CPU time with them minus without them (Bevy's
@@ -167,6 +171,54 @@ fn rigid_move(objects: usize, frames: usize) -> Row {
     let (cpu, _) = measure(&mut app, frames);
     Row {
         case: "rigid_move",
+        objects,
+        cpu_ms: Some(cpu),
+        gpu_ms: None,
+        baseline: "",
+        baseline_ms: None,
+        device: "cpu".into(),
+    }
+}
+
+/// The frame that spawns `objects` rigid instances of one shape into a
+/// scene already drawing it: the plugin's CPU in that frame (the hulls, their
+/// uploads), ms. Every instance shares the shape's hulls, meshed once.
+fn spawn_rigid(objects: usize) -> Row {
+    let mut app = app(64);
+    let sdf = app
+        .world_mut()
+        .resource_mut::<Assets<Sdf>>()
+        .add(Sdf::new(SdfNode::rounded_box(DVec3::new(0.04, 0.02, 0.03), 0.005)).expect("valid"));
+    let side = (objects as f64).cbrt().ceil() as usize;
+    let at = |i: usize| {
+        Vec3::new((i % side) as f32, ((i / side) % side) as f32, (i / (side * side)) as f32) * 0.4
+            - Vec3::new(0.0, 2.0, 2.0)
+    };
+    // One first, drawn until its pipelines have compiled; the asset is then
+    // in use, as in a game that spawns more of a prop it already shows.
+    app.world_mut().spawn((SdfShape(sdf.clone()), Transform::from_translation(at(0))));
+    measure(&mut app, 1);
+    for i in 1..objects {
+        app.world_mut().spawn((SdfShape(sdf.clone()), Transform::from_translation(at(i))));
+    }
+    app.update();
+    let d = app.world().resource::<NlstDiagnostics>().clone();
+    // The render world uploads them once Bevy's visibility has seen them
+    // (a frame or two later), and its figures reach the main world a frame
+    // after that: its dearest of the next frames.
+    let render_ms = (0..4)
+        .map(|_| {
+            app.update();
+            app.world().resource::<NlstDiagnostics>().render_cpu_ms
+        })
+        .fold(0.0, f64::max);
+    let cpu = d.skin_update_ms + d.hull_update_ms + render_ms;
+    println!(
+        "  spawn_rigid: {} hulls, {} rest hulls meshed; plugin CPU {cpu:.2} ms: the hull update {:.2} ms, the render world's upload {render_ms:.2} ms",
+        d.hulls_rebuilt, d.rest_hulls_built, d.hull_update_ms
+    );
+    Row {
+        case: "spawn_rigid",
         objects,
         cpu_ms: Some(cpu),
         gpu_ms: None,
@@ -412,6 +464,8 @@ fn cpu_rows(frames: usize) -> Vec<Row> {
     );
     println!("rigid_move: 1000 objects moving and turning every frame ...");
     rows.push(rigid_move(1000, frames));
+    println!("spawn_rigid: 1000 instances of one shape spawned in one frame ...");
+    rows.push(spawn_rigid(1000));
     println!("animated_kelvinlet: 64 objects, an effector moving on each ...");
     rows.push(animated_kelvinlet(64, frames));
     println!("animated_skin16: 64 snakes of 16 joints, as SDF objects and as Bevy skinned meshes ...");
