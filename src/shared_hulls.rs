@@ -88,7 +88,7 @@ impl SharedHulls {
     /// holds its rest hull).
     pub(crate) fn drop_unused(&mut self) {
         self.shapes.retain(|_, hulls| {
-            hulls.retain(|h| h.rest.as_ref().map_or(false, |r| Arc::strong_count(r) > 1));
+            hulls.retain(|h| h.rest.as_ref().is_ok_and(|r| Arc::strong_count(r) > 1));
             !hulls.is_empty()
         });
     }

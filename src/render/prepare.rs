@@ -270,7 +270,7 @@ pub(crate) fn prepare_objects(
         }
         // Without layers, the objects of one shape share its buffers.
         let key =
-            (o.gpu.layout.deform_layer_count == 0 && o.stack.floats.is_empty()).then(|| Arc::as_ptr(&o.gpu) as usize);
+            (o.gpu.layout.deform_layer_count == 0 && o.stack.floats.is_empty()).then_some(Arc::as_ptr(&o.gpu) as usize);
         let shared = key
             .and_then(|k| cache.shared.get(&k))
             .filter(|(gpu, _)| gpu.upgrade().is_some_and(|gpu| Arc::ptr_eq(&gpu, &o.gpu)))
