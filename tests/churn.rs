@@ -67,7 +67,11 @@ fn churn_of_200_objects_for_1000_frames_keeps_gpu_memory_steady() {
     let drawn = object_pixels(&first);
     let before = memory(&app);
     assert!(drawn > 600, "the objects cover {drawn} pixels");
-    assert!(before.0 >= 4 * OBJECTS, "{before:?}: every object's buffers are counted");
+    // Each deformed object (every fourth) holds five buffers of its own; the
+    // rigid ones of each shape share one upload of five (docs/design.md,
+    // "Shared hulls").
+    let counted = 5 * OBJECTS.div_ceil(4) + 5 * shapes.len();
+    assert!(before.0 >= counted, "{before:?}: every object's buffers are counted (at least {counted})");
 
     let started = std::time::Instant::now();
     let mut grabs = 0;

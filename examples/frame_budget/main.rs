@@ -155,29 +155,34 @@ fn drift(time: Res<Time>, mut movers: Query<(&Drift, &mut Transform)>) {
     }
 }
 
+/// A CPU row without a baseline.
+fn cpu_row(case: &'static str, objects: usize, cpu: f64) -> Row {
+    Row { case, objects, cpu_ms: Some(cpu), gpu_ms: None, baseline: "", baseline_ms: None, device: "cpu".into() }
+}
+
+/// The rigid rows' small rounded box.
+fn small_box(app: &mut App) -> Handle<Sdf> {
+    let shape = SdfNode::rounded_box(DVec3::new(0.04, 0.02, 0.03), 0.005);
+    app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(shape).expect("valid"))
+}
+
+/// Where the rigid rows put object `i` of `objects`: a cube of them in view.
+fn grid_position(i: usize, objects: usize) -> Vec3 {
+    let side = (objects as f64).cbrt().ceil() as usize;
+    Vec3::new((i % side) as f32, ((i / side) % side) as f32, (i / (side * side)) as f32) * 0.4
+        - Vec3::new(0.0, 2.0, 2.0)
+}
+
 fn rigid_move(objects: usize, frames: usize) -> Row {
     let mut app = app(64);
     app.add_systems(Update, drift);
-    let sdf = app
-        .world_mut()
-        .resource_mut::<Assets<Sdf>>()
-        .add(Sdf::new(SdfNode::rounded_box(DVec3::new(0.04, 0.02, 0.03), 0.005)).expect("valid"));
-    let side = (objects as f64).cbrt().ceil() as usize;
+    let sdf = small_box(&mut app);
     for i in 0..objects {
-        let at = Vec3::new((i % side) as f32, ((i / side) % side) as f32, (i / (side * side)) as f32) * 0.4
-            - Vec3::new(0.0, 2.0, 2.0);
+        let at = grid_position(i, objects);
         app.world_mut().spawn((SdfShape(sdf.clone()), Transform::from_translation(at), Drift(at)));
     }
     let (cpu, _) = measure(&mut app, frames);
-    Row {
-        case: "rigid_move",
-        objects,
-        cpu_ms: Some(cpu),
-        gpu_ms: None,
-        baseline: "",
-        baseline_ms: None,
-        device: "cpu".into(),
-    }
+    cpu_row("rigid_move", objects, cpu)
 }
 
 /// The frame that spawns `objects` rigid instances of one shape into a
@@ -185,15 +190,8 @@ fn rigid_move(objects: usize, frames: usize) -> Row {
 /// uploads), ms. Every instance shares the shape's hulls, meshed once.
 fn spawn_rigid(objects: usize) -> Row {
     let mut app = app(64);
-    let sdf = app
-        .world_mut()
-        .resource_mut::<Assets<Sdf>>()
-        .add(Sdf::new(SdfNode::rounded_box(DVec3::new(0.04, 0.02, 0.03), 0.005)).expect("valid"));
-    let side = (objects as f64).cbrt().ceil() as usize;
-    let at = |i: usize| {
-        Vec3::new((i % side) as f32, ((i / side) % side) as f32, (i / (side * side)) as f32) * 0.4
-            - Vec3::new(0.0, 2.0, 2.0)
-    };
+    let sdf = small_box(&mut app);
+    let at = |i: usize| grid_position(i, objects);
     // One first, drawn until its pipelines have compiled; the asset is then
     // in use, as in a game that spawns more of a prop it already shows.
     app.world_mut().spawn((SdfShape(sdf.clone()), Transform::from_translation(at(0))));
@@ -217,15 +215,7 @@ fn spawn_rigid(objects: usize) -> Row {
         "  spawn_rigid: {} hulls, {} rest hulls meshed; plugin CPU {cpu:.2} ms: the hull update {:.2} ms, the render world's upload {render_ms:.2} ms",
         d.hulls_rebuilt, d.rest_hulls_built, d.hull_update_ms
     );
-    Row {
-        case: "spawn_rigid",
-        objects,
-        cpu_ms: Some(cpu),
-        gpu_ms: None,
-        baseline: "",
-        baseline_ms: None,
-        device: "cpu".into(),
-    }
+    cpu_row("spawn_rigid", objects, cpu)
 }
 
 #[derive(Component)]
@@ -253,15 +243,7 @@ fn animated_kelvinlet(objects: usize, frames: usize) -> Row {
         app.world_mut().spawn((SdfDeformer::new(Deformer::Kelvinlet(grab), 0), DeformerOf(shape), Wobble(i as f32)));
     }
     let (cpu, _) = measure(&mut app, frames);
-    Row {
-        case: "animated_kelvinlet",
-        objects,
-        cpu_ms: Some(cpu),
-        gpu_ms: None,
-        baseline: "",
-        baseline_ms: None,
-        device: "cpu".into(),
-    }
+    cpu_row("animated_kelvinlet", objects, cpu)
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -473,7 +455,7 @@ fn cpu_rows(frames: usize) -> Vec<Row> {
     let (sdf_cpu, sdf_frame) = snakes(Snakes::Sdf, 64, frames);
     let (_, mesh_frame) = snakes(Snakes::Meshes, 64, frames);
     let bevy_ms = (mesh_frame - joints_frame).max(1e-3);
-    let cpu_row = |case, cpu| Row {
+    let skin_row = |case, cpu| Row {
         case,
         objects: 64,
         cpu_ms: Some(cpu),
@@ -482,8 +464,8 @@ fn cpu_rows(frames: usize) -> Vec<Row> {
         baseline_ms: Some(bevy_ms),
         device: "cpu".into(),
     };
-    rows.push(cpu_row("animated_skin16", sdf_cpu));
-    rows.push(cpu_row("animated_skin16_frame", sdf_frame - joints_frame));
+    rows.push(skin_row("animated_skin16", sdf_cpu));
+    rows.push(skin_row("animated_skin16_frame", sdf_frame - joints_frame));
     rows
 }
 
