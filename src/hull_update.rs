@@ -206,14 +206,13 @@ pub fn update_hulls(
                 // layers nothing bends: the decimated hull draws the same
                 // shape with a fraction of the triangles, and is the same for
                 // every object of the shape.
-                let built = if stack.layers.is_empty() {
-                    shared.undeformed(sdf)
+                let (deformed, gpu) = if stack.layers.is_empty() {
+                    shared.undeformed(sdf, &rest)
                 } else {
                     let deformed = DeformedHull::new(&rest, &stack, &hull_settings);
                     let gpu = Arc::new(GpuObject::encode(shared.program(sdf), &stack, &deformed));
-                    Some((Arc::new(deformed), gpu))
+                    (Arc::new(deformed), gpu)
                 };
-                let Some((deformed, gpu)) = built else { continue };
                 if deformed.stats.dropped_triangles > 0 {
                     warn!(
                         "SDF object {entity}: the deformation sent {} hull triangles beyond ±{:e} (where f32 cannot \

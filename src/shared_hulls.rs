@@ -34,18 +34,20 @@ impl SharedHull {
         self.rebased.as_ref().map_or(sdf.program(), |(_, p)| &**p)
     }
 
-    /// The hull and encoding of the shape drawn without layers: the rest hull
-    /// decimated (nothing bends), built the first time an object asks.
-    pub(crate) fn undeformed(&mut self, sdf: &Sdf) -> Option<(Arc<DeformedHull>, Arc<GpuObject>)> {
-        if self.undeformed.is_none() {
-            let rest = self.rest.as_ref().ok()?;
-            let program = self.rebased.as_ref().map_or(sdf.program(), |(_, p)| &**p);
-            let stack = DeformStack::default();
-            let hull = DeformedHull::new(&rest.simplified(program, &self.settings), &stack, &self.settings);
-            let gpu = GpuObject::encode(program, &stack, &hull);
-            self.undeformed = Some((Arc::new(hull), Arc::new(gpu)));
+    /// The hull and encoding of the shape drawn without layers: `rest` (this
+    /// shape's rest hull) decimated, nothing bends; built the first time an
+    /// object asks.
+    pub(crate) fn undeformed(&mut self, sdf: &Sdf, rest: &RestHull) -> (Arc<DeformedHull>, Arc<GpuObject>) {
+        if let Some(built) = &self.undeformed {
+            return built.clone();
         }
-        self.undeformed.clone()
+        let program = self.program(sdf);
+        let stack = DeformStack::default();
+        let hull = DeformedHull::new(&rest.simplified(program, &self.settings), &stack, &self.settings);
+        let gpu = Arc::new(GpuObject::encode(program, &stack, &hull));
+        let built = (Arc::new(hull), gpu);
+        self.undeformed = Some(built.clone());
+        built
     }
 }
 
@@ -67,10 +69,11 @@ impl SharedHulls {
             Some(index) => index,
             None => {
                 let rebased = sdf.program().rebase_origin().map(|o| (o, Arc::new(sdf.program().rebased(o))));
-                let program = rebased.as_ref().map_or(sdf.program(), |(_, p)| &**p);
-                let rest = RestHull::build(program, settings).map(Arc::new).map_err(|e| e.to_string());
+                let mut hull =
+                    SharedHull { settings: settings.clone(), rebased, rest: Err(String::new()), undeformed: None };
+                hull.rest = RestHull::build(hull.program(sdf), settings).map(Arc::new).map_err(|e| e.to_string());
                 self.built += 1;
-                hulls.push(SharedHull { settings: settings.clone(), rebased, rest, undeformed: None });
+                hulls.push(hull);
                 hulls.len() - 1
             }
         };
