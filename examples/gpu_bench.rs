@@ -1,5 +1,5 @@
 //! The GPU half of `nlst bench`: the core's benchmark scenes drawn through the
-//! plugin with every GPU method (NLST at several tolerances, undeformed,
+//! plugin with every GPU method (NLST, undeformed,
 //! inverse mapping, reduced steps at several factors), timed by GPU timestamp
 //! queries (Bevy's `RenderDiagnosticsPlugin`, span `render/nlst/elapsed_gpu`:
 //! tracing and compositing of the object), at 512×512 and 1920×1080.
@@ -49,14 +49,9 @@ fn main() {
     } else {
         &["twisted_bar", "grabbed_sphere", "lbs_chain", "layered_stack", "pinched_torus", "ffd_box"]
     };
-    let mut variants: Vec<(NlstMethod, &str, f32)> = vec![(NlstMethod::Nlst, "0.1", 0.1)];
-    if !quick {
-        variants.extend([
-            (NlstMethod::Nlst, "10", 10.0),
-            (NlstMethod::Nlst, "1", 1.0),
-            (NlstMethod::Nlst, "0.01", 0.01),
-        ]);
-    }
+    // NLST's predictor–corrector has no knob: its points are pulled back onto
+    // the ray at every substep.
+    let mut variants: Vec<(NlstMethod, &str, f32)> = vec![(NlstMethod::Nlst, "", 0.0)];
     variants.extend([
         (NlstMethod::Undeformed, "", 0.0),
         (NlstMethod::Inverse, "", 0.0),
@@ -168,10 +163,8 @@ impl Bench {
     /// Median GPU milliseconds of the SDF pass and median whole-frame wall time.
     fn measure(&mut self, method: NlstMethod, knob: f32, frames: usize) -> (Option<f64>, f64) {
         let mut settings = NlstSettings { method, ..default() };
-        match method {
-            NlstMethod::Nlst => settings.tolerance = knob,
-            NlstMethod::Reduced => settings.step_factor = knob,
-            _ => {}
+        if method == NlstMethod::Reduced {
+            settings.step_factor = knob;
         }
         self.app.insert_resource(settings);
         for _ in 0..WARMUP {

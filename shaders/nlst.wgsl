@@ -3,15 +3,17 @@
 
 // What the next evaluation of D is for.
 const AT_STEP: u32 = 0u;   // a sphere step's start x (its slope k1, the hit test)
-const AT_STAGE: u32 = 1u;  // a Bogacki–Shampine stage (k2, k3, k4)
+const AT_STAGE: u32 = 1u;  // a substep's Euler end point (its Newton step back)
 const AT_HIT: u32 = 2u;    // the refined hit point (its normal)
 const AT_START: u32 = 3u;  // the segment's start point (trace.wgsl `segment_start`)
+const AT_HIT_X: u32 = 4u;  // a hit whose J came from a substep's end, not x
 
 // nlst.rs `trace`, written as one loop around one evaluation of D (and one of
 // the SDF), so the deformer stack is inlined once, not at every use: the
-// segment's start point (Newton), the sphere steps, the adaptive
-// Bogacki–Shampine substeps of each (error per world distance ≤ τ,
-// error_rate(), FSAL) and the hit refinement.
+// segment's start point (Newton), the sphere steps, the predictor–corrector
+// substeps of each (nlst.rs `predictor_corrector`: an Euler step, then one
+// Newton step back onto the ray with that one evaluation's D and J) and the
+// hit refinement.
 //
 // `decided` (a constant at each call, so the shader compiler drops the code
 // it excludes): the ray is the raster's one segment with nothing behind it
@@ -32,7 +34,6 @@ fn trace_nlst(decided: bool) -> Result {
         return ended(OUTCOME_MISS);
     }
     stats.decided = decided;
-    let tau = error_rate();
     let segments = select(MAX_SEGMENTS, 1u, decided);
     for (var si = 0u; si < segments; si++) {
         var seg = raster.segment;
@@ -60,23 +61,17 @@ fn trace_nlst(decided: bool) -> Result {
 #endif
         var x = newton.x;
         var t = select(seg.t_enter, 0.0, seg.starts_inside);
-        // The last accepted substep, carried to the next sphere step.
-        var h_carry = 3.4e38;
-        // One sphere step's integration state.
+        // The sphere step's slope at x, and whether the J it came from was
+        // evaluated at x itself (else at the last substep's Euler end).
         var k1 = Slope(vec3<f32>(0.0), 0.0, false);
-        var k2 = k1;
-        var k3 = k1;
-        var stage = 0u;
+        var j_at_x = true;
         var r_step = 0.0;
         var remaining = 0.0;
         var h = 0.0;
-        var sig = 1.0;
         // The smallest substep (the hit threshold in rest units), and the
         // centre of the sphere step's surface-free ball.
         var h_min = 0.0;
         var x_ball = x;
-        var xn = x;
-        var tn = t;
         var hit_g = vec3<f32>(0.0);
         // The hit: J there, and the distance at the sphere step that found it.
         var hit_j = IDENTITY3;
@@ -103,7 +98,7 @@ fn trace_nlst(decided: bool) -> Result {
                 }
 #endif
                 if (at == AT_STAGE) {
-                    q = select(select(xn, x + k2.dir * (0.75 * h), stage == 1u), x + k1.dir * (0.5 * h), stage == 0u);
+                    q = x + k1.dir * h;
                 }
                 if (at == AT_STEP && stats.steps >= params.max_steps) {
                     return ended(OUTCOME_BUDGET_EXHAUSTED);
@@ -115,10 +110,17 @@ fn trace_nlst(decided: bool) -> Result {
                     found = true;
                     break;
                 }
-                // J's factors, for the slope (a stage's, or the sphere step's k1)
-                // and a forced substep's step back: one evaluation, one solve.
+                // J's factors, for the slope and the Newton step back: one
+                // evaluation, one factoring.
                 let cj = cramer3(d.j);
                 let k = slope_from(cj);
+                if (at == AT_HIT_X) {
+                    hit_j = d.j;
+                    k1 = k;
+                    j_at_x = true;
+                    found = true;
+                    break;
+                }
 #ifndef NLST_START_BEFORE_LOOP
                 if (at == AT_START) {
                     let state = newton_update(&newton, d, cj, start_goal(seg, goal), start_tolerance(seg), start_iterations(seg));
@@ -139,7 +141,6 @@ fn trace_nlst(decided: bool) -> Result {
                     // The first sphere step evaluates D at x anew, as the CPU does.
                     x = newton.x;
                     x_ball = x;
-                    xn = x;
                     at = AT_STEP;
                     continue;
                 }
@@ -148,80 +149,67 @@ fn trace_nlst(decided: bool) -> Result {
                     if (!k.ok) {
                         return ended(OUTCOME_FOLD_OVER);
                     }
-                    if (stage == 0u) {
-                        k2 = k;
-                        stage = 1u;
-                        continue;
-                    }
-                    if (stage == 1u) {
-                        k3 = k;
-                        xn = x + (k1.dir * (2.0 / 9.0) + k2.dir * (1.0 / 3.0) + k3.dir * (4.0 / 9.0)) * h;
-                        tn = t + (k1.dt * (2.0 / 9.0) + k2.dt / 3.0 + k3.dt * (4.0 / 9.0)) * h;
-                        stage = 2u;
-                        continue;
-                    }
-                    // k4 at xn: the embedded error estimate decides. Whether
-                    // this evaluation ends up at x (accepted, or forced and not
-                    // pulled back): then the next sphere step reuses it.
-                    var at_x = false;
-                    let e = (k1.dir * -5.0 + k2.dir * 6.0 + k3.dir * 8.0 + k.dir * -9.0) * (h / 72.0);
-                    let rate = sig * length(e) / max(h * k1.dt, 1e-30);
-                    var factor = 5.0;
-                    if (rate > 0.0) {
-                        factor = clamp(0.9 * sqrt(tau / rate), 0.2, 5.0);
-                    }
-                    if (rate <= tau) {
-                        x = xn;
-                        t = tn;
-                        k1 = k;
-                        at_x = true;
-                        remaining -= h;
-                        h_carry = max(h * factor, h_min);
-                        h *= factor;
-                    } else if (h <= h_min) {
-                        // A jump in J (nlst.rs `bogacki_shampine`): step across it,
-                        // then one Newton step back onto the ray, kept inside the
-                        // surface-free ball. D and J at xn are this evaluation's.
-                        stats.forced += 1u;
-                        let back = cramer_solve(cj, d.p - (ray_o + ray_d * tn));
-                        x = xn;
-                        t = tn;
-                        k1 = k;
-                        remaining -= h;
-                        h_carry = h_min;
-                        at_x = true;
-                        if (back.ok && length(xn - back.x - x_ball) < r_step) {
-                            x = xn - back.x;
-                            at_x = false;
+                    // The Newton step from the Euler end q back to the ray
+                    // point nearest D(q); t is read off D, not integrated.
+                    let t_star = dot(d.p - ray_o, ray_d);
+                    let back = cramer_solve(cj, d.p - (ray_o + ray_d * t_star));
+                    if (back.ok && length(back.x) <= MAX_CORRECTION_RATIO * h && t_star > t) {
+                        var xc = q - back.x;
+                        var tc = t_star;
+                        let from_centre = length(xc - x_ball);
+                        if (from_centre > r_step) {
+                            // Back into the ball, along the chord; t by the slope.
+                            tc -= (from_centre - r_step) * k.dt;
+                            xc = x_ball + (xc - x_ball) * (r_step / from_centre);
                         }
+                        x = xc;
+                        t = tc;
+                        j_at_x = false;
+                        remaining -= h;
+                        h *= 2.0;
+                    } else if (h <= h_min) {
+                        // A jump in J (nlst.rs `predictor_corrector`): the
+                        // Euler step across it, uncorrected.
+                        stats.forced += 1u;
+                        x = q;
+                        t += k1.dt * h;
+                        j_at_x = true;
+                        remaining -= h;
                     } else {
-                        h = max(h * factor, h_min);
+                        if (stats.substeps >= params.max_substeps) {
+                            return ended(OUTCOME_BUDGET_EXHAUSTED);
+                        }
+                        stats.substeps += 1u;
+                        h = max(h * 0.5, h_min);
+                        continue;
                     }
+                    k1 = k;
                     if (remaining > 1e-6 * r_step) {
                         if (stats.substeps >= params.max_substeps) {
                             return ended(OUTCOME_BUDGET_EXHAUSTED);
                         }
                         stats.substeps += 1u;
                         h = min(h, remaining);
-                        stage = 0u;
                         continue;
                     }
                     at = AT_STEP;
-                    // First same as last: D and J at x are this evaluation's,
-                    // so the sphere step below needs none of its own.
-                    if (!at_x || stats.steps >= params.max_steps) {
+                    // The sphere step below takes J from this evaluation.
+                    if (stats.steps >= params.max_steps) {
                         continue;
                     }
+                } else {
+                    // AT_STEP's own evaluation, at x.
+                    k1 = k;
+                    j_at_x = true;
                 }
                 // AT_STEP: the sphere step from x.
                 stats.steps += 1u;
                 let r = sdf_distance(x);
                 stats.sdf_evals += 1u;
-                k1 = k;
                 if (!k1.ok) {
                     return ended(OUTCOME_FOLD_OVER);
                 }
-                sig = sigma_max(d.j);
+                let sig = sigma_max(d.j);
                 note_closest(r * sig, t);
                 let eps_world = hit_epsilon(t);
                 let eps = eps_world / sig;
@@ -249,8 +237,7 @@ fn trace_nlst(decided: bool) -> Result {
                 remaining = r;
                 h_min = eps;
                 x_ball = x;
-                h = max(min(h_carry, r), min(h_min, r));
-                stage = 0u;
+                h = r;
                 at = AT_STAGE;
             }
             if (!found && !left) {
@@ -259,7 +246,14 @@ fn trace_nlst(decided: bool) -> Result {
             if (!found) {
                 break;
             }
-            if (at == AT_STEP) {
+            if (!j_at_x) {
+                // mod.rs `hit`: D and J at the hit point itself, then the
+                // refinement along its slope.
+                at = AT_HIT_X;
+                found = false;
+                continue;
+            }
+            if (at != AT_HIT) {
                 hit_g = sdf_gradient(x, params.gradient_step);
                 stats.sdf_evals += 4u;
                 let refined = refine_along(x, t, hit_r, hit_g, k1);

@@ -100,11 +100,6 @@ fn hit_epsilon(t: f32) -> f32 {
     return max(params.hit_fraction * footprint(t), 1e-7 * params.object_size);
 }
 
-// NLST's error per unit distance (trace/mod.rs `Ray::error_rate`).
-fn error_rate() -> f32 {
-    return max(params.tolerance * (params.pixel_angle + pixel_width / max(params.object_size, 1e-9)), 1e-12);
-}
-
 struct Result {
     outcome: u32,
     t: f32,

@@ -57,8 +57,6 @@ pub enum NlstDebugView {
 pub struct NlstSettings {
     /// The tracer.
     pub method: NlstMethod,
-    /// Error control: allowed drift per unit distance, in pixel footprints.
-    pub tolerance: f32,
     /// Hit threshold, in pixel footprints.
     pub hit_fraction: f32,
     /// Sphere steps per ray.
@@ -118,7 +116,6 @@ impl Default for NlstSettings {
         let t = TraceSettings::default();
         NlstSettings {
             method: NlstMethod::Nlst,
-            tolerance: t.tolerance as f32,
             hit_fraction: t.hit_fraction as f32,
             max_steps: t.max_steps,
             max_substeps: t.max_substeps,
@@ -142,7 +139,6 @@ impl NlstSettings {
     /// fall back to the defaults (with a warning from the caller).
     pub fn trace_settings(&self) -> Result<TraceSettings, String> {
         let t = TraceSettings {
-            tolerance: self.tolerance as f64,
             hit_fraction: self.hit_fraction as f64,
             max_steps: self.max_steps,
             max_substeps: self.max_substeps,

@@ -659,12 +659,12 @@ fn specialised_programs_stop_at_their_limit() {
     assert!(colours([0, 255, 0]) > 150 && colours([255, 0, 0]) > 50);
 }
 
-/// Pixels of the abrupt bend tinted orange (the Flags view's forced-substep
+/// Pixels of the 150° elbow tinted orange (the Flags view's forced-substep
 /// mark over an unlit white object), with the given view.
 fn orange_pixels(debug_view: NlstDebugView) -> usize {
     let mut app = headless_app();
     app.world_mut().resource_mut::<NlstSettings>().debug_view = debug_view;
-    let scene = load_scene("stability/abrupt_bend");
+    let scene = load_scene("stability/elbow_150");
     spawn_scene(&mut app, &scene, unlit_sdf(Color::WHITE));
     let cam = scene.camera.clone();
     let (_, image) =
@@ -679,8 +679,9 @@ fn orange_pixels(debug_view: NlstDebugView) -> usize {
 
 #[test]
 fn the_flags_view_shows_forced_substeps_in_orange() {
-    // Where a bend's curvature stops at once, NLST steps across the jump in J
-    // with forced substeps; the Flags view marks those pixels, the lit view not.
+    // Where the skin folds at the inside of the elbow, NLST's Newton step stays
+    // too large down to the smallest substep, and it steps on with forced
+    // substeps; the Flags view marks those pixels, the lit view not.
     let flagged = orange_pixels(NlstDebugView::Flags);
     println!("{flagged} pixels marked orange");
     assert!(flagged > 10, "{flagged} pixels marked");

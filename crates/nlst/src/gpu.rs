@@ -604,7 +604,9 @@ crate::gpu_struct::gpu_struct! {
         pub aspect: f32,
         /// Unit up vector.
         pub up: [f32; 3],
-        /// NLST tolerance.
+        /// Bogacki–Shampine's tolerance ([`crate::trace::TraceSettings::tolerance`]),
+        /// for tracers that integrate with it; the predictor–corrector the GPU
+        /// runs does not read it.
         pub tolerance: f32,
         /// Image size in pixels.
         pub size: [u32; 2],
@@ -803,6 +805,7 @@ pub fn wgsl_definitions_all() -> String {
     s.push_str(&format!("const RASTER_ENTRY_BIT: u32 = {RASTER_ENTRY_BIT}u;\n"));
     s.push_str(&format!("const LAYER_UNIFORM_VEC4S: u32 = {}u;\n", LAYER_UNIFORM_FLOATS / 4));
     s.push_str(&layer_layout::wgsl());
+    s.push_str(&format!("const MAX_CORRECTION_RATIO: f32 = {:?};\n", crate::trace::MAX_CORRECTION_RATIO as f32));
     s.push_str(&format!("const SKIN_FALLBACK_INFLUENCE: f32 = {:?};\n", crate::deform::FALLBACK_INFLUENCE as f32));
     s.push_str(&format!("const SKIN_FALLBACK_POWER: f32 = {:?};\n", crate::deform::FALLBACK_POWER as f32));
     for (name, v) in [

@@ -85,7 +85,9 @@ fn bench_writes_the_csv_the_chart_and_the_tables() {
         )
     );
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
-    for method in ["nlst", "nlst_newton", "nlst_euler", "nlst_rk4", "reduced", "inverse", "mesh", "undeformed"] {
+    for method in
+        ["nlst", "nlst_newton", "nlst_pc", "nlst_euler", "nlst_rk4", "reduced", "inverse", "mesh", "undeformed"]
+    {
         assert!(rows.iter().any(|r| r[1] == method), "no {method} row");
     }
     for r in &rows {

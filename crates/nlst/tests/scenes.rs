@@ -124,9 +124,11 @@ fn camera_inside_the_hull() {
 
 #[test]
 fn one_tolerance_trades_work_for_accuracy() {
+    // Bogacki–Shampine's tolerance (the default predictor–corrector has none).
     let s = scene("twisted_bar");
     let run = |tolerance: f64| {
-        let settings = nlst::trace::TraceSettings { tolerance, ..s.scene.trace.clone() };
+        let integrator = nlst::trace::Integrator::BogackiShampine;
+        let settings = nlst::trace::TraceSettings { tolerance, integrator, ..s.scene.trace.clone() };
         s.render_with(Method::Nlst, 128, &settings).summary()
     };
     let (loose, default, tight) = (run(10.0), run(0.1), run(0.01));

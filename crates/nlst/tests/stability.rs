@@ -2,8 +2,9 @@
 //! method does on them. NLST must stay within its error bound on every one;
 //! the baselines' failures are pinned where they happen.
 
-use nlst::bench::stability::{StabilityRow, judge_scene, markdown};
+use nlst::bench::stability::{StabilityRow, judge, judge_scene, markdown};
 use nlst::scene::{PreparedScene, Scene};
+use nlst::trace::{Integrator, Method, TraceSettings};
 
 const SIZE: u32 = 96;
 
@@ -76,25 +77,62 @@ fn fold_overs_are_flagged_not_judged() {
     let (scene, rows) = suite("elbow_150");
     let nlst = method(&rows, "nlst");
     assert!(nlst.fold_px > 0, "no fold-over flagged: {nlst:?}");
-    let frame = scene.render(nlst::trace::Method::Nlst, SIZE);
+    let frame = scene.render(Method::Nlst, SIZE);
     assert!(frame.summary().max_steps <= scene.scene.trace.max_steps);
     assert!(frame.pixels.iter().all(|p| p.t.is_finite() && p.normal.is_finite()));
 }
 
 #[test]
 fn nlst_steps_across_a_jump_in_j_instead_of_stalling() {
-    // A bend whose curvature stops within 1e-6: NLST's error control rejects
-    // every step across it, so forced substeps take them (flagged), and no
-    // pixel runs out of budget.
-    let (_, rows) = suite("abrupt_bend");
+    // A bend whose curvature stops within 1e-6. The predictor–corrector (the
+    // default) crosses it: its Newton step, with J from beyond the jump, puts
+    // the point back on the ray, within the bound and within budget.
+    let (scene, rows) = suite("abrupt_bend");
     let nlst = method(&rows, "nlst");
-    assert!(nlst.forced_px > 0, "no forced substep: {nlst:?}");
     assert!(nlst.within_bound() && nlst.budget_px == 0, "{nlst:?}");
+    // Bogacki–Shampine's error control rejects every step across it, so
+    // forced substeps take them (flagged), and no pixel runs out of budget.
+    let bs = TraceSettings { integrator: Integrator::BogackiShampine, ..scene.scene.trace.clone() };
+    let reference = scene.render(Method::Reference, SIZE);
+    let row = judge(&reference, &scene.render_with(Method::Nlst, SIZE, &bs), scene.object_size());
+    assert!(row.forced_px > 0, "no forced substep: {row:?}");
+    assert!(row.within_bound() && row.budget_px == 0, "{row:?}");
     // A lattice fitted tightly is C¹ everywhere the hull reaches: no pixel
     // needs a forced substep.
     let (_, rows) = suite("tight_lattice_twist");
     let nlst = method(&rows, "nlst");
     assert_eq!((nlst.forced_px, nlst.budget_px), (0, 0), "{nlst:?}");
+}
+
+#[test]
+fn the_predictor_corrector_is_as_accurate_as_bogacki_shampine_for_fewer_evaluations() {
+    // The default integrator against the adaptive Runge–Kutta one on every
+    // scene of the suite: the same bound against the reference, no more hit
+    // or miss pixels than it plus a few, and well under its evaluations of
+    // D and J (its point: one evaluation per substep instead of three; 0.33
+    // to 0.51 of them on these scenes).
+    for (name, _) in SUITE {
+        let (scene, rows) = suite(name);
+        let pc = method(&rows, "nlst");
+        let bs = TraceSettings { integrator: Integrator::BogackiShampine, ..scene.scene.trace.clone() };
+        let reference = scene.render(Method::Reference, SIZE);
+        let (pc_frame, bs_frame) = (scene.render(Method::Nlst, SIZE), scene.render_with(Method::Nlst, SIZE, &bs));
+        let bs = judge(&reference, &bs_frame, scene.object_size());
+        let wrong = |r: &StabilityRow| r.holes_pct + r.ghost_pct;
+        let (pc_evals, bs_evals) = (pc_frame.summary().jac_evals_per_px, bs_frame.summary().jac_evals_per_px);
+        println!(
+            "{name}: D and J per pixel {pc_evals:.2} (Bogacki–Shampine {bs_evals:.2}); wrong {:.3}% ({:.3}%)",
+            wrong(pc),
+            wrong(&bs)
+        );
+        assert!(pc.within_bound(), "{name}: {pc:?}");
+        assert!(wrong(pc) <= wrong(&bs) + 0.05, "{name}: {pc:?} against {bs:?}");
+        // The camera inside the hull spends its evaluations on the start
+        // point's continuation, which both share.
+        if name != "camera_inside" {
+            assert!(pc_evals <= 0.6 * bs_evals, "{name}: {pc_evals} against {bs_evals}");
+        }
+    }
 }
 
 #[test]
@@ -112,8 +150,8 @@ fn reference_finds_a_sliver_thinner_than_its_step() {
     let scene = Scene::from_ron(text, "sliver").and_then(Scene::prepare).unwrap();
     let step = scene.scene.trace.reference_step * scene.sdf.size();
     assert!(0.0006 / 35f64.to_radians().cos() < step / 3.0, "the plate is not thinner than a step: {step}");
-    let reference = scene.render(nlst::trace::Method::Reference, 48);
-    let nlst = scene.render(nlst::trace::Method::Nlst, 48);
+    let reference = scene.render(Method::Reference, 48);
+    let nlst = scene.render(Method::Nlst, 48);
     let row = nlst::bench::stability::judge(&reference, &nlst, scene.object_size());
     let hits = reference.summary().hits;
     println!("the reference hits the plate on {hits} pixels");

@@ -55,8 +55,10 @@ impl BenchConfig {
 pub struct BenchRow {
     /// The scene's name.
     pub scene: String,
-    /// `nlst`, `nlst_newton`, `nlst_euler`, `nlst_euler_newton`, `nlst_rk4`,
-    /// `nlst_rk4_newton`, `reduced`, `inverse`, `mesh`, `undeformed`.
+    /// `nlst` (Bogacki–Shampine, the knob its tolerance), `nlst_newton`,
+    /// `nlst_pc` (the predictor–corrector, the default), `nlst_pc_newton`,
+    /// `nlst_euler`, `nlst_euler_newton`, `nlst_rk4`, `nlst_rk4_newton`,
+    /// `reduced`, `inverse`, `mesh`, `undeformed`.
     pub method: String,
     /// The knob's value: tolerance, step factor or mesh resolution (empty for
     /// methods without one).
@@ -150,10 +152,13 @@ pub fn sweep(scene: &PreparedScene, config: &BenchConfig, mut log: impl FnMut(&B
     for corrector in [false, true] {
         let suffix = if corrector { "_newton" } else { "" };
         for &tolerance in &config.tolerances {
-            let settings = TraceSettings { tolerance, newton_corrector: corrector, ..base.clone() };
+            let integrator = Integrator::BogackiShampine;
+            let settings = TraceSettings { tolerance, integrator, newton_corrector: corrector, ..base.clone() };
             push(traced(Method::Nlst, &format!("nlst{suffix}"), knob(tolerance), &settings, &deformed));
         }
-        for (integrator, name) in [(Integrator::Euler, "euler"), (Integrator::Rk4, "rk4")] {
+        for (integrator, name) in
+            [(Integrator::PredictorCorrector, "pc"), (Integrator::Euler, "euler"), (Integrator::Rk4, "rk4")]
+        {
             let settings = TraceSettings { integrator, newton_corrector: corrector, ..base.clone() };
             push(traced(Method::Nlst, &format!("nlst_{name}{suffix}"), String::new(), &settings, &deformed));
         }
@@ -217,7 +222,7 @@ fn row(
 pub struct Targets {
     /// The scene.
     pub scene: String,
-    /// NLST's SDF evaluations per pixel at the scene's tolerance over
+    /// NLST's SDF evaluations per pixel (the default integrator) over
     /// undeformed sphere tracing's (target ≤ 1.5).
     pub nlst_over_undeformed_evals: f64,
     /// Reduced-step tracing's SDF evaluations over NLST's at NLST's p99 depth
@@ -232,9 +237,10 @@ pub struct Targets {
     pub finest_mesh: Option<(usize, f64, f64)>,
 }
 
-/// Reads the targets off one scene's rows; `tolerance` picks NLST's default point.
-pub fn targets(rows: &[BenchRow], tolerance: f64) -> Option<Targets> {
-    let nlst = rows.iter().find(|r| r.method == "nlst" && r.knob == knob(tolerance))?;
+/// Reads the targets off one scene's rows, NLST's point the default
+/// integrator's (`nlst_pc`).
+pub fn targets(rows: &[BenchRow]) -> Option<Targets> {
+    let nlst = rows.iter().find(|r| r.method == "nlst_pc")?;
     let undeformed = rows.iter().find(|r| r.method == "undeformed")?;
     let as_accurate =
         |r: &&BenchRow| r.depth_err_p99 <= nlst.depth_err_p99 && r.hit_miss_pct <= nlst.hit_miss_pct.max(0.01);

@@ -108,19 +108,33 @@ impl std::str::FromStr for Method {
 pub enum Integrator {
     /// One explicit Euler step per sphere step; no error control.
     Euler,
-    /// Bogacki–Shampine 3(2) substeps with embedded error control (FSAL).
-    #[default]
+    /// Bogacki–Shampine 3(2) substeps with embedded error control (FSAL),
+    /// the drift per distance bounded by `tolerance`.
     BogackiShampine,
     /// One classical Runge–Kutta step per sphere step; no error control.
     Rk4,
+    /// Euler predictor, Newton corrector: each substep is one Euler step
+    /// followed by one Newton step back onto the world ray, one evaluation of
+    /// `D` and `J` per substep (docs/method.md, "Predictor–corrector"). The
+    /// default, and what the GPU tracer runs.
+    #[default]
+    PredictorCorrector,
 }
 
-/// Tracer controls. One number, `tolerance`, sets NLST's accuracy.
+/// The largest Newton correction the predictor–corrector keeps, over the
+/// length of its substep: past it, the one Newton step is outside its region
+/// of quadratic convergence, and the substep is halved (docs/method.md,
+/// "Predictor–corrector").
+pub const MAX_CORRECTION_RATIO: f64 = 0.25;
+
+/// Tracer controls.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TraceSettings {
-    /// NLST error control: the allowed world-space drift of the traced curve per
-    /// unit of world distance, in pixel footprints (`τ = tolerance·pixel_angle`).
+    /// NLST error control of [`Integrator::BogackiShampine`]: the allowed
+    /// world-space drift of the traced curve per unit of world distance, in
+    /// pixel footprints (`τ = tolerance·pixel_angle`). The predictor–corrector
+    /// removes the drift at every substep and does not read it.
     pub tolerance: f64,
     /// Hit when the distance falls below this fraction of the pixel footprint.
     pub hit_fraction: f64,
@@ -149,7 +163,7 @@ impl Default for TraceSettings {
             max_steps: 512,
             max_substeps: 4096,
             fold_det: crate::deform::DEFAULT_FOLD_DET,
-            integrator: Integrator::BogackiShampine,
+            integrator: Integrator::PredictorCorrector,
             newton_corrector: false,
             step_factor: 0.5,
             reference_step: 1.0 / 1000.0,

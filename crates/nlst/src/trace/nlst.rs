@@ -5,8 +5,8 @@
 use glam::{DMat3, DVec3};
 
 use super::{
-    Closest, Integrator, Outcome, Ray, Sample, TraceResult, TraceSettings, TraceStats, TraceTarget, hit, hit_epsilon,
-    segment_start,
+    Closest, Integrator, MAX_CORRECTION_RATIO, Outcome, Ray, Sample, TraceResult, TraceSettings, TraceStats,
+    TraceTarget, hit, hit_epsilon, segment_start,
 };
 use crate::deform::{Deformation, is_folded};
 use crate::math::{singular_values, solve};
@@ -77,7 +77,67 @@ impl Tracer<'_> {
             let dt = (k1.dt + 2.0 * k2.dt + 2.0 * k3.dt + k4.dt) * (h / 6.0);
             return Advance::Done(x + dx, t + dt, None);
         }
+        if self.settings.integrator == Integrator::PredictorCorrector {
+            return self.predictor_corrector(x, t, r, k1, h_min);
+        }
         self.bogacki_shampine(x, t, r, k1, sigma_max, h_min)
+    }
+
+    /// Euler–Newton substeps over rest length `r`: an Euler step of length `h`
+    /// (inside the surface-free ball, its direction a unit vector), then one
+    /// Newton step from its end back onto the world ray, to the ray point
+    /// nearest `D` there, with `D` and `J` of that one evaluation. The Newton
+    /// step is kept where it is small against `h` (its convergence region:
+    /// else the substep is halved) and pulled back into the ball where it
+    /// leaves it, so the traced polyline stays in the ball. The corrected
+    /// point is on the ray up to Newton's quadratic residual, so drift does not
+    /// accumulate, and `t` is read off `D` instead of integrated.
+    fn predictor_corrector(&mut self, mut x: DVec3, mut t: f64, r: f64, mut k1: Slope, h_min: f64) -> Advance {
+        let centre = x;
+        let mut remaining = r;
+        let mut h = r;
+        let mut j_near_x = None;
+        while remaining > 1e-12 * r {
+            if self.stats.substeps >= self.settings.max_substeps {
+                return Advance::Budget;
+            }
+            self.stats.substeps += 1;
+            h = h.min(remaining);
+            let xp = x + k1.dir * h;
+            let (p, j) = self.target.deformation.apply_with_jacobian(xp);
+            self.stats.jac_evals += 1;
+            let Some(k) = slope(&j, self.ray.dir, self.settings.fold_det) else { return Advance::FoldOver };
+            let t_star = (p - self.ray.origin).dot(self.ray.dir);
+            let dx = solve(&j, p - self.ray.at(t_star)).filter(|dx| dx.is_finite());
+            match dx {
+                Some(dx) if dx.length() <= MAX_CORRECTION_RATIO * h && t_star > t => {
+                    let mut xc = xp - dx;
+                    let mut tc = t_star;
+                    let from_centre = (xc - centre).length();
+                    if from_centre > r {
+                        // Back into the ball, along the chord; t by the slope.
+                        tc -= (from_centre - r) * k.dt;
+                        xc = centre + (xc - centre) * (r / from_centre);
+                    }
+                    (x, t) = (xc, tc);
+                    remaining -= h;
+                    h *= 2.0;
+                }
+                _ if h <= h_min => {
+                    // A jump in J: the Euler step across it, uncorrected.
+                    self.stats.forced_steps += 1;
+                    (x, t) = (xp, t + k1.dt * h);
+                    remaining -= h;
+                }
+                _ => {
+                    h = (h * 0.5).max(h_min);
+                    continue;
+                }
+            }
+            k1 = k;
+            j_near_x = Some(j);
+        }
+        Advance::Done(x, t, j_near_x)
     }
 
     /// Adaptive BS23 substeps over rest length `r`. A substep is accepted when

@@ -62,7 +62,7 @@ pub fn run(out: &Path, scenes: &Path, quick: bool, only: Option<&str>) -> Result
                 r.changed_frame_ms()
             )
         });
-        if let Some(t) = targets(&scene_rows, scene.scene.trace.tolerance) {
+        if let Some(t) = targets(&scene_rows) {
             let or_none = |v: Option<String>, none: &str| v.unwrap_or_else(|| none.to_string());
             let _ = writeln!(
                 report,

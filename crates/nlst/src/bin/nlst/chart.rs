@@ -15,7 +15,9 @@ const FONT: &[u8] = include_bytes!("../../../assets/DejaVuSans.ttf");
 const ERROR_FLOOR: f64 = 1e-7;
 
 /// The methods drawn, in legend order, with their colours.
-const SERIES: [(&str, RGBColor); 10] = [
+const SERIES: [(&str, RGBColor); 12] = [
+    ("nlst_pc", RGBColor(120, 0, 200)),
+    ("nlst_pc_newton", RGBColor(180, 120, 230)),
     ("nlst", RGBColor(200, 30, 30)),
     ("nlst_newton", RGBColor(240, 120, 40)),
     ("nlst_euler", RGBColor(150, 80, 20)),

@@ -45,7 +45,9 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
         /// NLST error tolerance, in pixel footprints of drift per unit distance
-        /// (overrides the scene's).
+        /// (overrides the scene's). Only the Bogacki–Shampine integrator reads
+        /// it (a scene's `trace: (integrator: BogackiShampine)`); the default
+        /// predictor–corrector has no tolerance.
         #[arg(long)]
         tolerance: Option<f64>,
     },
