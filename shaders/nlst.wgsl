@@ -153,7 +153,7 @@ fn trace_nlst(decided: bool) -> Result {
                     // point nearest D(q); t is read off D, not integrated.
                     let t_star = dot(d.p - ray_o, ray_d);
                     let back = cramer_solve(cj, d.p - (ray_o + ray_d * t_star));
-                    if (back.ok && length(back.x) <= MAX_CORRECTION_RATIO * h && t_star > t) {
+                    if (back.ok && length(back.x) <= MAX_CORRECTION_RATIO * r_step) {
                         var xc = q - back.x;
                         var tc = t_star;
                         let from_centre = length(xc - x_ball);
@@ -169,11 +169,19 @@ fn trace_nlst(decided: bool) -> Result {
                         h *= 2.0;
                     } else if (h <= h_min) {
                         // A jump in J (nlst.rs `predictor_corrector`): the
-                        // Euler step across it, uncorrected.
+                        // Euler step across it, with the Newton step cut to
+                        // the largest kept, where it stays in the ball.
                         stats.forced += 1u;
                         x = q;
                         t += k1.dt * h;
                         j_at_x = true;
+                        if (back.ok) {
+                            let cut = back.x * min(MAX_CORRECTION_RATIO * r_step / length(back.x), 1.0);
+                            if (length(q - cut - x_ball) < r_step) {
+                                x = q - cut;
+                                j_at_x = false;
+                            }
+                        }
                         remaining -= h;
                     } else {
                         if (stats.substeps >= params.max_substeps) {

@@ -252,20 +252,21 @@ fn gpu_nlst_matches_the_cpu_through_an_ortho_camera() {
 #[test]
 fn gpu_nlst_matches_the_cpu_where_deformers_end() {
     // The C¹ extensions on the GPU: a lattice fitted inside the hull, skin
-    // fallback weights between bones out of reach, where both take forced
-    // substeps (the Newton step too large even at the smallest substep), a
-    // bend region's ramps; and an abrupt bend, which the predictor–corrector
-    // crosses without them. None runs out of budget.
+    // fallback weights between bones out of reach, a bend region's ramps; an
+    // abrupt bend, which the predictor–corrector crosses without forced
+    // substeps; and the elbow folded at 150°, where both take them (the
+    // Newton step too large even at the smallest substep). None runs out of
+    // budget.
     let gpu = Gpu::shared();
-    for name in ["tight_lattice_twist", "bones_apart", "bend_past_half_turn", "abrupt_bend"] {
+    for name in ["tight_lattice_twist", "bones_apart", "bend_past_half_turn", "abrupt_bend", "elbow_150"] {
         let path = format!("{}/crates/nlst/scenes/stability/{name}.ron", env!("CARGO_MANIFEST_DIR"));
         let (pixels, cpu) = assert_nlst_parity(gpu, &path);
         let budget = pixels.iter().filter(|p| p.outcome == Outcome::BudgetExhausted as u32).count();
         let forced = pixels.iter().filter(|p| p.forced).count();
         println!("{name}: forced substeps on {forced} GPU pixels ({} CPU)", cpu.forced);
         assert_eq!((budget, cpu.budget_exhausted), (0, 0), "{name}: pixels out of budget");
-        if name == "bones_apart" {
-            assert!(forced > 0 && cpu.forced > 0, "{name}: the hand-over must take forced substeps");
+        if name == "elbow_150" {
+            assert!(forced > 0 && cpu.forced > 0, "{name}: the fold must take forced substeps");
         }
     }
 }

@@ -668,7 +668,7 @@ fn orange_pixels(debug_view: NlstDebugView) -> usize {
     spawn_scene(&mut app, &scene, unlit_sdf(Color::WHITE));
     let cam = scene.camera.clone();
     let (_, image) =
-        spawn_camera(&mut app, 96, 96, cam.eye.as_vec3(), cam.target.as_vec3(), TextureFormat::Rgba8UnormSrgb);
+        spawn_camera(&mut app, 160, 160, cam.eye.as_vec3(), cam.target.as_vec3(), TextureFormat::Rgba8UnormSrgb);
     let shot = capture(&mut app, &image, 2);
     save(&shot, &format!("{}/plugin_flags_{debug_view:?}.png", env!("CARGO_TARGET_TMPDIR")));
     let data = shot.data.as_ref().unwrap();

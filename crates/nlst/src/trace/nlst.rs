@@ -87,9 +87,9 @@ impl Tracer<'_> {
     /// (inside the surface-free ball, its direction a unit vector), then one
     /// Newton step from its end back onto the world ray, to the ray point
     /// nearest `D` there, with `D` and `J` of that one evaluation. The Newton
-    /// step is kept where it is small against `h` (its convergence region:
-    /// else the substep is halved) and pulled back into the ball where it
-    /// leaves it, so the traced polyline stays in the ball. The corrected
+    /// step is kept where it is small against the ball (its convergence
+    /// region: else the substep is halved) and pulled back into the ball where
+    /// it leaves it, so the traced polyline stays in the ball. The corrected
     /// point is on the ray up to Newton's quadratic residual, so drift does not
     /// accumulate, and `t` is read off `D` instead of integrated.
     fn predictor_corrector(&mut self, mut x: DVec3, mut t: f64, r: f64, mut k1: Slope, h_min: f64) -> Advance {
@@ -110,7 +110,7 @@ impl Tracer<'_> {
             let t_star = (p - self.ray.origin).dot(self.ray.dir);
             let dx = solve(&j, p - self.ray.at(t_star)).filter(|dx| dx.is_finite());
             match dx {
-                Some(dx) if dx.length() <= MAX_CORRECTION_RATIO * h && t_star > t => {
+                Some(dx) if dx.length() <= MAX_CORRECTION_RATIO * r => {
                     let mut xc = xp - dx;
                     let mut tc = t_star;
                     let from_centre = (xc - centre).length();
@@ -124,9 +124,16 @@ impl Tracer<'_> {
                     h *= 2.0;
                 }
                 _ if h <= h_min => {
-                    // A jump in J: the Euler step across it, uncorrected.
+                    // A jump in J: the Euler step across it, with the Newton
+                    // step cut to the largest kept, where it stays in the ball.
                     self.stats.forced_steps += 1;
                     (x, t) = (xp, t + k1.dt * h);
+                    if let Some(dx) = dx {
+                        let cut = dx * (MAX_CORRECTION_RATIO * r / dx.length()).min(1.0);
+                        if (xp - cut - centre).length() < r {
+                            x = xp - cut;
+                        }
+                    }
                     remaining -= h;
                 }
                 _ => {
