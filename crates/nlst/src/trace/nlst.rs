@@ -49,6 +49,15 @@ struct Tracer<'a> {
 }
 
 impl Tracer<'_> {
+    /// Counts one more substep; false where the budget is spent.
+    fn count_substep(&mut self) -> bool {
+        if self.stats.substeps >= self.settings.max_substeps {
+            return false;
+        }
+        self.stats.substeps += 1;
+        true
+    }
+
     fn eval_slope(&mut self, x: DVec3) -> Option<Slope> {
         self.eval_slope_and_jacobian(x).0
     }
@@ -98,10 +107,9 @@ impl Tracer<'_> {
         let mut h = r;
         let mut j_near_x = None;
         while remaining > 1e-12 * r {
-            if self.stats.substeps >= self.settings.max_substeps {
+            if !self.count_substep() {
                 return Advance::Budget;
             }
-            self.stats.substeps += 1;
             h = h.min(remaining);
             let xp = x + k1.dir * h;
             let (p, j) = self.target.deformation.apply_with_jacobian(xp);
@@ -176,10 +184,9 @@ impl Tracer<'_> {
         // J at x where the last accepted substep evaluated it there.
         let mut j_at_x = None;
         while remaining > 1e-12 * r {
-            if self.stats.substeps >= self.settings.max_substeps {
+            if !self.count_substep() {
                 return Advance::Budget;
             }
-            self.stats.substeps += 1;
             h = h.min(remaining);
             let Some(k2) = self.eval_slope(x + k1.dir * (0.5 * h)) else { return Advance::FoldOver };
             let Some(k3) = self.eval_slope(x + k2.dir * (0.75 * h)) else { return Advance::FoldOver };
