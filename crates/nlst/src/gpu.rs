@@ -706,7 +706,9 @@ pub mod trace_method {
 
 impl GpuTraceParams {
     /// Parameters for `camera` at `width × height` with `settings`, the object
-    /// at the origin (identity placement).
+    /// at the origin (identity placement). The GPU's NLST integrates with the
+    /// predictor–corrector whatever `settings.integrator` says: compare it
+    /// with the CPU's [`crate::trace::Integrator::PredictorCorrector`].
     pub fn new(
         camera: &crate::frame::Camera,
         width: u32,
