@@ -99,9 +99,20 @@ impl ComputedSdfHull {
     }
 
     /// How often the hull's triangles have been chosen anew (the shape, its
-    /// detail or its set of deformer layers changed).
+    /// detail or its set of deformer layers changed, or a deformed object
+    /// settled or moved again: [`Self::is_settled`]).
     pub fn generation(&self) -> u64 {
         self.state.as_ref().map_or(0, |s| s.generation)
+    }
+
+    /// Whether the object's layers have stayed unchanged for
+    /// [`crate::SETTLE_FRAMES`] frames, so its triangles were
+    /// chosen again on the decimated rest hull for the pose it keeps (fewer
+    /// triangles to rasterise and walk). Its next change of pose chooses them
+    /// again on the meshed rest hull, in that frame (docs/design.md,
+    /// "Settled objects").
+    pub fn is_settled(&self) -> bool {
+        self.state.as_ref().is_some_and(|s| s.coarse)
     }
 
     /// How often the deformer parameters have been encoded anew (each frame an

@@ -21,6 +21,12 @@ use crate::components::{ComputedSdfHull, DeformationHull, DeformerOf, SdfDeforme
 use crate::settings::{NlstMethod, NlstSettings};
 use crate::shared_hulls::SharedHulls;
 
+/// Frames a deformed object's layers stay unchanged before its triangles
+/// are chosen again on the decimated rest hull (docs/design.md, "Settled
+/// objects"): coarse triangles are chosen for one pose, so an object only
+/// gets them once it has stopped moving, and loses them when it moves again.
+pub const SETTLE_FRAMES: u32 = 30;
+
 /// What the last build of a hull used and produced.
 #[derive(Clone, Debug)]
 pub(crate) struct HullState {
@@ -48,6 +54,11 @@ pub(crate) struct HullState {
     /// Rest-space size of the shape (its bounds diagonal).
     pub(crate) object_size: f32,
     pub(crate) triangles: usize,
+    /// Whether the triangles were chosen on the decimated rest hull (the
+    /// object had settled: its layers unchanged for [`SETTLE_FRAMES`]).
+    pub(crate) coarse: bool,
+    /// The frame its stack last changed (a new pose or a new build).
+    changed_frame: u32,
     pub(crate) generation: u64,
     pub(crate) stack_generation: u64,
     pub(crate) error: Option<String>,
@@ -106,10 +117,12 @@ pub fn update_hulls(
     mut detached: RemovedComponents<ShapeDeformers>,
     deformers: Query<&SdfDeformer>,
     settings: Res<NlstSettings>,
+    frame: Res<bevy::diagnostic::FrameCount>,
     mut diagnostics: ResMut<NlstDiagnostics>,
     mut shared_hulls: ResMut<SharedHulls>,
     mut commands: Commands,
 ) {
+    let frame = frame.0;
     let start = std::time::Instant::now();
     let (mut rebuilt, mut restacked) = (0, 0);
     let mut modified: HashSet<AssetId<Sdf>> = HashSet::new();
@@ -136,8 +149,18 @@ pub fn update_hulls(
                 s.method != settings.method,
             ),
         };
-        let stack_stale =
-            rest_stale || method_changed || moved.contains(&entity) || layers.as_ref().is_some_and(|l| l.is_changed());
+        let posed = moved.contains(&entity) || layers.as_ref().is_some_and(|l| l.is_changed());
+        // A deformed object that has stopped moving gets coarse triangles
+        // chosen for its pose; one that moves again loses them at once.
+        let settled = !posed
+            && computed.state.as_ref().is_some_and(|s| {
+                !s.coarse
+                    && s.gpu.is_some()
+                    && !s.deformation.layers.is_empty()
+                    && frame.wrapping_sub(s.changed_frame) >= SETTLE_FRAMES
+            });
+        let was_coarse = computed.state.as_ref().is_some_and(|s| s.coarse);
+        let stack_stale = rest_stale || method_changed || posed || settled;
         if !stack_stale {
             continue;
         }
@@ -150,8 +173,11 @@ pub fn update_hulls(
             None => stack,
         };
         let encoded = GpuStack::encode(&stack);
-        // The same layers in a new pose: only the parameters travel.
+        // The same layers in a new pose: only the parameters travel (not for
+        // coarse triangles, which were chosen for the settled pose alone).
         if !rest_stale
+            && !settled
+            && !was_coarse
             && let Some(state) = computed.state.as_mut()
             && state.gpu.as_ref().is_some_and(|g| g.stack_fits(&encoded))
             && stack.validate().is_ok()
@@ -159,6 +185,7 @@ pub fn update_hulls(
             state.stack = Arc::new(encoded);
             state.deformation = Arc::new(stack);
             state.stack_generation += 1;
+            state.changed_frame = frame;
             state.method = settings.method;
             state.update_ms = object_start.elapsed().as_secs_f64() * 1e3;
             restacked += 1;
@@ -191,6 +218,8 @@ pub fn update_hulls(
             rebased: rebased.clone(),
             object_size: sdf.program().size() as f32,
             triangles: 0,
+            coarse: false,
+            changed_frame: if settled { previous.map_or(frame, |s| s.changed_frame) } else { frame },
             generation: generation + 1,
             stack_generation: stack_generation + 1,
             error: rest.is_none().then(|| "the hull could not be built".to_string()),
@@ -209,7 +238,11 @@ pub fn update_hulls(
                 let (deformed, gpu) = if stack.layers.is_empty() {
                     shared.undeformed(sdf, &rest)
                 } else {
-                    let deformed = DeformedHull::new(&rest, &stack, &hull_settings);
+                    // Settled: the decimated rest hull, subdivided where this
+                    // pose bends it.
+                    let base = if settled { shared.decimated(sdf, &rest) } else { rest.clone() };
+                    state.coarse = settled;
+                    let deformed = DeformedHull::new(&base, &stack, &hull_settings);
                     let gpu = Arc::new(GpuObject::encode(shared.program(sdf), &stack, &deformed));
                     (Arc::new(deformed), gpu)
                 };

@@ -38,7 +38,7 @@ pub mod lattice_cage;
 pub mod picking;
 pub mod ray_cast;
 
-pub use hull_update::NlstDiagnostics;
+pub use hull_update::{NlstDiagnostics, SETTLE_FRAMES};
 pub mod render;
 pub mod settings;
 pub mod shaders;

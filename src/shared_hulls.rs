@@ -24,6 +24,8 @@ pub(crate) struct SharedHull {
     pub(crate) rebased: Option<(DVec3, Arc<SdfProgram>)>,
     /// The rest hull, or why it could not be built.
     pub(crate) rest: Result<Arc<RestHull>, String>,
+    /// The decimated rest hull, on first use.
+    decimated: Option<Arc<RestHull>>,
     /// Without layers: the decimated hull and its encoding, on first use.
     undeformed: Option<(Arc<DeformedHull>, Arc<GpuObject>)>,
 }
@@ -34,6 +36,17 @@ impl SharedHull {
         self.rebased.as_ref().map_or(sdf.program(), |(_, p)| &**p)
     }
 
+    /// `rest` (this shape's rest hull) decimated (`RestHull::simplified`),
+    /// built the first time an object asks.
+    pub(crate) fn decimated(&mut self, sdf: &Sdf, rest: &RestHull) -> Arc<RestHull> {
+        if let Some(built) = &self.decimated {
+            return built.clone();
+        }
+        let built = Arc::new(rest.simplified(self.program(sdf), &self.settings));
+        self.decimated = Some(built.clone());
+        built
+    }
+
     /// The hull and encoding of the shape drawn without layers: `rest` (this
     /// shape's rest hull) decimated, nothing bends; built the first time an
     /// object asks.
@@ -41,9 +54,10 @@ impl SharedHull {
         if let Some(built) = &self.undeformed {
             return built.clone();
         }
+        let decimated = self.decimated(sdf, rest);
         let program = self.program(sdf);
         let stack = DeformStack::default();
-        let hull = DeformedHull::new(&rest.simplified(program, &self.settings), &stack, &self.settings);
+        let hull = DeformedHull::new(&decimated, &stack, &self.settings);
         let gpu = Arc::new(GpuObject::encode(program, &stack, &hull));
         let built = (Arc::new(hull), gpu);
         self.undeformed = Some(built.clone());
@@ -69,8 +83,13 @@ impl SharedHulls {
             Some(index) => index,
             None => {
                 let rebased = sdf.program().rebase_origin().map(|o| (o, Arc::new(sdf.program().rebased(o))));
-                let mut hull =
-                    SharedHull { settings: settings.clone(), rebased, rest: Err(String::new()), undeformed: None };
+                let mut hull = SharedHull {
+                    settings: settings.clone(),
+                    rebased,
+                    rest: Err(String::new()),
+                    decimated: None,
+                    undeformed: None,
+                };
                 hull.rest = RestHull::build(hull.program(sdf), settings).map(Arc::new).map_err(|e| e.to_string());
                 self.built += 1;
                 hulls.push(hull);

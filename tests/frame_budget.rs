@@ -7,6 +7,7 @@ mod support;
 
 use bevy::prelude::*;
 use bevy::render::render_resource::TextureFormat;
+use bevy_nlst::SETTLE_FRAMES;
 use bevy_nlst::prelude::*;
 use nlst::frame::{Camera as CoreCamera, Frame};
 use nlst::glam::{DAffine3, DVec3};
@@ -198,4 +199,47 @@ fn instances_of_one_shape_mesh_it_once_and_draw_what_separate_assets_draw() {
 
 fn green(image: &Image) -> usize {
     (0..N * N).filter(|&i| pixel(image, i % N, i / N)[..3] == [0, 255, 0]).count()
+}
+
+#[test]
+fn a_settled_object_takes_coarse_triangles_and_gives_them_up_when_it_moves() {
+    // The twisted bar held still for SETTLE_FRAMES: its triangles are chosen
+    // again on the decimated rest hull, for that pose, and it still draws what
+    // the CPU draws; twisted further, it chooses them on the meshed hull again
+    // in that frame, and draws the new pose.
+    let scene = load_scene("twisted_bar");
+    let mut app = headless_app();
+    let (shape, deformer) = spawn(&mut app, &scene);
+    let (_, image) = spawn_camera(&mut app, N, N, EYE, TARGET, TextureFormat::Rgba8UnormSrgb);
+    capture(&mut app, &image, 4);
+    let meshed = app.world().get::<ComputedSdfHull>(shape).unwrap().triangle_count();
+    let built = generations(&app, shape);
+    assert!(!app.world().get::<ComputedSdfHull>(shape).unwrap().is_settled());
+    for _ in 0..SETTLE_FRAMES {
+        app.update();
+    }
+    let settled = capture(&mut app, &image, 4);
+    save(&settled, concat!(env!("CARGO_TARGET_TMPDIR"), "/frame_budget_settled.png"));
+    let hull = app.world().get::<ComputedSdfHull>(shape).unwrap();
+    let coarse = hull.triangle_count();
+    println!("the twisted bar: {meshed} triangles moving, {coarse} settled");
+    assert!(hull.is_settled() && hull.generation() == built.0 + 1, "settled once");
+    assert!(coarse > 0 && 2 * coarse < meshed, "{coarse} coarse triangles against {meshed}");
+    let cpu = cpu_frame(&scene, &scene.deformations, &Placement::IDENTITY);
+    let d = mask_difference(&settled, &cpu);
+    println!("settled: GPU vs CPU masks differ on {d:.3}%");
+    assert!(hits(&cpu) > 1000 && d <= 0.5, "{d}% differ");
+    // Twisted further: the meshed hull again, in the frame of the change.
+    let mut stack = scene.deformations.clone();
+    let Deformer::Twist(t) = &mut stack.layers[0] else { panic!("a twist scene") };
+    t.rate = -1.2;
+    app.world_mut().get_mut::<SdfDeformer>(deformer).unwrap().deformer = stack.layers[0].clone();
+    app.update();
+    let hull = app.world().get::<ComputedSdfHull>(shape).unwrap();
+    assert!(!hull.is_settled() && hull.triangle_count() > 2 * coarse, "{} triangles", hull.triangle_count());
+    let moved = capture(&mut app, &image, 4);
+    let cpu_moved = cpu_frame(&scene, &stack, &Placement::IDENTITY);
+    let (d, control) = (mask_difference(&moved, &cpu_moved), mask_difference(&moved, &cpu));
+    println!("twisted further: GPU vs CPU masks differ on {d:.3}% (against the old pose {control:.3}%)");
+    assert!(d <= 0.5 && control > 1.0);
 }

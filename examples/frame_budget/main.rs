@@ -32,7 +32,10 @@
 //!   timed the same way on the same device, the two in turn (the median of
 //!   each over the rounds). The `*_interpreter` rows: the
 //!   same with the generic SDF interpreter, which draws while an object's
-//!   specialised tracer compiles.
+//!   specialised tracer compiles. The `*_settled` rows: the bar and the
+//!   sphere as the plugin draws them once they have held still for
+//!   `SETTLE_FRAMES` (triangles chosen on the decimated rest hull); the rows
+//!   without it, as it draws them while they move.
 
 #[path = "../support/args.rs"]
 mod args;
@@ -292,6 +295,8 @@ fn interpreter_case(case: &'static str) -> &'static str {
         "trace_undeformed" => "trace_undeformed_interpreter",
         "trace_nlst_twisted_bar" => "trace_nlst_twisted_bar_interpreter",
         "trace_nlst_grabbed_sphere" => "trace_nlst_grabbed_sphere_interpreter",
+        "trace_nlst_twisted_bar_settled" => "trace_nlst_twisted_bar_settled_interpreter",
+        "trace_nlst_grabbed_sphere_settled" => "trace_nlst_grabbed_sphere_settled_interpreter",
         _ => "trace_nlst_skin16_interpreter",
     }
 }
@@ -410,6 +415,18 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
     time("trace_undeformed", &plain, &DeformStack::default(), 0.0, [0.0, 0.0, 0.0, 1.5]);
     time("trace_nlst_twisted_bar", &bar, &bar.scene.deformations, 0.0, [0.0, 0.0, 0.0, 1.5]);
     time("trace_nlst_grabbed_sphere", &sphere, &sphere.scene.deformations, 1.0, [0.0, 0.0, 0.0, 1.01]);
+    // The same objects once they have settled (held still for
+    // SETTLE_FRAMES): as the plugin then draws them, through the decimated
+    // rest hull subdivided where the pose bends it.
+    let settled = |mut prepared: nlst::scene::PreparedScene| {
+        let decimated = prepared.rest_hull.simplified(&prepared.sdf, &prepared.scene.hull);
+        prepared.hull = nlst::hull::DeformedHull::new(&decimated, &prepared.scene.deformations, &prepared.scene.hull);
+        prepared
+    };
+    let (bar_settled, sphere_settled) = (settled(scene("twisted_bar")), settled(scene("grabbed_sphere")));
+    time("trace_nlst_twisted_bar_settled", &bar_settled, &bar.scene.deformations, 0.0, [0.0, 0.0, 0.0, 1.5]);
+    let sphere_stack = &sphere.scene.deformations;
+    time("trace_nlst_grabbed_sphere_settled", &sphere_settled, sphere_stack, 1.0, [0.0, 0.0, 0.0, 1.01]);
     // The 16-joint snake, posed, seen from the front.
     let joints = 16;
     let skin = snake::sdf_skin(vec![Entity::PLACEHOLDER; joints], false);
