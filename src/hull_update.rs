@@ -117,12 +117,15 @@ pub fn update_hulls(
     mut detached: RemovedComponents<ShapeDeformers>,
     deformers: Query<&SdfDeformer>,
     settings: Res<NlstSettings>,
-    frame: Res<bevy::diagnostic::FrameCount>,
+    mut frames: Local<u32>,
     mut diagnostics: ResMut<NlstDiagnostics>,
     mut shared_hulls: ResMut<SharedHulls>,
     mut commands: Commands,
 ) {
-    let frame = frame.0;
+    // This system's own frame count: an object settles after SETTLE_FRAMES
+    // of its runs without a change of layers.
+    *frames = frames.wrapping_add(1);
+    let frame = *frames;
     let start = std::time::Instant::now();
     let (mut rebuilt, mut restacked) = (0, 0);
     let mut modified: HashSet<AssetId<Sdf>> = HashSet::new();
