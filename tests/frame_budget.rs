@@ -63,6 +63,16 @@ fn cpu_frame(scene: &nlst::scene::Scene, stack: &nlst::deform::DeformStack, plac
     Frame::render_placed(&target, placement, &camera, N, N, Method::Nlst, &scene.trace)
 }
 
+/// `spawn` of the scene `name` in a headless app, with the test camera:
+/// the scene, the app, the shape, its layer and the camera's image.
+fn setup(name: &str) -> (nlst::scene::Scene, App, Entity, Entity, Handle<Image>) {
+    let scene = load_scene(name);
+    let mut app = headless_app();
+    let (shape, deformer) = spawn(&mut app, &scene);
+    let (_, image) = spawn_camera(&mut app, N, N, EYE, TARGET, TextureFormat::Rgba8UnormSrgb);
+    (scene, app, shape, deformer, image)
+}
+
 fn generations(app: &App, shape: Entity) -> (u64, u64) {
     let hull = app.world().get::<ComputedSdfHull>(shape).unwrap();
     (hull.generation(), hull.stack_generation())
@@ -70,10 +80,7 @@ fn generations(app: &App, shape: Entity) -> (u64, u64) {
 
 #[test]
 fn a_rigid_move_rebuilds_no_hull_and_still_matches_the_cpu() {
-    let scene = load_scene("grabbed_sphere");
-    let mut app = headless_app();
-    let (shape, _) = spawn(&mut app, &scene);
-    let (_, image) = spawn_camera(&mut app, N, N, EYE, TARGET, TextureFormat::Rgba8UnormSrgb);
+    let (scene, mut app, shape, _, image) = setup("grabbed_sphere");
     let before = capture(&mut app, &image, 4);
     let still = cpu_frame(&scene, &scene.deformations, &Placement::IDENTITY);
     let built = generations(&app, shape);
@@ -97,10 +104,7 @@ fn a_rigid_move_rebuilds_no_hull_and_still_matches_the_cpu() {
 
 #[test]
 fn a_moving_effector_re_deforms_the_hull_on_the_gpu_and_matches_the_cpu() {
-    let scene = load_scene("grabbed_sphere");
-    let mut app = headless_app();
-    let (shape, deformer) = spawn(&mut app, &scene);
-    let (_, image) = spawn_camera(&mut app, N, N, EYE, TARGET, TextureFormat::Rgba8UnormSrgb);
+    let (scene, mut app, shape, deformer, image) = setup("grabbed_sphere");
     capture(&mut app, &image, 4);
     let built = generations(&app, shape);
     let mut stack = scene.deformations.clone();
@@ -207,10 +211,7 @@ fn a_settled_object_takes_coarse_triangles_and_gives_them_up_when_it_moves() {
     // again on the decimated rest hull, for that pose, and it still draws what
     // the CPU draws; twisted further, it chooses them on the meshed hull again
     // in that frame, and draws the new pose.
-    let scene = load_scene("twisted_bar");
-    let mut app = headless_app();
-    let (shape, deformer) = spawn(&mut app, &scene);
-    let (_, image) = spawn_camera(&mut app, N, N, EYE, TARGET, TextureFormat::Rgba8UnormSrgb);
+    let (scene, mut app, shape, deformer, image) = setup("twisted_bar");
     capture(&mut app, &image, 4);
     let meshed = app.world().get::<ComputedSdfHull>(shape).unwrap().triangle_count();
     let built = generations(&app, shape);
