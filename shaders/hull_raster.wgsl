@@ -1,12 +1,15 @@
 // The deformed hull rasterised from the view, for NLST's start points
 // (docs/design.md, "Start points"). Two passes of one vertex shader: the
 // entries (triangles a ray from the eye meets from outside), keeping the
-// nearest fragment per pixel; then (shader def `NLST_RASTER_NEXT`) the exits
-// and the entries behind the first pass's nearest, so what wins there is the
-// nearest exit unless an entry comes before it (RASTER_ENTRY_BIT); each entry
-// behind the nearest also marks its pixel, won or not, which shows whether
-// anything follows the first segment. Written are triangle
-// indices plus one (0: none), never positions: the tracer
+// nearest fragment per pixel, and recording per pixel, by atomics, the
+// depths of the nearest entry and of the nearest one behind it; then (shader
+// def `NLST_RASTER_NEXT`) the exits, keeping the nearest, flagged
+// (RASTER_ENTRY_BIT) where an entry behind the nearest comes before it
+// (the segments nest, the walk's case). So what the first pass's second
+// depth shows is whether anything follows the first segment, and the second
+// pass draws only the exits: on lavapipe each triangle drawn costs about a
+// microsecond of setup, and the entries are half of them. Written are
+// triangle indices plus one (0: none), never positions: the tracer
 // (raster_starts.wgsl) recomputes each crossing with the BVH walk's own
 // ray/triangle test, so a rasterised start is the walked one to the bit.
 
@@ -14,13 +17,13 @@
 @group(0) @binding(1) var<uniform> object_layout: GpuLayout;
 @group(0) @binding(2) var<storage, read> deformed: array<vec4<f32>>;
 @group(1) @binding(0) var<uniform> params: TraceParams;
-// The entries pass's depth (the second pass).
-@group(2) @binding(0) var nearest_entry_depth: texture_depth_2d;
-// Per pixel (row-major over the images): an entry lies behind the nearest
-// (cleared before the second pass). Written by every such fragment, whether
-// or not it wins the depth test: a shader with side effects runs before the
-// depth test unless it asks for early tests.
-@group(2) @binding(1) var<storage, read_write> raster_behind: array<atomic<u32>>;
+// Per pixel (row-major over the view, whose size the images have): the bits
+// of the nearest entry's depth, then of the nearest entry's strictly behind
+// it (0: none; cleared before the first pass). Reverse Z: the nearer, the
+// greater, and a positive f32's bits order as its value does. Written by
+// every entry fragment, whether or not it wins the depth test: a shader with
+// side effects runs before the depth test unless it asks for early tests.
+@group(2) @binding(0) var<storage, read_write> entry_depths: array<atomic<u32>>;
 
 struct RasterVertex {
     @invariant @builtin(position) position: vec4<f32>,
@@ -43,7 +46,7 @@ fn raster_vertex(@builtin(vertex_index) index: u32) -> RasterVertex {
     let n = cross(b.xyz - a.xyz, c.xyz - a.xyz);
     let entry = dot(a.xyz - params.eye_object, n) < 0.0;
 #ifdef NLST_RASTER_NEXT
-    let drawn = true;
+    let drawn = !entry;
 #else
     let drawn = entry;
 #endif
@@ -66,24 +69,30 @@ fn raster_vertex(@builtin(vertex_index) index: u32) -> RasterVertex {
     return RasterVertex(clip, (triangle + 1u) | select(0u, RASTER_ENTRY_BIT, entry));
 }
 
-// The entries pass.
+// This pixel's two depths in `entry_depths`.
+fn depths_at(position: vec4<f32>) -> u32 {
+    let at = vec2<u32>(position.xy);
+    return 2u * (at.y * params.size.x + at.x);
+}
+
+// The entries pass: the nearest wins the depth test. Each fragment also
+// keeps the two nearest distinct depths: whichever of it and the nearest so
+// far loses goes on to the second (every depth but the nearest loses once).
 @fragment
 fn raster_triangle(v: RasterVertex) -> @location(0) u32 {
+    let i = depths_at(v.position);
+    let depth = bitcast<u32>(v.position.z);
+    let nearest = atomicMax(&entry_depths[i], depth);
+    if (nearest != depth) {
+        atomicMax(&entry_depths[i + 1u], min(nearest, depth));
+    }
     return v.triangle;
 }
 
-// The second pass: exits, and entries strictly behind the nearest one
-// (reverse Z: smaller depth is farther); the nearest of them wins the depth
-// test, and each such entry marks its pixel in `raster_behind`.
+// The second pass: the exits; the nearest wins the depth test, flagged
+// where the nearest entry behind the first comes before it.
 @fragment
-fn raster_behind_nearest(v: RasterVertex) -> @location(0) u32 {
-    if ((v.triangle & RASTER_ENTRY_BIT) != 0u) {
-        let at = vec2<u32>(v.position.xy);
-        let nearest = textureLoad(nearest_entry_depth, vec2<i32>(at), 0);
-        if (v.position.z >= nearest) {
-            discard;
-        }
-        atomicStore(&raster_behind[at.y * textureDimensions(nearest_entry_depth).x + at.x], 1u);
-    }
-    return v.triangle;
+fn raster_nearest_exit(v: RasterVertex) -> @location(0) u32 {
+    let behind = atomicLoad(&entry_depths[depths_at(v.position) + 1u]);
+    return v.triangle | select(0u, RASTER_ENTRY_BIT, behind > bitcast<u32>(v.position.z));
 }

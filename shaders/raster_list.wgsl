@@ -12,9 +12,9 @@
 
 @group(0) @binding(0) var raster_entry: texture_2d<u32>;
 @group(0) @binding(1) var raster_next: texture_2d<u32>;
-// Per pixel (row-major over the images): an entry behind the nearest (any,
-// not the nearest of them), marked by the second raster pass.
-@group(0) @binding(2) var<storage, read> raster_behind: array<u32>;
+// Per pixel (row-major over the images): the depths of the nearest entry
+// and of the nearest entry behind it (0: none), from the entries pass.
+@group(0) @binding(2) var<storage, read> entry_depths: array<u32>;
 // The decided and the walk list's counts (cleared before each object), then
 // `n` slots for each list (x | y << 16 per pixel).
 @group(0) @binding(3) var<storage, read_write> pixel_list: array<atomic<u32>>;
@@ -41,7 +41,7 @@ fn list_covered_pixels(@builtin(global_invocation_id) id: vec3<u32>) {
     if (entry != 0u || next != 0u) {
         // raster_starts.wgsl `raster_start`'s one segment, nothing behind it.
         let exit = entry != 0u && next != 0u && (next & RASTER_ENTRY_BIT) == 0u;
-        let decided = exit && raster_behind[pixel.y * textureDimensions(raster_entry).x + pixel.x] == 0u;
+        let decided = exit && entry_depths[2u * (pixel.y * textureDimensions(raster_entry).x + pixel.x) + 1u] == 0u;
         let list = select(1u, 0u, decided);
         let k = atomicAdd(&pixel_list[list], 1u);
         let slots = (arrayLength(&pixel_list) - 2u) / 2u;

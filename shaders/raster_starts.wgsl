@@ -3,9 +3,9 @@
 // gives first, by the same ray/triangle test (hull.wgsl
 // `triangle_crossing`). docs/design.md, "Start points".
 
-// Per pixel: the triangle (index + 1, 0: none) of the nearest entry, and the
-// nearest of the exits and the entries behind it (an entry flagged with
-// RASTER_ENTRY_BIT).
+// Per pixel: the triangle (index + 1, 0: none) of the nearest entry, and of
+// the nearest exit (flagged with RASTER_ENTRY_BIT where an entry behind the
+// nearest comes before it).
 @group(2) @binding(0) var raster_entry: texture_2d<u32>;
 @group(2) @binding(1) var raster_next: texture_2d<u32>;
 // The pixels the raster shows a hull triangle at (raster_list.wgsl), in two

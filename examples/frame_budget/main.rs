@@ -392,6 +392,12 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
         }
         let (ours, baseline) = (median(ours), median(baseline));
         println!("  {case}: {ours:.2} ms (interpreter {interpreted:.2} ms), minimal shader {baseline:.2} ms");
+        // Where the time goes: each stage of the pass timed alone.
+        let stage = |stages| tracer.time_trace_stages(&object, &params, repeats, stages);
+        let (raster, decided, main) = (stage(gpu::STAGE_RASTER), stage(gpu::STAGE_DECIDED), stage(gpu::STAGE_TRACE));
+        println!(
+            "  {case}: stages alone: hull raster and lists {raster:.2} ms, decided pixels {decided:.2} ms, main trace {main:.2} ms"
+        );
         for (case, ms) in [(case, ours), (interpreter_case(case), interpreted)] {
             rows.push(Row {
                 case,

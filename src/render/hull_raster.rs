@@ -1,9 +1,9 @@
 //! NLST's start points from the deformed hull rasterised from the camera
 //! (`hull_raster.wgsl`, docs/design.md "Start points"): per deformed object
 //! in a perspective view, two depth-tested passes of its triangles write, per
-//! pixel, the triangle of the nearest entry, and the nearest of the exits and
-//! the entries behind it, the second also marking where any entry lies
-//! behind the nearest; the tracer (`raster_starts.wgsl`, its bind group 2)
+//! pixel, the triangle of the nearest entry (the first pass also keeping the
+//! depths of the nearest entry and of the next one behind it), and of the
+//! nearest exit, flagged where that next entry comes before it; the tracer (`raster_starts.wgsl`, its bind group 2)
 //! takes its first segment from them instead of walking the BVH. Then
 //! (`raster_list.wgsl`) the pixels they cover are listed in two lists: those
 //! whose whole ray the raster decides go to the tracer without the walk
@@ -12,7 +12,7 @@
 
 use bevy::prelude::*;
 use bevy::render::render_resource::binding_types::{
-    storage_buffer_read_only_sized, storage_buffer_sized, texture_2d, texture_depth_2d, uniform_buffer_sized,
+    storage_buffer_read_only_sized, storage_buffer_sized, texture_2d, uniform_buffer_sized,
 };
 use bevy::render::render_resource::*;
 use bevy::render::renderer::RenderDevice;
@@ -28,9 +28,9 @@ pub(crate) struct HullRasterPipelines {
     pub object_layout: BindGroupLayoutDescriptor,
     /// Per view: the objects' trace parameters (dynamic offset).
     pub params_layout: BindGroupLayoutDescriptor,
-    /// Per view: the entries pass's depth, read by the second pass, and the
-    /// marks it writes of entries behind the nearest.
-    pub behind_layout: BindGroupLayoutDescriptor,
+    /// Per view: the depths of the nearest entry and of the next behind it
+    /// per pixel, written by the first pass, read by the second.
+    pub depths_layout: BindGroupLayoutDescriptor,
     /// Per view: two triangle images and the covered-pixel lists, the
     /// tracer's bind group 2.
     pub starts_layout: BindGroupLayoutDescriptor,
@@ -65,14 +65,14 @@ impl HullRasterPipelines {
         );
         let params_layout = BindGroupLayoutDescriptor::new(
             "nlst_raster_params_layout",
-            &BindGroupLayoutEntries::single(vertex, uniform_buffer_sized(true, NonZeroU64::new(TRACE_PARAMS_BYTES))),
-        );
-        let behind_layout = BindGroupLayoutDescriptor::new(
-            "nlst_raster_behind_layout",
-            &BindGroupLayoutEntries::sequential(
-                ShaderStages::FRAGMENT,
-                (texture_depth_2d(), storage_buffer_sized(false, None)),
+            &BindGroupLayoutEntries::single(
+                vertex | ShaderStages::FRAGMENT,
+                uniform_buffer_sized(true, NonZeroU64::new(TRACE_PARAMS_BYTES)),
             ),
+        );
+        let depths_layout = BindGroupLayoutDescriptor::new(
+            "nlst_raster_depths_layout",
+            &BindGroupLayoutEntries::single(ShaderStages::FRAGMENT, storage_buffer_sized(false, None)),
         );
         let uint = || texture_2d(TextureSampleType::Uint);
         let starts_layout = BindGroupLayoutDescriptor::new(
@@ -104,13 +104,9 @@ impl HullRasterPipelines {
                 ..default()
             })
         };
-        // `next`: the second pass (the nearest exit or entry behind the
-        // entries), else the entries.
+        // `next`: the second pass (the nearest exit), else the entries.
         let pipeline = |label: &'static str, next: bool, fragment: &'static str| {
-            let mut layout = vec![object_layout.clone(), params_layout.clone()];
-            if next {
-                layout.push(behind_layout.clone());
-            }
+            let layout = vec![object_layout.clone(), params_layout.clone(), depths_layout.clone()];
             let shader_defs: Vec<bevy::shader::ShaderDefVal> =
                 if next { vec!["NLST_RASTER_NEXT".into()] } else { vec![] };
             pipeline_cache.queue_render_pipeline(RenderPipelineDescriptor {
@@ -145,13 +141,13 @@ impl HullRasterPipelines {
         };
         HullRasterPipelines {
             entries: pipeline("nlst_raster_entries", false, "raster_triangle"),
-            next: pipeline("nlst_raster_next", true, "raster_behind_nearest"),
+            next: pipeline("nlst_raster_next", true, "raster_nearest_exit"),
             list_covered: list_pipeline("nlst_raster_list_covered", "list_covered_pixels"),
             list_dispatch: list_pipeline("nlst_raster_list_dispatch", "list_dispatch"),
             list_layout,
             object_layout,
             params_layout,
-            behind_layout,
+            depths_layout,
             starts_layout,
         }
     }
@@ -176,14 +172,13 @@ pub(crate) struct RasterPipelines<'a> {
     list: [&'a ComputePipeline; 2],
 }
 
-/// A view's images: a triangle per pixel for each pass, the two depth
-/// buffers (the entries pass's is read by the second), and the second's
-/// per-pixel marks of entries behind the nearest.
+/// A view's images: a triangle per pixel for each pass, their depth
+/// buffers, and the entries pass's two depths per pixel.
 #[derive(Clone)]
 pub(crate) struct RasterTargets {
     entry: TextureView,
     next: TextureView,
-    behind: Buffer,
+    entry_depths: Buffer,
     entry_depth: TextureView,
     depth: TextureView,
     /// The covered pixels: the two lists' counts, then each list's slots
@@ -218,9 +213,9 @@ impl RasterTargets {
         RasterTargets {
             entry: image("nlst_raster_entry", TRIANGLE_FORMAT),
             next: image("nlst_raster_next", TRIANGLE_FORMAT),
-            behind: device.create_buffer(&BufferDescriptor {
-                label: Some("nlst_raster_behind"),
-                size: 4 * size.x as u64 * size.y as u64,
+            entry_depths: device.create_buffer(&BufferDescriptor {
+                label: Some("nlst_raster_entry_depths"),
+                size: 8 * size.x as u64 * size.y as u64,
                 usage: BufferUsages::STORAGE | BufferUsages::COPY_DST,
                 mapped_at_creation: false,
             }),
@@ -244,7 +239,7 @@ impl RasterTargets {
 
     /// Bytes of its images and lists.
     pub fn bytes(&self) -> u64 {
-        4 * 7 * self.size.x as u64 * self.size.y as u64 + 32
+        4 * 8 * self.size.x as u64 * self.size.y as u64 + 32
     }
 
     /// The tracer's bind group 2.
@@ -264,19 +259,19 @@ impl RasterTargets {
             &BindGroupEntries::sequential((
                 &self.entry,
                 &self.next,
-                self.behind.as_entire_binding(),
+                self.entry_depths.as_entire_binding(),
                 self.list.as_entire_binding(),
                 self.list_args.as_entire_binding(),
             )),
         )
     }
 
-    /// The second pass's bind group.
-    pub fn behind_bind_group(&self, device: &RenderDevice, layout: &BindGroupLayout) -> BindGroup {
+    /// The passes' bind group 2.
+    pub fn depths_bind_group(&self, device: &RenderDevice, layout: &BindGroupLayout) -> BindGroup {
         device.create_bind_group(
-            "nlst_raster_behind",
+            "nlst_raster_depths",
             layout,
-            &BindGroupEntries::sequential((&self.entry_depth, self.behind.as_entire_binding())),
+            &BindGroupEntries::single(self.entry_depths.as_entire_binding()),
         )
     }
 }
@@ -291,7 +286,8 @@ pub(crate) struct RasterDraw {
 /// A view's bind groups for the passes.
 pub(crate) struct RasterView {
     pub params: BindGroup,
-    pub behind: BindGroup,
+    /// The passes' group 2: the entries' depths per pixel.
+    pub depths: BindGroup,
     /// The list passes' group 0.
     pub list: BindGroup,
 }
@@ -315,8 +311,8 @@ pub(crate) fn encode(
     k: usize,
 ) {
     let offset = [k as u32 * TRACE_PARAMS_BYTES as u32];
-    // The second pass's marks, cleared as the passes clear their images.
-    encoder.clear_buffer(&targets.behind, 0, None);
+    // The entries' depths, cleared as the passes clear their images.
+    encoder.clear_buffer(&targets.entry_depths, 0, None);
     let passes = [(&targets.entry, &targets.entry_depth), (&targets.next, &targets.depth)];
     for (pass_index, (color, depth)) in passes.into_iter().enumerate() {
         let mut pass = encoder.begin_render_pass(&RenderPassDescriptor {
@@ -339,9 +335,7 @@ pub(crate) fn encode(
         pass.set_pipeline(pipelines.passes[pass_index]);
         pass.set_bind_group(0, &draw.object, &[]);
         pass.set_bind_group(1, &view.params, &offset);
-        if pass_index > 0 {
-            pass.set_bind_group(2, &view.behind, &[]);
-        }
+        pass.set_bind_group(2, &view.depths, &[]);
         pass.draw(0..3 * draw.triangles, 0..1);
     }
     encoder.clear_buffer(&targets.list, 0, Some(8));

@@ -801,7 +801,7 @@ fn view_traces(
             &layout(&pipelines.raster.params_layout),
             &BindGroupEntries::single(params_entry),
         ),
-        behind: entry.raster.behind_bind_group(device, &layout(&pipelines.raster.behind_layout)),
+        depths: entry.raster.depths_bind_group(device, &layout(&pipelines.raster.depths_layout)),
         list: entry.raster.list_bind_group(device, &layout(&pipelines.raster.list_layout)),
     };
     ViewTraces {

@@ -41,6 +41,15 @@ pub struct Gpu {
     pub in_screen_rect: bool,
 }
 
+/// The trace pass's stages: the hull's raster passes and the lists they fill.
+pub const STAGE_RASTER: u32 = 1;
+/// The trace of the pixels the raster decides (no BVH walk).
+pub const STAGE_DECIDED: u32 = 2;
+/// The main trace (over the raster's other pixels, or the rectangle).
+pub const STAGE_TRACE: u32 = 4;
+/// The whole pass.
+pub const STAGE_ALL: u32 = STAGE_RASTER | STAGE_DECIDED | STAGE_TRACE;
+
 /// What the shader wrote for one pixel.
 #[derive(Clone, Copy, Debug)]
 pub struct GpuPixel {
@@ -192,7 +201,7 @@ impl Gpu {
     /// As [`Self::trace`], also returning the GPU's deformed hull: per vertex
     /// `(x, y, z, finite)`, then per BVH node its box corners.
     pub fn trace_with_hull(&self, object: &GpuObject, params: &GpuTraceParams) -> (Vec<GpuPixel>, Vec<[f32; 4]>) {
-        self.run(object, params, 0).0
+        self.run(object, params, 0, STAGE_ALL).0
     }
 
     /// GPU time of the trace dispatch alone, in ms: the median of `repeats`
@@ -200,7 +209,13 @@ impl Gpu {
     /// compute work, so every shader is timed this way). The hull update runs
     /// once before.
     pub fn time_trace(&self, object: &GpuObject, params: &GpuTraceParams, repeats: usize) -> f64 {
-        self.run(object, params, repeats).1
+        self.run(object, params, repeats, STAGE_ALL).1
+    }
+
+    /// [`Self::time_trace`] of some of the pass's stages (STAGE_*) alone,
+    /// each round on the buffers the whole pass left.
+    pub fn time_trace_stages(&self, object: &GpuObject, params: &GpuTraceParams, repeats: usize, stages: u32) -> f64 {
+        self.run(object, params, repeats, stages).1
     }
 
     fn run(
@@ -208,6 +223,7 @@ impl Gpu {
         object: &GpuObject,
         params: &GpuTraceParams,
         repeats: usize,
+        stages: u32,
     ) -> ((Vec<GpuPixel>, Vec<[f32; 4]>), f64) {
         let n = (params.size[0] * params.size[1]) as u64;
         let storage = wgpu::BufferUsages::STORAGE;
@@ -311,8 +327,10 @@ impl Gpu {
         let g0 = g0_update;
         let g1 = group(&self.view_layout, &[&uniforms, &hit, &info, &owner, &rect, &rest]);
         let targets = self.raster.targets(&self.device, params.size);
-        let trace_pass = |encoder: &mut wgpu::CommandEncoder| {
-            if rasterised {
+        // `stages`: which of the pass's stages to encode (STAGE_*), so each
+        // can be timed alone on the buffers a whole pass left.
+        let trace_pass = |encoder: &mut wgpu::CommandEncoder, stages: u32| {
+            if rasterised && stages & STAGE_RASTER != 0 {
                 let triangles = object.layout.hull_triangle_count;
                 self.raster.encode(
                     &self.device,
@@ -342,14 +360,20 @@ impl Gpu {
             if rasterised {
                 // Over the pixels the raster covers, as in the plugin: the
                 // decided ones without the walk, then the others.
-                trace(encoder, self.decided(), Some(0));
-                self.raster.write_dispatch(encoder, &targets, &g1);
-                trace(encoder, pipeline, Some(hull_raster::WALK_ARGS));
-            } else {
+                if stages & STAGE_DECIDED != 0 {
+                    trace(encoder, self.decided(), Some(0));
+                }
+                if stages & STAGE_RASTER != 0 {
+                    self.raster.write_dispatch(encoder, &targets, &g1);
+                }
+                if stages & STAGE_TRACE != 0 {
+                    trace(encoder, pipeline, Some(hull_raster::WALK_ARGS));
+                }
+            } else if stages & STAGE_TRACE != 0 {
                 trace(encoder, pipeline, None);
             }
         };
-        trace_pass(&mut encoder);
+        trace_pass(&mut encoder, STAGE_ALL);
         encoder.copy_buffer_to_buffer(&hit, 0, &hit_read, 0, n * 16);
         encoder.copy_buffer_to_buffer(&info, 0, &info_read, 0, n * 16);
         encoder.copy_buffer_to_buffer(&deformed, 0, &hull_read, 0, deformed_bytes);
@@ -367,7 +391,7 @@ impl Gpu {
         let times: Vec<f64> = (0..repeats)
             .map(|_| {
                 let mut encoder = self.device.create_command_encoder(&Default::default());
-                trace_pass(&mut encoder);
+                trace_pass(&mut encoder, stages);
                 let start = std::time::Instant::now();
                 self.queue.submit([encoder.finish()]);
                 self.device.poll(wgpu::PollType::wait_indefinitely()).expect("poll");

@@ -7,7 +7,7 @@
 pub struct HullRaster {
     object_layout: wgpu::BindGroupLayout,
     params_layout: wgpu::BindGroupLayout,
-    peel_layout: wgpu::BindGroupLayout,
+    depths_layout: wgpu::BindGroupLayout,
     /// The tracer's bind group 2: two triangle images and the pixel lists.
     pub starts_layout: wgpu::BindGroupLayout,
     entries: wgpu::RenderPipeline,
@@ -18,15 +18,14 @@ pub struct HullRaster {
     list_dispatch: wgpu::ComputePipeline,
 }
 
-/// A view's images: the triangle per pixel of each pass, and two depth buffers
-/// (the entries pass's is read by the second), and the second's per-pixel
-/// marks of entries behind the nearest.
+/// A view's images: the triangle per pixel of each pass, their depth
+/// buffers, and the entries pass's two depths per pixel.
 pub struct RasterTargets {
     entry: wgpu::TextureView,
     next: wgpu::TextureView,
-    behind: wgpu::Buffer,
-    /// The second pass's group 2: the entries pass's depth and `behind`.
-    peel: wgpu::BindGroup,
+    entry_depths: wgpu::Buffer,
+    /// The passes' group 2: `entry_depths`.
+    depths: wgpu::BindGroup,
     entry_depth: wgpu::TextureView,
     depth: wgpu::TextureView,
     size: [u32; 2],
@@ -65,10 +64,9 @@ impl HullRaster {
         };
         let object_layout =
             layout(&[entry(0, vertex, storage(true)), entry(1, vertex, uniform()), entry(2, vertex, storage(true))]);
-        let params_layout = layout(&[entry(0, vertex, uniform())]);
         let fragment = wgpu::ShaderStages::FRAGMENT;
-        let peel_layout =
-            layout(&[entry(0, fragment, texture(wgpu::TextureSampleType::Depth)), entry(1, fragment, storage(false))]);
+        let params_layout = layout(&[entry(0, vertex | fragment, uniform())]);
+        let depths_layout = layout(&[entry(0, fragment, storage(false))]);
         let uint = texture(wgpu::TextureSampleType::Uint);
         let compute = wgpu::ShaderStages::COMPUTE;
         let starts_layout =
@@ -146,13 +144,13 @@ impl HullRaster {
                 cache: None,
             })
         };
-        let entries = pipeline(false, "raster_triangle", &[Some(&object_layout), Some(&params_layout)]);
-        let groups = [Some(&object_layout), Some(&params_layout), Some(&peel_layout)];
-        let next = pipeline(true, "raster_behind_nearest", &groups);
+        let groups = [Some(&object_layout), Some(&params_layout), Some(&depths_layout)];
+        let entries = pipeline(false, "raster_triangle", &groups);
+        let next = pipeline(true, "raster_nearest_exit", &groups);
         HullRaster {
             object_layout,
             params_layout,
-            peel_layout,
+            depths_layout,
             starts_layout,
             entries,
             next,
@@ -192,18 +190,15 @@ impl HullRaster {
             wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
         );
         let list_args = buffer(24, wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::INDIRECT);
-        let behind = buffer(
-            4 * size[0].max(1) as u64 * size[1].max(1) as u64,
+        let entry_depths = buffer(
+            8 * size[0].max(1) as u64 * size[1].max(1) as u64,
             wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
         );
         let entry_depth = image(DEPTH_FORMAT);
-        let peel = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("raster peel"),
-            layout: &self.peel_layout,
-            entries: &[
-                wgpu::BindGroupEntry { binding: 0, resource: wgpu::BindingResource::TextureView(&entry_depth) },
-                wgpu::BindGroupEntry { binding: 1, resource: behind.as_entire_binding() },
-            ],
+        let depths = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("raster depths"),
+            layout: &self.depths_layout,
+            entries: &[wgpu::BindGroupEntry { binding: 0, resource: entry_depths.as_entire_binding() }],
         });
         let view = wgpu::BindingResource::TextureView;
         let list_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
@@ -212,7 +207,7 @@ impl HullRaster {
             entries: &[
                 wgpu::BindGroupEntry { binding: 0, resource: view(&entry) },
                 wgpu::BindGroupEntry { binding: 1, resource: view(&next) },
-                wgpu::BindGroupEntry { binding: 2, resource: behind.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 2, resource: entry_depths.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: 3, resource: list.as_entire_binding() },
                 wgpu::BindGroupEntry { binding: 4, resource: list_args.as_entire_binding() },
             ],
@@ -229,8 +224,8 @@ impl HullRaster {
         RasterTargets {
             entry,
             next,
-            behind,
-            peel,
+            entry_depths,
+            depths,
             entry_depth,
             depth: image(DEPTH_FORMAT),
             size,
@@ -273,11 +268,11 @@ impl HullRaster {
             &[words.as_entire_binding(), layout.as_entire_binding(), deformed.as_entire_binding()],
         );
         let view = group(&self.params_layout, &[params.as_entire_binding()]);
-        // The second pass's marks, cleared as the passes clear their images.
-        encoder.clear_buffer(&targets.behind, 0, None);
+        // The entries' depths, cleared as the passes clear their images.
+        encoder.clear_buffer(&targets.entry_depths, 0, None);
         let passes =
             [(&self.entries, &targets.entry, &targets.entry_depth), (&self.next, &targets.next, &targets.depth)];
-        for (k, (pipeline, color, depth)) in passes.into_iter().enumerate() {
+        for (pipeline, color, depth) in passes {
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("hull raster"),
                 color_attachments: &[Some(wgpu::RenderPassColorAttachment {
@@ -301,9 +296,7 @@ impl HullRaster {
             pass.set_pipeline(pipeline);
             pass.set_bind_group(0, &object, &[]);
             pass.set_bind_group(1, &view, &[]);
-            if k > 0 {
-                pass.set_bind_group(2, &targets.peel, &[]);
-            }
+            pass.set_bind_group(2, &targets.depths, &[]);
             pass.draw(0..3 * triangles, 0..1);
         }
         encoder.clear_buffer(&targets.list, 0, Some(8));
