@@ -32,8 +32,8 @@ pub const NLST: &str = include_str!("../shaders/nlst.wgsl");
 /// ([`HULL_RASTER`]), included by the NLST tracer only.
 pub const RASTER_STARTS: &str = include_str!("../shaders/raster_starts.wgsl");
 /// `hull_raster.wgsl`: the deformed hull rasterised for NLST's start points
-/// (three passes), entry points `raster_vertex`, `raster_triangle`,
-/// `raster_behind_nearest`.
+/// (two passes: the entries, then the exits), entry points `raster_vertex`,
+/// `raster_triangle`, `raster_nearest_exit`.
 pub const HULL_RASTER: &str = include_str!("../shaders/hull_raster.wgsl");
 /// `raster_list.wgsl`: the pixels a rasterised object's trace runs over,
 /// entry points `list_covered_pixels` and `list_dispatch`.

@@ -43,12 +43,13 @@ fn the_hull_raster_validates_for_both_passes() {
         for (name, stage) in [
             ("raster_vertex", naga::ShaderStage::Vertex),
             ("raster_triangle", naga::ShaderStage::Fragment),
-            ("raster_behind_nearest", naga::ShaderStage::Fragment),
+            ("raster_nearest_exit", naga::ShaderStage::Fragment),
         ] {
             assert!(module.entry_points.iter().any(|e| e.name == name && e.stage == stage), "{name}");
         }
-        // The def picks what is drawn: every triangle in the second pass.
-        assert_eq!(source.contains("let drawn = true;"), next);
+        // The def picks what is drawn: the exits in the second pass.
+        assert_eq!(source.contains("let drawn = !entry;"), next);
+        assert_eq!(source.contains("let drawn = entry;"), !next);
     }
     let module = validate(&bevy_nlst::shaders::raster_list_shader())
         .unwrap_or_else(|e| panic!("raster_list.wgsl does not validate:\n{e}"));
