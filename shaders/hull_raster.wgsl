@@ -77,13 +77,14 @@ fn depths_at(position: vec4<f32>) -> u32 {
 
 // The entries pass: the nearest wins the depth test. Each fragment also
 // keeps the two nearest distinct depths: whichever of it and the nearest so
-// far loses goes on to the second (every depth but the nearest loses once).
+// far loses goes on to the second (every depth but the nearest loses once;
+// the first fragment of a pixel has nothing to push, the usual case).
 @fragment
 fn raster_triangle(v: RasterVertex) -> @location(0) u32 {
     let i = depths_at(v.position);
     let depth = bitcast<u32>(v.position.z);
     let nearest = atomicMax(&entry_depths[i], depth);
-    if (nearest != depth) {
+    if (nearest != 0u && nearest != depth) {
         atomicMax(&entry_depths[i + 1u], min(nearest, depth));
     }
     return v.triangle;

@@ -29,9 +29,12 @@
 @group(1) @binding(4) var<storage, read> rects: array<vec4<u32>>;
 
 @compute @workgroup_size(8, 8, 1)
-fn list_covered_pixels(@builtin(global_invocation_id) id: vec3<u32>) {
+fn list_covered_pixels(@builtin(global_invocation_id) invocation: vec3<u32>) {
     let rect = rects[params.slot];
-    let pixel = id.xy + rect.xy;
+    // Listed in the order the lanes take them (4×2 blocks, view_ray.wgsl
+    // `tile_pixel`), so the tracers' lanes, 8 consecutive slots, do too.
+    let id = tile_pixel(invocation.xy);
+    let pixel = id + rect.xy;
     if (id.x >= rect.z || id.y >= rect.w || pixel.x >= params.size.x || pixel.y >= params.size.y) {
         return;
     }
@@ -51,7 +54,7 @@ fn list_covered_pixels(@builtin(global_invocation_id) id: vec3<u32>) {
     // A miss, judged by the raster: written unless an earlier object of the
     // view judged the pixel this frame.
     let i = pixel.y * params.size.x + pixel.x;
-    if (out_owner[i].x == params.stamp) {
+    if (params.first_in_view == 0u && out_owner[i].x == params.stamp) {
         return;
     }
     out_hit[i] = vec4<f32>(0.0);

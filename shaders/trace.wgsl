@@ -303,8 +303,9 @@ fn segment_start(seg: Segment) -> Start {
 fn begin_pixel(invocation: vec3<u32>) -> bool {
     // Only the object's screen rectangle is dispatched.
     let rect = rects[params.slot];
-    pixel = invocation.xy + rect.xy;
-    if (invocation.x >= rect.z || invocation.y >= rect.w) {
+    let at = tile_pixel(invocation.xy);
+    pixel = at + rect.xy;
+    if (at.x >= rect.z || at.y >= rect.w) {
         return false;
     }
     return begin_ray();
@@ -342,8 +343,9 @@ fn end_pixel(traced: Result) {
     let i = pixel.y * params.size.x + pixel.x;
     // A miss that passed within a pixel of the surface: a silhouette's fringe.
     let fringe = result.outcome == OUTCOME_MISS && closest.x < 1.0;
-    let owner = out_owner[i];
-    if (owner.x == params.stamp) {
+    // The view's first object has nothing to resolve against (a uniform
+    // branch: lavapipe skips the read for every pixel).
+    if (params.first_in_view == 0u && out_owner[i].x == params.stamp) {
         let held_info = out_info[i].x;
         let held = held_info & 0xffu;
         let nearer = result.outcome == OUTCOME_HIT && (held != OUTCOME_HIT || result.t / ray_scale < out_hit[i].x);

@@ -348,7 +348,7 @@ pub fn object_stats_shader() -> String {
 
 /// The covered-pixel list shader (needs only the generated definitions).
 pub fn raster_list_shader() -> String {
-    definitions_and(&[("raster_list", RASTER_LIST)])
+    definitions_and(&[("view_ray", VIEW_RAY), ("raster_list", RASTER_LIST)])
 }
 
 /// The hull raster shader in plain WGSL, for the entries pass or (`next`) the

@@ -358,15 +358,24 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
             |f: fn(&gpu::GpuPixel) -> u32| hits.iter().map(|p| f(p) as f64).sum::<f64>() / hits.len().max(1) as f64;
         let (jacobians, sdfs, steps) = (per_hit(|p| p.jac_evals), per_hit(|p| p.sdf_evals), per_hit(|p| p.steps));
         let forced = pixels.iter().filter(|p| p.forced).count();
-        // Lavapipe runs 8 neighbouring invocations in lock step: each group
-        // of 8 costs its slowest pixel 8 times.
+        // Lavapipe runs 8 neighbouring invocations in lock step, each a 4×2
+        // block of pixels (view_ray.wgsl `tile_pixel`): each block costs its
+        // slowest pixel 8 times.
         let all: u64 = pixels.iter().map(|p| p.jac_evals as u64).sum();
-        let lockstep: u64 = pixels.chunks(8).map(|g| 8 * g.iter().map(|p| p.jac_evals as u64).max().unwrap_or(0)).sum();
+        let lockstep = |f: fn(&gpu::GpuPixel) -> u32| -> u64 {
+            let mut slowest = std::collections::HashMap::new();
+            for (i, p) in pixels.iter().enumerate() {
+                let (x, y) = (i as u32 % size, i as u32 / size);
+                let m = slowest.entry((x / 4, y / 2)).or_insert(0u64);
+                *m = (*m).max(f(p) as u64);
+            }
+            8 * slowest.values().sum::<u64>()
+        };
+        let lockstep_jac = lockstep(|p| p.jac_evals);
         let sdf_all: u64 = pixels.iter().map(|p| p.sdf_evals as u64).sum();
-        let sdf_lockstep: u64 =
-            pixels.chunks(8).map(|g| 8 * g.iter().map(|p| p.sdf_evals as u64).max().unwrap_or(0)).sum();
+        let sdf_lockstep = lockstep(|p| p.sdf_evals);
         println!(
-            "  {case}: all pixels: {all} evaluations of D and J ({lockstep} in lock steps of 8), {sdf_all} of the SDF ({sdf_lockstep})"
+            "  {case}: all pixels: {all} evaluations of D and J ({lockstep_jac} in lock steps of 8), {sdf_all} of the SDF ({sdf_lockstep})"
         );
         println!(
             "  {case}: {} hit pixels, per hit pixel {steps:.1} sphere steps, {jacobians:.1} evaluations of D and J, {sdfs:.1} of the SDF; {forced} pixels with forced substeps",

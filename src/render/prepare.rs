@@ -727,6 +727,8 @@ impl ViewRays {
             // Set by the caller for entries whose deformation's motion is written.
             write_rest: 0,
             clip_from_view: projection.to_cols_array(),
+            // Entries are traced in their order (pass.rs `encode_traces`).
+            first_in_view: (k == 0) as u32,
         }
     }
 }

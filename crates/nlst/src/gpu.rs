@@ -665,6 +665,12 @@ crate::gpu_struct::gpu_struct! {
         /// with motion vectors, whose previous pose the deformation's motion
         /// is computed from (docs/design.md, "Prepasses"). 0: not written.
         pub write_rest: u32,
+        /// 1 for the view's first traced object, whose trace no other has
+        /// written pixels before this frame: its pixels are written without
+        /// reading what the view holds there (the nearest-hit resolve, which
+        /// on lavapipe costs its undeformed trace about a twentieth). 0:
+        /// resolved against the earlier objects' pixels.
+        pub first_in_view: u32,
     }
 }
 
@@ -760,6 +766,8 @@ impl GpuTraceParams {
             raster_starts: 0,
             write_rest: 0,
             clip_from_view: clip_from_view.as_mat4().to_cols_array(),
+            // The one object of its view.
+            first_in_view: 1,
         }
     }
 
