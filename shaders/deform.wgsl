@@ -189,34 +189,50 @@ fn skin_layer_of(x: vec3<f32>, o: u32, volume: bool) -> Deformed {
     }
     let support = layer_float(o + SKIN_SUPPORT);
     let r2 = support * support;
+    // One pass gives S = Σφ and, at and above the fallback threshold, D and J
+    // themselves: with wⱼ = φⱼ/S, D = Σ φⱼ(Mⱼx + tⱼ)/S and
+    // J = (Σ φⱼMⱼ + (Mⱼx + tⱼ)∇φⱼᵀ − D ∇Sᵀ)/S. Only below it are the joints
+    // visited again (lavapipe runs every branch's code: two more passes over
+    // the joints at every evaluation, one with a `pow` per joint, even where
+    // no lane falls back; the 16-joint snake's decided pixels about 12%
+    // faster without them, docs/design.md "Where lavapipe spends its time").
     var sum = 0.0;
     var sum_grad = vec3<f32>(0.0);
     var nearest_d2 = 3.4e38;
+    var p_phi = vec3<f32>(0.0);
+    var j_phi = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
     for (var i = 0u; i < n; i++) {
-        let c = bone_closest(x, o + SKIN_JOINTS + JOINT_LEN * i);
+        let jo = o + SKIN_JOINTS + JOINT_LEN * i;
+        let c = bone_closest(x, jo);
         nearest_d2 = min(nearest_d2, c.d2);
         if (c.d2 < r2) {
             let g = 1.0 - c.d2 / r2;
-            sum += g * g * g;
-            sum_grad += (x - c.c) * (-6.0 * g * g / r2);
+            let phi = g * g * g;
+            let dphi = (x - c.c) * (-6.0 * g * g / r2);
+            sum += phi;
+            sum_grad += dphi;
+            let m = layer_mat3(jo + JOINT_MATRIX);
+            let mx = m * x + layer_vec3(jo + JOINT_TRANSLATION);
+            p_phi += mx * phi;
+            j_phi += m * phi + outer3(mx, dphi);
         }
     }
-    var beta = 0.0;
-    var dbeta = 0.0;
+    if (sum >= SKIN_FALLBACK_INFLUENCE) {
+        let p = p_phi / sum;
+        return Deformed(p, (j_phi - outer3(p, sum_grad)) * (1.0 / sum));
+    }
+    let a = 1.0 - sum / SKIN_FALLBACK_INFLUENCE;
+    let beta = SKIN_FALLBACK_INFLUENCE * a * a * a;
+    let dbeta = -3.0 * a * a;
     var psi_sum = 0.0;
     var mean_log_grad = vec3<f32>(0.0);
-    if (sum < SKIN_FALLBACK_INFLUENCE) {
-        let a = 1.0 - sum / SKIN_FALLBACK_INFLUENCE;
-        beta = SKIN_FALLBACK_INFLUENCE * a * a * a;
-        dbeta = -3.0 * a * a;
-        for (var i = 0u; i < n; i++) {
-            let c = bone_closest(x, o + SKIN_JOINTS + JOINT_LEN * i);
-            let psi = pow((r2 + nearest_d2) / (r2 + c.d2), SKIN_FALLBACK_POWER);
-            psi_sum += psi;
-            mean_log_grad += (x - c.c) * (-2.0 * SKIN_FALLBACK_POWER / (r2 + c.d2) * psi);
-        }
-        mean_log_grad /= psi_sum;
+    for (var i = 0u; i < n; i++) {
+        let c = bone_closest(x, o + SKIN_JOINTS + JOINT_LEN * i);
+        let psi = pow((r2 + nearest_d2) / (r2 + c.d2), SKIN_FALLBACK_POWER);
+        psi_sum += psi;
+        mean_log_grad += (x - c.c) * (-2.0 * SKIN_FALLBACK_POWER / (r2 + c.d2) * psi);
     }
+    mean_log_grad /= psi_sum;
     let total = sum + beta;
     let total_grad = sum_grad * (1.0 + dbeta);
     var p = vec3<f32>(0.0);
@@ -224,9 +240,6 @@ fn skin_layer_of(x: vec3<f32>, o: u32, volume: bool) -> Deformed {
     for (var i = 0u; i < n; i++) {
         let jo = o + SKIN_JOINTS + JOINT_LEN * i;
         let c = bone_closest(x, jo);
-        if (c.d2 >= r2 && beta == 0.0) {
-            continue;
-        }
         var phi = 0.0;
         var dphi = vec3<f32>(0.0);
         if (c.d2 < r2) {
@@ -234,12 +247,8 @@ fn skin_layer_of(x: vec3<f32>, o: u32, volume: bool) -> Deformed {
             phi = g * g * g;
             dphi = (x - c.c) * (-6.0 * g * g / r2);
         }
-        var q = 0.0;
-        var dq = vec3<f32>(0.0);
-        if (beta > 0.0) {
-            q = pow((r2 + nearest_d2) / (r2 + c.d2), SKIN_FALLBACK_POWER) / psi_sum;
-            dq = ((x - c.c) * (-2.0 * SKIN_FALLBACK_POWER / (r2 + c.d2)) - mean_log_grad) * q;
-        }
+        let q = pow((r2 + nearest_d2) / (r2 + c.d2), SKIN_FALLBACK_POWER) / psi_sum;
+        let dq = ((x - c.c) * (-2.0 * SKIN_FALLBACK_POWER / (r2 + c.d2)) - mean_log_grad) * q;
         let w = (phi + beta * q) / total;
         let grad = (dphi + sum_grad * (dbeta * q) + dq * beta - total_grad * w) / total;
         let m = layer_mat3(jo + JOINT_MATRIX);
