@@ -352,7 +352,7 @@ pub fn raster_list_shader() -> String {
 }
 
 /// The hull raster shader in plain WGSL, for the entries pass or (`next`) the
-/// second pass (exits, and entries behind the nearest).
+/// second pass (the exits).
 pub fn hull_raster_shader(next: bool) -> String {
     let defs = if next { vec!["NLST_RASTER_NEXT".to_string()] } else { vec![] };
     resolve(&hull_raster_shader_with_directives(), &defs)

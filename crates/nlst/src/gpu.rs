@@ -653,8 +653,9 @@ crate::gpu_struct::gpu_struct! {
         /// relative to each other (the object is rebased, docs/design.md).
         pub eye_object: [f32; 3],
         /// 1 where the view's pixels hold this object's rasterised hull (the
-        /// triangles of the nearest entry and exit, and of the entry behind
-        /// it: `hull_raster.wgsl`): NLST's first segment comes from them
+        /// triangles of the nearest entry and exit, and the depth of the next
+        /// entry behind the nearest: `hull_raster.wgsl`): NLST's first
+        /// segment comes from them
         /// instead of a BVH walk (docs/design.md, "Start points"). 0: walk.
         pub raster_starts: u32,
         /// The projection (clip space from view space), column-major: where the
