@@ -55,7 +55,8 @@ fn clip_depth(clip_from_world: mat4x4<f32>, p: vec3<f32>) -> f32 {
 // workgroup grid's origin: lavapipe runs 8 invocations in lock step (local
 // index order), and these take a 4×2 block, not a row of 8, whose pixels'
 // work differs less (a silhouette crosses fewer 4×2 blocks): the grabbed
-// sphere's decided trace about 5% faster, the undeformed bar's about 3%.
+// sphere's trace pass 3 to 4% faster on lavapipe, the undeformed bar's
+// within the noise (docs/design.md, "Where lavapipe spends its time").
 fn tile_pixel(id: vec2<u32>) -> vec2<u32> {
     let lane = id & vec2<u32>(7u);
     return (id & vec2<u32>(~7u)) + vec2<u32>((lane.y & 1u) * 4u + (lane.x & 3u), (lane.y >> 1u) * 2u + (lane.x >> 2u));

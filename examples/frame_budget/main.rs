@@ -360,7 +360,8 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
         let forced = pixels.iter().filter(|p| p.forced).count();
         // Lavapipe runs 8 neighbouring invocations in lock step, each a 4×2
         // block of pixels (view_ray.wgsl `tile_pixel`): each block costs its
-        // slowest pixel 8 times.
+        // slowest pixel 8 times (blocks counted from the image's corner, not
+        // the rectangle's or the list's: an estimate).
         let all: u64 = pixels.iter().map(|p| p.jac_evals as u64).sum();
         let lockstep = |f: fn(&gpu::GpuPixel) -> u32| -> u64 {
             let mut slowest = std::collections::HashMap::new();
