@@ -77,7 +77,10 @@ fn affine_layer(x: vec3<f32>, o: u32) -> Deformed {
     return Deformed(m * x + layer_vec3(o + AFFINE_TRANSLATION), m);
 }
 
-// One Kelvinlet step x + u(x)/k about `center` (kelvinlet.rs `step`).
+// One Kelvinlet step x + u(x)/k about `center` (kelvinlet.rs `step`), in
+// powers of 1/r_ε: one division per falloff term, not a dozen (lavapipe runs
+// them all at every evaluation of D; docs/design.md, "Where lavapipe spends
+// its time").
 fn kelvinlet_step(x: vec3<f32>, center: vec3<f32>, fraction: f32, o: u32, brush: u32, n_terms: u32) -> Deformed {
     let b = layer_float(o + KELVINLET_B);
     let raw = layer_mat3(o + KELVINLET_RAW);
@@ -89,21 +92,22 @@ fn kelvinlet_step(x: vec3<f32>, center: vec3<f32>, fraction: f32, o: u32, brush:
         let eps = layer_float(o + KELVINLET_TERMS + 2u * i);
         let ws = layer_float(o + KELVINLET_TERMS + 2u * i + 1u) * fraction;
         let e2 = eps * eps;
-        let re = sqrt(r2 + e2);
-        let re2 = re * re;
-        let re3 = re2 * re;
-        let re5 = re3 * re2;
-        let alpha = 1.0 / re3 + 1.5 * e2 / re5;
-        let beta = 3.0 / re5 + 7.5 * e2 / (re5 * re2);
+        // 1/r_ε and its powers.
+        let i1 = 1.0 / sqrt(r2 + e2);
+        let i2 = i1 * i1;
+        let i3 = i2 * i1;
+        let i5 = i3 * i2;
+        let alpha = i3 + 1.5 * e2 * i5;
+        let beta = 3.0 * i5 + 7.5 * e2 * i5 * i2;
         switch brush {
             case BRUSH_GRAB: {
                 let f = raw[0] * ws;
-                let aa = (1.0 - b) / re + e2 / (2.0 * re3);
-                let da = -(1.0 - b) / re2 - 1.5 * e2 / (re2 * re2);
-                let bb = b / re3;
+                let aa = (1.0 - b) * i1 + 0.5 * e2 * i3;
+                let da = -(1.0 - b) * i2 - 1.5 * e2 * i2 * i2;
+                let bb = b * i3;
                 let rf = dot(r, f);
                 u += f * aa + r * (bb * rf);
-                du += outer3(f, r) * (da / re) + (diag3(rf) + outer3(r, f)) * bb + outer3(r, r) * (rf * (-3.0 * b / re5));
+                du += outer3(f, r) * (da * i1) + (diag3(rf) + outer3(r, f)) * bb + outer3(r, r) * (rf * (-3.0 * b * i5));
             }
             case BRUSH_TWIST: {
                 let q = raw[0] * ws;
@@ -120,12 +124,13 @@ fn kelvinlet_step(x: vec3<f32>, center: vec3<f32>, fraction: f32, o: u32, brush:
                 let f = raw * ws;
                 let fr = f * r;
                 let rfr = dot(r, fr);
-                let p = (2.0 * b - 1.0) / re3 - 1.5 * e2 / re5;
-                let dp = -3.0 * (2.0 * b - 1.0) / (re3 * re) + 7.5 * e2 / (re5 * re);
-                let qq = -3.0 * b / re5;
-                let dq = 15.0 * b / (re5 * re);
+                let i6 = i5 * i1;
+                let p = (2.0 * b - 1.0) * i3 - 1.5 * e2 * i5;
+                let dp = -3.0 * (2.0 * b - 1.0) * i2 * i2 + 7.5 * e2 * i6;
+                let qq = -3.0 * b * i5;
+                let dq = 15.0 * b * i6;
                 u += fr * p + r * (qq * rfr);
-                du += f * p + outer3(fr, r) * (dp / re) + (diag3(rfr) + outer3(r, fr * 2.0)) * qq + outer3(r, r) * (rfr * dq / re);
+                du += f * p + outer3(fr, r) * (dp * i1) + (diag3(rfr) + outer3(r, fr * 2.0)) * qq + outer3(r, r) * (rfr * dq * i1);
             }
         }
     }
@@ -133,19 +138,20 @@ fn kelvinlet_step(x: vec3<f32>, center: vec3<f32>, fraction: f32, o: u32, brush:
 }
 
 fn kelvinlet_layer(x: vec3<f32>, o: u32) -> Deformed {
-    return kelvinlet_layer_of(x, o, u32(layer_float(o + KELVINLET_BRUSH)), u32(layer_float(o + KELVINLET_TERM_COUNT)));
+    let steps = max(u32(layer_float(o + KELVINLET_STEPS)), 1u);
+    return kelvinlet_layer_of(x, o, u32(layer_float(o + KELVINLET_BRUSH)), u32(layer_float(o + KELVINLET_TERM_COUNT)), steps);
 }
 
-// kelvinlet_layer with its brush and term count given: a generated stack
-// (nlst::gpu::specialised_stack_wgsl) passes them as literals, so the shader
-// keeps one brush's code and unrolls the terms.
-fn kelvinlet_layer_of(x: vec3<f32>, o: u32, brush: u32, n_terms: u32) -> Deformed {
-    let steps = max(u32(layer_float(o + KELVINLET_STEPS)), 1u);
+// kelvinlet_layer with its brush, term count and steps given: a generated
+// stack (nlst::gpu::specialised_stack_wgsl) passes them as literals, so the
+// shader keeps one brush's code, unrolls the terms and, for one step (the
+// usual brush), has no loop over steps and no product of their Jacobians.
+fn kelvinlet_layer_of(x: vec3<f32>, o: u32, brush: u32, n_terms: u32, steps: u32) -> Deformed {
     let center = layer_vec3(o + KELVINLET_CENTER);
     let shift = layer_vec3(o + KELVINLET_SHIFT);
     let fraction = 1.0 / f32(steps);
-    var d = Deformed(x, IDENTITY3);
-    for (var i = 0u; i < steps; i++) {
+    var d = kelvinlet_step(x, center, fraction, o, brush, n_terms);
+    for (var i = 1u; i < steps; i++) {
         let s = kelvinlet_step(d.p, center + shift * (f32(i) * fraction), fraction, o, brush, n_terms);
         d = Deformed(s.p, s.j * d.j);
     }

@@ -378,7 +378,8 @@ impl GpuObject {
 /// A deformer layer as its specialised stack is written for it
 /// ([`specialised_stack_wgsl`]): its kind, where its floats start among the
 /// stack's, and the values among them that choose its code (a Kelvinlet's
-/// brush and term count, a skin's weight mode; 0 for other kinds). Layers of
+/// brush, term count and steps, a skin's weight mode, a lattice's
+/// resolution; 0 for other kinds). Layers of
 /// the same structure share a tracer; a pose that changes any of it is a new
 /// upload ([`GpuObject::stack_fits`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -392,6 +393,8 @@ pub struct LayerStructure {
     pub variant: u32,
     /// Kelvinlet: the number of falloff terms.
     pub terms: u32,
+    /// Kelvinlet: the steps the brush is applied in (at least 1).
+    pub steps: u32,
 }
 
 /// The structure of each layer of an encoded stack: `headers` its (kind,
@@ -402,19 +405,21 @@ fn layer_structure(headers: &[u32], floats: &[f32]) -> Vec<LayerStructure> {
         .chunks_exact(2)
         .map(|h| {
             let (kind, first) = (h[0], h[1]);
-            let (variant, terms) = match kind {
+            let (variant, terms, steps) = match kind {
                 deformer_kind::KELVINLET => (
                     at(first + layer_layout::kelvinlet::BRUSH) as u32,
                     at(first + layer_layout::kelvinlet::TERM_COUNT) as u32,
+                    // As kelvinlet_layer reads it: at least one step.
+                    (at(first + layer_layout::kelvinlet::STEPS) as u32).max(1),
                 ),
-                deformer_kind::SKIN => ((at(first + layer_layout::skin::MODE) != 0.0) as u32, 0),
+                deformer_kind::SKIN => ((at(first + layer_layout::skin::MODE) != 0.0) as u32, 0, 0),
                 deformer_kind::LATTICE => {
                     let axis = |i: u32| (at(first + layer_layout::lattice::RESOLUTION + i) as u32).min(255);
-                    (axis(0) | axis(1) << 8 | axis(2) << 16, 0)
+                    (axis(0) | axis(1) << 8 | axis(2) << 16, 0, 0)
                 }
-                _ => (0, 0),
+                _ => (0, 0, 0),
             };
-            LayerStructure { kind, first, variant, terms }
+            LayerStructure { kind, first, variant, terms, steps }
         })
         .collect()
 }

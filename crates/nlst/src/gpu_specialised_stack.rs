@@ -3,7 +3,8 @@
 //! stack's order, each layer's kind, first float and code-choosing values
 //! ([`super::LayerStructure`]) written as literals, so the tracer has no loop
 //! over the layers, no switch on their kinds, no read of their headers, only
-//! the code of each layer's brush or weight mode, and a lattice's loops over
+//! the code of each layer's brush or weight mode, no loop over a
+//! one-step Kelvinlet's steps, and a lattice's loops over
 //! its control points with constant bounds (lavapipe runs every
 //! branch of a shader whether taken or not: docs/design.md, "Where lavapipe
 //! spends its time"). The layers' other floats are still read from the
@@ -27,7 +28,8 @@ pub fn specialised_stack_wgsl(layers: &[LayerStructure]) -> Option<String> {
         let first = layer.first;
         let call = match layer.kind {
             deformer_kind::KELVINLET => {
-                format!("kelvinlet_layer_of({input}, {first}u, {}u, {}u)", layer.variant, layer.terms)
+                let (brush, terms, steps) = (layer.variant, layer.terms, layer.steps);
+                format!("kelvinlet_layer_of({input}, {first}u, {brush}u, {terms}u, {steps}u)")
             }
             deformer_kind::SKIN => format!("skin_layer_of({input}, {first}u, {})", layer.variant != 0),
             deformer_kind::LATTICE => {
@@ -70,6 +72,13 @@ mod tests {
         assert_eq!(twist.layer_structure()[0].variant, brush_kind::TWIST);
         assert!(grab.layer_structure()[0].terms >= 1);
         assert_ne!(grab.layer_structure(), twist.layer_structure(), "another brush is another tracer");
+        let stepped = encoded(Kelvinlet::grab(c, 0.5, DVec3::X).with_steps(4));
+        assert_eq!(grab.layer_structure()[0].steps, 1);
+        assert_eq!(stepped.layer_structure()[0].steps, 4);
+        assert_ne!(grab.layer_structure(), stepped.layer_structure(), "other steps, another tracer");
+        let code = specialised_stack_wgsl(&stepped.layer_structure()).expect("known kinds");
+        assert!(code.contains(&format!("kelvinlet_layer_of(x, 0u, {}u, ", brush_kind::GRAB)), "{code}");
+        assert!(code.contains(", 4u)"), "{code}");
         let code = specialised_stack_wgsl(&twist.layer_structure()).expect("known kinds");
         assert!(code.contains(&format!("kelvinlet_layer_of(x, 0u, {}u, ", brush_kind::TWIST)), "{code}");
     }

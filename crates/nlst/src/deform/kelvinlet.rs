@@ -249,32 +249,34 @@ impl Kelvinlet {
         for &(m, w) in self.falloff.terms() {
             let eps = m * self.radius;
             let e2 = eps * eps;
-            let re = (r2 + e2).sqrt();
-            let (re2, re3) = (re * re, re * re * re);
-            let re5 = re3 * re2;
+            // 1/r_ε and its powers (deform.wgsl writes the step the same way).
+            let i1 = 1.0 / (r2 + e2).sqrt();
+            let i2 = i1 * i1;
+            let i3 = i2 * i1;
+            let i5 = i3 * i2;
             let ws = w * scale;
             match &self.brush {
                 KelvinletBrush::Grab { displacement } => {
                     let f = *displacement * ws;
-                    let aa = (A - b) / re + A * e2 / (2.0 * re3);
-                    let da = -(A - b) / re2 - 1.5 * A * e2 / (re2 * re2);
-                    let bb = b / re3;
+                    let aa = (A - b) * i1 + 0.5 * A * e2 * i3;
+                    let da = -(A - b) * i2 - 1.5 * A * e2 * i2 * i2;
+                    let bb = b * i3;
                     let rf = r.dot(f);
                     u += f * aa + r * (bb * rf);
-                    du += outer(f, r) * (da / re)
+                    du += outer(f, r) * (da * i1)
                         + (DMat3::from_diagonal(DVec3::splat(rf)) + outer(r, f)) * bb
-                        + outer(r, r) * (rf * (-3.0 * b / re5));
+                        + outer(r, r) * (rf * (-3.0 * b * i5));
                 }
                 KelvinletBrush::Twist { rotation } => {
                     let q = *rotation * ws;
-                    let (alpha, beta) = alpha_beta(re, e2);
+                    let (alpha, beta) = alpha_beta(i1, e2);
                     let qr = q.cross(r);
                     u += qr * (-A * alpha);
                     du += (skew(q) * alpha - outer(qr, r) * beta) * (-A);
                 }
                 KelvinletBrush::Scale { rate } => {
                     let s = rate * ws;
-                    let (alpha, beta) = alpha_beta(re, e2);
+                    let (alpha, beta) = alpha_beta(i1, e2);
                     let c = (2.0 * b - A) * s;
                     u += r * (c * alpha);
                     du += (DMat3::from_diagonal(DVec3::splat(alpha)) - outer(r, r) * beta) * c;
@@ -283,15 +285,16 @@ impl Kelvinlet {
                     let f = *strain * ws;
                     let fr = f * r;
                     let rfr = r.dot(fr);
-                    let p = (2.0 * b - A) / re3 - 1.5 * A * e2 / re5;
-                    let dp = -3.0 * (2.0 * b - A) / (re3 * re) + 7.5 * A * e2 / (re5 * re);
-                    let q = -3.0 * b / re5;
-                    let dq = 15.0 * b / (re5 * re);
+                    let i6 = i5 * i1;
+                    let p = (2.0 * b - A) * i3 - 1.5 * A * e2 * i5;
+                    let dp = -3.0 * (2.0 * b - A) * i2 * i2 + 7.5 * A * e2 * i6;
+                    let q = -3.0 * b * i5;
+                    let dq = 15.0 * b * i6;
                     u += fr * p + r * (q * rfr);
                     du += f * p
-                        + outer(fr, r) * (dp / re)
+                        + outer(fr, r) * (dp * i1)
                         + (DMat3::from_diagonal(DVec3::splat(rfr)) + outer(r, fr * 2.0)) * q
-                        + outer(r, r) * (rfr * dq / re);
+                        + outer(r, r) * (rfr * dq * i1);
                 }
             }
         }
@@ -299,11 +302,12 @@ impl Kelvinlet {
     }
 }
 
-/// `α = 1/r_ε³ + 3ε²/(2r_ε⁵)` and `β = 3/r_ε⁵ + 15ε²/(2r_ε⁷)`, so that `∇α = −β r`.
-fn alpha_beta(re: f64, e2: f64) -> (f64, f64) {
-    let re2 = re * re;
-    let re5 = re2 * re2 * re;
-    (1.0 / (re2 * re) + 1.5 * e2 / re5, 3.0 / re5 + 7.5 * e2 / (re5 * re2))
+/// `α = 1/r_ε³ + 3ε²/(2r_ε⁵)` and `β = 3/r_ε⁵ + 15ε²/(2r_ε⁷)`, so that
+/// `∇α = −β r`, from `i1 = 1/r_ε`.
+fn alpha_beta(i1: f64, e2: f64) -> (f64, f64) {
+    let i2 = i1 * i1;
+    let i5 = i2 * i2 * i1;
+    (i2 * i1 + 1.5 * e2 * i5, 3.0 * i5 + 7.5 * e2 * i5 * i2)
 }
 
 impl Deformation for Kelvinlet {
