@@ -65,22 +65,31 @@ fn slope_from(c: Cramer3) -> Slope {
     if (!s.ok || !(len > 0.0) || len > 3.0e38) {
         return Slope(vec3<f32>(0.0), 0.0, false);
     }
-    return Slope(s.x / len, 1.0 / len, true);
+    let inv = 1.0 / len;
+    return Slope(s.x * inv, inv, true);
 }
 
-// Largest singular value of j (math.rs `singular_values`, closed form).
+// An upper bound of j's largest singular value, within a few percent
+// (math.rs `sigma_max_bound`: Gershgorin, then Newton steps down to the
+// largest eigenvalue of jᵀj): no acos or cos, which lavapipe runs at every
+// evaluation of D (docs/design.md, "Where lavapipe spends its time").
 fn sigma_max(j: mat3x3<f32>) -> f32 {
     let m = transpose(j) * j;
-    let q = (m[0].x + m[1].y + m[2].z) / 3.0;
-    let off = m[1].x * m[1].x + m[2].x * m[2].x + m[2].y * m[2].y;
-    let p2 = (m[0].x - q) * (m[0].x - q) + (m[1].y - q) * (m[1].y - q) + (m[2].z - q) * (m[2].z - q) + 2.0 * off;
-    if (p2 <= 1e-12 * q * q) {
-        return sqrt(max(max(m[0].x, m[1].y), m[2].z));
+    let a = vec3<f32>(m[0].x, m[1].y, m[2].z);
+    let o = abs(vec3<f32>(m[1].x, m[2].x, m[2].y));
+    var l = max(max(a.x + o.x + o.y, a.y + o.x + o.z), a.z + o.y + o.z);
+    let floor = max(max(a.x, a.y), a.z);
+    let trace = a.x + a.y + a.z;
+    let minors = a.x * a.y - o.x * o.x + a.x * a.z - o.y * o.y + a.y * a.z - o.z * o.z;
+    let det = determinant(j) * determinant(j);
+    for (var k = 0u; k < SIGMA_BOUND_NEWTON_STEPS; k++) {
+        let p = ((l - trace) * l + minors) * l - det;
+        let dp = (3.0 * l - 2.0 * trace) * l + minors;
+        if (p > 0.0 && dp > 0.0) {
+            l = max(l - p / dp, floor);
+        }
     }
-    let p = sqrt(p2 / 6.0);
-    let b = (m - diag3(q)) * (1.0 / p);
-    let r = clamp(determinant(b) * 0.5, -1.0, 1.0);
-    return sqrt(max(q + 2.0 * p * cos(acos(r) / 3.0), 0.0));
+    return sqrt(max(l, 0.0));
 }
 
 // The pixel footprint at object-space distance `t` (trace/mod.rs `Ray::footprint`).

@@ -49,6 +49,36 @@ pub fn singular_values(m: &DMat3) -> [f64; 3] {
     [e[0].max(0.0).sqrt(), e[1].max(0.0).sqrt(), e[2].max(0.0).sqrt()]
 }
 
+/// Newton steps of [`sigma_max_bound`].
+pub const SIGMA_BOUND_NEWTON_STEPS: u32 = 2;
+
+/// An upper bound of `σ_max(m)`, within a few percent of it (the tracers'
+/// hit test and closest approach, where a bound is what they need, at a
+/// fraction of the closed form's cost: no `acos` or `cos`). The largest
+/// eigenvalue of `A = mᵀm` is bounded by Gershgorin's discs, then brought
+/// down by [`SIGMA_BOUND_NEWTON_STEPS`] Newton steps on `A`'s characteristic
+/// polynomial: right of its largest root the polynomial rises and is
+/// convex, so each step stays above the root; none goes below `A`'s largest
+/// diagonal entry, itself a lower bound (rounding near a triple root).
+pub fn sigma_max_bound(m: &DMat3) -> f64 {
+    let a = m.transpose() * *m;
+    let (a00, a11, a22) = (a.x_axis.x, a.y_axis.y, a.z_axis.z);
+    let (a01, a02, a12) = (a.y_axis.x.abs(), a.z_axis.x.abs(), a.z_axis.y.abs());
+    let mut l = (a00 + a01 + a02).max(a11 + a01 + a12).max(a22 + a02 + a12);
+    let floor = a00.max(a11).max(a22);
+    let trace = a00 + a11 + a22;
+    let minors = a00 * a11 - a01 * a01 + a00 * a22 - a02 * a02 + a11 * a22 - a12 * a12;
+    let det = m.determinant() * m.determinant();
+    for _ in 0..SIGMA_BOUND_NEWTON_STEPS {
+        let p = ((l - trace) * l + minors) * l - det;
+        let dp = (3.0 * l - 2.0 * trace) * l + minors;
+        if p > 0.0 && dp > 0.0 {
+            l = (l - p / dp).max(floor);
+        }
+    }
+    l.max(0.0).sqrt()
+}
+
 /// Where the ray `o + t·d` (`t > 0`) meets the triangle `abc`, by
 /// Möller–Trumbore in `f64`: its `t`, barycentrics `(u, v)` of `b` and `c`, and
 /// whether it meets the side `(b − a) × (c − a)` faces head-on (`det > 0`).
@@ -213,6 +243,31 @@ mod tests {
         let s = singular_values(&m);
         assert!((s[0] * s[1] * s[2] - m.determinant().abs()).abs() < 1e-10);
         assert!((s.iter().map(|v| v * v).sum::<f64>() - frobenius(&m).powi(2)).abs() < 1e-10);
+    }
+
+    #[test]
+    fn the_sigma_max_bound_is_above_and_near_the_largest_singular_value() {
+        let r = DMat3::from_axis_angle(DVec3::new(1.0, 2.0, 3.0).normalize(), 0.7);
+        let s = DMat3::from_axis_angle(DVec3::new(-2.0, 0.5, 1.0).normalize(), 1.9);
+        let shear = DMat3::from_cols(DVec3::new(1.0, 0.3, -0.2), DVec3::new(2.0, 1.0, 0.1), DVec3::new(0.0, 0.5, 1.5));
+        let stretch = DMat3::from_diagonal(DVec3::new(4.0, 1.0, 0.25));
+        for m in [
+            DMat3::IDENTITY,
+            r,
+            r * 3.0,
+            r * stretch * s,
+            r * shear,
+            shear,
+            r * DMat3::from_diagonal(DVec3::new(2.0, 2.0, 0.5)) * s,
+            DMat3::from_cols(DVec3::X, DVec3::X, DVec3::Z),
+            DMat3::ZERO,
+        ] {
+            let (bound, exact) = (sigma_max_bound(&m), singular_values(&m)[0]);
+            assert!(bound >= exact * (1.0 - 1e-12) && bound <= exact * 1.05 + 1e-12, "{m:?}: {bound} against {exact}");
+        }
+        // Exact where mᵀm is diagonal: scaled rotations, and the identity.
+        assert_eq!(sigma_max_bound(&DMat3::IDENTITY), 1.0);
+        assert!((sigma_max_bound(&(r * 3.0)) - 3.0).abs() < 1e-12);
     }
 
     #[test]

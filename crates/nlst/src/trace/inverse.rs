@@ -6,7 +6,7 @@
 use super::{
     Outcome, Ray, Sample, TraceResult, TraceSettings, TraceStats, TraceTarget, follow, hit, hit_epsilon, segment_start,
 };
-use crate::math::singular_values;
+use crate::math::sigma_max_bound;
 
 pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings, lambda: f64) -> TraceResult {
     let mut stats = TraceStats::default();
@@ -35,7 +35,7 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings, l
                 return TraceResult::ended(Outcome::Failed, stats);
             }
             // Overshooting into the shape (r < 0) also stops here: a wrong hit.
-            if r < eps_world / singular_values(&j)[0] {
+            if r < eps_world / sigma_max_bound(&j) {
                 return hit(target, ray, Sample { t, rest: x, distance: r }, index as u32, true, None, stats);
             }
             if t > seg.t_exit + eps_world {

@@ -9,7 +9,7 @@ use super::{
     TraceTarget, hit, hit_epsilon, segment_start,
 };
 use crate::deform::{Deformation, is_folded};
-use crate::math::{singular_values, solve};
+use crate::math::{sigma_max_bound, solve};
 
 /// The ODE's right-hand side at a point: unit rest direction and `dt/ds`.
 #[derive(Clone, Copy)]
@@ -265,7 +265,9 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
             let Some(k1) = slope(&j, ray.dir, settings.fold_det) else {
                 return TraceResult::ended(Outcome::FoldOver, tr.stats);
             };
-            let sigma_max = singular_values(&j)[0];
+            // A bound of σ_max within a few percent (the GPU's too: the
+            // closed form's trigonometry costs it more than the rest of a step).
+            let sigma_max = sigma_max_bound(&j);
             closest.note(r * sigma_max, t, ray);
             let eps_world = hit_epsilon(ray, t, settings, size);
             let eps = eps_world / sigma_max;
