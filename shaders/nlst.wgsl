@@ -153,7 +153,8 @@ fn trace_nlst(decided: bool) -> Result {
                     // point nearest D(q); t is read off D, not integrated.
                     let t_star = dot(d.p - ray_o, ray_d);
                     let back = cramer_solve(cj, d.p - (ray_o + ray_d * t_star));
-                    if (back.ok && length(back.x) <= MAX_CORRECTION_RATIO * r_step) {
+                    let max_back = MAX_CORRECTION_RATIO * r_step;
+                    if (back.ok && dot(back.x, back.x) <= max_back * max_back) {
                         var xc = q - back.x;
                         var tc = t_star;
                         let from_centre = length(xc - x_ball);
@@ -177,7 +178,8 @@ fn trace_nlst(decided: bool) -> Result {
                         j_at_x = true;
                         if (back.ok) {
                             let cut = back.x * min(MAX_CORRECTION_RATIO * r_step / length(back.x), 1.0);
-                            if (length(q - cut - x_ball) < r_step) {
+                            let from_ball = q - cut - x_ball;
+                            if (dot(from_ball, from_ball) < r_step * r_step) {
                                 x = q - cut;
                                 j_at_x = false;
                             }

@@ -77,19 +77,23 @@ struct Cramer3 {
     c1: vec3<f32>,
     c2: vec3<f32>,
     det: f32,
+    // 1/det: each solve multiplies, one division per factoring, not three
+    // per solve.
+    inv_det: f32,
     ok: bool,
 }
 
 fn cramer3(m: mat3x3<f32>) -> Cramer3 {
     let det = determinant(m);
-    let n = length(m[0]) * length(m[0]) + length(m[1]) * length(m[1]) + length(m[2]) * length(m[2]);
+    // ‖m‖_F² (math.rs `solve`'s scale).
+    let n = dot(m[0], m[0]) + dot(m[1], m[1]) + dot(m[2], m[2]);
     let ok = abs(det) > 1e-7 * n * sqrt(n);
-    return Cramer3(cross(m[1], m[2]), cross(m[2], m[0]), cross(m[0], m[1]), det, ok);
+    return Cramer3(cross(m[1], m[2]), cross(m[2], m[0]), cross(m[0], m[1]), det, 1.0 / det, ok);
 }
 
 fn cramer_solve(c: Cramer3, b: vec3<f32>) -> Solved {
     if (!c.ok) {
         return Solved(vec3<f32>(0.0), false);
     }
-    return Solved(vec3<f32>(dot(c.c0, b), dot(c.c1, b), dot(c.c2, b)) / c.det, true);
+    return Solved(vec3<f32>(dot(c.c0, b), dot(c.c1, b), dot(c.c2, b)) * c.inv_det, true);
 }
