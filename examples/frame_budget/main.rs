@@ -302,6 +302,12 @@ fn interpreter_case(case: &'static str) -> &'static str {
 }
 
 /// GPU time of the tracer on a scene against the minimal shader's.
+/// The least time a trace row's rounds of the tracer and the minimal shader
+/// take together (more rounds for rows whose dispatches are short).
+const ROW_SECONDS: f64 = 2.0;
+/// The most rounds a trace row takes for [`ROW_SECONDS`].
+const MAX_ROUNDS: usize = 101;
+
 fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
     let scene = |name: &str| {
         Scene::load(format!("{}/crates/nlst/scenes/{name}.ron", env!("CARGO_MANIFEST_DIR")))
@@ -394,14 +400,21 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
         ];
         // The tracer and the minimal shader in turn, one timed dispatch each
         // per round: lavapipe's times drift by a third over a run, and both
-        // then drift alike.
+        // then drift alike. At least `repeats` rounds, and more while they
+        // have taken less than ROW_SECONDS: a median of three dispatches of
+        // a few milliseconds took the minimal shader's outliers (twice its
+        // usual time) into the ratio.
         let (mut ours, mut baseline) = (Vec::new(), Vec::new());
-        for _ in 0..repeats {
+        let started = Instant::now();
+        while ours.len() < repeats || (started.elapsed().as_secs_f64() < ROW_SECONDS && ours.len() < MAX_ROUNDS) {
             ours.push(tracer.time_trace(&object, &params, 1));
             baseline.push(gpu.time_shader(&minimal, &constants, &params, 1));
         }
+        let rounds = ours.len();
         let (ours, baseline) = (median(ours), median(baseline));
-        println!("  {case}: {ours:.2} ms (interpreter {interpreted:.2} ms), minimal shader {baseline:.2} ms");
+        println!(
+            "  {case}: {ours:.2} ms (interpreter {interpreted:.2} ms), minimal shader {baseline:.2} ms (medians of {rounds} rounds)"
+        );
         // Where the time goes: each stage of the pass timed alone.
         let stage = |stages| tracer.time_trace_stages(&object, &params, repeats, stages);
         let (raster, decided, main) = (stage(gpu::STAGE_RASTER), stage(gpu::STAGE_DECIDED), stage(gpu::STAGE_TRACE));
@@ -516,10 +529,14 @@ fn main() {
         rows.extend(cpu_rows(frames));
     }
     let (size, repeats) = if quick { (128, 1) } else { (256, 3) };
-    // `--repeats N`: the median of N timed dispatches per shader.
+    // `--repeats N`: at least N rounds of timed dispatches per trace row
+    // (more until the row's rounds have taken ROW_SECONDS), and N for each
+    // interpreter and stage time.
     let repeats = args::number(&args, "--repeats", repeats);
     if !cpu_only {
-        println!("GPU: one trace dispatch at {size}x{size}, median of {repeats}, against the minimal shader ...");
+        println!(
+            "GPU: one trace dispatch at {size}x{size}, medians of at least {repeats} rounds ({ROW_SECONDS} s a row), against the minimal shader ..."
+        );
         let gpu = gpu::Gpu::new();
         rows.extend(trace_rows(&gpu, size, repeats));
     }
