@@ -75,21 +75,29 @@ fn slope_from(c: Cramer3) -> Slope {
 // evaluation of D (docs/design.md, "Where lavapipe spends its time").
 fn sigma_max(j: mat3x3<f32>) -> f32 {
     let m = transpose(j) * j;
-    let a = vec3<f32>(m[0].x, m[1].y, m[2].z);
     let o = abs(vec3<f32>(m[1].x, m[2].x, m[2].y));
-    var l = max(max(a.x + o.x + o.y, a.y + o.x + o.z), a.z + o.y + o.z);
-    let floor = max(max(a.x, a.y), a.z);
+    let bound = max(max(m[0].x + o.x + o.y, m[1].y + o.x + o.z), m[2].z + o.y + o.z);
+    if (!(bound > 0.0)) {
+        return sqrt(max(bound, 0.0));
+    }
+    // In units of the bound: the cubic's terms near 1, far from f32's limits.
+    let k = 1.0 / bound;
+    let a = vec3<f32>(m[0].x, m[1].y, m[2].z) * k;
+    let off = o * k;
+    let least = max(max(a.x, a.y), a.z);
     let trace = a.x + a.y + a.z;
-    let minors = a.x * a.y - o.x * o.x + a.x * a.z - o.y * o.y + a.y * a.z - o.z * o.z;
-    let det = determinant(j) * determinant(j);
-    for (var k = 0u; k < SIGMA_BOUND_NEWTON_STEPS; k++) {
+    let minors = a.x * a.y - off.x * off.x + a.x * a.z - off.y * off.y + a.y * a.z - off.z * off.z;
+    let d = determinant(j) * k * sqrt(k);
+    let det = d * d;
+    var l = 1.0;
+    for (var i = 0u; i < SIGMA_BOUND_NEWTON_STEPS; i++) {
         let p = ((l - trace) * l + minors) * l - det;
         let dp = (3.0 * l - 2.0 * trace) * l + minors;
         if (p > 0.0 && dp > 0.0) {
-            l = max(l - p / dp, floor);
+            l = max(l - p / dp, least);
         }
     }
-    return sqrt(max(l, 0.0));
+    return sqrt(max(l * bound, 0.0));
 }
 
 // The pixel footprint at object-space distance `t` (trace/mod.rs `Ray::footprint`).

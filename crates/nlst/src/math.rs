@@ -59,16 +59,27 @@ pub const SIGMA_BOUND_NEWTON_STEPS: u32 = 2;
 /// down by [`SIGMA_BOUND_NEWTON_STEPS`] Newton steps on `A`'s characteristic
 /// polynomial: right of its largest root the polynomial rises and is
 /// convex, so each step stays above the root; none goes below `A`'s largest
-/// diagonal entry, itself a lower bound (rounding near a triple root).
+/// diagonal entry, itself a lower bound (rounding near a triple root). The
+/// steps run on `A` divided by Gershgorin's bound, so the cubic's terms
+/// stay near 1 (in the GPU's `f32` they would overflow from `σ_max` ≈ 3e6).
 pub fn sigma_max_bound(m: &DMat3) -> f64 {
     let a = m.transpose() * *m;
     let (a00, a11, a22) = (a.x_axis.x, a.y_axis.y, a.z_axis.z);
     let (a01, a02, a12) = (a.y_axis.x.abs(), a.z_axis.x.abs(), a.z_axis.y.abs());
-    let mut l = (a00 + a01 + a02).max(a11 + a01 + a12).max(a22 + a02 + a12);
+    let bound = (a00 + a01 + a02).max(a11 + a01 + a12).max(a22 + a02 + a12);
+    if bound.is_nan() || bound <= 0.0 {
+        // Zero, or not a number: nothing to improve on.
+        return bound.max(0.0).sqrt();
+    }
+    let k = 1.0 / bound;
+    let (a00, a11, a22, a01, a02, a12) = (a00 * k, a11 * k, a22 * k, a01 * k, a02 * k, a12 * k);
     let floor = a00.max(a11).max(a22);
     let trace = a00 + a11 + a22;
     let minors = a00 * a11 - a01 * a01 + a00 * a22 - a02 * a02 + a11 * a22 - a12 * a12;
-    let det = m.determinant() * m.determinant();
+    // det(A)/bound³ = (det(m)·bound^(−3/2))².
+    let d = m.determinant() * k * k.sqrt();
+    let det = d * d;
+    let mut l = 1.0;
     for _ in 0..SIGMA_BOUND_NEWTON_STEPS {
         let p = ((l - trace) * l + minors) * l - det;
         let dp = (3.0 * l - 2.0 * trace) * l + minors;
@@ -76,7 +87,7 @@ pub fn sigma_max_bound(m: &DMat3) -> f64 {
             l = (l - p / dp).max(floor);
         }
     }
-    l.max(0.0).sqrt()
+    (l * bound).max(0.0).sqrt()
 }
 
 /// Where the ray `o + t·d` (`t > 0`) meets the triangle `abc`, by
@@ -261,6 +272,10 @@ mod tests {
             r * DMat3::from_diagonal(DVec3::new(2.0, 2.0, 0.5)) * s,
             DMat3::from_cols(DVec3::X, DVec3::X, DVec3::Z),
             DMat3::ZERO,
+            // Scaled far up and down (the cubic runs in units of the bound: in
+            // the GPU's f32 it would overflow unscaled from σ_max ≈ 3e6).
+            r * stretch * s * 1e8,
+            r * shear * 1e-8,
         ] {
             let (bound, exact) = (sigma_max_bound(&m), singular_values(&m)[0]);
             assert!(bound >= exact * (1.0 - 1e-12) && bound <= exact * 1.05 + 1e-12, "{m:?}: {bound} against {exact}");
