@@ -301,13 +301,13 @@ fn interpreter_case(case: &'static str) -> &'static str {
     }
 }
 
-/// GPU time of the tracer on a scene against the minimal shader's.
 /// The least time a trace row's rounds of the tracer and the minimal shader
 /// take together (more rounds for rows whose dispatches are short).
 const ROW_SECONDS: f64 = 2.0;
 /// The most rounds a trace row takes for [`ROW_SECONDS`].
 const MAX_ROUNDS: usize = 101;
 
+/// GPU time of the tracer on a scene against the minimal shader's.
 fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
     let scene = |name: &str| {
         Scene::load(format!("{}/crates/nlst/scenes/{name}.ron", env!("CARGO_MANIFEST_DIR")))
