@@ -106,11 +106,10 @@ impl ComputedSdfHull {
     }
 
     /// Whether the object's layers have stayed unchanged for
-    /// [`crate::SETTLE_FRAMES`] frames, so its triangles were
-    /// chosen again on the decimated rest hull for the pose it keeps (fewer
-    /// triangles to rasterise and walk). Its next change of pose chooses them
-    /// again on the meshed rest hull, in that frame (docs/design.md,
-    /// "Settled objects").
+    /// [`crate::SETTLE_FRAMES`] frames, so its triangles were chosen again
+    /// for the pose it keeps (fewer triangles to rasterise and walk: no edge
+    /// split for being long). Its next change of pose chooses them again for
+    /// any pose, in that frame (docs/design.md, "Settled objects").
     pub fn is_settled(&self) -> bool {
         self.state.as_ref().is_some_and(|s| s.coarse)
     }

@@ -13,7 +13,7 @@ use bevy::prelude::*;
 use nlst::deform::{DeformStack, Deformer};
 use nlst::glam::DVec3;
 use nlst::gpu::{GpuObject, GpuStack};
-use nlst::hull::{DeformedHull, HullSettings, RestHull};
+use nlst::hull::{ChosenFor, DeformedHull, HullSettings, RestHull};
 use nlst::sdf::SdfProgram;
 
 use crate::asset::Sdf;
@@ -22,9 +22,9 @@ use crate::settings::{NlstMethod, NlstSettings};
 use crate::shared_hulls::SharedHulls;
 
 /// Frames a deformed object's layers stay unchanged before its triangles
-/// are chosen again on the decimated rest hull (docs/design.md, "Settled
-/// objects"): coarse triangles are chosen for one pose, so an object only
-/// gets them once it has stopped moving, and loses them when it moves again.
+/// are chosen again for the pose it keeps (docs/design.md, "Settled
+/// objects"): those are chosen for one pose, so an object only gets them once
+/// it has stopped moving, and loses them when it moves again.
 pub const SETTLE_FRAMES: u32 = 30;
 
 /// What the last build of a hull used and produced.
@@ -54,8 +54,8 @@ pub(crate) struct HullState {
     /// Rest-space size of the shape (its bounds diagonal).
     pub(crate) object_size: f32,
     pub(crate) triangles: usize,
-    /// Whether the triangles were chosen on the decimated rest hull (the
-    /// object had settled: its layers unchanged for [`SETTLE_FRAMES`]).
+    /// Whether the triangles were chosen for this pose alone (the object had
+    /// settled: its layers unchanged for [`SETTLE_FRAMES`]).
     pub(crate) coarse: bool,
     /// The frame its stack last changed (a new pose or a new build).
     changed_frame: u32,
@@ -241,11 +241,15 @@ pub fn update_hulls(
                 let (deformed, gpu) = if stack.layers.is_empty() {
                     shared.undeformed(sdf, &rest)
                 } else {
-                    // Settled: the decimated rest hull, subdivided where this
-                    // pose bends it.
-                    let base = if settled { shared.decimated(sdf, &rest) } else { rest.clone() };
+                    // The decimated rest hull subdivided where this pose
+                    // bends it, and where an edge is long unless the object
+                    // has settled (its triangles then hold this pose alone);
+                    // the meshed one where that leaves an edge beyond its
+                    // bound.
+                    let decimated = shared.decimated(sdf, &rest);
+                    let chosen_for = if settled { ChosenFor::ThisPose } else { ChosenFor::AnyPose };
                     state.coarse = settled;
-                    let deformed = DeformedHull::new(&base, &stack, &hull_settings);
+                    let deformed = DeformedHull::on_fewest(&rest, &decimated, &stack, &hull_settings, chosen_for);
                     let gpu = Arc::new(GpuObject::encode(shared.program(sdf), &stack, &deformed));
                     (Arc::new(deformed), gpu)
                 };

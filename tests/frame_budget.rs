@@ -208,12 +208,12 @@ fn green(image: &Image) -> usize {
 #[test]
 fn a_settled_object_takes_coarse_triangles_and_gives_them_up_when_it_moves() {
     // The twisted bar held still for SETTLE_FRAMES: its triangles are chosen
-    // again on the decimated rest hull, for that pose, and it still draws what
-    // the CPU draws; twisted further, it chooses them on the meshed hull again
-    // in that frame, and draws the new pose.
+    // again for that pose alone (no edge split for being long), and it still
+    // draws what the CPU draws; twisted further, it chooses them for any pose
+    // again in that frame, and draws the new pose.
     let (scene, mut app, shape, deformer, image) = setup("twisted_bar");
     capture(&mut app, &image, 4);
-    let meshed = app.world().get::<ComputedSdfHull>(shape).unwrap().triangle_count();
+    let moving = app.world().get::<ComputedSdfHull>(shape).unwrap().triangle_count();
     let built = generations(&app, shape);
     assert!(!app.world().get::<ComputedSdfHull>(shape).unwrap().is_settled());
     for _ in 0..SETTLE_FRAMES {
@@ -223,21 +223,21 @@ fn a_settled_object_takes_coarse_triangles_and_gives_them_up_when_it_moves() {
     save(&settled, concat!(env!("CARGO_TARGET_TMPDIR"), "/frame_budget_settled.png"));
     let hull = app.world().get::<ComputedSdfHull>(shape).unwrap();
     let coarse = hull.triangle_count();
-    println!("the twisted bar: {meshed} triangles moving, {coarse} settled");
+    println!("the twisted bar: {moving} triangles moving, {coarse} settled");
     assert!(hull.is_settled() && hull.generation() == built.0 + 1, "settled once");
-    assert!(coarse > 0 && 2 * coarse < meshed, "{coarse} coarse triangles against {meshed}");
+    assert!(coarse > 0 && coarse < moving, "{coarse} settled triangles against {moving}");
     let cpu = cpu_frame(&scene, &scene.deformations, &Placement::IDENTITY);
     let d = mask_difference(&settled, &cpu);
     println!("settled: GPU vs CPU masks differ on {d:.3}%");
     assert!(hits(&cpu) > 1000 && d <= 0.5, "{d}% differ");
-    // Twisted further: the meshed hull again, in the frame of the change.
+    // Twisted further: triangles for any pose again, in the frame of the change.
     let mut stack = scene.deformations.clone();
     let Deformer::Twist(t) = &mut stack.layers[0] else { panic!("a twist scene") };
     t.rate = -1.2;
     app.world_mut().get_mut::<SdfDeformer>(deformer).unwrap().deformer = stack.layers[0].clone();
     app.update();
     let hull = app.world().get::<ComputedSdfHull>(shape).unwrap();
-    assert!(!hull.is_settled() && hull.triangle_count() > 2 * coarse, "{} triangles", hull.triangle_count());
+    assert!(!hull.is_settled() && hull.triangle_count() > coarse, "{} triangles", hull.triangle_count());
     let moved = capture(&mut app, &image, 4);
     let cpu_moved = cpu_frame(&scene, &stack, &Placement::IDENTITY);
     let (d, control) = (mask_difference(&moved, &cpu_moved), mask_difference(&moved, &cpu));

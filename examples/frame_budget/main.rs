@@ -60,6 +60,7 @@ use nlst::bench::median;
 use nlst::deform::DeformStack;
 use nlst::glam::DVec3;
 use nlst::gpu::{GpuObject, GpuStack, GpuTraceParams, trace_method};
+use nlst::hull::{ChosenFor, DeformedHull};
 use nlst::scene::Scene;
 
 /// One line of the table and the CSV.
@@ -433,26 +434,31 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
             });
         }
     };
-    let bar = scene("twisted_bar");
-    let sphere = scene("grabbed_sphere");
+    // As the plugin builds a deformed object's triangles: on the decimated
+    // rest hull where they hold their bound (the meshed one elsewhere), for
+    // any pose while it moves, for its pose once it has settled (held still
+    // for SETTLE_FRAMES).
+    let chosen = |mut prepared: nlst::scene::PreparedScene, chosen_for: ChosenFor| {
+        let decimated = prepared.rest_hull.simplified(&prepared.sdf, &prepared.scene.hull);
+        let (meshed, stack, settings) = (&prepared.rest_hull, &prepared.scene.deformations, &prepared.scene.hull);
+        prepared.hull = DeformedHull::on_fewest(meshed, &decimated, stack, settings, chosen_for);
+        println!("  {}: {} hull triangles ({chosen_for:?})", prepared.scene.name, prepared.hull.triangles.len());
+        prepared
+    };
+    let bar = chosen(scene("twisted_bar"), ChosenFor::AnyPose);
+    let sphere = chosen(scene("grabbed_sphere"), ChosenFor::AnyPose);
     // The undeformed method: the same tracer with no layers (the hull unbent).
     let mut plain = scene("twisted_bar");
     plain.scene.deformations = DeformStack::default();
     // As the plugin builds an object without layers: from the decimated hull.
     let decimated = plain.rest_hull.simplified(&plain.sdf, &plain.scene.hull);
-    plain.hull = nlst::hull::DeformedHull::new(&decimated, &DeformStack::default(), &plain.scene.hull);
+    plain.hull = DeformedHull::new(&decimated, &DeformStack::default(), &plain.scene.hull);
     time("trace_undeformed", &plain, &DeformStack::default(), 0.0, [0.0, 0.0, 0.0, 1.5]);
     time("trace_nlst_twisted_bar", &bar, &bar.scene.deformations, 0.0, [0.0, 0.0, 0.0, 1.5]);
     time("trace_nlst_grabbed_sphere", &sphere, &sphere.scene.deformations, 1.0, [0.0, 0.0, 0.0, 1.01]);
-    // The same objects once they have settled (held still for
-    // SETTLE_FRAMES): as the plugin then draws them, through the decimated
-    // rest hull subdivided where the pose bends it.
-    let settled = |mut prepared: nlst::scene::PreparedScene| {
-        let decimated = prepared.rest_hull.simplified(&prepared.sdf, &prepared.scene.hull);
-        prepared.hull = nlst::hull::DeformedHull::new(&decimated, &prepared.scene.deformations, &prepared.scene.hull);
-        prepared
-    };
-    let (bar_settled, sphere_settled) = (settled(scene("twisted_bar")), settled(scene("grabbed_sphere")));
+    // The same objects once they have settled.
+    let bar_settled = chosen(scene("twisted_bar"), ChosenFor::ThisPose);
+    let sphere_settled = chosen(scene("grabbed_sphere"), ChosenFor::ThisPose);
     time("trace_nlst_twisted_bar_settled", &bar_settled, &bar.scene.deformations, 0.0, [0.0, 0.0, 0.0, 1.5]);
     let sphere_stack = &sphere.scene.deformations;
     time("trace_nlst_grabbed_sphere_settled", &sphere_settled, sphere_stack, 1.0, [0.0, 0.0, 0.0, 1.01]);
@@ -479,6 +485,7 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
     }
     .prepare()
     .expect("snake scene");
+    let snake_scene = chosen(snake_scene, ChosenFor::AnyPose);
     let stack = snake_scene.scene.deformations.clone();
     time("trace_nlst_skin16", &snake_scene, &stack, 2.0, [span / 2.0, 0.0, 0.0, span / 2.0 + 0.12]);
     rows

@@ -115,6 +115,17 @@ fn unbounded_shapes_and_bad_hull_settings_are_refused() {
         let meshed = RestHull::build(&sphere, &HullSettings::default()).unwrap();
         assert_eq!(meshed.simplified(&sphere, &settings), meshed, "{bad}");
     }
+    let meshed = RestHull::build(&sphere, &HullSettings::default()).unwrap();
+    let decimated = meshed.simplified(&sphere, &HullSettings::default());
+    let none = nlst::deform::DeformStack::default();
+    let uncapped = DeformedHull::new(&decimated, &none, &HullSettings::default());
+    for bad in [f64::NAN, -1.0, f64::INFINITY] {
+        let settings = HullSettings { max_edge_cells: bad, ..Default::default() };
+        let e = RestHull::build(&sphere, &settings).unwrap_err();
+        assert!(matches!(e, HullError::InvalidSettings { field: "max_edge_cells", .. }), "{bad}: {e}");
+        // Given straight to the subdivision: no limit on edges.
+        assert_eq!(DeformedHull::capped(&decimated, &none, &settings).triangles, uncapped.triangles, "{bad}");
+    }
 }
 
 #[test]

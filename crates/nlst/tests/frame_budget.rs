@@ -7,7 +7,7 @@
 use glam::{DAffine3, DQuat, DVec3};
 use nlst::deform::{DeformStack, Deformer};
 use nlst::frame::{Frame, compare};
-use nlst::hull::DeformedHull;
+use nlst::hull::{ChosenFor, DeformedHull};
 use nlst::math::{EDGE_SLACK, ray_triangle};
 use nlst::scene::{PreparedScene, Scene};
 use nlst::trace::{Method, Placement, TraceTarget};
@@ -178,4 +178,93 @@ fn an_undeformed_shape_draws_through_its_decimated_hull_what_it_draws_through_th
         assert!(m.hit_miss_pct <= 0.1, "{name}: hit/miss {}%", m.hit_miss_pct);
         assert!(m.depth_err_p99 <= 1e-3, "{name}: p99 {}", m.depth_err_p99);
     }
+}
+
+/// Every scene, main and stability, by its path under `scenes/`.
+const ALL_SCENES: [&str; 17] = [
+    "twisted_bar",
+    "grabbed_sphere",
+    "layered_stack",
+    "pinched_torus",
+    "lbs_chain",
+    "ffd_box",
+    "reentry",
+    "foldover",
+    "stability/abrupt_bend",
+    "stability/bend_past_half_turn",
+    "stability/bones_apart",
+    "stability/elbow_150",
+    "stability/grazing",
+    "stability/large_grab",
+    "stability/strong_twist",
+    "stability/thin_feature",
+    "stability/tight_lattice",
+];
+
+#[test]
+fn the_fewest_triangles_for_any_pose_draw_what_the_meshed_hull_draws() {
+    // As the plugin chooses an animated object's triangles: at its first pose
+    // (here rest and half way), then deformed by the GPU to every later one
+    // (here the full pose); and a settled object's, at its pose.
+    println!("| scene | meshed | chosen for | at | triangles | hit/miss % (meshed) | depth p99 (meshed) |");
+    let mut coarse_scenes = 0;
+    for name in ALL_SCENES {
+        let s = scene(name);
+        let reference = s.render(Method::Reference, SIZE);
+        let meshed = s.render(Method::Nlst, SIZE);
+        let mm = compare(&reference.image(), &meshed.image(), s.object_size());
+        let decimated = s.rest_hull.simplified(&s.sdf, &s.scene.hull);
+        let settings = &s.scene.hull;
+        for (chosen_for, at) in [(ChosenFor::AnyPose, 0.0), (ChosenFor::AnyPose, 0.5), (ChosenFor::ThisPose, 1.0)] {
+            let pose = partial_pose(&s.scene.deformations, at);
+            let chosen = DeformedHull::on_fewest(&s.rest_hull, &decimated, &pose, settings, chosen_for);
+            let own = DeformedHull::new(&s.rest_hull, &pose, settings);
+            let coarse = chosen.triangles.len() != own.triangles.len();
+            if coarse {
+                // Decimated triangles, held within every edge's bound.
+                assert!(chosen.is_within_bound(), "{name}: {:?}", chosen.stats);
+                assert_eq!(chosen.margin, decimated.margin);
+                if chosen_for == ChosenFor::AnyPose {
+                    let cap = settings.max_edge_cells * decimated.cell_size;
+                    for t in &chosen.triangles {
+                        for (a, b) in [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])] {
+                            let l = chosen.rest[a as usize].distance(chosen.rest[b as usize]);
+                            assert!(l <= cap * (1.0 + 1e-9), "{name}: a rest edge of {l}, past {cap}");
+                        }
+                    }
+                }
+                coarse_scenes += usize::from(at == 0.0);
+            } else {
+                // Not within the bound on the decimated hull: the meshed one's.
+                assert_eq!(chosen.rest, own.rest, "{name}: the meshed hull's triangles");
+            }
+            let hull = chosen.redeform(&s.scene.deformations);
+            let target = TraceTarget { hull: &hull, ..s.target() };
+            let frame = Frame::render(&target, &s.scene.camera, SIZE, SIZE, Method::Nlst, &s.scene.trace);
+            let m = compare(&reference.image(), &frame.image(), s.object_size());
+            println!(
+                "| {name} | {} | {chosen_for:?} | {at} | {}{} | {:.4} ({:.4}) | {:.2e} ({:.2e}) |",
+                s.hull.triangles.len(),
+                hull.triangles.len(),
+                if coarse { "" } else { " (meshed)" },
+                m.hit_miss_pct,
+                mm.hit_miss_pct,
+                m.depth_err_p99,
+                mm.depth_err_p99
+            );
+            // As accurate as through the meshed hull: the goal's bounds, or
+            // the meshed hull's own figure where a scene is past them (the
+            // fold-over's flagged pixels).
+            assert!(m.hit_miss_pct <= mm.hit_miss_pct.max(0.1), "{name} {chosen_for:?} at {at}: {}%", m.hit_miss_pct);
+            assert!(
+                m.depth_err_p99 <= mm.depth_err_p99.max(1e-3),
+                "{name} {chosen_for:?} at {at}: {}",
+                m.depth_err_p99
+            );
+            let (exhausted, own_exhausted) = (frame.summary().budget_exhausted, meshed.summary().budget_exhausted);
+            assert!(exhausted <= own_exhausted + 2, "{name}: {exhausted} exhausted");
+        }
+    }
+    // Most scenes take the decimated hull; the bent elbow and the fold do not.
+    assert!(coarse_scenes >= 12, "{coarse_scenes} scenes on the decimated hull");
 }

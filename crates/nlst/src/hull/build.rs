@@ -125,13 +125,14 @@ impl RestHull {
         Ok(hull)
     }
 
-    /// The hull for drawing the shape undeformed: as few triangles as keep
-    /// its surface within `settings.simplify_error` cells of this one
-    /// (meshopt's edge collapse; docs/design.md, "The decimated hull of an
-    /// undeformed shape"), with `margin` a lower bound of the SDF over it
-    /// (sampled half a cell apart). Not for a deformed shape: a hull whose
-    /// triangles are chosen once and then deformed to other poses needs the
-    /// meshed hull's density (a twist bends flat faces too). Where that bound
+    /// The decimated hull: as few triangles as keep its surface within
+    /// `settings.simplify_error` cells of this one (meshopt's edge collapse;
+    /// docs/design.md, "The decimated hull of an undeformed shape"), with
+    /// `margin` a lower bound of the SDF over it (sampled half a cell apart).
+    /// An undeformed shape is drawn through it as it is; a deformed one
+    /// through it subdivided ([`super::DeformedHull::on_fewest`]: where the pose
+    /// bends it and, for triangles deformed to other poses, where an edge is
+    /// long, since a twist bends flat faces too). Where that bound
     /// is not positive (meshopt's error is an estimate, and a thin part may
     /// poke through a large triangle), or nothing is gained, this hull is
     /// returned as it is.

@@ -6,6 +6,10 @@
 //!   [`RestHull::simplified`] decimates it for drawing the shape undeformed.
 //! - [`DeformedHull::new`]: deforms the hull's vertices and subdivides edges
 //!   where the deformation bends more than the margin allows.
+//! - [`DeformedHull::on_fewest`]: the same on the decimated hull, with no
+//!   rest edge longer than a few cells where the triangles will be deformed
+//!   to other poses, where every edge then holds its bound; else on the
+//!   meshed one.
 //! - [`DeformedHull::redeform`]: the same triangles and BVH topology under a
 //!   new deformation, only vertices moved and boxes refit: the per-frame update
 //!   the GPU runs for animated objects.
@@ -20,7 +24,7 @@ mod subdivide;
 pub use build::{HullError, RestHull};
 pub use bvh::{BvhNode, HullBvh};
 pub use entries::{Crossing, Segment};
-pub use subdivide::{DeformedHull, SubdivisionStats};
+pub use subdivide::{ChosenFor, DeformedHull, SubdivisionStats};
 
 use serde::{Deserialize, Serialize};
 
@@ -44,6 +48,10 @@ pub struct HullSettings {
     /// undeformed shape may move its surface ([`RestHull::simplified`]; 0:
     /// keep every surface-nets triangle); at most 1.
     pub simplify_error: f64,
+    /// Triangles chosen at one pose and deformed to others
+    /// ([`DeformedHull::capped`]) have no rest edge longer than this many
+    /// cells (0: no limit).
+    pub max_edge_cells: f64,
 }
 
 /// Most subdivision rounds a hull accepts (each can quadruple its triangles).
@@ -75,6 +83,9 @@ impl HullSettings {
         if !(self.simplify_error.is_finite() && (0.0..=1.0).contains(&self.simplify_error)) {
             return invalid("simplify_error", format!("must be in 0..=1, got {}", self.simplify_error));
         }
+        if !(self.max_edge_cells.is_finite() && self.max_edge_cells >= 0.0) {
+            return invalid("max_edge_cells", format!("must be a finite number >= 0, got {}", self.max_edge_cells));
+        }
         if !(1..=MAX_HULL_TRIANGLES).contains(&self.max_triangles) {
             return invalid(
                 "max_triangles",
@@ -94,6 +105,7 @@ impl Default for HullSettings {
             error_fraction: 0.5,
             max_triangles: 1 << 20,
             simplify_error: 0.5,
+            max_edge_cells: 3.0,
         }
     }
 }

@@ -7,7 +7,7 @@ use rayon::prelude::*;
 
 use super::bvh::HullBvh;
 use super::{HullSettings, RestHull};
-use crate::deform::Deformation;
+use crate::deform::{DEFAULT_FOLD_DET, Deformation, is_folded};
 use crate::math::{Aabb, singular_values};
 
 /// What subdivision did.
@@ -25,6 +25,16 @@ pub struct SubdivisionStats {
     /// Triangles dropped because the deformation sent a vertex to NaN or
     /// infinity (an invalid deformer): the object is incomplete, not broken.
     pub dropped_triangles: usize,
+}
+
+/// Which poses a hull's triangles are chosen for ([`DeformedHull::on_fewest`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ChosenFor {
+    /// The pose they are built at, which the object keeps (a settled object).
+    ThisPose,
+    /// Any pose of the same layers, to which the GPU deforms them
+    /// ([`DeformedHull::redeform`]): an animated object.
+    AnyPose,
 }
 
 /// The hull deformed into world space: rest and world positions per vertex, the
@@ -85,20 +95,59 @@ fn edge_error(
 impl DeformedHull {
     /// Deforms `hull` by `d`, subdividing adaptively per `settings`.
     pub fn new(hull: &RestHull, d: &(impl Deformation + Sync), settings: &HullSettings) -> Self {
-        Self::refine(hull, d, settings, |e, t| e > t)
+        Self::refine(hull, d, settings, f64::INFINITY, |e, t| e > t)
+    }
+
+    /// Like [`Self::new`], for triangles that will be deformed to other poses
+    /// ([`Self::redeform`]): every rest edge longer than
+    /// [`HullSettings::max_edge_cells`] cells is split as well, whatever this
+    /// pose does to it. A long flat triangle that this pose leaves flat (a
+    /// decimated face) would bend at another, and its linearisation error
+    /// grows with the square of its length.
+    pub fn capped(hull: &RestHull, d: &(impl Deformation + Sync), settings: &HullSettings) -> Self {
+        let cap = settings.max_edge_cells * hull.cell_size;
+        let max_edge = if cap > 0.0 { cap } else { f64::INFINITY };
+        Self::refine(hull, d, settings, max_edge, |e, t| e > t)
+    }
+
+    /// The fewest triangles that hold `d`: those of `decimated`
+    /// ([`RestHull::simplified`] of `meshed`) subdivided where `d` bends (and,
+    /// for [`ChosenFor::AnyPose`], where an edge is long:
+    /// [`Self::capped`]), where that brings every edge within its error
+    /// bound and `d` folds space at none of their vertices; else those of
+    /// `meshed`, whose smaller triangles and larger margin hold what the
+    /// decimated ones cannot (a joint bent far; a fold, whose pixels are
+    /// flagged where the meshed hull's rays meet it). docs/design.md, "The
+    /// hull across poses".
+    pub fn on_fewest(
+        meshed: &RestHull,
+        decimated: &RestHull,
+        d: &(impl Deformation + Sync),
+        settings: &HullSettings,
+        chosen_for: ChosenFor,
+    ) -> Self {
+        let coarse = match chosen_for {
+            ChosenFor::ThisPose => Self::new(decimated, d, settings),
+            ChosenFor::AnyPose => Self::capped(decimated, d, settings),
+        };
+        let folds = coarse.rest.par_iter().any(|&x| is_folded(&d.jacobian(x), DEFAULT_FOLD_DET));
+        if coarse.is_within_bound() && !folds { coarse } else { Self::new(meshed, d, settings) }
     }
 
     /// Deforms `hull` by `d` with `levels` rounds of uniform subdivision (every
     /// edge split): the baseline adaptive subdivision is measured against.
     pub fn uniform(hull: &RestHull, d: &(impl Deformation + Sync), levels: u32) -> Self {
         let settings = HullSettings { max_levels: levels, ..HullSettings::default() };
-        Self::refine(hull, d, &settings, |_, _| true)
+        Self::refine(hull, d, &settings, f64::INFINITY, |_, _| true)
     }
 
+    /// Splits, round after round, every edge `split(error, threshold)` asks
+    /// for and every rest edge longer than `max_edge`.
     fn refine(
         hull: &RestHull,
         d: &(impl Deformation + Sync),
         settings: &HullSettings,
+        max_edge: f64,
         split: impl Fn(f64, f64) -> bool + Sync,
     ) -> Self {
         let mut rest = hull.positions.clone();
@@ -127,14 +176,25 @@ impl DeformedHull {
                     } else {
                         0.0
                     };
-                    (split(e, t), ratio)
+                    let long = rest[a].distance_squared(rest[b]) > max_edge * max_edge;
+                    (split(e, t) || long, ratio)
                 })
                 .collect();
             (edges, judged)
         };
         let worst = |judged: &[(bool, f64)]| judged.iter().map(|j| j.1).fold(0.0, f64::max);
         let mut settled = None;
-        for _ in 0..settings.max_levels.min(super::MAX_HULL_LEVELS) {
+        // `max_levels` counts halvings from the meshed hull's edges (about a
+        // cell): a decimated hull's longer edges get the rounds that bring
+        // them down to a cell on top.
+        let longest = triangles
+            .iter()
+            .flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])])
+            .map(|(a, b)| rest[a as usize].distance(rest[b as usize]))
+            .fold(0.0, f64::max);
+        let cell = hull.cell_size;
+        let coarse_rounds = if longest > 2.0 * cell { (longest / cell).log2().ceil().min(16.0) as u32 } else { 0 };
+        for _ in 0..settings.max_levels.min(super::MAX_HULL_LEVELS) + coarse_rounds {
             if triangles.len() * 4 > settings.max_triangles.min(super::MAX_HULL_TRIANGLES) {
                 stats.truncated = true;
                 break;
@@ -176,6 +236,12 @@ impl DeformedHull {
         let bvh = HullBvh::build(&world, &triangles);
         let bounds = Aabb::from_points(world.iter().copied().filter(|&p| representable(p)));
         DeformedHull { rest, world, triangles, margin, stats, bvh, bounds }
+    }
+
+    /// Whether subdivision brought every edge within its error threshold
+    /// at this pose, with no triangle dropped.
+    pub fn is_within_bound(&self) -> bool {
+        self.stats.worst_error_ratio <= 1.0 && !self.stats.truncated && self.stats.dropped_triangles == 0
     }
 
     /// The same triangles under another deformation: rest vertices deformed by
