@@ -156,7 +156,10 @@ impl DeformedHull {
         let mut stats = SubdivisionStats::default();
         let margin = hull.margin;
         // Every unique edge with its linearisation error over its threshold.
-        let evaluate = |triangles: &[[u32; 3]], rest: &[DVec3], world: &[DVec3]| {
+        // A vertex never moves once made, so an edge that outlives a round
+        // keeps its judgement: only the edges a round made are judged.
+        let mut known: HashMap<(u32, u32), (bool, f64)> = HashMap::new();
+        let mut evaluate = |triangles: &[[u32; 3]], rest: &[DVec3], world: &[DVec3]| {
             let mut edges: Vec<(u32, u32)> = triangles
                 .iter()
                 .flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])])
@@ -164,7 +167,8 @@ impl DeformedHull {
                 .collect();
             edges.sort_unstable();
             edges.dedup();
-            let judged: Vec<(bool, f64)> = edges
+            let new_edges: Vec<(u32, u32)> = edges.iter().copied().filter(|e| !known.contains_key(e)).collect();
+            let new_judged: Vec<(bool, f64)> = new_edges
                 .par_iter()
                 .map(|&(a, b)| {
                     let (a, b) = (a as usize, b as usize);
@@ -180,6 +184,8 @@ impl DeformedHull {
                     (split(e, t) || long, ratio)
                 })
                 .collect();
+            known.extend(new_edges.into_iter().zip(new_judged));
+            let judged: Vec<(bool, f64)> = edges.iter().map(|e| known[e]).collect();
             (edges, judged)
         };
         let worst = |judged: &[(bool, f64)]| judged.iter().map(|j| j.1).fold(0.0, f64::max);
