@@ -34,8 +34,10 @@
 //!   same with the generic SDF interpreter, which draws while an object's
 //!   specialised tracer compiles. The `*_settled` rows: the bar and the
 //!   sphere as the plugin draws them once they have held still for
-//!   `SETTLE_FRAMES` (triangles chosen on the decimated rest hull); the rows
-//!   without it, as it draws them while they move.
+//!   `SETTLE_FRAMES` (triangles chosen for that pose alone); the rows
+//!   without it, as it draws them while they move (triangles chosen for any
+//!   pose, `ChosenFor::AnyPose`). Each deformed hull's triangle count and the
+//!   CPU time that chose them are printed beside the meshed hull's.
 
 #[path = "../support/args.rs"]
 mod args;
@@ -441,8 +443,18 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
     let chosen = |mut prepared: nlst::scene::PreparedScene, chosen_for: ChosenFor| {
         let decimated = prepared.rest_hull.simplified(&prepared.sdf, &prepared.scene.hull);
         let (meshed, stack, settings) = (&prepared.rest_hull, &prepared.scene.deformations, &prepared.scene.hull);
+        // What a change of layers costs on the CPU, against the meshed hull alone.
+        let start = Instant::now();
         prepared.hull = DeformedHull::on_fewest(meshed, &decimated, stack, settings, chosen_for);
-        println!("  {}: {} hull triangles ({chosen_for:?})", prepared.scene.name, prepared.hull.triangles.len());
+        let fewest_ms = start.elapsed().as_secs_f64() * 1e3;
+        let start = Instant::now();
+        let on_meshed = DeformedHull::new(meshed, stack, settings).triangles.len();
+        let meshed_ms = start.elapsed().as_secs_f64() * 1e3;
+        println!(
+            "  {}: {} hull triangles ({chosen_for:?}), chosen in {fewest_ms:.2} ms; on the meshed hull {on_meshed} in {meshed_ms:.2} ms",
+            prepared.scene.name,
+            prepared.hull.triangles.len()
+        );
         prepared
     };
     let bar = chosen(scene("twisted_bar"), ChosenFor::AnyPose);
