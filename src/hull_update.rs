@@ -245,7 +245,7 @@ pub fn update_hulls(
                     // bends it, and where an edge is long unless the object
                     // has settled (its triangles then hold this pose alone);
                     // the meshed one where that leaves an edge beyond its
-                    // bound.
+                    // bound, and for a skin that may move.
                     let decimated = shared.decimated(sdf, &rest);
                     let chosen_for = if settled { ChosenFor::ThisPose } else { ChosenFor::AnyPose };
                     state.coarse = settled;

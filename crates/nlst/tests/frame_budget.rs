@@ -4,13 +4,13 @@
 //! by a transform applied to the rays instead of to the hull, and the
 //! decimated hull of an undeformed shape.
 
-use glam::{DAffine3, DQuat, DVec3};
+use glam::{DAffine3, DMat3, DQuat, DVec3};
 use nlst::deform::{DeformStack, Deformer};
 use nlst::frame::{Frame, compare};
 use nlst::hull::{ChosenFor, DeformedHull};
 use nlst::math::{EDGE_SLACK, ray_triangle};
 use nlst::scene::{PreparedScene, Scene};
-use nlst::trace::{Method, Placement, TraceTarget};
+use nlst::trace::{Method, Outcome, Placement, TraceTarget};
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 
@@ -30,12 +30,34 @@ fn partial_pose(stack: &DeformStack, s: f64) -> DeformStack {
             .iter()
             .map(|l| match l {
                 Deformer::Twist(t) => Deformer::Twist(nlst::deform::TwistWarp { rate: t.rate * s, ..*t }),
+                Deformer::Bend(b) => Deformer::Bend(nlst::deform::BendWarp { curvature: b.curvature * s, ..b.clone() }),
                 Deformer::Kelvinlet(k) => {
                     let mut k = k.clone();
-                    if let KelvinletBrush::Grab { displacement } = &mut k.brush {
-                        *displacement *= s;
+                    match &mut k.brush {
+                        KelvinletBrush::Grab { displacement } => *displacement *= s,
+                        KelvinletBrush::Twist { rotation } => *rotation *= s,
+                        KelvinletBrush::Scale { rate } => *rate *= s,
+                        KelvinletBrush::Pinch { strain } => *strain *= s,
                     }
                     Deformer::Kelvinlet(k)
+                }
+                Deformer::Lattice(f) => {
+                    let mut f = f.clone();
+                    f.displacements.iter_mut().for_each(|d| *d *= s);
+                    Deformer::Lattice(f)
+                }
+                Deformer::Skin(skin) => {
+                    // Each joint turned part of the way about its bone's head,
+                    // the head moved part of the way to where the pose takes it.
+                    let mut skin = skin.clone();
+                    for joint in &mut skin.joints {
+                        let (scale, rotation, _) = joint.matrix.to_scale_rotation_translation();
+                        let rotation = DQuat::IDENTITY.slerp(rotation, s);
+                        let linear = DMat3::from_quat(rotation) * DMat3::from_diagonal(DVec3::ONE.lerp(scale, s));
+                        let head = joint.head.lerp(joint.matrix.transform_point3(joint.head), s);
+                        joint.matrix = DAffine3::from_mat3_translation(linear, head - linear * joint.head);
+                    }
+                    Deformer::Skin(skin)
                 }
                 other => other.clone(),
             })
@@ -206,6 +228,8 @@ fn the_fewest_triangles_for_any_pose_draw_what_the_meshed_hull_draws() {
     // As the plugin chooses an animated object's triangles: at its first pose
     // (here rest and half way), then deformed by the GPU to every later one
     // (here the full pose); and a settled object's, at its pose.
+    // In brackets: through the meshed hull chosen at the same pose, and at the
+    // full pose (the last not masked by fold-overs).
     println!("| scene | meshed | chosen for | at | triangles | hit/miss % (meshed) | depth p99 (meshed) |");
     let mut coarse_scenes = 0;
     for name in ALL_SCENES {
@@ -220,6 +244,11 @@ fn the_fewest_triangles_for_any_pose_draw_what_the_meshed_hull_draws() {
             let chosen = DeformedHull::on_fewest(&s.rest_hull, &decimated, &pose, settings, chosen_for);
             let own = DeformedHull::new(&s.rest_hull, &pose, settings);
             let coarse = chosen.triangles.len() != own.triangles.len();
+            let skinned = pose.layers.iter().any(|l| matches!(l, Deformer::Skin(_)));
+            assert!(
+                !(coarse && skinned && chosen_for == ChosenFor::AnyPose),
+                "{name}: a moving skin on decimated triangles"
+            );
             if coarse {
                 // Decimated triangles, held within every edge's bound.
                 assert!(chosen.is_within_bound(), "{name}: {:?}", chosen.stats);
@@ -238,33 +267,63 @@ fn the_fewest_triangles_for_any_pose_draw_what_the_meshed_hull_draws() {
                 // Not within the bound on the decimated hull: the meshed one's.
                 assert_eq!(chosen.rest, own.rest, "{name}: the meshed hull's triangles");
             }
-            let hull = chosen.redeform(&s.scene.deformations);
-            let target = TraceTarget { hull: &hull, ..s.target() };
-            let frame = Frame::render(&target, &s.scene.camera, SIZE, SIZE, Method::Nlst, &s.scene.trace);
-            let m = compare(&reference.image(), &frame.image(), s.object_size());
+            // Through these triangles and, as before, through the meshed
+            // hull's chosen at the same pose, both deformed to the full pose.
+            let render = |chosen: &DeformedHull| {
+                let hull = chosen.redeform(&s.scene.deformations);
+                let target = TraceTarget { hull: &hull, ..s.target() };
+                Frame::render(&target, &s.scene.camera, SIZE, SIZE, Method::Nlst, &s.scene.trace)
+            };
+            let (frame, before) = (render(&chosen), render(&own));
+            // Where either met a fold-over (several rest points on the ray's
+            // way, also in the creases of some valid scenes, inside the hull),
+            // what it draws is not defined, only that it is flagged: those
+            // pixels are left out of both comparisons. Which pixels meet the
+            // fold depends on where the rays start (lbs_chain: 14 and 26, 5 of
+            // them the same); the fold is still to be flagged, and not on
+            // many more pixels.
+            let folded: Vec<bool> = frame
+                .pixels
+                .iter()
+                .zip(&before.pixels)
+                .map(|(a, b)| a.outcome == Outcome::FoldOver || b.outcome == Outcome::FoldOver)
+                .collect();
+            let (folds, folds_before) = (frame.summary().fold_overs, before.summary().fold_overs);
+            assert_eq!(folds > 0, folds_before > 0, "{name}: {folds} fold-overs flagged, {folds_before} before");
+            assert!(folds <= 2 * folds_before, "{name}: {folds} fold-overs flagged, {folds_before} before");
+            let unfolded = |frame: &Frame| {
+                let mut image = frame.image();
+                image.depth.iter_mut().zip(&folded).filter(|(_, f)| **f).for_each(|(d, _)| *d = f64::NAN);
+                image
+            };
+            let reference_unfolded = unfolded(&reference);
+            let m = compare(&reference_unfolded, &unfolded(&frame), s.object_size());
+            let mb = compare(&reference_unfolded, &unfolded(&before), s.object_size());
+            let (exhausted, exhausted_before) = (frame.summary().budget_exhausted, before.summary().budget_exhausted);
             println!(
-                "| {name} | {} | {chosen_for:?} | {at} | {}{} | {:.4} ({:.4}) | {:.2e} ({:.2e}) |",
+                "| {name} | {} | {chosen_for:?} | {at} | {}{} | {:.4} ({:.4}, {:.4}) | {:.2e} ({:.2e}, {:.2e}) |",
                 s.hull.triangles.len(),
-                hull.triangles.len(),
+                chosen.triangles.len(),
                 if coarse { "" } else { " (meshed)" },
                 m.hit_miss_pct,
+                mb.hit_miss_pct,
                 mm.hit_miss_pct,
                 m.depth_err_p99,
+                mb.depth_err_p99,
                 mm.depth_err_p99
             );
-            // As accurate as through the meshed hull: the goal's bounds, or
-            // the meshed hull's own figure where a scene is past them (the
-            // fold-over's flagged pixels).
-            assert!(m.hit_miss_pct <= mm.hit_miss_pct.max(0.1), "{name} {chosen_for:?} at {at}: {}%", m.hit_miss_pct);
+            // As accurate as through the meshed hull chosen at the same pose:
+            // the goal's bounds, or that hull's own figure where a scene is
+            // past them.
+            assert!(m.hit_miss_pct <= mb.hit_miss_pct.max(0.1), "{name} {chosen_for:?} at {at}: {}%", m.hit_miss_pct);
             assert!(
-                m.depth_err_p99 <= mm.depth_err_p99.max(1e-3),
+                m.depth_err_p99 <= mb.depth_err_p99.max(1e-3),
                 "{name} {chosen_for:?} at {at}: {}",
                 m.depth_err_p99
             );
-            let (exhausted, own_exhausted) = (frame.summary().budget_exhausted, meshed.summary().budget_exhausted);
-            assert!(exhausted <= own_exhausted + 2, "{name}: {exhausted} exhausted");
+            assert!(exhausted <= exhausted_before + 2, "{name}: {exhausted} exhausted ({exhausted_before} before)");
         }
     }
-    // Most scenes take the decimated hull; the bent elbow and the fold do not.
+    // Most scenes take the decimated hull; the three skins do not.
     assert!(coarse_scenes >= 12, "{coarse_scenes} scenes on the decimated hull");
 }

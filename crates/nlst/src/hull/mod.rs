@@ -8,8 +8,8 @@
 //!   where the deformation bends more than the margin allows.
 //! - [`DeformedHull::on_fewest`]: the same on the decimated hull, with no
 //!   rest edge longer than a few cells where the triangles will be deformed
-//!   to other poses, where every edge then holds its bound; else on the
-//!   meshed one.
+//!   to other poses, where every edge then holds its bound; else, and for a
+//!   skin's triangles for any pose, on the meshed one.
 //! - [`DeformedHull::redeform`]: the same triangles and BVH topology under a
 //!   new deformation, only vertices moved and boxes refit: the per-frame update
 //!   the GPU runs for animated objects.

@@ -7,7 +7,7 @@ use rayon::prelude::*;
 
 use super::bvh::HullBvh;
 use super::{HullSettings, RestHull};
-use crate::deform::{DEFAULT_FOLD_DET, Deformation, is_folded};
+use crate::deform::{DEFAULT_FOLD_DET, DeformStack, Deformation, Deformer, is_folded};
 use crate::math::{Aabb, singular_values};
 
 /// What subdivision did.
@@ -110,28 +110,34 @@ impl DeformedHull {
         Self::refine(hull, d, settings, max_edge, |e, t| e > t)
     }
 
-    /// The fewest triangles that hold `d`: those of `decimated`
-    /// ([`RestHull::simplified`] of `meshed`) subdivided where `d` bends (and,
-    /// for [`ChosenFor::AnyPose`], where an edge is long:
+    /// The fewest triangles that hold `stack`: those of `decimated`
+    /// ([`RestHull::simplified`] of `meshed`) subdivided where `stack` bends
+    /// (and, for [`ChosenFor::AnyPose`], where an edge is long:
     /// [`Self::capped`]), where that brings every edge within its error
-    /// bound and `d` folds space at none of their vertices; else those of
+    /// bound and `stack` folds space at none of their vertices; else those of
     /// `meshed`, whose smaller triangles and larger margin hold what the
     /// decimated ones cannot (a joint bent far; a fold, whose pixels are
-    /// flagged where the meshed hull's rays meet it). docs/design.md, "The
-    /// hull across poses".
+    /// flagged where the meshed hull's rays meet it). A skin's triangles for
+    /// any pose are always the meshed hull's: its later poses may turn a
+    /// joint by any angle, which bends the decimated triangles at the crease
+    /// past their margin (the 150° elbow, triangles chosen at rest: 0.059% of
+    /// the pixels hit/miss against the meshed hull's 0.012%). docs/design.md,
+    /// "The decimated hull of a deformed shape".
     pub fn on_fewest(
         meshed: &RestHull,
         decimated: &RestHull,
-        d: &(impl Deformation + Sync),
+        stack: &DeformStack,
         settings: &HullSettings,
         chosen_for: ChosenFor,
     ) -> Self {
+        let skinned = stack.layers.iter().any(|l| matches!(l, Deformer::Skin(_)));
         let coarse = match chosen_for {
-            ChosenFor::ThisPose => Self::new(decimated, d, settings),
-            ChosenFor::AnyPose => Self::capped(decimated, d, settings),
+            ChosenFor::ThisPose => Self::new(decimated, stack, settings),
+            ChosenFor::AnyPose if skinned => return Self::new(meshed, stack, settings),
+            ChosenFor::AnyPose => Self::capped(decimated, stack, settings),
         };
-        let folds = coarse.rest.par_iter().any(|&x| is_folded(&d.jacobian(x), DEFAULT_FOLD_DET));
-        if coarse.is_within_bound() && !folds { coarse } else { Self::new(meshed, d, settings) }
+        let folds = coarse.rest.par_iter().any(|&x| is_folded(&stack.jacobian(x), DEFAULT_FOLD_DET));
+        if coarse.is_within_bound() && !folds { coarse } else { Self::new(meshed, stack, settings) }
     }
 
     /// Deforms `hull` by `d` with `levels` rounds of uniform subdivision (every
