@@ -6,7 +6,7 @@
 
 use glam::{DAffine3, DMat3, DQuat, DVec3};
 use nlst::deform::{DeformStack, Deformer};
-use nlst::frame::{Frame, compare};
+use nlst::frame::{ErrorMetrics, Frame, compare};
 use nlst::hull::{ChosenFor, DeformedHull};
 use nlst::math::{EDGE_SLACK, ray_triangle};
 use nlst::scene::{PreparedScene, Scene};
@@ -223,6 +223,57 @@ const ALL_SCENES: [&str; 17] = [
     "stability/tight_lattice",
 ];
 
+/// Renders `s` at its full pose through `chosen` and, as the plugin chose
+/// them before, through the meshed hull's triangles `own` chosen at the same
+/// pose; asserts the first is as accurate against `reference` as the second
+/// (the goal's bounds, or the second's own figure where a scene is past
+/// them); returns both figures.
+fn drawn_as_before(
+    label: &str,
+    s: &PreparedScene,
+    reference: &Frame,
+    chosen: &DeformedHull,
+    own: &DeformedHull,
+) -> (ErrorMetrics, ErrorMetrics) {
+    let render = |chosen: &DeformedHull| {
+        let hull = chosen.redeform(&s.scene.deformations);
+        let target = TraceTarget { hull: &hull, ..s.target() };
+        Frame::render(&target, &s.scene.camera, SIZE, SIZE, Method::Nlst, &s.scene.trace)
+    };
+    let (frame, before) = (render(chosen), render(own));
+    // Where a tracer met a fold-over (several rest points on the ray's way,
+    // also in the creases of some valid scenes, inside the hull) it flags the
+    // pixel instead of drawing it, and what either draws there is not
+    // defined: pixels either flags are left out of both comparisons. Which
+    // rays meet a fold depends on where they start (lbs_chain's meshed hull
+    // at rest and decimated triangles flagged 26 and 14 pixels, 5 of them
+    // the same; a fold off the surface that the rays no longer cross flags
+    // none). The flags are not to grow past twice as many, or the goal's
+    // 0.1% of the pixels.
+    let (folds, folds_before) = (frame.summary().fold_overs, before.summary().fold_overs);
+    let allowed = (2 * folds_before).max(frame.pixels.len() / 1000);
+    assert!(folds <= allowed, "{label}: {folds} fold-overs flagged, {folds_before} before");
+    let folded: Vec<bool> = frame
+        .pixels
+        .iter()
+        .zip(&before.pixels)
+        .map(|(a, b)| a.outcome == Outcome::FoldOver || b.outcome == Outcome::FoldOver)
+        .collect();
+    let unfolded = |frame: &Frame| {
+        let mut image = frame.image();
+        image.depth.iter_mut().zip(&folded).filter(|(_, f)| **f).for_each(|(d, _)| *d = f64::NAN);
+        image
+    };
+    let reference_unfolded = unfolded(reference);
+    let m = compare(&reference_unfolded, &unfolded(&frame), s.object_size());
+    let mb = compare(&reference_unfolded, &unfolded(&before), s.object_size());
+    assert!(m.hit_miss_pct <= mb.hit_miss_pct.max(0.1), "{label}: hit/miss {}%", m.hit_miss_pct);
+    assert!(m.depth_err_p99 <= mb.depth_err_p99.max(1e-3), "{label}: p99 {}", m.depth_err_p99);
+    let (exhausted, exhausted_before) = (frame.summary().budget_exhausted, before.summary().budget_exhausted);
+    assert!(exhausted <= exhausted_before + 2, "{label}: {exhausted} exhausted ({exhausted_before} before)");
+    (m, mb)
+}
+
 #[test]
 fn the_fewest_triangles_for_any_pose_draw_what_the_meshed_hull_draws() {
     // As the plugin chooses an animated object's triangles: at its first pose
@@ -267,39 +318,7 @@ fn the_fewest_triangles_for_any_pose_draw_what_the_meshed_hull_draws() {
                 // Not within the bound on the decimated hull: the meshed one's.
                 assert_eq!(chosen.rest, own.rest, "{name}: the meshed hull's triangles");
             }
-            // Through these triangles and, as before, through the meshed
-            // hull's chosen at the same pose, both deformed to the full pose.
-            let render = |chosen: &DeformedHull| {
-                let hull = chosen.redeform(&s.scene.deformations);
-                let target = TraceTarget { hull: &hull, ..s.target() };
-                Frame::render(&target, &s.scene.camera, SIZE, SIZE, Method::Nlst, &s.scene.trace)
-            };
-            let (frame, before) = (render(&chosen), render(&own));
-            // Where either met a fold-over (several rest points on the ray's
-            // way, also in the creases of some valid scenes, inside the hull),
-            // what it draws is not defined, only that it is flagged: those
-            // pixels are left out of both comparisons. Which pixels meet the
-            // fold depends on where the rays start (lbs_chain: 14 and 26, 5 of
-            // them the same); the fold is still to be flagged, and not on
-            // many more pixels.
-            let folded: Vec<bool> = frame
-                .pixels
-                .iter()
-                .zip(&before.pixels)
-                .map(|(a, b)| a.outcome == Outcome::FoldOver || b.outcome == Outcome::FoldOver)
-                .collect();
-            let (folds, folds_before) = (frame.summary().fold_overs, before.summary().fold_overs);
-            assert_eq!(folds > 0, folds_before > 0, "{name}: {folds} fold-overs flagged, {folds_before} before");
-            assert!(folds <= 2 * folds_before, "{name}: {folds} fold-overs flagged, {folds_before} before");
-            let unfolded = |frame: &Frame| {
-                let mut image = frame.image();
-                image.depth.iter_mut().zip(&folded).filter(|(_, f)| **f).for_each(|(d, _)| *d = f64::NAN);
-                image
-            };
-            let reference_unfolded = unfolded(&reference);
-            let m = compare(&reference_unfolded, &unfolded(&frame), s.object_size());
-            let mb = compare(&reference_unfolded, &unfolded(&before), s.object_size());
-            let (exhausted, exhausted_before) = (frame.summary().budget_exhausted, before.summary().budget_exhausted);
+            let (m, mb) = drawn_as_before(&format!("{name} {chosen_for:?} at {at}"), &s, &reference, &chosen, &own);
             println!(
                 "| {name} | {} | {chosen_for:?} | {at} | {}{} | {:.4} ({:.4}, {:.4}) | {:.2e} ({:.2e}, {:.2e}) |",
                 s.hull.triangles.len(),
@@ -312,18 +331,50 @@ fn the_fewest_triangles_for_any_pose_draw_what_the_meshed_hull_draws() {
                 mb.depth_err_p99,
                 mm.depth_err_p99
             );
-            // As accurate as through the meshed hull chosen at the same pose:
-            // the goal's bounds, or that hull's own figure where a scene is
-            // past them.
-            assert!(m.hit_miss_pct <= mb.hit_miss_pct.max(0.1), "{name} {chosen_for:?} at {at}: {}%", m.hit_miss_pct);
-            assert!(
-                m.depth_err_p99 <= mb.depth_err_p99.max(1e-3),
-                "{name} {chosen_for:?} at {at}: {}",
-                m.depth_err_p99
-            );
-            assert!(exhausted <= exhausted_before + 2, "{name}: {exhausted} exhausted ({exhausted_before} before)");
         }
     }
     // Most scenes take the decimated hull; the three skins do not.
     assert!(coarse_scenes >= 12, "{coarse_scenes} scenes on the decimated hull");
+}
+
+#[test]
+fn triangles_chosen_before_a_brush_pulls_hold_it_anywhere_on_the_shape() {
+    // An effector moved over the shape: each Kelvinlet's centre moved at
+    // random, the triangles chosen at rest (as for an object spawned with its
+    // brush at zero), then deformed by the GPU to the brush's full pull there.
+    println!("| scene | centre moved by | triangles (meshed) | hit/miss % (meshed) | depth p99 (meshed) |");
+    let mut rng = SmallRng::seed_from_u64(23);
+    for name in ["grabbed_sphere", "pinched_torus", "layered_stack", "stability/large_grab"] {
+        let base = scene(name);
+        let decimated = base.rest_hull.simplified(&base.sdf, &base.scene.hull);
+        let reach = base.object_size() * 0.25;
+        for _ in 0..4 {
+            let offset =
+                DVec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))
+                    * reach;
+            let mut moved = base.scene.clone();
+            for layer in &mut moved.deformations.layers {
+                if let Deformer::Kelvinlet(k) = layer {
+                    k.center += offset;
+                }
+            }
+            let s = moved.prepare().unwrap();
+            let rest = partial_pose(&s.scene.deformations, 0.0);
+            let chosen = DeformedHull::on_fewest(&s.rest_hull, &decimated, &rest, &s.scene.hull, ChosenFor::AnyPose);
+            let own = DeformedHull::new(&s.rest_hull, &rest, &s.scene.hull);
+            assert!(chosen.triangles.len() < own.triangles.len(), "{name}: on the decimated hull");
+            let reference = s.render(Method::Reference, SIZE);
+            let (m, mb) = drawn_as_before(&format!("{name} moved by {offset:.2}"), &s, &reference, &chosen, &own);
+            println!(
+                "| {name} | {offset:.2} | {} ({}) | {:.4} ({:.4}) | {:.2e} ({:.2e}) |",
+                chosen.triangles.len(),
+                own.triangles.len(),
+                m.hit_miss_pct,
+                mb.hit_miss_pct,
+                m.depth_err_p99,
+                mb.depth_err_p99
+            );
+            assert!(m.both_hit > 1000, "{name}: on screen");
+        }
+    }
 }
