@@ -4,7 +4,7 @@
 //!
 //! ```sh
 //! cargo run --release --example frame_budget -- --out out/frame_budget          # full
-//! cargo run --release --example frame_budget -- --out out/frame_budget --quick  # about 3 min on lavapipe
+//! cargo run --release --example frame_budget -- --out out/frame_budget --quick  # at 128², under a minute on lavapipe
 //! cargo run --release --example frame_budget -- --out out/frame_budget --gpu-only  # the trace rows alone
 //! cargo run --release --example frame_budget -- --out out/frame_budget --cpu-only  # the CPU rows alone
 //! ```
