@@ -391,6 +391,11 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
             "  {case}: {} hit pixels, per hit pixel {steps:.1} sphere steps, {jacobians:.1} evaluations of D and J, {sdfs:.1} of the SDF; {forced} pixels with forced substeps",
             hits.len()
         );
+        // The main trace's pixels: those the raster did not decide whole that
+        // still did work (the BVH walk's).
+        let decided = pixels.iter().filter(|p| p.decided).count();
+        let walked = pixels.iter().filter(|p| !p.decided && p.jac_evals + p.sdf_evals > 0).count();
+        println!("  {case}: {decided} pixels decided by the raster, {walked} traced by the walk");
         let mut interpreter = gpu::Gpu::with_trace_shader(shaders::trace_shader_for_kinds(kinds));
         interpreter.in_screen_rect = true;
         let interpreted = interpreter.time_trace(&object, &params, repeats);
