@@ -37,7 +37,9 @@ pub struct HullSettings {
     /// Offset of the hull from the surface, ≥ `cell_size·√3`; default
     /// `1.1·cell_size·√3`.
     pub margin: Option<f64>,
-    /// Subdivision rounds at most (each can halve an edge).
+    /// Subdivision rounds at most (each can halve an edge), counted from
+    /// edges of about a cell: a decimated hull's longer edges get the rounds
+    /// that bring them down to a cell on top.
     pub max_levels: u32,
     /// An edge is split when its linearisation error exceeds this fraction of the
     /// world-space margin `δ·σ_min(J)`.

@@ -66,6 +66,21 @@ impl std::fmt::Debug for DeformedHull {
     }
 }
 
+/// Rounds of adaptive subdivision: [`HullSettings::max_levels`] counts
+/// halvings from the meshed hull's edges (about a cell), so a decimated
+/// hull's longer edges get the rounds that bring them down to a cell on top.
+fn adaptive_rounds(hull: &RestHull, settings: &HullSettings) -> u32 {
+    let longest = hull
+        .triangles
+        .iter()
+        .flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])])
+        .map(|(a, b)| hull.positions[a as usize].distance(hull.positions[b as usize]))
+        .fold(0.0, f64::max);
+    let cell = hull.cell_size;
+    let coarse = if longest > 2.0 * cell { (longest / cell).log2().ceil().min(16.0) as u32 } else { 0 };
+    settings.max_levels.min(super::MAX_HULL_LEVELS) + coarse
+}
+
 /// Interpolation points along an edge for its linearisation error.
 const EDGE_SAMPLES: [f64; 3] = [0.25, 0.5, 0.75];
 
@@ -95,7 +110,7 @@ fn edge_error(
 impl DeformedHull {
     /// Deforms `hull` by `d`, subdividing adaptively per `settings`.
     pub fn new(hull: &RestHull, d: &(impl Deformation + Sync), settings: &HullSettings) -> Self {
-        Self::refine(hull, d, settings, f64::INFINITY, |e, t| e > t)
+        Self::refine(hull, d, settings, adaptive_rounds(hull, settings), f64::INFINITY, |e, t| e > t)
     }
 
     /// Like [`Self::new`], for triangles that will be deformed to other poses
@@ -107,7 +122,7 @@ impl DeformedHull {
     pub fn capped(hull: &RestHull, d: &(impl Deformation + Sync), settings: &HullSettings) -> Self {
         let cap = settings.max_edge_cells * hull.cell_size;
         let max_edge = if cap > 0.0 { cap } else { f64::INFINITY };
-        Self::refine(hull, d, settings, max_edge, |e, t| e > t)
+        Self::refine(hull, d, settings, adaptive_rounds(hull, settings), max_edge, |e, t| e > t)
     }
 
     /// The fewest triangles that hold `stack`: those of `decimated`
@@ -144,15 +159,16 @@ impl DeformedHull {
     /// edge split): the baseline adaptive subdivision is measured against.
     pub fn uniform(hull: &RestHull, d: &(impl Deformation + Sync), levels: u32) -> Self {
         let settings = HullSettings { max_levels: levels, ..HullSettings::default() };
-        Self::refine(hull, d, &settings, f64::INFINITY, |_, _| true)
+        Self::refine(hull, d, &settings, levels.min(super::MAX_HULL_LEVELS), f64::INFINITY, |_, _| true)
     }
 
-    /// Splits, round after round, every edge `split(error, threshold)` asks
-    /// for and every rest edge longer than `max_edge`.
+    /// Splits, for at most `rounds` rounds, every edge `split(error,
+    /// threshold)` asks for and every rest edge longer than `max_edge`.
     fn refine(
         hull: &RestHull,
         d: &(impl Deformation + Sync),
         settings: &HullSettings,
+        rounds: u32,
         max_edge: f64,
         split: impl Fn(f64, f64) -> bool + Sync,
     ) -> Self {
@@ -196,17 +212,7 @@ impl DeformedHull {
         };
         let worst = |judged: &[(bool, f64)]| judged.iter().map(|j| j.1).fold(0.0, f64::max);
         let mut settled = None;
-        // `max_levels` counts halvings from the meshed hull's edges (about a
-        // cell): a decimated hull's longer edges get the rounds that bring
-        // them down to a cell on top.
-        let longest = triangles
-            .iter()
-            .flat_map(|t| [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])])
-            .map(|(a, b)| rest[a as usize].distance(rest[b as usize]))
-            .fold(0.0, f64::max);
-        let cell = hull.cell_size;
-        let coarse_rounds = if longest > 2.0 * cell { (longest / cell).log2().ceil().min(16.0) as u32 } else { 0 };
-        for _ in 0..settings.max_levels.min(super::MAX_HULL_LEVELS) + coarse_rounds {
+        for _ in 0..rounds {
             if triangles.len() * 4 > settings.max_triangles.min(super::MAX_HULL_TRIANGLES) {
                 stats.truncated = true;
                 break;
