@@ -4,16 +4,15 @@
 // What the next evaluation of D is for.
 const AT_STEP: u32 = 0u;   // a sphere step's start x (its slope k1, the hit test)
 const AT_STAGE: u32 = 1u;  // a substep's Euler end point (its Newton step back)
-const AT_HIT: u32 = 2u;    // the refined hit point (its normal)
-const AT_START: u32 = 3u;  // the segment's start point (trace.wgsl `segment_start`)
-const AT_HIT_X: u32 = 4u;  // a hit whose J came from a substep's end, not x
+const AT_START: u32 = 2u;  // the segment's start point (trace.wgsl `segment_start`)
 
 // nlst.rs `trace`, written as one loop around one evaluation of D (and one of
 // the SDF), so the deformer stack is inlined once, not at every use: the
-// segment's start point (Newton), the sphere steps, the predictor–corrector
+// segment's start point (Newton), the sphere steps and the predictor–corrector
 // substeps of each (nlst.rs `predictor_corrector`: an Euler step, then one
-// Newton step back onto the ray with that one evaluation's D and J) and the
-// hit refinement.
+// Newton step back onto the ray with that one evaluation's D and J). The hit
+// is refined and shaded with the J of the sphere step that found it
+// (mod.rs `hit`), with no evaluation of D of its own.
 //
 // `decided` (a constant at each call, so the shader compiler drops the code
 // it excludes): the ray is the raster's one segment with nothing behind it
@@ -61,10 +60,9 @@ fn trace_nlst(decided: bool) -> Result {
 #endif
         var x = newton.x;
         var t = select(seg.t_enter, 0.0, seg.starts_inside);
-        // The sphere step's slope at x, and whether the J it came from was
-        // evaluated at x itself (else at the last substep's Euler end).
+        // The sphere step's slope at x (from J at x, or at the last
+        // substep's Euler end beside it).
         var k1 = Slope(vec3<f32>(0.0), 0.0, false);
-        var j_at_x = true;
         var r_step = 0.0;
         var remaining = 0.0;
         var h = 0.0;
@@ -72,17 +70,15 @@ fn trace_nlst(decided: bool) -> Result {
         // centre of the sphere step's surface-free ball.
         var h_min = 0.0;
         var x_ball = x;
-        var hit_g = vec3<f32>(0.0);
-        // The hit: J there, and the distance at the sphere step that found it.
+        // The hit: the J and the distance of the sphere step that found it.
         var hit_j = IDENTITY3;
         var hit_r = 0.0;
-        // The inner loop ends at a hit or past the segment's exit. A hit's
+        // The loop ends at a hit or past the segment's exit. A hit's
         // gradient (four SDF evaluations) and refinement come after it, not
         // in it, where lavapipe would run them at every evaluation
-        // (docs/design.md, "Where lavapipe spends its time"); a refined hit
-        // goes round once more for D at its refined point.
+        // (docs/design.md, "Where lavapipe spends its time").
         var found = false;
-        // Whether the inner loop ended for a reason of its own: llvmpipe
+        // Whether the loop ended for a reason of its own: llvmpipe
         // (lavapipe) ends every loop of a group of 8 invocations, without a
         // word, once their loops together have run 65,535 iterations (Mesa's
         // LP_MAX_TGSI_LOOP_ITERATIONS). A pixel whose loop it ends so is
@@ -90,192 +86,163 @@ fn trace_nlst(decided: bool) -> Result {
         // lavapipe spends its time"). Other devices have no such limit.
         var left = false;
         loop {
-            loop {
-                var q = x;
+            var q = x;
 #ifndef NLST_START_BEFORE_LOOP
-                if (at == AT_START) {
-                    q = newton.trial;
-                }
-#endif
-                if (at == AT_STAGE) {
-                    q = x + k1.dir * h;
-                }
-                if (at == AT_STEP && stats.steps >= params.max_steps) {
-                    return ended(OUTCOME_BUDGET_EXHAUSTED);
-                }
-                let d = deform(q);
-                stats.jac_evals += 1u;
-                if (at == AT_HIT) {
-                    hit_j = d.j;
-                    found = true;
-                    break;
-                }
-                // J's factors, for the slope and the Newton step back: one
-                // evaluation, one factoring.
-                let cj = cramer3(d.j);
-                let k = slope_from(cj);
-                if (at == AT_HIT_X) {
-                    hit_j = d.j;
-                    k1 = k;
-                    j_at_x = true;
-                    found = true;
-                    break;
-                }
-#ifndef NLST_START_BEFORE_LOOP
-                if (at == AT_START) {
-                    let state = newton_update(&newton, d, cj, start_goal(seg, goal), start_tolerance(seg), start_iterations(seg));
-                    if (state == NEWTON_FOLD) {
-                        return ended(OUTCOME_FOLD_OVER);
-                    }
-                    if (state == NEWTON_EVALUATE) {
-                        continue;
-                    }
-                    if (!(newton.residual < 3.0e38)) {
-                        return ended(OUTCOME_FAILED);
-                    }
-                    if (goal < start_goals(seg)) {
-                        goal += 1u;
-                        newton = newton_begin(newton.x);
-                        continue;
-                    }
-                    // The first sphere step evaluates D at x anew, as the CPU does.
-                    x = newton.x;
-                    x_ball = x;
-                    at = AT_STEP;
-                    continue;
-                }
-#endif
-                if (at == AT_STAGE) {
-                    if (!k.ok) {
-                        return ended(OUTCOME_FOLD_OVER);
-                    }
-                    // The Newton step from the Euler end q back to the ray
-                    // point nearest D(q); t is read off D, not integrated.
-                    let t_star = dot(d.p - ray_o, ray_d);
-                    let back = cramer_solve(cj, d.p - (ray_o + ray_d * t_star));
-                    let max_back = MAX_CORRECTION_RATIO * r_step;
-                    if (back.ok && dot(back.x, back.x) <= max_back * max_back) {
-                        var xc = q - back.x;
-                        var tc = t_star;
-                        let from_centre = length(xc - x_ball);
-                        if (from_centre > r_step) {
-                            // Back into the ball, along the chord; t by the slope.
-                            tc -= (from_centre - r_step) * k.dt;
-                            xc = x_ball + (xc - x_ball) * (r_step / from_centre);
-                        }
-                        x = xc;
-                        t = tc;
-                        j_at_x = false;
-                        remaining -= h;
-                        h *= 2.0;
-                    } else if (h <= h_min) {
-                        // A jump in J (nlst.rs `predictor_corrector`): the
-                        // Euler step across it, with the Newton step cut to
-                        // the largest kept, where it stays in the ball.
-                        stats.forced += 1u;
-                        x = q;
-                        t += k1.dt * h;
-                        j_at_x = true;
-                        if (back.ok) {
-                            let cut = back.x * min(MAX_CORRECTION_RATIO * r_step / length(back.x), 1.0);
-                            let from_ball = q - cut - x_ball;
-                            if (dot(from_ball, from_ball) < r_step * r_step) {
-                                x = q - cut;
-                                j_at_x = false;
-                            }
-                        }
-                        remaining -= h;
-                    } else {
-                        if (stats.substeps >= params.max_substeps) {
-                            return ended(OUTCOME_BUDGET_EXHAUSTED);
-                        }
-                        stats.substeps += 1u;
-                        h = max(h * 0.5, h_min);
-                        continue;
-                    }
-                    k1 = k;
-                    if (remaining > 1e-6 * r_step) {
-                        if (stats.substeps >= params.max_substeps) {
-                            return ended(OUTCOME_BUDGET_EXHAUSTED);
-                        }
-                        stats.substeps += 1u;
-                        h = min(h, remaining);
-                        continue;
-                    }
-                    at = AT_STEP;
-                    // The sphere step below takes J from this evaluation.
-                    if (stats.steps >= params.max_steps) {
-                        continue;
-                    }
-                } else {
-                    // AT_STEP's own evaluation, at x.
-                    k1 = k;
-                    j_at_x = true;
-                }
-                // AT_STEP: the sphere step from x.
-                stats.steps += 1u;
-                let r = sdf_distance(x);
-                stats.sdf_evals += 1u;
-                if (!k1.ok) {
-                    return ended(OUTCOME_FOLD_OVER);
-                }
-                let sig = sigma_max(d.j);
-                note_closest(r * sig, t);
-                let eps_world = hit_epsilon(t);
-                let eps = eps_world / sig;
-                if (r < eps) {
-                    hit_j = d.j;
-                    hit_r = r;
-                    found = true;
-                    break;
-                }
-                if (t > seg.t_exit + eps_world) {
-                    left = true;
-                    break;
-                }
-                if (r < 3.0 * eps) {
-                    stats.substeps += 1u;
-                    x += k1.dir * r;
-                    t += k1.dt * r;
-                    continue;
-                }
-                if (stats.substeps >= params.max_substeps) {
-                    return ended(OUTCOME_BUDGET_EXHAUSTED);
-                }
-                stats.substeps += 1u;
-                r_step = r;
-                remaining = r;
-                h_min = eps;
-                x_ball = x;
-                h = r;
-                at = AT_STAGE;
+            if (at == AT_START) {
+                q = newton.trial;
             }
-            if (!found && !left) {
+#endif
+            if (at == AT_STAGE) {
+                q = x + k1.dir * h;
+            }
+            if (at == AT_STEP && stats.steps >= params.max_steps) {
                 return ended(OUTCOME_BUDGET_EXHAUSTED);
             }
-            if (!found) {
-                break;
-            }
-            if (!j_at_x) {
-                // mod.rs `hit`: D and J at the hit point itself, then the
-                // refinement along its slope.
-                at = AT_HIT_X;
-                found = false;
-                continue;
-            }
-            if (at != AT_HIT) {
-                hit_g = sdf_gradient(x, params.gradient_step);
-                stats.sdf_evals += 4u;
-                let refined = refine_along(x, t, hit_r, hit_g, k1);
-                if (refined.ok) {
-                    x = refined.x;
-                    t = refined.t;
-                    at = AT_HIT;
-                    found = false;
+            let d = deform(q);
+            stats.jac_evals += 1u;
+            // J's factors, for the slope and the Newton step back: one
+            // evaluation, one factoring.
+            let cj = cramer3(d.j);
+            let k = slope_from(cj);
+#ifndef NLST_START_BEFORE_LOOP
+            if (at == AT_START) {
+                let state = newton_update(&newton, d, cj, start_goal(seg, goal), start_tolerance(seg), start_iterations(seg));
+                if (state == NEWTON_FOLD) {
+                    return ended(OUTCOME_FOLD_OVER);
+                }
+                if (state == NEWTON_EVALUATE) {
                     continue;
                 }
+                if (!(newton.residual < 3.0e38)) {
+                    return ended(OUTCOME_FAILED);
+                }
+                if (goal < start_goals(seg)) {
+                    goal += 1u;
+                    newton = newton_begin(newton.x);
+                    continue;
+                }
+                // The first sphere step evaluates D at x anew, as the CPU does.
+                x = newton.x;
+                x_ball = x;
+                at = AT_STEP;
+                continue;
             }
-            return hit_result(t, x, hit_g, hit_j, si);
+#endif
+            if (at == AT_STAGE) {
+                if (!k.ok) {
+                    return ended(OUTCOME_FOLD_OVER);
+                }
+                // The Newton step from the Euler end q back to the ray
+                // point nearest D(q); t is read off D, not integrated.
+                let t_star = dot(d.p - ray_o, ray_d);
+                let back = cramer_solve(cj, d.p - (ray_o + ray_d * t_star));
+                let max_back = MAX_CORRECTION_RATIO * r_step;
+                if (back.ok && dot(back.x, back.x) <= max_back * max_back) {
+                    var xc = q - back.x;
+                    var tc = t_star;
+                    let from_centre = length(xc - x_ball);
+                    if (from_centre > r_step) {
+                        // Back into the ball, along the chord; t by the slope.
+                        tc -= (from_centre - r_step) * k.dt;
+                        xc = x_ball + (xc - x_ball) * (r_step / from_centre);
+                    }
+                    x = xc;
+                    t = tc;
+                    remaining -= h;
+                    h *= 2.0;
+                } else if (h <= h_min) {
+                    // A jump in J (nlst.rs `predictor_corrector`): the
+                    // Euler step across it, with the Newton step cut to
+                    // the largest kept, where it stays in the ball.
+                    stats.forced += 1u;
+                    x = q;
+                    t += k1.dt * h;
+                    if (back.ok) {
+                        let cut = back.x * min(MAX_CORRECTION_RATIO * r_step / length(back.x), 1.0);
+                        let from_ball = q - cut - x_ball;
+                        if (dot(from_ball, from_ball) < r_step * r_step) {
+                            x = q - cut;
+                        }
+                    }
+                    remaining -= h;
+                } else {
+                    if (stats.substeps >= params.max_substeps) {
+                        return ended(OUTCOME_BUDGET_EXHAUSTED);
+                    }
+                    stats.substeps += 1u;
+                    h = max(h * 0.5, h_min);
+                    continue;
+                }
+                k1 = k;
+                if (remaining > 1e-6 * r_step) {
+                    if (stats.substeps >= params.max_substeps) {
+                        return ended(OUTCOME_BUDGET_EXHAUSTED);
+                    }
+                    stats.substeps += 1u;
+                    h = min(h, remaining);
+                    continue;
+                }
+                at = AT_STEP;
+                // The sphere step below takes J from this evaluation.
+                if (stats.steps >= params.max_steps) {
+                    continue;
+                }
+            } else {
+                // AT_STEP's own evaluation, at x.
+                k1 = k;
+            }
+            // AT_STEP: the sphere step from x.
+            stats.steps += 1u;
+            let r = sdf_distance(x);
+            stats.sdf_evals += 1u;
+            if (!k1.ok) {
+                return ended(OUTCOME_FOLD_OVER);
+            }
+            let sig = sigma_max(d.j);
+            note_closest(r * sig, t);
+            let eps_world = hit_epsilon(t);
+            let eps = eps_world / sig;
+            if (r < eps) {
+                hit_j = d.j;
+                hit_r = r;
+                found = true;
+                break;
+            }
+            if (t > seg.t_exit + eps_world) {
+                left = true;
+                break;
+            }
+            if (r < 3.0 * eps) {
+                stats.substeps += 1u;
+                x += k1.dir * r;
+                t += k1.dt * r;
+                continue;
+            }
+            if (stats.substeps >= params.max_substeps) {
+                return ended(OUTCOME_BUDGET_EXHAUSTED);
+            }
+            stats.substeps += 1u;
+            r_step = r;
+            remaining = r;
+            h_min = eps;
+            x_ball = x;
+            h = r;
+            at = AT_STAGE;
+        }
+        if (!found && !left) {
+            return ended(OUTCOME_BUDGET_EXHAUSTED);
+        }
+        if (found) {
+            // mod.rs `hit`: the gradient at x, the refinement along the
+            // step's slope, the normal from the step's J.
+            let g = sdf_gradient(x, params.gradient_step);
+            stats.sdf_evals += 4u;
+            let refined = refine_along(x, t, hit_r, g, k1);
+            if (refined.ok) {
+                x = refined.x;
+                t = refined.t;
+            }
+            return hit_result(t, x, g, hit_j, si);
         }
     }
     return ended(OUTCOME_MISS);

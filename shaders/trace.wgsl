@@ -69,7 +69,7 @@ fn slope_from(c: Cramer3) -> Slope {
     return Slope(s.x * inv, inv, true);
 }
 
-// An upper bound of j's largest singular value, within a few percent
+// An upper bound of j's largest singular value, within 10%
 // (math.rs `sigma_max_bound`: Gershgorin, then Newton steps down to the
 // largest eigenvalue of jᵀj): no acos or cos, which lavapipe runs at every
 // evaluation of D (docs/design.md, "Where lavapipe spends its time").

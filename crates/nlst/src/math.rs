@@ -49,10 +49,13 @@ pub fn singular_values(m: &DMat3) -> [f64; 3] {
     [e[0].max(0.0).sqrt(), e[1].max(0.0).sqrt(), e[2].max(0.0).sqrt()]
 }
 
-/// Newton steps of [`sigma_max_bound`].
-pub const SIGMA_BOUND_NEWTON_STEPS: u32 = 2;
+/// Newton steps of [`sigma_max_bound`]: one leaves the bound within 10% of
+/// `σ_max` (two: within 6%), and on lavapipe the second cost NLST's decided
+/// pixels 5 to 8% of their time (docs/design.md, "Where lavapipe spends its
+/// time").
+pub const SIGMA_BOUND_NEWTON_STEPS: u32 = 1;
 
-/// An upper bound of `σ_max(m)`, within a few percent of it (the tracers'
+/// An upper bound of `σ_max(m)`, within 10% of it (the tracers'
 /// hit test and closest approach, where a bound is what they need, at a
 /// fraction of the closed form's cost: no `acos` or `cos`). The largest
 /// eigenvalue of `A = mᵀm` is bounded by Gershgorin's discs, then brought
@@ -239,6 +242,7 @@ pub const MAX_COORDINATE: f64 = 1e18;
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
 
     #[test]
     fn singular_values_of_known_matrices() {
@@ -278,7 +282,24 @@ mod tests {
             r * shear * 1e-8,
         ] {
             let (bound, exact) = (sigma_max_bound(&m), singular_values(&m)[0]);
-            assert!(bound >= exact * (1.0 - 1e-12) && bound <= exact * 1.05 + 1e-12, "{m:?}: {bound} against {exact}");
+            assert!(bound >= exact * (1.0 - 1e-12) && bound <= exact * 1.10 + 1e-12, "{m:?}: {bound} against {exact}");
+        }
+        // Random ones: rotation · stretch (each factor up to e^±3) · rotation,
+        // and matrices of independent entries in [-1, 1].
+        let mut rng = rand::rngs::SmallRng::seed_from_u64(7);
+        for i in 0..30_000 {
+            let m = if i % 3 == 0 {
+                DMat3::from_cols_array(&std::array::from_fn(|_| rng.random::<f64>() * 2.0 - 1.0))
+            } else {
+                let turn = |rng: &mut rand::rngs::SmallRng| {
+                    let axis = DVec3::new(rng.random(), rng.random(), rng.random()) - 0.5;
+                    DMat3::from_axis_angle(axis.normalize_or(DVec3::X), rng.random::<f64>() * 6.3)
+                };
+                let stretch = DVec3::new(rng.random(), rng.random(), rng.random()).map(|u| (6.0 * u - 3.0).exp());
+                turn(&mut rng) * DMat3::from_diagonal(stretch) * turn(&mut rng)
+            };
+            let (bound, exact) = (sigma_max_bound(&m), singular_values(&m)[0]);
+            assert!(bound >= exact * (1.0 - 1e-12) && bound <= exact * 1.10, "{m:?}: {bound} against {exact}");
         }
         // Exact where mᵀm is diagonal: scaled rotations, and the identity.
         assert_eq!(sigma_max_bound(&DMat3::IDENTITY), 1.0);

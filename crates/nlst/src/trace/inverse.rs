@@ -4,7 +4,8 @@
 //! that for many more steps, with no guarantee.
 
 use super::{
-    Outcome, Ray, Sample, TraceResult, TraceSettings, TraceStats, TraceTarget, follow, hit, hit_epsilon, segment_start,
+    HitJacobian, Outcome, Ray, Sample, TraceResult, TraceSettings, TraceStats, TraceTarget, follow, hit, hit_epsilon,
+    segment_start,
 };
 use crate::math::sigma_max_bound;
 
@@ -36,7 +37,15 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings, l
             }
             // Overshooting into the shape (r < 0) also stops here: a wrong hit.
             if r < eps_world / sigma_max_bound(&j) {
-                return hit(target, ray, Sample { t, rest: x, distance: r }, index as u32, true, None, stats);
+                return hit(
+                    target,
+                    ray,
+                    Sample { t, rest: x, distance: r },
+                    index as u32,
+                    true,
+                    HitJacobian::Evaluate,
+                    stats,
+                );
             }
             if t > seg.t_exit + eps_world {
                 break;

@@ -449,28 +449,45 @@ struct Sample {
     distance: f64,
 }
 
+/// What a tracer knows of `J` where it found its hit.
+enum HitJacobian {
+    /// Nothing: `D` and `J` are evaluated at the sample and again at the
+    /// refined point (the inverse-mapping baselines and the reference).
+    Evaluate,
+    /// The `J` of the sphere step that found the hit, at the sample or at
+    /// the substep's end beside it (NLST): the refinement's slope and the
+    /// normal take it, and `D` is not evaluated for the hit (the refinement
+    /// moves the point by at most [`MAX_REFINE`] times a distance below the
+    /// hit threshold, less than a pixel; docs/method.md, section 4).
+    OfStep(DMat3),
+}
+
 /// A finished hit at `at` (distance `r` left): one Newton step
 /// along the traced curve onto the surface (the gradient is needed for the
 /// normal anyway, so it costs no SDF evaluation), then normal and residual.
 /// The step only moves forward, by at most [`MAX_REFINE`]`·r`: it removes the
 /// `ε/cos θ` depth error of stopping short at grazing angles.
-/// `deformed`: `D` and `J` at the sample, when the tracer has them already.
 fn hit(
     target: &TraceTarget,
     ray: &Ray,
     at: Sample,
     segment: u32,
     refine: bool,
-    deformed: Option<(DVec3, DMat3)>,
+    known: HitJacobian,
     mut stats: TraceStats,
 ) -> TraceResult {
     let Sample { mut t, rest: mut x, distance: r } = at;
     let g = target.sdf.gradient(x, target.sdf.gradient_step());
     stats.sdf_evals += 4;
-    let (mut p, mut j) = deformed.unwrap_or_else(|| {
-        stats.jac_evals += 1;
-        target.deformation.apply_with_jacobian(x)
-    });
+    let evaluate = matches!(known, HitJacobian::Evaluate);
+    let (mut p, mut j) = match known {
+        HitJacobian::OfStep(j) => (None, j),
+        HitJacobian::Evaluate => {
+            stats.jac_evals += 1;
+            let (p, j) = target.deformation.apply_with_jacobian(x);
+            (Some(p), j)
+        }
+    };
     if refine
         && r > 0.0
         && let Some(v) = solve(&j, ray.dir)
@@ -480,11 +497,17 @@ fn hit(
             let ds = (r / -slope).min(MAX_REFINE * r);
             x += v / len * ds;
             t += ds / len;
-            (p, j) = target.deformation.apply_with_jacobian(x);
-            stats.jac_evals += 1;
+            if evaluate {
+                let (pr, jr) = target.deformation.apply_with_jacobian(x);
+                (p, j) = (Some(pr), jr);
+                stats.jac_evals += 1;
+            }
         }
     }
-    stats.residual = (p - ray.at(t)).length();
+    // The ray residual is a measurement: where the tracer did not evaluate D
+    // at the final point, it is evaluated here, not counted as the tracer's
+    // work (the GPU, which reports no residual, skips it).
+    stats.residual = (p.unwrap_or_else(|| target.deformation.apply(x)) - ray.at(t)).length();
     TraceResult { outcome: Outcome::Hit, t, normal: world_normal(g, &j), rest: x, segment, stats, ..Default::default() }
 }
 

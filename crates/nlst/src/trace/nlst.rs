@@ -5,8 +5,8 @@
 use glam::{DMat3, DVec3};
 
 use super::{
-    Closest, Integrator, MAX_CORRECTION_RATIO, Outcome, Ray, Sample, TraceResult, TraceSettings, TraceStats,
-    TraceTarget, hit, hit_epsilon, segment_start,
+    Closest, HitJacobian, Integrator, MAX_CORRECTION_RATIO, Outcome, Ray, Sample, TraceResult, TraceSettings,
+    TraceStats, TraceTarget, hit, hit_epsilon, segment_start,
 };
 use crate::deform::{Deformation, is_folded};
 use crate::math::{sigma_max_bound, solve};
@@ -265,7 +265,7 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
             let Some(k1) = slope(&j, ray.dir, settings.fold_det) else {
                 return TraceResult::ended(Outcome::FoldOver, tr.stats);
             };
-            // A bound of σ_max within a few percent (the GPU's too: the
+            // A bound of σ_max within 10% (the GPU's too: the
             // closed form's trigonometry costs it more than the rest of a step).
             let sigma_max = sigma_max_bound(&j);
             closest.note(r * sigma_max, t, ray);
@@ -278,7 +278,7 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
                     Sample { t, rest: x, distance: r },
                     index as u32,
                     true,
-                    p.map(|p| (p, j)),
+                    HitJacobian::OfStep(j),
                     tr.stats,
                 );
             }

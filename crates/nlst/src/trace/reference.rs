@@ -14,7 +14,8 @@
 use glam::DVec3;
 
 use super::{
-    MAX_REFERENCE_SAMPLES, Outcome, Ray, Sample, TraceResult, TraceSettings, TraceStats, TraceTarget, follow, hit,
+    HitJacobian, MAX_REFERENCE_SAMPLES, Outcome, Ray, Sample, TraceResult, TraceSettings, TraceStats, TraceTarget,
+    follow, hit,
 };
 use crate::deform::{Deformation, InverseError, InverseSettings, invert_along};
 use crate::math::solve;
@@ -187,5 +188,5 @@ fn bisect(
     // Linear interpolation of the final bracket: exact to far below a pixel.
     let w = a.distance / (a.distance - b.distance);
     let at = Sample { t: a.t + (b.t - a.t) * w, rest: a.rest.lerp(b.rest, w), distance: 0.0 };
-    hit(target, ray, at, segment, false, None, stats)
+    hit(target, ray, at, segment, false, HitJacobian::Evaluate, stats)
 }
