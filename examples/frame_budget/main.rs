@@ -7,7 +7,15 @@
 //! cargo run --release --example frame_budget -- --out out/frame_budget --quick  # at 128², under a minute on lavapipe
 //! cargo run --release --example frame_budget -- --out out/frame_budget --gpu-only  # the trace rows alone
 //! cargo run --release --example frame_budget -- --out out/frame_budget --cpu-only  # the CPU rows alone
+//! cargo run --release --example frame_budget -- --out out/frame_budget --gpu-only --size 1024  # on a GPU
 //! ```
+//!
+//! `--repeats N` sets the least rounds per trace row, `--size N` the trace
+//! rows' image (256², 128² with `--quick`). On a GPU each submission is timed
+//! by timestamp queries around its work, on lavapipe by the wall clock
+//! (`NLST_GPU_TIMING=wall` or `timestamps` chooses); the first line of the
+//! GPU rows says which. `scripts/device_frame_budget.sh` runs the GPU rows
+//! on a machine lent by the `device` tool.
 //!
 //! Prints a table and writes `DIR/frame_budget.csv`
 //! (`case,objects,cpu_ms,gpu_ms,baseline,baseline_ms,ratio,device`):
@@ -312,11 +320,11 @@ const MAX_ROUNDS: usize = 101;
 
 /// GPU time of the tracer on a scene against the minimal shader's.
 fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
+    // The scenes of the checkout it runs in, else of the one it was built
+    // from (a binary carried to another machine, scripts/device_frame_budget.sh).
+    let root = if std::path::Path::new("crates/nlst/scenes").is_dir() { "." } else { env!("CARGO_MANIFEST_DIR") };
     let scene = |name: &str| {
-        Scene::load(format!("{}/crates/nlst/scenes/{name}.ron", env!("CARGO_MANIFEST_DIR")))
-            .expect("scene")
-            .prepare()
-            .expect("prepared")
+        Scene::load(format!("{root}/crates/nlst/scenes/{name}.ron")).expect("scene").prepare().expect("prepared")
     };
     let minimal = format!("{}{}", nlst::gpu::wgsl_definitions_all(), include_str!("minimal.wgsl"));
     let mut rows = Vec::new();
@@ -553,15 +561,21 @@ fn main() {
         rows.extend(cpu_rows(frames));
     }
     let (size, repeats) = if quick { (128, 1) } else { (256, 3) };
+    // `--size N`: the trace rows' image, N×N pixels (on a GPU, whose dispatch
+    // at 256² takes microseconds, a larger one measures the trace, not the
+    // fixed costs of a pass).
+    let size = args::number(&args, "--size", size) as u32;
     // `--repeats N`: at least N rounds of timed dispatches per trace row
     // (more until the row's rounds have taken ROW_SECONDS), and N for each
     // interpreter and stage time.
     let repeats = args::number(&args, "--repeats", repeats);
     if !cpu_only {
-        println!(
-            "GPU: one trace dispatch at {size}x{size}, medians of at least {repeats} rounds ({ROW_SECONDS} s a row), against the minimal shader ..."
-        );
         let gpu = gpu::Gpu::new();
+        println!(
+            "GPU ({}, timed by {}): one trace dispatch at {size}x{size}, medians of at least {repeats} rounds ({ROW_SECONDS} s a row), against the minimal shader ...",
+            gpu.adapter,
+            gpu.timing()
+        );
         rows.extend(trace_rows(&gpu, size, repeats));
     }
 

@@ -6,18 +6,28 @@ use futures_lite::future::block_on;
 /// A device and queue on the first Vulkan adapter, and the adapter's name; a
 /// panic that says what to install where there is none.
 pub fn vulkan_device(label: &str) -> (wgpu::Device, wgpu::Queue, String) {
+    let (device, queue, info) = vulkan_device_info(label);
+    (device, queue, info.name)
+}
+
+/// As [`vulkan_device`], with the adapter's whole description. The device
+/// has timestamp queries between passes where the adapter offers them (the
+/// benchmarks' timing on a GPU, [`crate::gpu::Gpu`]).
+pub fn vulkan_device_info(label: &str) -> (wgpu::Device, wgpu::Queue, wgpu::AdapterInfo) {
     let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
     desc.backends = wgpu::Backends::VULKAN;
     let instance = wgpu::Instance::new(desc);
     let adapter = block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
         .expect("no Vulkan adapter: install Debian's mesa-vulkan-drivers (lavapipe)");
+    let timestamps = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
     let (device, queue) = block_on(adapter.request_device(&wgpu::DeviceDescriptor {
         label: Some(label),
+        required_features: adapter.features() & timestamps,
         required_limits: adapter.limits(),
         ..Default::default()
     }))
     .expect("device");
-    (device, queue, adapter.get_info().name)
+    (device, queue, adapter.get_info())
 }
 
 /// A storage buffer binding.

@@ -12,7 +12,7 @@ use wgpu::util::DeviceExt;
 pub mod device;
 #[path = "hull_raster.rs"]
 pub mod hull_raster;
-use device::{compute_entry, storage, uniform, vulkan_device};
+use device::{compute_entry, storage, uniform, vulkan_device_info};
 use hull_raster::HullRaster;
 
 pub struct Gpu {
@@ -39,6 +39,50 @@ pub struct Gpu {
     /// rectangle from its deformed bounds, as the plugin does (`rects.wgsl`,
     /// mirrored by [`screen_rect`]); false: over the whole image.
     pub in_screen_rect: bool,
+    /// How timed work is timed.
+    timing: Timing,
+}
+
+/// How the benchmarks time a submission: on a GPU by timestamp queries
+/// written before and after its work; on a CPU device (lavapipe), whose
+/// timestamps do not bracket compute work, by the wall-clock time of the
+/// submission and the wait for it. `NLST_GPU_TIMING=wall` or `timestamps`
+/// chooses (timestamps only where the device has them).
+enum Timing {
+    Wall,
+    Timestamps { queries: wgpu::QuerySet, resolved: wgpu::Buffer, read: wgpu::Buffer, period_ns: f64 },
+}
+
+impl Timing {
+    fn new(device: &wgpu::Device, queue: &wgpu::Queue, info: &wgpu::AdapterInfo) -> Timing {
+        let needed = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
+        let wanted = match std::env::var("NLST_GPU_TIMING").as_deref() {
+            Ok("wall") => false,
+            Ok("timestamps") => true,
+            _ => info.device_type != wgpu::DeviceType::Cpu,
+        };
+        if !wanted || !device.features().contains(needed) {
+            return Timing::Wall;
+        }
+        let buffer = |label, usage| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: 16,
+                usage,
+                mapped_at_creation: false,
+            })
+        };
+        Timing::Timestamps {
+            queries: device.create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some("timing"),
+                ty: wgpu::QueryType::Timestamp,
+                count: 2,
+            }),
+            resolved: buffer("timing resolved", wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC),
+            read: buffer("timing read", wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST),
+            period_ns: queue.get_timestamp_period() as f64,
+        }
+    }
 }
 
 /// The trace pass's stages: the hull's raster passes and the lists they fill.
@@ -95,7 +139,9 @@ impl Gpu {
 
     /// As [`Self::new`] with another tracing shader (experiments).
     pub fn with_trace_shader(trace_source: String) -> Gpu {
-        let (device, queue, name) = vulkan_device("nlst parity");
+        let (device, queue, info) = vulkan_device_info("nlst parity");
+        let timing = Timing::new(&device, &queue, &info);
+        let name = info.name;
         let (entry, uniform) = (compute_entry, uniform());
         let layout = |entries: &[wgpu::BindGroupLayoutEntry]| {
             device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: None, entries })
@@ -152,6 +198,47 @@ impl Gpu {
             raster,
             raster_starts: true,
             in_screen_rect: false,
+            timing,
+        }
+    }
+
+    /// How this device's work is timed: "timestamp queries" or "wall clock".
+    pub fn timing(&self) -> &'static str {
+        match self.timing {
+            Timing::Wall => "wall clock (submit and wait)",
+            Timing::Timestamps { .. } => "timestamp queries",
+        }
+    }
+
+    /// Encodes `work`, submits it alone and waits for it: its time in ms
+    /// ([`Timing`]).
+    fn timed(&self, work: impl FnOnce(&mut wgpu::CommandEncoder)) -> f64 {
+        let mut encoder = self.device.create_command_encoder(&Default::default());
+        match &self.timing {
+            Timing::Wall => {
+                work(&mut encoder);
+                let start = std::time::Instant::now();
+                self.queue.submit([encoder.finish()]);
+                self.device.poll(wgpu::PollType::wait_indefinitely()).expect("poll");
+                start.elapsed().as_secs_f64() * 1e3
+            }
+            Timing::Timestamps { queries, resolved, read, period_ns } => {
+                encoder.write_timestamp(queries, 0);
+                work(&mut encoder);
+                encoder.write_timestamp(queries, 1);
+                encoder.resolve_query_set(queries, 0..2, resolved, 0);
+                encoder.copy_buffer_to_buffer(resolved, 0, read, 0, 16);
+                self.queue.submit([encoder.finish()]);
+                read.map_async(wgpu::MapMode::Read, .., |r| r.expect("map"));
+                self.device.poll(wgpu::PollType::wait_indefinitely()).expect("poll");
+                let ticks: Vec<u64> = read
+                    .get_mapped_range(..)
+                    .chunks_exact(8)
+                    .map(|c| u64::from_le_bytes(c.try_into().expect("8 bytes")))
+                    .collect();
+                read.unmap();
+                ticks[1].saturating_sub(ticks[0]) as f64 * period_ns * 1e-6
+            }
         }
     }
 
@@ -205,9 +292,9 @@ impl Gpu {
     }
 
     /// GPU time of the trace dispatch alone, in ms: the median of `repeats`
-    /// submissions, each waited for (lavapipe's timestamps do not bracket
-    /// compute work, so every shader is timed this way). The hull update runs
-    /// once before.
+    /// submissions, each alone and waited for ([`Self::timing`]: timestamp
+    /// queries on a GPU, the wall clock on lavapipe, whose timestamps do not
+    /// bracket compute work). The hull update runs once before.
     pub fn time_trace(&self, object: &GpuObject, params: &GpuTraceParams, repeats: usize) -> f64 {
         self.run(object, params, repeats, STAGE_ALL).1
     }
@@ -388,16 +475,7 @@ impl Gpu {
         };
         let (h, i, r) = (words_of(&hit_read), words_of(&info_read), words_of(&rest_read));
         let hull = words_of(&hull_read).chunks_exact(4).map(|c| [0, 1, 2, 3].map(|k| f32::from_bits(c[k]))).collect();
-        let times: Vec<f64> = (0..repeats)
-            .map(|_| {
-                let mut encoder = self.device.create_command_encoder(&Default::default());
-                trace_pass(&mut encoder, stages);
-                let start = std::time::Instant::now();
-                self.queue.submit([encoder.finish()]);
-                self.device.poll(wgpu::PollType::wait_indefinitely()).expect("poll");
-                start.elapsed().as_secs_f64() * 1e3
-            })
-            .collect();
+        let times: Vec<f64> = (0..repeats).map(|_| self.timed(|encoder| trace_pass(encoder, stages))).collect();
         let pixels = (0..n as usize)
             .map(|k| GpuPixel {
                 t: f32::from_bits(h[4 * k]),
@@ -453,17 +531,12 @@ impl Gpu {
         // The first submission compiles (lavapipe compiles lazily): not timed.
         let times: Vec<f64> = (0..=repeats)
             .map(|_| {
-                let mut encoder = self.device.create_command_encoder(&Default::default());
-                {
+                self.timed(|encoder| {
                     let mut pass = encoder.begin_compute_pass(&Default::default());
                     pass.set_pipeline(&pipeline);
                     pass.set_bind_group(0, &group, &[]);
                     pass.dispatch_workgroups(params.size[0].div_ceil(8), params.size[1].div_ceil(8), 1);
-                }
-                let start = std::time::Instant::now();
-                self.queue.submit([encoder.finish()]);
-                self.device.poll(wgpu::PollType::wait_indefinitely()).expect("poll");
-                start.elapsed().as_secs_f64() * 1e3
+                })
             })
             .collect();
         bevy_nlst::nlst::bench::median(times[1..].to_vec())
