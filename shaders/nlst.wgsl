@@ -5,6 +5,7 @@
 const AT_STEP: u32 = 0u;   // a sphere step's start x (its slope k1, the hit test)
 const AT_STAGE: u32 = 1u;  // a substep's Euler end point (its Newton step back)
 const AT_START: u32 = 2u;  // the segment's start point (trace.wgsl `segment_start`)
+const AT_BEGIN: u32 = 3u;  // nothing evaluated yet: D at the start's guess next
 
 // nlst.rs `trace`, written as one loop around one evaluation of D (and one of
 // the SDF), so the deformer stack is inlined once, not at every use: the
@@ -51,12 +52,16 @@ fn trace_nlst(decided: bool) -> Result {
         }
         var newton = newton_begin(start.x);
         var at = AT_STEP;
+        // D and J at the start, from Newton's last evaluation: the first
+        // sphere step evaluates no more (mod.rs `segment_start`).
+        var d = start.d;
 #else
         // The start point first, in the loop: Newton on D(x̂) = the entry,
         // goal after goal.
         var newton = newton_begin(start_guess(seg));
-        var at = AT_START;
+        var at = AT_BEGIN;
         var goal = 1u;
+        var d = Deformed(newton.x, IDENTITY3);
 #endif
         var x = newton.x;
         var t = select(seg.t_enter, 0.0, seg.starts_inside);
@@ -85,21 +90,21 @@ fn trace_nlst(decided: bool) -> Result {
         // flagged, not drawn where it stopped (docs/design.md, "Where
         // lavapipe spends its time"). Other devices have no such limit.
         var left = false;
+        // Where `d` was evaluated. Each iteration evaluates D once, at its
+        // end (`continuing`), where the next one needs it: the first uses
+        // the start's, so the stack has one call site here and the start's
+        // last evaluation is not repeated.
+        var q = x;
         loop {
-            var q = x;
-#ifndef NLST_START_BEFORE_LOOP
-            if (at == AT_START) {
-                q = newton.trial;
-            }
-#endif
-            if (at == AT_STAGE) {
-                q = x + k1.dir * h;
-            }
             if (at == AT_STEP && stats.steps >= params.max_steps) {
                 return ended(OUTCOME_BUDGET_EXHAUSTED);
             }
-            let d = deform(q);
-            stats.jac_evals += 1u;
+#ifndef NLST_START_BEFORE_LOOP
+            if (at == AT_BEGIN) {
+                at = AT_START;
+                continue;
+            }
+#endif
             // J's factors, for the slope and the Newton step back: one
             // evaluation, one factoring.
             let cj = cramer3(d.j);
@@ -121,11 +126,14 @@ fn trace_nlst(decided: bool) -> Result {
                     newton = newton_begin(newton.x);
                     continue;
                 }
-                // The first sphere step evaluates D at x anew, as the CPU does.
+                // The first sphere step takes D and J from Newton's last
+                // evaluation, which was at x.
                 x = newton.x;
                 x_ball = x;
                 at = AT_STEP;
-                continue;
+                if (stats.steps >= params.max_steps) {
+                    return ended(OUTCOME_BUDGET_EXHAUSTED);
+                }
             }
 #endif
             if (at == AT_STAGE) {
@@ -228,6 +236,22 @@ fn trace_nlst(decided: bool) -> Result {
             x_ball = x;
             h = r;
             at = AT_STAGE;
+            continuing {
+                q = x;
+#ifndef NLST_START_BEFORE_LOOP
+                if (at == AT_START) {
+                    q = newton.trial;
+                }
+#endif
+                if (at == AT_STAGE) {
+                    q = x + k1.dir * h;
+                }
+                // A sphere step past the budget ends the trace unevaluated.
+                if (!(at == AT_STEP && stats.steps >= params.max_steps)) {
+                    d = deform(q);
+                    stats.jac_evals += 1u;
+                }
+            }
         }
         if (!found && !left) {
             return ended(OUTCOME_BUDGET_EXHAUSTED);

@@ -251,29 +251,35 @@ fn newton_update(n: ptr<function, Newton>, d: Deformed, cj: Cramer3, goal: vec3<
     return NEWTON_EVALUATE;
 }
 
+// `d`: D and J at `x`, Newton's last evaluation (inverse.rs
+// `invert_with_jacobian`).
 struct Start {
     x: vec3<f32>,
     outcome: u32,
+    d: Deformed,
 }
 
 // The whole of `invert` as one loop around one evaluation of D.
 fn invert(goal: vec3<f32>, guess: vec3<f32>, tolerance: f32, iterations: u32) -> Start {
     var n = newton_begin(guess);
+    var d = Deformed(guess, IDENTITY3);
     loop {
-        let d = deform(n.trial);
+        d = deform(n.trial);
         stats.jac_evals += 1u;
         let state = newton_update(&n, d, cramer3(d.j), goal, tolerance, iterations);
         if (state == NEWTON_FOLD) {
-            return Start(n.x, OUTCOME_FOLD_OVER);
+            return Start(n.x, OUTCOME_FOLD_OVER, d);
         }
         if (state == NEWTON_CONVERGED) {
             break;
         }
     }
     if (!(n.residual < 3.0e38)) {
-        return Start(n.x, OUTCOME_FAILED);
+        return Start(n.x, OUTCOME_FAILED, d);
     }
-    return Start(n.x, OUTCOME_MISS);
+    // Converged: the last evaluation was at n.x (`newton_update` accepts
+    // the trial it was given before it stops).
+    return Start(n.x, OUTCOME_MISS, d);
 }
 
 // mod.rs `segment_start`: Newton from the hull's rest point at the entry, or,
@@ -304,15 +310,14 @@ fn start_iterations(seg: Segment) -> u32 {
 }
 
 fn segment_start(seg: Segment) -> Start {
-    var x = start_guess(seg);
+    var s = Start(start_guess(seg), OUTCOME_MISS, Deformed(start_guess(seg), IDENTITY3));
     for (var i = 1u; i <= start_goals(seg); i++) {
-        let s = invert(start_goal(seg, i), x, start_tolerance(seg), start_iterations(seg));
+        s = invert(start_goal(seg, i), s.x, start_tolerance(seg), start_iterations(seg));
         if (s.outcome != OUTCOME_MISS) {
             return s;
         }
-        x = s.x;
     }
-    return Start(x, OUTCOME_MISS);
+    return s;
 }
 
 // camera.rs `ray` for this invocation's pixel, moved into object space

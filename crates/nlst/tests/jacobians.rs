@@ -278,6 +278,29 @@ fn newton_inverts_a_stack_and_reports_fold_over() {
     let mut evals = 0;
     let y = invert(&stack, target, DVec3::ZERO, &InverseSettings::default(), &mut evals).unwrap();
     assert!((stack.apply(y) - target).length() < 1e-9 && evals > 0);
+    // The Jacobian Newton hands on (NLST's first sphere step takes it) is
+    // the one at the answer, with no evaluation more than `invert` makes.
+    let mut with_j = 0;
+    let (z, j) = invert_with_jacobian(&stack, target, DVec3::ZERO, &InverseSettings::default(), &mut with_j);
+    assert_eq!((z.unwrap(), with_j), (y, evals));
+    assert_eq!(j, Some(stack.jacobian(y)));
+    // Also where it stops short (one iteration from far off), at its last
+    // iterate, and along a continuation.
+    let one = InverseSettings { max_iterations: 1, ..Default::default() };
+    let (r, j) = invert_with_jacobian(&stack, target, DVec3::new(2.0, -1.0, 0.5), &one, &mut with_j);
+    let Err(InverseError::NotConverged { last, .. }) = r else { panic!("one step from far off converged: {r:?}") };
+    assert_eq!(j, Some(stack.jacobian(last)));
+    let (end, j) = invert_along_with_jacobian(
+        &stack,
+        stack.apply(DVec3::ZERO),
+        DVec3::ZERO,
+        target,
+        8,
+        &InverseSettings::default(),
+        &mut with_j,
+    )
+    .unwrap();
+    assert!((stack.apply(end) - target).length() < 1e-9 && j == stack.jacobian(end));
     // Past the centre of curvature the bend folds: Newton says so instead of looping.
     let folding = BendWarp { origin: DVec3::ZERO, axis: DVec3::Y, toward: DVec3::X, curvature: 2.0, region: None };
     let mut evals = 0;

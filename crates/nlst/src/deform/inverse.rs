@@ -1,6 +1,6 @@
 //! Newton inversion of a forward map: `x̂` with `D(x̂) = x`, never forming `D⁻¹`.
 
-use glam::DVec3;
+use glam::{DMat3, DVec3};
 use thiserror::Error;
 
 use super::{Deformation, is_folded};
@@ -51,8 +51,22 @@ pub fn invert(
     settings: &InverseSettings,
     jac_evals: &mut u32,
 ) -> Result<DVec3, InverseError> {
+    invert_with_jacobian(d, target, guess, settings, jac_evals).0
+}
+
+/// As [`invert`], also giving `J` at the point it returns, or at the `last`
+/// iterate of [`InverseError::NotConverged`]: Newton evaluated it there, so a
+/// caller that needs it there (NLST's first sphere step) does not evaluate
+/// `D` again. `None` where it failed otherwise.
+pub fn invert_with_jacobian(
+    d: &impl Deformation,
+    target: DVec3,
+    guess: DVec3,
+    settings: &InverseSettings,
+    jac_evals: &mut u32,
+) -> (Result<DVec3, InverseError>, Option<DMat3>) {
     if !target.is_finite() || !guess.is_finite() {
-        return Err(InverseError::NonFinite);
+        return (Err(InverseError::NonFinite), None);
     }
     let mut x = guess;
     let (mut p, mut j) = d.apply_with_jacobian(x);
@@ -60,15 +74,15 @@ pub fn invert(
     let mut residual = (p - target).length();
     for _ in 0..settings.max_iterations {
         if !residual.is_finite() {
-            return Err(InverseError::NonFinite);
+            return (Err(InverseError::NonFinite), None);
         }
         if residual <= settings.tolerance {
-            return Ok(x);
+            return (Ok(x), Some(j));
         }
         if is_folded(&j, settings.fold_det) {
-            return Err(InverseError::Folded);
+            return (Err(InverseError::Folded), None);
         }
-        let Some(dx) = solve(&j, p - target) else { return Err(InverseError::Folded) };
+        let Some(dx) = solve(&j, p - target) else { return (Err(InverseError::Folded), None) };
         // Backtrack until the residual falls: plain Newton can diverge far from the root.
         let mut lambda = 1.0;
         loop {
@@ -83,7 +97,11 @@ pub fn invert(
             lambda *= 0.5;
         }
     }
-    if residual <= settings.tolerance { Ok(x) } else { Err(InverseError::NotConverged { residual, last: x }) }
+    if residual <= settings.tolerance {
+        (Ok(x), Some(j))
+    } else {
+        (Err(InverseError::NotConverged { residual, last: x }), Some(j))
+    }
 }
 
 /// Solves `D(x̂) = to` by continuation from a known pair `D(from_rest) = from`:
@@ -98,11 +116,27 @@ pub fn invert_along(
     settings: &InverseSettings,
     jac_evals: &mut u32,
 ) -> Result<DVec3, InverseError> {
+    invert_along_with_jacobian(d, from, from_rest, to, steps, settings, jac_evals).map(|(x, _)| x)
+}
+
+/// As [`invert_along`], also giving `J` at the answer (the last Newton
+/// solve's, [`invert_with_jacobian`]).
+pub fn invert_along_with_jacobian(
+    d: &impl Deformation,
+    from: DVec3,
+    from_rest: DVec3,
+    to: DVec3,
+    steps: u32,
+    settings: &InverseSettings,
+    jac_evals: &mut u32,
+) -> Result<(DVec3, DMat3), InverseError> {
     let steps = steps.max(1);
-    let mut x = from_rest;
+    let (mut x, mut j) = (from_rest, DMat3::IDENTITY);
     for i in 1..=steps {
         let target = from.lerp(to, i as f64 / steps as f64);
-        x = invert(d, target, x, settings, jac_evals)?;
+        let (solved, at) = invert_with_jacobian(d, target, x, settings, jac_evals);
+        x = solved?;
+        j = at.unwrap_or(j);
     }
-    Ok(x)
+    Ok((x, j))
 }

@@ -15,7 +15,9 @@ mod weight_volume;
 
 pub use error::DeformError;
 pub use ffd::{FfdLattice, MAX_FFD_RESOLUTION};
-pub use inverse::{InverseError, InverseSettings, invert, invert_along};
+pub use inverse::{
+    InverseError, InverseSettings, invert, invert_along, invert_along_with_jacobian, invert_with_jacobian,
+};
 pub use kelvinlet::{KELVINLET_RADIUS_RANGE, Kelvinlet, KelvinletBrush, KelvinletFalloff, MAX_KELVINLET_STEPS};
 pub use lbs::{
     FALLBACK_INFLUENCE, FALLBACK_POWER, LinearBlendSkin, MAX_SKIN_JOINTS, SkinJoint, SkinWeights, rotation_about,

@@ -14,7 +14,7 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings, l
     let size = target.sdf.size();
     for (index, seg) in target.hull.segments(ray.origin, ray.dir).iter().enumerate() {
         stats.segments += 1;
-        let (mut x, mut t) = match segment_start(target, ray, seg, settings, &mut stats) {
+        let (mut x, mut t, _) = match segment_start(target, ray, seg, settings, &mut stats) {
             Ok(s) => s,
             Err(outcome) => return TraceResult::ended(outcome, stats),
         };

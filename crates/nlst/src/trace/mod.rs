@@ -16,7 +16,9 @@ mod sphere;
 use glam::{DAffine3, DMat3, DVec3};
 use serde::{Deserialize, Serialize};
 
-use crate::deform::{DeformStack, Deformation, InverseError, InverseSettings, invert, invert_along};
+use crate::deform::{
+    DeformStack, Deformation, InverseError, InverseSettings, invert, invert_along_with_jacobian, invert_with_jacobian,
+};
 use crate::hull::{DeformedHull, Segment};
 use crate::math::solve;
 use crate::sdf::SdfProgram;
@@ -513,30 +515,41 @@ fn hit(
 
 /// Rest-space start of a hull segment: the interpolated entry refined by up to
 /// three Newton steps on `D(x̂) = o + t₀ω`, or, for a ray starting inside the
-/// hull, `D⁻¹(o)` by continuation from the segment's exit.
+/// hull, `D⁻¹(o)` by continuation from the segment's exit. Also `J` at the
+/// start, where Newton's last evaluation of `D` was there (NLST's first
+/// sphere step takes it, evaluating no more: docs/method.md, section 5).
 fn segment_start(
     target: &TraceTarget,
     ray: &Ray,
     seg: &Segment,
     settings: &TraceSettings,
     stats: &mut TraceStats,
-) -> Result<(DVec3, f64), Outcome> {
+) -> Result<(DVec3, f64, Option<DMat3>), Outcome> {
     let d = target.deformation;
     let size = target.sdf.size();
     if seg.starts_inside {
         let inv = InverseSettings { tolerance: 1e-9 * size.max(1.0), max_iterations: 32, fold_det: settings.fold_det };
-        return invert_along(d, ray.at(seg.t_exit), seg.rest_exit, ray.origin, 16, &inv, &mut stats.jac_evals)
-            .map(|x| (x, 0.0))
-            .map_err(inverse_outcome);
+        return invert_along_with_jacobian(
+            d,
+            ray.at(seg.t_exit),
+            seg.rest_exit,
+            ray.origin,
+            16,
+            &inv,
+            &mut stats.jac_evals,
+        )
+        .map(|(x, j)| (x, 0.0, Some(j)))
+        .map_err(inverse_outcome);
     }
     // A few Newton steps suffice: the hull point is already close, and the
     // margin keeps a slightly-off start outside the surface.
     let refine = InverseSettings { tolerance: 1e-12 * size.max(1.0), max_iterations: 3, fold_det: settings.fold_det };
-    let x = match invert(d, ray.at(seg.t_enter), seg.rest_guess, &refine, &mut stats.jac_evals) {
+    let (solved, j) = invert_with_jacobian(d, ray.at(seg.t_enter), seg.rest_guess, &refine, &mut stats.jac_evals);
+    let x = match solved {
         Ok(x) | Err(InverseError::NotConverged { last: x, .. }) => x,
         Err(e) => return Err(inverse_outcome(e)),
     };
-    Ok((x, seg.t_enter))
+    Ok((x, seg.t_enter, j))
 }
 
 /// A failed inversion as a pixel outcome: fold-overs are flagged as such.

@@ -237,13 +237,14 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
     let size = target.sdf.size();
     for (index, seg) in target.hull.segments(ray.origin, ray.dir).iter().enumerate() {
         tr.stats.segments += 1;
-        let (mut x, mut t) = match segment_start(target, ray, seg, settings, &mut tr.stats) {
+        let (mut x, mut t, start_j) = match segment_start(target, ray, seg, settings, &mut tr.stats) {
             Ok(s) => s,
             Err(outcome) => return TraceResult::ended(outcome, tr.stats),
         };
         tr.h = None;
-        // J at x, where the last sphere step's integration left it.
-        let mut known_j: Option<DMat3> = None;
+        // J at x: the start's, then where the last sphere step's integration
+        // left it.
+        let mut known_j: Option<DMat3> = start_j;
         loop {
             if tr.stats.steps >= settings.max_steps {
                 return TraceResult::ended(Outcome::BudgetExhausted, tr.stats);
