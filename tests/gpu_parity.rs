@@ -134,6 +134,25 @@ fn assert_prepared_parity(
     assert!(p.fringe_differs_pct <= 1.0, "{name}: fringes differ on {:.2}% of both-miss pixels", p.fringe_differs_pct);
     assert!(p.fringe_within_pct >= 99.0, "{name}: closest approaches agree on {:.2}%", p.fringe_within_pct);
     assert!(pixels.iter().map(GpuPixel::evals).max() > Some(0));
+    // The same work as the CPU's: the same sphere steps, and evaluations of
+    // D as many as the method's mirror makes them (one more per hit, as
+    // where the GPU evaluated D for a hit's normal and the CPU did not, is
+    // far over the bounds below).
+    let gpu_jac = pixels.iter().map(|p| p.jac_evals as f64).sum::<f64>() / pixels.len() as f64;
+    let cpu_jac = cpu.summary().jac_evals_per_px;
+    println!("{name}: evaluations of D and J per pixel: GPU {gpu_jac:.3}, CPU {cpu_jac:.3}");
+    let gpu_steps = pixels.iter().map(|p| p.steps as f64).sum::<f64>() / pixels.len() as f64;
+    let cpu_steps = cpu.pixels.iter().map(|p| p.stats.steps as f64).sum::<f64>() / pixels.len() as f64;
+    println!("{name}: sphere steps per pixel: GPU {gpu_steps:.3}, CPU {cpu_steps:.3}");
+    assert!((gpu_steps - cpu_steps).abs() <= 0.01 * cpu_steps, "{name}: sphere steps {gpu_steps} against {cpu_steps}");
+    // Fewer evaluations only by the start's Newton steps, which stop at
+    // f32's tolerance (1e-7 of the size, the CPU's 1e-12: up to 10% fewer on
+    // these scenes), and more only by a few substeps halved in f32 where the
+    // CPU's f64 kept them (abrupt_bend's jump in J: 2.7% more).
+    assert!(
+        gpu_jac <= 1.05 * cpu_jac && gpu_jac >= 0.85 * cpu_jac,
+        "{name}: the GPU's {gpu_jac} evaluations of D per pixel against the CPU's {cpu_jac}"
+    );
     for px in &pixels {
         assert!(px.t.is_finite() && px.normal.iter().all(|v| v.is_finite()), "{name}: non-finite GPU output {px:?}");
         assert!(px.steps <= scene.scene.trace.max_steps);
