@@ -301,8 +301,13 @@ fn start_guess(seg: Segment) -> vec3<f32> {
     return select(seg.rest_guess, seg.rest_exit, seg.starts_inside);
 }
 
+// mod.rs `segment_start`: at the entry, a hundredth of the hit threshold
+// there (no finer than f32 resolves); from inside, 1e-6 of the size.
 fn start_tolerance(seg: Segment) -> f32 {
-    return select(1e-7, 1e-6, seg.starts_inside) * max(params.object_size, 1.0);
+    if (seg.starts_inside) {
+        return 1e-6 * max(params.object_size, 1.0);
+    }
+    return max(START_TOLERANCE_OF_HIT * hit_epsilon(seg.t_enter), 1e-7 * max(params.object_size, 1.0));
 }
 
 fn start_iterations(seg: Segment) -> u32 {

@@ -822,6 +822,7 @@ pub fn wgsl_definitions_all() -> String {
     s.push_str(&format!("const LAYER_UNIFORM_VEC4S: u32 = {}u;\n", LAYER_UNIFORM_FLOATS / 4));
     s.push_str(&layer_layout::wgsl());
     s.push_str(&format!("const MAX_CORRECTION_RATIO: f32 = {:?};\n", crate::trace::MAX_CORRECTION_RATIO as f32));
+    s.push_str(&format!("const START_TOLERANCE_OF_HIT: f32 = {:?};\n", crate::trace::START_TOLERANCE_OF_HIT as f32));
     s.push_str(&format!("const SIGMA_BOUND_NEWTON_STEPS: u32 = {}u;\n", crate::math::SIGMA_BOUND_NEWTON_STEPS));
     s.push_str(&format!("const SKIN_FALLBACK_INFLUENCE: f32 = {:?};\n", crate::deform::FALLBACK_INFLUENCE as f32));
     s.push_str(&format!("const SKIN_FALLBACK_POWER: f32 = {:?};\n", crate::deform::FALLBACK_POWER as f32));

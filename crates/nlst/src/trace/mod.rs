@@ -443,6 +443,10 @@ fn world_normal(g: DVec3, j: &DMat3) -> DVec3 {
 /// The longest hit refinement, in multiples of the distance left.
 const MAX_REFINE: f64 = 16.0;
 
+/// The start's Newton tolerance at a segment's entry, in hit thresholds
+/// there (`segment_start`; the GPU's too).
+pub const START_TOLERANCE_OF_HIT: f64 = 0.01;
+
 /// A point of the traced ray: ray parameter, rest-space pre-image, SDF there.
 #[derive(Clone, Copy, Debug)]
 struct Sample {
@@ -542,8 +546,12 @@ fn segment_start(
         .map_err(inverse_outcome);
     }
     // A few Newton steps suffice: the hull point is already close, and the
-    // margin keeps a slightly-off start outside the surface.
-    let refine = InverseSettings { tolerance: 1e-12 * size.max(1.0), max_iterations: 3, fold_det: settings.fold_det };
+    // margin keeps a slightly-off start outside the surface. Within a
+    // hundredth of the hit threshold the start is as good as exact: the
+    // tracer resolves nothing finer, and each substep's Newton step keeps
+    // the curve on the ray.
+    let tolerance = (START_TOLERANCE_OF_HIT * hit_epsilon(ray, seg.t_enter, settings, size)).max(1e-12 * size.max(1.0));
+    let refine = InverseSettings { tolerance, max_iterations: 3, fold_det: settings.fold_det };
     let (solved, j) = invert_with_jacobian(d, ray.at(seg.t_enter), seg.rest_guess, &refine, &mut stats.jac_evals);
     let x = match solved {
         Ok(x) | Err(InverseError::NotConverged { last: x, .. }) => x,
