@@ -75,8 +75,12 @@ fn trace_nlst(decided: bool) -> Result {
         // centre of the sphere step's surface-free ball.
         var h_min = 0.0;
         var x_ball = x;
-        // The hit: the J and the distance of the sphere step that found it.
-        var hit_j = IDENTITY3;
+        // The hit: the distance of the sphere step that found it (its J is
+        // d's: the loop ends before the next evaluation). Whatever the loop
+        // assigns, lavapipe carries from iteration to iteration for each of
+        // the 8 invocations it runs in lock step, so it keeps no copy of J
+        // and no Euler end point (docs/design.md, "Where lavapipe spends its
+        // time").
         var hit_r = 0.0;
         // The loop ends at a hit or past the segment's exit. A hit's
         // gradient (four SDF evaluations) and refinement come after it, not
@@ -90,11 +94,10 @@ fn trace_nlst(decided: bool) -> Result {
         // flagged, not drawn where it stopped (docs/design.md, "Where
         // lavapipe spends its time"). Other devices have no such limit.
         var left = false;
-        // Where `d` was evaluated. Each iteration evaluates D once, at its
-        // end (`continuing`), where the next one needs it: the first uses
-        // the start's, so the stack has one call site here and the start's
-        // last evaluation is not repeated.
-        var q = x;
+        // Each iteration evaluates D once, at its end (`continuing`), where
+        // the next one needs it: the first uses the start's, so the stack
+        // has one call site here and the start's last evaluation is not
+        // repeated.
         loop {
             if (at == AT_STEP && stats.steps >= params.max_steps) {
                 return ended(OUTCOME_BUDGET_EXHAUSTED);
@@ -140,8 +143,10 @@ fn trace_nlst(decided: bool) -> Result {
                 if (!k.ok) {
                     return ended(OUTCOME_FOLD_OVER);
                 }
-                // The Newton step from the Euler end q back to the ray
-                // point nearest D(q); t is read off D, not integrated.
+                // The Newton step from the Euler end q (where `continuing`
+                // evaluated D) back to the ray point nearest D(q); t is read
+                // off D, not integrated.
+                let q = x + k1.dir * h;
                 let t_star = dot(d.p - ray_o, ray_d);
                 let back = cramer_solve(cj, d.p - (ray_o + ray_d * t_star));
                 let max_back = MAX_CORRECTION_RATIO * r_step;
@@ -211,7 +216,6 @@ fn trace_nlst(decided: bool) -> Result {
             let eps_world = hit_epsilon(t);
             let eps = eps_world / sig;
             if (r < eps) {
-                hit_j = d.j;
                 hit_r = r;
                 found = true;
                 break;
@@ -237,7 +241,7 @@ fn trace_nlst(decided: bool) -> Result {
             h = r;
             at = AT_STAGE;
             continuing {
-                q = x;
+                var q = x;
 #ifndef NLST_START_BEFORE_LOOP
                 if (at == AT_START) {
                     q = newton.trial;
@@ -266,7 +270,7 @@ fn trace_nlst(decided: bool) -> Result {
                 x = refined.x;
                 t = refined.t;
             }
-            return hit_result(t, x, g, hit_j, si);
+            return hit_result(t, x, g, d.j, si);
         }
     }
     return ended(OUTCOME_MISS);
