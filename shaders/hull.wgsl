@@ -6,10 +6,15 @@
 // and the crossings are found one at a time, nearest first, as the segments
 // are consumed (the CPU sorts all of them; the order and pairing are the same).
 
+// Where the crossing is on its triangle: the barycentrics (u, v) of the
+// triangle's second and third vertex. Its rest point (`crossing_rest`) is
+// read only for the crossings a segment keeps: the walk tests many more
+// triangles than it keeps, and each rest point is nine more scattered reads.
 struct Crossing {
     t: f32,
     front: bool,
-    rest: vec3<f32>,
+    triangle: u32,
+    uv: vec2<f32>,
     ok: bool,
 }
 
@@ -58,7 +63,7 @@ fn box_interval(lo: vec3<f32>, hi: vec3<f32>, o: vec3<f32>, inv: vec3<f32>) -> v
 
 // Möller–Trumbore with a small edge slack, as on the CPU (`intersect`).
 fn triangle_crossing(tri: u32, o: vec3<f32>, d: vec3<f32>) -> Crossing {
-    let none = Crossing(0.0, false, vec3<f32>(0.0), false);
+    let none = Crossing(0.0, false, 0u, vec2<f32>(0.0), false);
     let base = object_layout.hull_triangles + 3u * tri;
     let i0 = words[base];
     let i1 = words[base + 1u];
@@ -94,10 +99,19 @@ fn triangle_crossing(tri: u32, o: vec3<f32>, d: vec3<f32>) -> Crossing {
     if (!(t > 0.0)) {
         return none;
     }
-    let rest = load_vec3(object_layout.hull_rest + 3u * i0) * (1.0 - u - v)
-        + load_vec3(object_layout.hull_rest + 3u * i1) * u + load_vec3(object_layout.hull_rest + 3u * i2) * v;
     // The hull faces outward: its front side is an entry.
-    return Crossing(t, det > 0.0, rest, true);
+    return Crossing(t, det > 0.0, tri, vec2<f32>(u, v), true);
+}
+
+// The rest-space point of crossing `c` (entries.rs `Crossing::rest`, which
+// the CPU computes with every crossing).
+fn crossing_rest(c: Crossing) -> vec3<f32> {
+    let base = object_layout.hull_triangles + 3u * c.triangle;
+    let u = c.uv.x;
+    let v = c.uv.y;
+    return load_vec3(object_layout.hull_rest + 3u * words[base]) * (1.0 - u - v)
+        + load_vec3(object_layout.hull_rest + 3u * words[base + 1u]) * u
+        + load_vec3(object_layout.hull_rest + 3u * words[base + 2u]) * v;
 }
 
 // The two nearest entries and the two nearest exits beyond t_min: one
@@ -115,7 +129,7 @@ struct Known {
 var<private> known: Known;
 
 fn no_crossing() -> Crossing {
-    return Crossing(FAR, false, vec3<f32>(0.0), false);
+    return Crossing(FAR, false, 0u, vec2<f32>(0.0), false);
 }
 
 fn nearest_crossings(o: vec3<f32>, d: vec3<f32>, t_min: f32) -> Known {
@@ -248,18 +262,19 @@ fn next_segment(o: vec3<f32>, d: vec3<f32>) -> Segment {
             if (walk_depth == 0u) {
                 open = true;
                 t_enter = c.t;
-                rest_guess = c.rest;
+                rest_guess = crossing_rest(c);
             }
             walk_depth += 1u;
         } else {
             if (walk_depth == 0u && !walk_emitted && !open) {
                 walk_emitted = true;
-                return Segment(0.0, c.rest, true, c.t, c.rest, true);
+                let rest = crossing_rest(c);
+                return Segment(0.0, rest, true, c.t, rest, true);
             }
             walk_depth = max(walk_depth, 1u) - 1u;
             if (walk_depth == 0u && open) {
                 walk_emitted = true;
-                return Segment(t_enter, rest_guess, false, c.t, c.rest, true);
+                return Segment(t_enter, rest_guess, false, c.t, crossing_rest(c), true);
             }
         }
     }

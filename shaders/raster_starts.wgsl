@@ -86,6 +86,6 @@ fn raster_start(o: vec3<f32>, d: vec3<f32>, decided: bool) -> RasterStart {
     }
     stats.rasterised = true;
     start.kind = RASTER_SEGMENT;
-    start.segment = Segment(f.t, f.rest, false, b.t, b.rest, true);
+    start.segment = Segment(f.t, crossing_rest(f), false, b.t, crossing_rest(b), true);
     return start;
 }
