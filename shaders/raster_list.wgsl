@@ -1,6 +1,6 @@
 // The pixels a rasterised object's traces run over: those of its screen
 // rectangle where the raster (hull_raster.wgsl) shows a hull triangle,
-// packed into two lists. Lavapipe runs a tracer's whole code for every group
+// in two lists (pixel_lists.wgsl). Lavapipe runs a tracer's whole code for every group
 // of 8 invocations, also where none of them traces anything (docs/design.md,
 // "Where lavapipe spends its time"), so the tracers are dispatched over
 // these lists (raster_starts.wgsl `begin_listed_pixel`), not over the
@@ -15,11 +15,11 @@
 // Per pixel (row-major over the images): the depths of the nearest entry
 // and of the nearest entry behind it (0: none), from the entries pass.
 @group(0) @binding(2) var<storage, read> entry_depths: array<u32>;
-// The decided and the walk list's counts (cleared before each object), then
-// `n` slots for each list (x | y << 16 per pixel).
+// The lists (pixel_lists.wgsl; the counts and the blocks' words cleared
+// before each object).
 @group(0) @binding(3) var<storage, read_write> pixel_list: array<atomic<u32>>;
-// The tracers' indirect dispatches, workgroups of 64 listed pixels: the
-// decided list's, then the walk list's.
+// The tracers' indirect dispatches, workgroups of 64 invocations: the
+// decided list's (8 blocks each), then the walk list's (64 pixels each).
 @group(0) @binding(4) var<storage, read_write> list_args: array<u32>;
 // The tracer's own group 1 (trace.wgsl).
 @group(1) @binding(0) var<uniform> params: TraceParams;
@@ -31,8 +31,6 @@
 @compute @workgroup_size(8, 8, 1)
 fn list_covered_pixels(@builtin(global_invocation_id) invocation: vec3<u32>) {
     let rect = rects[params.slot];
-    // Listed in the order the lanes take them (4×2 blocks, view_ray.wgsl
-    // `tile_pixel`), so the tracers' lanes, 8 consecutive slots, do too.
     let id = tile_pixel(invocation.xy);
     let pixel = id + rect.xy;
     if (id.x >= rect.z || id.y >= rect.w || pixel.x >= params.size.x || pixel.y >= params.size.y) {
@@ -44,11 +42,20 @@ fn list_covered_pixels(@builtin(global_invocation_id) invocation: vec3<u32>) {
     if (entry != 0u || next != 0u) {
         // raster_starts.wgsl `raster_start`'s one segment, nothing behind it.
         let exit = entry != 0u && next != 0u && (next & RASTER_ENTRY_BIT) == 0u;
-        let decided = exit && entry_depths[2u * (pixel.y * textureDimensions(raster_entry).x + pixel.x) + 1u] == 0u;
-        let list = select(1u, 0u, decided);
-        let k = atomicAdd(&pixel_list[list], 1u);
-        let slots = (arrayLength(&pixel_list) - 2u) / 2u;
-        atomicStore(&pixel_list[2u + list * slots + k], pixel.x | (pixel.y << 16u));
+        let view = textureDimensions(raster_entry);
+        let decided = exit && entry_depths[2u * (pixel.y * view.x + pixel.x) + 1u] == 0u;
+        if (decided) {
+            // The pixel's bit in its block's word; the block's first pixel
+            // to set one lists the block.
+            let block = block_of(id, rect.z);
+            if (atomicOr(&pixel_list[block_masks_start(view) + block], 1u << bit_in_block(id)) == 0u) {
+                let k = atomicAdd(&pixel_list[0], 1u);
+                atomicStore(&pixel_list[2u + k], block);
+            }
+            return;
+        }
+        let k = atomicAdd(&pixel_list[1], 1u);
+        atomicStore(&pixel_list[walk_list_start(view) + k], pixel.x | (pixel.y << 16u));
         return;
     }
     // A miss, judged by the raster: written unless an earlier object of the
@@ -66,8 +73,9 @@ fn list_covered_pixels(@builtin(global_invocation_id) invocation: vec3<u32>) {
 // the walk list the pixels whose segment does not hold up).
 @compute @workgroup_size(1, 1, 1)
 fn list_dispatch() {
+    list_args[0] = (atomicLoad(&pixel_list[0]) + 7u) / 8u;
+    list_args[3] = (atomicLoad(&pixel_list[1]) + 63u) / 64u;
     for (var list = 0u; list < 2u; list++) {
-        list_args[3u * list] = (atomicLoad(&pixel_list[list]) + 63u) / 64u;
         list_args[3u * list + 1u] = 1u;
         list_args[3u * list + 2u] = 1u;
     }

@@ -9,30 +9,41 @@
 @group(2) @binding(0) var raster_entry: texture_2d<u32>;
 @group(2) @binding(1) var raster_next: texture_2d<u32>;
 // The pixels the raster shows a hull triangle at (raster_list.wgsl), in two
-// lists: the counts of the decided and of the walk list, then `n` slots for
-// each (x | y << 16 per pixel).
+// lists (pixel_lists.wgsl).
 @group(2) @binding(2) var<storage, read_write> pixel_list: array<atomic<u32>>;
 
 // The listed pixel the decided tracer could not take after all
 // (`defer_to_walk`).
 var<private> deferred_to_walk: bool;
 
-// Slots per list.
-fn list_slots() -> u32 {
-    return (arrayLength(&pixel_list) - 2u) / 2u;
-}
-
 // begin_pixel for a rasterised object, whose traces are dispatched over its
-// lists of covered pixels (64 per workgroup), not its rectangle: no lane runs
-// for a pixel the raster showed empty. `decided`: the pixels whose whole
-// ray the raster decides (one segment, nothing behind it), else the others.
+// lists of covered pixels, not its rectangle: no lane runs for a pixel the
+// raster showed empty, nor a group of 8 for a block without a pixel to
+// trace. `decided`: the pixels whose whole ray the raster decides (one
+// segment, nothing behind it), 8 invocations to each listed block, else the
+// others, 64 to each workgroup.
 fn begin_listed_pixel(invocation: vec3<u32>, decided: bool) -> bool {
     let index = (invocation.x / 8u) * 64u + invocation.y * 8u + invocation.x % 8u;
-    if (index >= atomicLoad(&pixel_list[select(1u, 0u, decided)])) {
-        return false;
+    let view = textureDimensions(raster_entry);
+    if (decided) {
+        let slot = index / 8u;
+        if (slot >= atomicLoad(&pixel_list[0])) {
+            return false;
+        }
+        let block = atomicLoad(&pixel_list[2u + slot]);
+        let bit = index % 8u;
+        if ((atomicLoad(&pixel_list[block_masks_start(view) + block]) & (1u << bit)) == 0u) {
+            return false;
+        }
+        let rect = rects[params.slot];
+        pixel = rect.xy + block_pixel(block, bit, rect.z);
+    } else {
+        if (index >= atomicLoad(&pixel_list[1])) {
+            return false;
+        }
+        let packed = atomicLoad(&pixel_list[walk_list_start(view) + index]);
+        pixel = vec2<u32>(packed & 0xffffu, packed >> 16u);
     }
-    let packed = atomicLoad(&pixel_list[2u + select(list_slots(), 0u, decided) + index]);
-    pixel = vec2<u32>(packed & 0xffffu, packed >> 16u);
     deferred_to_walk = false;
     return begin_ray();
 }
@@ -40,7 +51,7 @@ fn begin_listed_pixel(invocation: vec3<u32>, decided: bool) -> bool {
 // Hands the decided tracer's pixel to the walk list (traced after it).
 fn defer_to_walk() {
     let k = atomicAdd(&pixel_list[1], 1u);
-    atomicStore(&pixel_list[2u + list_slots() + k], pixel.x | (pixel.y << 16u));
+    atomicStore(&pixel_list[walk_list_start(textureDimensions(raster_entry)) + k], pixel.x | (pixel.y << 16u));
 }
 
 // What the raster says about the ray.

@@ -35,6 +35,9 @@ pub const RASTER_STARTS: &str = include_str!("../shaders/raster_starts.wgsl");
 /// (two passes: the entries, then the exits), entry points `raster_vertex`,
 /// `raster_triangle`, `raster_nearest_exit`.
 pub const HULL_RASTER: &str = include_str!("../shaders/hull_raster.wgsl");
+/// `pixel_lists.wgsl`: where the lists of [`RASTER_LIST`] lie in their
+/// buffer, included by it and by the NLST tracer.
+pub const PIXEL_LISTS: &str = include_str!("../shaders/pixel_lists.wgsl");
 /// `raster_list.wgsl`: the pixels a rasterised object's trace runs over,
 /// entry points `list_covered_pixels` and `list_dispatch`.
 pub const RASTER_LIST: &str = include_str!("../shaders/raster_list.wgsl");
@@ -230,6 +233,8 @@ pub fn trace_shader_with_directives() -> String {
 
 /// The NLST tracer's own modules after the shared ones.
 fn push_nlst(source: &mut String) {
+    source.push_str("\n// ---- pixel_lists.wgsl ----\n");
+    source.push_str(PIXEL_LISTS);
     source.push_str("\n// ---- raster_starts.wgsl ----\n");
     source.push_str(RASTER_STARTS);
     source.push_str("\n// ---- nlst.wgsl ----\n");
@@ -348,7 +353,7 @@ pub fn object_stats_shader() -> String {
 
 /// The covered-pixel list shader (needs only the generated definitions).
 pub fn raster_list_shader() -> String {
-    definitions_and(&[("view_ray", VIEW_RAY), ("raster_list", RASTER_LIST)])
+    definitions_and(&[("view_ray", VIEW_RAY), ("pixel_lists", PIXEL_LISTS), ("raster_list", RASTER_LIST)])
 }
 
 /// The hull raster shader in plain WGSL, for the entries pass or (`next`) the

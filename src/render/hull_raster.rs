@@ -181,8 +181,7 @@ pub(crate) struct RasterTargets {
     entry_depths: Buffer,
     entry_depth: TextureView,
     depth: TextureView,
-    /// The covered pixels: the two lists' counts, then each list's slots
-    /// (x | y << 16 per pixel).
+    /// The covered pixels: the two lists (`pixel_lists.wgsl`).
     list: Buffer,
     /// The tracers' indirect dispatches: over the decided list (offset 0),
     /// then over the walk list (offset [`WALK_ARGS`]).
@@ -223,7 +222,7 @@ impl RasterTargets {
             depth: image("nlst_raster_depth", DEPTH_FORMAT),
             list: device.create_buffer(&BufferDescriptor {
                 label: Some("nlst_raster_list"),
-                size: 4 * (2 + 2 * size.x as u64 * size.y as u64),
+                size: 4 * nlst::gpu::pixel_list_words(size.x, size.y),
                 usage: BufferUsages::STORAGE | BufferUsages::COPY_DST,
                 mapped_at_creation: false,
             }),
@@ -239,7 +238,8 @@ impl RasterTargets {
 
     /// Bytes of its images and lists.
     pub fn bytes(&self) -> u64 {
-        4 * 8 * self.size.x as u64 * self.size.y as u64 + 32
+        // Four images of 4 bytes a pixel, the entries' 8, the lists, the dispatches.
+        24 * self.size.x as u64 * self.size.y as u64 + 4 * nlst::gpu::pixel_list_words(self.size.x, self.size.y) + 24
     }
 
     /// The tracer's bind group 2.
@@ -338,7 +338,9 @@ pub(crate) fn encode(
         pass.set_bind_group(2, &view.depths, &[]);
         pass.draw(0..3 * draw.triangles, 0..1);
     }
+    // The lists' counts and their blocks' words.
     encoder.clear_buffer(&targets.list, 0, Some(8));
+    encoder.clear_buffer(&targets.list, 4 * nlst::gpu::pixel_list_blocks_start(targets.size.x, targets.size.y), None);
     let mut pass =
         encoder.begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_raster_list"), timestamp_writes: None });
     pass.set_bind_group(0, &view.list, &[]);

@@ -186,7 +186,7 @@ impl HullRaster {
             })
         };
         let list = buffer(
-            4 * (2 + 2 * size[0] as u64 * size[1] as u64),
+            4 * bevy_nlst::nlst::gpu::pixel_list_words(size[0].max(1), size[1].max(1)),
             wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
         );
         let list_args = buffer(24, wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::INDIRECT);
@@ -299,7 +299,10 @@ impl HullRaster {
             pass.set_bind_group(2, &targets.depths, &[]);
             pass.draw(0..3 * triangles, 0..1);
         }
+        // The lists' counts and their blocks' words.
         encoder.clear_buffer(&targets.list, 0, Some(8));
+        let blocks = 4 * bevy_nlst::nlst::gpu::pixel_list_blocks_start(targets.size[0].max(1), targets.size[1].max(1));
+        encoder.clear_buffer(&targets.list, blocks, None);
         let mut pass = encoder.begin_compute_pass(&Default::default());
         pass.set_bind_group(0, &targets.list_group, &[]);
         pass.set_bind_group(1, trace_view, &[]);

@@ -46,6 +46,21 @@ pub const INFO_FRINGE_BIT: u32 = 1 << 27;
 /// an entry; the other bits hold a triangle index plus one.
 pub const RASTER_ENTRY_BIT: u32 = 1 << 31;
 
+/// The words of the pixel lists of a view `width` × `height` pixels
+/// (`pixel_lists.wgsl`): two counts, a slot per pixel for each of the two
+/// lists, then a word per 4×2 block of pixels.
+pub fn pixel_list_words(width: u32, height: u32) -> u64 {
+    let (w, h) = (width as u64, height as u64);
+    2 + 2 * w * h + w.div_ceil(4) * h.div_ceil(2)
+}
+
+/// Where the blocks' words start in the pixel lists (`pixel_lists.wgsl`
+/// `block_masks_start`), in words: the part cleared before each object
+/// with the counts.
+pub fn pixel_list_blocks_start(width: u32, height: u32) -> u64 {
+    2 + 2 * width as u64 * height as u64
+}
+
 /// Floats of a deformer stack that the tracer reads from a uniform buffer
 /// instead of the object's storage buffer (16 KiB): lavapipe reads a storage
 /// buffer inside a loop one invocation at a time, a uniform buffer as one
