@@ -245,9 +245,14 @@ pub fn update_hulls(
                     // bends it, and where an edge is long unless the object
                     // has settled (its triangles then hold this pose alone);
                     // the meshed one where that leaves an edge beyond its
-                    // bound, and for a skin that may move.
-                    let decimated = shared.decimated(sdf, &rest);
+                    // bound, and for a skin that may move (which then leaves
+                    // the decimated hull unbuilt until it settles).
                     let chosen_for = if settled { ChosenFor::ThisPose } else { ChosenFor::AnyPose };
+                    let decimated = if DeformedHull::tries_decimated(&stack, chosen_for) {
+                        shared.decimated(sdf, &rest)
+                    } else {
+                        rest.clone()
+                    };
                     state.coarse = settled;
                     let deformed = DeformedHull::on_fewest(&rest, &decimated, &stack, &hull_settings, chosen_for);
                     let gpu = Arc::new(GpuObject::encode(shared.program(sdf), &stack, &deformed));

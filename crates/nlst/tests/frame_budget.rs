@@ -293,6 +293,12 @@ fn the_fewest_triangles_for_any_pose_draw_what_the_meshed_hull_draws() {
         for (chosen_for, at) in [(ChosenFor::AnyPose, 0.0), (ChosenFor::AnyPose, 0.5), (ChosenFor::ThisPose, 1.0)] {
             let pose = partial_pose(&s.scene.deformations, at);
             let chosen = DeformedHull::on_fewest(&s.rest_hull, &decimated, &pose, settings, chosen_for);
+            if !DeformedHull::tries_decimated(&pose, chosen_for) {
+                // The plugin then leaves the decimated hull unbuilt and
+                // passes the meshed one in its place.
+                let without = DeformedHull::on_fewest(&s.rest_hull, &s.rest_hull, &pose, settings, chosen_for);
+                assert_eq!(without.triangles, chosen.triangles, "{name}: on_fewest read the decimated hull");
+            }
             let own = DeformedHull::new(&s.rest_hull, &pose, settings);
             let coarse = chosen.triangles.len() != own.triangles.len();
             let skinned = pose.layers.iter().any(|l| matches!(l, Deformer::Skin(_)));

@@ -145,14 +145,23 @@ impl DeformedHull {
         settings: &HullSettings,
         chosen_for: ChosenFor,
     ) -> Self {
-        let skinned = stack.layers.iter().any(|l| matches!(l, Deformer::Skin(_)));
+        if !Self::tries_decimated(stack, chosen_for) {
+            return Self::new(meshed, stack, settings);
+        }
         let coarse = match chosen_for {
             ChosenFor::ThisPose => Self::new(decimated, stack, settings),
-            ChosenFor::AnyPose if skinned => return Self::new(meshed, stack, settings),
             ChosenFor::AnyPose => Self::capped(decimated, stack, settings),
         };
         let folds = coarse.rest.par_iter().any(|&x| is_folded(&stack.jacobian(x), DEFAULT_FOLD_DET));
         if coarse.is_within_bound() && !folds { coarse } else { Self::new(meshed, stack, settings) }
+    }
+
+    /// Whether [`Self::on_fewest`] tries the decimated hull for `stack`:
+    /// all but a skin's triangles for any pose, which are the meshed hull's
+    /// (a caller may then leave the decimated hull unbuilt).
+    pub fn tries_decimated(stack: &DeformStack, chosen_for: ChosenFor) -> bool {
+        let skinned = stack.layers.iter().any(|l| matches!(l, Deformer::Skin(_)));
+        !(skinned && chosen_for == ChosenFor::AnyPose)
     }
 
     /// Deforms `hull` by `d` with `levels` rounds of uniform subdivision (every
