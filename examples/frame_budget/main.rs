@@ -569,6 +569,10 @@ fn main() {
     // (more until the row's rounds have taken ROW_SECONDS), and N for each
     // interpreter and stage time.
     let repeats = args::number(&args, "--repeats", repeats);
+    if !(8..=8192).contains(&size) || repeats == 0 {
+        eprintln!("frame_budget: --size takes 8 to 8192 pixels and --repeats at least 1 (got {size} and {repeats})");
+        std::process::exit(2);
+    }
     if !cpu_only {
         let gpu = gpu::Gpu::new();
         println!(
