@@ -427,9 +427,13 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
             baseline.push(gpu.time_shader(&minimal, &constants, &params, 1));
         }
         let rounds = ours.len();
+        // Each round's two dispatches run within milliseconds of each other,
+        // so their ratio stays put where this machine's speed moves between
+        // rounds; the row's ratio is still that of the medians, as defined.
+        let round_ratio = median(ours.iter().zip(&baseline).map(|(a, b)| a / b).collect());
         let (ours, baseline) = (median(ours), median(baseline));
         println!(
-            "  {case}: {ours:.2} ms (interpreter {interpreted:.2} ms), minimal shader {baseline:.2} ms (medians of {rounds} rounds)"
+            "  {case}: {ours:.2} ms (interpreter {interpreted:.2} ms), minimal shader {baseline:.2} ms (medians of {rounds} rounds; the rounds' own ratios' median {round_ratio:.2})"
         );
         // Where the time goes: each stage of the pass timed alone.
         let stage = |stages| tracer.time_trace_stages(&object, &params, repeats, stages);
