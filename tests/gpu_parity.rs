@@ -253,6 +253,51 @@ fn gpu_rasterised_start_points_give_the_walks_segments() {
 }
 
 #[test]
+fn gpu_rasterised_lists_over_a_screen_rectangle_trace_what_the_walk_traces() {
+    // The decided list holds 4×2 blocks of the object's screen rectangle
+    // (pixel_lists.wgsl): over a rectangle whose sides are no multiple of 4
+    // or 2, on an image whose are not either, every pixel is traced as the
+    // BVH walk alone traces it over the whole image (which lists nothing),
+    // but for the rare pixel at an edge two triangles share (as in
+    // gpu_rasterised_start_points_give_the_walks_segments).
+    let walk = Gpu::walking(bevy_nlst::shaders::trace_shader());
+    let mut rect = Gpu::new();
+    rect.in_screen_rect = true;
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/crates/nlst/scenes");
+    // Centred, and moved to the image's right edge, which then cuts the
+    // rectangle and the object: blocks of the rectangle's last column, part
+    // inside the image, hold decided pixels.
+    for (name, width, height, shift) in
+        [("twisted_bar", 101, 77, 0.0), ("grabbed_sphere", 93, 70, 0.0), ("twisted_bar", 101, 77, 2.1)]
+    {
+        let mut scene = Scene::load(format!("{dir}/{name}.ron")).unwrap();
+        let camera = &mut scene.camera;
+        let left = bevy_nlst::nlst::glam::DVec3::Y.cross(camera.target - camera.eye).normalize() * shift;
+        (camera.eye, camera.target) = (camera.eye + left, camera.target + left);
+        let scene = scene.prepare().unwrap();
+        let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
+        let params =
+            GpuTraceParams::new(&scene.scene.camera, width, height, &scene.scene.trace, &scene.sdf, trace_method::NLST);
+        let (a, b) = (walk.trace(&object, &params), rect.trace(&object, &params));
+        let edge = (0..height as usize).filter(|y| b[y * width as usize + width as usize - 1].decided).count();
+        let bits = |p: &GpuPixel| (p.outcome, p.t.to_bits(), p.normal.map(f32::to_bits));
+        let differ = a.iter().zip(&b).filter(|(x, y)| bits(x) != bits(y)).count();
+        let outcomes = a.iter().zip(&b).filter(|(x, y)| x.outcome != y.outcome).count();
+        let decided = b.iter().filter(|p| p.decided).count();
+        let hits = b.iter().filter(|p| p.outcome == Outcome::Hit as u32).count();
+        println!(
+            "{name} at {width}x{height}, moved {shift}: {differ} pixels differ, {outcomes} in outcome; {decided} decided ({edge} in the last column), {hits} hits"
+        );
+        assert_eq!(outcomes, 0, "{name}: the rectangle's lists changed what is hit");
+        assert!(differ as f64 <= 1e-3 * a.len() as f64, "{name}: {differ} pixels differ");
+        assert!(decided > 500 && hits > 500, "{name}: the object must fill part of the view");
+        if shift > 0.0 {
+            assert!(edge > 5, "{name}: the object must reach the image's last column ({edge} decided there)");
+        }
+    }
+}
+
+#[test]
 fn gpu_nlst_matches_the_cpu_through_an_ortho_camera() {
     // Rays from the inverse projection (view_ray.wgsl): parallel, starting on
     // the camera's plane, with a pixel footprint that does not grow.
