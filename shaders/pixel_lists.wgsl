@@ -25,10 +25,16 @@ fn block_masks_start(view: vec2<u32>) -> u32 {
     return 2u + 2u * list_slots(view);
 }
 
+// Blocks in a row of a rectangle `width` wide: rows of blocks, each block 4
+// pixels across and 2 down.
+fn blocks_across(width: u32) -> u32 {
+    return (width + 3u) / 4u;
+}
+
 // The block of pixel `id` (relative to a rectangle `width` wide), and its
-// bit there: rows of blocks, each 4 pixels across and 2 down.
+// bit there.
 fn block_of(id: vec2<u32>, width: u32) -> u32 {
-    return (id.y / 2u) * ((width + 3u) / 4u) + id.x / 4u;
+    return (id.y / 2u) * blocks_across(width) + id.x / 4u;
 }
 
 fn bit_in_block(id: vec2<u32>) -> u32 {
@@ -37,6 +43,6 @@ fn bit_in_block(id: vec2<u32>) -> u32 {
 
 // The pixel (relative to the rectangle) of bit `bit` of block `block`.
 fn block_pixel(block: u32, bit: u32, width: u32) -> vec2<u32> {
-    let across = (width + 3u) / 4u;
+    let across = blocks_across(width);
     return vec2<u32>((block % across) * 4u + bit % 4u, (block / across) * 2u + bit / 4u);
 }

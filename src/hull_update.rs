@@ -248,13 +248,11 @@ pub fn update_hulls(
                     // bound, and for a skin that may move (which then leaves
                     // the decimated hull unbuilt until it settles).
                     let chosen_for = if settled { ChosenFor::ThisPose } else { ChosenFor::AnyPose };
-                    let decimated = if DeformedHull::tries_decimated(&stack, chosen_for) {
-                        shared.decimated(sdf, &rest)
-                    } else {
-                        rest.clone()
-                    };
+                    let decimated =
+                        DeformedHull::tries_decimated(&stack, chosen_for).then(|| shared.decimated(sdf, &rest));
                     state.coarse = settled;
-                    let deformed = DeformedHull::on_fewest(&rest, &decimated, &stack, &hull_settings, chosen_for);
+                    let deformed =
+                        DeformedHull::on_fewest(&rest, decimated.as_deref(), &stack, &hull_settings, chosen_for);
                     let gpu = Arc::new(GpuObject::encode(shared.program(sdf), &stack, &deformed));
                     (Arc::new(deformed), gpu)
                 };

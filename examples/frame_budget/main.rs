@@ -462,7 +462,7 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
         let (meshed, stack, settings) = (&prepared.rest_hull, &prepared.scene.deformations, &prepared.scene.hull);
         // What a change of layers costs on the CPU, against the meshed hull alone.
         let start = Instant::now();
-        prepared.hull = DeformedHull::on_fewest(meshed, &decimated, stack, settings, chosen_for);
+        prepared.hull = DeformedHull::on_fewest(meshed, Some(&decimated), stack, settings, chosen_for);
         let fewest_ms = start.elapsed().as_secs_f64() * 1e3;
         let start = Instant::now();
         let on_meshed = DeformedHull::new(meshed, stack, settings).triangles.len();

@@ -50,8 +50,7 @@ pub const RASTER_ENTRY_BIT: u32 = 1 << 31;
 /// (`pixel_lists.wgsl`): two counts, a slot per pixel for each of the two
 /// lists, then a word per 4×2 block of pixels.
 pub fn pixel_list_words(width: u32, height: u32) -> u64 {
-    let (w, h) = (width as u64, height as u64);
-    2 + 2 * w * h + w.div_ceil(4) * h.div_ceil(2)
+    pixel_list_blocks_start(width, height) + width.div_ceil(4) as u64 * height.div_ceil(2) as u64
 }
 
 /// Where the blocks' words start in the pixel lists (`pixel_lists.wgsl`

@@ -292,11 +292,10 @@ fn the_fewest_triangles_for_any_pose_draw_what_the_meshed_hull_draws() {
         let settings = &s.scene.hull;
         for (chosen_for, at) in [(ChosenFor::AnyPose, 0.0), (ChosenFor::AnyPose, 0.5), (ChosenFor::ThisPose, 1.0)] {
             let pose = partial_pose(&s.scene.deformations, at);
-            let chosen = DeformedHull::on_fewest(&s.rest_hull, &decimated, &pose, settings, chosen_for);
+            let chosen = DeformedHull::on_fewest(&s.rest_hull, Some(&decimated), &pose, settings, chosen_for);
             if !DeformedHull::tries_decimated(&pose, chosen_for) {
-                // The plugin then leaves the decimated hull unbuilt and
-                // passes the meshed one in its place.
-                let without = DeformedHull::on_fewest(&s.rest_hull, &s.rest_hull, &pose, settings, chosen_for);
+                // The plugin then leaves the decimated hull unbuilt.
+                let without = DeformedHull::on_fewest(&s.rest_hull, None, &pose, settings, chosen_for);
                 assert_eq!(without.triangles, chosen.triangles, "{name}: on_fewest read the decimated hull");
             }
             let own = DeformedHull::new(&s.rest_hull, &pose, settings);
@@ -366,7 +365,8 @@ fn triangles_chosen_before_a_brush_pulls_hold_it_anywhere_on_the_shape() {
             }
             let s = moved.prepare().unwrap();
             let rest = partial_pose(&s.scene.deformations, 0.0);
-            let chosen = DeformedHull::on_fewest(&s.rest_hull, &decimated, &rest, &s.scene.hull, ChosenFor::AnyPose);
+            let chosen =
+                DeformedHull::on_fewest(&s.rest_hull, Some(&decimated), &rest, &s.scene.hull, ChosenFor::AnyPose);
             let own = DeformedHull::new(&s.rest_hull, &rest, &s.scene.hull);
             assert!(chosen.triangles.len() < own.triangles.len(), "{name}: on the decimated hull");
             let reference = s.render(Method::Reference, SIZE);

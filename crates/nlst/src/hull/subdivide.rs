@@ -137,17 +137,19 @@ impl DeformedHull {
     /// joint by any angle, which bends the decimated triangles at the crease
     /// past their margin (the 150° elbow, triangles chosen at rest: 0.059% of
     /// the pixels hit/miss against the meshed hull's 0.012%). docs/design.md,
-    /// "The decimated hull of a deformed shape".
+    /// "The decimated hull of a deformed shape". `decimated` may be `None`
+    /// where [`Self::tries_decimated`] says it is not tried (it is then not
+    /// built); given `None` elsewhere, the meshed hull's triangles.
     pub fn on_fewest(
         meshed: &RestHull,
-        decimated: &RestHull,
+        decimated: Option<&RestHull>,
         stack: &DeformStack,
         settings: &HullSettings,
         chosen_for: ChosenFor,
     ) -> Self {
-        if !Self::tries_decimated(stack, chosen_for) {
+        let Some(decimated) = decimated.filter(|_| Self::tries_decimated(stack, chosen_for)) else {
             return Self::new(meshed, stack, settings);
-        }
+        };
         let coarse = match chosen_for {
             ChosenFor::ThisPose => Self::new(decimated, stack, settings),
             ChosenFor::AnyPose => Self::capped(decimated, stack, settings),
@@ -158,7 +160,7 @@ impl DeformedHull {
 
     /// Whether [`Self::on_fewest`] tries the decimated hull for `stack`:
     /// all but a skin's triangles for any pose, which are the meshed hull's
-    /// (a caller may then leave the decimated hull unbuilt).
+    /// (a caller may then leave the decimated hull unbuilt and pass `None`).
     pub fn tries_decimated(stack: &DeformStack, chosen_for: ChosenFor) -> bool {
         let skinned = stack.layers.iter().any(|l| matches!(l, Deformer::Skin(_)));
         !(skinned && chosen_for == ChosenFor::AnyPose)
