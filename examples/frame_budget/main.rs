@@ -315,6 +315,11 @@ fn interpreter_case(case: &'static str) -> &'static str {
 /// The least time a trace row's rounds of the tracer and the minimal shader
 /// take together (more rounds for rows whose dispatches are short).
 const ROW_SECONDS: f64 = 2.0;
+
+/// The view in which the trace rows also time the raster with the object as
+/// large on screen as in theirs: what grows with the view, not the object.
+const WIDE_VIEW: [u32; 2] = [1920, 1080];
+
 /// The most rounds a trace row takes for [`ROW_SECONDS`].
 const MAX_ROUNDS: usize = 101;
 
@@ -441,6 +446,27 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
         println!(
             "  {case}: stages alone: hull raster and lists {raster:.2} ms, decided pixels {decided:.2} ms, main trace {main:.2} ms"
         );
+        // What of the raster's cost grows with the view rather than the
+        // object: the same object as large on screen in a 1920×1080 view (the
+        // field of view widened to match), its raster and lists timed alone.
+        if object.deformer_kinds() != 0 && size < WIDE_VIEW[1] && prepared.scene.camera.orthographic_height.is_none() {
+            let mut wide = prepared.scene.camera.clone();
+            let half = (wide.fov_y_degrees.to_radians() * 0.5).tan() * WIDE_VIEW[1] as f64 / size as f64;
+            wide.fov_y_degrees = (2.0 * half.atan()).to_degrees();
+            let wide_params = GpuTraceParams::new(
+                &wide,
+                WIDE_VIEW[0],
+                WIDE_VIEW[1],
+                &prepared.scene.trace,
+                &prepared.sdf,
+                trace_method::NLST,
+            );
+            let raster_wide = tracer.time_trace_stages(&object, &wide_params, repeats, gpu::STAGE_RASTER);
+            println!(
+                "  {case}: hull raster and lists with the object as large on screen in a {}x{} view: {raster_wide:.2} ms",
+                WIDE_VIEW[0], WIDE_VIEW[1]
+            );
+        }
         for (case, ms) in [(case, ours), (interpreter_case(case), interpreted)] {
             rows.push(Row {
                 case,
