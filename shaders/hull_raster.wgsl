@@ -17,9 +17,13 @@
 @group(0) @binding(1) var<uniform> object_layout: GpuLayout;
 @group(0) @binding(2) var<storage, read> deformed: array<vec4<f32>>;
 @group(1) @binding(0) var<uniform> params: TraceParams;
+// Per view entry: the traced screen rectangle (origin.xy, extent.xy), from
+// rects.wgsl: the part of the images a pass clears (`clear_rect_vertex`).
+@group(1) @binding(1) var<storage, read> rects: array<vec4<u32>>;
 // Per pixel (row-major over the view, whose size the images have): the bits
 // of the nearest entry's depth, then of the nearest entry's strictly behind
-// it (0: none; cleared before the first pass). Reverse Z: the nearer, the
+// it (0: none; zero before the first pass: the list pass zeroes each pixel
+// of the rectangle once it has read it). Reverse Z: the nearer, the
 // greater, and a positive f32's bits order as its value does. Written by
 // every entry fragment, whether or not it wins the depth test: a shader with
 // side effects runs before the depth test unless it asks for early tests.
@@ -96,4 +100,23 @@ fn raster_triangle(v: RasterVertex) -> @location(0) u32 {
 fn raster_nearest_exit(v: RasterVertex) -> @location(0) u32 {
     let behind = atomicLoad(&entry_depths[depths_at(v.position) + 1u]);
     return v.triangle | select(0u, RASTER_ENTRY_BIT, behind > bitcast<u32>(v.position.z));
+}
+
+// Each pass starts by clearing its images over the object's rectangle alone,
+// drawn as two triangles (depth 0, the far plane of reverse Z, and no
+// triangle), not by clearing the whole images: on lavapipe a cleared
+// attachment costs every tile of the view (docs/design.md, "Start points").
+// The list pass reads nothing outside the rectangle.
+@vertex
+fn clear_rect_vertex(@builtin(vertex_index) index: u32) -> @builtin(position) vec4<f32> {
+    let rect = rects[params.slot];
+    // The corners (0, 0), (1, 0), (0, 1), (1, 0), (1, 1), (0, 1) of the rectangle.
+    let corner = vec2<u32>(select(0u, 1u, index == 1u || index == 3u || index == 4u), select(0u, 1u, index >= 4u || index == 2u));
+    let at = vec2<f32>(rect.xy + rect.zw * corner) / vec2<f32>(params.size);
+    return vec4<f32>(at.x * 2.0 - 1.0, 1.0 - at.y * 2.0, 0.0, 1.0);
+}
+
+@fragment
+fn clear_rect() -> @location(0) u32 {
+    return 0u;
 }

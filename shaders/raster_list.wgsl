@@ -13,8 +13,9 @@
 @group(0) @binding(0) var raster_entry: texture_2d<u32>;
 @group(0) @binding(1) var raster_next: texture_2d<u32>;
 // Per pixel (row-major over the images): the depths of the nearest entry
-// and of the nearest entry behind it (0: none), from the entries pass.
-@group(0) @binding(2) var<storage, read> entry_depths: array<u32>;
+// and of the nearest entry behind it (0: none), from the entries pass;
+// zeroed here once read, for the view's next object (hull_raster.wgsl).
+@group(0) @binding(2) var<storage, read_write> entry_depths: array<u32>;
 // The lists (pixel_lists.wgsl; the counts and the blocks' words cleared
 // before each object).
 @group(0) @binding(3) var<storage, read_write> pixel_list: array<atomic<u32>>;
@@ -39,11 +40,15 @@ fn list_covered_pixels(@builtin(global_invocation_id) invocation: vec3<u32>) {
     let at = vec2<i32>(pixel);
     let entry = textureLoad(raster_entry, at, 0).x;
     let next = textureLoad(raster_next, at, 0).x;
+    let view = textureDimensions(raster_entry);
+    let depths = 2u * (pixel.y * view.x + pixel.x);
+    let behind = entry_depths[depths + 1u];
+    entry_depths[depths] = 0u;
+    entry_depths[depths + 1u] = 0u;
     if (entry != 0u || next != 0u) {
         // raster_starts.wgsl `raster_start`'s one segment, nothing behind it.
         let exit = entry != 0u && next != 0u && (next & RASTER_ENTRY_BIT) == 0u;
-        let view = textureDimensions(raster_entry);
-        let decided = exit && entry_depths[2u * (pixel.y * view.x + pixel.x) + 1u] == 0u;
+        let decided = exit && behind == 0u;
         if (decided) {
             // The pixel's bit in its block's word; the block's first pixel
             // to set one lists the block.

@@ -298,6 +298,47 @@ fn gpu_rasterised_lists_over_a_screen_rectangle_trace_what_the_walk_traces() {
 }
 
 #[test]
+fn gpu_objects_rasterised_one_after_another_into_one_view_trace_as_each_alone() {
+    // The plugin rasterises a view's objects one after another into one set
+    // of images and lists, kept from frame to frame, and each pass clears
+    // them over its object's screen rectangle alone (hull_raster.wgsl
+    // `clear_rect_vertex`; the list pass zeroes the entries' depths it read):
+    // whatever an earlier object left, in its rectangle or beyond, must not
+    // reach a later one. Each object here is traced after the others on kept
+    // images, and must draw what it draws on fresh ones, bit for bit.
+    let mut alone = Gpu::new();
+    alone.in_screen_rect = true;
+    let mut kept = Gpu::new();
+    kept.in_screen_rect = true;
+    kept.reuse_raster_targets = true;
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/crates/nlst/scenes");
+    let (width, height) = (96, 80);
+    // The bar across the middle; the sphere over it, a larger rectangle; the
+    // bar at the right edge; the re-entry scene, whose rays walk too; the
+    // bar again where it began.
+    let sequence =
+        [("twisted_bar", 0.0), ("grabbed_sphere", 0.0), ("twisted_bar", 2.1), ("reentry", 0.0), ("twisted_bar", 0.0)];
+    let bits = |p: &GpuPixel| (p.outcome, p.t.to_bits(), p.normal.map(f32::to_bits), p.decided);
+    for (name, shift) in sequence {
+        let mut scene = Scene::load(format!("{dir}/{name}.ron")).unwrap();
+        let camera = &mut scene.camera;
+        let left = bevy_nlst::nlst::glam::DVec3::Y.cross(camera.target - camera.eye).normalize() * shift;
+        (camera.eye, camera.target) = (camera.eye + left, camera.target + left);
+        let scene = scene.prepare().unwrap();
+        let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
+        let params =
+            GpuTraceParams::new(&scene.scene.camera, width, height, &scene.scene.trace, &scene.sdf, trace_method::NLST);
+        let (a, b) = (alone.trace(&object, &params), kept.trace(&object, &params));
+        let differ = a.iter().zip(&b).filter(|(x, y)| bits(x) != bits(y)).count();
+        let decided = a.iter().filter(|p| p.decided).count();
+        let hits = a.iter().filter(|p| p.outcome == Outcome::Hit as u32).count();
+        println!("{name} moved {shift}: {differ} pixels differ on kept images; {decided} decided, {hits} hits");
+        assert!(decided > 300 && hits > 300, "{name}: the object must fill part of the view");
+        assert_eq!(differ, 0, "{name}: what an earlier object left in the images changed {differ} pixels");
+    }
+}
+
+#[test]
 fn gpu_nlst_matches_the_cpu_through_an_ortho_camera() {
     // Rays from the inverse projection (view_ray.wgsl): parallel, starting on
     // the camera's plane, with a pixel footprint that does not grow.

@@ -8,7 +8,11 @@
 //! (`raster_list.wgsl`) the pixels they cover are listed in two lists: those
 //! whose whole ray the raster decides go to the tracer without the walk
 //! (`trace_decided`), the others to the one with it (`trace_main`), each
-//! dispatched over its list, not the object's rectangle.
+//! dispatched over its list, not the object's rectangle. The images and
+//! lists are the view's, kept from object to object: each pass clears them
+//! over its object's screen rectangle alone (a quad drawn first), and the
+//! list pass zeroes the entries' depths it read, so what a frame's raster
+//! costs follows what its objects cover, not the view's size.
 
 use bevy::prelude::*;
 use bevy::render::render_resource::binding_types::{
@@ -26,7 +30,8 @@ const DEPTH_FORMAT: TextureFormat = TextureFormat::Depth32Float;
 pub(crate) struct HullRasterPipelines {
     /// Per object: its triangles (words), layout and deformed vertices.
     pub object_layout: BindGroupLayoutDescriptor,
-    /// Per view: the objects' trace parameters (dynamic offset).
+    /// Per view: the objects' trace parameters (dynamic offset) and screen
+    /// rectangles (what each pass clears).
     pub params_layout: BindGroupLayoutDescriptor,
     /// Per view: the depths of the nearest entry and of the next behind it
     /// per pixel, written by the first pass, read by the second.
@@ -37,6 +42,7 @@ pub(crate) struct HullRasterPipelines {
     /// Per view: the images, the lists and the tracers' dispatches over them
     /// (the list passes' group 0; their group 1 is the tracer's).
     pub list_layout: BindGroupLayoutDescriptor,
+    clear: CachedRenderPipelineId,
     entries: CachedRenderPipelineId,
     next: CachedRenderPipelineId,
     list_covered: CachedComputePipelineId,
@@ -65,9 +71,12 @@ impl HullRasterPipelines {
         );
         let params_layout = BindGroupLayoutDescriptor::new(
             "nlst_raster_params_layout",
-            &BindGroupLayoutEntries::single(
+            &BindGroupLayoutEntries::sequential(
                 vertex | ShaderStages::FRAGMENT,
-                uniform_buffer_sized(true, NonZeroU64::new(TRACE_PARAMS_BYTES)),
+                (
+                    uniform_buffer_sized(true, NonZeroU64::new(TRACE_PARAMS_BYTES)),
+                    storage_buffer_read_only_sized(false, None),
+                ),
             ),
         );
         let depths_layout = BindGroupLayoutDescriptor::new(
@@ -89,7 +98,7 @@ impl HullRasterPipelines {
                 (
                     uint(),
                     uint(),
-                    storage_buffer_read_only_sized(false, None),
+                    storage_buffer_sized(false, None),
                     storage_buffer_sized(false, None),
                     storage_buffer_sized(false, None),
                 ),
@@ -104,44 +113,47 @@ impl HullRasterPipelines {
                 ..default()
             })
         };
-        // `next`: the second pass (the nearest exit), else the entries.
-        let pipeline = |label: &'static str, next: bool, fragment: &'static str| {
-            let layout = vec![object_layout.clone(), params_layout.clone(), depths_layout.clone()];
-            let shader_defs: Vec<bevy::shader::ShaderDefVal> =
-                if next { vec!["NLST_RASTER_NEXT".into()] } else { vec![] };
-            pipeline_cache.queue_render_pipeline(RenderPipelineDescriptor {
-                label: Some(label.into()),
-                layout,
-                vertex: VertexState {
-                    shader: shader.clone(),
-                    entry_point: Some("raster_vertex".into()),
-                    shader_defs: shader_defs.clone(),
+        // `next`: the second pass (the nearest exit), else the entries;
+        // `clear`: the quad that clears the object's rectangle first.
+        let pipeline =
+            |label: &'static str, next: bool, vertex_entry: &'static str, fragment: &'static str, clear: bool| {
+                let layout = vec![object_layout.clone(), params_layout.clone(), depths_layout.clone()];
+                let shader_defs: Vec<bevy::shader::ShaderDefVal> =
+                    if next { vec!["NLST_RASTER_NEXT".into()] } else { vec![] };
+                pipeline_cache.queue_render_pipeline(RenderPipelineDescriptor {
+                    label: Some(label.into()),
+                    layout,
+                    vertex: VertexState {
+                        shader: shader.clone(),
+                        entry_point: Some(vertex_entry.into()),
+                        shader_defs: shader_defs.clone(),
+                        ..default()
+                    },
+                    fragment: Some(FragmentState {
+                        shader: shader.clone(),
+                        entry_point: Some(fragment.into()),
+                        shader_defs,
+                        targets: vec![Some(ColorTargetState {
+                            format: TRIANGLE_FORMAT,
+                            blend: None,
+                            write_mask: ColorWrites::ALL,
+                        })],
+                    }),
+                    // Reverse Z: the nearest crossing has the greatest depth.
+                    depth_stencil: Some(DepthStencilState {
+                        format: DEPTH_FORMAT,
+                        depth_write_enabled: Some(true),
+                        depth_compare: Some(if clear { CompareFunction::Always } else { CompareFunction::Greater }),
+                        stencil: default(),
+                        bias: default(),
+                    }),
                     ..default()
-                },
-                fragment: Some(FragmentState {
-                    shader: shader.clone(),
-                    entry_point: Some(fragment.into()),
-                    shader_defs,
-                    targets: vec![Some(ColorTargetState {
-                        format: TRIANGLE_FORMAT,
-                        blend: None,
-                        write_mask: ColorWrites::ALL,
-                    })],
-                }),
-                // Reverse Z: the nearest crossing has the greatest depth.
-                depth_stencil: Some(DepthStencilState {
-                    format: DEPTH_FORMAT,
-                    depth_write_enabled: Some(true),
-                    depth_compare: Some(CompareFunction::Greater),
-                    stencil: default(),
-                    bias: default(),
-                }),
-                ..default()
-            })
-        };
+                })
+            };
         HullRasterPipelines {
-            entries: pipeline("nlst_raster_entries", false, "raster_triangle"),
-            next: pipeline("nlst_raster_next", true, "raster_nearest_exit"),
+            clear: pipeline("nlst_raster_clear", false, "clear_rect_vertex", "clear_rect", true),
+            entries: pipeline("nlst_raster_entries", false, "raster_vertex", "raster_triangle", false),
+            next: pipeline("nlst_raster_next", true, "raster_vertex", "raster_nearest_exit", false),
             list_covered: list_pipeline("nlst_raster_list_covered", "list_covered_pixels"),
             list_dispatch: list_pipeline("nlst_raster_list_dispatch", "list_dispatch"),
             list_layout,
@@ -155,6 +167,7 @@ impl HullRasterPipelines {
     /// The two passes' pipelines and the lists' two, once compiled.
     pub fn ready<'a>(&self, pipeline_cache: &'a PipelineCache) -> Option<RasterPipelines<'a>> {
         Some(RasterPipelines {
+            clear: pipeline_cache.get_render_pipeline(self.clear)?,
             passes: [pipeline_cache.get_render_pipeline(self.entries)?, pipeline_cache.get_render_pipeline(self.next)?],
             list: [
                 pipeline_cache.get_compute_pipeline(self.list_covered)?,
@@ -168,6 +181,7 @@ impl HullRasterPipelines {
 /// and writing the tracers' dispatches over them.
 #[derive(Clone, Copy)]
 pub(crate) struct RasterPipelines<'a> {
+    clear: &'a RenderPipeline,
     passes: [&'a RenderPipeline; 2],
     list: [&'a ComputePipeline; 2],
 }
@@ -215,7 +229,7 @@ impl RasterTargets {
             entry_depths: device.create_buffer(&BufferDescriptor {
                 label: Some("nlst_raster_entry_depths"),
                 size: 8 * size.x as u64 * size.y as u64,
-                usage: BufferUsages::STORAGE | BufferUsages::COPY_DST,
+                usage: BufferUsages::STORAGE,
                 mapped_at_creation: false,
             }),
             entry_depth: image("nlst_raster_entry_depth", DEPTH_FORMAT),
@@ -311,8 +325,9 @@ pub(crate) fn encode(
     k: usize,
 ) {
     let offset = [k as u32 * TRACE_PARAMS_BYTES as u32];
-    // The entries' depths, cleared as the passes clear their images.
-    encoder.clear_buffer(&targets.entry_depths, 0, None);
+    // Each pass clears its images over the object's rectangle alone (the
+    // entries' depths are zero there: the last list pass zeroed them), not
+    // the whole view: the clears cost what the object covers.
     let passes = [(&targets.entry, &targets.entry_depth), (&targets.next, &targets.depth)];
     for (pass_index, (color, depth)) in passes.into_iter().enumerate() {
         let mut pass = encoder.begin_render_pass(&RenderPassDescriptor {
@@ -321,21 +336,23 @@ pub(crate) fn encode(
                 view: color,
                 depth_slice: None,
                 resolve_target: None,
-                ops: Operations { load: LoadOp::Clear(default()), store: StoreOp::Store },
+                ops: Operations { load: LoadOp::Load, store: StoreOp::Store },
             })],
             depth_stencil_attachment: Some(RenderPassDepthStencilAttachment {
                 view: depth,
-                depth_ops: Some(Operations { load: LoadOp::Clear(0.0), store: StoreOp::Store }),
+                depth_ops: Some(Operations { load: LoadOp::Load, store: StoreOp::Store }),
                 stencil_ops: None,
             }),
             timestamp_writes: None,
             occlusion_query_set: None,
             multiview_mask: None,
         });
-        pass.set_pipeline(pipelines.passes[pass_index]);
         pass.set_bind_group(0, &draw.object, &[]);
         pass.set_bind_group(1, &view.params, &offset);
         pass.set_bind_group(2, &view.depths, &[]);
+        pass.set_pipeline(pipelines.clear);
+        pass.draw(0..6, 0..1);
+        pass.set_pipeline(pipelines.passes[pass_index]);
         pass.draw(0..3 * draw.triangles, 0..1);
     }
     // The lists' counts and their blocks' words.

@@ -801,7 +801,7 @@ fn view_traces(
         params: device.create_bind_group(
             "nlst_raster_params",
             &layout(&pipelines.raster.params_layout),
-            &BindGroupEntries::single(params_entry),
+            &BindGroupEntries::sequential((params_entry, entry.rects.as_entire_binding())),
         ),
         depths: entry.raster.depths_bind_group(device, &layout(&pipelines.raster.depths_layout)),
         list: entry.raster.list_bind_group(device, &layout(&pipelines.raster.list_layout)),

@@ -39,6 +39,11 @@ pub struct Gpu {
     /// rectangle from its deformed bounds, as the plugin does (`rects.wgsl`,
     /// mirrored by [`screen_rect`]); false: over the whole image.
     pub in_screen_rect: bool,
+    /// Rasterise every object into one set of images and lists, kept from one
+    /// trace to the next, as the plugin keeps a view's for its objects and
+    /// frames; false: fresh ones per trace.
+    pub reuse_raster_targets: bool,
+    raster_targets: std::sync::Mutex<Option<hull_raster::RasterTargets>>,
     /// How timed work is timed.
     timing: Timing,
 }
@@ -198,6 +203,8 @@ impl Gpu {
             raster,
             raster_starts: true,
             in_screen_rect: false,
+            reuse_raster_targets: false,
+            raster_targets: std::sync::Mutex::new(None),
             timing,
         }
     }
@@ -413,7 +420,21 @@ impl Gpu {
         };
         let g0 = g0_update;
         let g1 = group(&self.view_layout, &[&uniforms, &hit, &info, &owner, &rect, &rest]);
-        let targets = self.raster.targets(&self.device, params.size);
+        // Kept targets: one trace at a time uses them.
+        let mut kept = self.reuse_raster_targets.then(|| self.raster_targets.lock().expect("raster targets"));
+        let fresh;
+        let targets = match kept.as_deref_mut() {
+            Some(kept) => {
+                if kept.as_ref().is_none_or(|t| t.size != params.size) {
+                    *kept = Some(self.raster.targets(&self.device, params.size));
+                }
+                kept.as_ref().expect("just made")
+            }
+            None => {
+                fresh = self.raster.targets(&self.device, params.size);
+                &fresh
+            }
+        };
         // `stages`: which of the pass's stages to encode (STAGE_*), so each
         // can be timed alone on the buffers a whole pass left.
         let trace_pass = |encoder: &mut wgpu::CommandEncoder, stages: u32| {
@@ -422,11 +443,12 @@ impl Gpu {
                 self.raster.encode(
                     &self.device,
                     encoder,
-                    &targets,
+                    targets,
                     &words,
                     &layout,
                     &deformed,
                     &uniforms,
+                    &rect,
                     &g1,
                     triangles,
                     [rect_words[2], rect_words[3]],
@@ -451,7 +473,7 @@ impl Gpu {
                     trace(encoder, self.decided(), Some(0));
                 }
                 if stages & STAGE_RASTER != 0 {
-                    self.raster.write_dispatch(encoder, &targets, &g1);
+                    self.raster.write_dispatch(encoder, targets, &g1);
                 }
                 if stages & STAGE_TRACE != 0 {
                     trace(encoder, pipeline, Some(hull_raster::WALK_ARGS));

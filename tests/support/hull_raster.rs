@@ -8,6 +8,8 @@ pub struct HullRaster {
     object_layout: wgpu::BindGroupLayout,
     params_layout: wgpu::BindGroupLayout,
     depths_layout: wgpu::BindGroupLayout,
+    /// The quad that clears the object's rectangle at the start of each pass.
+    clear: wgpu::RenderPipeline,
     /// The tracer's bind group 2: two triangle images and the pixel lists.
     pub starts_layout: wgpu::BindGroupLayout,
     entries: wgpu::RenderPipeline,
@@ -23,12 +25,12 @@ pub struct HullRaster {
 pub struct RasterTargets {
     entry: wgpu::TextureView,
     next: wgpu::TextureView,
-    entry_depths: wgpu::Buffer,
-    /// The passes' group 2: `entry_depths`.
+    /// The passes' group 2: the entries' depths per pixel (zero but where a
+    /// pass is under way: each list pass zeroes its rectangle's).
     depths: wgpu::BindGroup,
     entry_depth: wgpu::TextureView,
     depth: wgpu::TextureView,
-    size: [u32; 2],
+    pub(crate) size: [u32; 2],
     /// The covered pixels: the two lists' counts, then each list's slots.
     list: wgpu::Buffer,
     /// The tracers' indirect dispatches: over the decided list (offset 0),
@@ -65,7 +67,7 @@ impl HullRaster {
         let object_layout =
             layout(&[entry(0, vertex, storage(true)), entry(1, vertex, uniform()), entry(2, vertex, storage(true))]);
         let fragment = wgpu::ShaderStages::FRAGMENT;
-        let params_layout = layout(&[entry(0, vertex | fragment, uniform())]);
+        let params_layout = layout(&[entry(0, vertex | fragment, uniform()), entry(1, vertex, storage(true))]);
         let depths_layout = layout(&[entry(0, fragment, storage(false))]);
         let uint = texture(wgpu::TextureSampleType::Uint);
         let compute = wgpu::ShaderStages::COMPUTE;
@@ -74,7 +76,7 @@ impl HullRaster {
         let list_layout = layout(&[
             entry(0, compute, uint),
             entry(1, compute, uint),
-            entry(2, compute, storage(true)),
+            entry(2, compute, storage(false)),
             entry(3, compute, storage(false)),
             entry(4, compute, storage(false)),
         ]);
@@ -104,50 +106,58 @@ impl HullRaster {
                 source: wgpu::ShaderSource::Wgsl(bevy_nlst::shaders::hull_raster_shader(next).into()),
             })
         });
-        // Each pass keeps the nearest fragment.
-        let pipeline = |next: bool, fragment: &str, groups: &[Option<&wgpu::BindGroupLayout>]| {
-            let module = &modules[next as usize];
-            let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                label: None,
-                bind_group_layouts: groups,
-                immediate_size: 0,
-            });
-            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some("hull raster"),
-                layout: Some(&layout),
-                vertex: wgpu::VertexState {
-                    module,
-                    entry_point: Some("raster_vertex"),
-                    compilation_options: Default::default(),
-                    buffers: &[],
-                },
-                primitive: wgpu::PrimitiveState::default(),
-                depth_stencil: Some(wgpu::DepthStencilState {
-                    format: DEPTH_FORMAT,
-                    depth_write_enabled: Some(true),
-                    depth_compare: Some(wgpu::CompareFunction::Greater),
-                    stencil: Default::default(),
-                    bias: Default::default(),
-                }),
-                multisample: Default::default(),
-                fragment: Some(wgpu::FragmentState {
-                    module,
-                    entry_point: Some(fragment),
-                    compilation_options: Default::default(),
-                    targets: &[Some(wgpu::ColorTargetState {
-                        format: TRIANGLE_FORMAT,
-                        blend: None,
-                        write_mask: wgpu::ColorWrites::ALL,
-                    })],
-                }),
-                multiview_mask: None,
-                cache: None,
-            })
-        };
+        // Each pass keeps the nearest fragment; `clear` (the quad each pass
+        // starts with) writes over whatever is there.
+        let pipeline =
+            |next: bool, vertex: &str, fragment: &str, clear: bool, groups: &[Option<&wgpu::BindGroupLayout>]| {
+                let module = &modules[next as usize];
+                let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                    label: None,
+                    bind_group_layouts: groups,
+                    immediate_size: 0,
+                });
+                device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                    label: Some("hull raster"),
+                    layout: Some(&layout),
+                    vertex: wgpu::VertexState {
+                        module,
+                        entry_point: Some(vertex),
+                        compilation_options: Default::default(),
+                        buffers: &[],
+                    },
+                    primitive: wgpu::PrimitiveState::default(),
+                    depth_stencil: Some(wgpu::DepthStencilState {
+                        format: DEPTH_FORMAT,
+                        depth_write_enabled: Some(true),
+                        depth_compare: Some(if clear {
+                            wgpu::CompareFunction::Always
+                        } else {
+                            wgpu::CompareFunction::Greater
+                        }),
+                        stencil: Default::default(),
+                        bias: Default::default(),
+                    }),
+                    multisample: Default::default(),
+                    fragment: Some(wgpu::FragmentState {
+                        module,
+                        entry_point: Some(fragment),
+                        compilation_options: Default::default(),
+                        targets: &[Some(wgpu::ColorTargetState {
+                            format: TRIANGLE_FORMAT,
+                            blend: None,
+                            write_mask: wgpu::ColorWrites::ALL,
+                        })],
+                    }),
+                    multiview_mask: None,
+                    cache: None,
+                })
+            };
         let groups = [Some(&object_layout), Some(&params_layout), Some(&depths_layout)];
-        let entries = pipeline(false, "raster_triangle", &groups);
-        let next = pipeline(true, "raster_nearest_exit", &groups);
+        let clear = pipeline(false, "clear_rect_vertex", "clear_rect", true, &groups);
+        let entries = pipeline(false, "raster_vertex", "raster_triangle", false, &groups);
+        let next = pipeline(true, "raster_vertex", "raster_nearest_exit", false, &groups);
         HullRaster {
+            clear,
             object_layout,
             params_layout,
             depths_layout,
@@ -190,10 +200,7 @@ impl HullRaster {
             wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
         );
         let list_args = buffer(24, wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::INDIRECT);
-        let entry_depths = buffer(
-            8 * size[0].max(1) as u64 * size[1].max(1) as u64,
-            wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
-        );
+        let entry_depths = buffer(8 * size[0].max(1) as u64 * size[1].max(1) as u64, wgpu::BufferUsages::STORAGE);
         let entry_depth = image(DEPTH_FORMAT);
         let depths = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("raster depths"),
@@ -224,7 +231,6 @@ impl HullRaster {
         RasterTargets {
             entry,
             next,
-            entry_depths,
             depths,
             entry_depth,
             depth: image(DEPTH_FORMAT),
@@ -251,6 +257,7 @@ impl HullRaster {
         layout: &wgpu::Buffer,
         deformed: &wgpu::Buffer,
         params: &wgpu::Buffer,
+        rects: &wgpu::Buffer,
         trace_view: &wgpu::BindGroup,
         triangles: u32,
         rect_extent: [u32; 2],
@@ -267,9 +274,9 @@ impl HullRaster {
             &self.object_layout,
             &[words.as_entire_binding(), layout.as_entire_binding(), deformed.as_entire_binding()],
         );
-        let view = group(&self.params_layout, &[params.as_entire_binding()]);
-        // The entries' depths, cleared as the passes clear their images.
-        encoder.clear_buffer(&targets.entry_depths, 0, None);
+        let view = group(&self.params_layout, &[params.as_entire_binding(), rects.as_entire_binding()]);
+        // Each pass clears its images over the rectangle alone (the entries'
+        // depths are zero there: the last list pass zeroed them).
         let passes =
             [(&self.entries, &targets.entry, &targets.entry_depth), (&self.next, &targets.next, &targets.depth)];
         for (pipeline, color, depth) in passes {
@@ -279,24 +286,23 @@ impl HullRaster {
                     view: color,
                     depth_slice: None,
                     resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
-                        store: wgpu::StoreOp::Store,
-                    },
+                    ops: wgpu::Operations { load: wgpu::LoadOp::Load, store: wgpu::StoreOp::Store },
                 })],
                 depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
                     view: depth,
-                    depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(0.0), store: wgpu::StoreOp::Store }),
+                    depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Load, store: wgpu::StoreOp::Store }),
                     stencil_ops: None,
                 }),
                 timestamp_writes: None,
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
-            pass.set_pipeline(pipeline);
             pass.set_bind_group(0, &object, &[]);
             pass.set_bind_group(1, &view, &[]);
             pass.set_bind_group(2, &targets.depths, &[]);
+            pass.set_pipeline(&self.clear);
+            pass.draw(0..6, 0..1);
+            pass.set_pipeline(pipeline);
             pass.draw(0..3 * triangles, 0..1);
         }
         // The lists' counts and their blocks' words.
