@@ -110,8 +110,10 @@ fn raster_nearest_exit(v: RasterVertex) -> @location(0) u32 {
 @vertex
 fn clear_rect_vertex(@builtin(vertex_index) index: u32) -> @builtin(position) vec4<f32> {
     let rect = rects[params.slot];
-    // The corners (0, 0), (1, 0), (0, 1), (1, 0), (1, 1), (0, 1) of the rectangle.
-    let corner = vec2<u32>(select(0u, 1u, index == 1u || index == 3u || index == 4u), select(0u, 1u, index >= 4u || index == 2u));
+    // Two triangles' corners, in units of the rectangle's extent.
+    var across = array<u32, 6>(0u, 1u, 0u, 1u, 1u, 0u);
+    var down = array<u32, 6>(0u, 0u, 1u, 0u, 1u, 1u);
+    let corner = vec2<u32>(across[index % 6u], down[index % 6u]);
     let at = vec2<f32>(rect.xy + rect.zw * corner) / vec2<f32>(params.size);
     return vec4<f32>(at.x * 2.0 - 1.0, 1.0 - at.y * 2.0, 0.0, 1.0);
 }

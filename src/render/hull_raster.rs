@@ -113,10 +113,11 @@ impl HullRasterPipelines {
                 ..default()
             })
         };
-        // `next`: the second pass (the nearest exit), else the entries;
-        // `clear`: the quad that clears the object's rectangle first.
+        // `next`: the second pass's shader (the nearest exit), else the
+        // entries'; `compare`: the depth test (the quad that clears the
+        // object's rectangle first writes over whatever is there).
         let pipeline =
-            |label: &'static str, next: bool, vertex_entry: &'static str, fragment: &'static str, clear: bool| {
+            |label: &'static str, next: bool, vertex_entry: &'static str, fragment: &'static str, compare| {
                 let layout = vec![object_layout.clone(), params_layout.clone(), depths_layout.clone()];
                 let shader_defs: Vec<bevy::shader::ShaderDefVal> =
                     if next { vec!["NLST_RASTER_NEXT".into()] } else { vec![] };
@@ -143,7 +144,7 @@ impl HullRasterPipelines {
                     depth_stencil: Some(DepthStencilState {
                         format: DEPTH_FORMAT,
                         depth_write_enabled: Some(true),
-                        depth_compare: Some(if clear { CompareFunction::Always } else { CompareFunction::Greater }),
+                        depth_compare: Some(compare),
                         stencil: default(),
                         bias: default(),
                     }),
@@ -151,9 +152,15 @@ impl HullRasterPipelines {
                 })
             };
         HullRasterPipelines {
-            clear: pipeline("nlst_raster_clear", false, "clear_rect_vertex", "clear_rect", true),
-            entries: pipeline("nlst_raster_entries", false, "raster_vertex", "raster_triangle", false),
-            next: pipeline("nlst_raster_next", true, "raster_vertex", "raster_nearest_exit", false),
+            clear: pipeline("nlst_raster_clear", false, "clear_rect_vertex", "clear_rect", CompareFunction::Always),
+            entries: pipeline(
+                "nlst_raster_entries",
+                false,
+                "raster_vertex",
+                "raster_triangle",
+                CompareFunction::Greater,
+            ),
+            next: pipeline("nlst_raster_next", true, "raster_vertex", "raster_nearest_exit", CompareFunction::Greater),
             list_covered: list_pipeline("nlst_raster_list_covered", "list_covered_pixels"),
             list_dispatch: list_pipeline("nlst_raster_list_dispatch", "list_dispatch"),
             list_layout,

@@ -106,56 +106,56 @@ impl HullRaster {
                 source: wgpu::ShaderSource::Wgsl(bevy_nlst::shaders::hull_raster_shader(next).into()),
             })
         });
-        // Each pass keeps the nearest fragment; `clear` (the quad each pass
-        // starts with) writes over whatever is there.
-        let pipeline =
-            |next: bool, vertex: &str, fragment: &str, clear: bool, groups: &[Option<&wgpu::BindGroupLayout>]| {
-                let module = &modules[next as usize];
-                let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                    label: None,
-                    bind_group_layouts: groups,
-                    immediate_size: 0,
-                });
-                device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                    label: Some("hull raster"),
-                    layout: Some(&layout),
-                    vertex: wgpu::VertexState {
-                        module,
-                        entry_point: Some(vertex),
-                        compilation_options: Default::default(),
-                        buffers: &[],
-                    },
-                    primitive: wgpu::PrimitiveState::default(),
-                    depth_stencil: Some(wgpu::DepthStencilState {
-                        format: DEPTH_FORMAT,
-                        depth_write_enabled: Some(true),
-                        depth_compare: Some(if clear {
-                            wgpu::CompareFunction::Always
-                        } else {
-                            wgpu::CompareFunction::Greater
-                        }),
-                        stencil: Default::default(),
-                        bias: Default::default(),
-                    }),
-                    multisample: Default::default(),
-                    fragment: Some(wgpu::FragmentState {
-                        module,
-                        entry_point: Some(fragment),
-                        compilation_options: Default::default(),
-                        targets: &[Some(wgpu::ColorTargetState {
-                            format: TRIANGLE_FORMAT,
-                            blend: None,
-                            write_mask: wgpu::ColorWrites::ALL,
-                        })],
-                    }),
-                    multiview_mask: None,
-                    cache: None,
-                })
-            };
+        // Each pass keeps the nearest fragment (`Greater`: reverse Z); the
+        // quad each starts with (`Always`) writes over whatever is there.
+        let pipeline = |next: bool,
+                        vertex: &str,
+                        fragment: &str,
+                        compare: wgpu::CompareFunction,
+                        groups: &[Option<&wgpu::BindGroupLayout>]| {
+            let module = &modules[next as usize];
+            let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: None,
+                bind_group_layouts: groups,
+                immediate_size: 0,
+            });
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some("hull raster"),
+                layout: Some(&layout),
+                vertex: wgpu::VertexState {
+                    module,
+                    entry_point: Some(vertex),
+                    compilation_options: Default::default(),
+                    buffers: &[],
+                },
+                primitive: wgpu::PrimitiveState::default(),
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: DEPTH_FORMAT,
+                    depth_write_enabled: Some(true),
+                    depth_compare: Some(compare),
+                    stencil: Default::default(),
+                    bias: Default::default(),
+                }),
+                multisample: Default::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module,
+                    entry_point: Some(fragment),
+                    compilation_options: Default::default(),
+                    targets: &[Some(wgpu::ColorTargetState {
+                        format: TRIANGLE_FORMAT,
+                        blend: None,
+                        write_mask: wgpu::ColorWrites::ALL,
+                    })],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
         let groups = [Some(&object_layout), Some(&params_layout), Some(&depths_layout)];
-        let clear = pipeline(false, "clear_rect_vertex", "clear_rect", true, &groups);
-        let entries = pipeline(false, "raster_vertex", "raster_triangle", false, &groups);
-        let next = pipeline(true, "raster_vertex", "raster_nearest_exit", false, &groups);
+        let (always, greater) = (wgpu::CompareFunction::Always, wgpu::CompareFunction::Greater);
+        let clear = pipeline(false, "clear_rect_vertex", "clear_rect", always, &groups);
+        let entries = pipeline(false, "raster_vertex", "raster_triangle", greater, &groups);
+        let next = pipeline(true, "raster_vertex", "raster_nearest_exit", greater, &groups);
         HullRaster {
             clear,
             object_layout,
