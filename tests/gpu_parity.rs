@@ -305,12 +305,12 @@ fn gpu_objects_rasterised_one_after_another_into_one_view_trace_as_each_alone() 
     // `clear_rect_vertex`; the list pass zeroes the entries' depths it read):
     // whatever an earlier object left, in its rectangle or beyond, must not
     // reach a later one. Each object here is traced after the others on kept
-    // images, and must draw what it draws on fresh ones, bit for bit.
-    let mut alone = Gpu::new();
-    alone.in_screen_rect = true;
-    let mut kept = Gpu::new();
-    kept.in_screen_rect = true;
-    kept.reuse_raster_targets = true;
+    // images, and must draw what it draws on fresh ones, bit for bit (without
+    // the quads 340 pixels differ, without the zeroing 1,419). One device for
+    // both ways (one compilation of the tracer, which on a
+    // cold shader cache is most of the test's time).
+    let mut gpu = Gpu::new();
+    gpu.in_screen_rect = true;
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/crates/nlst/scenes");
     let (width, height) = (96, 80);
     // The bar across the middle; the sphere over it, a larger rectangle; the
@@ -318,7 +318,10 @@ fn gpu_objects_rasterised_one_after_another_into_one_view_trace_as_each_alone() 
     // bar again where it began.
     let sequence =
         [("twisted_bar", 0.0), ("grabbed_sphere", 0.0), ("twisted_bar", 2.1), ("reentry", 0.0), ("twisted_bar", 0.0)];
-    let bits = |p: &GpuPixel| (p.outcome, p.t.to_bits(), p.normal.map(f32::to_bits), p.decided);
+    // The image, and how each pixel was decided: a pixel an earlier object
+    // left listed would be walked (its triangle does not hold up) and still
+    // drawn right, but at the walk's cost.
+    let bits = |p: &GpuPixel| (p.outcome, p.t.to_bits(), p.normal.map(f32::to_bits), p.decided, p.rasterised);
     for (name, shift) in sequence {
         let mut scene = Scene::load(format!("{dir}/{name}.ron")).unwrap();
         let camera = &mut scene.camera;
@@ -328,7 +331,10 @@ fn gpu_objects_rasterised_one_after_another_into_one_view_trace_as_each_alone() 
         let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
         let params =
             GpuTraceParams::new(&scene.scene.camera, width, height, &scene.scene.trace, &scene.sdf, trace_method::NLST);
-        let (a, b) = (alone.trace(&object, &params), kept.trace(&object, &params));
+        gpu.reuse_raster_targets = false;
+        let a = gpu.trace(&object, &params);
+        gpu.reuse_raster_targets = true;
+        let b = gpu.trace(&object, &params);
         let differ = a.iter().zip(&b).filter(|(x, y)| bits(x) != bits(y)).count();
         let decided = a.iter().filter(|p| p.decided).count();
         let hits = a.iter().filter(|p| p.outcome == Outcome::Hit as u32).count();
