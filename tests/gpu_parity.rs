@@ -252,6 +252,21 @@ fn gpu_rasterised_start_points_give_the_walks_segments() {
     }
 }
 
+/// Scene `name` as a GPU object and NLST parameters for a `width` × `height`
+/// image, its camera moved `shift` to the left (the object to the right).
+fn scene_moved_aside(name: &str, shift: f64, width: u32, height: u32) -> (GpuObject, GpuTraceParams) {
+    let path = format!("{}/crates/nlst/scenes/{name}.ron", env!("CARGO_MANIFEST_DIR"));
+    let mut scene = Scene::load(path).unwrap();
+    let camera = &mut scene.camera;
+    let left = bevy_nlst::nlst::glam::DVec3::Y.cross(camera.target - camera.eye).normalize() * shift;
+    (camera.eye, camera.target) = (camera.eye + left, camera.target + left);
+    let scene = scene.prepare().unwrap();
+    let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
+    let params =
+        GpuTraceParams::new(&scene.scene.camera, width, height, &scene.scene.trace, &scene.sdf, trace_method::NLST);
+    (object, params)
+}
+
 #[test]
 fn gpu_rasterised_lists_over_a_screen_rectangle_trace_what_the_walk_traces() {
     // The decided list holds 4×2 blocks of the object's screen rectangle
@@ -263,21 +278,13 @@ fn gpu_rasterised_lists_over_a_screen_rectangle_trace_what_the_walk_traces() {
     let walk = Gpu::walking(bevy_nlst::shaders::trace_shader());
     let mut rect = Gpu::new();
     rect.in_screen_rect = true;
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/crates/nlst/scenes");
     // Centred, and moved to the image's right edge, which then cuts the
     // rectangle and the object: blocks of the rectangle's last column, part
     // inside the image, hold decided pixels.
     for (name, width, height, shift) in
         [("twisted_bar", 101, 77, 0.0), ("grabbed_sphere", 93, 70, 0.0), ("twisted_bar", 101, 77, 2.1)]
     {
-        let mut scene = Scene::load(format!("{dir}/{name}.ron")).unwrap();
-        let camera = &mut scene.camera;
-        let left = bevy_nlst::nlst::glam::DVec3::Y.cross(camera.target - camera.eye).normalize() * shift;
-        (camera.eye, camera.target) = (camera.eye + left, camera.target + left);
-        let scene = scene.prepare().unwrap();
-        let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
-        let params =
-            GpuTraceParams::new(&scene.scene.camera, width, height, &scene.scene.trace, &scene.sdf, trace_method::NLST);
+        let (object, params) = scene_moved_aside(name, shift, width, height);
         let (a, b) = (walk.trace(&object, &params), rect.trace(&object, &params));
         let edge = (0..height as usize).filter(|y| b[y * width as usize + width as usize - 1].decided).count();
         let bits = |p: &GpuPixel| (p.outcome, p.t.to_bits(), p.normal.map(f32::to_bits));
@@ -311,7 +318,6 @@ fn gpu_objects_rasterised_one_after_another_into_one_view_trace_as_each_alone() 
     // cold shader cache is most of the test's time).
     let mut gpu = Gpu::new();
     gpu.in_screen_rect = true;
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/crates/nlst/scenes");
     let (width, height) = (96, 80);
     // The bar across the middle; the sphere over it, a larger rectangle; the
     // bar at the right edge; the re-entry scene, whose rays walk too; the
@@ -323,14 +329,7 @@ fn gpu_objects_rasterised_one_after_another_into_one_view_trace_as_each_alone() 
     // drawn right, but at the walk's cost.
     let bits = |p: &GpuPixel| (p.outcome, p.t.to_bits(), p.normal.map(f32::to_bits), p.decided, p.rasterised);
     for (name, shift) in sequence {
-        let mut scene = Scene::load(format!("{dir}/{name}.ron")).unwrap();
-        let camera = &mut scene.camera;
-        let left = bevy_nlst::nlst::glam::DVec3::Y.cross(camera.target - camera.eye).normalize() * shift;
-        (camera.eye, camera.target) = (camera.eye + left, camera.target + left);
-        let scene = scene.prepare().unwrap();
-        let object = GpuObject::encode(&scene.sdf, &scene.scene.deformations, &scene.hull);
-        let params =
-            GpuTraceParams::new(&scene.scene.camera, width, height, &scene.scene.trace, &scene.sdf, trace_method::NLST);
+        let (object, params) = scene_moved_aside(name, shift, width, height);
         gpu.reuse_raster_targets = false;
         let a = gpu.trace(&object, &params);
         gpu.reuse_raster_targets = true;
