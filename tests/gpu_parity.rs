@@ -252,6 +252,20 @@ fn gpu_rasterised_start_points_give_the_walks_segments() {
     }
 }
 
+/// The device the rectangle tests share, tracing over each object's screen
+/// rectangle as the plugin does: one compilation of the tracer for them all
+/// (on a cold shader cache, most of their time), one test at a time.
+fn rect_gpu() -> std::sync::MutexGuard<'static, Gpu> {
+    static GPU: std::sync::OnceLock<std::sync::Mutex<Gpu>> = std::sync::OnceLock::new();
+    let gpu = GPU.get_or_init(|| {
+        let mut gpu = Gpu::new();
+        gpu.in_screen_rect = true;
+        std::sync::Mutex::new(gpu)
+    });
+    // A test that failed holding it leaves nothing a later one depends on.
+    gpu.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 /// Scene `name` as a GPU object and NLST parameters for a `width` × `height`
 /// image, its camera moved `shift` to the left (the object to the right).
 fn scene_moved_aside(name: &str, shift: f64, width: u32, height: u32) -> (GpuObject, GpuTraceParams) {
@@ -276,8 +290,7 @@ fn gpu_rasterised_lists_over_a_screen_rectangle_trace_what_the_walk_traces() {
     // but for the rare pixel at an edge two triangles share (as in
     // gpu_rasterised_start_points_give_the_walks_segments).
     let walk = Gpu::walking(bevy_nlst::shaders::trace_shader());
-    let mut rect = Gpu::new();
-    rect.in_screen_rect = true;
+    let rect = rect_gpu();
     // Centred, and moved to the image's right edge, which then cuts the
     // rectangle and the object: blocks of the rectangle's last column, part
     // inside the image, hold decided pixels.
@@ -313,11 +326,8 @@ fn gpu_objects_rasterised_one_after_another_into_one_view_trace_as_each_alone() 
     // whatever an earlier object left, in its rectangle or beyond, must not
     // reach a later one. Each object here is traced after the others on kept
     // images, and must draw what it draws on fresh ones, bit for bit (without
-    // the quads 340 pixels differ, without the zeroing 1,419). One device for
-    // both ways (one compilation of the tracer, which on a
-    // cold shader cache is most of the test's time).
-    let mut gpu = Gpu::new();
-    gpu.in_screen_rect = true;
+    // the quads 340 pixels differ, without the zeroing 1,419).
+    let mut gpu = rect_gpu();
     let (width, height) = (96, 80);
     // The bar across the middle; the sphere over it, a larger rectangle; the
     // bar at the right edge; the re-entry scene, whose rays walk too; the
@@ -341,6 +351,7 @@ fn gpu_objects_rasterised_one_after_another_into_one_view_trace_as_each_alone() 
         assert!(decided > 300 && hits > 300, "{name}: the object must fill part of the view");
         assert_eq!(differ, 0, "{name}: what an earlier object left in the images changed {differ} pixels");
     }
+    gpu.reuse_raster_targets = false;
 }
 
 #[test]
