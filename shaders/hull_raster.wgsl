@@ -12,6 +12,8 @@
 // triangle indices plus one (0: none), never positions: the tracer
 // (raster_starts.wgsl) recomputes each crossing with the BVH walk's own
 // ray/triangle test, so a rasterised start is the walked one to the bit.
+// The images are the view's, kept from object to object: each pass first
+// clears them over the object's screen rectangle alone (`clear_rect_vertex`).
 
 @group(0) @binding(0) var<storage, read> words: array<u32>;
 @group(0) @binding(1) var<uniform> object_layout: GpuLayout;

@@ -1,14 +1,14 @@
 // The pixels a rasterised object's traces run over: those of its screen
 // rectangle where the raster (hull_raster.wgsl) shows a hull triangle,
-// in two lists (pixel_lists.wgsl). Lavapipe runs a tracer's whole code for every group
-// of 8 invocations, also where none of them traces anything (docs/design.md,
-// "Where lavapipe spends its time"), so the tracers are dispatched over
-// these lists (raster_starts.wgsl `begin_listed_pixel`), not over the
-// rectangle: the decided list (an entry, then an exit, and no entry behind
-// the nearest: the ray's one segment is the raster's) goes to the tracer
-// without the hull walk (nlst.wgsl `trace_decided`), the walk list to the
-// one with it. A pixel the raster shows empty is a miss, written here as the
-// tracer's `end_pixel` writes one.
+// in two lists (pixel_lists.wgsl). Lavapipe runs a tracer's whole code for
+// every group of 8 invocations, also where none of them traces anything
+// (docs/design.md, "Where lavapipe spends its time"), so the tracers are
+// dispatched over these lists (raster_starts.wgsl `begin_listed_pixel`), not
+// over the rectangle: the decided list (an entry, then an exit, and no entry
+// behind the nearest: the ray's one segment is the raster's) goes to the
+// tracer without the hull walk (nlst.wgsl `trace_decided`), the walk list to
+// the one with it. A pixel the raster shows empty is a miss, written here as
+// the tracer's `end_pixel` writes one.
 
 @group(0) @binding(0) var raster_entry: texture_2d<u32>;
 @group(0) @binding(1) var raster_next: texture_2d<u32>;

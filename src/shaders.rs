@@ -32,8 +32,10 @@ pub const NLST: &str = include_str!("../shaders/nlst.wgsl");
 /// ([`HULL_RASTER`]), included by the NLST tracer only.
 pub const RASTER_STARTS: &str = include_str!("../shaders/raster_starts.wgsl");
 /// `hull_raster.wgsl`: the deformed hull rasterised for NLST's start points
-/// (two passes: the entries, then the exits), entry points `raster_vertex`,
-/// `raster_triangle`, `raster_nearest_exit`.
+/// (two passes: the entries, then the exits, each starting with a quad that
+/// clears the object's rectangle), entry points `raster_vertex`,
+/// `raster_triangle`, `raster_nearest_exit`, `clear_rect_vertex`,
+/// `clear_rect`.
 pub const HULL_RASTER: &str = include_str!("../shaders/hull_raster.wgsl");
 /// `pixel_lists.wgsl`: where the lists of [`RASTER_LIST`] lie in their
 /// buffer, included by it and by the NLST tracer.
