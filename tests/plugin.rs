@@ -2477,15 +2477,24 @@ fn inspector_object_stats_count_each_objects_pixels_where_the_image_shows_them()
     let (_, image) =
         spawn_camera(&mut app, N, N, cam.eye.as_vec3(), cam.target.as_vec3(), TextureFormat::Rgba8UnormSrgb);
     let shot = capture(&mut app, &image, 3);
-    // The figures come back a frame or two after their frame; the scene is still.
-    for _ in 0..10 {
+    // The figures come back a frame or two after their frame; the scene is
+    // still. Each object's fastest trace over the frames is its time: other
+    // work on the machine (tests run side by side on lavapipe's threads) can
+    // only lengthen a frame's.
+    let stats = |app: &App, e: Entity| *app.world().get::<NlstObjectStats>(e).expect("the object's figures");
+    let mut fastest = [f64::INFINITY; 2];
+    for frame in 0..24 {
         app.update();
+        if frame >= 4 {
+            for (best, e) in fastest.iter_mut().zip([grabbed, plain]) {
+                *best = best.min(stats(&app, e).gpu_ms);
+            }
+        }
     }
     save(&shot, &format!("{}/plugin_object_stats.png", env!("CARGO_TARGET_TMPDIR")));
     let count = |rgb: [u8; 3]| (0..N * N).filter(|i| pixel(&shot, i % N, i / N)[..3] == rgb).count() as u64;
     let (green, red) = (count([0, 255, 0]), count([255, 0, 0]));
-    let stats = |e: Entity| *app.world().get::<NlstObjectStats>(e).expect("the object's figures");
-    let (g, r) = (stats(grabbed), stats(plain));
+    let (g, r) = (stats(&app, grabbed), stats(&app, plain));
     println!("grabbed: {g:?}, {green} green pixels; plain: {r:?}, {red} red pixels");
     let cpu = scene.prepare().unwrap().render(nlst::trace::Method::Nlst, N);
     let cpu_hits = cpu.pixels.iter().filter(|p| p.outcome == nlst::trace::Outcome::Hit).count() as u64;
@@ -2504,10 +2513,12 @@ fn inspector_object_stats_count_each_objects_pixels_where_the_image_shows_them()
     assert!(g.jacobian_evaluations >= g.hit_pixels, "the grab's Jacobian along every hit ray: {g:?}");
     assert_eq!(r.jacobian_evaluations, 0, "no deformation, no Jacobian: {r:?}");
     // Each trace timed where the device has timestamps: the grab's, with
-    // 14 times the plain sphere's hits, takes longer.
+    // 14 times the plain sphere's hits, takes longer at its fastest.
     let device = app.world().resource::<bevy::render::renderer::RenderDevice>();
     if device.features().contains(bevy::render::render_resource::WgpuFeatures::TIMESTAMP_QUERY) {
-        assert!(g.gpu_ms > 0.0 && r.gpu_ms > 0.0 && g.gpu_ms > r.gpu_ms, "GPU times {} and {} ms", g.gpu_ms, r.gpu_ms);
+        let [g_ms, r_ms] = fastest;
+        println!("fastest traces: grabbed {g_ms} ms, plain {r_ms} ms");
+        assert!(r_ms > 0.0 && g_ms > r_ms, "fastest GPU times {g_ms} and {r_ms} ms");
     }
 }
 
