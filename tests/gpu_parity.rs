@@ -325,8 +325,9 @@ fn gpu_objects_rasterised_one_after_another_into_one_view_trace_as_each_alone() 
     // `clear_rect_vertex`; the list pass zeroes the entries' depths it read):
     // whatever an earlier object left, in its rectangle or beyond, must not
     // reach a later one. Each object here is traced after the others on kept
-    // images, and must draw what it draws on fresh ones, bit for bit (without
-    // the quads 340 pixels differ, without the zeroing 1,419).
+    // images, and must draw what it draws on fresh ones, bit for bit, and
+    // list the same pixels as decided (without the quads 340 pixels differ,
+    // without the zeroing 1,419, without the clear of the blocks' words 968).
     let mut gpu = rect_gpu();
     let (width, height) = (96, 80);
     // The bar across the middle; the sphere over it, a larger rectangle; the
@@ -334,10 +335,12 @@ fn gpu_objects_rasterised_one_after_another_into_one_view_trace_as_each_alone() 
     // bar again where it began.
     let sequence =
         [("twisted_bar", 0.0), ("grabbed_sphere", 0.0), ("twisted_bar", 2.1), ("reentry", 0.0), ("twisted_bar", 0.0)];
-    // The image, and how each pixel was decided: a pixel an earlier object
-    // left listed would be walked (its triangle does not hold up) and still
-    // drawn right, but at the walk's cost.
-    let bits = |p: &GpuPixel| (p.outcome, p.t.to_bits(), p.normal.map(f32::to_bits), p.decided, p.rasterised);
+    // The image, how each pixel was decided, and the decided list itself:
+    // a pixel an earlier object left listed would be walked (its triangle
+    // does not hold up) and still drawn right, but at the walk's cost.
+    let bits = |p: &GpuPixel| {
+        (p.outcome, p.t.to_bits(), p.normal.map(f32::to_bits), p.decided, p.rasterised, p.listed_decided)
+    };
     for (name, shift) in sequence {
         let (object, params) = scene_moved_aside(name, shift, width, height);
         gpu.reuse_raster_targets = false;
@@ -349,6 +352,8 @@ fn gpu_objects_rasterised_one_after_another_into_one_view_trace_as_each_alone() 
         let hits = a.iter().filter(|p| p.outcome == Outcome::Hit as u32).count();
         println!("{name} moved {shift}: {differ} pixels differ on kept images; {decided} decided, {hits} hits");
         assert!(decided > 300 && hits > 300, "{name}: the object must fill part of the view");
+        let unlisted = b.iter().filter(|p| p.decided && !p.listed_decided).count();
+        assert_eq!(unlisted, 0, "{name}: {unlisted} pixels traced as decided that the decided list does not hold");
         assert_eq!(differ, 0, "{name}: what an earlier object left in the images changed {differ} pixels");
     }
     gpu.reuse_raster_targets = false;

@@ -112,6 +112,11 @@ pub struct GpuPixel {
     pub rasterised: bool,
     /// The raster decided the whole ray: traced without the BVH walk.
     pub decided: bool,
+    /// The list pass put the pixel in the decided list (its bit is set in
+    /// the word of a block the list holds), read back after the trace: what
+    /// `decided` shows, plus the pixels the decided tracer deferred to the
+    /// walk.
+    pub listed_decided: bool,
     /// A miss within a pixel of the surface: `t` and `normal[0]` hold its
     /// closest approach's world t and distance in footprints.
     pub fringe: bool,
@@ -410,6 +415,8 @@ impl Gpu {
         let (hit_read, info_read, hull_read) =
             (read("hit read", n * 16), read("info read", n * 16), read("hull read", deformed_bytes));
         let rest_read = read("rest read", n * 16);
+        let list_bytes = 4 * bevy_nlst::nlst::gpu::pixel_list_words(params.size[0].max(1), params.size[1].max(1));
+        let list_read = read("list read", list_bytes);
         let group = |layout: &wgpu::BindGroupLayout, buffers: &[&wgpu::Buffer]| {
             let entries: Vec<wgpu::BindGroupEntry> = buffers
                 .iter()
@@ -487,8 +494,9 @@ impl Gpu {
         encoder.copy_buffer_to_buffer(&info, 0, &info_read, 0, n * 16);
         encoder.copy_buffer_to_buffer(&deformed, 0, &hull_read, 0, deformed_bytes);
         encoder.copy_buffer_to_buffer(&rest, 0, &rest_read, 0, n * 16);
+        encoder.copy_buffer_to_buffer(&targets.list, 0, &list_read, 0, list_bytes);
         self.queue.submit([encoder.finish()]);
-        for b in [&hit_read, &info_read, &hull_read, &rest_read] {
+        for b in [&hit_read, &info_read, &hull_read, &rest_read, &list_read] {
             b.map_async(wgpu::MapMode::Read, .., |r| r.expect("map"));
         }
         self.device.poll(wgpu::PollType::wait_indefinitely()).expect("poll");
@@ -496,6 +504,11 @@ impl Gpu {
             b.get_mapped_range(..).chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
         };
         let (h, i, r) = (words_of(&hit_read), words_of(&info_read), words_of(&rest_read));
+        let listed_decided = if rasterised {
+            decided_list_pixels(&words_of(&list_read), params.size, rect_words)
+        } else {
+            vec![false; n as usize]
+        };
         let hull = words_of(&hull_read).chunks_exact(4).map(|c| [0, 1, 2, 3].map(|k| f32::from_bits(c[k]))).collect();
         let times: Vec<f64> = (0..repeats).map(|_| self.timed(|encoder| trace_pass(encoder, stages))).collect();
         let pixels = (0..n as usize)
@@ -507,6 +520,7 @@ impl Gpu {
                 forced: i[4 * k] & INFO_FORCED_BIT != 0,
                 rasterised: i[4 * k] & INFO_RASTER_BIT != 0,
                 decided: i[4 * k] & INFO_DECIDED_BIT != 0,
+                listed_decided: listed_decided[k],
                 fringe: i[4 * k] & INFO_FRINGE_BIT != 0,
                 steps: i[4 * k + 1],
                 sdf_evals: i[4 * k + 2],
@@ -563,6 +577,24 @@ impl Gpu {
             .collect();
         bevy_nlst::nlst::bench::median(times[1..].to_vec())
     }
+}
+
+/// Which pixels of a view `size` the decided list holds (pixel_lists.wgsl):
+/// the bits of the words of the blocks it lists, blocks of the rectangle
+/// `rect` (origin.xy, extent.xy).
+fn decided_list_pixels(list: &[u32], size: [u32; 2], rect: [u32; 4]) -> Vec<bool> {
+    let blocks_start = bevy_nlst::nlst::gpu::pixel_list_blocks_start(size[0].max(1), size[1].max(1)) as usize;
+    let across = rect[2].div_ceil(4);
+    let mut listed = vec![false; (size[0] * size[1]) as usize];
+    for &block in &list[2..2 + list[0] as usize] {
+        let word = list[blocks_start + block as usize];
+        for bit in (0..8).filter(|bit| word & (1 << bit) != 0) {
+            let x = rect[0] + (block % across) * 4 + bit % 4;
+            let y = rect[1] + (block / across) * 2 + bit / 4;
+            listed[(y * size[0] + x) as usize] = true;
+        }
+    }
+    listed
 }
 
 /// An object's screen rectangle (origin.xy, extent.xy) from its bounds in

@@ -31,8 +31,9 @@ pub struct RasterTargets {
     entry_depth: wgpu::TextureView,
     depth: wgpu::TextureView,
     pub(crate) size: [u32; 2],
-    /// The covered pixels: the two lists' counts, then each list's slots.
-    list: wgpu::Buffer,
+    /// The covered pixels: the two lists' counts, each list's slots, then
+    /// the blocks' words (pixel_lists.wgsl).
+    pub list: wgpu::Buffer,
     /// The tracers' indirect dispatches: over the decided list (offset 0),
     /// then over the walk list (offset [`WALK_ARGS`]).
     pub list_args: wgpu::Buffer,
@@ -197,7 +198,7 @@ impl HullRaster {
         };
         let list = buffer(
             4 * bevy_nlst::nlst::gpu::pixel_list_words(size[0].max(1), size[1].max(1)),
-            wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+            wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC,
         );
         let list_args = buffer(24, wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::INDIRECT);
         let entry_depths = buffer(8 * size[0].max(1) as u64 * size[1].max(1) as u64, wgpu::BufferUsages::STORAGE);
