@@ -385,21 +385,34 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
         // slowest pixel 8 times (blocks counted from the image's corner, not
         // the rectangle's or the list's: an estimate).
         let all: u64 = pixels.iter().map(|p| p.jac_evals as u64).sum();
-        let lockstep = |f: fn(&gpu::GpuPixel) -> u32| -> u64 {
-            let mut slowest = std::collections::HashMap::new();
+        // `hitless`: only the blocks in which no pixel hits.
+        let lockstep = |f: fn(&gpu::GpuPixel) -> u32, hitless: bool| -> u64 {
+            let mut blocks = std::collections::HashMap::new();
             for (i, p) in pixels.iter().enumerate() {
                 let (x, y) = (i as u32 % size, i as u32 / size);
-                let m = slowest.entry((x / 4, y / 2)).or_insert(0u64);
-                *m = (*m).max(f(p) as u64);
+                let (slowest, hit) = blocks.entry((x / 4, y / 2)).or_insert((0u64, false));
+                *slowest = (*slowest).max(f(p) as u64);
+                *hit |= p.outcome == nlst::trace::Outcome::Hit as u32;
             }
-            8 * slowest.values().sum::<u64>()
+            8 * blocks.values().filter(|(_, hit)| !(hitless && *hit)).map(|(slowest, _)| slowest).sum::<u64>()
         };
-        let lockstep_jac = lockstep(|p| p.jac_evals);
+        let lockstep_jac = lockstep(|p| p.jac_evals, false);
         let sdf_all: u64 = pixels.iter().map(|p| p.sdf_evals as u64).sum();
-        let sdf_lockstep = lockstep(|p| p.sdf_evals);
+        let sdf_lockstep = lockstep(|p| p.sdf_evals, false);
         println!(
             "  {case}: all pixels: {all} evaluations of D and J ({lockstep_jac} in lock steps of 8), {sdf_all} of the SDF ({sdf_lockstep})"
         );
+        // What the band between the hull and the shape costs: rays that
+        // cross the hull's margin and miss (docs/design.md, "Where lavapipe
+        // spends its time").
+        if object.deformer_kinds() != 0 {
+            let missed = pixels.iter().filter(|p| p.outcome != nlst::trace::Outcome::Hit as u32 && p.jac_evals > 0);
+            let (misses, miss_evals) = missed.fold((0, 0u64), |(n, e), p| (n + 1, e + p.jac_evals as u64));
+            println!(
+                "  {case}: {} of those lock steps in blocks where no pixel hits; {misses} pixels evaluated D and missed ({miss_evals} evaluations)",
+                lockstep(|p| p.jac_evals, true)
+            );
+        }
         println!(
             "  {case}: {} hit pixels, per hit pixel {steps:.1} sphere steps, {jacobians:.1} evaluations of D and J, {sdfs:.1} of the SDF; {forced} pixels with forced substeps",
             hits.len()
