@@ -314,6 +314,12 @@ fn gpu_rasterised_lists_over_a_screen_rectangle_trace_what_the_walk_traces() {
         if shift > 0.0 {
             assert!(edge > 5, "{name}: the object must reach the image's last column ({edge} decided there)");
         }
+        // The blocks' words, read back, hold what the decided tracer traced,
+        // and the few it deferred to the walk.
+        let unlisted = b.iter().filter(|p| p.decided && !p.listed_decided).count();
+        let deferred = b.iter().filter(|p| p.listed_decided && !p.decided).count();
+        assert_eq!(unlisted, 0, "{name}: {unlisted} pixels traced as decided that no listed block holds");
+        assert!(deferred * 100 <= decided, "{name}: {deferred} listed pixels deferred, of {decided}");
     }
 }
 
