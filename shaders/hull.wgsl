@@ -237,8 +237,15 @@ fn next_crossing(o: vec3<f32>, d: vec3<f32>) -> Crossing {
     var c = pop_known(scale);
     if (!c.ok && !walk_done) {
         known = nearest_crossings(o, d, walk_t);
+        // No second entry and no second exit: no box was skipped for its
+        // distance, so the walk saw every crossing beyond walk_t and `known`
+        // holds them all. Once they are consumed there is nothing left to
+        // find, and no walk runs just to say so (the twisted bar's walk list
+        // 13 to 24% faster, the same pixels: docs/design.md, "Where
+        // lavapipe spends its time").
+        let saw_all = known.until >= FAR;
         c = pop_known(scale);
-        walk_done = !c.ok;
+        walk_done = !c.ok || saw_all;
     }
     if (c.ok) {
         consume_crossing(c, scale);
