@@ -599,15 +599,11 @@ fn main() {
     // `--cpu-only`: the CPU rows alone.
     let cpu_only = args::flag(&args, "--cpu-only");
     let frames = if quick { 10 } else { 30 };
-    let mut rows = Vec::new();
-    if !gpu_only {
-        rows.extend(cpu_rows(frames));
-    }
     let (size, repeats) = if quick { (128, 1) } else { (256, 3) };
     // `--size N`: the trace rows' image, N×N pixels (on a GPU, whose dispatch
     // at 256² takes microseconds, a larger one measures the trace, not the
     // fixed costs of a pass).
-    let size = args::number(&args, "--size", size) as u32;
+    let size = args::number(&args, "--size", size);
     // `--repeats N`: at least N rounds of timed dispatches per trace row
     // (more until the row's rounds have taken ROW_SECONDS), and N for each
     // interpreter and stage time.
@@ -615,6 +611,11 @@ fn main() {
     if !(8..=8192).contains(&size) || repeats == 0 {
         eprintln!("frame_budget: --size takes 8 to 8192 pixels and --repeats at least 1 (got {size} and {repeats})");
         std::process::exit(2);
+    }
+    let size = size as u32;
+    let mut rows = Vec::new();
+    if !gpu_only {
+        rows.extend(cpu_rows(frames));
     }
     if !cpu_only {
         let gpu = gpu::Gpu::new();

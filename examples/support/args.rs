@@ -7,15 +7,37 @@ pub fn flag(args: &[String], name: &str) -> bool {
     args.iter().any(|a| a == name)
 }
 
-/// The directory after `--out`, or `default`; created.
+/// Ends the program on a bad option: its message, exit status 2.
+fn refuse(message: String) -> ! {
+    eprintln!("error: {message}");
+    std::process::exit(2)
+}
+
+/// The value after `--name`, if the option is given (a missing value
+/// refuses).
+fn value<'a>(args: &'a [String], name: &str) -> Option<&'a str> {
+    let at = args.iter().position(|a| a == name)?;
+    match args.get(at + 1) {
+        Some(v) => Some(v.as_str()),
+        None => refuse(format!("{name} needs a value")),
+    }
+}
+
+/// The directory after `--out`, or `default`; created (one that cannot be
+/// refuses).
 pub fn out_dir(args: &[String], default: &str) -> PathBuf {
-    let out = args.iter().position(|a| a == "--out").and_then(|i| args.get(i + 1)).map_or(default, |s| s.as_str());
-    let out = PathBuf::from(out);
-    std::fs::create_dir_all(&out).unwrap_or_else(|e| panic!("cannot create {}: {e}", out.display()));
+    let out = PathBuf::from(value(args, "--out").unwrap_or(default));
+    if let Err(e) = std::fs::create_dir_all(&out) {
+        refuse(format!("cannot create the directory {}: {e}", out.display()));
+    }
     out
 }
 
-/// The number after `--name`, or `default`.
+/// The number after `--name`, or `default` (one that is not a number
+/// refuses).
 pub fn number(args: &[String], name: &str, default: usize) -> usize {
-    args.iter().position(|a| a == name).and_then(|i| args.get(i + 1)).and_then(|s| s.parse().ok()).unwrap_or(default)
+    match value(args, name) {
+        None => default,
+        Some(v) => v.parse().unwrap_or_else(|_| refuse(format!("{name} takes a whole number, got '{v}'"))),
+    }
 }
