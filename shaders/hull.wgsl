@@ -137,19 +137,26 @@ fn nearest_crossings(o: vec3<f32>, d: vec3<f32>, t_min: f32) -> Known {
     let count = object_layout.bvh_node_count;
     let inv = 1.0 / d;
     var node = 0u;
-    // Each node is visited at most once.
+    // Each node is visited at most once. Its box's corners carry its links
+    // (hull_update.wgsl `refit_nodes`): lavapipe reads a storage buffer lane
+    // by lane inside a loop, so each load saved is one such loop less per
+    // node (docs/design.md, "Where lavapipe spends its time").
     for (var guard = 0u; guard < count && node < count; guard++) {
-        let span = box_interval(node_min(node), node_max(node), o, inv);
+        let lo = deformed[object_layout.hull_vertex_count + 2u * node];
+        let hi = deformed[object_layout.hull_vertex_count + 2u * node + 1u];
+        let escape = u32(lo.w);
+        let span = box_interval(lo.xyz, hi.xyz, o, inv);
         if (span.x > span.y || span.y <= t_min || span.x > max(n.f2.t, n.b2.t)) {
-            node = words[object_layout.bvh_escape + node];
+            node = escape;
             continue;
         }
+        if (hi.w < 0.0) {
+            // An inner node: its first child.
+            node = u32(-1.0 - hi.w);
+            continue;
+        }
+        let first = u32(hi.w);
         let prims = words[object_layout.bvh_nodes + 2u * node];
-        let first = words[object_layout.bvh_nodes + 2u * node + 1u];
-        if (prims == 0u) {
-            node = first;
-            continue;
-        }
         for (var i = 0u; i < prims; i++) {
             let c = triangle_crossing(words[object_layout.bvh_prims + first + i], o, d);
             if (!(c.ok && c.t > t_min) || (c.front == walk_front && c.t <= walk_same_until)) {
@@ -169,7 +176,7 @@ fn nearest_crossings(o: vec3<f32>, d: vec3<f32>, t_min: f32) -> Known {
                 n.b2 = c;
             }
         }
-        node = words[object_layout.bvh_escape + node];
+        node = escape;
     }
     n.until = min(n.f2.t, n.b2.t);
     return n;

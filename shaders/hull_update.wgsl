@@ -82,7 +82,17 @@ fn refit_nodes(@builtin(global_invocation_id) id: vec3<u32>) {
         }
         b = add_triangles(b, last_chunk * REFIT_CHUNK, end);
     }
+    // The walk's links ride in the corners' spare w, so the tracer's walk
+    // (hull.wgsl `nearest_crossings`) reads a node in two loads instead of
+    // five: the escape link in the lower corner's, and in the upper's a
+    // leaf's first primitive or, as −1 − child, an inner node's first child
+    // (node and primitive indices stay below 2^24, exact in f32:
+    // nlst::gpu::BVH_LINKS_EXACT_BELOW).
+    let prims = words[object_layout.bvh_nodes + 2u * id.x];
+    let first = words[object_layout.bvh_nodes + 2u * id.x + 1u];
+    let escape = words[object_layout.bvh_escape + id.x];
+    let link = select(-1.0 - f32(first), f32(first), prims > 0u);
     let v = object_layout.hull_vertex_count;
-    deformed[v + 2u * id.x] = vec4<f32>(b.lo, 0.0);
-    deformed[v + 2u * id.x + 1u] = vec4<f32>(b.hi, 0.0);
+    deformed[v + 2u * id.x] = vec4<f32>(b.lo, f32(escape));
+    deformed[v + 2u * id.x + 1u] = vec4<f32>(b.hi, link);
 }

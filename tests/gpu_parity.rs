@@ -626,11 +626,15 @@ fn gpu_hull_update_deforms_and_refits_as_the_cpu_does() {
         }
         let boxes = &deformed[cpu.world.len()..];
         let mut worst_box: f64 = 0.0;
-        for (i, n) in cpu.bvh().nodes.iter().enumerate() {
+        let bvh = cpu.bvh();
+        for (i, n) in bvh.nodes.iter().enumerate() {
             let (lo, hi) = (&boxes[2 * i], &boxes[2 * i + 1]);
             for ((g_lo, g_hi), (c_lo, c_hi)) in lo.iter().zip(hi).zip(n.min.iter().zip(&n.max)) {
                 worst_box = worst_box.max((g_lo - c_lo).abs().max((g_hi - c_hi).abs()) as f64);
             }
+            // The walk's links in the corners' w (hull_update.wgsl `refit_nodes`).
+            let link = if n.prim_count > 0 { n.first_index as f32 } else { -1.0 - n.first_index as f32 };
+            assert_eq!((lo[3], hi[3]), (bvh.escape[i] as f32, link), "{name}: node {i}'s links");
         }
         println!(
             "{name}: {} vertices, worst GPU-CPU distance {worst:.2e}; {} boxes, worst corner {worst_box:.2e}",

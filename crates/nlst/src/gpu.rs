@@ -22,6 +22,14 @@ pub const MAX_SEGMENTS: u32 = 16;
 /// lavapipe: hull_update.wgsl).
 pub const REFIT_CHUNK: u32 = 1024;
 
+/// The GPU's BVH nodes carry their walk links (escape, first child or first
+/// primitive) in the spare `w` of their boxes' corners, as `f32`
+/// (hull_update.wgsl `refit_nodes`), which holds every index below this
+/// exactly. A hull has at most [`crate::hull::MAX_HULL_TRIANGLES`]
+/// triangles, so fewer than twice as many nodes.
+pub const BVH_LINKS_EXACT_BELOW: u32 = 1 << 24;
+const _: () = assert!(2 * crate::hull::MAX_HULL_TRIANGLES as u64 <= BVH_LINKS_EXACT_BELOW as u64);
+
 /// A traced pixel's info word holds its outcome in bits 0..8, the hull segment
 /// of the hit in bits 8..24, and this bit where NLST stepped across a jump in
 /// `J` with a forced substep ([`crate::trace::TraceStats::forced_steps`]).

@@ -35,6 +35,13 @@ pub enum HullError {
     /// Surface nets found no surface.
     #[error("the shape has no surface to build a hull around")]
     Empty,
+    /// The meshed hull has more triangles than a hull may
+    /// ([`super::MAX_HULL_TRIANGLES`]).
+    #[error("the hull would have {triangles} triangles, more than {}: raise hull.cell_size", super::MAX_HULL_TRIANGLES)]
+    TooManyTriangles {
+        /// The triangles surface nets made.
+        triangles: usize,
+    },
     /// The mesh comes closer to the shape than zero: raise the margin.
     #[error("the hull cuts into the shape (f = {min_distance} at a hull point): raise hull.margin")]
     CutsShape {
@@ -109,6 +116,9 @@ impl RestHull {
         surface_nets(&samples, &shape, [0; 3], [dims[0] - 1, dims[1] - 1, dims[2] - 1], &mut buffer);
         if buffer.indices.is_empty() {
             return Err(HullError::Empty);
+        }
+        if buffer.indices.len() / 3 > super::MAX_HULL_TRIANGLES {
+            return Err(HullError::TooManyTriangles { triangles: buffer.indices.len() / 3 });
         }
         let positions: Vec<DVec3> = buffer
             .positions
