@@ -259,8 +259,8 @@ impl GpuObject {
     }
 
     /// Entries (`vec4<f32>`) of the GPU-written `deformed` buffer: a vertex each
-    /// (w: 1 when finite), then two per BVH node (its box's corners), then two
-    /// per refit chunk.
+    /// (w: 1 when finite), then two per BVH node (its box's corners, their w
+    /// its walk links: [`BVH_LINKS_EXACT_BELOW`]), then two per refit chunk.
     pub fn deformed_len(&self) -> usize {
         (self.layout.hull_vertex_count + 2 * self.layout.bvh_node_count + 2 * self.refit_chunks()).max(1) as usize
     }
