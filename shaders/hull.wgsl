@@ -43,13 +43,18 @@ fn hull_vertex(i: u32) -> vec4<f32> {
     return deformed[i];
 }
 
-// A BVH node's box corners (an empty box has min > max).
+// A BVH node's box corner (0: lower, 1: upper; an empty box has min > max),
+// its w the node's walk links (hull_update.wgsl `refit_nodes`).
+fn node_corner(node: u32, corner: u32) -> vec4<f32> {
+    return deformed[object_layout.hull_vertex_count + 2u * node + corner];
+}
+
 fn node_min(node: u32) -> vec3<f32> {
-    return deformed[object_layout.hull_vertex_count + 2u * node].xyz;
+    return node_corner(node, 0u).xyz;
 }
 
 fn node_max(node: u32) -> vec3<f32> {
-    return deformed[object_layout.hull_vertex_count + 2u * node + 1u].xyz;
+    return node_corner(node, 1u).xyz;
 }
 
 // The ray's parameter interval inside a box, or an empty one.
@@ -142,8 +147,8 @@ fn nearest_crossings(o: vec3<f32>, d: vec3<f32>, t_min: f32) -> Known {
     // by lane inside a loop, so each load saved is one such loop less per
     // node (docs/design.md, "Where lavapipe spends its time").
     for (var guard = 0u; guard < count && node < count; guard++) {
-        let lo = deformed[object_layout.hull_vertex_count + 2u * node];
-        let hi = deformed[object_layout.hull_vertex_count + 2u * node + 1u];
+        let lo = node_corner(node, 0u);
+        let hi = node_corner(node, 1u);
         let escape = u32(lo.w);
         let span = box_interval(lo.xyz, hi.xyz, o, inv);
         if (span.x > span.y || span.y <= t_min || span.x > max(n.f2.t, n.b2.t)) {
