@@ -23,7 +23,7 @@ fn trace_inverse(lambda: f32) -> Result {
             stats.steps += 1u;
             let eps_world = hit_epsilon(t);
             // The CPU solves to 1% of the hit threshold; f32 stops at ~1e-6 of the size.
-            let s = invert(ray_o + ray_d * t, x, max(0.01 * eps_world, 1e-6 * params.object_size), 32u);
+            let s = invert(ray_o + ray_d * t, x, max(0.01 * eps_world, 1e-6 * params.object_size), 0.0, 32u);
             if (s.outcome != OUTCOME_MISS) {
                 return ended(s.outcome);
             }

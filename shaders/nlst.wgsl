@@ -114,7 +114,7 @@ fn trace_nlst(decided: bool) -> Result {
             let k = slope_from(cj);
 #ifndef NLST_START_BEFORE_LOOP
             if (at == AT_START) {
-                let state = newton_update(&newton, d, cj, start_goal(seg, goal), start_tolerance(seg), start_iterations(seg));
+                let state = newton_update(&newton, d, cj, start_goal(seg, goal), start_tolerance(seg), start_step_tolerance(seg), start_iterations(seg));
                 if (state == NEWTON_FOLD) {
                     return ended(OUTCOME_FOLD_OVER);
                 }

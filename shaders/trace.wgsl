@@ -221,8 +221,10 @@ fn newton_begin(guess: vec3<f32>) -> Newton {
 }
 
 // One evaluation `d` of D at n.trial (`cj` the factors of its J): the
-// trial accepted (then the Newton step from it) or the line search halved.
-fn newton_update(n: ptr<function, Newton>, d: Deformed, cj: Cramer3, goal: vec3<f32>, tolerance: f32, iterations: u32) -> u32 {
+// trial accepted (then the Newton step from it, unless that step is at most
+// `step_tolerance`: InverseSettings::step_tolerance) or the line search
+// halved.
+fn newton_update(n: ptr<function, Newton>, d: Deformed, cj: Cramer3, goal: vec3<f32>, tolerance: f32, step_tolerance: f32, iterations: u32) -> u32 {
     let rn = length(d.p - goal);
     if (!((*n).first || rn < (*n).residual || (*n).lambda < 1.0 / 64.0)) {
         (*n).lambda *= 0.5;
@@ -245,6 +247,9 @@ fn newton_update(n: ptr<function, Newton>, d: Deformed, cj: Cramer3, goal: vec3<
     if (!s.ok) {
         return NEWTON_FOLD;
     }
+    if (dot(s.x, s.x) <= step_tolerance * step_tolerance) {
+        return NEWTON_CONVERGED;
+    }
     (*n).step = s.x;
     (*n).lambda = 1.0;
     (*n).trial = (*n).x - s.x;
@@ -260,13 +265,13 @@ struct Start {
 }
 
 // The whole of `invert` as one loop around one evaluation of D.
-fn invert(goal: vec3<f32>, guess: vec3<f32>, tolerance: f32, iterations: u32) -> Start {
+fn invert(goal: vec3<f32>, guess: vec3<f32>, tolerance: f32, step_tolerance: f32, iterations: u32) -> Start {
     var n = newton_begin(guess);
     var d = Deformed(guess, IDENTITY3);
     loop {
         d = deform(n.trial);
         stats.jac_evals += 1u;
-        let state = newton_update(&n, d, cramer3(d.j), goal, tolerance, iterations);
+        let state = newton_update(&n, d, cramer3(d.j), goal, tolerance, step_tolerance, iterations);
         if (state == NEWTON_FOLD) {
             return Start(n.x, OUTCOME_FOLD_OVER, d);
         }
@@ -310,6 +315,13 @@ fn start_tolerance(seg: Segment) -> f32 {
     return max(START_TOLERANCE_OF_HIT * hit_epsilon(seg.t_enter), 1e-7 * max(params.object_size, 1.0));
 }
 
+// mod.rs `segment_start`: at the entry, a start whose Newton step is a small
+// part of the hull's margin is kept as it is (START_STEP_OF_MARGIN); from
+// inside, only the residual decides.
+fn start_step_tolerance(seg: Segment) -> f32 {
+    return select(START_STEP_OF_MARGIN * floats[object_layout.hull_margin], 0.0, seg.starts_inside);
+}
+
 fn start_iterations(seg: Segment) -> u32 {
     return select(3u, 32u, seg.starts_inside);
 }
@@ -317,7 +329,7 @@ fn start_iterations(seg: Segment) -> u32 {
 fn segment_start(seg: Segment) -> Start {
     var s = Start(start_guess(seg), OUTCOME_MISS, Deformed(start_guess(seg), IDENTITY3));
     for (var i = 1u; i <= start_goals(seg); i++) {
-        s = invert(start_goal(seg, i), s.x, start_tolerance(seg), start_iterations(seg));
+        s = invert(start_goal(seg, i), s.x, start_tolerance(seg), start_step_tolerance(seg), start_iterations(seg));
         if (s.outcome != OUTCOME_MISS) {
             return s;
         }

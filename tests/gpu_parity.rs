@@ -145,12 +145,14 @@ fn assert_prepared_parity(
     let cpu_steps = cpu.pixels.iter().map(|p| p.stats.steps as f64).sum::<f64>() / pixels.len() as f64;
     println!("{name}: sphere steps per pixel: GPU {gpu_steps:.3}, CPU {cpu_steps:.3}");
     assert!((gpu_steps - cpu_steps).abs() <= 0.01 * cpu_steps, "{name}: sphere steps {gpu_steps} against {cpu_steps}");
-    // Fewer evaluations only by the start's Newton steps, which stop at
-    // f32's tolerance (1e-7 of the size, the CPU's 1e-12: up to 10% fewer on
-    // these scenes), and more only by a few substeps halved in f32 where the
-    // CPU's f64 kept them (abrupt_bend's jump in J: 2.7% more).
+    // As many evaluations of D. The start's Newton stopped at f32's
+    // tolerance here and f64's on the CPU (up to 10% fewer here) until both
+    // kept the hull's start where its Newton step is a small part of the
+    // margin (`START_STEP_OF_MARGIN`), almost every start; since then every
+    // scene agrees to the third decimal (abrupt_bend's jump in J, where f32
+    // halved substeps f64 kept, included).
     assert!(
-        gpu_jac <= 1.05 * cpu_jac && gpu_jac >= 0.85 * cpu_jac,
+        (gpu_jac - cpu_jac).abs() <= 0.01 * cpu_jac,
         "{name}: the GPU's {gpu_jac} evaluations of D per pixel against the CPU's {cpu_jac}"
     );
     for px in &pixels {

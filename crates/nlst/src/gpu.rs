@@ -205,6 +205,10 @@ gpu_layout! {
     bvh_prim_count,
     /// First BVH escape link (the stackless walk's next node) in `words`.
     bvh_escape,
+    /// The hull's margin δ ([`DeformedHull::margin`]) in `floats`: how far
+    /// the tracer's start may be off the ray
+    /// ([`crate::trace::START_STEP_OF_MARGIN`]).
+    hull_margin,
 }
 
 /// A deformer stack as the GPU reads it: per layer a `(kind, float offset)`
@@ -283,6 +287,8 @@ impl GpuObject {
         o.layout.hull_rest = o.floats.len() as u32;
         o.layout.hull_vertex_count = hull.rest.len() as u32;
         o.floats.extend(hull.rest.iter().flat_map(|&v| f(v)));
+        o.layout.hull_margin = o.floats.len() as u32;
+        o.floats.push(hull.margin as f32);
         o.layout.hull_triangles = o.words.len() as u32;
         o.layout.hull_triangle_count = hull.triangles.len() as u32;
         o.words.extend(hull.triangles.iter().flatten());
@@ -845,6 +851,7 @@ pub fn wgsl_definitions_all() -> String {
     s.push_str(&layer_layout::wgsl());
     s.push_str(&format!("const MAX_CORRECTION_RATIO: f32 = {:?};\n", crate::trace::MAX_CORRECTION_RATIO as f32));
     s.push_str(&format!("const START_TOLERANCE_OF_HIT: f32 = {:?};\n", crate::trace::START_TOLERANCE_OF_HIT as f32));
+    s.push_str(&format!("const START_STEP_OF_MARGIN: f32 = {:?};\n", crate::trace::START_STEP_OF_MARGIN as f32));
     s.push_str(&format!("const SIGMA_BOUND_NEWTON_STEPS: u32 = {}u;\n", crate::math::SIGMA_BOUND_NEWTON_STEPS));
     s.push_str(&format!("const SKIN_FALLBACK_INFLUENCE: f32 = {:?};\n", crate::deform::FALLBACK_INFLUENCE as f32));
     s.push_str(&format!("const SKIN_FALLBACK_POWER: f32 = {:?};\n", crate::deform::FALLBACK_POWER as f32));

@@ -311,6 +311,30 @@ fn newton_inverts_a_stack_and_reports_fold_over() {
     assert!(is_folded(&folding.jacobian(DVec3::new(0.6, 0.0, 0.0)), DEFAULT_FOLD_DET));
 }
 
+/// `step_tolerance` (NLST's start, docs/method.md section 5): a guess whose
+/// Newton step is within it is returned as it is, with the one evaluation
+/// at it and its `J`; a guess farther off is still solved to `tolerance`.
+#[test]
+fn newton_keeps_a_guess_whose_step_is_within_the_step_tolerance() {
+    let stack = DeformStack::new(vec![Deformer::Twist(twist()), Deformer::Bend(bend())]);
+    let x = DVec3::new(0.3, 0.5, -0.2);
+    let target = stack.apply(x);
+    let near = x + DVec3::new(2e-3, -1e-3, 1e-3);
+    let step = (stack.jacobian(near).inverse() * (stack.apply(near) - target)).length();
+    assert!(step > 1e-3, "the guess is off the answer by {step}");
+    let settings = InverseSettings { step_tolerance: 1.01 * step, ..Default::default() };
+    let mut evals = 0;
+    let (kept, j) = invert_with_jacobian(&stack, target, near, &settings, &mut evals);
+    assert_eq!((kept.unwrap(), evals, j), (near, 1, Some(stack.jacobian(near))));
+    // With the tolerance just below its step it is not kept: Newton steps
+    // (quadratically, so its next step is within the tolerance).
+    let settings = InverseSettings { step_tolerance: 0.99 * step, ..Default::default() };
+    let mut evals = 0;
+    let solved = invert(&stack, target, near, &settings, &mut evals).unwrap();
+    let (before, after) = ((stack.apply(near) - target).length(), (stack.apply(solved) - target).length());
+    assert!(after < 1e-2 * before && evals > 1, "residual {before} -> {after}, {evals} evaluations");
+}
+
 /// A deformation moved with its shape (a rebased object, docs/design.md
 /// "Rebased objects") is the same map of the moved space: `D′(x + v) =
 /// D(x) + v` and `J′(x + v) = J(x)`, for every kind of layer. A skin is that

@@ -447,6 +447,14 @@ const MAX_REFINE: f64 = 16.0;
 /// there (`segment_start`; the GPU's too).
 pub const START_TOLERANCE_OF_HIT: f64 = 0.01;
 
+/// The start's Newton at a segment's entry also stops where its next step
+/// would move the rest point by at most this fraction of the hull's margin
+/// δ ([`crate::hull::DeformedHull::margin`]; `segment_start`, the GPU's
+/// too): half the predictor–corrector's largest correction
+/// ([`MAX_CORRECTION_RATIO`]) of a first sphere step of half the margin
+/// (docs/method.md, section 5).
+pub const START_STEP_OF_MARGIN: f64 = 1.0 / 16.0;
+
 /// A point of the traced ray: ray parameter, rest-space pre-image, SDF there.
 #[derive(Clone, Copy, Debug)]
 struct Sample {
@@ -532,7 +540,12 @@ fn segment_start(
     let d = target.deformation;
     let size = target.sdf.size();
     if seg.starts_inside {
-        let inv = InverseSettings { tolerance: 1e-9 * size.max(1.0), max_iterations: 32, fold_det: settings.fold_det };
+        let inv = InverseSettings {
+            tolerance: 1e-9 * size.max(1.0),
+            step_tolerance: 0.0,
+            max_iterations: 32,
+            fold_det: settings.fold_det,
+        };
         return invert_along_with_jacobian(
             d,
             ray.at(seg.t_exit),
@@ -549,9 +562,24 @@ fn segment_start(
     // margin keeps a slightly-off start outside the surface. Within a
     // hundredth of the hit threshold the start is as good as exact: the
     // tracer resolves nothing finer, and each substep's Newton step keeps
-    // the curve on the ray.
+    // the curve on the ray. So is a start whose Newton step is a small part
+    // of the margin: the first sphere step's surface-free ball (radius about
+    // the margin at the hull) holds the ray's own pre-image of the entry, and
+    // that step's corrector brings the curve onto the ray (docs/method.md,
+    // section 5). From the hull's interpolated rest point that is most rays.
+    // The integrators without a corrector (Euler, RK4, Bogacki–Shampine)
+    // would trace the pre-image of a ray beside this one: they get the start
+    // to the tolerance.
     let tolerance = (START_TOLERANCE_OF_HIT * hit_epsilon(ray, seg.t_enter, settings, size)).max(1e-12 * size.max(1.0));
-    let refine = InverseSettings { tolerance, max_iterations: 3, fold_det: settings.fold_det };
+    let refine = InverseSettings {
+        tolerance,
+        step_tolerance: match settings.integrator {
+            Integrator::PredictorCorrector => START_STEP_OF_MARGIN * target.hull.margin,
+            Integrator::Euler | Integrator::Rk4 | Integrator::BogackiShampine => 0.0,
+        },
+        max_iterations: 3,
+        fold_det: settings.fold_det,
+    };
     let (solved, j) = invert_with_jacobian(d, ray.at(seg.t_enter), seg.rest_guess, &refine, &mut stats.jac_evals);
     let x = match solved {
         Ok(x) | Err(InverseError::NotConverged { last: x, .. }) => x,
@@ -574,7 +602,7 @@ fn follow(
     settings: &TraceSettings,
     stats: &mut TraceStats,
 ) -> Result<(DVec3, DMat3), Outcome> {
-    let inv = InverseSettings { tolerance, max_iterations: 32, fold_det: settings.fold_det };
+    let inv = InverseSettings { tolerance, step_tolerance: 0.0, max_iterations: 32, fold_det: settings.fold_det };
     let x = invert(d, target_point, guess, &inv, &mut stats.jac_evals).map_err(inverse_outcome)?;
     let j = d.jacobian(x);
     stats.jac_evals += 1;
