@@ -313,7 +313,7 @@ fn newton_inverts_a_stack_and_reports_fold_over() {
 
 /// `step_tolerance` (NLST's start, docs/method.md section 5): a guess whose
 /// Newton step is within it is returned as it is, with the one evaluation
-/// at it and its `J`; a guess farther off is still solved to `tolerance`.
+/// at it and its `J`; a guess whose step is longer gets Newton steps.
 #[test]
 fn newton_keeps_a_guess_whose_step_is_within_the_step_tolerance() {
     let stack = DeformStack::new(vec![Deformer::Twist(twist()), Deformer::Bend(bend())]);
