@@ -10,7 +10,7 @@ fn trace_inverse(lambda: f32) -> Result {
         if (!seg.ok) {
             break;
         }
-        let start = segment_start(seg);
+        let start = segment_start(seg, false);
         if (start.outcome != OUTCOME_MISS) {
             return ended(start.outcome);
         }
@@ -23,7 +23,7 @@ fn trace_inverse(lambda: f32) -> Result {
             stats.steps += 1u;
             let eps_world = hit_epsilon(t);
             // The CPU solves to 1% of the hit threshold; f32 stops at ~1e-6 of the size.
-            let s = invert(ray_o + ray_d * t, x, max(0.01 * eps_world, 1e-6 * params.object_size), 0.0, 32u);
+            let s = invert(ray_o + ray_d * t, x, max(0.01 * eps_world, 1e-6 * params.object_size), 32u);
             if (s.outcome != OUTCOME_MISS) {
                 return ended(s.outcome);
             }

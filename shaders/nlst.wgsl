@@ -44,20 +44,23 @@ fn trace_nlst(decided: bool) -> Result {
             break;
         }
 #ifdef NLST_START_BEFORE_LOOP
-        // The start point by its own loop (a second copy of the deformer
-        // stack: faster to run, slower to compile; specialised tracers).
-        let start = segment_start(seg);
+        // The start point before the loop (a second copy of the deformer
+        // stack: faster to run, slower to compile; specialised tracers): at
+        // an entry one evaluation of D, straight-line code.
+        let start = segment_start(seg, decided);
         if (start.outcome != OUTCOME_MISS) {
             return ended(start.outcome);
         }
         var newton = newton_begin(start.x);
         var at = AT_STEP;
-        // D and J at the start, from Newton's last evaluation: the first
-        // sphere step evaluates no more (mod.rs `segment_start`).
+        // D and J at the hull's rest point (entry_start) or at Newton's
+        // last iterate (from inside): the first sphere step evaluates no
+        // more (mod.rs `segment_start`).
         var d = start.d;
 #else
-        // The start point first, in the loop: Newton on D(x̂) = the entry,
-        // goal after goal.
+        // The start point first, in the loop: D at the hull's rest point,
+        // then one Newton step (at an entry) or Newton goal after goal
+        // (from inside).
         var newton = newton_begin(start_guess(seg));
         var at = AT_BEGIN;
         var goal = 1u;
@@ -114,20 +117,30 @@ fn trace_nlst(decided: bool) -> Result {
             let k = slope_from(cj);
 #ifndef NLST_START_BEFORE_LOOP
             if (at == AT_START) {
-                let state = newton_update(&newton, d, cj, start_goal(seg, goal), start_tolerance(seg), start_step_tolerance(seg), start_iterations(seg));
-                if (state == NEWTON_FOLD) {
-                    return ended(OUTCOME_FOLD_OVER);
-                }
-                if (state == NEWTON_EVALUATE) {
-                    continue;
-                }
-                if (!(newton.residual < 3.0e38)) {
-                    return ended(OUTCOME_FAILED);
-                }
-                if (goal < start_goals(seg)) {
-                    goal += 1u;
-                    newton = newton_begin(newton.x);
-                    continue;
+                if (seg.starts_inside) {
+                    let state = newton_update(&newton, d, cj, start_goal(seg, goal), inside_start_tolerance(), INSIDE_START_ITERATIONS);
+                    if (state == NEWTON_FOLD) {
+                        return ended(OUTCOME_FOLD_OVER);
+                    }
+                    if (state == NEWTON_EVALUATE) {
+                        continue;
+                    }
+                    if (!(newton.residual < 3.0e38)) {
+                        return ended(OUTCOME_FAILED);
+                    }
+                    if (goal < start_goals(seg)) {
+                        goal += 1u;
+                        newton = newton_begin(newton.x);
+                        continue;
+                    }
+                } else {
+                    // At an entry: one Newton step from this first
+                    // evaluation, at the hull's rest point.
+                    let start = entry_start(seg, newton.x, d, cj);
+                    if (start.outcome != OUTCOME_MISS) {
+                        return ended(start.outcome);
+                    }
+                    newton.x = start.x;
                 }
                 // The first sphere step takes D and J from Newton's last
                 // evaluation, which was at x.

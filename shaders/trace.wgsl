@@ -221,10 +221,8 @@ fn newton_begin(guess: vec3<f32>) -> Newton {
 }
 
 // One evaluation `d` of D at n.trial (`cj` the factors of its J): the
-// trial accepted (then the Newton step from it, unless that step is at most
-// `step_tolerance`: InverseSettings::step_tolerance) or the line search
-// halved.
-fn newton_update(n: ptr<function, Newton>, d: Deformed, cj: Cramer3, goal: vec3<f32>, tolerance: f32, step_tolerance: f32, iterations: u32) -> u32 {
+// trial accepted (then the Newton step from it) or the line search halved.
+fn newton_update(n: ptr<function, Newton>, d: Deformed, cj: Cramer3, goal: vec3<f32>, tolerance: f32, iterations: u32) -> u32 {
     let rn = length(d.p - goal);
     if (!((*n).first || rn < (*n).residual || (*n).lambda < 1.0 / 64.0)) {
         (*n).lambda *= 0.5;
@@ -247,9 +245,6 @@ fn newton_update(n: ptr<function, Newton>, d: Deformed, cj: Cramer3, goal: vec3<
     if (!s.ok) {
         return NEWTON_FOLD;
     }
-    if (dot(s.x, s.x) <= step_tolerance * step_tolerance) {
-        return NEWTON_CONVERGED;
-    }
     (*n).step = s.x;
     (*n).lambda = 1.0;
     (*n).trial = (*n).x - s.x;
@@ -265,13 +260,13 @@ struct Start {
 }
 
 // The whole of `invert` as one loop around one evaluation of D.
-fn invert(goal: vec3<f32>, guess: vec3<f32>, tolerance: f32, step_tolerance: f32, iterations: u32) -> Start {
+fn invert(goal: vec3<f32>, guess: vec3<f32>, tolerance: f32, iterations: u32) -> Start {
     var n = newton_begin(guess);
     var d = Deformed(guess, IDENTITY3);
     loop {
         d = deform(n.trial);
         stats.jac_evals += 1u;
-        let state = newton_update(&n, d, cramer3(d.j), goal, tolerance, step_tolerance, iterations);
+        let state = newton_update(&n, d, cramer3(d.j), goal, tolerance, iterations);
         if (state == NEWTON_FOLD) {
             return Start(n.x, OUTCOME_FOLD_OVER, d);
         }
@@ -287,9 +282,9 @@ fn invert(goal: vec3<f32>, guess: vec3<f32>, tolerance: f32, step_tolerance: f32
     return Start(n.x, OUTCOME_MISS, d);
 }
 
-// mod.rs `segment_start`: Newton from the hull's rest point at the entry, or,
-// for a ray starting inside, continuation from the exit back to the eye
-// (`start_goals` goals, each solved from the last one's answer).
+// mod.rs `segment_start` for a ray starting inside the hull: continuation
+// from the exit back to the eye (`start_goals` goals, each solved from the
+// last one's answer); at an entry, one goal (`entry_start`).
 fn start_goals(seg: Segment) -> u32 {
     return select(1u, 16u, seg.starts_inside);
 }
@@ -306,30 +301,54 @@ fn start_guess(seg: Segment) -> vec3<f32> {
     return select(seg.rest_guess, seg.rest_exit, seg.starts_inside);
 }
 
-// mod.rs `segment_start`: at the entry, a hundredth of the hit threshold
-// there (no finer than f32 resolves); from inside, 1e-6 of the size.
-fn start_tolerance(seg: Segment) -> f32 {
-    if (seg.starts_inside) {
-        return 1e-6 * max(params.object_size, 1.0);
+// mod.rs `segment_start` from inside the hull: Newton to 1e-6 of the size,
+// up to 32 iterations per goal.
+fn inside_start_tolerance() -> f32 {
+    return 1e-6 * max(params.object_size, 1.0);
+}
+
+const INSIDE_START_ITERATIONS: u32 = 32u;
+
+// mod.rs `entry_start`: from one evaluation `d` of D at the hull's rest
+// point `guess` (`cj` the factors of its J), the start one Newton step from
+// it, cut to START_STEP_OF_MARGIN times the hull's margin, with `d` (J at the
+// guess) for the first sphere step. No loop: llvmpipe runs a loop's body,
+// masked, at least once, and carries what it assigns (docs/design.md,
+// "Where lavapipe spends its time").
+fn entry_start(seg: Segment, guess: vec3<f32>, d: Deformed, cj: Cramer3) -> Start {
+    if (!(length(d.p) < 3.0e38)) {
+        return Start(guess, OUTCOME_FAILED, d);
     }
-    return max(START_TOLERANCE_OF_HIT * hit_epsilon(seg.t_enter), 1e-7 * max(params.object_size, 1.0));
+    if (!(cj.det > params.fold_det)) {
+        return Start(guess, OUTCOME_FOLD_OVER, d);
+    }
+    let s = cramer_solve(cj, d.p - start_goal(seg, 1u));
+    if (!s.ok) {
+        return Start(guess, OUTCOME_FOLD_OVER, d);
+    }
+    let max_step = START_STEP_OF_MARGIN * floats[object_layout.hull_margin];
+    let len = length(s.x);
+    var step = s.x;
+    if (len > max_step) {
+        step *= max_step / len;
+    }
+    return Start(guess - step, OUTCOME_MISS, d);
 }
 
-// mod.rs `segment_start`: at the entry, a start whose Newton step is a small
-// part of the hull's margin is kept as it is (START_STEP_OF_MARGIN); from
-// inside, only the residual decides.
-fn start_step_tolerance(seg: Segment) -> f32 {
-    return select(START_STEP_OF_MARGIN * floats[object_layout.hull_margin], 0.0, seg.starts_inside);
-}
-
-fn start_iterations(seg: Segment) -> u32 {
-    return select(3u, 32u, seg.starts_inside);
-}
-
-fn segment_start(seg: Segment) -> Start {
-    var s = Start(start_guess(seg), OUTCOME_MISS, Deformed(start_guess(seg), IDENTITY3));
+// mod.rs `segment_start`, for the tracers that take it before their loop:
+// at an entry `entry_start`, straight-line code (and the only start of a
+// decided ray: `decided`, a constant at each call, leaves the rest out);
+// from inside, continuation.
+fn segment_start(seg: Segment, decided: bool) -> Start {
+    let guess = start_guess(seg);
+    if (decided || !seg.starts_inside) {
+        let d = deform(guess);
+        stats.jac_evals += 1u;
+        return entry_start(seg, guess, d, cramer3(d.j));
+    }
+    var s = Start(guess, OUTCOME_MISS, Deformed(guess, IDENTITY3));
     for (var i = 1u; i <= start_goals(seg); i++) {
-        s = invert(start_goal(seg, i), s.x, start_tolerance(seg), start_step_tolerance(seg), start_iterations(seg));
+        s = invert(start_goal(seg, i), s.x, inside_start_tolerance(), INSIDE_START_ITERATIONS);
         if (s.outcome != OUTCOME_MISS) {
             return s;
         }

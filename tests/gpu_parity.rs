@@ -147,8 +147,8 @@ fn assert_prepared_parity(
     assert!((gpu_steps - cpu_steps).abs() <= 0.01 * cpu_steps, "{name}: sphere steps {gpu_steps} against {cpu_steps}");
     // As many evaluations of D. The start's Newton stopped at f32's
     // tolerance here and f64's on the CPU (up to 10% fewer here) until both
-    // kept the hull's start where its Newton step is a small part of the
-    // margin (`START_STEP_OF_MARGIN`), almost every start; since then every
+    // took the start one Newton step from the hull's rest point
+    // (`nlst::trace::entry_start`), with no tolerance; since then every
     // scene agrees to the third decimal (abrupt_bend's jump in J, where f32
     // halved substeps f64 kept, included).
     assert!(

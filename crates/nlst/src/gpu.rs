@@ -205,8 +205,8 @@ gpu_layout! {
     bvh_prim_count,
     /// First BVH escape link (the stackless walk's next node) in `words`.
     bvh_escape,
-    /// The hull's margin δ ([`DeformedHull::margin`]) in `floats`: how far
-    /// the tracer's start may be off the ray
+    /// The hull's margin δ ([`DeformedHull::margin`]) in `floats`: the
+    /// start's Newton step is cut to a part of it
     /// ([`crate::trace::START_STEP_OF_MARGIN`]).
     hull_margin,
 }
@@ -850,7 +850,6 @@ pub fn wgsl_definitions_all() -> String {
     s.push_str(&format!("const LAYER_UNIFORM_VEC4S: u32 = {}u;\n", LAYER_UNIFORM_FLOATS / 4));
     s.push_str(&layer_layout::wgsl());
     s.push_str(&format!("const MAX_CORRECTION_RATIO: f32 = {:?};\n", crate::trace::MAX_CORRECTION_RATIO as f32));
-    s.push_str(&format!("const START_TOLERANCE_OF_HIT: f32 = {:?};\n", crate::trace::START_TOLERANCE_OF_HIT as f32));
     s.push_str(&format!("const START_STEP_OF_MARGIN: f32 = {:?};\n", crate::trace::START_STEP_OF_MARGIN as f32));
     s.push_str(&format!("const SIGMA_BOUND_NEWTON_STEPS: u32 = {}u;\n", crate::math::SIGMA_BOUND_NEWTON_STEPS));
     s.push_str(&format!("const SKIN_FALLBACK_INFLUENCE: f32 = {:?};\n", crate::deform::FALLBACK_INFLUENCE as f32));

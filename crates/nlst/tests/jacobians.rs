@@ -4,6 +4,7 @@
 use glam::{DAffine3, DMat3, DQuat, DVec3, UVec3};
 use nlst::deform::*;
 use nlst::math::frobenius;
+use nlst::trace::{Outcome, entry_start};
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
 
@@ -311,28 +312,38 @@ fn newton_inverts_a_stack_and_reports_fold_over() {
     assert!(is_folded(&folding.jacobian(DVec3::new(0.6, 0.0, 0.0)), DEFAULT_FOLD_DET));
 }
 
-/// `step_tolerance` (NLST's start, docs/method.md section 5): a guess whose
-/// Newton step is within it is returned as it is, with the one evaluation
-/// at it and its `J`; a guess whose step is longer gets Newton steps.
+/// NLST's start at an entry (docs/method.md section 5): one evaluation of
+/// `D` at the hull's rest point and one Newton step from it, not evaluated
+/// again, so its error is second order in the rest point's; the step cut to
+/// its limit; fold-overs and non-finite points flagged.
 #[test]
-fn newton_keeps_a_guess_whose_step_is_within_the_step_tolerance() {
+fn the_entry_start_is_one_newton_step_from_the_hulls_rest_point() {
     let stack = DeformStack::new(vec![Deformer::Twist(twist()), Deformer::Bend(bend())]);
     let x = DVec3::new(0.3, 0.5, -0.2);
-    let target = stack.apply(x);
-    let near = x + DVec3::new(2e-3, -1e-3, 1e-3);
-    let step = (stack.jacobian(near).inverse() * (stack.apply(near) - target)).length();
-    assert!(step > 1e-3, "the guess is off the answer by {step}");
-    let settings = InverseSettings { step_tolerance: 1.01 * step, ..Default::default() };
+    let goal = stack.apply(x);
+    let off = DVec3::new(2.0, -1.0, 1.0);
+    let start = |guess: DVec3, max_step: f64| {
+        let mut evals = 0;
+        let (start, j) = entry_start(&stack, goal, guess, max_step, DEFAULT_FOLD_DET, &mut evals).unwrap();
+        assert_eq!((evals, j), (1, stack.jacobian(guess)), "one evaluation, J at the rest point");
+        start
+    };
+    let error = |e: f64| (start(x + off * e, 1.0) - x).length();
+    let (e1, e2) = (error(1e-3), error(2e-3));
+    let before = (off * 1e-3).length();
+    assert!(e1 < 1e-2 * before, "one Newton step: {before} -> {e1}");
+    assert!((3.5..4.5).contains(&(e2 / e1)), "second order: twice the guess's error, {} times the start's", e2 / e1);
+    // Cut to its limit, along the Newton step.
+    let guess = x + off * 1e-2;
+    let full = start(guess, 1.0) - guess;
+    let cut = start(guess, 0.5 * full.length()) - guess;
+    assert!((cut - 0.5 * full).length() < 1e-12 * full.length(), "{cut} against half of {full}");
+    // Past the bend's centre of curvature J folds; a NaN guess fails.
+    let folding = BendWarp { origin: DVec3::ZERO, axis: DVec3::Y, toward: DVec3::X, curvature: 2.0, region: None };
     let mut evals = 0;
-    let (kept, j) = invert_with_jacobian(&stack, target, near, &settings, &mut evals);
-    assert_eq!((kept.unwrap(), evals, j), (near, 1, Some(stack.jacobian(near))));
-    // With the tolerance just below its step it is not kept: Newton steps
-    // (quadratically, so its next step is within the tolerance).
-    let settings = InverseSettings { step_tolerance: 0.99 * step, ..Default::default() };
-    let mut evals = 0;
-    let solved = invert(&stack, target, near, &settings, &mut evals).unwrap();
-    let (before, after) = ((stack.apply(near) - target).length(), (stack.apply(solved) - target).length());
-    assert!(after < 1e-2 * before && evals > 1, "residual {before} -> {after}, {evals} evaluations");
+    let folded = DVec3::new(0.6, 0.0, 0.0);
+    assert_eq!(entry_start(&folding, DVec3::ZERO, folded, 1.0, DEFAULT_FOLD_DET, &mut evals), Err(Outcome::FoldOver));
+    assert_eq!(entry_start(&stack, goal, DVec3::NAN, 1.0, DEFAULT_FOLD_DET, &mut evals), Err(Outcome::Failed));
 }
 
 /// A deformation moved with its shape (a rebased object, docs/design.md

@@ -11,11 +11,6 @@ use crate::math::solve;
 pub struct InverseSettings {
     /// Converged when `|D(x̂) − x| ≤ tolerance`.
     pub tolerance: f64,
-    /// Also converged, at the current `x̂`, where the next Newton step
-    /// `|J⁻¹(D(x̂) − x)|` would move it by at most this (rest units): for a
-    /// caller to whom any point that close is as good (NLST's start,
-    /// [`crate::trace::START_STEP_OF_MARGIN`]). 0: only `tolerance` decides.
-    pub step_tolerance: f64,
     /// Newton iterations allowed.
     pub max_iterations: u32,
     /// `det J` at or below this is a fold-over.
@@ -24,7 +19,7 @@ pub struct InverseSettings {
 
 impl Default for InverseSettings {
     fn default() -> Self {
-        InverseSettings { tolerance: 1e-9, step_tolerance: 0.0, max_iterations: 32, fold_det: super::DEFAULT_FOLD_DET }
+        InverseSettings { tolerance: 1e-9, max_iterations: 32, fold_det: super::DEFAULT_FOLD_DET }
     }
 }
 
@@ -88,9 +83,6 @@ pub fn invert_with_jacobian(
             return (Err(InverseError::Folded), None);
         }
         let Some(dx) = solve(&j, p - target) else { return (Err(InverseError::Folded), None) };
-        if dx.length() <= settings.step_tolerance {
-            return (Ok(x), Some(j));
-        }
         // Backtrack until the residual falls: plain Newton can diverge far from the root.
         let mut lambda = 1.0;
         loop {

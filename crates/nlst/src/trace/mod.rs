@@ -16,6 +16,7 @@ mod sphere;
 use glam::{DAffine3, DMat3, DVec3};
 use serde::{Deserialize, Serialize};
 
+use crate::deform::is_folded;
 use crate::deform::{
     DeformStack, Deformation, InverseError, InverseSettings, invert, invert_along_with_jacobian, invert_with_jacobian,
 };
@@ -447,13 +448,13 @@ const MAX_REFINE: f64 = 16.0;
 /// there (`segment_start`; the GPU's too).
 pub const START_TOLERANCE_OF_HIT: f64 = 0.01;
 
-/// The start's Newton at a segment's entry also stops where its next step
-/// would move the rest point by at most this fraction of the hull's margin
-/// δ ([`crate::hull::DeformedHull::margin`]; `segment_start`, the GPU's
-/// too): half the predictor–corrector's largest correction
-/// ([`MAX_CORRECTION_RATIO`]) of a first sphere step of half the margin
+/// The predictor–corrector's start at a segment's entry is the hull's rest
+/// point moved by one Newton step, cut to this fraction of the hull's margin
+/// δ ([`crate::hull::DeformedHull::margin`]; `entry_start`, the GPU's too):
+/// the rest hull keeps its points about half the margin or more from the
+/// surface, so the start stays in the surface-free ball about the rest point
 /// (docs/method.md, section 5).
-pub const START_STEP_OF_MARGIN: f64 = 1.0 / 16.0;
+pub const START_STEP_OF_MARGIN: f64 = 0.5;
 
 /// A point of the traced ray: ray parameter, rest-space pre-image, SDF there.
 #[derive(Clone, Copy, Debug)]
@@ -525,11 +526,13 @@ fn hit(
     TraceResult { outcome: Outcome::Hit, t, normal: world_normal(g, &j), rest: x, segment, stats, ..Default::default() }
 }
 
-/// Rest-space start of a hull segment: the interpolated entry refined by up to
-/// three Newton steps on `D(x̂) = o + t₀ω`, or, for a ray starting inside the
-/// hull, `D⁻¹(o)` by continuation from the segment's exit. Also `J` at the
-/// start, where Newton's last evaluation of `D` was there (NLST's first
-/// sphere step takes it, evaluating no more: docs/method.md, section 5).
+/// Rest-space start of a hull segment: for the predictor–corrector, the
+/// interpolated entry moved by one Newton step on `D(x̂) = o + t₀ω`
+/// ([`entry_start`]); for the other integrators, refined by up to three;
+/// for a ray starting inside the hull, `D⁻¹(o)` by continuation from the
+/// segment's exit. Also `J` at the start (at the rest point for
+/// [`entry_start`]), which NLST's first sphere step takes, evaluating no
+/// more (docs/method.md, section 5).
 fn segment_start(
     target: &TraceTarget,
     ray: &Ray,
@@ -540,12 +543,7 @@ fn segment_start(
     let d = target.deformation;
     let size = target.sdf.size();
     if seg.starts_inside {
-        let inv = InverseSettings {
-            tolerance: 1e-9 * size.max(1.0),
-            step_tolerance: 0.0,
-            max_iterations: 32,
-            fold_det: settings.fold_det,
-        };
+        let inv = InverseSettings { tolerance: 1e-9 * size.max(1.0), max_iterations: 32, fold_det: settings.fold_det };
         return invert_along_with_jacobian(
             d,
             ray.at(seg.t_exit),
@@ -558,34 +556,62 @@ fn segment_start(
         .map(|(x, j)| (x, 0.0, Some(j)))
         .map_err(inverse_outcome);
     }
-    // A few Newton steps suffice: the hull point is already close, and the
-    // margin keeps a slightly-off start outside the surface. Within a
-    // hundredth of the hit threshold the start is as good as exact: the
-    // tracer resolves nothing finer, and each substep's Newton step keeps
-    // the curve on the ray. So is a start whose Newton step is a small part
-    // of the margin: the first sphere step's surface-free ball (radius about
-    // the margin at the hull) holds the ray's own pre-image of the entry, and
-    // that step's corrector brings the curve onto the ray (docs/method.md,
-    // section 5). From the hull's interpolated rest point that is most rays.
+    if settings.integrator == Integrator::PredictorCorrector {
+        let (x, j) = entry_start(
+            d,
+            ray.at(seg.t_enter),
+            seg.rest_guess,
+            START_STEP_OF_MARGIN * target.hull.margin,
+            settings.fold_det,
+            &mut stats.jac_evals,
+        )?;
+        return Ok((x, seg.t_enter, Some(j)));
+    }
     // The integrators without a corrector (Euler, RK4, Bogacki–Shampine)
-    // would trace the pre-image of a ray beside this one: they get the start
-    // to the tolerance.
+    // would trace the pre-image of a ray beside this one: a few Newton steps
+    // take the start to within a hundredth of the hit threshold (the tracer
+    // resolves nothing finer); the hull lies outside the surface, so the
+    // start is never past it.
     let tolerance = (START_TOLERANCE_OF_HIT * hit_epsilon(ray, seg.t_enter, settings, size)).max(1e-12 * size.max(1.0));
-    let refine = InverseSettings {
-        tolerance,
-        step_tolerance: match settings.integrator {
-            Integrator::PredictorCorrector => START_STEP_OF_MARGIN * target.hull.margin,
-            Integrator::Euler | Integrator::Rk4 | Integrator::BogackiShampine => 0.0,
-        },
-        max_iterations: 3,
-        fold_det: settings.fold_det,
-    };
+    let refine = InverseSettings { tolerance, max_iterations: 3, fold_det: settings.fold_det };
     let (solved, j) = invert_with_jacobian(d, ray.at(seg.t_enter), seg.rest_guess, &refine, &mut stats.jac_evals);
     let x = match solved {
         Ok(x) | Err(InverseError::NotConverged { last: x, .. }) => x,
         Err(e) => return Err(inverse_outcome(e)),
     };
     Ok((x, seg.t_enter, j))
+}
+
+/// The predictor–corrector's start at an entry `goal`: one evaluation of `D`
+/// at the hull's rest point `guess` (added to `jac_evals`), and the start one Newton step from it,
+/// `guess − J⁻¹(D(guess) − goal)`, the step cut to `max_step`; `J` at
+/// `guess`, which the first sphere step takes. Not evaluated again: the
+/// start is off the ray's pre-image by the step's second-order error, well
+/// inside the first sphere step's ball, whose corrector brings the curve
+/// onto the ray (docs/method.md, section 5).
+pub fn entry_start(
+    d: &impl Deformation,
+    goal: DVec3,
+    guess: DVec3,
+    max_step: f64,
+    fold_det: f64,
+    jac_evals: &mut u32,
+) -> Result<(DVec3, DMat3), Outcome> {
+    if !goal.is_finite() || !guess.is_finite() {
+        return Err(Outcome::Failed);
+    }
+    let (p, j) = d.apply_with_jacobian(guess);
+    *jac_evals += 1;
+    if !p.is_finite() {
+        return Err(Outcome::Failed);
+    }
+    if is_folded(&j, fold_det) {
+        return Err(Outcome::FoldOver);
+    }
+    let Some(step) = solve(&j, p - goal) else { return Err(Outcome::FoldOver) };
+    let len = step.length();
+    let cut = if len > max_step { step * (max_step / len) } else { step };
+    Ok((guess - cut, j))
 }
 
 /// A failed inversion as a pixel outcome: fold-overs are flagged as such.
@@ -602,7 +628,7 @@ fn follow(
     settings: &TraceSettings,
     stats: &mut TraceStats,
 ) -> Result<(DVec3, DMat3), Outcome> {
-    let inv = InverseSettings { tolerance, step_tolerance: 0.0, max_iterations: 32, fold_det: settings.fold_det };
+    let inv = InverseSettings { tolerance, max_iterations: 32, fold_det: settings.fold_det };
     let x = invert(d, target_point, guess, &inv, &mut stats.jac_evals).map_err(inverse_outcome)?;
     let j = d.jacobian(x);
     stats.jac_evals += 1;

@@ -96,7 +96,7 @@ pub(super) fn trace(target: &TraceTarget, ray: &Ray, settings: &TraceSettings) -
     let mut stats = TraceStats::default();
     let size = target.sdf.size().max(1e-9);
     let tol = 1e-9 * size;
-    let inv = InverseSettings { tolerance: tol, step_tolerance: 0.0, max_iterations: 64, fold_det: settings.fold_det };
+    let inv = InverseSettings { tolerance: tol, max_iterations: 64, fold_det: settings.fold_det };
     // The step is a fraction of the shape's size, grown by as much as the
     // deformation grows the hull, so a deformation that scales the shape up
     // does not multiply the steps; MAX_REFERENCE_SAMPLES bounds the rest.
