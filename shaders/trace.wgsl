@@ -335,25 +335,45 @@ fn entry_start(seg: Segment, guess: vec3<f32>, d: Deformed, cj: Cramer3) -> Star
     return Start(guess - step, OUTCOME_MISS, d);
 }
 
-// mod.rs `segment_start`, for the tracers that take it before their loop:
-// at an entry `entry_start`, straight-line code (and the only start of a
-// decided ray: `decided`, a constant at each call, leaves the rest out);
-// from inside, continuation.
+// mod.rs `segment_start`, for the tracers that take it before their loop.
+// A decided ray (`decided`, a constant at each call: the shader compiler
+// keeps one side) starts at an entry: `entry_start` in straight-line code.
+// Any other ray: one loop around one evaluation of D (one copy of the
+// stack), `entry_start` after its first evaluation at an entry, Newton goal
+// after goal from inside.
 fn segment_start(seg: Segment, decided: bool) -> Start {
-    let guess = start_guess(seg);
-    if (decided || !seg.starts_inside) {
-        let d = deform(guess);
+    if (decided) {
+        let d = deform(seg.rest_guess);
         stats.jac_evals += 1u;
-        return entry_start(seg, guess, d, cramer3(d.j));
+        return entry_start(seg, seg.rest_guess, d, cramer3(d.j));
     }
-    var s = Start(guess, OUTCOME_MISS, Deformed(guess, IDENTITY3));
-    for (var i = 1u; i <= start_goals(seg); i++) {
-        s = invert(start_goal(seg, i), s.x, inside_start_tolerance(), INSIDE_START_ITERATIONS);
-        if (s.outcome != OUTCOME_MISS) {
-            return s;
+    var n = newton_begin(start_guess(seg));
+    var goal = 1u;
+    loop {
+        let d = deform(n.trial);
+        stats.jac_evals += 1u;
+        let cj = cramer3(d.j);
+        if (!seg.starts_inside) {
+            return entry_start(seg, n.trial, d, cj);
+        }
+        let state = newton_update(&n, d, cj, start_goal(seg, goal), inside_start_tolerance(), INSIDE_START_ITERATIONS);
+        if (state == NEWTON_FOLD) {
+            return Start(n.x, OUTCOME_FOLD_OVER, d);
+        }
+        if (state == NEWTON_CONVERGED) {
+            if (!(n.residual < 3.0e38)) {
+                return Start(n.x, OUTCOME_FAILED, d);
+            }
+            if (goal >= start_goals(seg)) {
+                // The last evaluation was at n.x (`newton_update` accepts
+                // the trial it was given before it stops).
+                return Start(n.x, OUTCOME_MISS, d);
+            }
+            goal += 1u;
+            n = newton_begin(n.x);
         }
     }
-    return s;
+    return Start(n.x, OUTCOME_FAILED, Deformed(n.x, IDENTITY3));
 }
 
 // camera.rs `ray` for this invocation's pixel, moved into object space

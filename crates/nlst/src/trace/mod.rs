@@ -444,8 +444,9 @@ fn world_normal(g: DVec3, j: &DMat3) -> DVec3 {
 /// The longest hit refinement, in multiples of the distance left.
 const MAX_REFINE: f64 = 16.0;
 
-/// The start's Newton tolerance at a segment's entry, in hit thresholds
-/// there (`segment_start`; the GPU's too).
+/// The start's Newton tolerance at a segment's entry for the integrators
+/// without a corrector (Euler, RK4, Bogacki–Shampine; the GPU has none), in
+/// hit thresholds there (`segment_start`).
 pub const START_TOLERANCE_OF_HIT: f64 = 0.01;
 
 /// The predictor–corrector's start at a segment's entry is the hull's rest
