@@ -16,9 +16,9 @@ mod sphere;
 use glam::{DAffine3, DMat3, DVec3};
 use serde::{Deserialize, Serialize};
 
-use crate::deform::is_folded;
 use crate::deform::{
     DeformStack, Deformation, InverseError, InverseSettings, invert, invert_along_with_jacobian, invert_with_jacobian,
+    is_folded,
 };
 use crate::hull::{DeformedHull, Segment};
 use crate::math::solve;
@@ -583,13 +583,13 @@ fn segment_start(
     Ok((x, seg.t_enter, j))
 }
 
-/// The predictor–corrector's start at an entry `goal`: one evaluation of `D`
-/// at the hull's rest point `guess` (added to `jac_evals`), and the start one Newton step from it,
-/// `guess − J⁻¹(D(guess) − goal)`, the step cut to `max_step`; `J` at
-/// `guess`, which the first sphere step takes. Not evaluated again: the
-/// start is off the ray's pre-image by the step's second-order error, well
-/// inside the first sphere step's ball, whose corrector brings the curve
-/// onto the ray (docs/method.md, section 5).
+/// The predictor–corrector's start at an entry `goal`: one evaluation of
+/// `D` at the hull's rest point `guess` (added to `jac_evals`), and the
+/// start one Newton step from it, `guess − J⁻¹(D(guess) − goal)`, the step
+/// cut to `max_step`; `J` at `guess`, which the first sphere step takes.
+/// Not evaluated again: the start is off the ray's pre-image by the step's
+/// second-order error, well inside the first sphere step's ball, whose
+/// corrector brings the curve onto the ray (docs/method.md, section 5).
 pub fn entry_start(
     d: &impl Deformation,
     goal: DVec3,
