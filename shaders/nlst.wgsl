@@ -142,8 +142,10 @@ fn trace_nlst(decided: bool) -> Result {
                     }
                     newton.x = start.x;
                 }
-                // The first sphere step takes D and J from Newton's last
-                // evaluation, which was at x.
+                // The first sphere step takes D and J from the start's last
+                // evaluation: at x from inside, at the hull's rest point
+                // one unevaluated step from x at an entry (mod.rs
+                // `entry_start`).
                 x = newton.x;
                 x_ball = x;
                 at = AT_STEP;

@@ -373,6 +373,8 @@ fn segment_start(seg: Segment, decided: bool) -> Start {
             n = newton_begin(n.x);
         }
     }
+    // Only where the driver ends the loop unasked (llvmpipe's loop limit,
+    // docs/design.md "Where lavapipe spends its time"): no start.
     return Start(n.x, OUTCOME_FAILED, Deformed(n.x, IDENTITY3));
 }
 
