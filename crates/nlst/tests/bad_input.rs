@@ -203,3 +203,26 @@ fn skins_past_the_joint_limit_are_refused() {
     let e = DeformStack::new(vec![Deformer::Skin(skin)]).validate().unwrap_err();
     assert_eq!(e.path, "deformations[0].Skin.joints", "{e}");
 }
+
+#[test]
+fn a_hull_over_the_triangle_cap_is_refused() {
+    // Nested shells of a box: each onion doubles the surfaces, and at a fine
+    // cell surface nets makes about 5 million triangles, more than the BVH's
+    // links can index exactly on the GPU.
+    let mut shells = SdfNode::cuboid(DVec3::splat(1.5));
+    for thickness in [0.5, 0.25, 0.125, 0.0625] {
+        shells = shells.onion(thickness);
+    }
+    let program = SdfProgram::compile(&shells).unwrap();
+    let bounds = program.bounds();
+    let cell = (bounds.max - bounds.min).max_element() / 246.0;
+    let fine = HullSettings { cell_size: Some(cell), ..Default::default() };
+    let e = RestHull::build(&program, &fine).unwrap_err();
+    let HullError::TooManyTriangles { triangles } = e else { panic!("{e}") };
+    assert!(triangles > nlst::hull::MAX_HULL_TRIANGLES, "{triangles}");
+    assert!(e.to_string().contains("raise hull.cell_size"), "{e}");
+    // The advice works: at twice the cell the same shells get a hull.
+    let coarse = HullSettings { cell_size: Some(2.0 * cell), ..Default::default() };
+    let hull = RestHull::build(&program, &coarse).unwrap();
+    assert!(hull.triangles.len() <= nlst::hull::MAX_HULL_TRIANGLES);
+}
