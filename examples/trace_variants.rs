@@ -1,8 +1,6 @@
 //! Where the trace's GPU time goes: the same object timed with variants of the
 //! tracing shader (interpreter or specialised program, hull walk or bounding
-//! box), against the minimal hand-written tracer, on one device; then what
-//! the minimal tracer's own time is made of (docs/design.md, "Where the
-//! decided pixels' time goes, and what that leaves for 4×").
+//! box), against the minimal hand-written tracer, on one device.
 //!
 //! ```sh
 //! cargo run --example trace_variants -- [SIZE]
@@ -70,42 +68,5 @@ fn main() {
             [("shape", shape), ("bound_x", 0.0), ("bound_y", 0.0), ("bound_z", 0.0), ("bound_radius", radius)];
         let ms = probe.time_shader(&minimal, &constants, &params, 3);
         println!("{case}: minimal shader {ms:.2} ms");
-    }
-    minimal_anatomy(&probe, &minimal, &plain, size);
-}
-
-/// What the minimal shader's time is made of, on the undeformed bar: a bare
-/// shader that only writes its pixel (submission, dispatch, the write), the
-/// minimal shader returning before its loop (on llvmpipe, which runs every
-/// branch under a mask, one pass of all its code and no further iteration),
-/// and the whole shader; timed in turn, 31 rounds, medians.
-fn minimal_anatomy(gpu: &gpu::Gpu, minimal: &str, scene: &nlst::scene::PreparedScene, size: u32) {
-    let params =
-        GpuTraceParams::new(&scene.scene.camera, size, size, &scene.scene.trace, &scene.sdf, trace_method::NLST);
-    let entry = minimal.find("@compute").expect("the minimal shader's entry point");
-    let bare = format!(
-        "{}@compute @workgroup_size(8, 8, 1)\nfn main(@builtin(global_invocation_id) id: vec3<u32>) {{\n    \
-         if (id.x < params.size.x && id.y < params.size.y) {{ out_hit[id.y * params.size.x + id.x] = vec4<f32>(0.0); }}\n}}\n",
-        &minimal[..entry]
-    );
-    let loop_start = "    var result = vec4<f32>(0.0);";
-    assert!(minimal.contains(loop_start), "minimal.wgsl changed: update minimal_anatomy");
-    let no_iteration = minimal.replacen(
-        loop_start,
-        &format!(
-            "{loop_start}\n    if (params.size.x > 0u) {{ out_hit[id.y * params.size.x + id.x] = result; return; }}"
-        ),
-        1,
-    );
-    let variants = [("bare dispatch", bare), ("one pass of its code", no_iteration), ("whole", minimal.to_string())];
-    let constants = [("shape", 0.0), ("bound_x", 0.0), ("bound_y", 0.0), ("bound_z", 0.0), ("bound_radius", 1.5)];
-    let mut times = vec![Vec::new(); variants.len()];
-    for _ in 0..31 {
-        for (time, (_, source)) in times.iter_mut().zip(&variants) {
-            time.push(gpu.time_shader(source, &constants, &params, 1));
-        }
-    }
-    for ((name, _), time) in variants.iter().zip(times) {
-        println!("minimal shader, undeformed bar: {name} {:.2} ms", nlst::bench::median(time));
     }
 }
