@@ -42,8 +42,7 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let quick = args::flag(&args, "--quick");
     let out = args::out_dir(&args, "out/bench");
-    let frames: usize =
-        args.iter().position(|a| a == "--frames").and_then(|i| args.get(i + 1)?.parse().ok()).unwrap_or(5);
+    let frames = args::number(&args, "--frames", 5).max(1);
     let scenes: &[&str] = if quick {
         &["twisted_bar"]
     } else {
@@ -59,6 +58,10 @@ fn main() {
     ]);
     if !quick {
         variants.extend([(NlstMethod::Reduced, "0.25", 0.25), (NlstMethod::Reduced, "0.1", 0.1)]);
+    }
+    // `--methods nlst,inverse`: only those.
+    if let Some(methods) = args::names(&args, "--methods", &["nlst", "undeformed", "inverse", "reduced"]) {
+        variants.retain(|&(method, _, _)| methods.iter().any(|m| m == method_name(method)));
     }
     // `--sizes 512x512,1920x1080` (the default).
     let sizes: Vec<(u32, u32)> = args

@@ -41,3 +41,15 @@ pub fn number(args: &[String], name: &str, default: usize) -> usize {
         Some(v) => v.parse().unwrap_or_else(|_| refuse(format!("{name} takes a whole number, got '{v}'"))),
     }
 }
+
+/// The comma-separated names after `--name`, each one of `known`, or `None`
+/// where the option is not given (an unknown name refuses, naming those
+/// known).
+pub fn names(args: &[String], name: &str, known: &[&str]) -> Option<Vec<String>> {
+    let list = value(args, name)?;
+    let names: Vec<String> = list.split(',').map(str::to_string).collect();
+    if let Some(bad) = names.iter().find(|n| !known.contains(&n.as_str())) {
+        refuse(format!("{name}: unknown '{bad}', expected some of {}", known.join(",")));
+    }
+    Some(names)
+}
