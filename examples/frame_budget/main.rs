@@ -48,6 +48,7 @@
 //!   CPU time that chose them are printed beside the meshed hull's.
 
 #[path = "../support/args.rs"]
+#[allow(dead_code)]
 mod args;
 #[path = "../../tests/support/gpu.rs"]
 #[allow(dead_code)]
