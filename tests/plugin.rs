@@ -647,6 +647,73 @@ fn an_object_outside_the_frustum_is_not_traced() {
     assert_eq!(app.world().resource::<NlstDiagnostics>().traces, 2);
 }
 
+/// Two capsules of one shape, each grabbed by the same brush, the left one
+/// (green) in one step, the right one (red) in `right_steps`, drawn with the
+/// specialised tracers or only the interpreter.
+fn capsules_grabbed_in_steps(specialise: bool, right_steps: u32) -> Image {
+    let mut app = headless_app();
+    app.insert_resource(NlstSettings { specialise_programs: specialise, ..default() });
+    let capsule = SdfNode::capsule(DVec3::new(0.0, -0.4, 0.0), DVec3::new(0.0, 0.4, 0.0), 0.3);
+    let capsule = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(capsule).unwrap());
+    let grab = Kelvinlet::grab(DVec3::new(0.0, 0.5, 0.0), 0.5, DVec3::new(0.9, 0.6, 0.0));
+    for (x, steps, colour) in [(-0.9, 1, Color::srgb(0.0, 1.0, 0.0)), (0.9, right_steps, Color::srgb(1.0, 0.0, 0.0))] {
+        let object = app
+            .world_mut()
+            .spawn((SdfShape(capsule.clone()), unlit_sdf(colour), Transform::from_xyz(x, 0.0, 0.0)))
+            .id();
+        let layer = Deformer::Kelvinlet(grab.clone().with_steps(steps));
+        app.world_mut().spawn((SdfDeformer::new(layer, 0), DeformerOf(object)));
+    }
+    let (_, image) = spawn_camera(
+        &mut app,
+        64,
+        64,
+        Vec3::new(0.0, 0.3, 5.0),
+        Vec3::new(0.0, 0.3, 0.0),
+        TextureFormat::Rgba8UnormSrgb,
+    );
+    let expected = if specialise { 2 } else { 0 };
+    for _ in 0..600 {
+        app.update();
+        if app.world().resource::<NlstDiagnostics>().specialised_traces == expected {
+            break;
+        }
+    }
+    let shot = capture(&mut app, &image, 1);
+    assert_eq!(app.world().resource::<NlstDiagnostics>().specialised_traces, expected);
+    shot
+}
+
+#[test]
+fn a_brush_applied_in_more_steps_gets_a_tracer_of_its_own() {
+    // A Kelvinlet's steps are written into its specialised tracer
+    // (nlst::gpu::LayerStructure): two objects alike but for them must not
+    // share one.
+    let interpreted = capsules_grabbed_in_steps(false, 4);
+    let specialised = capsules_grabbed_in_steps(true, 4);
+    save(&specialised, concat!(env!("CARGO_TARGET_TMPDIR"), "/plugin_brush_steps.png"));
+    let differ = |a: &Image, b: &Image| {
+        (0..64).flat_map(|y| (0..64).map(move |x| (x, y))).filter(|&(x, y)| pixel(a, x, y) != pixel(b, x, y)).count()
+    };
+    let red = (0..64)
+        .flat_map(|y| (0..64).map(move |x| (x, y)))
+        .filter(|&(x, y)| pixel(&specialised, x, y)[..3] == [255, 0, 0]);
+    let green = (0..64)
+        .flat_map(|y| (0..64).map(move |x| (x, y)))
+        .filter(|&(x, y)| pixel(&specialised, x, y)[..3] == [0, 255, 0]);
+    let (red, green) = (red.count(), green.count());
+    assert!(red > 80 && green > 80, "both capsules drawn: {green} and {red} pixels");
+    // The control: the right capsule grabbed in one step draws otherwise.
+    let one_step = capsules_grabbed_in_steps(false, 1);
+    let by_steps = differ(&interpreted, &one_step);
+    assert!(by_steps > 20, "one step and four must draw different shapes ({by_steps} pixels)");
+    let by_tracer = differ(&interpreted, &specialised);
+    println!(
+        "green {green}, red {red} pixels; one step against four: {by_steps} differ; specialised against interpreted: {by_tracer}"
+    );
+    assert!(by_tracer <= 8, "{by_tracer} of 4096 pixels differ between the interpreter and the specialised tracers");
+}
+
 #[test]
 fn specialised_programs_stop_at_their_limit() {
     // One program may be specialised: the other object stays on the

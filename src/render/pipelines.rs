@@ -350,7 +350,7 @@ impl SpecialisedProgram {
             .copied()
             .chain(constants.iter().map(|c| c.to_bits()))
             .chain([u32::MAX])
-            .chain(layers.iter().flat_map(|l| [l.kind, l.first, l.variant, l.terms]))
+            .chain(layers.iter().flat_map(|l| l.words()))
             .collect();
         let hash = BuildHasherDefault::<DefaultHasher>::default().hash_one(&key);
         SpecialisedProgram {

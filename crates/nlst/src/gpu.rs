@@ -425,6 +425,15 @@ pub struct LayerStructure {
     pub steps: u32,
 }
 
+impl LayerStructure {
+    /// Every field, in a fixed order: what a cache of generated tracers keys
+    /// on, so that a field added here cannot be left out of its key.
+    pub fn words(&self) -> [u32; 5] {
+        let LayerStructure { kind, first, variant, terms, steps } = *self;
+        [kind, first, variant, terms, steps]
+    }
+}
+
 /// The structure of each layer of an encoded stack: `headers` its (kind,
 /// first float) pairs, `floats` its floats.
 fn layer_structure(headers: &[u32], floats: &[f32]) -> Vec<LayerStructure> {
