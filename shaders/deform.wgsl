@@ -325,52 +325,36 @@ fn skin_volume(x: vec3<f32>, o: u32, n: u32) -> Deformed {
     return Deformed(p, j);
 }
 
-// Bernstein values and derivatives of degree n at s (ffd.rs `bernstein`).
-struct Basis {
-    b: array<f32, FFD_MAX_RESOLUTION>,
-    db: array<f32, FFD_MAX_RESOLUTION>,
-}
-
-fn bernstein_values(n: u32, s: f32) -> array<f32, FFD_MAX_RESOLUTION> {
-    var out: array<f32, FFD_MAX_RESOLUTION>;
-    out[0] = 1.0;
-    for (var d = 1u; d <= n; d++) {
-        var prev = 0.0;
-        for (var i = 0u; i < d; i++) {
-            let v = out[i];
-            out[i] = prev + (1.0 - s) * v;
-            prev = s * v;
+// Basis function i of the Bernstein basis of degree n at s, continued by
+// `beyond` along its tangent (ffd.rs `bernstein`, C¹ beyond the box), and its
+// derivative: (value, derivative). In closed form, from the two functions of
+// degree n − 1 beside it, B'ᵢⁿ = n(Bᵢ₋₁ⁿ⁻¹ − Bᵢⁿ⁻¹) and Bᵢⁿ = s Bᵢ₋₁ⁿ⁻¹ +
+// (1 − s) Bᵢⁿ⁻¹, so that no basis is held in an array: lavapipe keeps a
+// function's arrays in memory and reads them lane by lane (docs/design.md,
+// "Specialised programs").
+fn bernstein_at(n: u32, i: u32, s: f32, beyond: f32) -> vec2<f32> {
+    let t = 1.0 - s;
+    // s^(i-1) t^(n-i) and s^i t^(n-1-i), zero where the index is out of the
+    // degree n − 1 basis, with their binomials C(n−1, i−1) and C(n−1, i).
+    var left = select(0.0, 1.0, i > 0u);
+    var right = select(0.0, 1.0, i < n);
+    var c_left = left;
+    var c_right = right;
+    for (var k = 0u; k + 1u < n; k++) {
+        left *= select(t, s, k + 1u < i);
+        right *= select(t, s, k < i);
+        if (k + 1u < i) {
+            c_left *= f32(n - 1u - k) / f32(k + 1u);
         }
-        out[d] = prev;
-    }
-    return out;
-}
-
-fn bernstein(n: u32, s: f32) -> Basis {
-    var basis: Basis;
-    let lower = bernstein_values(n - 1u, s);
-    basis.b = bernstein_values(n, s);
-    for (var i = 0u; i <= n; i++) {
-        var left = 0.0;
-        var right = 0.0;
-        if (i > 0u) {
-            left = lower[i - 1u];
+        if (k < i) {
+            c_right *= f32(n - 1u - k) / f32(k + 1u);
         }
-        if (i < n) {
-            right = lower[i];
-        }
-        basis.db[i] = f32(n) * (left - right);
     }
-    return basis;
-}
-
-// The basis at the clamped s, continued along its tangent by `beyond`.
-fn bernstein_beyond(n: u32, s: f32, beyond: f32) -> Basis {
-    var basis = bernstein(n, s);
-    for (var i = 0u; i <= n; i++) {
-        basis.b[i] += basis.db[i] * beyond;
-    }
-    return basis;
+    let lower_left = c_left * left;
+    let lower_right = c_right * right;
+    let value = s * lower_left + t * lower_right;
+    let derivative = f32(n) * (lower_left - lower_right);
+    return vec2<f32>(value + derivative * beyond, derivative);
 }
 
 // ffd.rs: outside the box each axis's basis continues along its tangent at
@@ -381,9 +365,10 @@ fn lattice_layer(x: vec3<f32>, o: u32) -> Deformed {
 }
 
 // lattice_layer with the control points per axis given: where they are
-// literals (a specialised stack, gpu_specialised_stack.rs) every loop below
-// has constant bounds and the basis arrays constant indices, which the
-// shader compiler unrolls and keeps in registers.
+// literals (a specialised stack of a lattice too fine to be written out,
+// gpu_specialised_stack.rs) every loop below has constant bounds. Each
+// control point's basis functions are computed where it is read, not kept
+// in arrays (bernstein_at).
 fn lattice_layer_of(x: vec3<f32>, o: u32, rx: u32, ry: u32, rz: u32) -> Deformed {
     let res = vec3<u32>(rx, ry, rz);
     let lo = layer_vec3(o + LATTICE_MIN);
@@ -391,19 +376,19 @@ fn lattice_layer_of(x: vec3<f32>, o: u32, rx: u32, ry: u32, rz: u32) -> Deformed
     let raw = (x - lo) / size;
     let st = clamp(raw, vec3<f32>(0.0), vec3<f32>(1.0));
     let beyond = raw - st;
-    let bx = bernstein_beyond(res.x - 1u, st.x, beyond.x);
-    let by = bernstein_beyond(res.y - 1u, st.y, beyond.y);
-    let bz = bernstein_beyond(res.z - 1u, st.z, beyond.z);
     var u = vec3<f32>(0.0);
     var du = mat3x3<f32>(vec3<f32>(0.0), vec3<f32>(0.0), vec3<f32>(0.0));
     var k = o + LATTICE_DISPLACEMENTS;
     for (var iz = 0u; iz < res.z; iz++) {
+        let bz = bernstein_at(res.z - 1u, iz, st.z, beyond.z);
         for (var iy = 0u; iy < res.y; iy++) {
+            let by = bernstein_at(res.y - 1u, iy, st.y, beyond.y);
             for (var ix = 0u; ix < res.x; ix++) {
+                let bx = bernstein_at(res.x - 1u, ix, st.x, beyond.x);
                 let d = layer_vec3(k);
                 k += 3u;
-                u += d * (bx.b[ix] * by.b[iy] * bz.b[iz]);
-                let g = vec3<f32>(bx.db[ix] * by.b[iy] * bz.b[iz], bx.b[ix] * by.db[iy] * bz.b[iz], bx.b[ix] * by.b[iy] * bz.db[iz]);
+                u += d * (bx.x * by.x * bz.x);
+                let g = vec3<f32>(bx.y * by.x * bz.x, bx.x * by.y * bz.x, bx.x * by.x * bz.y);
                 du += outer3(d, g / size);
             }
         }

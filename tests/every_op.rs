@@ -212,6 +212,67 @@ fn deformers() -> Vec<(String, Deformer)> {
     out
 }
 
+/// Lattices of every degree from 1 to 4 along each axis and of the largest,
+/// 15, their points moved at random: the specialised tracers write them out up
+/// to `WRITTEN_OUT_LATTICE_POINTS` control points, and loop beyond.
+fn lattices() -> Vec<(String, Deformer)> {
+    let mut rng = SmallRng::seed_from_u64(17);
+    [
+        UVec3::new(2, 2, 2),
+        UVec3::new(3, 4, 2),
+        UVec3::new(5, 2, 3),
+        UVec3::new(4, 4, 4),
+        UVec3::new(5, 4, 4),
+        UVec3::new(16, 2, 3),
+    ]
+    .into_iter()
+    .map(|resolution| {
+        let mut lattice = FfdLattice::new(DVec3::new(-0.6, -0.8, -0.5), DVec3::new(0.6, 0.8, 0.5), resolution);
+        for d in lattice.displacements.iter_mut() {
+            *d = DVec3::new(rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2));
+        }
+        (format!("lattice {}x{}x{}", resolution.x, resolution.y, resolution.z), Deformer::Lattice(lattice))
+    })
+    .collect()
+}
+
+#[test]
+fn lattices_match_the_cpu_on_the_gpu_written_out_and_by_loops() {
+    // The specialised tracers' stacks (nlst::gpu::specialised_stack_wgsl: a
+    // lattice as straight-line code, or a fine one by loops of literal bounds)
+    // and the stack interpreter's (deform.wgsl `lattice_layer`), inside the
+    // box and beyond it.
+    let gpu = GpuPoints::shared();
+    let sdf = SdfProgram::compile(&SdfNode::sphere(1.0)).unwrap();
+    let mut written_out = 0;
+    for (name, layer) in lattices() {
+        let stack = DeformStack::new(vec![layer]);
+        let encoded = object(&sdf, &stack);
+        let code = bevy_nlst::nlst::gpu::specialised_stack_wgsl(&encoded.layer_structure()).expect("known kinds");
+        written_out += code.contains("fn lattice_") as usize;
+        let at = points(DVec3::new(1.4, 1.0, 0.8), 5);
+        let at32: Vec<[f32; 3]> = at.iter().map(|&p| f32s(p)).collect();
+        for (path, gpu_at) in
+            [("specialised", gpu.deform_specialised(&encoded, &at32)), ("interpreter", gpu.deform(&encoded, &at32))]
+        {
+            let (mut worst_position, mut worst_jacobian): (f64, f64) = (0.0, 0.0);
+            for (p, g) in at.iter().zip(&gpu_at) {
+                let (d, j) = stack.apply_with_jacobian(*p);
+                let gd = DVec3::new(g.position[0] as f64, g.position[1] as f64, g.position[2] as f64);
+                worst_position = worst_position.max((gd - d).length() / (1.0 + d.length()));
+                let norm = |m: DMat3| m.to_cols_array().iter().map(|v| v * v).sum::<f64>().sqrt();
+                worst_jacobian = worst_jacobian.max(norm(matrix(&g.jacobian) - j) / norm(j).max(1e-9));
+            }
+            println!(
+                "{name}, {path}: position within {worst_position:.1e}, Jacobian within {worst_jacobian:.1e} at {POINTS} points"
+            );
+            assert!(worst_position < 1e-5, "{name}, {path}: GPU position differs by {worst_position}");
+            assert!(worst_jacobian < 1e-4, "{name}, {path}: GPU Jacobian differs by {worst_jacobian}");
+        }
+    }
+    assert_eq!(written_out, 4, "all but the lattices of 80 and 96 points written out");
+}
+
 fn matrix(j: &[[f32; 3]; 3]) -> DMat3 {
     DMat3::from_cols_array_2d(&j.map(|c| c.map(|v| v as f64)))
 }

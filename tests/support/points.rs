@@ -15,6 +15,7 @@ pub struct GpuPoints {
     deform: wgpu::ComputePipeline,
     /// `deform_points` reading the layer floats from the layer uniform.
     deform_uniform: wgpu::ComputePipeline,
+    pipeline_layout: wgpu::PipelineLayout,
 }
 
 /// The SDF at a point: value and gradient.
@@ -76,7 +77,7 @@ impl GpuPoints {
         };
         let (sdf, deform) = (pipeline(&from_storage, "sdf_points"), pipeline(&from_storage, "deform_points"));
         let deform_uniform = pipeline(&from_uniform, "deform_points");
-        GpuPoints { device, queue, layout, sdf, deform, deform_uniform }
+        GpuPoints { device, queue, layout, sdf, deform, deform_uniform, pipeline_layout }
     }
 
     /// Runs `pipeline` over `inputs` (one vec4 each) with `outputs` vec4s per input.
@@ -150,6 +151,28 @@ impl GpuPoints {
     /// (as the tracers read them); `None` where they do not fit it.
     pub fn deform_from_uniform(&self, object: &GpuObject, points: &[[f32; 3]]) -> Option<Vec<DeformAt>> {
         object.layers_in_uniform().then(|| self.deform_by(&self.deform_uniform, object, points))
+    }
+
+    /// As [`Self::deform_from_uniform`], by the object's specialised tracer's
+    /// own `deform` (its stack written out, `nlst::gpu::specialised_stack_wgsl`):
+    /// one shader compiled per call.
+    pub fn deform_specialised(&self, object: &GpuObject, points: &[[f32; 3]]) -> Vec<DeformAt> {
+        assert!(object.layers_in_uniform(), "the specialised tracers read these layers from the uniform");
+        let mut source = bevy_nlst::shaders::specialised_trace_shader_for(object).expect("a valid object");
+        source.push_str(include_str!("deform_points.wgsl"));
+        let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("points, stack written out"),
+            source: wgpu::ShaderSource::Wgsl(source.into()),
+        });
+        let pipeline = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("deform_points written out"),
+            layout: Some(&self.pipeline_layout),
+            module: &module,
+            entry_point: Some("deform_points"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        self.deform_by(&pipeline, object, points)
     }
 
     fn deform_by(&self, pipeline: &wgpu::ComputePipeline, object: &GpuObject, points: &[[f32; 3]]) -> Vec<DeformAt> {

@@ -100,7 +100,7 @@ pub fn f32_bytes(floats: &[f32]) -> Vec<u8> {
 pub mod layer_layout;
 #[path = "gpu_specialised_stack.rs"]
 mod specialised_stack;
-pub use specialised_stack::specialised_stack_wgsl;
+pub use specialised_stack::{WRITTEN_OUT_LATTICE_POINTS, specialised_stack_wgsl};
 
 /// Deformer kinds as the GPU sees them.
 pub mod deformer_kind {
@@ -838,7 +838,6 @@ pub fn wgsl_definitions_all() -> String {
         ("BRUSH_TWIST", brush_kind::TWIST),
         ("BRUSH_SCALE", brush_kind::SCALE),
         ("BRUSH_PINCH", brush_kind::PINCH),
-        ("FFD_MAX_RESOLUTION", crate::deform::MAX_FFD_RESOLUTION),
         ("SKIN_VOLUME_JOINTS", crate::deform::VOLUME_JOINTS as u32),
         ("MAX_CROSSINGS", MAX_CROSSINGS),
         ("MAX_SEGMENTS", MAX_SEGMENTS),
