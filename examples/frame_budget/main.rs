@@ -46,6 +46,9 @@
 //!   without it, as it draws them while they move (triangles chosen for any
 //!   pose, `ChosenFor::AnyPose`). Each deformed hull's triangle count and the
 //!   CPU time that chose them are printed beside the meshed hull's.
+//! - `trace_nlst_lattice`: the `ffd_box` scene (a rounded box bent by a
+//!   2×4×2 lattice), a row beyond the issue's, so that each kind of layer
+//!   the benchmark scenes use is timed.
 
 #[path = "../support/args.rs"]
 #[allow(dead_code)]
@@ -309,9 +312,18 @@ fn interpreter_case(case: &'static str) -> &'static str {
         "trace_nlst_grabbed_sphere" => "trace_nlst_grabbed_sphere_interpreter",
         "trace_nlst_twisted_bar_settled" => "trace_nlst_twisted_bar_settled_interpreter",
         "trace_nlst_grabbed_sphere_settled" => "trace_nlst_grabbed_sphere_settled_interpreter",
+        "trace_nlst_lattice" => "trace_nlst_lattice_interpreter",
         _ => "trace_nlst_skin16_interpreter",
     }
 }
+
+/// The minimal shader's rounded box (half extents, radius): the twisted
+/// bar's (scenes/twisted_bar.ron).
+const BAR: [f64; 4] = [0.45, 1.4, 0.2, 0.05];
+
+/// The minimal shader's rounded box for the lattice row: ffd_box's
+/// (scenes/ffd_box.ron).
+const LATTICE_BOX: [f64; 4] = [0.3, 1.0, 0.3, 0.08];
 
 /// The least time a trace row's rounds of the tracer and the minimal shader
 /// take together (more rounds for rows whose dispatches are short).
@@ -338,7 +350,8 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
                     prepared: &nlst::scene::PreparedScene,
                     stack: &DeformStack,
                     shape: f64,
-                    bound: [f64; 4]| {
+                    bound: [f64; 4],
+                    rounded_box: [f64; 4]| {
         let object = GpuObject::encode(&prepared.sdf, stack, &prepared.hull).with_stack(&GpuStack::encode(stack));
         let params = GpuTraceParams::new(
             &prepared.scene.camera,
@@ -432,6 +445,10 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
             ("bound_y", bound[1]),
             ("bound_z", bound[2]),
             ("bound_radius", bound[3]),
+            ("box_x", rounded_box[0]),
+            ("box_y", rounded_box[1]),
+            ("box_z", rounded_box[2]),
+            ("box_radius", rounded_box[3]),
         ];
         // The tracer and the minimal shader in turn, one timed dispatch each
         // per round: lavapipe's times drift by a third over a run, and both
@@ -522,15 +539,20 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
     // As the plugin builds an object without layers: from the decimated hull.
     let decimated = plain.rest_hull.simplified(&plain.sdf, &plain.scene.hull);
     plain.hull = DeformedHull::new(&decimated, &DeformStack::default(), &plain.scene.hull);
-    time("trace_undeformed", &plain, &DeformStack::default(), 0.0, [0.0, 0.0, 0.0, 1.5]);
-    time("trace_nlst_twisted_bar", &bar, &bar.scene.deformations, 0.0, [0.0, 0.0, 0.0, 1.5]);
-    time("trace_nlst_grabbed_sphere", &sphere, &sphere.scene.deformations, 1.0, [0.0, 0.0, 0.0, 1.01]);
+    time("trace_undeformed", &plain, &DeformStack::default(), 0.0, [0.0, 0.0, 0.0, 1.5], BAR);
+    time("trace_nlst_twisted_bar", &bar, &bar.scene.deformations, 0.0, [0.0, 0.0, 0.0, 1.5], BAR);
+    time("trace_nlst_grabbed_sphere", &sphere, &sphere.scene.deformations, 1.0, [0.0, 0.0, 0.0, 1.01], BAR);
     // The same objects once they have settled.
     let bar_settled = chosen(scene("twisted_bar"), ChosenFor::ThisPose);
     let sphere_settled = chosen(scene("grabbed_sphere"), ChosenFor::ThisPose);
-    time("trace_nlst_twisted_bar_settled", &bar_settled, &bar.scene.deformations, 0.0, [0.0, 0.0, 0.0, 1.5]);
+    time("trace_nlst_twisted_bar_settled", &bar_settled, &bar.scene.deformations, 0.0, [0.0, 0.0, 0.0, 1.5], BAR);
     let sphere_stack = &sphere.scene.deformations;
-    time("trace_nlst_grabbed_sphere_settled", &sphere_settled, sphere_stack, 1.0, [0.0, 0.0, 0.0, 1.01]);
+    time("trace_nlst_grabbed_sphere_settled", &sphere_settled, sphere_stack, 1.0, [0.0, 0.0, 0.0, 1.01], BAR);
+    // The lattice box (its rounded box in the minimal shader, bounded by its
+    // corners' sphere).
+    let lattice = chosen(scene("ffd_box"), ChosenFor::AnyPose);
+    let box_bound = (0.3f64 * 0.3 + 1.0 + 0.3 * 0.3).sqrt() + 0.01;
+    time("trace_nlst_lattice", &lattice, &lattice.scene.deformations, 0.0, [0.0, 0.0, 0.0, box_bound], LATTICE_BOX);
     // The 16-joint snake, posed, seen from the front.
     let joints = 16;
     let skin = snake::sdf_skin(vec![Entity::PLACEHOLDER; joints], false);
@@ -556,7 +578,7 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
     .expect("snake scene");
     let snake_scene = chosen(snake_scene, ChosenFor::AnyPose);
     let stack = snake_scene.scene.deformations.clone();
-    time("trace_nlst_skin16", &snake_scene, &stack, 2.0, [span / 2.0, 0.0, 0.0, span / 2.0 + 0.12]);
+    time("trace_nlst_skin16", &snake_scene, &stack, 2.0, [span / 2.0, 0.0, 0.0, span / 2.0 + 0.12], BAR);
     rows
 }
 

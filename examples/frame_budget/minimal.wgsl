@@ -7,17 +7,22 @@
 @group(0) @binding(0) var<uniform> params: TraceParams;
 @group(0) @binding(1) var<storage, read_write> out_hit: array<vec4<f32>>;
 
-// 0: the twisted bar's rounded box, 1: the grabbed unit sphere, 2: the
-// 16-bone snake (capsules, smooth union).
+// 0: a rounded box (the twisted bar's, or the lattice box's with the box_*
+// constants), 1: the grabbed unit sphere, 2: the 16-bone snake (capsules,
+// smooth union).
 override shape: u32 = 0u;
+override box_x: f32 = 0.45;
+override box_y: f32 = 1.4;
+override box_z: f32 = 0.2;
+override box_radius: f32 = 0.05;
 override bound_x: f32 = 0.0;
 override bound_y: f32 = 0.0;
 override bound_z: f32 = 0.0;
 override bound_radius: f32 = 1.0;
 
 fn rounded_box(p: vec3<f32>) -> f32 {
-    let q = abs(p) - (vec3<f32>(0.45, 1.4, 0.2) - vec3<f32>(0.05));
-    return length(max(q, vec3<f32>(0.0))) + min(max(q.x, max(q.y, q.z)), 0.0) - 0.05;
+    let q = abs(p) - (vec3<f32>(box_x, box_y, box_z) - vec3<f32>(box_radius));
+    return length(max(q, vec3<f32>(0.0))) + min(max(q.x, max(q.y, q.z)), 0.0) - box_radius;
 }
 
 fn snake(p: vec3<f32>) -> f32 {
