@@ -34,12 +34,14 @@ fn main() {
     let bar = load("twisted_bar");
     let sphere = load("grabbed_sphere");
     let lattice = load("ffd_box");
-    // The minimal shader's shape and bounding radius, where it has the case's shape.
-    for (case, scene, minimal_shape) in [
-        ("undeformed bar", &plain, Some((0.0, 1.5))),
-        ("twisted bar", &bar, Some((0.0, 1.5))),
-        ("grabbed sphere", &sphere, Some((1.0, 1.01))),
-        ("lattice box", &lattice, None),
+    // The minimal shader's shape, bounding radius and rounded box (half
+    // extents and radius; the shape 0's).
+    const BAR: [f64; 4] = [0.45, 1.4, 0.2, 0.05];
+    for (case, scene, (shape, radius, rounded_box)) in [
+        ("undeformed bar", &plain, (0.0, 1.5, BAR)),
+        ("twisted bar", &bar, (0.0, 1.5, BAR)),
+        ("grabbed sphere", &sphere, (1.0, 1.01, BAR)),
+        ("lattice box", &lattice, (0.0, 1.1, [0.3, 1.0, 0.3, 0.08])),
     ] {
         let stack = &scene.scene.deformations;
         let object = GpuObject::encode(&scene.sdf, stack, &scene.hull).with_stack(&GpuStack::encode(stack));
@@ -63,9 +65,18 @@ fn main() {
             let ms = tracer.time_trace(&object, &params, 3);
             println!("{case}: {name}: compile + first dispatch {compile:.1} s, trace {ms:.2} ms");
         }
-        let Some((shape, radius)) = minimal_shape else { continue };
-        let constants =
-            [("shape", shape), ("bound_x", 0.0), ("bound_y", 0.0), ("bound_z", 0.0), ("bound_radius", radius)];
+        let [box_x, box_y, box_z, box_radius] = rounded_box;
+        let constants = [
+            ("shape", shape),
+            ("bound_x", 0.0),
+            ("bound_y", 0.0),
+            ("bound_z", 0.0),
+            ("bound_radius", radius),
+            ("box_x", box_x),
+            ("box_y", box_y),
+            ("box_z", box_z),
+            ("box_radius", box_radius),
+        ];
         let ms = probe.time_shader(&minimal, &constants, &params, 3);
         println!("{case}: minimal shader {ms:.2} ms");
     }
