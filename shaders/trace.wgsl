@@ -413,10 +413,35 @@ fn begin_ray() -> bool {
     return ray_scale > 0.0 && ray_scale < 3.0e38;
 }
 
+// Whether the driver ended this invocation's loops unasked: llvmpipe
+// (lavapipe) ends every loop of a group of 8 invocations, without a word,
+// once their loops together have run 65,535 iterations (Mesa's
+// LP_MAX_TGSI_LOOP_ITERATIONS), and from then on each loop it meets after
+// one iteration. So a loop of two iterations at the pixel's end tells
+// whether any loop of its group was cut: a walk, a march, a solve, an SDF or
+// a stack interpreted. Such pixels are flagged, never drawn from a trace cut
+// short (all 8 of the group: some may have finished first, none is wrong).
+// Its count is read from a uniform (2, max_steps being at least 1), so that
+// the compiler keeps the loop. Other devices have no such limit.
+fn loops_were_cut() -> bool {
+    let want = select(2u, 3u, params.max_steps == 0u);
+    var ran = 0u;
+    loop {
+        ran += 1u;
+        if (ran >= want) {
+            break;
+        }
+    }
+    return ran < want;
+}
+
 // Writes the pixel unless an earlier object of the view holds a nearer hit
 // (or this one missed where another was judged).
 fn end_pixel(traced: Result) {
     var result = traced;
+    if (loops_were_cut()) {
+        result = ended(OUTCOME_BUDGET_EXHAUSTED);
+    }
     if (unknown_encoding) {
         result = ended(OUTCOME_FAILED);
     }

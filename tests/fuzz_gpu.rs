@@ -100,48 +100,60 @@ fn check(scene: nlst::scene::Scene) -> Result<(), TestCaseError> {
 
 /// The family the fuzzer finds with other seeds (`NLST_FUZZ_SEED=3
 /// NLST_FUZZ_CASES=400`): the eye inside a sphere of radius 1,000 twisted by
-/// 50 radians across it, whose start points are found by continuation from
-/// exits a thousand units out. On llvmpipe a group of 8 such pixels runs more
-/// loop iterations than the driver allows (65,535, after which it stops every
-/// loop without a word); NLST's loop notes that it did not end for a
-/// reason of its own and flags the pixel. Every pixel is flagged or agrees with
-/// the CPU: none is a silent miss.
+/// 50 to 170 radians across it, whose start points are found by continuation
+/// from exits a thousand units out. On llvmpipe a group of 8 such pixels runs
+/// more loop iterations than the driver allows (65,535, after which it stops
+/// every loop without a word); the tracer's last loop finds that out
+/// (trace.wgsl `loops_were_cut`) and flags the pixel. Every pixel is flagged
+/// or agrees with the CPU: none is a silent miss. Before that loop, only
+/// NLST's own loop noted being cut, and at 80 radians 1 to 17 of 256 pixels
+/// came back unflagged and unlike the CPU (a walk or a solve cut short).
 #[test]
 fn fuzz_gpu_a_trace_past_the_drivers_loop_limit_is_flagged_not_a_silent_miss() {
-    let text = r#"Scene(
-        name: "camera_inside_a_hugely_twisted_sphere",
-        shape: SmoothUnion(k: 0.01, children: [
-            Sphere(radius: 1000.0),
-            Capsule(a: (0.0, 0.0, 0.0), b: (0.608, 0.087, -0.295), radius: 0.015),
-        ]),
-        deformations: [Twist((origin: (0.0, 0.0, 0.0), axis: (0.0, -0.7337, 0.394), rate: 0.05))],
-        camera: (eye: (0.0, 0.0, 4.0), target: (0.0, 0.0, 0.0), fov_y_degrees: 60.8),
-        hull: (max_levels: 5, error_fraction: 0.5),
-    )"#;
-    let prepared = nlst::scene::Scene::from_ron(text, "fuzz_gpu.rs").unwrap().prepare().unwrap();
-    let object = GpuObject::encode(&prepared.sdf, &prepared.scene.deformations, &prepared.hull);
-    let settings = &prepared.scene.trace;
-    let params = GpuTraceParams::new(&prepared.scene.camera, SIZE, SIZE, settings, &prepared.sdf, trace_method::NLST);
     let gpu = Gpu::shared();
-    let pixels = gpu.trace(&object, &params);
-    let cpu = prepared.render(Method::Nlst, SIZE);
-    let size = prepared.object_size();
-    let (mut flagged, mut agree, mut wrong) = (0, 0, 0);
-    for (c, g) in cpu.pixels.iter().zip(&pixels) {
-        if g.outcome != Outcome::Hit as u32 && g.outcome != Outcome::Miss as u32 {
-            flagged += 1;
-            continue;
+    let mut flagged_in_all = 0;
+    for rate in ["0.05", "0.08", "0.17"] {
+        let text = r#"Scene(
+            name: "camera_inside_a_hugely_twisted_sphere",
+            shape: SmoothUnion(k: 0.01, children: [
+                Sphere(radius: 1000.0),
+                Capsule(a: (0.0, 0.0, 0.0), b: (0.608, 0.087, -0.295), radius: 0.015),
+            ]),
+            deformations: [Twist((origin: (0.0, 0.0, 0.0), axis: (0.0, -0.7337, 0.394), rate: RATE))],
+            camera: (eye: (0.0, 0.0, 4.0), target: (0.0, 0.0, 0.0), fov_y_degrees: 60.8),
+            hull: (max_levels: 5, error_fraction: 0.5),
+        )"#
+        .replace("RATE", rate);
+        let prepared = nlst::scene::Scene::from_ron(&text, "fuzz_gpu.rs").unwrap().prepare().unwrap();
+        let object = GpuObject::encode(&prepared.sdf, &prepared.scene.deformations, &prepared.hull);
+        let settings = &prepared.scene.trace;
+        let params =
+            GpuTraceParams::new(&prepared.scene.camera, SIZE, SIZE, settings, &prepared.sdf, trace_method::NLST);
+        let pixels = gpu.trace(&object, &params);
+        let cpu = prepared.render(Method::Nlst, SIZE);
+        let size = prepared.object_size();
+        let (mut flagged, mut agree, mut wrong) = (0, 0, 0);
+        for (c, g) in cpu.pixels.iter().zip(&pixels) {
+            if g.outcome != Outcome::Hit as u32 && g.outcome != Outcome::Miss as u32 {
+                flagged += 1;
+                continue;
+            }
+            let (ch, gh) = (c.outcome == Outcome::Hit, g.outcome == Outcome::Hit as u32);
+            if ch == gh && (!ch || (c.t - g.t as f64).abs() <= 1e-2 * size) {
+                agree += 1;
+            } else {
+                wrong += 1;
+            }
         }
-        let (ch, gh) = (c.outcome == Outcome::Hit, g.outcome == Outcome::Hit as u32);
-        if ch == gh && (!ch || (c.t - g.t as f64).abs() <= 1e-2 * size) {
-            agree += 1;
-        } else {
-            wrong += 1;
-        }
+        println!(
+            "rate {rate}, {}: {flagged} flagged, {agree} agree with the CPU, {wrong} disagree, of {}",
+            gpu.adapter,
+            pixels.len()
+        );
+        assert_eq!(wrong, 0, "rate {rate}: a pixel came back unflagged and unlike the CPU's");
+        flagged_in_all += flagged;
     }
-    println!("{}: {flagged} flagged, {agree} agree with the CPU, {wrong} disagree, of {}", gpu.adapter, pixels.len());
-    assert_eq!(wrong, 0, "a pixel came back unflagged and unlike the CPU's");
     if gpu.adapter.contains("llvmpipe") {
-        assert!(flagged > 0, "llvmpipe's loop limit is met on this scene: its pixels must be flagged");
+        assert!(flagged_in_all > 0, "llvmpipe's loop limit is met on these scenes: their pixels must be flagged");
     }
 }
