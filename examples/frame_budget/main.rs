@@ -47,8 +47,10 @@
 //!   pose, `ChosenFor::AnyPose`). Each deformed hull's triangle count and the
 //!   CPU time that chose them are printed beside the meshed hull's.
 //! - `trace_nlst_lattice`: the `ffd_box` scene (a rounded box bent by a
-//!   2×4×2 lattice), a row beyond the issue's, so that each kind of layer
-//!   the benchmark scenes use is timed.
+//!   2×4×2 lattice), and `trace_nlst_skin16_volume`: the 16-joint snake
+//!   with its weights baked into a volume (as `SdfSkinWeights::from_mesh`
+//!   bakes a glTF character's), rows beyond the issue's, so that each kind
+//!   of layer and weight the plugin draws is timed.
 
 #[path = "../support/args.rs"]
 #[allow(dead_code)]
@@ -313,6 +315,7 @@ fn interpreter_case(case: &'static str) -> &'static str {
         "trace_nlst_twisted_bar_settled" => "trace_nlst_twisted_bar_settled_interpreter",
         "trace_nlst_grabbed_sphere_settled" => "trace_nlst_grabbed_sphere_settled_interpreter",
         "trace_nlst_lattice" => "trace_nlst_lattice_interpreter",
+        "trace_nlst_skin16_volume" => "trace_nlst_skin16_volume_interpreter",
         _ => "trace_nlst_skin16_interpreter",
     }
 }
@@ -553,32 +556,36 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
     let lattice = chosen(scene("ffd_box"), ChosenFor::AnyPose);
     let box_bound = (0.3f64 * 0.3 + 1.0 + 0.3 * 0.3).sqrt() + 0.01;
     time("trace_nlst_lattice", &lattice, &lattice.scene.deformations, 0.0, [0.0, 0.0, 0.0, box_bound], LATTICE_BOX);
-    // The 16-joint snake, posed, seen from the front.
+    // The 16-joint snake, posed, seen from the front: its weights from its
+    // bones, and baked into a volume as `SdfSkinWeights::from_mesh` bakes a
+    // glTF character's.
     let joints = 16;
-    let skin = snake::sdf_skin(vec![Entity::PLACEHOLDER; joints], false);
-    let mut globals = Vec::new();
-    let mut world_from_joint = GlobalTransform::IDENTITY;
-    for j in 0..joints {
-        let local = Transform::from_translation(if j == 0 { Vec3::ZERO } else { Vec3::X * snake::BONE })
-            .with_rotation(Quat::from_rotation_z(snake::bend(j, 0.7)));
-        world_from_joint = world_from_joint * local;
-        globals.push(world_from_joint);
-    }
-    let posed = skin.pose(&GlobalTransform::IDENTITY, &globals).expect("skeleton");
     let span = joints as f64 * snake::BONE as f64;
-    let snake_scene = Scene {
-        name: "snake16".into(),
-        shape: snake::body(joints),
-        deformations: DeformStack::new(vec![Deformer::Skin(posed)]),
-        camera: nlst::frame::Camera::look_at(DVec3::new(span / 2.0, 0.5, 4.5), DVec3::new(span / 2.0, 0.3, 0.0)),
-        hull: Default::default(),
-        trace: Default::default(),
+    for (case, volume) in [("trace_nlst_skin16", false), ("trace_nlst_skin16_volume", true)] {
+        let skin = snake::sdf_skin(vec![Entity::PLACEHOLDER; joints], volume);
+        let mut globals = Vec::new();
+        let mut world_from_joint = GlobalTransform::IDENTITY;
+        for j in 0..joints {
+            let local = Transform::from_translation(if j == 0 { Vec3::ZERO } else { Vec3::X * snake::BONE })
+                .with_rotation(Quat::from_rotation_z(snake::bend(j, 0.7)));
+            world_from_joint = world_from_joint * local;
+            globals.push(world_from_joint);
+        }
+        let posed = skin.pose(&GlobalTransform::IDENTITY, &globals).expect("skeleton");
+        let snake_scene = Scene {
+            name: if volume { "snake16_volume" } else { "snake16" }.into(),
+            shape: snake::body(joints),
+            deformations: DeformStack::new(vec![Deformer::Skin(posed)]),
+            camera: nlst::frame::Camera::look_at(DVec3::new(span / 2.0, 0.5, 4.5), DVec3::new(span / 2.0, 0.3, 0.0)),
+            hull: Default::default(),
+            trace: Default::default(),
+        }
+        .prepare()
+        .expect("snake scene");
+        let snake_scene = chosen(snake_scene, ChosenFor::AnyPose);
+        let stack = snake_scene.scene.deformations.clone();
+        time(case, &snake_scene, &stack, 2.0, [span / 2.0, 0.0, 0.0, span / 2.0 + 0.12], BAR);
     }
-    .prepare()
-    .expect("snake scene");
-    let snake_scene = chosen(snake_scene, ChosenFor::AnyPose);
-    let stack = snake_scene.scene.deformations.clone();
-    time("trace_nlst_skin16", &snake_scene, &stack, 2.0, [span / 2.0, 0.0, 0.0, span / 2.0 + 0.12], BAR);
     rows
 }
 
