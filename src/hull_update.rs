@@ -61,6 +61,10 @@ pub(crate) struct HullState {
     changed_frame: u32,
     pub(crate) generation: u64,
     pub(crate) stack_generation: u64,
+    /// Changes when the stack's `fixed` floats (weight volumes) may have:
+    /// a new pose of the same volumes leaves it, so the render world writes
+    /// only the posed floats.
+    pub(crate) fixed_generation: u64,
     pub(crate) error: Option<String>,
     /// CPU time of the object's last update (a topology build or a re-encoded
     /// pose), ms.
@@ -183,8 +187,11 @@ pub fn update_hulls(
             && !was_coarse
             && let Some(state) = computed.state.as_mut()
             && state.gpu.as_ref().is_some_and(|g| g.stack_fits(&encoded))
-            && stack.validate().is_ok()
+            && stack.validate_pose_of(&state.deformation).is_ok()
         {
+            if !stack.keeps_volumes_of(&state.deformation) {
+                state.fixed_generation += 1;
+            }
             state.stack = Arc::new(encoded);
             state.deformation = Arc::new(stack);
             state.stack_generation += 1;
@@ -225,6 +232,7 @@ pub fn update_hulls(
             changed_frame: if settled { previous.map_or(frame, |s| s.changed_frame) } else { frame },
             generation: generation + 1,
             stack_generation: stack_generation + 1,
+            fixed_generation: previous.map_or(0, |s| s.fixed_generation) + 1,
             error: rest.is_none().then(|| "the hull could not be built".to_string()),
             update_ms: 0.0,
         };

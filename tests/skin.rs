@@ -11,14 +11,14 @@ use bevy::mesh::skinning::{SkinnedMesh, SkinnedMeshInverseBindposes};
 use bevy::prelude::*;
 use bevy::render::render_resource::TextureFormat;
 use bevy::world_serialization::WorldInstanceReady;
-use bevy_nlst::nlst::deform::{DeformStack, Deformation, Deformer};
+use bevy_nlst::nlst::deform::{DeformStack, Deformation, Deformer, WeightVolume};
 use bevy_nlst::nlst::frame::Camera as CoreCamera;
 use bevy_nlst::nlst::glam::{DAffine3, DVec3};
 use bevy_nlst::nlst::gpu::{GpuObject, GpuStack, GpuTraceParams, trace_method};
 use bevy_nlst::nlst::scene::Scene;
 use bevy_nlst::nlst::trace::{Method, Outcome, TraceSettings};
 use bevy_nlst::prelude::*;
-use support::app::{capture, headless_app, pixel, save};
+use support::app::{capture, headless_app, pixel, save, spawn_camera};
 use support::gpu::Gpu;
 
 const GLTF: &str = "character/worm.gltf";
@@ -279,6 +279,72 @@ fn gpu_traces_the_animated_skin_as_the_cpu_does() {
         assert!(moved[0].distance(moved[2]) > 0.3, "the head moves between the three times: {moved:?}");
     }
     assert_eq!(failures, 0, "GPU and CPU differ beyond the thresholds");
+}
+
+/// The worm skinned with its mesh's weights baked into a volume, posed at
+/// each of `times` in turn, the volume replaced by `swapped` (the same grid,
+/// other weights) before the last: the frame drawn at the end.
+fn volume_worm_frames(times: &[f32], swapped: Option<&dyn Fn(&WeightVolume) -> WeightVolume>) -> Image {
+    let mut c = character(true);
+    let (_, image) = spawn_camera(
+        &mut c.app,
+        64,
+        64,
+        Vec3::new(0.0, 1.5, 5.5),
+        Vec3::new(0.0, 1.4, 0.0),
+        TextureFormat::Rgba8UnormSrgb,
+    );
+    let mut shot = None;
+    for (i, &t) in times.iter().enumerate() {
+        if i + 1 == times.len()
+            && let Some(swap) = swapped
+        {
+            let mut skin = c.app.world_mut().get_mut::<SdfSkin>(c.skin).unwrap();
+            let SdfSkinWeights::Volume(v) = &skin.weights else { panic!("a volume") };
+            skin.weights = SdfSkinWeights::Volume(std::sync::Arc::new(swap(v)));
+        }
+        c.at(t);
+        shot = Some(capture(&mut c.app, &image, 4));
+    }
+    shot.unwrap()
+}
+
+#[test]
+fn a_new_pose_writes_the_joints_and_a_new_weight_volume_is_written_whole() {
+    // A new pose of a skin with a weight volume writes only the posed floats
+    // (nlst::gpu::GpuStack::posed_spans): the volume, the same asset, stays
+    // on the GPU as it was. Posed at 0.3 then 0.9, the worm draws as a worm
+    // posed at 0.9 at once; with its volume replaced by one of the same grid
+    // but other weights (every vertex's weights on its strongest joint), the
+    // new volume is written whole and draws as it does from the start.
+    let differ = |a: &Image, b: &Image| {
+        (0..64).flat_map(|y| (0..64).map(move |x| (x, y))).filter(|&(x, y)| pixel(a, x, y) != pixel(b, x, y)).count()
+    };
+    let strongest = |v: &WeightVolume| {
+        let mut out = v.clone();
+        for w in &mut out.weights {
+            let best = w.iter().copied().fold((0, 0.0f32), |a, e| if e.1 > a.1 { e } else { a });
+            *w = [(best.0, 1.0), (0, 0.0), (0, 0.0), (0, 0.0)];
+        }
+        out
+    };
+    let direct = volume_worm_frames(&[0.9], None);
+    let posed = volume_worm_frames(&[0.3, 0.9], None);
+    save(&posed, concat!(env!("CARGO_TARGET_TMPDIR"), "/skin_volume_posed.png"));
+    let body =
+        (0..64).flat_map(|y| (0..64).map(move |x| (x, y))).filter(|&(x, y)| pixel(&posed, x, y)[2] < 200).count();
+    assert!(body > 150, "the worm is drawn: {body} pixels");
+    let by_pose = differ(&posed, &direct);
+    let swapped = volume_worm_frames(&[0.3, 0.9], Some(&strongest));
+    let swapped_direct = volume_worm_frames(&[0.9], Some(&strongest));
+    let by_swap = differ(&swapped, &swapped_direct);
+    let by_weights = differ(&swapped_direct, &direct);
+    println!(
+        "{body} body pixels; posed then posed again against posed at once: {by_pose} differ; a new volume: {by_swap} (the two volumes: {by_weights})"
+    );
+    assert!(by_pose <= 4, "{by_pose} pixels differ after a new pose");
+    assert!(by_weights > 20, "the control: the other weights draw another worm ({by_weights} pixels)");
+    assert!(by_swap <= 4, "{by_swap} pixels differ after a new volume");
 }
 
 #[test]

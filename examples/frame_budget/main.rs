@@ -32,7 +32,9 @@
 //!   is the whole frame's CPU time with them minus without them (Bevy's
 //!   skinning has no diagnostics of its own), on a small target so that
 //!   drawing costs little. The row `animated_skin16_frame` measures the SDF
-//!   snakes the same way, for a like-for-like ratio.
+//!   snakes the same way, for a like-for-like ratio; `animated_skin16_volume`
+//!   the SDF snakes with their weights baked into a volume, as
+//!   `SdfSkinWeights::from_mesh` bakes a glTF character's.
 //! - `trace_*`: GPU time of one trace dispatch (whole image, the object on
 //!   screen; the tracer specialised on the object's deformer kinds, as the
 //!   plugin's pipelines are, and on the object's SDF program), each dispatch
@@ -270,6 +272,8 @@ fn animated_kelvinlet(objects: usize, frames: usize) -> Row {
 enum Snakes {
     JointsOnly,
     Sdf,
+    /// The SDF snakes with their weights baked into a volume.
+    SdfVolume,
     Meshes,
 }
 
@@ -292,6 +296,7 @@ fn snakes(kind: Snakes, objects: usize, frames: usize) -> (f64, f64) {
         match kind {
             Snakes::JointsOnly => drop(snake::spawn_joints(world, joints, snake_root(i))),
             Snakes::Sdf => drop(snake::spawn_sdf_snake(world, sdf.clone(), joints, false, snake_root(i))),
+            Snakes::SdfVolume => drop(snake::spawn_sdf_snake(world, sdf.clone(), joints, true, snake_root(i))),
             Snakes::Meshes => drop(snake::spawn_mesh_snake(
                 world,
                 mesh.clone(),
@@ -617,6 +622,9 @@ fn cpu_rows(frames: usize) -> Vec<Row> {
     };
     rows.push(skin_row("animated_skin16", sdf_cpu));
     rows.push(skin_row("animated_skin16_frame", sdf_frame - joints_frame));
+    println!("animated_skin16_volume: the same SDF snakes, their weights baked into a volume ...");
+    let (volume_cpu, _) = snakes(Snakes::SdfVolume, 64, frames);
+    rows.push(skin_row("animated_skin16_volume", volume_cpu));
     rows
 }
 

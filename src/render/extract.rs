@@ -23,6 +23,8 @@ pub(crate) struct ExtractedObject {
     pub generation: u64,
     /// Changes when `stack` is new (new deformer parameters).
     pub stack_generation: u64,
+    /// Changes when `stack`'s fixed floats (`GpuStack::fixed`) may have.
+    pub fixed_generation: u64,
     pub gpu: Arc<GpuObject>,
     pub stack: Arc<GpuStack>,
     pub world_from_object: Affine3A,
@@ -84,6 +86,7 @@ pub(crate) fn extract_sdf_objects(
             entity,
             generation: state.generation,
             stack_generation: state.stack_generation,
+            fixed_generation: state.fixed_generation,
             gpu: gpu.clone(),
             stack: state.stack.clone(),
             // A rebased object's space starts at its origin (docs/design.md,

@@ -59,6 +59,8 @@ struct ObjectBuffers {
 pub(crate) struct CachedObject {
     generation: u64,
     stack_generation: u64,
+    /// The `fixed_generation` of the stack whose fixed floats it holds.
+    fixed_generation: u64,
     buffers: ObjectBuffers,
     /// Where the buffers are shared: the key of [`GpuObjectCache::shared`].
     shared: Option<usize>,
@@ -256,14 +258,24 @@ pub(crate) fn prepare_objects(
             }
             if changed {
                 // A new pose: rewrite the parameters in place (where the
-                // shaders read them), re-deform on the GPU.
-                if c.layers_in_uniform {
-                    uploads.write(&device, &c.buffers.layer_uniform, 0, &f32_bytes(&o.stack.floats));
+                // shaders read them), re-deform on the GPU. The same weight
+                // volumes are not written again.
+                let (target, base) = if c.layers_in_uniform {
+                    (&c.buffers.layer_uniform, 0)
                 } else {
-                    let offset = 4 * o.gpu.layout.deform_floats as u64;
-                    uploads.write(&device, &c.buffers.floats, offset, &f32_bytes(&o.stack.floats));
+                    (&c.buffers.floats, 4 * o.gpu.layout.deform_floats as u64)
+                };
+                let spans = if c.fixed_generation == o.fixed_generation {
+                    o.stack.posed_spans()
+                } else {
+                    vec![(0, o.stack.floats.len() as u32)]
+                };
+                for (start, end) in spans {
+                    let floats = &o.stack.floats[start as usize..end as usize];
+                    uploads.write(&device, target, base + 4 * start as u64, &f32_bytes(floats));
                 }
                 c.stack_generation = o.stack_generation;
+                c.fixed_generation = o.fixed_generation;
                 c.stale = true;
             }
             continue;
@@ -318,6 +330,7 @@ pub(crate) fn prepare_objects(
             CachedObject {
                 generation: o.generation,
                 stack_generation: o.stack_generation,
+                fixed_generation: o.fixed_generation,
                 buffers,
                 shared: key,
                 layers_in_uniform: o.gpu.layers_in_uniform(),

@@ -220,6 +220,11 @@ pub struct GpuStack {
     pub headers: Vec<u32>,
     /// Every layer's parameters.
     pub floats: Vec<f32>,
+    /// The float ranges `[start, end)` that a new pose of the same assets
+    /// leaves as they are: each skin's weight volume entries. A renderer
+    /// that knows they did not change (`DeformStack::keeps_volumes_of`)
+    /// writes only the rest.
+    pub fixed: Vec<(u32, u32)>,
 }
 
 impl GpuStack {
@@ -235,8 +240,32 @@ impl GpuStack {
             s.headers.push(kind(layer));
             s.headers.push(s.floats.len() as u32);
             encode_layer(layer, &mut s.floats);
+            // A volume's entries are the last of its skin's floats.
+            if let Deformer::Skin(skin) = layer
+                && let SkinWeights::Volume(v) = &skin.weights
+            {
+                let entries = (2 * crate::deform::VOLUME_JOINTS * v.weights.len()).min(s.floats.len());
+                s.fixed.push(((s.floats.len() - entries) as u32, s.floats.len() as u32));
+            }
         }
         s
+    }
+
+    /// The float ranges outside [`Self::fixed`], in order: what a new pose
+    /// of the same weight volumes changes.
+    pub fn posed_spans(&self) -> Vec<(u32, u32)> {
+        let mut spans = Vec::new();
+        let mut at = 0;
+        for &(start, end) in &self.fixed {
+            if start > at {
+                spans.push((at, start));
+            }
+            at = at.max(end);
+        }
+        if (at as usize) < self.floats.len() {
+            spans.push((at, self.floats.len() as u32));
+        }
+        spans
     }
 }
 

@@ -226,3 +226,40 @@ fn a_hull_over_the_triangle_cap_is_refused() {
     let hull = RestHull::build(&program, &coarse).unwrap();
     assert!(hull.triangles.len() <= nlst::hull::MAX_HULL_TRIANGLES);
 }
+
+#[test]
+fn a_new_pose_is_checked_but_not_its_shared_weight_volume() {
+    use nlst::deform::{LinearBlendSkin, SkinJoint, SkinWeights, WeightVolume};
+    use std::sync::Arc;
+    let joint = |x: f64| SkinJoint { head: DVec3::X * x, tail: DVec3::X * (x + 1.0), matrix: glam::DAffine3::IDENTITY };
+    let bones = LinearBlendSkin::from_bones(vec![joint(0.0), joint(1.0)], 0.5);
+    let volume = Arc::new(WeightVolume::bake(DVec3::splat(-0.5), DVec3::new(2.5, 0.5, 0.5), 8, |x| {
+        bones.bone_weights(x).into_iter().map(|(j, w, _)| (j as u32, w)).collect()
+    }));
+    let skin = |weights: Arc<WeightVolume>, joints: Vec<SkinJoint>| {
+        DeformStack::new(vec![Deformer::Skin(LinearBlendSkin {
+            joints,
+            support: 1.0,
+            weights: SkinWeights::Volume(weights),
+        })])
+    };
+    let rest = skin(volume.clone(), vec![joint(0.0), joint(1.0)]);
+    rest.validate().unwrap();
+    // A new pose of the same volume: fine.
+    let mut bent = joint(1.0);
+    bent.matrix = glam::DAffine3::from_rotation_z(0.4);
+    skin(volume.clone(), vec![joint(0.0), bent]).validate_pose_of(&rest).unwrap();
+    // Its joints are still checked.
+    let mut broken = joint(1.0);
+    broken.matrix.translation.y = f64::NAN;
+    let e = skin(volume.clone(), vec![joint(0.0), broken]).validate_pose_of(&rest).unwrap_err();
+    assert_eq!(e.path, "deformations[0].Skin.joints[1].matrix", "{e}");
+    // Another volume is checked whole: one whose weights do not sum to one.
+    let mut spoiled = (*volume).clone();
+    spoiled.weights[3][0].1 = 2.0;
+    let e = skin(Arc::new(spoiled), vec![joint(0.0), joint(1.0)]).validate_pose_of(&rest).unwrap_err();
+    assert!(e.path.starts_with("deformations[0].Skin.weights.Volume"), "{e}");
+    // The same volume over fewer joints is checked again: it names joint 1.
+    let e = skin(volume, vec![joint(0.0)]).validate_pose_of(&rest).unwrap_err();
+    assert!(e.path.starts_with("deformations[0].Skin.weights.Volume"), "{e}");
+}

@@ -384,3 +384,45 @@ fn triangles_chosen_before_a_brush_pulls_hold_it_anywhere_on_the_shape() {
         }
     }
 }
+
+#[test]
+fn a_weight_volume_is_the_fixed_part_of_its_stacks_encoding() {
+    use nlst::deform::{LinearBlendSkin, SkinJoint, SkinWeights, TwistWarp, WeightVolume};
+    use nlst::gpu::GpuStack;
+    use std::sync::Arc;
+    let joint = |x: f64| SkinJoint {
+        head: nlst::glam::DVec3::X * x,
+        tail: nlst::glam::DVec3::X * (x + 1.0),
+        matrix: nlst::glam::DAffine3::IDENTITY,
+    };
+    let bones = LinearBlendSkin::from_bones(vec![joint(0.0), joint(1.0)], 0.5);
+    let volume =
+        Arc::new(WeightVolume::bake(nlst::glam::DVec3::splat(-0.5), nlst::glam::DVec3::new(2.5, 0.5, 0.5), 6, |x| {
+            bones.bone_weights(x).into_iter().map(|(j, w, _)| (j as u32, w)).collect()
+        }));
+    let twist = Deformer::Twist(TwistWarp { origin: nlst::glam::DVec3::ZERO, axis: nlst::glam::DVec3::Y, rate: 0.5 });
+    let stack = |v: Arc<WeightVolume>| {
+        let skin =
+            LinearBlendSkin { joints: vec![joint(0.0), joint(1.0)], support: 1.0, weights: SkinWeights::Volume(v) };
+        DeformStack::new(vec![twist.clone(), Deformer::Skin(skin), twist.clone()])
+    };
+    let a = stack(volume.clone());
+    let encoded = GpuStack::encode(&a);
+    // One fixed span: the volume's entries, a joint and a weight per slot.
+    assert_eq!(encoded.fixed.len(), 1);
+    let (start, end) = encoded.fixed[0];
+    let entries: Vec<f32> = volume.weights.iter().flatten().flat_map(|&(j, w)| [j as f32, w]).collect();
+    assert_eq!(&encoded.floats[start as usize..end as usize], entries.as_slice());
+    // The posed spans are the rest, in order: both twists and the joints.
+    let posed = encoded.posed_spans();
+    assert_eq!(posed.len(), 2, "{posed:?}");
+    assert_eq!((posed[0].0, posed[0].1, posed[1].0, posed[1].1), (0, start, end, encoded.floats.len() as u32));
+    // Without a volume nothing is fixed.
+    let plain = GpuStack::encode(&DeformStack::new(vec![twist.clone()]));
+    assert!(plain.fixed.is_empty());
+    assert_eq!(plain.posed_spans(), vec![(0, plain.floats.len() as u32)]);
+    // The same volume is kept; another one, even equal, is not.
+    assert!(stack(volume.clone()).keeps_volumes_of(&a));
+    assert!(!stack(Arc::new((*volume).clone())).keeps_volumes_of(&a));
+    assert!(DeformStack::new(vec![twist]).keeps_volumes_of(&a), "no volume to keep");
+}

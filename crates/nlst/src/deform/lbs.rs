@@ -127,6 +127,18 @@ impl LinearBlendSkin {
         Ok(())
     }
 
+    /// Whether both skins' weights are one weight volume (the same `Arc`)
+    /// over as many joints: checked for one, it holds for the other
+    /// ([`super::DeformStack::validate_pose_of`]).
+    pub fn shares_volume_with(&self, other: &LinearBlendSkin) -> bool {
+        match (&self.weights, &other.weights) {
+            (SkinWeights::Volume(a), SkinWeights::Volume(b)) => {
+                std::sync::Arc::ptr_eq(a, b) && self.joints.len() == other.joints.len()
+            }
+            _ => false,
+        }
+    }
+
     /// A skin of `joints` with automatic weights of falloff radius `support`.
     pub fn from_bones(joints: Vec<SkinJoint>, support: f64) -> Self {
         LinearBlendSkin { joints, support, weights: SkinWeights::Bones }

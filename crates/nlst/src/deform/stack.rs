@@ -124,21 +124,51 @@ impl DeformStack {
 
     /// Checks every layer; errors name `deformations[i].Kind.field`.
     pub fn validate(&self) -> Result<(), DeformError> {
-        self.layers.iter().enumerate().try_for_each(|(i, l)| {
-            let path = format!("deformations[{i}]");
-            l.validate(&path)?;
-            // Checked in the precision the GPU evaluates it in.
-            let mut floats = Vec::new();
-            crate::gpu::encode_layer(l, &mut floats);
-            if floats.iter().any(|v| !v.is_finite()) {
-                return Err(DeformError::at(
-                    format!("{path}.{}", l.kind()),
-                    "a parameter is beyond f32's range (|v| > 3.4e38), where the GPU evaluates it",
-                ));
+        self.layers.iter().enumerate().try_for_each(|(i, l)| validate_layer(l, i))
+    }
+
+    /// [`Self::validate`] for a new pose of `validated`, a stack that passed
+    /// it: a skin's weight volume that is `validated`'s layer's own (the same
+    /// `Arc`, as many joints) is not checked again, every other parameter
+    /// is. A volume is fixed once baked, and checking its every vertex took
+    /// 0.64 ms a pose for a 96-vertex snake's (16,000 vertices), most of what
+    /// a posed glTF character cost the plugin's CPU.
+    pub fn validate_pose_of(&self, validated: &DeformStack) -> Result<(), DeformError> {
+        self.layers.iter().enumerate().try_for_each(|(i, l)| match (l, validated.layers.get(i)) {
+            (Deformer::Skin(skin), Some(Deformer::Skin(before))) if skin.shares_volume_with(before) => {
+                let joints_only = LinearBlendSkin { weights: SkinWeights::Bones, ..skin.clone() };
+                validate_layer(&Deformer::Skin(joints_only), i)
             }
-            Ok(())
+            _ => validate_layer(l, i),
         })
     }
+
+    /// Whether every skin of this stack with a weight volume has `before`'s
+    /// layer's own (the same `Arc`): its encoding's
+    /// [`crate::gpu::GpuStack::fixed`] floats are then `before`'s.
+    pub fn keeps_volumes_of(&self, before: &DeformStack) -> bool {
+        self.layers.iter().enumerate().all(|(i, l)| match l {
+            Deformer::Skin(skin) if matches!(skin.weights, SkinWeights::Volume(_)) => {
+                matches!(before.layers.get(i), Some(Deformer::Skin(b)) if skin.shares_volume_with(b))
+            }
+            _ => true,
+        })
+    }
+}
+
+/// Checks layer `i` of a stack, also in the precision the GPU evaluates it in.
+fn validate_layer(l: &Deformer, i: usize) -> Result<(), DeformError> {
+    let path = format!("deformations[{i}]");
+    l.validate(&path)?;
+    let mut floats = Vec::new();
+    crate::gpu::encode_layer(l, &mut floats);
+    if floats.iter().any(|v| !v.is_finite()) {
+        return Err(DeformError::at(
+            format!("{path}.{}", l.kind()),
+            "a parameter is beyond f32's range (|v| > 3.4e38), where the GPU evaluates it",
+        ));
+    }
+    Ok(())
 }
 
 impl Deformation for DeformStack {
