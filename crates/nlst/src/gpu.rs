@@ -239,13 +239,8 @@ impl GpuStack {
         for layer in &stack.layers {
             s.headers.push(kind(layer));
             s.headers.push(s.floats.len() as u32);
-            encode_layer(layer, &mut s.floats);
-            // A volume's entries are the last of its skin's floats.
-            if let Deformer::Skin(skin) = layer
-                && let SkinWeights::Volume(v) = &skin.weights
-            {
-                let entries = (2 * crate::deform::VOLUME_JOINTS * v.weights.len()).min(s.floats.len());
-                s.fixed.push(((s.floats.len() - entries) as u32, s.floats.len() as u32));
+            if let Some((start, end)) = encode_layer(layer, &mut s.floats) {
+                s.fixed.push((start as u32, end as u32));
             }
         }
         s
@@ -512,7 +507,9 @@ fn push_mat3(out: &mut Vec<f32>, m: &glam::DMat3) {
 
 /// Each layer's floats, at the offsets of [`layer_layout`] (which `deform.wgsl`
 /// reads by the same names); each field's position is checked as it is written.
-pub(crate) fn encode_layer(layer: &Deformer, out: &mut Vec<f32>) {
+/// Returns the range of `out` that only the layer's assets decide, not its
+/// pose (a skin's weight volume entries: [`GpuStack::fixed`]).
+pub(crate) fn encode_layer(layer: &Deformer, out: &mut Vec<f32>) -> Option<(usize, usize)> {
     use layer_layout::{affine, bend, joint, kelvinlet, lattice, skin, twist, volume};
     let base = out.len();
     // Where the next float goes must be where the layout puts `field`.
@@ -605,8 +602,10 @@ pub(crate) fn encode_layer(layer: &Deformer, out: &mut Vec<f32>) {
                 at(out, start, volume::DIMS);
                 out.extend(v.dims.map(|d| d as f32));
                 at(out, start, volume::ENTRIES);
+                let entries = out.len();
                 // Joint indices as f32 are exact below 2²⁴.
                 out.extend(v.weights.iter().flatten().flat_map(|&(j, w)| [j as f32, w]));
+                return Some((entries, out.len()));
             }
         }
         Deformer::Lattice(l) => {
@@ -622,6 +621,7 @@ pub(crate) fn encode_layer(layer: &Deformer, out: &mut Vec<f32>) {
             }
         }
     }
+    None
 }
 
 impl crate::deform::Kelvinlet {

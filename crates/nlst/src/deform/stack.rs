@@ -161,7 +161,7 @@ fn validate_layer(l: &Deformer, i: usize) -> Result<(), DeformError> {
     let path = format!("deformations[{i}]");
     l.validate(&path)?;
     let mut floats = Vec::new();
-    crate::gpu::encode_layer(l, &mut floats);
+    let _ = crate::gpu::encode_layer(l, &mut floats);
     if floats.iter().any(|v| !v.is_finite()) {
         return Err(DeformError::at(
             format!("{path}.{}", l.kind()),
