@@ -320,14 +320,6 @@ fn a_new_pose_writes_the_joints_and_a_new_weight_volume_is_written_whole() {
     let differ = |a: &Image, b: &Image| {
         (0..64).flat_map(|y| (0..64).map(move |x| (x, y))).filter(|&(x, y)| pixel(a, x, y) != pixel(b, x, y)).count()
     };
-    let strongest = |v: &WeightVolume| {
-        let mut out = v.clone();
-        for w in &mut out.weights {
-            let best = w.iter().copied().fold((0, 0.0f32), |a, e| if e.1 > a.1 { e } else { a });
-            *w = [(best.0, 1.0), (0, 0.0), (0, 0.0), (0, 0.0)];
-        }
-        out
-    };
     let direct = volume_worm_frames(&[0.9], None);
     let posed = volume_worm_frames(&[0.3, 0.9], None);
     save(&posed, concat!(env!("CARGO_TARGET_TMPDIR"), "/skin_volume_posed.png"));
@@ -335,8 +327,8 @@ fn a_new_pose_writes_the_joints_and_a_new_weight_volume_is_written_whole() {
         (0..64).flat_map(|y| (0..64).map(move |x| (x, y))).filter(|&(x, y)| pixel(&posed, x, y)[2] < 200).count();
     assert!(body > 150, "the worm is drawn: {body} pixels");
     let by_pose = differ(&posed, &direct);
-    let swapped = volume_worm_frames(&[0.3, 0.9], Some(&strongest));
-    let swapped_direct = volume_worm_frames(&[0.9], Some(&strongest));
+    let swapped = volume_worm_frames(&[0.3, 0.9], Some(&on_strongest_joint));
+    let swapped_direct = volume_worm_frames(&[0.9], Some(&on_strongest_joint));
     let by_swap = differ(&swapped, &swapped_direct);
     let by_weights = differ(&swapped_direct, &direct);
     println!(
@@ -345,6 +337,110 @@ fn a_new_pose_writes_the_joints_and_a_new_weight_volume_is_written_whole() {
     assert!(by_pose <= 4, "{by_pose} pixels differ after a new pose");
     assert!(by_weights > 20, "the control: the other weights draw another worm ({by_weights} pixels)");
     assert!(by_swap <= 4, "{by_swap} pixels differ after a new volume");
+}
+
+/// Every vertex's weights on its strongest joint: a volume of the same grid
+/// as `v`, other weights.
+fn on_strongest_joint(v: &WeightVolume) -> WeightVolume {
+    let mut out = v.clone();
+    for w in &mut out.weights {
+        let best = w.iter().copied().fold((0, 0.0f32), |a, e| if e.1 > a.1 { e } else { a });
+        *w = [(best.0, 1.0), (0, 0.0), (0, 0.0), (0, 0.0)];
+    }
+    out
+}
+
+/// The worm skinned with a weight volume, seen by a camera with a
+/// motion-vector prepass, frame by frame (tag 0 on): posed at 0.3 until
+/// [`MOVED_AT`], at 0.9 from then on; its volume replaced before frame
+/// [`SWAPPED_AT`] by the one on each vertex's strongest joint where `swap`,
+/// else that one from the start. Returns the motion vectors read back by tag.
+fn volume_worm_motion(swap: bool) -> std::collections::BTreeMap<u32, Vec<[f32; 2]>> {
+    use bevy::core_pipeline::prepass::{DepthPrepass, MotionVectorPrepass};
+    use support::prepass_readback;
+    let mut buffer = None;
+    let mut c = character_with(true, |app| {
+        buffer = Some(prepass_readback::add(app, 64, prepass_readback::Read::MotionVectors))
+    });
+    let set_weights = |c: &mut Character| {
+        let mut skin = c.app.world_mut().get_mut::<SdfSkin>(c.skin).unwrap();
+        let SdfSkinWeights::Volume(v) = &skin.weights else { panic!("a volume") };
+        skin.weights = SdfSkinWeights::Volume(std::sync::Arc::new(on_strongest_joint(v)));
+    };
+    if !swap {
+        set_weights(&mut c);
+    }
+    let (camera, _) = spawn_camera(
+        &mut c.app,
+        64,
+        64,
+        Vec3::new(0.0, 1.5, 5.5),
+        Vec3::new(0.0, 1.4, 0.0),
+        TextureFormat::Rgba8UnormSrgb,
+    );
+    c.app.world_mut().entity_mut(camera).insert((DepthPrepass, MotionVectorPrepass));
+    let frames = prepass_readback::collect(&mut c.app, buffer.unwrap());
+    let AnimationAt(node, player) = *c.app.world().resource::<AnimationAt>();
+    let seek = |c: &mut Character, t: f32| {
+        c.app.world_mut().get_mut::<AnimationPlayer>(player).unwrap().animation_mut(node).unwrap().seek_to(t);
+    };
+    // Until the specialised tracer draws (the interpreter draws until then).
+    seek(&mut c, 0.3);
+    for _ in 0..300 {
+        c.app.update();
+        let d = c.app.world().resource::<NlstDiagnostics>();
+        if d.traces > 0 && d.specialised_traces == d.traces {
+            break;
+        }
+    }
+    for tag in 0..MOVED_AT + 6 {
+        if swap && tag == SWAPPED_AT {
+            set_weights(&mut c);
+        }
+        seek(&mut c, if tag < MOVED_AT { 0.3 } else { 0.9 });
+        c.app.world_mut().resource_mut::<prepass_readback::FrameTag>().0 = 100 + tag;
+        c.app.update();
+    }
+    for _ in 0..6 {
+        c.app.update();
+    }
+    let frames = frames.lock().unwrap();
+    frames.iter().filter(|(tag, _)| *tag >= 100).map(|(tag, m)| (tag - 100, m.clone())).collect()
+}
+
+const SWAPPED_AT: u32 = 3;
+const MOVED_AT: u32 = 9;
+
+#[test]
+fn motion_vectors_of_a_weight_volume_skin_follow_a_new_volume() {
+    // The deformation's motion vectors read the stack of the frame before,
+    // of which a new pose writes only the posed floats while the weight
+    // volume stays the same. A new volume must reach that copy too: the worm
+    // whose volume was replaced (frame 3) and then posed anew (frame 9) has,
+    // from two frames after the swap on, the motion vectors of the worm that
+    // had the new volume from the start, still or moving. (Writing only the
+    // posed floats after the swap leaves the old volume in the previous
+    // stack: the still worm then moves by the difference of the volumes.)
+    let swapped = volume_worm_motion(true);
+    let direct = volume_worm_motion(false);
+    let moving = |m: &Vec<[f32; 2]>| m.iter().filter(|v| v[0].hypot(v[1]) * 64.0 > 0.25).count();
+    let (mut compared, mut moved) = (0, 0);
+    for (tag, m) in &direct {
+        let Some(s) = swapped.get(tag) else { continue };
+        let differ = m.iter().zip(s).filter(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1]) * 64.0 > 0.01).count();
+        println!(
+            "frame {tag}: {} pixels moving by over a quarter pixel, {} after the swap; {differ} differ by over 0.01 px",
+            moving(m),
+            moving(s)
+        );
+        if *tag >= SWAPPED_AT + 2 {
+            compared += 1;
+            moved = moved.max(moving(m));
+            assert!(differ <= 2, "frame {tag}: the motion vectors of {differ} pixels differ after a new volume");
+        }
+    }
+    assert!(compared >= 8, "frames compared: {compared}");
+    assert!(moved > 100, "the control: the new pose moves the worm ({moved} pixels)");
 }
 
 #[test]

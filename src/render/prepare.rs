@@ -103,19 +103,40 @@ struct PreviousStack {
     /// `buffer` differs from `current`: written again next frame even if the
     /// stack stays still, or its motion would never end.
     differs: bool,
+    /// The `fixed_generation` of `current`.
+    current_fixed: u64,
+    /// The `fixed_generation` of the stack whose fixed floats (its weight
+    /// volumes) `buffer` holds, if any: while it is that of the stack
+    /// written, only the posed floats are written.
+    held_fixed: Option<u64>,
 }
 
 impl PreviousStack {
-    /// Advances a frame: `stack` is this frame's, `changed` whether it
-    /// changed since the last one; `tracked` whether any view wants it.
+    fn new(buffer: Buffer, bind_group: BindGroup) -> Self {
+        PreviousStack {
+            buffer,
+            bind_group,
+            current: None,
+            valid: false,
+            differs: false,
+            current_fixed: 0,
+            held_fixed: None,
+        }
+    }
+
+    /// Advances a frame: `stack` is this frame's, of `fixed_generation`;
+    /// `changed` whether it changed since the last one; `tracked` whether any
+    /// view wants it.
     fn advance(
         &mut self,
         device: &RenderDevice,
         uploads: &mut FrameUploads,
         stack: &Arc<GpuStack>,
+        fixed_generation: u64,
         changed: bool,
         tracked: bool,
     ) {
+        let before_fixed = std::mem::replace(&mut self.current_fixed, fixed_generation);
         let before = self.current.replace(stack.clone()).filter(|c| c.floats.len() == stack.floats.len());
         if !tracked {
             self.valid = false;
@@ -124,17 +145,43 @@ impl PreviousStack {
         match before {
             Some(before) if self.valid => {
                 if changed || self.differs {
-                    uploads.write(device, &self.buffer, 0, &f32_bytes(&before.floats));
+                    self.hold(device, uploads, &before, before_fixed);
                 }
                 self.differs = changed;
             }
             // First frame seen (or a new layout): no motion of its own yet.
             _ => {
-                uploads.write(device, &self.buffer, 0, &f32_bytes(&stack.floats));
+                self.hold(device, uploads, stack, fixed_generation);
                 self.valid = true;
                 self.differs = false;
             }
         }
+    }
+
+    /// Writes `stack` (of `fixed_generation`) into `buffer`: its posed floats
+    /// alone where `buffer` holds its weight volumes already.
+    fn hold(&mut self, device: &RenderDevice, uploads: &mut FrameUploads, stack: &GpuStack, fixed_generation: u64) {
+        let posed_only = self.held_fixed == Some(fixed_generation);
+        write_stack_floats(device, uploads, &self.buffer, 0, stack, posed_only);
+        self.held_fixed = Some(fixed_generation);
+    }
+}
+
+/// Writes `stack`'s floats into `target` from byte `base`: only its posed
+/// floats ([`GpuStack::posed_spans`]) where `posed_only` (the target holds
+/// the same weight volumes already), else all of them.
+fn write_stack_floats(
+    device: &RenderDevice,
+    uploads: &mut FrameUploads,
+    target: &Buffer,
+    base: u64,
+    stack: &GpuStack,
+    posed_only: bool,
+) {
+    let spans = if posed_only { stack.posed_spans() } else { vec![(0, stack.floats.len() as u32)] };
+    for (start, end) in spans {
+        let floats = &stack.floats[start as usize..end as usize];
+        uploads.write(device, target, base + 4 * start as u64, &f32_bytes(floats));
     }
 }
 
@@ -254,7 +301,7 @@ pub(crate) fn prepare_objects(
         {
             let changed = c.stack_generation != o.stack_generation;
             if let Some(previous) = &mut c.previous {
-                previous.advance(&device, &mut uploads, &o.stack, changed, tracked);
+                previous.advance(&device, &mut uploads, &o.stack, o.fixed_generation, changed, tracked);
             }
             if changed {
                 // A new pose: rewrite the parameters in place (where the
@@ -265,15 +312,14 @@ pub(crate) fn prepare_objects(
                 } else {
                     (&c.buffers.floats, 4 * o.gpu.layout.deform_floats as u64)
                 };
-                let spans = if c.fixed_generation == o.fixed_generation {
-                    o.stack.posed_spans()
-                } else {
-                    vec![(0, o.stack.floats.len() as u32)]
-                };
-                for (start, end) in spans {
-                    let floats = &o.stack.floats[start as usize..end as usize];
-                    uploads.write(&device, target, base + 4 * start as u64, &f32_bytes(floats));
-                }
+                write_stack_floats(
+                    &device,
+                    &mut uploads,
+                    target,
+                    base,
+                    &o.stack,
+                    c.fixed_generation == o.fixed_generation,
+                );
                 c.stack_generation = o.stack_generation;
                 c.fixed_generation = o.fixed_generation;
                 c.stale = true;
@@ -316,10 +362,10 @@ pub(crate) fn prepare_objects(
                     buffer.as_entire_binding(),
                 )),
             );
-            PreviousStack { buffer, bind_group, current: None, valid: false, differs: false }
+            PreviousStack::new(buffer, bind_group)
         });
         if let Some(previous) = &mut previous {
-            previous.advance(&device, &mut uploads, &o.stack, false, tracked);
+            previous.advance(&device, &mut uploads, &o.stack, o.fixed_generation, false, tracked);
         }
         let bounds_slot = match cache.objects.remove(&o.entity) {
             Some(old) => old.bounds_slot,
