@@ -10,7 +10,7 @@ use std::sync::Arc;
 
 use bevy::camera::primitives::Aabb;
 use bevy::prelude::*;
-use nlst::deform::{DeformStack, Deformer};
+use nlst::deform::{DeformStack, Deformer, MovedVolumes};
 use nlst::glam::DVec3;
 use nlst::gpu::{GpuObject, GpuStack};
 use nlst::hull::{ChosenFor, DeformedHull, HullSettings, RestHull};
@@ -51,6 +51,9 @@ pub(crate) struct HullState {
     /// rest hull, `gpu`, `stack`, `deformation` and `hull` are all in that
     /// space; the object's placement gains the translation by it.
     pub(crate) rebased: Option<(DVec3, Arc<SdfProgram>)>,
+    /// A rebased shape's weight volumes moved into that space, reused while
+    /// its skins keep them (`DeformStack::moved_by_reusing`).
+    moved_volumes: MovedVolumes,
     /// Rest-space size of the shape (its bounds diagonal).
     pub(crate) object_size: f32,
     pub(crate) triangles: usize,
@@ -175,8 +178,10 @@ pub fn update_hulls(
         let object_start = std::time::Instant::now();
         let origin = sdf.program().rebase_origin();
         let stack = gather_stack(layers.as_deref(), &deformers, settings.method);
+        let mut moved_volumes =
+            computed.state.as_mut().map(|s| std::mem::take(&mut s.moved_volumes)).unwrap_or_default();
         let stack = match origin {
-            Some(o) => stack.moved_by(-o),
+            Some(o) => stack.moved_by_reusing(-o, &mut moved_volumes),
             None => stack,
         };
         let encoded = GpuStack::encode(&stack);
@@ -194,6 +199,7 @@ pub fn update_hulls(
             }
             state.stack = Arc::new(encoded);
             state.deformation = Arc::new(stack);
+            state.moved_volumes = moved_volumes;
             state.stack_generation += 1;
             state.changed_frame = frame;
             state.method = settings.method;
@@ -226,6 +232,7 @@ pub fn update_hulls(
             hull: None,
             hull_stack_generation: stack_generation + 1,
             rebased: rebased.clone(),
+            moved_volumes,
             object_size: sdf.program().size() as f32,
             triangles: 0,
             coarse: false,
@@ -362,4 +369,10 @@ pub struct NlstDiagnostics {
     pub gpu_buffers: usize,
     /// Bytes of [`Self::gpu_buffers`].
     pub gpu_bytes: u64,
+    /// Bytes the plugin wrote into its GPU buffers in the last rendered
+    /// frame (through its staging belt: new poses and parameters, per-view
+    /// data, whole stacks where a weight volume is new; a new object's
+    /// buffers are made with their contents and not counted): what a frame
+    /// costs in uploads.
+    pub uploaded_bytes: u64,
 }

@@ -444,6 +444,83 @@ fn motion_vectors_of_a_weight_volume_skin_follow_a_new_volume() {
 }
 
 #[test]
+fn a_rebased_weight_volume_skin_uploads_its_pose_not_its_volume() {
+    // A two-bone arm modelled 300 units out from its shape's origin (the
+    // SDF's own translation, not a placement), so it is traced in a space
+    // moved near it, its layers moved with it (docs/design.md, "Rebased
+    // objects"); its weights baked into a volume around it. Bent a little
+    // more every frame and seen by a camera with a motion-vector prepass,
+    // each frame writes the pose into the stack and into the previous
+    // frame's copy, not the volume: the bytes the plugin uploads a frame
+    // stay far below the volume's. The control: a frame that brings a new
+    // volume (an equal copy) uploads it.
+    use bevy::core_pipeline::prepass::{DepthPrepass, MotionVectorPrepass};
+    use bevy_nlst::nlst::deform::{LinearBlendSkin, SkinJoint};
+    let far = Vec3::new(300.0, 0.0, 0.0);
+    let mut app = headless_app();
+    let upper = app.world_mut().spawn(Transform::from_translation(far - Vec3::X * 1.2)).id();
+    let fore = app.world_mut().spawn((Transform::from_xyz(1.2, 0.0, 0.0), ChildOf(upper))).id();
+    let at = far.as_dvec3();
+    let arm = SdfNode::capsule(at - DVec3::X * 1.2, at, 0.25)
+        .smooth_union(SdfNode::capsule(at, at + DVec3::X * 1.2, 0.22), 0.1);
+    let sdf = Sdf::new(arm).unwrap();
+    assert!(sdf.program().rebase_origin().is_some(), "the arm is traced rebased");
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(sdf);
+    let shape = app.world_mut().spawn((SdfShape(sdf), SdfMaterial::default())).id();
+    let bone = |head: DVec3| SkinJoint { head, tail: head + DVec3::X * 1.2, matrix: DAffine3::IDENTITY };
+    let bones = LinearBlendSkin::from_bones(vec![bone(at - DVec3::X * 1.2), bone(at)], 0.6);
+    let volume = WeightVolume::bake(at - DVec3::new(1.8, 0.6, 0.6), at + DVec3::new(1.8, 0.6, 0.6), 24, |x| {
+        bones.bone_weights(x).into_iter().map(|(j, w, _)| (j as u32, w)).collect()
+    });
+    // Each grid vertex's four (joint, weight) entries, 4 bytes each.
+    let volume_bytes = 32 * volume.weights.len() as u64;
+    let ibms = vec![Mat4::from_translation(-(far - Vec3::X * 1.2)), Mat4::from_translation(-far)];
+    let weights = SdfSkinWeights::Volume(std::sync::Arc::new(volume));
+    let skin = app
+        .world_mut()
+        .spawn((SdfSkin::new(vec![upper, fore], ibms, &[None, Some(0)], weights), DeformerOf(shape)))
+        .id();
+    let (camera, image) =
+        spawn_camera(&mut app, 64, 64, far + Vec3::new(0.0, 0.5, 4.0), far, TextureFormat::Rgba8UnormSrgb);
+    app.world_mut().entity_mut(camera).insert((DepthPrepass, MotionVectorPrepass));
+    let mut frame = 0;
+    let mut bend = |app: &mut App| {
+        frame += 1;
+        app.world_mut()
+            .entity_mut(fore)
+            .insert(Transform::from_xyz(1.2, 0.0, 0.0).with_rotation(Quat::from_rotation_z(0.2 + 0.01 * frame as f32)));
+        app.update();
+        app.world().resource::<NlstDiagnostics>().clone()
+    };
+    for _ in 0..300 {
+        let d = bend(&mut app);
+        if d.traces > 0 && d.specialised_traces == d.traces {
+            break;
+        }
+    }
+    let posed: Vec<u64> = (0..8).map(|_| bend(&mut app).uploaded_bytes).collect();
+    let shot = capture(&mut app, &image, 4);
+    save(&shot, concat!(env!("CARGO_TARGET_TMPDIR"), "/rebased_volume_arm.png"));
+    let drawn =
+        (0..64).flat_map(|y| (0..64).map(move |x| (x, y))).filter(|&(x, y)| pixel(&shot, x, y)[2] < 200).count();
+    // A new volume, equal to the old: written whole, into the stack and (a
+    // frame later) into the previous frame's copy.
+    let mut skin_layer = app.world_mut().get_mut::<SdfSkin>(skin).unwrap();
+    let SdfSkinWeights::Volume(v) = &skin_layer.weights else { panic!("a volume") };
+    skin_layer.weights = SdfSkinWeights::Volume(std::sync::Arc::new((**v).clone()));
+    let swapped: Vec<u64> = (0..4).map(|_| bend(&mut app).uploaded_bytes).collect();
+    println!(
+        "volume {volume_bytes} bytes; uploaded per posed frame {posed:?}; after a new volume {swapped:?}; {drawn} pixels drawn"
+    );
+    assert!(drawn > 100, "the arm is drawn ({drawn} pixels)");
+    assert!(
+        posed.iter().all(|&b| b > 0 && b < volume_bytes / 10),
+        "a new pose uploads {posed:?} bytes, the volume is {volume_bytes}"
+    );
+    assert!(swapped.iter().sum::<u64>() >= 2 * volume_bytes, "the control: a new volume is uploaded ({swapped:?})");
+}
+
+#[test]
 fn elbow_at_150_degrees_is_flagged_and_finite() {
     // A generated two-joint arm built in code: the forearm joint turned 150°.
     let mut app = headless_app();

@@ -30,6 +30,8 @@ pub(crate) struct RenderFrame {
     pub gpu_buffers: usize,
     /// Bytes of [`Self::gpu_buffers`].
     pub gpu_bytes: u64,
+    /// Bytes written into those buffers this frame.
+    pub uploaded_bytes: u64,
 }
 
 /// Adds the time until it is dropped to the render frame's total.
@@ -74,6 +76,11 @@ impl RenderCpuTime {
         (t[0].gpu_buffers, t[0].gpu_bytes) = (buffers, bytes);
     }
 
+    /// Records the bytes written into the plugin's buffers this frame.
+    pub fn set_uploaded_bytes(&self, bytes: u64) {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())[0].uploaded_bytes = bytes;
+    }
+
     /// Closes the last render frame (called first thing each render frame).
     pub fn next_frame(&self) {
         let mut t = self.0.lock().unwrap_or_else(|e| e.into_inner());
@@ -96,4 +103,5 @@ pub(crate) fn read_render_cpu_time(time: Res<RenderCpuTime>, mut diagnostics: Re
     diagnostics.shadow_traces = last.shadow_traces;
     diagnostics.gpu_buffers = last.gpu_buffers;
     diagnostics.gpu_bytes = last.gpu_bytes;
+    diagnostics.uploaded_bytes = last.uploaded_bytes;
 }

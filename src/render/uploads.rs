@@ -32,6 +32,8 @@ pub(crate) struct FrameUploads {
     encoder: Option<CommandEncoder>,
     /// The belt's chunks went into a submission and are yet to be recalled.
     submitted: bool,
+    /// Bytes written this frame so far.
+    bytes: u64,
 }
 
 impl FrameUploads {
@@ -40,6 +42,7 @@ impl FrameUploads {
             belt: wgpu::util::StagingBelt::new(device.wgpu_device().clone(), CHUNK_BYTES),
             encoder: None,
             submitted: false,
+            bytes: 0,
         }
     }
 
@@ -53,6 +56,7 @@ impl FrameUploads {
     /// writes is of 32-bit words) into `target` at `offset`.
     pub fn write(&mut self, device: &RenderDevice, target: &Buffer, offset: u64, bytes: &[u8]) {
         let Some(size) = NonZeroU64::new(bytes.len() as u64) else { return };
+        self.bytes += size.get();
         let encoder = frame_encoder(&mut self.encoder, device);
         self.belt.write_buffer(encoder, target, offset, size).copy_from_slice(bytes);
     }
@@ -95,6 +99,7 @@ pub(crate) fn finish_frame_uploads(
     time: Res<RenderCpuTime>,
 ) {
     let _timed = time.scope();
+    time.set_uploaded_bytes(std::mem::take(&mut uploads.bytes));
     uploads.finish(&mut pending);
 }
 

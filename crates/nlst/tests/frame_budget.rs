@@ -426,3 +426,52 @@ fn a_weight_volume_is_the_fixed_part_of_its_stacks_encoding() {
     assert!(!stack(Arc::new((*volume).clone())).keeps_volumes_of(&a));
     assert!(DeformStack::new(vec![twist]).keeps_volumes_of(&a), "no volume to keep");
 }
+
+#[test]
+fn a_rebased_skin_keeps_its_moved_weight_volume_from_pose_to_pose() {
+    // A shape far from its origin is traced in a space moved near it, its
+    // layers with it: a skin's weight volume is then a moved copy. Moved
+    // anew for each pose, the copy was a new volume every time: checked and
+    // written whole. `moved_by_reusing` moves each volume once.
+    use nlst::deform::{LinearBlendSkin, MovedVolumes, SkinJoint, SkinWeights, WeightVolume};
+    use nlst::glam::{DAffine3, DVec3};
+    use std::sync::Arc;
+    let joint = |x: f64, turn: f64| SkinJoint {
+        head: DVec3::X * x,
+        tail: DVec3::X * (x + 1.0),
+        matrix: DAffine3::from_rotation_z(turn),
+    };
+    let bones = LinearBlendSkin::from_bones(vec![joint(0.0, 0.0), joint(1.0, 0.0)], 0.5);
+    let volume = Arc::new(WeightVolume::bake(DVec3::splat(-0.5), DVec3::new(2.5, 0.5, 0.5), 6, |x| {
+        bones.bone_weights(x).into_iter().map(|(j, w, _)| (j as u32, w)).collect()
+    }));
+    let posed = |v: &Arc<WeightVolume>, turn: f64| {
+        let skin = LinearBlendSkin {
+            joints: vec![joint(0.0, 0.0), joint(1.0, turn)],
+            support: 1.0,
+            weights: SkinWeights::Volume(v.clone()),
+        };
+        DeformStack::new(vec![Deformer::Skin(skin)])
+    };
+    let by = DVec3::new(-4.0e5, 2.0, 1.0);
+    let mut volumes = MovedVolumes::default();
+    let first = posed(&volume, 0.1).moved_by_reusing(by, &mut volumes);
+    // The same as moving it outright.
+    assert_eq!(first, posed(&volume, 0.1).moved_by(by));
+    // A new pose of the same volume keeps the moved one; `moved_by` does not.
+    let second = posed(&volume, 0.4).moved_by_reusing(by, &mut volumes);
+    assert_eq!(second, posed(&volume, 0.4).moved_by(by));
+    assert!(second.keeps_volumes_of(&first));
+    assert!(!posed(&volume, 0.4).moved_by(by).keeps_volumes_of(&first));
+    // Another volume, even equal, or another offset: moved anew.
+    let other = Arc::new((*volume).clone());
+    let third = posed(&other, 0.4).moved_by_reusing(by, &mut volumes);
+    assert!(!third.keeps_volumes_of(&second));
+    assert!(posed(&other, 0.7).moved_by_reusing(by, &mut volumes).keeps_volumes_of(&third));
+    let elsewhere = posed(&other, 0.7).moved_by_reusing(by * 2.0, &mut volumes);
+    assert!(!elsewhere.keeps_volumes_of(&third));
+    assert_eq!(elsewhere, posed(&other, 0.7).moved_by(by * 2.0));
+    // It holds the last stack's volumes alone: a stack without one empties it.
+    DeformStack::default().moved_by_reusing(by * 2.0, &mut volumes);
+    assert!(!posed(&other, 0.7).moved_by_reusing(by * 2.0, &mut volumes).keeps_volumes_of(&elsewhere));
+}

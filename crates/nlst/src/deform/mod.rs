@@ -22,7 +22,7 @@ pub use kelvinlet::{KELVINLET_RADIUS_RANGE, Kelvinlet, KelvinletBrush, Kelvinlet
 pub use lbs::{
     FALLBACK_INFLUENCE, FALLBACK_POWER, LinearBlendSkin, MAX_SKIN_JOINTS, SkinJoint, SkinWeights, rotation_about,
 };
-pub use stack::{DeformStack, Deformer};
+pub use stack::{DeformStack, Deformer, MovedVolumes};
 pub use warp::{BendRegion, BendWarp, TwistWarp};
 pub use weight_volume::{MAX_VOLUME_RESOLUTION, VOLUME_JOINTS, VertexWeights, WeightVolume};
 

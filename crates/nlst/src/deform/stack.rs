@@ -1,5 +1,7 @@
 //! Layering: any deformers in any order, composed by the chain rule.
 
+use std::sync::Arc;
+
 use glam::{DAffine3, DMat3, DVec3};
 use serde::{Deserialize, Serialize};
 
@@ -34,6 +36,11 @@ impl Deformer {
     /// in a space whose origin is near it (docs/design.md, "Rebased
     /// objects"); its layers move with it.
     pub fn moved_by(&self, by: DVec3) -> Deformer {
+        self.moved_with(by, &mut |v| Arc::new(WeightVolume { min: v.min + by, ..(**v).clone() }))
+    }
+
+    /// [`Self::moved_by`], a skin's weight volume moved by `move_volume`.
+    fn moved_with(&self, by: DVec3, move_volume: &mut dyn FnMut(&Arc<WeightVolume>) -> Arc<WeightVolume>) -> Deformer {
         // x ↦ A·x + t, moved: A·(x − by) + t + by.
         let affine = |m: &DAffine3| DAffine3 { matrix3: m.matrix3, translation: m.translation + by - m.matrix3 * by };
         match self {
@@ -47,9 +54,7 @@ impl Deformer {
                 support: skin.support,
                 weights: match &skin.weights {
                     SkinWeights::Bones => SkinWeights::Bones,
-                    SkinWeights::Volume(v) => {
-                        SkinWeights::Volume(std::sync::Arc::new(WeightVolume { min: v.min + by, ..(**v).clone() }))
-                    }
+                    SkinWeights::Volume(v) => SkinWeights::Volume(move_volume(v)),
                 },
             }),
             Deformer::Lattice(l) => Deformer::Lattice(FfdLattice { min: l.min + by, max: l.max + by, ..l.clone() }),
@@ -103,6 +108,12 @@ impl Deformation for Deformer {
     }
 }
 
+/// Weight volumes moved with their rebased shape, kept from pose to pose by
+/// [`DeformStack::moved_by_reusing`]: each source volume, the offset it was
+/// moved by and its moved copy.
+#[derive(Clone, Debug, Default)]
+pub struct MovedVolumes(Vec<(Arc<WeightVolume>, DVec3, Arc<WeightVolume>)>);
+
 /// `D = Dₙ ∘ … ∘ D₁`: layers applied first to last; empty is the identity.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(transparent)]
@@ -120,6 +131,26 @@ impl DeformStack {
     /// Every layer moved by `by` ([`Deformer::moved_by`]).
     pub fn moved_by(&self, by: DVec3) -> DeformStack {
         DeformStack { layers: self.layers.iter().map(|l| l.moved_by(by)).collect() }
+    }
+
+    /// [`Self::moved_by`], with each skin's weight volume moved once: the
+    /// moved copy `volumes` holds of the same volume (the same `Arc`) moved
+    /// by the same `by` is reused, so each new pose of a rebased shape keeps
+    /// its volume as an unmoved one does ([`Self::keeps_volumes_of`]) and is
+    /// checked and written as cheaply (docs/design.md, "Rebased objects").
+    /// `volumes` then holds this stack's moved volumes alone.
+    pub fn moved_by_reusing(&self, by: DVec3, volumes: &mut MovedVolumes) -> DeformStack {
+        let before = std::mem::take(&mut volumes.0);
+        let mut move_volume = |v: &Arc<WeightVolume>| {
+            let moved = before
+                .iter()
+                .find(|(source, at, _)| Arc::ptr_eq(source, v) && *at == by)
+                .map(|(_, _, moved)| moved.clone())
+                .unwrap_or_else(|| Arc::new(WeightVolume { min: v.min + by, ..(**v).clone() }));
+            volumes.0.push((v.clone(), by, moved.clone()));
+            moved
+        };
+        DeformStack { layers: self.layers.iter().map(|l| l.moved_with(by, &mut move_volume)).collect() }
     }
 
     /// Checks every layer; errors name `deformations[i].Kind.field`.
