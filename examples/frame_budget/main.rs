@@ -23,6 +23,9 @@
 //! - `cpu_ms`: the plugin's systems per frame, main and render world
 //!   ([`NlstDiagnostics::cpu_ms`]: skins, hull updates, extraction, buffers,
 //!   command encoding), median over the measured frames.
+//! - `rigid_move_shadows`: `rigid_move` with the directional light casting
+//!   shadows: each object also traced into each of Bevy's four cascades
+//!   that holds it (a row beyond the issue's).
 //! - `spawn_rigid`: the plugin's CPU to spawn 1,000 instances of a shape
 //!   already on screen in one frame: that frame's hull update and the render
 //!   world's frame that uploads them (they share the shape's hulls and GPU
@@ -118,6 +121,12 @@ fn cell(v: Option<f64>) -> String {
 
 /// A headless app with the plugin and a camera on a small image.
 fn app(size: u32) -> App {
+    app_lit(size, false)
+}
+
+/// [`app`], its directional light casting shadows where `shadows` (Bevy's
+/// four cascades: each object is traced into each cascade that holds it).
+fn app_lit(size: u32, shadows: bool) -> App {
     let mut app = App::new();
     app.add_plugins(bevy_nlst::headless::headless_default_plugins().disable::<bevy::log::LogPlugin>())
         .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_millis(16)))
@@ -137,8 +146,10 @@ fn app(size: u32) -> App {
         Tonemapping::None,
         Transform::from_xyz(2.0, 1.0, 9.0).looking_at(Vec3::new(2.0, 0.0, 0.0), Vec3::Y),
     ));
-    app.world_mut()
-        .spawn((DirectionalLight::default(), Transform::from_xyz(1.0, 2.0, 1.0).looking_at(Vec3::ZERO, Vec3::Y)));
+    app.world_mut().spawn((
+        DirectionalLight { shadow_maps_enabled: shadows, ..default() },
+        Transform::from_xyz(1.0, 2.0, 1.0).looking_at(Vec3::ZERO, Vec3::Y),
+    ));
     app
 }
 
@@ -195,8 +206,8 @@ fn grid_position(i: usize, objects: usize) -> Vec3 {
         - Vec3::new(0.0, 2.0, 2.0)
 }
 
-fn rigid_move(objects: usize, frames: usize) -> Row {
-    let mut app = app(64);
+fn rigid_move(objects: usize, frames: usize, shadows: bool) -> Row {
+    let mut app = app_lit(64, shadows);
     app.add_systems(Update, drift);
     let sdf = small_box(&mut app);
     for i in 0..objects {
@@ -204,7 +215,7 @@ fn rigid_move(objects: usize, frames: usize) -> Row {
         app.world_mut().spawn((SdfShape(sdf.clone()), Transform::from_translation(at), Drift(at)));
     }
     let (cpu, _) = measure(&mut app, frames);
-    cpu_row("rigid_move", objects, cpu)
+    cpu_row(if shadows { "rigid_move_shadows" } else { "rigid_move" }, objects, cpu)
 }
 
 /// The frame that spawns `objects` rigid instances of one shape into a
@@ -601,7 +612,9 @@ fn cpu_rows(frames: usize) -> Vec<Row> {
         "CPU: the plugin's systems per frame, median of {frames} frames (release builds give the figures that count)"
     );
     println!("rigid_move: 1000 objects moving and turning every frame ...");
-    rows.push(rigid_move(1000, frames));
+    rows.push(rigid_move(1000, frames, false));
+    println!("rigid_move_shadows: the same, the light casting shadows (four cascades) ...");
+    rows.push(rigid_move(1000, frames, true));
     println!("spawn_rigid: 1000 instances of one shape spawned in one frame ...");
     rows.push(spawn_rigid(1000));
     println!("animated_kelvinlet: 64 objects, an effector moving on each ...");
