@@ -1298,6 +1298,63 @@ fn sdf_objects_cast_shadows_onto_meshes_as_meshes_do() {
     }
 }
 
+#[test]
+fn objects_are_traced_only_into_the_shadow_views_across_them() {
+    // A directional light's four cascades each cover a slice of the
+    // camera's view; a point light's six faces each a sixth of its
+    // surroundings. A sphere near the camera and one far down the view
+    // (both without layers, so their bounds are known on the CPU) are each
+    // traced into the views across them alone, and each still into one at
+    // least (as Bevy culls meshes per cascade); the shadows themselves are
+    // checked against the meshes' by `sdf_objects_cast_shadows_onto_meshes_as_meshes_do`.
+    use bevy::light::CascadeShadowConfigBuilder;
+    let traces = |light: ShadowLight| {
+        let mut app = headless_app();
+        let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.5)).unwrap());
+        for z in [0.0, -40.0] {
+            app.world_mut().spawn((SdfShape(sdf.clone()), SdfMaterial::default(), Transform::from_xyz(0.0, 0.0, z)));
+        }
+        match light {
+            ShadowLight::Directional => app.world_mut().spawn((
+                DirectionalLight { shadow_maps_enabled: true, ..default() },
+                Transform::from_xyz(0.0, 10.0, 0.0).looking_at(Vec3::ZERO, Vec3::Z),
+                CascadeShadowConfigBuilder {
+                    num_cascades: 4,
+                    first_cascade_far_bound: 8.0,
+                    maximum_distance: 60.0,
+                    ..default()
+                }
+                .build(),
+            )),
+            _ => app.world_mut().spawn((
+                PointLight { range: 100.0, shadow_maps_enabled: true, ..default() },
+                Transform::from_xyz(0.0, 0.0, 3.0),
+            )),
+        };
+        let (_, image) = spawn_camera(
+            &mut app,
+            64,
+            64,
+            Vec3::new(0.0, 1.0, 4.0),
+            Vec3::new(0.0, 0.0, -40.0),
+            TextureFormat::Rgba8UnormSrgb,
+        );
+        capture(&mut app, &image, 6);
+        let d = app.world().resource::<NlstDiagnostics>().clone();
+        (d.traces, d.shadow_traces)
+    };
+    let (seen, cascades) = traces(ShadowLight::Directional);
+    let (_, faces) = traces(ShadowLight::Point);
+    println!(
+        "2 spheres: {seen} camera traces; {cascades} traces into 4 cascades, {faces} into a point light's 6 faces"
+    );
+    assert_eq!(seen, 2, "the camera sees both spheres");
+    assert!((2..8).contains(&cascades), "{cascades} cascade traces: each sphere in the cascades across it");
+    // Each sphere lies in one face (the near one in front of the light, the
+    // far one down the -z face's axis).
+    assert!((2..12).contains(&faces), "{faces} face traces: each sphere in the faces across it");
+}
+
 /// What shadows the SDF box in [`receiving_scene`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Caster {

@@ -672,6 +672,20 @@ fn estimated_pixels(
     (std::f32::consts::PI * r_px * r_px).min(pixels)
 }
 
+/// The four side planes of a view (`(n, d)`: `n·p + d ≥ 0` inside), from
+/// its `clip_from_world` (its near and far planes left out: a shadow view's
+/// casters may lie toward the light, before its near plane).
+fn side_planes(clip_from_world: Mat4) -> [Vec4; 4] {
+    let (x, y, w) = (clip_from_world.row(0), clip_from_world.row(1), clip_from_world.row(3));
+    [w + x, w - x, w + y, w - y]
+}
+
+/// Whether a sphere (centre, radius) may reach inside `planes`: false only
+/// where it lies wholly outside one of them (not for NaN).
+fn sphere_across(planes: &[Vec4; 4], (centre, radius): (Vec3, f32)) -> bool {
+    !planes.iter().any(|p| p.truncate().dot(centre) + p.w < -radius * p.truncate().length())
+}
+
 /// Around an object as it may be deformed, world space: its rest hull's
 /// bounding sphere placed, the radius doubled for the deformation.
 fn world_sphere(o: &super::extract::ExtractedObject, (centre, radius): ([f32; 3], f32)) -> (Vec3, f32) {
@@ -1258,11 +1272,18 @@ pub(crate) fn prepare_shadow_views(
     let mut traced = Vec::with_capacity(casting.len());
     let mut traces = 0;
     for (view_entity, view, layers) in &views {
-        // The objects in the light's render layers.
+        let rays = ViewRays::of(view, None);
+        // The objects in the light's render layers, and of those without
+        // layers (whose bounds are known here) only those across the view.
         traced.clear();
         let layers = layers.cloned().unwrap_or_default();
-        traced.extend(casting.iter().filter(|(o, _)| o.layers.intersects(&layers)));
-        let Some(mut rays) = ViewRays::of(view, None).filter(|_| !traced.is_empty()) else {
+        let sides = rays.as_ref().map(|r| side_planes(r.clip_from_world));
+        traced.extend(casting.iter().filter(|(o, c)| {
+            o.layers.intersects(&layers)
+                && (o.gpu.deformer_kinds() != 0
+                    || sides.is_none_or(|p| sphere_across(&p, world_sphere(o, c.rest_sphere))))
+        }));
+        let Some(mut rays) = rays.filter(|_| !traced.is_empty()) else {
             commands.entity(view_entity).remove::<NlstShadowPasses>();
             continue;
         };
