@@ -54,6 +54,11 @@ pub(crate) struct HullState {
     /// A rebased shape's weight volumes moved into that space, reused while
     /// its skins keep them (`DeformStack::moved_by_reusing`).
     moved_volumes: MovedVolumes,
+    /// Earlier encodings of a stack with weight volumes, each with its
+    /// `fixed_generation`: a new pose of the same volumes is written over
+    /// one that nothing else holds any more (`GpuStack::repose`), not
+    /// encoded and allocated whole (docs/design.md, "Buffers").
+    spare_stacks: Vec<(u64, Arc<GpuStack>)>,
     /// Rest-space size of the shape (its bounds diagonal).
     pub(crate) object_size: f32,
     pub(crate) triangles: usize,
@@ -79,6 +84,42 @@ impl HullState {
     /// it is not rebased).
     pub(crate) fn origin(&self) -> DVec3 {
         self.rebased.as_ref().map_or(DVec3::ZERO, |(o, _)| *o)
+    }
+
+    /// The encoding of `stack`, a new pose of this object's layers (checked
+    /// by `DeformStack::validate_pose_of`), if it fits the object's GPU
+    /// layout; `fixed_generation` moved where it brings other weight
+    /// volumes, and the stack it replaces kept as a spare. Of the same
+    /// volumes, a spare that nothing else holds (the render world lets go
+    /// of an encoding a frame or two later) is re-posed in place.
+    fn encode_pose(&mut self, stack: &DeformStack) -> Option<Arc<GpuStack>> {
+        let keeps = stack.keeps_volumes_of(&self.deformation);
+        let generation = self.fixed_generation;
+        let reposed = keeps
+            .then(|| {
+                let i = self
+                    .spare_stacks
+                    .iter_mut()
+                    .position(|(g, spare)| *g == generation && Arc::get_mut(spare).is_some_and(|s| s.repose(stack)))?;
+                Some(self.spare_stacks.swap_remove(i).1)
+            })
+            .flatten();
+        let encoded = reposed.unwrap_or_else(|| Arc::new(GpuStack::encode(stack)));
+        if !self.gpu.as_ref().is_some_and(|g| g.stack_fits(&encoded)) {
+            return None;
+        }
+        if !keeps {
+            // Other volumes: the spares hold the old ones.
+            self.fixed_generation += 1;
+            self.spare_stacks.clear();
+        } else if !self.stack.fixed.is_empty() {
+            // Two spares: the render world may still hold the last two.
+            self.spare_stacks.push((generation, self.stack.clone()));
+            if self.spare_stacks.len() > 2 {
+                self.spare_stacks.remove(0);
+            }
+        }
+        Some(encoded)
     }
 }
 
@@ -184,20 +225,17 @@ pub fn update_hulls(
             Some(o) => stack.moved_by_reusing(-o, &mut moved_volumes),
             None => stack,
         };
-        let encoded = GpuStack::encode(&stack);
         // The same layers in a new pose: only the parameters travel (not for
         // coarse triangles, which were chosen for the settled pose alone).
         if !rest_stale
             && !settled
             && !was_coarse
             && let Some(state) = computed.state.as_mut()
-            && state.gpu.as_ref().is_some_and(|g| g.stack_fits(&encoded))
+            && state.gpu.is_some()
             && stack.validate_pose_of(&state.deformation).is_ok()
+            && let Some(encoded) = state.encode_pose(&stack)
         {
-            if !stack.keeps_volumes_of(&state.deformation) {
-                state.fixed_generation += 1;
-            }
-            state.stack = Arc::new(encoded);
+            state.stack = encoded;
             state.deformation = Arc::new(stack);
             state.moved_volumes = moved_volumes;
             state.stack_generation += 1;
@@ -207,6 +245,7 @@ pub fn update_hulls(
             restacked += 1;
             continue;
         }
+        let encoded = GpuStack::encode(&stack);
         let hull_settings = hull_settings(&hull, sdf, settings.hull_detail);
         let previous = computed.state.as_ref();
         let (generation, stack_generation) = previous.map_or((0, 0), |s| (s.generation, s.stack_generation));
@@ -233,6 +272,7 @@ pub fn update_hulls(
             hull_stack_generation: stack_generation + 1,
             rebased: rebased.clone(),
             moved_volumes,
+            spare_stacks: Vec::new(),
             object_size: sdf.program().size() as f32,
             triangles: 0,
             coarse: false,

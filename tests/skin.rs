@@ -351,11 +351,12 @@ fn on_strongest_joint(v: &WeightVolume) -> WeightVolume {
 }
 
 /// The worm skinned with a weight volume, seen by a camera with a
-/// motion-vector prepass, frame by frame (tag 0 on): posed at 0.3 until
-/// [`MOVED_AT`], at 0.9 from then on; its volume replaced before frame
+/// motion-vector prepass, frame by frame (tag 0 on): posed at 0.3 and 0.35
+/// in turn until [`SWAPPED_AT`], at 0.3 until [`MOVED_AT`], at 0.9 from then
+/// on; its volume replaced before frame
 /// [`SWAPPED_AT`] by the one on each vertex's strongest joint where `swap`,
 /// else that one from the start. Returns the motion vectors read back by tag.
-fn volume_worm_motion(swap: bool) -> std::collections::BTreeMap<u32, Vec<[f32; 2]>> {
+fn volume_worm_motion(swap: bool) -> (std::collections::BTreeMap<u32, Vec<[f32; 2]>>, Image) {
     use bevy::core_pipeline::prepass::{DepthPrepass, MotionVectorPrepass};
     use support::prepass_readback;
     let mut buffer = None;
@@ -370,7 +371,7 @@ fn volume_worm_motion(swap: bool) -> std::collections::BTreeMap<u32, Vec<[f32; 2
     if !swap {
         set_weights(&mut c);
     }
-    let (camera, _) = spawn_camera(
+    let (camera, image) = spawn_camera(
         &mut c.app,
         64,
         64,
@@ -397,15 +398,30 @@ fn volume_worm_motion(swap: bool) -> std::collections::BTreeMap<u32, Vec<[f32; 2
         if swap && tag == SWAPPED_AT {
             set_weights(&mut c);
         }
-        seek(&mut c, if tag < MOVED_AT { 0.3 } else { 0.9 });
+        // Before the swap, two poses in turn: encodings of the old volume
+        // that a later pose must not be written over.
+        let t = match tag {
+            _ if tag < SWAPPED_AT => 0.3 + 0.05 * (tag % 2) as f32,
+            _ if tag < MOVED_AT => 0.3,
+            _ => 0.9,
+        };
+        seek(&mut c, t);
         c.app.world_mut().resource_mut::<prepass_readback::FrameTag>().0 = 100 + tag;
         c.app.update();
     }
     for _ in 0..6 {
         c.app.update();
     }
+    // Out of every view for a few frames and back: the render world uploads
+    // the object anew, its stack whole from the main world's encoding.
+    c.app.world_mut().entity_mut(c.shape).insert(Visibility::Hidden);
+    for _ in 0..3 {
+        c.app.update();
+    }
+    c.app.world_mut().entity_mut(c.shape).insert(Visibility::Inherited);
+    let shot = capture(&mut c.app, &image, 6);
     let frames = frames.lock().unwrap();
-    frames.iter().filter(|(tag, _)| *tag >= 100).map(|(tag, m)| (tag - 100, m.clone())).collect()
+    (frames.iter().filter(|(tag, _)| *tag >= 100).map(|(tag, m)| (tag - 100, m.clone())).collect(), shot)
 }
 
 const SWAPPED_AT: u32 = 3;
@@ -420,9 +436,12 @@ fn motion_vectors_of_a_weight_volume_skin_follow_a_new_volume() {
     // from two frames after the swap on, the motion vectors of the worm that
     // had the new volume from the start, still or moving. (Writing only the
     // posed floats after the swap leaves the old volume in the previous
-    // stack: the still worm then moves by the difference of the volumes.)
-    let swapped = volume_worm_motion(true);
-    let direct = volume_worm_motion(false);
+    // stack: the still worm then moves by the difference of the volumes; a
+    // new pose written over an encoding of the old volume draws the old one
+    // once the object is uploaded anew, which hiding it and showing it
+    // again does.)
+    let (swapped, swapped_shot) = volume_worm_motion(true);
+    let (direct, direct_shot) = volume_worm_motion(false);
     let moving = |m: &Vec<[f32; 2]>| m.iter().filter(|v| v[0].hypot(v[1]) * 64.0 > 0.25).count();
     let (mut compared, mut moved) = (0, 0);
     for (tag, m) in &direct {
@@ -441,6 +460,14 @@ fn motion_vectors_of_a_weight_volume_skin_follow_a_new_volume() {
     }
     assert!(compared >= 8, "frames compared: {compared}");
     assert!(moved > 100, "the control: the new pose moves the worm ({moved} pixels)");
+    // Hidden and shown again, each uploaded whole from the main world's
+    // encoding of its last pose: the same worm.
+    let pixels = || (0..64).flat_map(|y| (0..64).map(move |x| (x, y)));
+    let body = pixels().filter(|&(x, y)| pixel(&direct_shot, x, y)[2] < 200).count();
+    let differ = pixels().filter(|&(x, y)| pixel(&swapped_shot, x, y) != pixel(&direct_shot, x, y)).count();
+    println!("shown again: {body} body pixels, {differ} differ");
+    assert!(body > 150, "the worm is drawn again ({body} pixels)");
+    assert!(differ <= 4, "{differ} pixels differ once the worm is uploaded anew");
 }
 
 #[test]

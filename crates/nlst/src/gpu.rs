@@ -246,6 +246,37 @@ impl GpuStack {
         s
     }
 
+    /// Re-encodes in place `stack`, a new pose of the stack this encodes
+    /// with the same weight volumes (`DeformStack::keeps_volumes_of`): every
+    /// float but the volumes' entries ([`Self::fixed`]), which are neither
+    /// encoded nor copied again (a glTF character's are hundreds of
+    /// kilobytes). False, and `self` unchanged, where `stack`'s encoding
+    /// would not have this one's layout: encode it anew then.
+    pub fn repose(&mut self, stack: &DeformStack) -> bool {
+        // Each layer's floats but its volume's entries, and where they go.
+        let (mut posed, mut pieces) = (Vec::new(), Vec::new());
+        let (mut headers, mut fixed, mut at) = (Vec::new(), Vec::new(), 0);
+        for layer in &stack.layers {
+            headers.extend([kind(layer), at as u32]);
+            let start = posed.len();
+            let entries = encode_layer_with(layer, &mut posed, false);
+            let len = posed.len() - start;
+            pieces.push((at, start, len));
+            at += len;
+            if let Some((first, end)) = entries {
+                fixed.push((at as u32, (at + end - first) as u32));
+                at += end - first;
+            }
+        }
+        if headers != self.headers || fixed != self.fixed || at != self.floats.len() {
+            return false;
+        }
+        for (at, start, len) in pieces {
+            self.floats[at..at + len].copy_from_slice(&posed[start..start + len]);
+        }
+        true
+    }
+
     /// The float ranges outside [`Self::fixed`], in order: what a new pose
     /// of the same weight volumes changes.
     pub fn posed_spans(&self) -> Vec<(u32, u32)> {
@@ -510,6 +541,13 @@ fn push_mat3(out: &mut Vec<f32>, m: &glam::DMat3) {
 /// Returns the range of `out` that only the layer's assets decide, not its
 /// pose (a skin's weight volume entries: [`GpuStack::fixed`]).
 pub(crate) fn encode_layer(layer: &Deformer, out: &mut Vec<f32>) -> Option<(usize, usize)> {
+    encode_layer_with(layer, out, true)
+}
+
+/// [`encode_layer`], a weight volume's entries (the last of its layer's
+/// floats) written only where `entries`: without them, the range returned is
+/// where they would be.
+fn encode_layer_with(layer: &Deformer, out: &mut Vec<f32>, entries: bool) -> Option<(usize, usize)> {
     use layer_layout::{affine, bend, joint, kelvinlet, lattice, skin, twist, volume};
     let base = out.len();
     // Where the next float goes must be where the layout puts `field`.
@@ -602,10 +640,13 @@ pub(crate) fn encode_layer(layer: &Deformer, out: &mut Vec<f32>) -> Option<(usiz
                 at(out, start, volume::DIMS);
                 out.extend(v.dims.map(|d| d as f32));
                 at(out, start, volume::ENTRIES);
-                let entries = out.len();
+                let first = out.len();
+                if !entries {
+                    return Some((first, first + 2 * v.weights.iter().map(|w| w.len()).sum::<usize>()));
+                }
                 // Joint indices as f32 are exact below 2²⁴.
                 out.extend(v.weights.iter().flatten().flat_map(|&(j, w)| [j as f32, w]));
-                return Some((entries, out.len()));
+                return Some((first, out.len()));
             }
         }
         Deformer::Lattice(l) => {

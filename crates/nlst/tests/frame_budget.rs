@@ -475,3 +475,57 @@ fn a_rebased_skin_keeps_its_moved_weight_volume_from_pose_to_pose() {
     DeformStack::default().moved_by_reusing(by * 2.0, &mut volumes);
     assert!(!posed(&other, 0.7).moved_by_reusing(by * 2.0, &mut volumes).keeps_volumes_of(&elsewhere));
 }
+
+#[test]
+fn a_new_pose_is_encoded_in_place_but_for_its_weight_volume() {
+    // `GpuStack::repose` writes a new pose over an encoding of the same
+    // weight volumes: every float but the volumes' entries, which it leaves
+    // (a glTF character's are hundreds of kilobytes, encoded and allocated
+    // again at every pose before).
+    use nlst::deform::{LinearBlendSkin, SkinJoint, SkinWeights, TwistWarp, WeightVolume};
+    use nlst::glam::{DAffine3, DVec3};
+    use nlst::gpu::GpuStack;
+    use std::sync::Arc;
+    let joint = |x: f64, turn: f64| SkinJoint {
+        head: DVec3::X * x,
+        tail: DVec3::X * (x + 1.0),
+        matrix: DAffine3::from_rotation_z(turn),
+    };
+    let bones = LinearBlendSkin::from_bones(vec![joint(0.0, 0.0), joint(1.0, 0.0)], 0.5);
+    let bake = |resolution| {
+        Arc::new(WeightVolume::bake(DVec3::splat(-0.5), DVec3::new(2.5, 0.5, 0.5), resolution, |x| {
+            bones.bone_weights(x).into_iter().map(|(j, w, _)| (j as u32, w)).collect()
+        }))
+    };
+    let volume = bake(6);
+    let stack = |v: &Arc<WeightVolume>, turn: f64, rate: f64| {
+        let twist = Deformer::Twist(TwistWarp { origin: DVec3::ZERO, axis: DVec3::Y, rate });
+        let skin = LinearBlendSkin {
+            joints: vec![joint(0.0, 0.0), joint(1.0, turn)],
+            support: 1.0,
+            weights: SkinWeights::Volume(v.clone()),
+        };
+        DeformStack::new(vec![twist.clone(), Deformer::Skin(skin), twist])
+    };
+    let mut encoded = GpuStack::encode(&stack(&volume, 0.1, 0.5));
+    let (start, end) = encoded.fixed[0];
+    // Marked, to show the entries are not written.
+    encoded.floats[start as usize..end as usize].fill(-7.0);
+    let pose = stack(&volume, 0.6, 0.8);
+    assert!(encoded.repose(&pose));
+    let fresh = GpuStack::encode(&pose);
+    let (s, e) = (start as usize, end as usize);
+    assert_eq!(encoded.headers, fresh.headers);
+    assert_eq!(encoded.fixed, fresh.fixed);
+    assert_eq!(encoded.floats[..s], fresh.floats[..s], "the first twist and the joints");
+    assert_eq!(encoded.floats[e..], fresh.floats[e..], "the twist after the skin");
+    assert!(encoded.floats[s..e].iter().all(|&f| f == -7.0), "the entries are left as they were");
+    assert_ne!(encoded.floats[..s], GpuStack::encode(&stack(&volume, 0.1, 0.5)).floats[..s], "the pose changed them");
+    // Another layout: refused, nothing written.
+    let before = encoded.clone();
+    assert!(!encoded.repose(&stack(&bake(9), 0.6, 0.8)), "a volume of another grid");
+    let mut fewer = stack(&volume, 0.6, 0.8);
+    fewer.layers.pop();
+    assert!(!encoded.repose(&fewer), "a layer fewer");
+    assert_eq!(encoded, before);
+}
