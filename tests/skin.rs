@@ -281,19 +281,17 @@ fn gpu_traces_the_animated_skin_as_the_cpu_does() {
     assert_eq!(failures, 0, "GPU and CPU differ beyond the thresholds");
 }
 
+/// A 64×64 camera on the worm.
+fn worm_camera(c: &mut Character) -> (Entity, Handle<Image>) {
+    spawn_camera(&mut c.app, 64, 64, Vec3::new(0.0, 1.5, 5.5), Vec3::new(0.0, 1.4, 0.0), TextureFormat::Rgba8UnormSrgb)
+}
+
 /// The worm skinned with its mesh's weights baked into a volume, posed at
 /// each of `times` in turn, the volume replaced by `swapped` (the same grid,
 /// other weights) before the last: the frame drawn at the end.
 fn volume_worm_frames(times: &[f32], swapped: Option<&dyn Fn(&WeightVolume) -> WeightVolume>) -> Image {
     let mut c = character(true);
-    let (_, image) = spawn_camera(
-        &mut c.app,
-        64,
-        64,
-        Vec3::new(0.0, 1.5, 5.5),
-        Vec3::new(0.0, 1.4, 0.0),
-        TextureFormat::Rgba8UnormSrgb,
-    );
+    let (_, image) = worm_camera(&mut c);
     let mut shot = None;
     for (i, &t) in times.iter().enumerate() {
         if i + 1 == times.len()
@@ -371,14 +369,7 @@ fn volume_worm_motion(swap: bool) -> (std::collections::BTreeMap<u32, Vec<[f32; 
     if !swap {
         set_weights(&mut c);
     }
-    let (camera, image) = spawn_camera(
-        &mut c.app,
-        64,
-        64,
-        Vec3::new(0.0, 1.5, 5.5),
-        Vec3::new(0.0, 1.4, 0.0),
-        TextureFormat::Rgba8UnormSrgb,
-    );
+    let (camera, image) = worm_camera(&mut c);
     c.app.world_mut().entity_mut(camera).insert((DepthPrepass, MotionVectorPrepass));
     let frames = prepass_readback::collect(&mut c.app, buffer.unwrap());
     let AnimationAt(node, player) = *c.app.world().resource::<AnimationAt>();

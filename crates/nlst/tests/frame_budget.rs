@@ -433,18 +433,11 @@ fn a_rebased_skin_keeps_its_moved_weight_volume_from_pose_to_pose() {
     // layers with it: a skin's weight volume is then a moved copy. Moved
     // anew for each pose, the copy was a new volume every time: checked and
     // written whole. `moved_by_reusing` moves each volume once.
-    use nlst::deform::{LinearBlendSkin, MovedVolumes, SkinJoint, SkinWeights, WeightVolume};
-    use nlst::glam::{DAffine3, DVec3};
+    use nlst::deform::{LinearBlendSkin, MovedVolumes, SkinWeights, WeightVolume};
+    use nlst::glam::DVec3;
     use std::sync::Arc;
-    let joint = |x: f64, turn: f64| SkinJoint {
-        head: DVec3::X * x,
-        tail: DVec3::X * (x + 1.0),
-        matrix: DAffine3::from_rotation_z(turn),
-    };
-    let bones = LinearBlendSkin::from_bones(vec![joint(0.0, 0.0), joint(1.0, 0.0)], 0.5);
-    let volume = Arc::new(WeightVolume::bake(DVec3::splat(-0.5), DVec3::new(2.5, 0.5, 0.5), 6, |x| {
-        bones.bone_weights(x).into_iter().map(|(j, w, _)| (j as u32, w)).collect()
-    }));
+    let joint = chain_joint;
+    let volume = chain_volume(6);
     let posed = |v: &Arc<WeightVolume>, turn: f64| {
         let skin = LinearBlendSkin {
             joints: vec![joint(0.0, 0.0), joint(1.0, turn)],
@@ -482,21 +475,12 @@ fn a_new_pose_is_encoded_in_place_but_for_its_weight_volume() {
     // weight volumes: every float but the volumes' entries, which it leaves
     // (a glTF character's are hundreds of kilobytes, encoded and allocated
     // again at every pose before).
-    use nlst::deform::{LinearBlendSkin, SkinJoint, SkinWeights, TwistWarp, WeightVolume};
-    use nlst::glam::{DAffine3, DVec3};
+    use nlst::deform::{LinearBlendSkin, SkinWeights, TwistWarp, WeightVolume};
+    use nlst::glam::DVec3;
     use nlst::gpu::GpuStack;
     use std::sync::Arc;
-    let joint = |x: f64, turn: f64| SkinJoint {
-        head: DVec3::X * x,
-        tail: DVec3::X * (x + 1.0),
-        matrix: DAffine3::from_rotation_z(turn),
-    };
-    let bones = LinearBlendSkin::from_bones(vec![joint(0.0, 0.0), joint(1.0, 0.0)], 0.5);
-    let bake = |resolution| {
-        Arc::new(WeightVolume::bake(DVec3::splat(-0.5), DVec3::new(2.5, 0.5, 0.5), resolution, |x| {
-            bones.bone_weights(x).into_iter().map(|(j, w, _)| (j as u32, w)).collect()
-        }))
-    };
+    let joint = chain_joint;
+    let bake = chain_volume;
     let volume = bake(6);
     let stack = |v: &Arc<WeightVolume>, turn: f64, rate: f64| {
         let twist = Deformer::Twist(TwistWarp { origin: DVec3::ZERO, axis: DVec3::Y, rate });
@@ -528,4 +512,25 @@ fn a_new_pose_is_encoded_in_place_but_for_its_weight_volume() {
     fewer.layers.pop();
     assert!(!encoded.repose(&fewer), "a layer fewer");
     assert_eq!(encoded, before);
+}
+
+/// Joint `x` of a chain of unit bones along x, turned `turn` about z.
+fn chain_joint(x: f64, turn: f64) -> nlst::deform::SkinJoint {
+    nlst::deform::SkinJoint {
+        head: nlst::glam::DVec3::X * x,
+        tail: nlst::glam::DVec3::X * (x + 1.0),
+        matrix: nlst::glam::DAffine3::from_rotation_z(turn),
+    }
+}
+
+/// The two-bone chain's bone weights baked into a volume of `resolution`.
+fn chain_volume(resolution: u32) -> std::sync::Arc<nlst::deform::WeightVolume> {
+    use nlst::glam::DVec3;
+    let bones = nlst::deform::LinearBlendSkin::from_bones(vec![chain_joint(0.0, 0.0), chain_joint(1.0, 0.0)], 0.5);
+    std::sync::Arc::new(nlst::deform::WeightVolume::bake(
+        DVec3::splat(-0.5),
+        DVec3::new(2.5, 0.5, 0.5),
+        resolution,
+        |x| bones.bone_weights(x).into_iter().map(|(j, w, _)| (j as u32, w)).collect(),
+    ))
 }
