@@ -14,6 +14,7 @@ use bevy::camera::visibility::RenderLayers;
 use bevy::core_pipeline::prepass::{MotionVectorPrepass, PreviousViewData};
 use bevy::ecs::entity::{EntityHashMap, EntityHashSet};
 use bevy::math::Affine3A;
+use bevy::math::primitives::ViewFrustum;
 use bevy::pbr::{MeshPipelineKey, ShadowView, ViewKeyCache};
 use bevy::prelude::*;
 use bevy::render::camera::{ExtractedCamera, TemporalJitter};
@@ -672,18 +673,13 @@ fn estimated_pixels(
     (std::f32::consts::PI * r_px * r_px).min(pixels)
 }
 
-/// The four side planes of a view (`(n, d)`: `n·p + d ≥ 0` inside), from
-/// its `clip_from_world` (its near and far planes left out: a shadow view's
-/// casters may lie toward the light, before its near plane).
-fn side_planes(clip_from_world: Mat4) -> [Vec4; 4] {
-    let (x, y, w) = (clip_from_world.row(0), clip_from_world.row(1), clip_from_world.row(3));
-    [w + x, w - x, w + y, w - y]
-}
-
-/// Whether a sphere (centre, radius) may reach inside `planes`: false only
-/// where it lies wholly outside one of them (not for NaN).
-fn sphere_across(planes: &[Vec4; 4], (centre, radius): (Vec3, f32)) -> bool {
-    !planes.iter().any(|p| p.truncate().dot(centre) + p.w < -radius * p.truncate().length())
+/// Whether a sphere (centre, radius) may reach inside `frustum`'s four side
+/// planes (Bevy's own, as it culls meshes; not its near and far planes: a
+/// shadow view's casters may lie toward the light, before its near plane).
+/// False only where it lies wholly outside one of them (not for NaN).
+fn across_sides(frustum: &ViewFrustum, (centre, radius): (Vec3, f32)) -> bool {
+    let sides = &frustum.half_spaces[..ViewFrustum::NEAR_PLANE_IDX];
+    !sides.iter().any(|h| h.normal_d().dot(centre.extend(1.0)) < -radius)
 }
 
 /// Around an object as it may be deformed, world space: its rest hull's
@@ -1277,11 +1273,11 @@ pub(crate) fn prepare_shadow_views(
         // layers (whose bounds are known here) only those across the view.
         traced.clear();
         let layers = layers.cloned().unwrap_or_default();
-        let sides = rays.as_ref().map(|r| side_planes(r.clip_from_world));
+        let frustum = rays.as_ref().map(|r| ViewFrustum::from_clip_from_world(&r.clip_from_world));
         traced.extend(casting.iter().filter(|(o, c)| {
             o.layers.intersects(&layers)
                 && (o.gpu.deformer_kinds() != 0
-                    || sides.is_none_or(|p| sphere_across(&p, world_sphere(o, c.rest_sphere))))
+                    || frustum.is_none_or(|f| across_sides(&f, world_sphere(o, c.rest_sphere))))
         }));
         let Some(mut rays) = rays.filter(|_| !traced.is_empty()) else {
             commands.entity(view_entity).remove::<NlstShadowPasses>();

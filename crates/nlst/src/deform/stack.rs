@@ -36,7 +36,7 @@ impl Deformer {
     /// in a space whose origin is near it (docs/design.md, "Rebased
     /// objects"); its layers move with it.
     pub fn moved_by(&self, by: DVec3) -> Deformer {
-        self.moved_with(by, &mut |v| Arc::new(WeightVolume { min: v.min + by, ..(**v).clone() }))
+        self.moved_with(by, &mut |v| moved_volume(v, by))
     }
 
     /// [`Self::moved_by`], a skin's weight volume moved by `move_volume`.
@@ -108,6 +108,11 @@ impl Deformation for Deformer {
     }
 }
 
+/// A copy of `v` moved by `by` (its grid's origin; the weights stay).
+fn moved_volume(v: &WeightVolume, by: DVec3) -> Arc<WeightVolume> {
+    Arc::new(WeightVolume { min: v.min + by, ..v.clone() })
+}
+
 /// Weight volumes moved with their rebased shape, kept from pose to pose by
 /// [`DeformStack::moved_by_reusing`]: each source volume, the offset it was
 /// moved by and its moved copy.
@@ -146,7 +151,7 @@ impl DeformStack {
                 .iter()
                 .find(|(source, at, _)| Arc::ptr_eq(source, v) && *at == by)
                 .map(|(_, _, moved)| moved.clone())
-                .unwrap_or_else(|| Arc::new(WeightVolume { min: v.min + by, ..(**v).clone() }));
+                .unwrap_or_else(|| moved_volume(v, by));
             volumes.0.push((v.clone(), by, moved.clone()));
             moved
         };
