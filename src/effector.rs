@@ -8,6 +8,7 @@ use nlst::deform::{Deformer, Kelvinlet, KelvinletBrush, KelvinletFalloff};
 use nlst::glam::{DAffine3, DMat3, DVec3};
 
 use crate::components::{DeformerOf, SdfDeformer};
+use crate::hull_update::{EffectorTimes, ms_since};
 
 /// Which part of the effector's motion from its rest pose drives its brush
 /// (docs/method.md, "Kelvinlets").
@@ -142,7 +143,9 @@ pub fn update_effectors(
     mut effectors: Query<(Entity, &mut KelvinletEffector, &GlobalTransform, &DeformerOf, &mut SdfDeformer)>,
     globals: Query<&GlobalTransform>,
     mut warned: Local<bevy::platform::collections::HashSet<Entity>>,
+    mut times: ResMut<EffectorTimes>,
 ) {
+    let start = std::time::Instant::now();
     for (entity, mut effector, global, shape, mut layer) in &mut effectors {
         let Ok(shape_global) = globals.get(shape.0) else { continue };
         let now = pose_in_shape(global, shape_global)
@@ -168,12 +171,27 @@ pub fn update_effectors(
             layer.deformer = deformer;
         }
     }
+    times.kelvinlet = ms_since(start);
 }
 
 /// An effector's pose in its shape's local space, in f64 (a shape far from
 /// the origin keeps its effector's motion); `None` where not finite.
 pub(crate) fn pose_in_shape(effector: &GlobalTransform, shape: &GlobalTransform) -> Option<DAffine3> {
-    let f64_affine = |g: &GlobalTransform| DAffine3::from_cols_array(&g.affine().to_cols_array().map(f64::from));
-    let local = f64_affine(shape).inverse() * f64_affine(effector);
+    pose_in(effector, &world_to_shape(shape))
+}
+
+/// The map from world space into `shape`'s local space, in f64: inverted
+/// once for all of a shape's effectors or lattice points.
+pub(crate) fn world_to_shape(shape: &GlobalTransform) -> DAffine3 {
+    f64_affine(shape).inverse()
+}
+
+/// An effector's pose through `world_to_shape`; `None` where not finite.
+pub(crate) fn pose_in(effector: &GlobalTransform, world_to_shape: &DAffine3) -> Option<DAffine3> {
+    let local = *world_to_shape * f64_affine(effector);
     local.is_finite().then_some(local)
+}
+
+fn f64_affine(g: &GlobalTransform) -> DAffine3 {
+    DAffine3::from_cols_array(&g.affine().to_cols_array().map(f64::from))
 }

@@ -167,6 +167,7 @@ pub fn update_hulls(
     settings: Res<NlstSettings>,
     mut frames: Local<u32>,
     mut diagnostics: ResMut<NlstDiagnostics>,
+    effector_times: Res<EffectorTimes>,
     mut shared_hulls: ResMut<SharedHulls>,
     mut commands: Commands,
 ) {
@@ -344,7 +345,8 @@ pub fn update_hulls(
     diagnostics.shared_hulls = shared_hulls.len();
     diagnostics.hulls_rebuilt = rebuilt;
     diagnostics.stacks_updated = restacked;
-    diagnostics.hull_update_ms = start.elapsed().as_secs_f64() * 1e3;
+    diagnostics.hull_update_ms = ms_since(start);
+    diagnostics.effector_update_ms = effector_times.kelvinlet + effector_times.warp + effector_times.lattice;
 }
 
 /// The box around a rest hull's vertices, in the shape's space (the rest
@@ -360,8 +362,27 @@ fn rest_bounds(rest: &RestHull, origin: DVec3) -> Aabb {
 impl NlstDiagnostics {
     /// The plugin's CPU time per frame, main and render world together, ms.
     pub fn cpu_ms(&self) -> f64 {
-        self.skin_update_ms + self.hull_update_ms + self.render_cpu_ms
+        self.skin_update_ms + self.effector_update_ms + self.hull_update_ms + self.render_cpu_ms
     }
+}
+
+/// Each effector system's CPU time in the last frame, milliseconds: each
+/// writes its own, and the hull update, which runs after them, sums them
+/// into [`NlstDiagnostics::effector_update_ms`].
+#[derive(Resource, Reflect, Clone, Debug, Default)]
+#[reflect(Resource, Default)]
+pub struct EffectorTimes {
+    /// [`crate::effector::update_effectors`] (Kelvinlet effectors).
+    pub kelvinlet: f64,
+    /// [`crate::warp_effector::update_warp_effectors`] (twist and bend effectors).
+    pub warp: f64,
+    /// [`crate::lattice_cage::update_lattice_cages`].
+    pub lattice: f64,
+}
+
+/// Milliseconds since `start`.
+pub(crate) fn ms_since(start: std::time::Instant) -> f64 {
+    start.elapsed().as_secs_f64() * 1e3
 }
 
 /// What the last frame's hull update did, for benchmarks and inspectors.
@@ -383,6 +404,9 @@ pub struct NlstDiagnostics {
     pub hull_update_ms: f64,
     /// CPU time of posing the [`crate::skin::SdfSkin`] layers, milliseconds.
     pub skin_update_ms: f64,
+    /// CPU time of the effector systems (Kelvinlet, twist and bend
+    /// effectors, lattice cages) writing their layers, milliseconds.
+    pub effector_update_ms: f64,
     /// CPU time of the plugin's render-world systems in the last rendered
     /// frame (extraction, buffers, hull-update and trace commands), milliseconds.
     pub render_cpu_ms: f64,

@@ -89,6 +89,7 @@ pub fn inspector_ui(ui: &mut egui::Ui, world: &mut World) {
             egui::Grid::new("nlst_frame").show(ui, |ui| {
                 row(ui, "hull update", format!("{:.2} ms", d.hull_update_ms));
                 row(ui, "skin update", format!("{:.2} ms", d.skin_update_ms));
+                row(ui, "effector update", format!("{:.2} ms", d.effector_update_ms));
                 row(ui, "render CPU", format!("{:.2} ms", d.render_cpu_ms));
                 row(ui, "hulls rebuilt / re-posed", format!("{} / {}", d.hulls_rebuilt, d.stacks_updated));
                 row(ui, "traces (rasterised starts)", format!("{} ({})", d.traces, d.rasterised_traces));

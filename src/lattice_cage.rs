@@ -9,7 +9,8 @@ use bevy::prelude::*;
 use nlst::deform::{Deformer, FfdLattice, MAX_FFD_RESOLUTION};
 
 use crate::components::{DeformerOf, SdfDeformer};
-use crate::effector::pose_in_shape;
+use crate::effector::{pose_in, world_to_shape};
+use crate::hull_update::{EffectorTimes, ms_since};
 
 /// A Bernstein lattice over the box `min..max` of its shape's space, with
 /// `resolution` control points per axis (each 2 to 16); its moved points are
@@ -89,7 +90,9 @@ pub fn update_lattice_cages(
     points: Query<(&LatticePoint, &GlobalTransform)>,
     globals: Query<&GlobalTransform>,
     mut warned: Local<bevy::platform::collections::HashSet<Entity>>,
+    mut times: ResMut<EffectorTimes>,
 ) {
+    let start = std::time::Instant::now();
     for (entity, cage, shape, children, mut layer) in &mut cages {
         let Ok(shape_global) = globals.get(shape.0) else { continue };
         if !cage.resolution_fits() {
@@ -103,8 +106,9 @@ pub fn update_lattice_cages(
         }
         let mut lattice = cage.lattice();
         let mut left_out = false;
+        let to_shape = world_to_shape(shape_global);
         for (point, global) in children.into_iter().flatten().filter_map(|&c| points.get(c).ok()) {
-            let pose = pose_in_shape(global, shape_global).filter(|_| point.0.cmplt(cage.resolution).all());
+            let pose = pose_in(global, &to_shape).filter(|_| point.0.cmplt(cage.resolution).all());
             match pose {
                 Some(pose) => lattice.displace(point.0, pose.translation - lattice.rest_point(point.0)),
                 None => left_out = true,
@@ -118,4 +122,5 @@ pub fn update_lattice_cages(
             layer.deformer = deformer;
         }
     }
+    times.lattice = ms_since(start);
 }

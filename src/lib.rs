@@ -38,7 +38,7 @@ pub mod lattice_cage;
 pub mod picking;
 pub mod ray_cast;
 
-pub use hull_update::{NlstDiagnostics, SETTLE_FRAMES};
+pub use hull_update::{EffectorTimes, NlstDiagnostics, SETTLE_FRAMES};
 pub mod render;
 pub mod settings;
 pub mod shaders;
@@ -69,7 +69,7 @@ pub mod prelude {
     pub use crate::settings::{NlstDebugView, NlstMethod, NlstSettings};
     pub use crate::skin::{SdfSkin, SdfSkinWeights};
     pub use crate::warp_effector::{BendEffector, BendSpan, TwistEffector};
-    pub use crate::{NlstDiagnostics, NlstPlugin, NlstSystems};
+    pub use crate::{EffectorTimes, NlstDiagnostics, NlstPlugin, NlstSystems};
     pub use nlst;
     pub use nlst::deform::{
         BendRegion, BendWarp, Deformer, FfdLattice, Kelvinlet, KelvinletBrush, KelvinletFalloff, LinearBlendSkin,
@@ -102,6 +102,7 @@ impl Plugin for NlstPlugin {
             .init_asset_loader::<asset::SdfLoader>()
             .init_resource::<settings::NlstSettings>()
             .init_resource::<NlstDiagnostics>()
+            .init_resource::<hull_update::EffectorTimes>()
             .init_resource::<shared_hulls::SharedHulls>()
             .init_resource::<ray_cast::PosedHulls>()
             .register_type::<components::SdfShape>()

@@ -9,6 +9,7 @@ use nlst::glam::DVec3;
 
 use crate::components::{DeformerOf, SdfDeformer};
 use crate::effector::pose_in_shape;
+use crate::hull_update::{EffectorTimes, ms_since};
 
 /// A twist about the entity's local Y axis through its origin, in its
 /// shape's space ([`TwistWarp`]): turn the entity to turn the axis.
@@ -78,7 +79,9 @@ pub fn update_warp_effectors(
     mut bends: Query<(Entity, &BendEffector, &GlobalTransform, &DeformerOf, &mut SdfDeformer), Without<TwistEffector>>,
     globals: Query<&GlobalTransform>,
     mut warned: Local<bevy::platform::collections::HashSet<Entity>>,
+    mut times: ResMut<EffectorTimes>,
 ) {
+    let start = std::time::Instant::now();
     // The entity's pose in its shape's space; a warning (once) where it has none.
     let mut pose = |entity: Entity, global: &GlobalTransform, shape: &DeformerOf, kind: &str| {
         let pose = globals.get(shape.0).ok().and_then(|s| pose_in_shape(global, s));
@@ -107,6 +110,7 @@ pub fn update_warp_effectors(
         };
         set_layer(&mut layer, Deformer::Bend(warp));
     }
+    times.warp = ms_since(start);
 }
 
 /// Writes the layer only when it changed (the hull update follows changes).

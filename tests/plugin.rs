@@ -2104,6 +2104,44 @@ fn twist_and_bend_effector_entities_warp_their_shape_where_the_cpu_says() {
     }
 }
 
+#[test]
+fn the_effector_systems_time_counts_in_the_plugin_cpu() {
+    // A bar with a Kelvinlet effector, a twist effector and a 3×3×3 lattice
+    // cage as entities, each moved every frame: each effector system's time
+    // is taken, and the plugin's CPU time counts their sum.
+    let mut app = headless_app();
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.3)).unwrap());
+    let shape = app.world_mut().spawn(SdfShape(sdf)).id();
+    let grab = app
+        .world_mut()
+        .spawn((KelvinletEffector::default(), Transform::default(), DeformerOf(shape), ChildOf(shape)))
+        .id();
+    let twist = app.world_mut().spawn((TwistEffector { rate: 0.5 }, DeformerOf(shape), ChildOf(shape))).id();
+    let cage = LatticeCage { min: Vec3::splat(-0.4), max: Vec3::splat(0.4), resolution: UVec3::splat(3) };
+    let (_, points) = {
+        let mut commands = app.world_mut().commands();
+        let spawned = cage.spawn(&mut commands, shape);
+        app.world_mut().flush();
+        spawned
+    };
+    for frame in 1..=3 {
+        let step = 0.02 * frame as f32;
+        for (entity, at) in [(grab, Vec3::X * step), (twist, Vec3::Y * step), (points[26], Vec3::splat(0.4 + step))] {
+            app.world_mut().entity_mut(entity).insert(Transform::from_translation(at));
+        }
+        app.update();
+        let times = app.world().resource::<EffectorTimes>().clone();
+        let d = app.world().resource::<NlstDiagnostics>().clone();
+        assert!(times.kelvinlet > 0.0 && times.warp > 0.0 && times.lattice > 0.0, "frame {frame}: {times:?}");
+        let sum = times.kelvinlet + times.warp + times.lattice;
+        assert_eq!(d.effector_update_ms, sum, "frame {frame}: the diagnostics' effector time is the systems' sum");
+        let parts = d.skin_update_ms + d.effector_update_ms + d.hull_update_ms + d.render_cpu_ms;
+        assert!((d.cpu_ms() - parts).abs() < 1e-12 && d.cpu_ms() > sum, "frame {frame}: {d:?}");
+    }
+    let layers = app.world().get::<ShapeDeformers>(shape).map_or(0, ShapeDeformers::len);
+    assert_eq!(layers, 3, "the shape's layers: the three effectors'");
+}
+
 /// The entities of the world-serialization round trip: a shape loaded from
 /// a file, a twist layer, a grab effector (moved from its rest) and a bend
 /// effector. Returns the shape.

@@ -279,6 +279,70 @@ fn animated_kelvinlet(objects: usize, frames: usize) -> Row {
     cpu_row("animated_kelvinlet", objects, cpu)
 }
 
+/// An effector entity's rest position and phase: it circles about it.
+#[derive(Component)]
+struct Circling(Vec3, f32);
+
+fn circle(time: Res<Time>, mut movers: Query<(&Circling, &mut Transform)>) {
+    let t = time.elapsed_secs();
+    for (c, mut transform) in &mut movers {
+        let phase = 2.0 * t + c.1;
+        transform.translation = c.0 + Vec3::new(0.04 * phase.sin(), 0.03 * phase.cos(), 0.02 * (0.5 * phase).sin());
+        transform.rotation = Quat::from_rotation_y(0.2 * phase.sin());
+    }
+}
+
+/// 64 bars authored the Bevy way: each with a Kelvinlet effector, a twist
+/// effector and a 3×3×3 lattice cage as entities, every one of them (the
+/// cage's 27 points too) moving each frame; the effector systems' time
+/// counts.
+fn animated_effector_entities(objects: usize, frames: usize) -> Row {
+    let mut app = app(64);
+    app.add_systems(Update, circle);
+    let bar = SdfNode::rounded_box(DVec3::new(0.08, 0.22, 0.08), 0.02);
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(bar).expect("valid"));
+    let cage = LatticeCage {
+        min: Vec3::new(-0.15, -0.3, -0.15),
+        max: Vec3::new(0.15, 0.3, 0.15),
+        resolution: UVec3::splat(3),
+    };
+    for i in 0..objects {
+        let at = Vec3::new((i % 8) as f32 * 0.6, (i / 8) as f32 * 0.6 - 2.0, 0.0);
+        let world = app.world_mut();
+        let shape = world.spawn((SdfShape(sdf.clone()), Transform::from_translation(at))).id();
+        let phase = i as f32;
+        let grab_at = Vec3::new(0.0, 0.15, 0.1);
+        let grab = KelvinletEffector { radius: 0.15, ..default() };
+        world.spawn((
+            grab,
+            Transform::from_translation(grab_at),
+            Circling(grab_at, phase),
+            DeformerOf(shape),
+            ChildOf(shape),
+        ));
+        world.spawn((
+            TwistEffector { rate: 1.5 },
+            Transform::default(),
+            Circling(Vec3::ZERO, phase),
+            DeformerOf(shape),
+            ChildOf(shape),
+        ));
+        let (_, points) = cage.spawn(&mut world.commands(), shape);
+        world.flush();
+        for (n, point) in points.into_iter().enumerate() {
+            let rest = world.get::<Transform>(point).expect("a cage point").translation;
+            world.entity_mut(point).insert(Circling(rest, phase + n as f32));
+        }
+    }
+    let (cpu, _) = measure(&mut app, frames);
+    let d = app.world().resource::<NlstDiagnostics>();
+    println!(
+        "  animated_effector_entities: plugin CPU {cpu:.2} ms, of which the effector systems {:.2} ms (last frame); {} hulls rebuilt",
+        d.effector_update_ms, d.hulls_rebuilt
+    );
+    cpu_row("animated_effector_entities", objects, cpu)
+}
+
 #[derive(Clone, Copy, PartialEq)]
 enum Snakes {
     JointsOnly,
@@ -619,6 +683,10 @@ fn cpu_rows(frames: usize) -> Vec<Row> {
     rows.push(spawn_rigid(1000));
     println!("animated_kelvinlet: 64 objects, an effector moving on each ...");
     rows.push(animated_kelvinlet(64, frames));
+    println!(
+        "animated_effector_entities: 64 objects, a Kelvinlet and a twist effector and a lattice cage each, as entities, moving ..."
+    );
+    rows.push(animated_effector_entities(64, frames));
     println!("animated_skin16: 64 snakes of 16 joints, as SDF objects and as Bevy skinned meshes ...");
     let (_, joints_frame) = snakes(Snakes::JointsOnly, 64, frames);
     let (sdf_cpu, sdf_frame) = snakes(Snakes::Sdf, 64, frames);
