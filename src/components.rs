@@ -13,9 +13,11 @@ use crate::hull_update::HullState;
 ///
 /// Bevy's visibility decides which cameras trace it: its `RenderLayers`, and
 /// its bounds against each camera's frustum. The plugin keeps the entity's
-/// `Aabb` (the hull's rest bounds) while it has no deformer layers; with
-/// layers it has none and is not frustum culled (its deformed bounds are the
-/// GPU's).
+/// `Aabb`: the hull's rest bounds without deformer layers, and with layers
+/// a box that holds the hull at the current pose
+/// ([`nlst::deform::DeformStack::image_bound`]), so deformed objects are
+/// culled too (where that bound is not finite the entity has no `Aabb` and
+/// is never culled).
 #[derive(Component, Reflect, Clone, Debug, Default)]
 #[reflect(Component, Default)]
 #[require(DeformationHull, SdfMaterial, Transform, Visibility, VisibilityClass)]

@@ -34,8 +34,8 @@ pub struct NlstGizmos {
     /// Each object's deformed hull as a wireframe (costs a CPU re-deform of
     /// the hull per pose of an animated object while on).
     pub hulls: bool,
-    /// Each object's rest bounds (its `Aabb`, where it has one: objects
-    /// without deformer layers).
+    /// Each object's culling bounds (its `Aabb`: the rest hull's box, or a
+    /// deformed object's bound of where its hull can be at this pose).
     pub bounds: bool,
     /// Effectors: a Kelvinlet's radius and its motion since rest; a twist's
     /// or bend's axis (and a bend's direction).

@@ -46,6 +46,9 @@ pub(crate) struct HullState {
     /// [`Self::hull_stack_generation`]; later poses re-deform it on demand.
     pub(crate) hull: Option<Arc<DeformedHull>>,
     pub(crate) hull_stack_generation: u64,
+    /// The box around [`Self::hull`]'s rest vertices: each pose's culling
+    /// bounds are the stack's image of it (`DeformStack::image_bound`).
+    pub(crate) hull_rest_box: nlst::math::Aabb,
     /// Where the shape lies far from its own origin: the origin it is traced
     /// from and its program there (docs/design.md, "Rebased objects"). The
     /// rest hull, `gpu`, `stack`, `deformation` and `hull` are all in that
@@ -152,8 +155,14 @@ fn gather_stack(layers: Option<&ShapeDeformers>, deformers: &Query<&SdfDeformer>
 }
 
 /// A shape's inputs with their change ticks, and what is built from them.
-type ShapeInputs<'a> =
-    (Entity, Ref<'a, SdfShape>, Ref<'a, DeformationHull>, &'a mut ComputedSdfHull, Option<Ref<'a, ShapeDeformers>>);
+type ShapeInputs<'a> = (
+    Entity,
+    Ref<'a, SdfShape>,
+    Ref<'a, DeformationHull>,
+    &'a mut ComputedSdfHull,
+    Option<Ref<'a, ShapeDeformers>>,
+    Option<&'a mut Aabb>,
+);
 
 /// Updates the hulls and stacks of objects whose inputs changed.
 #[allow(clippy::too_many_arguments)]
@@ -191,7 +200,7 @@ pub fn update_hulls(
     shared_hulls.built = 0;
     let mut moved: HashSet<Entity> = changed_deformers.iter().map(|d| d.0).collect();
     moved.extend(detached.read());
-    for (entity, shape, hull, mut computed, layers) in &mut shapes {
+    for (entity, shape, hull, mut computed, layers, mut bounds) in &mut shapes {
         let id = shape.0.id();
         let asset_changed = shape.is_changed() || modified.contains(&id);
         let (rest_stale, method_changed) = match computed.state.as_ref() {
@@ -242,6 +251,7 @@ pub fn update_hulls(
             state.stack_generation += 1;
             state.changed_frame = frame;
             state.method = settings.method;
+            set_culling_bounds(&mut commands, entity, bounds.as_deref_mut(), culling_bounds(state));
             state.update_ms = object_start.elapsed().as_secs_f64() * 1e3;
             restacked += 1;
             continue;
@@ -270,6 +280,7 @@ pub fn update_hulls(
             stack: Arc::new(encoded),
             deformation: Arc::new(stack.clone()),
             hull: None,
+            hull_rest_box: nlst::math::Aabb::EMPTY,
             hull_stack_generation: stack_generation + 1,
             rebased: rebased.clone(),
             moved_volumes,
@@ -321,20 +332,12 @@ pub fn update_hulls(
                     );
                 }
                 state.triangles = deformed.triangles.len();
+                state.hull_rest_box = nlst::math::Aabb::from_points(deformed.rest.iter().copied());
                 state.gpu = Some(gpu);
                 state.hull = Some(deformed);
             }
         }
-        // Culling bounds where they are known on the CPU: without layers the
-        // rest hull's box encloses the shape.
-        match (&state.rest, stack.layers.is_empty() && state.gpu.is_some()) {
-            (Some(rest), true) => {
-                commands.entity(entity).try_insert(rest_bounds(rest, origin.unwrap_or_default()));
-            }
-            _ => {
-                commands.entity(entity).try_remove::<Aabb>();
-            }
-        }
+        set_culling_bounds(&mut commands, entity, bounds.as_deref_mut(), culling_bounds(&state));
         state.update_ms = object_start.elapsed().as_secs_f64() * 1e3;
         computed.state = Some(state);
         rebuilt += 1;
@@ -347,6 +350,43 @@ pub fn update_hulls(
     diagnostics.stacks_updated = restacked;
     diagnostics.hull_update_ms = ms_since(start);
     diagnostics.effector_update_ms = effector_times.kelvinlet + effector_times.warp + effector_times.lattice;
+}
+
+/// Where the object can be, in the shape's space, for Bevy's frustum culling
+/// and the shadow views': without layers the rest hull's box, with them the
+/// stack's image of the deformed hull's rest box (its bound holds for every
+/// pose the GPU deforms the hull to); `None` where nothing is drawn or the
+/// bound is not finite (the object is then not culled).
+fn culling_bounds(state: &HullState) -> Option<Aabb> {
+    state.gpu.as_ref()?;
+    let origin = state.origin();
+    if state.deformation.layers.is_empty() {
+        return state.rest.as_ref().map(|rest| rest_bounds(rest, origin));
+    }
+    let image = state.deformation.image_bound(&state.hull_rest_box);
+    // f32's rounding of the GPU's deformed hull, on the safe side.
+    let image = image.expanded(1e-5 * image.diagonal());
+    let (lo, hi) = ((image.min + origin).as_vec3(), (image.max + origin).as_vec3());
+    (image.is_bounded() && lo.is_finite() && hi.is_finite()).then(|| Aabb::from_min_max(lo, hi))
+}
+
+/// Gives the entity `bounds` (in place where it has an `Aabb`), or takes
+/// its `Aabb` away.
+fn set_culling_bounds(commands: &mut Commands, entity: Entity, current: Option<&mut Aabb>, bounds: Option<Aabb>) {
+    match (current, bounds) {
+        (Some(current), Some(bounds)) => {
+            if *current != bounds {
+                *current = bounds;
+            }
+        }
+        (None, Some(bounds)) => {
+            commands.entity(entity).try_insert(bounds);
+        }
+        (Some(_), None) => {
+            commands.entity(entity).try_remove::<Aabb>();
+        }
+        (None, None) => {}
+    }
 }
 
 /// The box around a rest hull's vertices, in the shape's space (the rest

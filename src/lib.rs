@@ -92,7 +92,8 @@ pub enum NlstSystems {
     /// [`warp_effector::BendEffector`] and [`lattice_cage::LatticeCage`]
     /// layers from their poses, after the skins.
     UpdateEffectors,
-    /// Deformer stacks to hulls and GPU encodings, after the skins.
+    /// Deformer stacks to hulls, GPU encodings and culling bounds (`Aabb`),
+    /// after the effectors and before Bevy's visibility check.
     UpdateHulls,
 }
 
@@ -123,7 +124,10 @@ impl Plugin for NlstPlugin {
                 PostUpdate,
                 (NlstSystems::UpdateSkins, NlstSystems::UpdateEffectors, NlstSystems::UpdateHulls)
                     .chain()
-                    .after(bevy::transform::TransformSystems::Propagate),
+                    .after(bevy::transform::TransformSystems::Propagate)
+                    // The hulls' culling bounds follow each pose in the frame
+                    // whose visibility they decide.
+                    .before(bevy::camera::visibility::VisibilitySystems::CheckVisibility),
             )
             .add_systems(PostUpdate, skin::update_skins.in_set(NlstSystems::UpdateSkins))
             .add_systems(

@@ -638,13 +638,16 @@ fn an_object_outside_the_frustum_is_not_traced() {
     let both = green_pixels(&capture(&mut app, &image, 1));
     assert!(both > seen + 50, "both show: {both} vs {seen} pixels");
     assert_eq!(app.world().resource::<NlstDiagnostics>().traces, 2);
-    // With a layer its deformed bounds are the GPU's: no CPU bounds, never culled.
+    // With a layer its bounds hold where the layer can take it (the grab's
+    // reach up), and out of view it is culled again.
+    let rest = *app.world().get::<bevy::camera::primitives::Aabb>(outside).unwrap();
     let grab = Kelvinlet::grab(DVec3::new(0.0, 0.5, 0.0), 0.3, DVec3::new(0.0, 0.3, 0.0));
     app.world_mut().spawn((SdfDeformer::new(Deformer::Kelvinlet(grab), 0), DeformerOf(outside)));
     app.world_mut().entity_mut(outside).insert(Transform::from_xyz(40.0, 0.0, 0.0));
     capture(&mut app, &image, 1);
-    assert!(app.world().get::<bevy::camera::primitives::Aabb>(outside).is_none());
-    assert_eq!(app.world().resource::<NlstDiagnostics>().traces, 2);
+    let bent = *app.world().get::<bevy::camera::primitives::Aabb>(outside).expect("a bent object has bounds");
+    assert!(bent.max().y >= rest.max().y + 0.3 - 1e-4, "the bounds hold the grab's reach: {bent:?} from {rest:?}");
+    assert_eq!(app.world().resource::<NlstDiagnostics>().traces, 1);
 }
 
 /// Two capsules of one shape, each grabbed by the same brush, the left one
@@ -1302,17 +1305,25 @@ fn sdf_objects_cast_shadows_onto_meshes_as_meshes_do() {
 fn objects_are_traced_only_into_the_shadow_views_across_them() {
     // A directional light's four cascades each cover a slice of the
     // camera's view; a point light's six faces each a sixth of its
-    // surroundings. A sphere near the camera and one far down the view
-    // (both without layers, so their bounds are known on the CPU) are each
-    // traced into the views across them alone, and each still into one at
-    // least (as Bevy culls meshes per cascade); the shadows themselves are
-    // checked against the meshes' by `sdf_objects_cast_shadows_onto_meshes_as_meshes_do`.
+    // surroundings. A sphere near the camera and one far down the view,
+    // unbent or bent by a grab (their bounds are known on the CPU either
+    // way: the grab's reach), are each traced into the views across them
+    // alone, and each still into one at least (as Bevy culls meshes per
+    // cascade); the shadows themselves are checked against the meshes' by
+    // `sdf_objects_cast_shadows_onto_meshes_as_meshes_do`.
     use bevy::light::CascadeShadowConfigBuilder;
-    let traces = |light: ShadowLight| {
+    let traces = |light: ShadowLight, bent: bool| {
         let mut app = headless_app();
         let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.5)).unwrap());
         for z in [0.0, -40.0] {
-            app.world_mut().spawn((SdfShape(sdf.clone()), SdfMaterial::default(), Transform::from_xyz(0.0, 0.0, z)));
+            let shape = app
+                .world_mut()
+                .spawn((SdfShape(sdf.clone()), SdfMaterial::default(), Transform::from_xyz(0.0, 0.0, z)))
+                .id();
+            if bent {
+                let grab = Kelvinlet::grab(DVec3::new(0.0, 0.5, 0.0), 0.3, DVec3::new(0.1, 0.2, 0.0));
+                app.world_mut().spawn((SdfDeformer::new(Deformer::Kelvinlet(grab), 0), DeformerOf(shape)));
+            }
         }
         match light {
             ShadowLight::Directional => app.world_mut().spawn((
@@ -1343,16 +1354,64 @@ fn objects_are_traced_only_into_the_shadow_views_across_them() {
         let d = app.world().resource::<NlstDiagnostics>().clone();
         (d.traces, d.shadow_traces)
     };
-    let (seen, cascades) = traces(ShadowLight::Directional);
-    let (_, faces) = traces(ShadowLight::Point);
-    println!(
-        "2 spheres: {seen} camera traces; {cascades} traces into 4 cascades, {faces} into a point light's 6 faces"
-    );
-    assert_eq!(seen, 2, "the camera sees both spheres");
-    assert!((2..8).contains(&cascades), "{cascades} cascade traces: each sphere in the cascades across it");
-    // Each sphere lies in one face (the near one in front of the light, the
-    // far one down the -z face's axis).
-    assert!((2..12).contains(&faces), "{faces} face traces: each sphere in the faces across it");
+    for bent in [false, true] {
+        let (seen, cascades) = traces(ShadowLight::Directional, bent);
+        let (_, faces) = traces(ShadowLight::Point, bent);
+        println!(
+            "2 spheres (bent: {bent}): {seen} camera traces; {cascades} traces into 4 cascades, {faces} into a point light's 6 faces"
+        );
+        assert_eq!(seen, 2, "the camera sees both spheres");
+        assert!((2..8).contains(&cascades), "{cascades} cascade traces: each sphere in the cascades across it");
+        // Each sphere lies in one face (the near one in front of the light,
+        // the far one down the -z face's axis).
+        assert!((2..12).contains(&faces), "{faces} face traces: each sphere in the faces across it");
+    }
+}
+
+#[test]
+fn a_deformed_object_is_culled_by_where_its_deformation_can_take_it() {
+    // A sphere whose side a Kelvinlet grab pulls into a view that its rest
+    // place is outside of: it is traced, and drawn where the CPU says. The
+    // same sphere unbent is culled (its rest place is out of view), and so
+    // is a bent one behind the camera.
+    const N: u32 = 64;
+    let grab = Kelvinlet::grab(DVec3::new(0.5, 0.0, 0.0), 0.4, DVec3::new(1.2, 0.0, 0.0)).with_steps(4);
+    let camera = nlst::frame::Camera::look_at(DVec3::new(2.6, 0.0, 3.0), DVec3::new(2.6, 0.0, 0.0));
+    let run = |bent: bool, behind: bool| {
+        let mut app = headless_app();
+        let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.5)).unwrap());
+        let mut places = vec![Vec3::ZERO];
+        if behind {
+            places.push(Vec3::new(2.6, 0.0, 8.0));
+        }
+        for at in places {
+            let shape = app
+                .world_mut()
+                .spawn((SdfShape(sdf.clone()), unlit_sdf(Color::srgb(0.0, 1.0, 0.0)), Transform::from_translation(at)))
+                .id();
+            if bent {
+                app.world_mut().spawn((SdfDeformer::new(Deformer::Kelvinlet(grab.clone()), 0), DeformerOf(shape)));
+            }
+        }
+        let (_, image) =
+            spawn_camera(&mut app, N, N, camera.eye.as_vec3(), camera.target.as_vec3(), TextureFormat::Rgba8UnormSrgb);
+        let shot = capture(&mut app, &image, 4);
+        (shot, app.world().resource::<NlstDiagnostics>().traces)
+    };
+    let (shot, traces) = run(true, true);
+    save(&shot, concat!(env!("CARGO_TARGET_TMPDIR"), "/plugin_culled_by_deformation.png"));
+    let mut scene = load_scene("grabbed_sphere");
+    scene.shape = SdfNode::sphere(0.5);
+    scene.deformations = nlst::deform::DeformStack::new(vec![Deformer::Kelvinlet(grab.clone())]);
+    let mask = cpu_hit_mask(&scene, camera.clone(), N);
+    let shown = mask.iter().filter(|&&h| h).count();
+    let wrong = mask_differences(&shot, UVec2::ZERO, N, &mask);
+    let (_, unbent) = run(false, false);
+    println!("the pulled side: {shown} pixels on the CPU, {wrong} apart on the GPU; {traces} traces; unbent {unbent}");
+    assert!(shown > 30, "the pulled side must reach into the view ({shown} pixels)");
+    assert!(wrong * 20 <= shown, "{wrong} of {shown} pixels off the CPU");
+    assert_eq!(traces, 1, "the bent sphere in view is traced, the one behind the camera not");
+    assert_eq!(unbent, 0, "the unbent sphere's rest place is out of view");
 }
 
 /// What shadows the SDF box in [`receiving_scene`].

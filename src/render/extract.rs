@@ -6,6 +6,7 @@ use bevy::ecs::entity::EntityHashMap;
 use std::any::TypeId;
 use std::sync::Arc;
 
+use bevy::camera::primitives::Aabb;
 use bevy::camera::visibility::{RenderLayers, VisibleEntities};
 
 use bevy::light::{DirectionalLight, NotShadowCaster, NotShadowReceiver, PointLight, SpotLight};
@@ -36,6 +37,10 @@ pub(crate) struct ExtractedObject {
     pub receives_shadows: bool,
     /// Its render layers: the lights whose shadow maps it is traced into share one.
     pub layers: RenderLayers,
+    /// Its culling bounds (its `Aabb`, which the hull update keeps for
+    /// every pose) in the space `world_from_object` places, as centre and
+    /// half extents; `None` where it has none (then no view culls it).
+    pub bounds: Option<(Vec3, Vec3)>,
 }
 
 #[derive(Resource, Default)]
@@ -54,6 +59,7 @@ type DrawnShape<'a> = (
     &'a GlobalTransform,
     (&'a InheritedVisibility, &'a ViewVisibility),
     (Has<NotShadowCaster>, Has<NotShadowReceiver>, Option<&'a RenderLayers>),
+    Option<&'a Aabb>,
 );
 
 #[allow(clippy::too_many_arguments)]
@@ -74,7 +80,7 @@ pub(crate) fn extract_sdf_objects(
         && (directional.iter().any(|l| l.shadow_maps_enabled)
             || point.iter().any(|l| l.shadow_maps_enabled)
             || spot.iter().any(|l| l.shadow_maps_enabled));
-    for (entity, hull, material, transform, (shown, seen), (not_caster, not_receiver, layers)) in &shapes {
+    for (entity, hull, material, transform, (shown, seen), (not_caster, not_receiver, layers), aabb) in &shapes {
         let Some(state) = hull.state.as_ref() else { continue };
         let Some(gpu) = state.gpu.as_ref() else { continue };
         // Hidden, or seen by no camera (outside every view and its layers)
@@ -97,6 +103,7 @@ pub(crate) fn extract_sdf_objects(
             casts_shadows: !not_caster,
             receives_shadows: !not_receiver,
             layers: layers.cloned().unwrap_or_default(),
+            bounds: aabb.map(|b| (Vec3::from(b.center) - state.origin().as_vec3(), Vec3::from(b.half_extents))),
         });
     }
     for seen in out.visible.values_mut() {

@@ -682,6 +682,14 @@ fn across_sides(frustum: &ViewFrustum, (centre, radius): (Vec3, f32)) -> bool {
     !sides.iter().any(|h| h.normal_d().dot(centre.extend(1.0)) < -radius)
 }
 
+/// The sphere around an object's culling bounds, world space.
+fn bounds_sphere(o: &super::extract::ExtractedObject) -> Option<(Vec3, f32)> {
+    let (centre, half) = o.bounds?;
+    let m = o.world_from_object;
+    let scale = m.matrix3.x_axis.length().max(m.matrix3.y_axis.length()).max(m.matrix3.z_axis.length());
+    Some((m.transform_point3a(centre.into()).into(), half.length() * scale))
+}
+
 /// Around an object as it may be deformed, world space: its rest hull's
 /// bounding sphere placed, the radius doubled for the deformation.
 fn world_sphere(o: &super::extract::ExtractedObject, (centre, radius): ([f32; 3], f32)) -> (Vec3, f32) {
@@ -1269,15 +1277,14 @@ pub(crate) fn prepare_shadow_views(
     let mut traces = 0;
     for (view_entity, view, layers) in &views {
         let rays = ViewRays::of(view, None);
-        // The objects in the light's render layers, and of those without
-        // layers (whose bounds are known here) only those across the view.
+        // The objects in the light's render layers, and of those with
+        // culling bounds (all but a deformed one whose bound is not finite)
+        // only those across the view.
         traced.clear();
         let layers = layers.cloned().unwrap_or_default();
         let frustum = rays.as_ref().map(|r| ViewFrustum::from_clip_from_world(&r.clip_from_world));
-        traced.extend(casting.iter().filter(|(o, c)| {
-            o.layers.intersects(&layers)
-                && (o.gpu.deformer_kinds() != 0
-                    || frustum.is_none_or(|f| across_sides(&f, world_sphere(o, c.rest_sphere))))
+        traced.extend(casting.iter().filter(|(o, _)| {
+            o.layers.intersects(&layers) && bounds_sphere(o).is_none_or(|b| frustum.is_none_or(|f| across_sides(&f, b)))
         }));
         let Some(mut rays) = rays.filter(|_| !traced.is_empty()) else {
             commands.entity(view_entity).remove::<NlstShadowPasses>();
@@ -1289,7 +1296,7 @@ pub(crate) fn prepare_shadow_views(
             let behind = traced
                 .iter()
                 .map(|(o, c)| {
-                    let (centre, r) = world_sphere(o, c.rest_sphere);
+                    let (centre, r) = bounds_sphere(o).unwrap_or_else(|| world_sphere(o, c.rest_sphere));
                     near - (centre - rays.eye).dot(rays.forward) + 2.0 * r
                 })
                 .fold(0.0f32, f32::max);

@@ -6,6 +6,7 @@
 
 mod error;
 mod ffd;
+mod image_bound;
 mod inverse;
 mod kelvinlet;
 mod lbs;
