@@ -1412,6 +1412,32 @@ fn a_deformed_object_is_culled_by_where_its_deformation_can_take_it() {
     assert!(wrong * 20 <= shown, "{wrong} of {shown} pixels off the CPU");
     assert_eq!(traces, 1, "the bent sphere in view is traced, the one behind the camera not");
     assert_eq!(unbent, 0, "the unbent sphere's rest place is out of view");
+    // Posed anew while culled, then back in view: drawn at its last pose.
+    let mut app = headless_app();
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.5)).unwrap());
+    let shape = app
+        .world_mut()
+        .spawn((SdfShape(sdf), unlit_sdf(Color::srgb(0.0, 1.0, 0.0)), Transform::from_xyz(0.0, 0.0, 8.0)))
+        .id();
+    let layer = app.world_mut().spawn((SdfDeformer::new(Deformer::Kelvinlet(grab.clone()), 0), DeformerOf(shape))).id();
+    let (_, image) =
+        spawn_camera(&mut app, N, N, camera.eye.as_vec3(), camera.target.as_vec3(), TextureFormat::Rgba8UnormSrgb);
+    capture(&mut app, &image, 3);
+    let mut last = grab.clone();
+    for reach in [0.6, 0.9, 1.4] {
+        last = Kelvinlet::grab(grab.center, grab.radius, DVec3::new(reach, 0.2, 0.0)).with_steps(4);
+        app.world_mut().get_mut::<SdfDeformer>(layer).unwrap().deformer = Deformer::Kelvinlet(last.clone());
+        capture(&mut app, &image, 1);
+        assert_eq!(app.world().resource::<NlstDiagnostics>().traces, 0, "behind the camera it is culled");
+    }
+    app.world_mut().entity_mut(shape).insert(Transform::IDENTITY);
+    let shot = capture(&mut app, &image, 2);
+    scene.deformations = nlst::deform::DeformStack::new(vec![Deformer::Kelvinlet(last)]);
+    let mask = cpu_hit_mask(&scene, camera.clone(), N);
+    let shown = mask.iter().filter(|&&h| h).count();
+    let wrong = mask_differences(&shot, UVec2::ZERO, N, &mask);
+    println!("posed while culled, then in view: {shown} pixels on the CPU, {wrong} apart on the GPU");
+    assert!(shown > 60 && wrong * 20 <= shown, "{wrong} of {shown} pixels off the CPU's last pose");
 }
 
 /// What shadows the SDF box in [`receiving_scene`].
