@@ -43,8 +43,13 @@ impl Deformer {
     }
 }
 
+/// The box of the box's image: its centre mapped, its half extents through
+/// the linear part's magnitudes (exact, and one product for eight corners).
 fn affine_image(m: &DAffine3, b: &Aabb) -> Aabb {
-    Aabb::from_points(b.corners().map(|c| m.transform_point3(c)))
+    let (centre, half) = (m.transform_point3(b.center()), (b.max - b.min) * 0.5);
+    let a = m.matrix3;
+    let reach = a.x_axis.abs() * half.x + a.y_axis.abs() * half.y + a.z_axis.abs() * half.z;
+    Aabb { min: centre - reach, max: centre + reach }
 }
 
 /// Linear blend skinning moves each point to a convex combination of its
