@@ -98,27 +98,13 @@ fn lattice_image(l: &FfdLattice, b: &Aabb) -> Aabb {
     let size = l.max - l.min;
     let (lo, hi) = ((b.min - l.min) / size, (b.max - l.min) / size);
     let parts: [Vec<AxisPart>; 3] = std::array::from_fn(|a| axis_parts(lo[a], hi[a], l.resolution[a] as usize));
+    // Inside on every axis the vertices' values are the displacements themselves.
+    let all_moves = Aabb::from_points(l.displacements.iter().copied());
     let mut image = Aabb::EMPTY;
     for px in &parts[0] {
         for py in &parts[1] {
             for pz in &parts[2] {
-                let mut moves = Aabb::EMPTY;
-                for (wx, wy, wz) in px
-                    .weights
-                    .iter()
-                    .flat_map(|x| py.weights.iter().flat_map(move |y| pz.weights.iter().map(move |z| (x, y, z))))
-                {
-                    let mut u = DVec3::ZERO;
-                    for &(k, c) in wz {
-                        for &(j, bj) in wy {
-                            for &(i, ai) in wx {
-                                u += l.displacements[l.index(glam::UVec3::new(i as u32, j as u32, k as u32))]
-                                    * (ai * bj * c);
-                            }
-                        }
-                    }
-                    moves = moves.union(&Aabb { min: u, max: u });
-                }
+                let moves = if px.inside && py.inside && pz.inside { all_moves } else { part_moves(l, [px, py, pz]) };
                 let (from, to) = (DVec3::new(px.from, py.from, pz.from), DVec3::new(px.to, py.to, pz.to));
                 let part = Aabb { min: l.min + size * from, max: l.min + size * to };
                 image = image.union(&Aabb { min: part.min + moves.min, max: part.max + moves.max });
@@ -128,12 +114,36 @@ fn lattice_image(l: &FfdLattice, b: &Aabb) -> Aabb {
     image
 }
 
+/// The box of `D − x` at every combination of the parts' weight vertices.
+fn part_moves(l: &FfdLattice, [px, py, pz]: [&AxisPart; 3]) -> Aabb {
+    let mut moves = Aabb::EMPTY;
+    for wz in &pz.weights {
+        for wy in &py.weights {
+            for wx in &px.weights {
+                let mut u = DVec3::ZERO;
+                for &(k, c) in wz {
+                    for &(j, bj) in wy {
+                        for &(i, ai) in wx {
+                            let d = l.displacements[l.index(glam::UVec3::new(i as u32, j as u32, k as u32))];
+                            u += d * (ai * bj * c);
+                        }
+                    }
+                }
+                moves = moves.union(&Aabb { min: u, max: u });
+            }
+        }
+    }
+    moves
+}
+
 /// One axis's stretch of a box, in the lattice's unit coordinates, and the
 /// vertices of the polytope its basis weights stay in there (sparse:
 /// `(control index, weight)`).
 struct AxisPart {
     from: f64,
     to: f64,
+    /// Inside the lattice's box: the weights are the unit vectors.
+    inside: bool,
     weights: Vec<Vec<(usize, f64)>>,
 }
 
@@ -147,14 +157,15 @@ fn axis_parts(lo: f64, hi: f64, n: usize) -> Vec<AxisPart> {
     let mut parts = Vec::new();
     if lo < 0.0 {
         let to = hi.min(0.0);
-        parts.push(AxisPart { from: lo, to, weights: vec![below(lo), below(to)] });
+        parts.push(AxisPart { from: lo, to, inside: false, weights: vec![below(lo), below(to)] });
     }
     if lo <= 1.0 && hi >= 0.0 {
-        parts.push(AxisPart { from: lo.max(0.0), to: hi.min(1.0), weights: (0..n).map(|i| vec![(i, 1.0)]).collect() });
+        let weights = (0..n).map(|i| vec![(i, 1.0)]).collect();
+        parts.push(AxisPart { from: lo.max(0.0), to: hi.min(1.0), inside: true, weights });
     }
     if hi > 1.0 {
         let from = lo.max(1.0);
-        parts.push(AxisPart { from, to: hi, weights: vec![above(from), above(hi)] });
+        parts.push(AxisPart { from, to: hi, inside: false, weights: vec![above(from), above(hi)] });
     }
     parts
 }
