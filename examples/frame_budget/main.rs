@@ -265,17 +265,24 @@ fn wobble(time: Res<Time>, mut layers: Query<(&Wobble, &mut SdfDeformer)>) {
     }
 }
 
-fn animated_kelvinlet(objects: usize, frames: usize) -> Row {
+/// `animated_kelvinlet`; `behind`: the objects behind the camera, where
+/// their bounds cull them (`animated_kelvinlet_off_screen`).
+fn animated_kelvinlet(objects: usize, frames: usize, behind: bool) -> Row {
     let mut app = app(64);
     app.add_systems(Update, wobble);
     let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.25)).expect("valid"));
     for i in 0..objects {
-        let at = Vec3::new((i % 8) as f32 * 0.6, (i / 8) as f32 * 0.6 - 2.0, 0.0);
+        let at = Vec3::new((i % 8) as f32 * 0.6, (i / 8) as f32 * 0.6 - 2.0, if behind { 20.0 } else { 0.0 });
         let shape = app.world_mut().spawn((SdfShape(sdf.clone()), Transform::from_translation(at))).id();
         let grab = Kelvinlet::grab(DVec3::new(0.0, 0.25, 0.0), 0.2, DVec3::new(0.0, 0.2, 0.0));
         app.world_mut().spawn((SdfDeformer::new(Deformer::Kelvinlet(grab), 0), DeformerOf(shape), Wobble(i as f32)));
     }
     let (cpu, _) = measure(&mut app, frames);
+    if behind {
+        let traces = app.world().resource::<NlstDiagnostics>().traces;
+        println!("  animated_kelvinlet_off_screen: plugin CPU {cpu:.2} ms, {traces} traces");
+        return cpu_row("animated_kelvinlet_off_screen", objects, cpu);
+    }
     cpu_row("animated_kelvinlet", objects, cpu)
 }
 
@@ -682,7 +689,9 @@ fn cpu_rows(frames: usize) -> Vec<Row> {
     println!("spawn_rigid: 1000 instances of one shape spawned in one frame ...");
     rows.push(spawn_rigid(1000));
     println!("animated_kelvinlet: 64 objects, an effector moving on each ...");
-    rows.push(animated_kelvinlet(64, frames));
+    rows.push(animated_kelvinlet(64, frames, false));
+    println!("animated_kelvinlet_off_screen: the same 64, behind the camera ...");
+    rows.push(animated_kelvinlet(64, frames, true));
     println!(
         "animated_effector_entities: 64 objects, a Kelvinlet and a twist effector and a lattice cage each, as entities, moving ..."
     );
