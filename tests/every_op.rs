@@ -14,8 +14,11 @@ use bevy_nlst::nlst::glam::{DAffine3, DMat3, DQuat, DVec3, UVec3};
 use bevy_nlst::nlst::gpu::{GpuObject, gpu_gradient_step};
 use bevy_nlst::nlst::hull::{DeformedHull, HullSettings, RestHull};
 use bevy_nlst::nlst::sdf::{Op, SdfNode, SdfProgram};
+#[path = "../crates/nlst/tests/common/random_lattice.rs"]
+mod random_lattice;
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
+use random_lattice::random_lattice;
 use support::points::GpuPoints;
 
 const POINTS: usize = 512;
@@ -186,17 +189,7 @@ fn deformers() -> Vec<(String, Deformer)> {
     });
     let baked = LinearBlendSkin { weights: SkinWeights::Volume(std::sync::Arc::new(fine)), ..skin };
     out.push(("skin, fine weight volume".into(), Deformer::Skin(baked)));
-    let mut lattice = FfdLattice::new(DVec3::new(-0.6, -0.8, -0.5), DVec3::new(0.6, 0.8, 0.5), UVec3::new(3, 4, 2));
-    let mut rng = SmallRng::seed_from_u64(9);
-    for z in 0..2 {
-        for y in 0..4 {
-            for x in 0..3 {
-                let v =
-                    DVec3::new(rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2));
-                lattice.displace(UVec3::new(x, y, z), v);
-            }
-        }
-    }
+    let lattice = random_lattice(DVec3::new(-0.6, -0.8, -0.5), DVec3::new(0.6, 0.8, 0.5), UVec3::new(3, 4, 2), 0.2, 9);
     out.push(("lattice inside and out".into(), Deformer::Lattice(lattice)));
     out.push((
         "twist".into(),

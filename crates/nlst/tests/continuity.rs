@@ -11,8 +11,11 @@
 use glam::{DAffine3, DMat3, DQuat, DVec3, UVec3};
 use nlst::deform::*;
 use nlst::math::frobenius;
+#[path = "common/random_lattice.rs"]
+mod random_lattice;
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
+use random_lattice::random_lattice;
 
 /// Lines per deformer, and samples along each at the coarse spacing.
 const LINES: usize = 40;
@@ -155,17 +158,7 @@ fn samples() -> Vec<(String, Deformer, DVec3)> {
     let baked = LinearBlendSkin { weights: SkinWeights::Volume(std::sync::Arc::new(volume)), ..bones };
     // The region reaches well past the volume's box on every side.
     out.push(("skin, weight volume, inside and out".into(), Deformer::Skin(baked), DVec3::new(1.6, 0.8, 0.8)));
-    let mut lattice = FfdLattice::new(DVec3::new(-0.5, -1.0, -0.5), DVec3::new(0.5, 1.0, 0.5), UVec3::new(3, 3, 2));
-    let mut rng = SmallRng::seed_from_u64(3);
-    for z in 0..2 {
-        for y in 0..3 {
-            for x in 0..3 {
-                let v =
-                    DVec3::new(rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2));
-                lattice.displace(UVec3::new(x, y, z), v);
-            }
-        }
-    }
+    let lattice = random_lattice(DVec3::new(-0.5, -1.0, -0.5), DVec3::new(0.5, 1.0, 0.5), UVec3::new(3, 3, 2), 0.2, 3);
     // Past every face, edge and corner of the lattice box.
     out.push(("lattice, inside and out".into(), Deformer::Lattice(lattice), DVec3::new(0.9, 1.4, 0.9)));
     let twist = TwistWarp { origin: DVec3::ZERO, axis: DVec3::new(0.1, 1.0, 0.0), rate: 2.0 };

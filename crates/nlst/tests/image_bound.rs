@@ -6,8 +6,11 @@
 use glam::{DAffine3, DQuat, DVec3, UVec3};
 use nlst::deform::*;
 use nlst::math::Aabb;
+#[path = "common/random_lattice.rs"]
+mod random_lattice;
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
+use random_lattice::random_lattice;
 
 const POINTS: usize = 4000;
 
@@ -83,17 +86,7 @@ fn layers() -> Vec<(String, Deformer)> {
     let region = BendRegion { start: 0.3, end: 0.9, ramp: 0.2 };
     out.push(("bend of a region past a half turn".into(), Deformer::Bend(bend(6.0, Some(region)))));
     // A lattice around part of the box only: beyond it the basis continues.
-    let mut lattice = FfdLattice::new(DVec3::new(-0.5, -0.4, -0.5), DVec3::new(0.6, 0.9, 0.3), UVec3::new(3, 4, 2));
-    let mut rng = SmallRng::seed_from_u64(5);
-    for k in 0..2 {
-        for j in 0..4 {
-            for i in 0..3 {
-                let offset =
-                    DVec3::new(rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3));
-                lattice.displace(UVec3::new(i, j, k), offset);
-            }
-        }
-    }
+    let lattice = random_lattice(DVec3::new(-0.5, -0.4, -0.5), DVec3::new(0.6, 0.9, 0.3), UVec3::new(3, 4, 2), 0.3, 5);
     out.push(("lattice partly around the box".into(), Deformer::Lattice(lattice.clone())));
     let around = FfdLattice { min: DVec3::splat(-1.5), max: DVec3::splat(1.5), ..lattice };
     out.push(("lattice around the box".into(), Deformer::Lattice(around)));

@@ -5,8 +5,11 @@ use glam::{DAffine3, DMat3, DQuat, DVec3, UVec3};
 use nlst::deform::*;
 use nlst::math::frobenius;
 use nlst::trace::{Outcome, entry_start};
+#[path = "common/random_lattice.rs"]
+mod random_lattice;
 use rand::rngs::SmallRng;
 use rand::{Rng, SeedableRng};
+use random_lattice::random_lattice;
 
 const POINTS: usize = 1000;
 const H: f64 = 1e-6;
@@ -181,19 +184,7 @@ fn mesh_weights_bake_into_a_volume() {
 }
 
 fn lattice() -> FfdLattice {
-    let mut l = FfdLattice::new(DVec3::splat(-1.0), DVec3::new(1.0, 1.5, 1.0), UVec3::new(3, 4, 2));
-    let mut rng = SmallRng::seed_from_u64(11);
-    for z in 0..2 {
-        for y in 0..4 {
-            for x in 0..3 {
-                l.displace(
-                    UVec3::new(x, y, z),
-                    DVec3::new(rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2)),
-                );
-            }
-        }
-    }
-    l
+    random_lattice(DVec3::splat(-1.0), DVec3::new(1.0, 1.5, 1.0), UVec3::new(3, 4, 2), 0.2, 11)
 }
 
 #[test]
