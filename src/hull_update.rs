@@ -252,7 +252,7 @@ pub fn update_hulls(
             state.changed_frame = frame;
             state.method = settings.method;
             set_culling_bounds(&mut commands, entity, bounds.as_deref_mut(), culling_bounds(state));
-            state.update_ms = object_start.elapsed().as_secs_f64() * 1e3;
+            state.update_ms = ms_since(object_start);
             restacked += 1;
             continue;
         }
@@ -338,7 +338,7 @@ pub fn update_hulls(
             }
         }
         set_culling_bounds(&mut commands, entity, bounds.as_deref_mut(), culling_bounds(&state));
-        state.update_ms = object_start.elapsed().as_secs_f64() * 1e3;
+        state.update_ms = ms_since(object_start);
         computed.state = Some(state);
         rebuilt += 1;
     }

@@ -177,5 +177,5 @@ pub fn update_skins(
             layer.deformer = deformer;
         }
     }
-    diagnostics.skin_update_ms = start.elapsed().as_secs_f64() * 1e3;
+    diagnostics.skin_update_ms = crate::hull_update::ms_since(start);
 }

@@ -685,17 +685,21 @@ fn across_sides(frustum: &ViewFrustum, (centre, radius): (Vec3, f32)) -> bool {
 /// The sphere around an object's culling bounds, world space.
 fn bounds_sphere(o: &super::extract::ExtractedObject) -> Option<(Vec3, f32)> {
     let (centre, half) = o.bounds?;
-    let m = o.world_from_object;
-    let scale = m.matrix3.x_axis.length().max(m.matrix3.y_axis.length()).max(m.matrix3.z_axis.length());
-    Some((m.transform_point3a(centre.into()).into(), half.length() * scale))
+    Some(placed_sphere(o, centre, half.length()))
 }
 
 /// Around an object as it may be deformed, world space: its rest hull's
 /// bounding sphere placed, the radius doubled for the deformation.
 fn world_sphere(o: &super::extract::ExtractedObject, (centre, radius): ([f32; 3], f32)) -> (Vec3, f32) {
+    placed_sphere(o, Vec3::from(centre), 2.0 * radius)
+}
+
+/// A sphere in the object's space placed in the world (its radius scaled by
+/// the largest of the placement's scales).
+fn placed_sphere(o: &super::extract::ExtractedObject, centre: Vec3, radius: f32) -> (Vec3, f32) {
     let m = o.world_from_object;
     let scale = m.matrix3.x_axis.length().max(m.matrix3.y_axis.length()).max(m.matrix3.z_axis.length());
-    (Vec3::from(m.transform_point3a(Vec3::from(centre).into())), 2.0 * radius * scale)
+    (m.transform_point3a(centre.into()).into(), radius * scale)
 }
 
 /// A view's rays as the tracer forms them (view_ray.wgsl), from the view's
@@ -1273,7 +1277,9 @@ pub(crate) fn prepare_shadow_views(
     let method = trace_method::of(objects.settings.method.core()).unwrap_or(trace_method::NLST);
     let settings = trace_settings(&objects);
     let (specialise, limit) = (objects.settings.specialise_programs, objects.settings.max_specialised_programs);
-    let mut traced = Vec::with_capacity(casting.len());
+    // Each caster's sphere around its culling bounds, once for all views.
+    let spheres: Vec<Option<(Vec3, f32)>> = casting.iter().map(|(o, _)| bounds_sphere(o)).collect();
+    let (mut traced, mut traced_spheres) = (Vec::with_capacity(casting.len()), Vec::with_capacity(casting.len()));
     let mut traces = 0;
     for (view_entity, view, layers) in &views {
         let rays = ViewRays::of(view, None);
@@ -1281,11 +1287,15 @@ pub(crate) fn prepare_shadow_views(
         // culling bounds (all but a deformed one whose bound is not finite)
         // only those across the view.
         traced.clear();
+        traced_spheres.clear();
         let layers = layers.cloned().unwrap_or_default();
         let frustum = rays.as_ref().map(|r| ViewFrustum::from_clip_from_world(&r.clip_from_world));
-        traced.extend(casting.iter().filter(|(o, _)| {
-            o.layers.intersects(&layers) && bounds_sphere(o).is_none_or(|b| frustum.is_none_or(|f| across_sides(&f, b)))
-        }));
+        for (&(o, c), &sphere) in casting.iter().zip(&spheres) {
+            if o.layers.intersects(&layers) && sphere.is_none_or(|b| frustum.is_none_or(|f| across_sides(&f, b))) {
+                traced.push((o, c));
+                traced_spheres.push(sphere);
+            }
+        }
         let Some(mut rays) = rays.filter(|_| !traced.is_empty()) else {
             commands.entity(view_entity).remove::<NlstShadowPasses>();
             continue;
@@ -1295,8 +1305,9 @@ pub(crate) fn prepare_shadow_views(
             let near = -(rays.view_from_clip * Vec4::new(0.0, 0.0, 1.0, 1.0)).z;
             let behind = traced
                 .iter()
-                .map(|(o, c)| {
-                    let (centre, r) = bounds_sphere(o).unwrap_or_else(|| world_sphere(o, c.rest_sphere));
+                .zip(&traced_spheres)
+                .map(|((o, c), sphere)| {
+                    let (centre, r) = sphere.unwrap_or_else(|| world_sphere(o, c.rest_sphere));
                     near - (centre - rays.eye).dot(rays.forward) + 2.0 * r
                 })
                 .fold(0.0f32, f32::max);
