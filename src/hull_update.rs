@@ -479,4 +479,10 @@ pub struct NlstDiagnostics {
     /// buffers are made with their contents and not counted): what a frame
     /// costs in uploads.
     pub uploaded_bytes: u64,
+    /// Bind groups of the views (cameras and shadow views) the plugin made
+    /// in the last rendered frame: none while the views and the buffers they
+    /// bind stay (a new view, a resized one, a view's first rasterised
+    /// object or first motion vectors make some). An object's own are made
+    /// with its buffers and not counted.
+    pub bind_groups_made: usize,
 }

@@ -583,6 +583,93 @@ fn rasterised_start_points_draw_what_the_hull_walk_draws() {
 }
 
 #[test]
+fn a_views_bind_groups_are_kept_while_what_they_bind_stays() {
+    // A rigid sphere and a grabbed capsule whose starts are rasterised, a
+    // light casting shadows and a camera with motion vectors: every kind of
+    // view bind group. Once all is compiled, frames that move both objects
+    // make none; a resized view makes its own anew, and then none again.
+    use bevy::core_pipeline::prepass::{DepthPrepass, MotionVectorPrepass};
+    let mut app = headless_app();
+    app.insert_resource(NlstSettings { rasterise_starts_min_pixels: 0, ..default() });
+    let sphere = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.6)).unwrap());
+    let capsule = SdfNode::capsule(DVec3::new(0.0, -0.4, 0.0), DVec3::new(0.0, 0.4, 0.0), 0.35);
+    let capsule = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(capsule).unwrap());
+    let green = app
+        .world_mut()
+        .spawn((SdfShape(sphere), unlit_sdf(Color::srgb(0.0, 1.0, 0.0)), Transform::from_xyz(-0.8, 0.0, 0.0)))
+        .id();
+    let red = app
+        .world_mut()
+        .spawn((SdfShape(capsule), unlit_sdf(Color::srgb(1.0, 0.0, 0.0)), Transform::from_xyz(0.8, 0.0, 0.0)))
+        .id();
+    let grab = Kelvinlet::grab(DVec3::new(0.0, 0.6, 0.0), 0.4, DVec3::new(0.0, 0.3, 0.0));
+    app.world_mut().spawn((SdfDeformer::new(Deformer::Kelvinlet(grab), 0), DeformerOf(red)));
+    app.world_mut().spawn((
+        DirectionalLight { shadow_maps_enabled: true, ..default() },
+        Transform::from_xyz(1.0, 4.0, 2.0).looking_at(Vec3::ZERO, Vec3::Y),
+    ));
+    let (camera, image) =
+        spawn_camera(&mut app, 64, 64, Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, TextureFormat::Rgba8UnormSrgb);
+    app.world_mut().entity_mut(camera).insert((DepthPrepass, MotionVectorPrepass));
+    let diagnostics = |app: &App| app.world().resource::<NlstDiagnostics>().clone();
+    // Until both run their specialised tracers and the capsule's starts are
+    // rasterised (each compiles while the frames go on).
+    for _ in 0..600 {
+        app.update();
+        let d = diagnostics(&app);
+        if d.specialised_traces == 2 && d.rasterised_traces == 1 && d.shadow_traces > 0 {
+            break;
+        }
+    }
+    for _ in 0..3 {
+        app.update();
+    }
+    let made = |app: &mut App, frames: usize, shift: f32| {
+        (0..frames)
+            .map(|i| {
+                let x = shift * i as f32 / frames as f32;
+                for (entity, at) in [(green, -0.8), (red, 0.8)] {
+                    app.world_mut().entity_mut(entity).insert(Transform::from_xyz(at + x, 0.0, 0.0));
+                }
+                app.update();
+                diagnostics(app).bind_groups_made
+            })
+            .collect::<Vec<_>>()
+    };
+    let moving = made(&mut app, 10, 0.3);
+    let d = diagnostics(&app);
+    assert_eq!((d.traces, d.rasterised_traces), (2, 1), "both traced, the capsule rasterised");
+    assert!(d.shadow_traces > 0, "the light's views trace the objects");
+    assert!(moving.iter().all(|&m| m == 0), "bind groups made while the objects moved: {moving:?}");
+    let shot = capture(&mut app, &image, 1);
+    save(&shot, concat!(env!("CARGO_TARGET_TMPDIR"), "/plugin_kept_bind_groups_moved.png"));
+    // Moved 0.27 to the right: the sphere's centre at x = -0.53, about
+    // pixel 24, the capsule's at 1.07, about pixel 48.
+    assert_eq!(pixel(&shot, 24, 32)[..3], [0, 255, 0], "the moved sphere");
+    assert_eq!(pixel(&shot, 48, 32)[..3], [255, 0, 0], "the moved capsule");
+
+    let resized = app.world_mut().resource_mut::<Assets<Image>>().add(Image::new_target_texture(
+        48,
+        40,
+        TextureFormat::Rgba8UnormSrgb,
+        None,
+    ));
+    app.world_mut().entity_mut(camera).insert(bevy::camera::RenderTarget::Image(resized.clone().into()));
+    let after_resize = made(&mut app, 4, 0.3);
+    let steady = made(&mut app, 6, 0.3);
+    assert!(after_resize.iter().sum::<usize>() > 0, "the resized view's bind groups are made anew: {after_resize:?}");
+    assert!(steady.iter().all(|&m| m == 0), "and then kept: {steady:?}");
+    let shot = capture(&mut app, &resized, 1);
+    save(&shot, concat!(env!("CARGO_TARGET_TMPDIR"), "/plugin_kept_bind_groups.png"));
+    assert_eq!((shot.width(), shot.height()), (48, 40));
+    let count = |c: [u8; 3]| {
+        (0..40).flat_map(|y| (0..48).map(move |x| (x, y))).filter(|&(x, y)| pixel(&shot, x, y)[..3] == c).count()
+    };
+    let (g, r) = (count([0, 255, 0]), count([255, 0, 0]));
+    assert!(g > 80 && r > 40, "both drawn in the resized view: green {g}, red {r} pixels");
+}
+
+#[test]
 fn specialised_tracers_take_over_and_draw_what_the_interpreter_draws() {
     let (interpreted, none) = two_objects_frame(false);
     let (specialised, both) = two_objects_frame(true);

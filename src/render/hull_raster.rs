@@ -14,6 +14,7 @@
 //! list pass zeroes the entries' depths it read, so what a frame's raster
 //! costs follows what its objects cover, not the view's size.
 
+use super::kept_bind_group::Bound;
 use bevy::prelude::*;
 use bevy::render::render_resource::binding_types::{
     storage_buffer_read_only_sized, storage_buffer_sized, texture_2d, uniform_buffer_sized,
@@ -263,37 +264,25 @@ impl RasterTargets {
         24 * self.size.x as u64 * self.size.y as u64 + 4 * nlst::gpu::pixel_list_words(self.size.x, self.size.y) + 24
     }
 
-    /// The tracer's bind group 2.
-    pub fn starts_bind_group(&self, device: &RenderDevice, layout: &BindGroupLayout) -> BindGroup {
-        device.create_bind_group(
-            "nlst_raster_starts",
-            layout,
-            &BindGroupEntries::sequential((&self.entry, &self.next, self.list.as_entire_binding())),
-        )
+    /// What the tracer's bind group 2 binds.
+    pub fn starts_bound(&self) -> [Bound<'_>; 3] {
+        [Bound::View(&self.entry), Bound::View(&self.next), Bound::Buffer(&self.list)]
     }
 
-    /// The list passes' group 0.
-    pub fn list_bind_group(&self, device: &RenderDevice, layout: &BindGroupLayout) -> BindGroup {
-        device.create_bind_group(
-            "nlst_raster_list",
-            layout,
-            &BindGroupEntries::sequential((
-                &self.entry,
-                &self.next,
-                self.entry_depths.as_entire_binding(),
-                self.list.as_entire_binding(),
-                self.list_args.as_entire_binding(),
-            )),
-        )
+    /// What the list passes' group 0 binds.
+    pub fn list_bound(&self) -> [Bound<'_>; 5] {
+        [
+            Bound::View(&self.entry),
+            Bound::View(&self.next),
+            Bound::Buffer(&self.entry_depths),
+            Bound::Buffer(&self.list),
+            Bound::Buffer(&self.list_args),
+        ]
     }
 
-    /// The passes' bind group 2.
-    pub fn depths_bind_group(&self, device: &RenderDevice, layout: &BindGroupLayout) -> BindGroup {
-        device.create_bind_group(
-            "nlst_raster_depths",
-            layout,
-            &BindGroupEntries::single(self.entry_depths.as_entire_binding()),
-        )
+    /// What the passes' bind group 2 binds.
+    pub fn depths_bound(&self) -> [Bound<'_>; 1] {
+        [Bound::Buffer(&self.entry_depths)]
     }
 }
 

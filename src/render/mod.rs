@@ -10,6 +10,7 @@
 
 mod extract;
 mod hull_raster;
+mod kept_bind_group;
 mod object_stats;
 mod pass;
 mod pipelines;

@@ -27,6 +27,7 @@ use nlst::gpu::{
 
 use super::extract::ExtractedSdfObjects;
 use super::hull_raster::{RasterDraw, RasterTargets, RasterView};
+use super::kept_bind_group::{Bound, KeptBindGroup};
 use super::pipelines::{
     CompositeKey, CompositeUniform, NlstPipelines, PrepassMotion, ShadowDepthUniform, SpecialisedProgram, Tracer,
 };
@@ -182,7 +183,7 @@ fn write_stack_floats(
     let spans = if posed_only { stack.posed_spans() } else { vec![(0, stack.floats.len() as u32)] };
     for (start, end) in spans {
         let floats = &stack.floats[start as usize..end as usize];
-        uploads.write(device, target, base + 4 * start as u64, &f32_bytes(floats));
+        uploads.write_floats(device, target, base + 4 * start as u64, floats);
     }
 }
 
@@ -588,6 +589,22 @@ pub(crate) struct ViewBuffers {
     /// The trace parameters' words, kept from frame to frame: a fresh
     /// vector this large would be mapped (and page-faulted) anew each frame.
     params_words: Vec<u32>,
+    /// The view's bind groups, kept while what they bind stays.
+    groups: ViewBindGroups,
+}
+
+/// A view's bind groups ([`ViewBuffers::groups`]).
+#[derive(Default)]
+struct ViewBindGroups {
+    rects: KeptBindGroup,
+    trace: KeptBindGroup,
+    starts: KeptBindGroup,
+    raster_params: KeptBindGroup,
+    raster_depths: KeptBindGroup,
+    raster_list: KeptBindGroup,
+    composite: KeptBindGroup,
+    motion: KeptBindGroup,
+    shadow_depth: KeptBindGroup,
 }
 
 #[derive(Resource, Default)]
@@ -647,6 +664,7 @@ impl ViewBuffers {
             written_count: None,
             written_materials: Vec::new(),
             params_words: Vec::new(),
+            groups: ViewBindGroups::default(),
         }
     }
 }
@@ -821,6 +839,8 @@ struct TraceContext<'a> {
     pipeline_cache: &'a PipelineCache,
     pipelines: &'a NlstPipelines,
     bounds: &'a Buffer,
+    /// Bind groups made so far this frame ([`KeptBindGroup::get`]).
+    bind_groups_made: usize,
 }
 
 /// Writes a view's trace parameters and makes its trace's bind groups.
@@ -835,36 +855,42 @@ fn view_traces(
     params: &[u32],
 ) -> ViewTraces {
     let (device, pipeline_cache, pipelines) = (cx.device, cx.pipeline_cache, cx.pipelines);
-    cx.uploads.write(device, &entry.params, 0, &u32_bytes(params));
+    cx.uploads.write_words(device, &entry.params, 0, params);
     let count = traced.len() as u32;
     if entry.written_count != Some(count) {
-        cx.uploads.write(device, &entry.count, 0, &u32_bytes(&[count, 0, 0, 0]));
+        cx.uploads.write_words(device, &entry.count, 0, &[count, 0, 0, 0]);
         entry.written_count = Some(count);
     }
-    let params_entry = BufferBinding { buffer: &entry.params, offset: 0, size: NonZeroU64::new(TRACE_PARAMS_BYTES) };
+    let params_entry = Bound::BufferHead(&entry.params, NonZeroU64::new(TRACE_PARAMS_BYTES).expect("not zero"));
     let layout = |l: &BindGroupLayoutDescriptor| pipeline_cache.get_bind_group_layout(l);
-    let rects_bind_group = device.create_bind_group(
+    let made = &mut cx.bind_groups_made;
+    let groups = &mut entry.groups;
+    let rects_bind_group = groups.rects.get(
+        device,
         "nlst_rects",
-        &layout(&pipelines.rects_layout),
-        &BindGroupEntries::sequential((
-            entry.params.as_entire_binding(),
-            cx.bounds.as_entire_binding(),
-            entry.rects.as_entire_binding(),
-            entry.args.as_entire_binding(),
-            entry.count.as_entire_binding(),
-        )),
+        || layout(&pipelines.rects_layout),
+        made,
+        &[
+            Bound::Buffer(&entry.params),
+            Bound::Buffer(cx.bounds),
+            Bound::Buffer(&entry.rects),
+            Bound::Buffer(&entry.args),
+            Bound::Buffer(&entry.count),
+        ],
     );
-    let trace_bind_group = device.create_bind_group(
+    let trace_bind_group = groups.trace.get(
+        device,
         "nlst_trace",
-        &layout(&pipelines.trace_layout),
-        &BindGroupEntries::sequential((
-            params_entry.clone(),
-            entry.pixels.hit.as_entire_binding(),
-            entry.pixels.info.as_entire_binding(),
-            entry.pixels.owner.as_entire_binding(),
-            entry.rects.as_entire_binding(),
-            entry.pixels.rest.as_entire_binding(),
-        )),
+        || layout(&pipelines.trace_layout),
+        made,
+        &[
+            params_entry,
+            Bound::Buffer(&entry.pixels.hit),
+            Bound::Buffer(&entry.pixels.info),
+            Bound::Buffer(&entry.pixels.owner),
+            Bound::Buffer(&entry.rects),
+            Bound::Buffer(&entry.pixels.rest),
+        ],
     );
     let objects: Vec<_> = traced
         .iter()
@@ -877,15 +903,33 @@ fn view_traces(
     if objects.iter().any(|(_, _, raster)| raster.is_some()) && entry.raster.size != entry.size {
         entry.raster = RasterTargets::new(device, entry.size);
     }
-    let starts_bind_group = entry.raster.starts_bind_group(device, &layout(&pipelines.raster.starts_layout));
+    let targets = &entry.raster;
+    let starts_layout = || layout(&pipelines.raster.starts_layout);
+    let starts_bind_group =
+        groups.starts.get(device, "nlst_raster_starts", starts_layout, made, &targets.starts_bound());
+    let params_layout = || layout(&pipelines.raster.params_layout);
     let raster = RasterView {
-        params: device.create_bind_group(
+        params: groups.raster_params.get(
+            device,
             "nlst_raster_params",
-            &layout(&pipelines.raster.params_layout),
-            &BindGroupEntries::sequential((params_entry, entry.rects.as_entire_binding())),
+            params_layout,
+            made,
+            &[params_entry, Bound::Buffer(&entry.rects)],
         ),
-        depths: entry.raster.depths_bind_group(device, &layout(&pipelines.raster.depths_layout)),
-        list: entry.raster.list_bind_group(device, &layout(&pipelines.raster.list_layout)),
+        depths: groups.raster_depths.get(
+            device,
+            "nlst_raster_depths",
+            || layout(&pipelines.raster.depths_layout),
+            made,
+            &targets.depths_bound(),
+        ),
+        list: groups.raster_list.get(
+            device,
+            "nlst_raster_list",
+            || layout(&pipelines.raster.list_layout),
+            made,
+            &targets.list_bound(),
+        ),
     };
     ViewTraces {
         objects,
@@ -1000,7 +1044,7 @@ pub(crate) fn prepare_views(
         .filter_map(|o| cache.objects.get(&o.entity).filter(|c| c.ready).map(|c| (o, c)))
         .collect();
     let mut traced = Vec::with_capacity(ready.len());
-    let mut traces = 0;
+    let (mut traces, mut made) = (0, 0);
     for (view_entity, view, target, jitter, previous_view) in &views {
         // What this view's camera sees (its render layers, its frustum).
         traced.clear();
@@ -1094,7 +1138,7 @@ pub(crate) fn prepare_views(
             ]);
         }
         if entry.written_materials != materials {
-            uploads.write(&device, &entry.materials, 0, &f32_bytes(&materials));
+            uploads.write_floats(&device, &entry.materials, 0, &materials);
             entry.written_materials = materials;
         }
         let debug = match objects.settings.debug_view {
@@ -1122,7 +1166,7 @@ pub(crate) fn prepare_views(
             _pad2: 0,
         };
         entry.composite.write(&composite, &device, &mut uploads);
-        let Some(composite_binding) = entry.composite.binding() else { continue };
+        let Some(composite_uniform) = entry.composite.buffer().cloned() else { continue };
         let key = CompositeKey {
             view: *view_key,
             format: target.main_texture_format(),
@@ -1148,37 +1192,39 @@ pub(crate) fn prepare_views(
                     matrices.chain([deformed.is_some() as u32, 0, 0, 0])
                 })
                 .collect();
-            uploads.write(&device, &entry.motions, 0, &u32_bytes(&motions));
+            uploads.write_words(&device, &entry.motions, 0, &motions);
             let unjittered = view.clip_from_view * view.world_from_view.to_matrix().inverse();
             let motion = PrepassMotion {
                 unjittered_clip_from_world: unjittered,
                 previous_clip_from_world: previous_view.map_or(unjittered, |p| p.clip_from_world),
             };
             entry.motion.write(&motion, &device, &mut uploads);
-            let motion_bind_group = entry.motion.binding().map(|uniform| {
-                device.create_bind_group(
+            let motion_layout = || pipeline_cache.get_bind_group_layout(&pipelines.motion_layout);
+            let motion_bind_group = entry.motion.buffer().map(|uniform| {
+                entry.groups.motion.get(
+                    &device,
                     "nlst_motion",
-                    &pipeline_cache.get_bind_group_layout(&pipelines.motion_layout),
-                    &BindGroupEntries::sequential((
-                        uniform,
-                        entry.motions.as_entire_binding(),
-                        entry.pixels.rest.as_entire_binding(),
-                    )),
+                    motion_layout,
+                    &mut made,
+                    &[Bound::Buffer(uniform), Bound::Buffer(&entry.motions), Bound::Buffer(&entry.pixels.rest)],
                 )
             });
             (specializer.specialize(&pipeline_cache, &pipelines, key), motion_bind_group)
         });
         let prepass = prepass.and_then(|(id, group)| Some((id, group?)));
-        let composite_bind_group = device.create_bind_group(
+        let composite_layout = || pipeline_cache.get_bind_group_layout(&pipelines.composite_layout);
+        let composite_bind_group = entry.groups.composite.get(
+            &device,
             "nlst_composite",
-            &pipeline_cache.get_bind_group_layout(&pipelines.composite_layout),
-            &BindGroupEntries::sequential((
-                composite_binding,
-                entry.pixels.hit.as_entire_binding(),
-                entry.pixels.info.as_entire_binding(),
-                entry.pixels.owner.as_entire_binding(),
-                entry.materials.as_entire_binding(),
-            )),
+            composite_layout,
+            &mut made,
+            &[
+                Bound::Buffer(&composite_uniform),
+                Bound::Buffer(&entry.pixels.hit),
+                Bound::Buffer(&entry.pixels.info),
+                Bound::Buffer(&entry.pixels.owner),
+                Bound::Buffer(&entry.materials),
+            ],
         );
         let mut cx = TraceContext {
             device: &device,
@@ -1186,8 +1232,10 @@ pub(crate) fn prepare_views(
             pipeline_cache: &pipeline_cache,
             pipelines: &pipelines,
             bounds: bounds_buffer,
+            bind_groups_made: 0,
         };
         let mut traces = view_traces(&mut cx, entry, &traced, tracers, rasterised, &params);
+        made += cx.bind_groups_made;
         entry.params_words = params;
         if objects.settings.object_stats && !traced.is_empty() && pipelines.object_stats(&pipeline_cache).is_some() {
             traces.object_stats = Some(view_object_stats(&device, &queue, &pipeline_cache, &pipelines, &traced));
@@ -1210,6 +1258,7 @@ pub(crate) fn prepare_views(
     previous.0.clear();
     previous.0.extend(objects.objects.iter().map(|o| (o.entity, o.world_from_object)));
     time.add_traces(traces);
+    time.add_bind_groups_made(made);
     let views = buffers.0.values().map(|b| b.memory(true));
     let shadow_views = shadow_buffers.views.values().map(|b| b.memory(false));
     let shadow_pixels = shadow_buffers.pixels.iter().map(|p| (4, p.bytes()));
@@ -1280,7 +1329,7 @@ pub(crate) fn prepare_shadow_views(
     // Each caster's sphere around its culling bounds, once for all views.
     let spheres: Vec<Option<(Vec3, f32)>> = casting.iter().map(|(o, _)| bounds_sphere(o)).collect();
     let (mut traced, mut traced_spheres) = (Vec::with_capacity(casting.len()), Vec::with_capacity(casting.len()));
-    let mut traces = 0;
+    let (mut traces, mut made) = (0, 0);
     for (view_entity, view, layers) in &views {
         let rays = ViewRays::of(view, None);
         // The objects in the light's render layers, and of those with
@@ -1354,16 +1403,19 @@ pub(crate) fn prepare_shadow_views(
             _pad2: UVec2::ZERO,
         };
         entry.shadow_depth.write(&shadow_depth, &device, &mut uploads);
-        let Some(uniform) = entry.shadow_depth.binding() else { continue };
-        let depth_bind_group = device.create_bind_group(
+        let Some(uniform) = entry.shadow_depth.buffer() else { continue };
+        let depth_layout = || pipeline_cache.get_bind_group_layout(&pipelines.shadow_depth_layout);
+        let depth_bind_group = entry.groups.shadow_depth.get(
+            &device,
             "nlst_shadow_depth",
-            &pipeline_cache.get_bind_group_layout(&pipelines.shadow_depth_layout),
-            &BindGroupEntries::sequential((
-                uniform,
-                entry.pixels.hit.as_entire_binding(),
-                entry.pixels.info.as_entire_binding(),
-                entry.pixels.owner.as_entire_binding(),
-            )),
+            depth_layout,
+            &mut made,
+            &[
+                Bound::Buffer(uniform),
+                Bound::Buffer(&entry.pixels.hit),
+                Bound::Buffer(&entry.pixels.info),
+                Bound::Buffer(&entry.pixels.owner),
+            ],
         );
         let mut cx = TraceContext {
             device: &device,
@@ -1371,13 +1423,16 @@ pub(crate) fn prepare_shadow_views(
             pipeline_cache: &pipeline_cache,
             pipelines: &pipelines,
             bounds: bounds_buffer,
+            bind_groups_made: 0,
         };
         let rasterised = vec![false; traced.len()];
         let traces = view_traces(&mut cx, entry, &traced, tracers, rasterised, &params);
+        made += cx.bind_groups_made;
         entry.params_words = params;
         // Counted for camera views only.
         pipelines.specialised_in_use = 0;
         commands.entity(view_entity).insert(NlstShadowPasses { traces, depth_bind_group });
     }
     time.add_shadow_traces(traces);
+    time.add_bind_groups_made(made);
 }

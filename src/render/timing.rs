@@ -32,6 +32,8 @@ pub(crate) struct RenderFrame {
     pub gpu_bytes: u64,
     /// Bytes written into those buffers this frame.
     pub uploaded_bytes: u64,
+    /// Views' bind groups made this frame (the rest were kept).
+    pub bind_groups_made: usize,
 }
 
 /// Adds the time until it is dropped to the render frame's total.
@@ -70,6 +72,11 @@ impl RenderCpuTime {
         self.0.lock().unwrap_or_else(|e| e.into_inner())[0].shadow_traces += traces;
     }
 
+    /// Counts views' bind groups made this frame.
+    pub fn add_bind_groups_made(&self, made: usize) {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())[0].bind_groups_made += made;
+    }
+
     /// Records the GPU buffers the plugin holds this frame.
     pub fn set_gpu_memory(&self, buffers: usize, bytes: u64) {
         let mut t = self.0.lock().unwrap_or_else(|e| e.into_inner());
@@ -104,4 +111,5 @@ pub(crate) fn read_render_cpu_time(time: Res<RenderCpuTime>, mut diagnostics: Re
     diagnostics.gpu_buffers = last.gpu_buffers;
     diagnostics.gpu_bytes = last.gpu_bytes;
     diagnostics.uploaded_bytes = last.uploaded_bytes;
+    diagnostics.bind_groups_made = last.bind_groups_made;
 }

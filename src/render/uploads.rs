@@ -14,7 +14,7 @@ use std::num::NonZeroU64;
 use bevy::prelude::*;
 use bevy::render::render_resource::encase::internal::WriteInto;
 use bevy::render::render_resource::{
-    BindingResource, Buffer, BufferDescriptor, BufferUsages, CommandEncoder, CommandEncoderDescriptor, ShaderType,
+    Buffer, BufferDescriptor, BufferUsages, CommandEncoder, CommandEncoderDescriptor, ShaderType,
 };
 use bevy::render::renderer::{PendingCommandBuffers, RenderDevice};
 
@@ -55,10 +55,38 @@ impl FrameUploads {
     /// Writes `bytes` (a multiple of 4 long, as every buffer the plugin
     /// writes is of 32-bit words) into `target` at `offset`.
     pub fn write(&mut self, device: &RenderDevice, target: &Buffer, offset: u64, bytes: &[u8]) {
-        let Some(size) = NonZeroU64::new(bytes.len() as u64) else { return };
+        self.write_with(device, target, offset, bytes.len(), |mut staged| staged.copy_from_slice(bytes));
+    }
+
+    /// Writes `words` (little-endian, as WGSL reads them) into `target` at
+    /// `offset`, straight into the staging chunk: no byte vector between
+    /// (a view's trace parameters are 2 MB with 4,000 shadow traces).
+    pub fn write_words(&mut self, device: &RenderDevice, target: &Buffer, offset: u64, words: &[u32]) {
+        self.write_with(device, target, offset, 4 * words.len(), |staged| {
+            staged.into_chunks::<4>().0.write_iter(words.iter().map(|w| w.to_le_bytes()));
+        });
+    }
+
+    /// [`Self::write_words`] for floats.
+    pub fn write_floats(&mut self, device: &RenderDevice, target: &Buffer, offset: u64, floats: &[f32]) {
+        self.write_with(device, target, offset, 4 * floats.len(), |staged| {
+            staged.into_chunks::<4>().0.write_iter(floats.iter().map(|f| f.to_le_bytes()));
+        });
+    }
+
+    /// Stages `len` bytes for `target` at `offset`, filled by `fill`.
+    fn write_with(
+        &mut self,
+        device: &RenderDevice,
+        target: &Buffer,
+        offset: u64,
+        len: usize,
+        fill: impl FnOnce(wgpu::WriteOnly<'_, [u8]>),
+    ) {
+        let Some(size) = NonZeroU64::new(len as u64) else { return };
         self.bytes += size.get();
         let encoder = frame_encoder(&mut self.encoder, device);
-        self.belt.write_buffer(encoder, target, offset, size).copy_from_slice(bytes);
+        fill(self.belt.write_buffer(encoder, target, offset, size).slice(..));
     }
 
     /// Hands what was recorded this frame to Bevy's pending command
@@ -146,9 +174,5 @@ impl<T: ShaderType + WriteInto> StagedUniform<T> {
 
     pub fn buffer(&self) -> Option<&Buffer> {
         self.buffer.as_ref()
-    }
-
-    pub fn binding(&self) -> Option<BindingResource<'_>> {
-        self.buffer.as_ref().map(|b| b.as_entire_binding())
     }
 }
