@@ -4,14 +4,15 @@
 //!
 //! ```sh
 //! cargo run --release --example frame_budget -- --out out/frame_budget          # full
-//! cargo run --release --example frame_budget -- --out out/frame_budget --quick  # at 128², under a minute on lavapipe
+//! cargo run --release --example frame_budget -- --out out/frame_budget --quick  # fewer frames and rounds, about a minute on lavapipe
 //! cargo run --release --example frame_budget -- --out out/frame_budget --gpu-only  # the trace rows alone
 //! cargo run --release --example frame_budget -- --out out/frame_budget --cpu-only  # the CPU rows alone
 //! cargo run --release --example frame_budget -- --out out/frame_budget --gpu-only --size 1024  # on a GPU
 //! ```
 //!
 //! `--repeats N` sets the least rounds per trace row, `--size N` the trace
-//! rows' image (256², 128² with `--quick`). On a GPU each submission is timed
+//! rows' image (256²; `--quick` traces the same image, so that its ratios
+//! are the full run's, with fewer frames and rounds). On a GPU each submission is timed
 //! by timestamp queries around its work, on lavapipe by the wall clock
 //! (`NLST_GPU_TIMING=wall` or `timestamps` chooses); the first line of the
 //! GPU rows says which. `scripts/device_frame_budget.sh` runs the GPU rows
@@ -727,7 +728,10 @@ fn main() {
     // `--cpu-only`: the CPU rows alone.
     let cpu_only = args::flag(&args, "--cpu-only");
     let frames = if quick { 10 } else { 30 };
-    let (size, repeats) = if quick { (128, 1) } else { (256, 3) };
+    // `--quick` measures what the full run does, less often: the trace
+    // ratios depend on the image's size (each trace's fixed costs weigh more
+    // in a smaller one), so it traces the same 256² image.
+    let (size, repeats) = if quick { (256, 1) } else { (256, 3) };
     // `--size N`: the trace rows' image, N×N pixels (on a GPU, whose dispatch
     // at 256² takes microseconds, a larger one measures the trace, not the
     // fixed costs of a pass).
