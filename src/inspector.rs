@@ -103,6 +103,7 @@ pub fn inspector_ui(ui: &mut egui::Ui, world: &mut World) {
                     format!("{:.1} MiB in {} buffers", d.gpu_bytes as f64 / 1048576.0, d.gpu_buffers),
                 );
                 row(ui, "uploaded", format!("{:.1} KiB a frame", d.uploaded_bytes as f64 / 1024.0));
+                row(ui, "view bind groups made", d.bind_groups_made.to_string());
             });
         }
     });
