@@ -6,8 +6,8 @@
 use std::num::NonZeroU64;
 
 use bevy::render::render_resource::{
-    BindGroup, BindGroupEntry, BindGroupLayout, BindingResource, Buffer, BufferBinding, BufferId, TextureView,
-    TextureViewId,
+    BindGroup, BindGroupEntry, BindGroupLayoutDescriptor, BindingResource, Buffer, BufferBinding, BufferId,
+    PipelineCache, TextureView, TextureViewId,
 };
 use bevy::render::renderer::RenderDevice;
 
@@ -55,16 +55,16 @@ pub(crate) struct KeptBindGroup {
 }
 
 impl KeptBindGroup {
-    /// The group binding `bound` (binding `i` the `i`-th), made with
-    /// `layout` only where the kept one binds other resources or none is
-    /// kept (then `made` counts it). The layout is not part of what is
-    /// compared: each of the plugin's groups has one layout, which the
-    /// pipeline cache keeps.
+    /// The group `label` binding `bound` (binding `i` the `i`-th), made
+    /// with `layout` (from `pipeline_cache`, looked up only then) where the
+    /// kept one binds other resources or none is kept; `made` counts it. The
+    /// layout is not part of what is compared: each of the plugin's groups
+    /// has one layout, which the pipeline cache keeps.
     pub fn get(
         &mut self,
-        device: &RenderDevice,
+        (device, pipeline_cache): (&RenderDevice, &PipelineCache),
         label: &'static str,
-        layout: impl FnOnce() -> BindGroupLayout,
+        layout: &BindGroupLayoutDescriptor,
         made: &mut usize,
         bound: &[Bound],
     ) -> BindGroup {
@@ -78,7 +78,7 @@ impl KeptBindGroup {
                 .enumerate()
                 .map(|(i, b)| BindGroupEntry { binding: i as u32, resource: b.resource() })
                 .collect();
-            let group = device.create_bind_group(label, &layout(), &entries);
+            let group = device.create_bind_group(label, &pipeline_cache.get_bind_group_layout(layout), &entries);
             *made += 1;
             self.kept = Some((bound.iter().map(Bound::id).collect(), group));
         }

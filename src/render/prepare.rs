@@ -862,13 +862,13 @@ fn view_traces(
         entry.written_count = Some(count);
     }
     let params_entry = Bound::BufferHead(&entry.params, NonZeroU64::new(TRACE_PARAMS_BYTES).expect("not zero"));
-    let layout = |l: &BindGroupLayoutDescriptor| pipeline_cache.get_bind_group_layout(l);
+    let gpu = (device, pipeline_cache);
     let made = &mut cx.bind_groups_made;
     let groups = &mut entry.groups;
     let rects_bind_group = groups.rects.get(
-        device,
+        gpu,
         "nlst_rects",
-        || layout(&pipelines.rects_layout),
+        &pipelines.rects_layout,
         made,
         &[
             Bound::Buffer(&entry.params),
@@ -879,9 +879,9 @@ fn view_traces(
         ],
     );
     let trace_bind_group = groups.trace.get(
-        device,
+        gpu,
         "nlst_trace",
-        || layout(&pipelines.trace_layout),
+        &pipelines.trace_layout,
         made,
         &[
             params_entry,
@@ -904,32 +904,25 @@ fn view_traces(
         entry.raster = RasterTargets::new(device, entry.size);
     }
     let targets = &entry.raster;
-    let starts_layout = || layout(&pipelines.raster.starts_layout);
+    let layouts = &pipelines.raster;
     let starts_bind_group =
-        groups.starts.get(device, "nlst_raster_starts", starts_layout, made, &targets.starts_bound());
-    let params_layout = || layout(&pipelines.raster.params_layout);
+        groups.starts.get(gpu, "nlst_raster_starts", &layouts.starts_layout, made, &targets.starts_bound());
     let raster = RasterView {
         params: groups.raster_params.get(
-            device,
+            gpu,
             "nlst_raster_params",
-            params_layout,
+            &layouts.params_layout,
             made,
             &[params_entry, Bound::Buffer(&entry.rects)],
         ),
         depths: groups.raster_depths.get(
-            device,
+            gpu,
             "nlst_raster_depths",
-            || layout(&pipelines.raster.depths_layout),
+            &layouts.depths_layout,
             made,
             &targets.depths_bound(),
         ),
-        list: groups.raster_list.get(
-            device,
-            "nlst_raster_list",
-            || layout(&pipelines.raster.list_layout),
-            made,
-            &targets.list_bound(),
-        ),
+        list: groups.raster_list.get(gpu, "nlst_raster_list", &layouts.list_layout, made, &targets.list_bound()),
     };
     ViewTraces {
         objects,
@@ -1199,12 +1192,11 @@ pub(crate) fn prepare_views(
                 previous_clip_from_world: previous_view.map_or(unjittered, |p| p.clip_from_world),
             };
             entry.motion.write(&motion, &device, &mut uploads);
-            let motion_layout = || pipeline_cache.get_bind_group_layout(&pipelines.motion_layout);
             let motion_bind_group = entry.motion.buffer().map(|uniform| {
                 entry.groups.motion.get(
-                    &device,
+                    (&device, &pipeline_cache),
                     "nlst_motion",
-                    motion_layout,
+                    &pipelines.motion_layout,
                     &mut made,
                     &[Bound::Buffer(uniform), Bound::Buffer(&entry.motions), Bound::Buffer(&entry.pixels.rest)],
                 )
@@ -1212,11 +1204,10 @@ pub(crate) fn prepare_views(
             (specializer.specialize(&pipeline_cache, &pipelines, key), motion_bind_group)
         });
         let prepass = prepass.and_then(|(id, group)| Some((id, group?)));
-        let composite_layout = || pipeline_cache.get_bind_group_layout(&pipelines.composite_layout);
         let composite_bind_group = entry.groups.composite.get(
-            &device,
+            (&device, &pipeline_cache),
             "nlst_composite",
-            composite_layout,
+            &pipelines.composite_layout,
             &mut made,
             &[
                 Bound::Buffer(&composite_uniform),
@@ -1404,11 +1395,10 @@ pub(crate) fn prepare_shadow_views(
         };
         entry.shadow_depth.write(&shadow_depth, &device, &mut uploads);
         let Some(uniform) = entry.shadow_depth.buffer() else { continue };
-        let depth_layout = || pipeline_cache.get_bind_group_layout(&pipelines.shadow_depth_layout);
         let depth_bind_group = entry.groups.shadow_depth.get(
-            &device,
+            (&device, &pipeline_cache),
             "nlst_shadow_depth",
-            depth_layout,
+            &pipelines.shadow_depth_layout,
             &mut made,
             &[
                 Bound::Buffer(uniform),
