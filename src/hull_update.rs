@@ -42,6 +42,11 @@ pub(crate) struct HullState {
     /// The same stack as the core's deformation (CPU queries: ray casts and
     /// picking, `ray_cast.rs`).
     pub(crate) deformation: Arc<DeformStack>,
+    /// Whether `deformation` has layers: read for every object each frame,
+    /// so kept beside the state rather than behind the `Arc`, whose
+    /// allocations lie scattered once many shapes are meshed (a cache miss
+    /// an object).
+    layered: bool,
     /// The deformed hull of the last topology build, deformed by the stack of
     /// [`Self::hull_stack_generation`]; later poses re-deform it on demand.
     pub(crate) hull: Option<Arc<DeformedHull>>,
@@ -201,12 +206,19 @@ pub fn update_hulls(
     let mut moved: HashSet<Entity> = changed_deformers.iter().map(|d| d.0).collect();
     moved.extend(detached.read());
     for (entity, shape, hull, mut computed, layers, mut bounds) in &mut shapes {
-        let id = shape.0.id();
-        let asset_changed = shape.is_changed() || modified.contains(&id);
+        // The handle's id lies behind its `Arc` (a cache miss an object once
+        // many shapes are drawn): read only where it may differ from the
+        // state's, or its asset may have changed.
+        let recheck = shape.is_changed() || computed.is_changed() || !modified.is_empty();
+        let id = recheck.then(|| shape.0.id());
+        let asset_changed = shape.is_changed() || id.is_some_and(|id| modified.contains(&id));
         let (rest_stale, method_changed) = match computed.state.as_ref() {
             None => (true, true),
             Some(s) => (
-                asset_changed || s.asset != id || s.hull_detail != settings.hull_detail || hull.is_changed(),
+                asset_changed
+                    || id.is_some_and(|id| s.asset != id)
+                    || s.hull_detail != settings.hull_detail
+                    || hull.is_changed(),
                 s.method != settings.method,
             ),
         };
@@ -215,17 +227,15 @@ pub fn update_hulls(
         // chosen for its pose; one that moves again loses them at once.
         let settled = !posed
             && computed.state.as_ref().is_some_and(|s| {
-                !s.coarse
-                    && s.gpu.is_some()
-                    && !s.deformation.layers.is_empty()
-                    && frame.wrapping_sub(s.changed_frame) >= SETTLE_FRAMES
+                !s.coarse && s.gpu.is_some() && s.layered && frame.wrapping_sub(s.changed_frame) >= SETTLE_FRAMES
             });
         let was_coarse = computed.state.as_ref().is_some_and(|s| s.coarse);
         let stack_stale = rest_stale || method_changed || posed || settled;
         if !stack_stale {
             continue;
         }
-        let Some(sdf) = sdfs.get(&shape.0) else { continue };
+        let id = shape.0.id();
+        let Some(sdf) = sdfs.get(id) else { continue };
         let object_start = std::time::Instant::now();
         let origin = sdf.program().rebase_origin();
         let stack = gather_stack(layers.as_deref(), &deformers, settings.method);
@@ -279,6 +289,7 @@ pub fn update_hulls(
             gpu: None,
             stack: Arc::new(encoded),
             deformation: Arc::new(stack.clone()),
+            layered: !stack.layers.is_empty(),
             hull: None,
             hull_rest_box: nlst::math::Aabb::EMPTY,
             hull_stack_generation: stack_generation + 1,

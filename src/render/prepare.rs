@@ -199,7 +199,16 @@ pub(crate) struct GpuObjectCache {
     /// main world's one encoding of it (docs/design.md, "Shared hulls"),
     /// and so shares one upload, one bind group and one refit hull.
     shared: HashMap<usize, (Weak<GpuObject>, ObjectBuffers)>,
+    /// Whether [`Self::shared`] may hold buffers no object uses any more:
+    /// an object left the cache or took a new encoding.
+    shared_stale: bool,
+    /// Frames since [`Self::shared`] was last swept.
+    unswept_frames: u32,
 }
+
+/// At most this many frames between sweeps of the shared buffers, for an
+/// encoding whose last holder lets go of it later than its objects do.
+const SHARED_SWEEP_FRAMES: u32 = 64;
 
 /// Every object's deformed bounds (object space), by bounds slot: what the
 /// screen rectangles are computed from, on the GPU.
@@ -285,16 +294,24 @@ pub(crate) fn prepare_objects(
     let _timed = time.scope();
     let Some(pipelines) = pipelines else { return };
     let live: EntityHashSet = objects.objects.iter().map(|o| o.entity).collect();
+    let mut left = false;
     cache.objects.retain(|e, c| {
         let keep = live.contains(e);
         if !keep {
             bounds.free.push(c.bounds_slot);
+            left = true;
         }
         keep
     });
     // Shared buffers whose encoding the main world dropped (every object
-    // still using them holds them).
-    cache.shared.retain(|_, (gpu, _)| gpu.strong_count() > 0);
+    // still using them holds them). Swept only when that may have happened:
+    // each check follows an encoding's pointer, a cache miss a shape once
+    // hundreds of shapes are drawn.
+    cache.unswept_frames += 1;
+    if left || std::mem::take(&mut cache.shared_stale) || cache.unswept_frames >= SHARED_SWEEP_FRAMES {
+        cache.shared.retain(|_, (gpu, _)| gpu.strong_count() > 0);
+        cache.unswept_frames = 0;
+    }
     // The stacks' previous floats kept only while a view has motion vectors.
     let tracked = objects.settings.write_prepasses && !motion_views.is_empty();
     for o in &objects.objects {
@@ -369,6 +386,7 @@ pub(crate) fn prepare_objects(
         if let Some(previous) = &mut previous {
             previous.advance(&device, &mut uploads, &o.stack, o.fixed_generation, false, tracked);
         }
+        cache.shared_stale = true;
         let bounds_slot = match cache.objects.remove(&o.entity) {
             Some(old) => old.bounds_slot,
             None => bounds.allocate(),
