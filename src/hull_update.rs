@@ -496,4 +496,9 @@ pub struct NlstDiagnostics {
     /// object or first motion vectors make some). An object's own are made
     /// with its buffers and not counted.
     pub bind_groups_made: usize,
+    /// Render pipelines still compiling in the last rendered frame (the
+    /// render world's, Bevy's among them): until none are, an object may
+    /// draw with the interpreter or not yet at all, and each compilation
+    /// (seconds on a software driver) takes CPU from the frames it overlaps.
+    pub pipelines_compiling: usize,
 }

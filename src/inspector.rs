@@ -104,6 +104,7 @@ pub fn inspector_ui(ui: &mut egui::Ui, world: &mut World) {
                 );
                 row(ui, "uploaded", format!("{:.1} KiB a frame", d.uploaded_bytes as f64 / 1024.0));
                 row(ui, "view bind groups made", d.bind_groups_made.to_string());
+                row(ui, "pipelines compiling", d.pipelines_compiling.to_string());
             });
         }
     });

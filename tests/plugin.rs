@@ -614,13 +614,25 @@ fn a_views_bind_groups_are_kept_while_what_they_bind_stays() {
     let diagnostics = |app: &App| app.world().resource::<NlstDiagnostics>().clone();
     // Until both run their specialised tracers and the capsule's starts are
     // rasterised (each compiles while the frames go on).
+    let mut most_compiling = 0;
     for _ in 0..600 {
         app.update();
         let d = diagnostics(&app);
+        most_compiling = most_compiling.max(d.pipelines_compiling);
         if d.specialised_traces == 2 && d.rasterised_traces == 1 && d.shadow_traces > 0 {
             break;
         }
     }
+    // The tracers compiled while the frames went on (seconds each on
+    // lavapipe), and the diagnostics counted them until none was left.
+    assert!(most_compiling > 0, "no pipeline counted as compiling while the tracers compiled");
+    for _ in 0..600 {
+        if diagnostics(&app).pipelines_compiling == 0 {
+            break;
+        }
+        app.update();
+    }
+    assert_eq!(diagnostics(&app).pipelines_compiling, 0, "pipelines still compiling after 600 frames");
     for _ in 0..3 {
         app.update();
     }

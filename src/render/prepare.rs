@@ -292,6 +292,7 @@ pub(crate) fn prepare_objects(
     time: Res<RenderCpuTime>,
 ) {
     let _timed = time.scope();
+    time.set_pipelines_compiling(pipeline_cache.waiting_pipelines().count());
     let Some(pipelines) = pipelines else { return };
     let live: EntityHashSet = objects.objects.iter().map(|o| o.entity).collect();
     let mut left = false;

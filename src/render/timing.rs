@@ -34,6 +34,8 @@ pub(crate) struct RenderFrame {
     pub uploaded_bytes: u64,
     /// Views' bind groups made this frame (the rest were kept).
     pub bind_groups_made: usize,
+    /// Render pipelines still compiling.
+    pub pipelines_compiling: usize,
 }
 
 /// Adds the time until it is dropped to the render frame's total.
@@ -77,6 +79,11 @@ impl RenderCpuTime {
         self.0.lock().unwrap_or_else(|e| e.into_inner())[0].bind_groups_made += made;
     }
 
+    /// Records the render pipelines still compiling this frame.
+    pub fn set_pipelines_compiling(&self, pipelines: usize) {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())[0].pipelines_compiling = pipelines;
+    }
+
     /// Records the GPU buffers the plugin holds this frame.
     pub fn set_gpu_memory(&self, buffers: usize, bytes: u64) {
         let mut t = self.0.lock().unwrap_or_else(|e| e.into_inner());
@@ -112,4 +119,5 @@ pub(crate) fn read_render_cpu_time(time: Res<RenderCpuTime>, mut diagnostics: Re
     diagnostics.gpu_bytes = last.gpu_bytes;
     diagnostics.uploaded_bytes = last.uploaded_bytes;
     diagnostics.bind_groups_made = last.bind_groups_made;
+    diagnostics.pipelines_compiling = last.pipelines_compiling;
 }
