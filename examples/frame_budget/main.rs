@@ -164,6 +164,15 @@ fn measure(app: &mut App, frames: usize) -> (f64, f64) {
             break;
         }
     }
+    // Every pipeline compiled: one compiling in the background (seconds on
+    // lavapipe, for each new specialised tracer) takes CPU from the frames
+    // timed.
+    let start = Instant::now();
+    while app.world().resource::<NlstDiagnostics>().pipelines_compiling > 0
+        && start.elapsed() < Duration::from_secs(300)
+    {
+        app.update();
+    }
     // Pipelines and buffers settle.
     for _ in 0..3 {
         app.update();
@@ -217,6 +226,33 @@ fn rigid_move(objects: usize, frames: usize, shadows: bool) -> Row {
     }
     let (cpu, _) = measure(&mut app, frames);
     cpu_row(if shadows { "rigid_move_shadows" } else { "rigid_move" }, objects, cpu)
+}
+
+/// `rigid_move_shapes`: as `rigid_move`, but every object a shape of its
+/// own (rounded boxes and spheres, each of another size), spawned in turn,
+/// so that no two objects share buffers and no two in a row a program.
+/// Traced by the interpreter: more programs than
+/// `NlstSettings::max_specialised_programs` would be anyway, and 64
+/// specialised tracers would take minutes to compile on lavapipe.
+fn rigid_move_shapes(objects: usize, frames: usize) -> Row {
+    let mut app = app(64);
+    app.insert_resource(NlstSettings { specialise_programs: false, ..default() });
+    app.add_systems(Update, drift);
+    for i in 0..objects {
+        let grow = 1.0 + 0.5 * i as f64 / objects as f64;
+        let shape = if i % 2 == 0 {
+            SdfNode::rounded_box(DVec3::new(0.04, 0.02, 0.03) * grow, 0.005)
+        } else {
+            SdfNode::sphere(0.025 * grow)
+        };
+        let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(shape).expect("valid"));
+        let at = grid_position(i, objects);
+        app.world_mut().spawn((SdfShape(sdf), Transform::from_translation(at), Drift(at)));
+    }
+    let (cpu, _) = measure(&mut app, frames);
+    let d = app.world().resource::<NlstDiagnostics>();
+    println!("  rigid_move_shapes: {} rest hulls held, plugin CPU {cpu:.2} ms", d.shared_hulls);
+    cpu_row("rigid_move_shapes", objects, cpu)
 }
 
 /// The frame that spawns `objects` rigid instances of one shape into a
@@ -687,6 +723,8 @@ fn cpu_rows(frames: usize) -> Vec<Row> {
     rows.push(rigid_move(1000, frames, false));
     println!("rigid_move_shadows: the same, the light casting shadows (four cascades) ...");
     rows.push(rigid_move(1000, frames, true));
+    println!("rigid_move_shapes: 1000 objects of 1000 shapes, moving and turning every frame ...");
+    rows.push(rigid_move_shapes(1000, frames));
     println!("spawn_rigid: 1000 instances of one shape spawned in one frame ...");
     rows.push(spawn_rigid(1000));
     println!("animated_kelvinlet: 64 objects, an effector moving on each ...");
