@@ -2925,3 +2925,75 @@ fn per_frame_writes_go_through_a_staging_belt_that_stops_growing() {
     // A belt whose chunks never came back would add one (256 KiB) a frame.
     assert!(later <= settled, "the belt grew from {settled} to {later} bytes over 160 frames");
 }
+
+/// Where the CPU's NLST hits any of `shapes` (each placed at its offset)
+/// through `camera`, at `n × n`, row by row.
+fn cpu_hit_mask_of_shapes(shapes: &[(SdfNode, Vec3)], camera: &nlst::frame::Camera, n: u32) -> Vec<bool> {
+    let base = load_scene("grabbed_sphere");
+    let mut mask = vec![false; (n * n) as usize];
+    for (shape, at) in shapes {
+        let scene = nlst::scene::Scene {
+            shape: shape.clone().translate(at.as_dvec3()),
+            deformations: Default::default(),
+            camera: camera.clone(),
+            ..base.clone()
+        };
+        for (m, hit) in mask.iter_mut().zip(cpu_hit_mask(&scene, camera.clone(), n)) {
+            *m |= hit;
+        }
+    }
+    mask
+}
+
+#[test]
+fn shapes_without_layers_share_the_program_arena_and_draw_where_the_cpu_says() {
+    // Different shapes without layers are traced from one arena of their
+    // programs, each at its own layout (program_arena.rs): a shape drawn
+    // with another's program or box would differ from the CPU by its
+    // silhouette. A shape replaced by a new one rebuilds the arena, and its
+    // slots move. The interpreter draws: it reads each program from the
+    // arena (a specialised tracer has its program as code).
+    const N: u32 = 64;
+    let camera = nlst::frame::Camera {
+        eye: DVec3::new(0.0, 0.4, 5.0),
+        target: DVec3::ZERO,
+        fov_y_degrees: 45.0,
+        ..load_scene("grabbed_sphere").camera
+    };
+    let mut app = headless_app();
+    app.insert_resource(NlstSettings { specialise_programs: false, ..default() });
+    let (_, image) =
+        spawn_camera(&mut app, N, N, camera.eye.as_vec3(), camera.target.as_vec3(), TextureFormat::Rgba8UnormSrgb);
+    let spawn = |app: &mut App, shape: &SdfNode, at: Vec3| {
+        let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(shape.clone()).unwrap());
+        let material = unlit_sdf(Color::srgb(0.0, 1.0, 0.0));
+        app.world_mut().spawn((SdfShape(sdf), material, Transform::from_translation(at))).id()
+    };
+    let mut shapes = vec![
+        (SdfNode::sphere(0.45), Vec3::new(-1.3, 0.0, 0.0)),
+        (SdfNode::rounded_box(DVec3::new(0.3, 0.5, 0.25), 0.05), Vec3::ZERO),
+        (SdfNode::torus(0.4, 0.15), Vec3::new(1.3, 0.2, 0.0)),
+    ];
+    let mut entities: Vec<Entity> = shapes.iter().map(|(s, at)| spawn(&mut app, s, *at)).collect();
+    for round in 0..2 {
+        let shot = capture(&mut app, &image, 3);
+        save(&shot, &format!("{}/plugin_program_arena_{round}.png", env!("CARGO_TARGET_TMPDIR")));
+        let mask = cpu_hit_mask_of_shapes(&shapes, &camera, N);
+        let hits = mask.iter().filter(|&&h| h).count();
+        let wrong = mask_differences(&shot, UVec2::ZERO, N, &mask);
+        println!("round {round}: {wrong} of {} pixels differ from the CPU ({hits} hits)", N * N);
+        assert!(hits > 300, "the shapes must be on screen ({hits} CPU hits)");
+        assert!(wrong * 200 <= (N * N) as usize, "round {round}: {wrong} pixels differ from the CPU");
+        // The middle shape replaced by another, a fourth added.
+        app.world_mut().despawn(entities.remove(1));
+        let replacements = [
+            (SdfNode::cylinder(0.25, 0.55), Vec3::new(0.0, 0.1, 0.0)),
+            (SdfNode::ellipsoid(DVec3::new(0.35, 0.2, 0.3)), Vec3::new(0.0, -0.95, 0.0)),
+        ];
+        shapes.remove(1);
+        for (s, at) in replacements {
+            entities.push(spawn(&mut app, &s, at));
+            shapes.push((s, at));
+        }
+    }
+}

@@ -15,6 +15,7 @@ mod object_stats;
 mod pass;
 mod pipelines;
 mod prepare;
+mod program_arena;
 mod timing;
 mod uploads;
 

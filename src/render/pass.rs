@@ -98,7 +98,7 @@ fn encode_deformation_motion(
         .begin_compute_pass(&ComputePassDescriptor { label: Some("nlst_deformation_motion"), timestamp_writes: None });
     pass.set_pipeline(pipeline);
     for (k, object) in &traces.deformation_motion {
-        pass.set_bind_group(0, object, &[]);
+        pass.set_bind_group(0, object, &[0]);
         pass.set_bind_group(1, &traces.trace_bind_group, &[*k as u32 * TRACE_PARAMS_BYTES as u32]);
         pass.dispatch_workgroups_indirect(&traces.args, 12 * *k as u64);
     }
@@ -277,7 +277,7 @@ fn encode_traces(
     let raster = pipelines.raster.ready(pipeline_cache);
     let mut k = 0;
     while k < traces.objects.len() {
-        if let Some(draw) = &traces.objects[k].2 {
+        if let Some(draw) = &traces.objects[k].3 {
             // Prepared for a raster that has compiled: it stays compiled.
             let Some(raster) = raster else {
                 // Not traced this frame: its queries still written (zero time).
@@ -307,11 +307,12 @@ fn encode_traces(
         // them (the raster's list pass, between, binds its own and rebinds).
         pass.set_bind_group(2, &traces.starts_bind_group, &[]);
         let mut current = None;
-        // The object bound at group 0: objects that share their buffers
-        // (one shape without layers) follow one another in the entry list.
+        // The object bound at group 0, and its offset: objects that share
+        // their buffers (one shape without layers) follow one another in the
+        // entry list, and shapes without layers share the program arena.
         let mut bound = None;
         loop {
-            let (object, tracer, draw) = &traces.objects[k];
+            let (object, offset, tracer, draw) = &traces.objects[k];
             let main = pipeline_cache.get_compute_pipeline(tracer.main);
             let decided = tracer.decided.and_then(|id| pipeline_cache.get_compute_pipeline(id));
             match (main, draw, raster, decided) {
@@ -328,16 +329,16 @@ fn encode_traces(
                     pass.set_bind_group(2, &traces.starts_bind_group, &[]);
                     pass.dispatch_workgroups_indirect(&traces.raster_targets.list_args, hull_raster::WALK_ARGS);
                     current = Some(tracer.main);
-                    bound = Some(object.id());
+                    bound = Some((object.id(), 0));
                 }
                 (Some(main), None, ..) => {
                     if current != Some(tracer.main) {
                         pass.set_pipeline(main);
                         current = Some(tracer.main);
                     }
-                    if bound != Some(object.id()) {
-                        pass.set_bind_group(0, object, &[]);
-                        bound = Some(object.id());
+                    if bound != Some((object.id(), *offset)) {
+                        pass.set_bind_group(0, object, &[*offset]);
+                        bound = Some((object.id(), *offset));
                     }
                     pass.set_bind_group(1, &traces.trace_bind_group, &[k as u32 * TRACE_PARAMS_BYTES as u32]);
                     pass.dispatch_workgroups_indirect(&traces.args, 12 * k as u64);
@@ -346,7 +347,7 @@ fn encode_traces(
                 _ => {}
             }
             k += 1;
-            if k == traces.objects.len() || traces.objects[k].2.is_some() || timestamps.is_some() {
+            if k == traces.objects.len() || traces.objects[k].3.is_some() || timestamps.is_some() {
                 break;
             }
         }
@@ -354,9 +355,10 @@ fn encode_traces(
     true
 }
 
-/// A tracer's bind groups for view entry `k`: its object, the view's outputs
-/// (parameters at `k·512`); the rasterised starts are bound once per pass.
+/// A rasterised tracer's bind groups for view entry `k`: its object (its own
+/// layout, at offset 0), the view's outputs (parameters at `k·512`); the
+/// rasterised starts are bound once per pass.
 fn bind_tracer(pass: &mut ComputePass, traces: &ViewTraces, object: &BindGroup, k: usize) {
-    pass.set_bind_group(0, object, &[]);
+    pass.set_bind_group(0, object, &[0]);
     pass.set_bind_group(1, &traces.trace_bind_group, &[k as u32 * TRACE_PARAMS_BYTES as u32]);
 }

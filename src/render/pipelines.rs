@@ -487,7 +487,9 @@ pub(crate) fn init_pipelines(
                 (
                     storage_buffer_read_only_sized(false, None),
                     storage_buffer_read_only_sized(false, None),
-                    uniform_buffer_sized(false, None),
+                    // At a dynamic offset: the program arena holds many
+                    // shapes' layouts (program_arena.rs); 0 for an object's own.
+                    uniform_buffer_sized(true, None),
                     storage_buffer_sized(false, None),
                     layers,
                 ),

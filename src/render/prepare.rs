@@ -31,6 +31,7 @@ use super::kept_bind_group::{Bound, KeptBindGroup};
 use super::pipelines::{
     CompositeKey, CompositeUniform, NlstPipelines, PrepassMotion, ShadowDepthUniform, SpecialisedProgram, Tracer,
 };
+use super::program_arena::ProgramArena;
 use super::timing::RenderCpuTime;
 use super::uploads::{FrameUploads, StagedUniform};
 use crate::settings::NlstDebugView;
@@ -84,6 +85,9 @@ pub(crate) struct CachedObject {
     kinds: u32,
     /// Its SDF program (which specialised tracer it takes).
     program: SpecialisedProgram,
+    /// Where its shape is in [`GpuObjectCache::arena`]: the dynamic offset
+    /// of its layout there (objects without layers).
+    arena_offset: Option<u32>,
     /// Objects with deformer layers: its stack a frame ago, for the
     /// deformation's own motion vectors.
     previous: Option<PreviousStack>,
@@ -204,6 +208,10 @@ pub(crate) struct GpuObjectCache {
     shared_stale: bool,
     /// Frames since [`Self::shared`] was last swept.
     unswept_frames: u32,
+    /// The programs of [`Self::shared`]'s shapes, under one bind group.
+    arena: ProgramArena,
+    /// [`Self::shared`] gained or lost a shape since the arena was built.
+    arena_stale: bool,
 }
 
 /// At most this many frames between sweeps of the shared buffers, for an
@@ -310,8 +318,10 @@ pub(crate) fn prepare_objects(
     // hundreds of shapes are drawn.
     cache.unswept_frames += 1;
     if left || std::mem::take(&mut cache.shared_stale) || cache.unswept_frames >= SHARED_SWEEP_FRAMES {
+        let shapes = cache.shared.len();
         cache.shared.retain(|_, (gpu, _)| gpu.strong_count() > 0);
         cache.unswept_frames = 0;
+        cache.arena_stale |= cache.shared.len() != shapes;
     }
     // The stacks' previous floats kept only while a view has motion vectors.
     let tracked = objects.settings.write_prepasses && !motion_views.is_empty();
@@ -359,6 +369,7 @@ pub(crate) fn prepare_objects(
                 let (b, words, layout) = upload_object(&device, &pipelines, &pipeline_cache, o);
                 if let Some(k) = key {
                     cache.shared.insert(k, (Arc::downgrade(&o.gpu), b.clone()));
+                    cache.arena_stale = true;
                 }
                 (b, Some(words), Some(layout))
             }
@@ -410,9 +421,19 @@ pub(crate) fn prepare_objects(
                 chunks: o.gpu.refit_chunks(),
                 kinds: o.gpu.tracer_key(),
                 program: SpecialisedProgram::of(&o.gpu),
+                arena_offset: None,
                 previous,
             },
         );
+    }
+    if std::mem::take(&mut cache.arena_stale) {
+        let cache = &mut *cache;
+        let layout = pipeline_cache.get_bind_group_layout(&pipelines.object_layout);
+        let shapes = cache.shared.iter().map(|(k, (gpu, b))| (*k, gpu, &b.deformed, &b.layer_uniform));
+        cache.arena.rebuild(&device, &layout, shapes);
+        for c in cache.objects.values_mut() {
+            c.arena_offset = c.shared.and_then(|k| cache.arena.binding(k)).map(|(_, offset)| offset);
+        }
     }
     // Room for every slot; a new buffer needs every object's bounds again.
     if bounds.buffer.is_none() || bounds.next > bounds.capacity {
@@ -453,7 +474,10 @@ pub(crate) fn update_hulls_on_gpu(
     ) else {
         return;
     };
+    let cache = &mut *cache;
     if !cache.objects.values().any(|c| c.stale) {
+        // A new arena takes its shapes' boxes from their refit hulls.
+        cache.arena.record_box_copies(uploads.encoder(&device), std::iter::empty());
         return;
     }
     // Shared buffers are deformed and refit once (for the first of their
@@ -477,11 +501,12 @@ pub(crate) fn update_hulls_on_gpu(
             encoder.begin_compute_pass(&ComputePassDescriptor { label: Some(label), timestamp_writes: None });
         for c in &updated {
             pass.set_pipeline(pipeline[c.layers_in_uniform as usize]);
-            pass.set_bind_group(0, &c.buffers.bind_group, &[]);
+            pass.set_bind_group(0, &c.buffers.bind_group, &[0]);
             pass.dispatch_workgroups(invocations(c).div_ceil(64).max(1), 1, 1);
         }
     }
     drop(updated);
+    cache.arena.record_box_copies(encoder, once.into_iter());
     for c in cache.objects.values_mut().filter(|c| c.stale) {
         // Node 0 is the root: its box bounds the whole deformed hull.
         encoder.copy_buffer_to_buffer(
@@ -499,10 +524,11 @@ pub(crate) fn update_hulls_on_gpu(
 /// What the trace of a view's objects needs (camera views and shadow views alike).
 pub(crate) struct ViewTraces {
     /// Per traced object, in entry order (entry `k`'s parameters are at
-    /// `k·512`): its object bind group and tracer, and its hull's triangles
-    /// where its start points are rasterised (its tracer's `decided` then
-    /// has compiled).
-    pub objects: Vec<(BindGroup, Tracer, Option<RasterDraw>)>,
+    /// `k·512`): its object bind group and that group's dynamic offset (its
+    /// shape's layout in the program arena, else 0), its tracer, and its
+    /// hull's triangles where its start points are rasterised (its tracer's
+    /// `decided` then has compiled).
+    pub objects: Vec<(BindGroup, u32, Tracer, Option<RasterDraw>)>,
     /// The tracers' bind group 2 (the rasterised starts).
     pub starts_bind_group: BindGroup,
     /// The raster passes' view bind groups and images.
@@ -858,6 +884,10 @@ struct TraceContext<'a> {
     pipeline_cache: &'a PipelineCache,
     pipelines: &'a NlstPipelines,
     bounds: &'a Buffer,
+    /// The program arena's bind group, where the view's method traces
+    /// objects without layers by the undeformed tracer, which reads only
+    /// what the arena holds.
+    arena: Option<&'a BindGroup>,
     /// Bind groups made so far this frame ([`KeptBindGroup::get`]).
     bind_groups_made: usize,
 }
@@ -911,15 +941,20 @@ fn view_traces(
             Bound::Buffer(&entry.pixels.rest),
         ],
     );
+    let arena = cx.arena;
     let objects: Vec<_> = traced
         .iter()
         .zip(tracers.into_iter().zip(rasterised))
         .map(|((_, c), (tracer, rasterised))| {
-            (c.buffers.bind_group.clone(), tracer, rasterised.then(|| c.buffers.raster.clone()))
+            let (group, offset) = match (arena, c.arena_offset) {
+                (Some(group), Some(offset)) if !rasterised => (group, offset),
+                _ => (&c.buffers.bind_group, 0),
+            };
+            (group.clone(), offset, tracer, rasterised.then(|| c.buffers.raster.clone()))
         })
         .collect();
     // The raster's images at the view's size only once the view rasterises.
-    if objects.iter().any(|(_, _, raster)| raster.is_some()) && entry.raster.size != entry.size {
+    if objects.iter().any(|(.., raster)| raster.is_some()) && entry.raster.size != entry.size {
         entry.raster = RasterTargets::new(device, entry.size);
     }
     let targets = &entry.raster;
@@ -1242,6 +1277,7 @@ pub(crate) fn prepare_views(
             pipeline_cache: &pipeline_cache,
             pipelines: &pipelines,
             bounds: bounds_buffer,
+            arena: cache.arena.bind_group_for(method),
             bind_groups_made: 0,
         };
         let mut traces = view_traces(&mut cx, entry, &traced, tracers, rasterised, &params);
@@ -1256,7 +1292,7 @@ pub(crate) fn prepare_views(
             .filter_map(|(k, group)| group.map(|group| (k, group.clone())))
             .collect();
         time.add_specialised(std::mem::take(&mut pipelines.specialised_in_use));
-        time.add_rasterised(traces.objects.iter().filter(|(_, _, raster)| raster.is_some()).count());
+        time.add_rasterised(traces.objects.iter().filter(|(.., raster)| raster.is_some()).count());
         commands.entity(view_entity).insert(NlstViewPasses {
             traces,
             composite_pipeline,
@@ -1284,7 +1320,7 @@ pub(crate) fn prepare_views(
         .chain(shadow_views)
         .chain(shadow_pixels)
         .chain(objects)
-        .chain([shared])
+        .chain([shared, cache.arena.memory()])
         .fold((0, 0), |(n, b), (m, c)| (n + m, b + c));
     time.set_gpu_memory(count, bytes);
 }
@@ -1432,6 +1468,7 @@ pub(crate) fn prepare_shadow_views(
             pipeline_cache: &pipeline_cache,
             pipelines: &pipelines,
             bounds: bounds_buffer,
+            arena: cache.arena.bind_group_for(method),
             bind_groups_made: 0,
         };
         let rasterised = vec![false; traced.len()];
