@@ -399,6 +399,9 @@ pub(crate) fn prepare_objects(
             previous.advance(&device, &mut uploads, &o.stack, o.fixed_generation, false, tracked);
         }
         cache.shared_stale = true;
+        // A shape already in the arena (a new instance of it); a new shape
+        // takes its offset when the arena is rebuilt below.
+        let arena_offset = key.and_then(|k| cache.arena.offset(k));
         let bounds_slot = match cache.objects.remove(&o.entity) {
             Some(old) => old.bounds_slot,
             None => bounds.allocate(),
@@ -421,7 +424,7 @@ pub(crate) fn prepare_objects(
                 chunks: o.gpu.refit_chunks(),
                 kinds: o.gpu.tracer_key(),
                 program: SpecialisedProgram::of(&o.gpu),
-                arena_offset: None,
+                arena_offset,
                 previous,
             },
         );
@@ -432,7 +435,7 @@ pub(crate) fn prepare_objects(
         let shapes = cache.shared.iter().map(|(k, (gpu, b))| (*k, gpu, &b.deformed, &b.layer_uniform));
         cache.arena.rebuild(&device, &layout, shapes);
         for c in cache.objects.values_mut() {
-            c.arena_offset = c.shared.and_then(|k| cache.arena.binding(k)).map(|(_, offset)| offset);
+            c.arena_offset = c.shared.and_then(|k| cache.arena.offset(k));
         }
     }
     // Room for every slot; a new buffer needs every object's bounds again.

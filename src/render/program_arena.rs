@@ -7,10 +7,11 @@
 //! hulls").
 //!
 //! The undeformed tracer (shader def `NLST_UNDEFORMED`) reads only the
-//! program's code and constants, the hull's margin and the hull's root box,
-//! so a shape's slot holds those: its layout's offsets point into the
-//! arena's words and floats, and its vertex count at its root box in the
-//! arena's boxes, which the GPU copies from the shape's own refit hull.
+//! program's code and constants and the hull's root box, so a shape's slot
+//! holds those (and its hull's margin, so that no field of its layout
+//! points nowhere): its layout's offsets point into the arena's words and
+//! floats, and its vertex count at its root box in the arena's boxes,
+//! which the GPU copies from the shape's own refit hull.
 
 use std::collections::HashMap;
 use std::num::NonZeroU64;
@@ -52,10 +53,10 @@ pub(crate) struct ProgramArena {
 }
 
 impl ProgramArena {
-    /// The bind group, and shape `key`'s dynamic offset in it.
-    pub fn binding(&self, key: usize) -> Option<(&BindGroup, u32)> {
-        let slot = *self.slots.get(&key)?;
-        Some((self.bind_group.as_ref()?, slot * LAYOUT_STRIDE as u32))
+    /// Shape `key`'s dynamic offset in the bind group, where it is in the arena.
+    pub fn offset(&self, key: usize) -> Option<u32> {
+        self.bind_group.as_ref()?;
+        Some(self.slots.get(&key)? * LAYOUT_STRIDE as u32)
     }
 
     /// The bind group, where objects traced by `method` (a
