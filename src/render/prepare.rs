@@ -817,18 +817,9 @@ impl ViewRays {
         })
     }
 
-    /// The trace parameters of entry `k`, object `o`.
-    #[allow(clippy::too_many_arguments)]
-    fn params(
-        &self,
-        o: &super::extract::ExtractedObject,
-        c: &CachedObject,
-        k: usize,
-        settings: &nlst::trace::TraceSettings,
-        method: u32,
-        stamp: u32,
-        rasterised: bool,
-    ) -> GpuTraceParams {
+    /// What every entry's trace parameters share in this view: all but the
+    /// object's fields, which [`Placement::params`] fills in.
+    fn template(&self, settings: &nlst::trace::TraceSettings, method: u32, stamp: u32) -> GpuTraceParams {
         let projection = self.projection;
         let tan_half_fov = 1.0 / projection.y_axis.y;
         // Orthographic pixels keep their width along the ray; a perspective
@@ -838,7 +829,6 @@ impl ViewRays {
         } else {
             (2.0 * tan_half_fov.atan() / self.size.y as f32, 0.0)
         };
-        let world_from_object = Mat4::from(o.world_from_object);
         GpuTraceParams {
             eye: self.eye.to_array(),
             pixel_angle,
@@ -853,29 +843,75 @@ impl ViewRays {
             max_substeps: settings.max_substeps,
             hit_fraction: settings.hit_fraction as f32,
             fold_det: settings.fold_det as f32,
-            object_size: o.object_size,
-            gradient_step: gpu_gradient_step(o.object_size as f64),
+            object_size: 0.0,
+            gradient_step: 0.0,
             method,
             step_factor: settings.step_factor as f32,
-            slot: k as u32,
-            bounds_slot: c.bounds_slot,
+            slot: 0,
+            bounds_slot: 0,
             stamp,
             orthographic: self.orthographic as u32,
             pixel_width,
-            object_from_world: world_from_object.inverse().to_cols_array(),
-            world_from_object: world_from_object.to_cols_array(),
+            object_from_world: [0.0; 16],
+            world_from_object: [0.0; 16],
             clip_from_world: self.clip_from_world.to_cols_array(),
             view_from_clip: self.view_from_clip.to_cols_array(),
-            eye_object: nlst::gpu::eye_in_object_space(
-                self.eye.to_array(),
-                &nlst::glam::DAffine3::from_cols_array(&o.world_from_object.to_cols_array().map(f64::from)),
-            ),
-            raster_starts: rasterised as u32,
+            eye_object: [0.0; 3],
+            raster_starts: 0,
             // Set by the caller for entries whose deformation's motion is written.
             write_rest: 0,
             clip_from_view: projection.to_cols_array(),
+            first_in_view: 0,
+        }
+    }
+}
+
+/// What an object's trace parameters take from its placement alone, the
+/// same in every view: taken once per frame, not once per view (a light's
+/// four cascades trace every caster four times).
+struct Placement {
+    world_from_object: [f32; 16],
+    object_from_world: [f32; 16],
+    /// In f64, for the eye in the object's space (the object is rebased,
+    /// docs/design.md).
+    object_from_world_f64: nlst::glam::DAffine3,
+}
+
+impl Placement {
+    fn of(o: &super::extract::ExtractedObject) -> Self {
+        let world_from_object = Mat4::from(o.world_from_object);
+        let f64_placement = nlst::glam::DAffine3::from_cols_array(&o.world_from_object.to_cols_array().map(f64::from));
+        Placement {
+            world_from_object: world_from_object.to_cols_array(),
+            object_from_world: world_from_object.inverse().to_cols_array(),
+            object_from_world_f64: f64_placement.inverse(),
+        }
+    }
+
+    /// The trace parameters of view entry `k`, object `o` placed so, from
+    /// the view's [`ViewRays::template`].
+    fn params(
+        &self,
+        template: &GpuTraceParams,
+        o: &super::extract::ExtractedObject,
+        c: &CachedObject,
+        k: usize,
+        rasterised: bool,
+    ) -> GpuTraceParams {
+        // nlst::gpu::eye_in_object_space, with the inverse taken once.
+        let eye = nlst::glam::Vec3::from(template.eye).as_dvec3();
+        GpuTraceParams {
+            object_size: o.object_size,
+            gradient_step: gpu_gradient_step(o.object_size as f64),
+            slot: k as u32,
+            bounds_slot: c.bounds_slot,
+            object_from_world: self.object_from_world,
+            world_from_object: self.world_from_object,
+            eye_object: self.object_from_world_f64.transform_point3(eye).as_vec3().to_array(),
+            raster_starts: rasterised as u32,
             // Entries are traced in their order (pass.rs `encode_traces`).
             first_in_view: (k == 0) as u32,
+            ..*template
         }
     }
 }
@@ -1171,8 +1207,9 @@ pub(crate) fn prepare_views(
         let mut params = std::mem::take(&mut entry.params_words);
         params.clear();
         let mut materials: Vec<f32> = Vec::with_capacity(traced.len() * 12);
+        let template = rays.template(&settings, method, entry.stamp);
         for (k, (o, c)) in traced.iter().enumerate() {
-            let mut entry_params = rays.params(o, c, k, &settings, method, entry.stamp, rasterised[k]);
+            let mut entry_params = Placement::of(o).params(&template, o, c, k, rasterised[k]);
             entry_params.write_rest = deformation_motion[k].is_some() as u32;
             params.extend(entry_params.to_words());
             // `CompositeMaterial` of composite.wgsl: base colour, emissive,
@@ -1364,6 +1401,9 @@ pub(crate) fn prepare_shadow_views(
         }
         return;
     }
+    if views.is_empty() {
+        return;
+    }
     // One set of per-pixel outputs, as large as the largest shadow view.
     let most = views.iter().map(|(_, v, _)| v.viewport.z as u64 * v.viewport.w as u64).max().unwrap_or(0);
     if buffers.pixels.as_ref().is_none_or(|p| p.pixels < most) {
@@ -1377,7 +1417,13 @@ pub(crate) fn prepare_shadow_views(
     let (specialise, limit) = (objects.settings.specialise_programs, objects.settings.max_specialised_programs);
     // Each caster's sphere around its culling bounds, once for all views.
     let spheres: Vec<Option<(Vec3, f32)>> = casting.iter().map(|(o, _)| bounds_sphere(o)).collect();
+    // And its placement, and its tracer once a view traces it: the same in
+    // every view.
+    let placements: Vec<Placement> = casting.iter().map(|(o, _)| Placement::of(o)).collect();
+    let mut caster_tracers: Vec<Option<Tracer>> = vec![None; casting.len()];
     let (mut traced, mut traced_spheres) = (Vec::with_capacity(casting.len()), Vec::with_capacity(casting.len()));
+    let (mut traced_placements, mut traced_tracers) =
+        (Vec::with_capacity(casting.len()), Vec::with_capacity(casting.len()));
     let (mut traces, mut made) = (0, 0);
     for (view_entity, view, layers) in &views {
         let rays = ViewRays::of(view, None);
@@ -1386,12 +1432,20 @@ pub(crate) fn prepare_shadow_views(
         // only those across the view.
         traced.clear();
         traced_spheres.clear();
+        traced_placements.clear();
+        traced_tracers.clear();
         let layers = layers.cloned().unwrap_or_default();
         let frustum = rays.as_ref().map(|r| ViewFrustum::from_clip_from_world(&r.clip_from_world));
-        for (&(o, c), &sphere) in casting.iter().zip(&spheres) {
+        for (k, (&(o, c), &sphere)) in casting.iter().zip(&spheres).enumerate() {
             if o.layers.intersects(&layers) && sphere.is_none_or(|b| frustum.is_none_or(|f| across_sides(&f, b))) {
                 traced.push((o, c));
                 traced_spheres.push(sphere);
+                traced_placements.push(&placements[k]);
+                let tracer = *caster_tracers[k].get_or_insert_with(|| {
+                    let program = specialise.then_some((&c.program, limit));
+                    pipelines.trace_for(method, c.kinds, program, &mut pipeline_cache)
+                });
+                traced_tracers.push(tracer);
             }
         }
         let Some(mut rays) = rays.filter(|_| !traced.is_empty()) else {
@@ -1425,17 +1479,12 @@ pub(crate) fn prepare_shadow_views(
         }
         buffers.stamp = buffers.stamp.wrapping_add(1).max(1);
         entry.stamp = buffers.stamp;
-        let tracers: Vec<Tracer> = traced
-            .iter()
-            .map(|(_, c)| {
-                let program = specialise.then_some((&c.program, limit));
-                pipelines.trace_for(method, c.kinds, program, &mut pipeline_cache)
-            })
-            .collect();
+        let tracers = traced_tracers.clone();
         let mut params = std::mem::take(&mut entry.params_words);
         params.clear();
-        for (k, (o, c)) in traced.iter().enumerate() {
-            params.extend(rays.params(o, c, k, &settings, method, entry.stamp, false).to_words());
+        let template = rays.template(&settings, method, entry.stamp);
+        for (k, ((o, c), placement)) in traced.iter().zip(&traced_placements).enumerate() {
+            params.extend(placement.params(&template, o, c, k, false).to_words());
         }
         let shadow_depth = ShadowDepthUniform {
             clip_from_world: rays.clip_from_world,
@@ -1478,10 +1527,10 @@ pub(crate) fn prepare_shadow_views(
         let traces = view_traces(&mut cx, entry, &traced, tracers, rasterised, &params);
         made += cx.bind_groups_made;
         entry.params_words = params;
-        // Counted for camera views only.
-        pipelines.specialised_in_use = 0;
         commands.entity(view_entity).insert(NlstShadowPasses { traces, depth_bind_group });
     }
+    // Counted for camera views only.
+    pipelines.specialised_in_use = 0;
     time.add_shadow_traces(traces);
     time.add_bind_groups_made(made);
 }
