@@ -1208,6 +1208,9 @@ pub(crate) fn prepare_views(
         params.clear();
         let mut materials: Vec<f32> = Vec::with_capacity(traced.len() * 12);
         let template = rays.template(&settings, method, entry.stamp);
+        // The last base colour made linear: objects of one material follow
+        // one another, and an sRGB colour's conversion is three powers.
+        let mut linear: Option<(Color, [f32; 4])> = None;
         for (k, (o, c)) in traced.iter().enumerate() {
             let mut entry_params = Placement::of(o).params(&template, o, c, k, rasterised[k]);
             entry_params.write_rest = deformation_motion[k].is_some() as u32;
@@ -1215,7 +1218,11 @@ pub(crate) fn prepare_views(
             // `CompositeMaterial` of composite.wgsl: base colour, emissive,
             // (roughness, metallic, unlit, receives shadows).
             let m = &o.material;
-            materials.extend(m.base_color.to_linear().to_f32_array());
+            let base = match linear {
+                Some((color, base)) if color == m.base_color => base,
+                _ => linear.insert((m.base_color, m.base_color.to_linear().to_f32_array())).1,
+            };
+            materials.extend(base);
             materials.extend(m.emissive.to_f32_array());
             materials.extend([
                 m.perceptual_roughness,
