@@ -1429,8 +1429,8 @@ pub(crate) fn prepare_shadow_views(
     let placements: Vec<Placement> = casting.iter().map(|(o, _)| Placement::of(o)).collect();
     let mut caster_tracers: Vec<Option<Tracer>> = vec![None; casting.len()];
     let (mut traced, mut traced_spheres) = (Vec::with_capacity(casting.len()), Vec::with_capacity(casting.len()));
-    let (mut traced_placements, mut traced_tracers) =
-        (Vec::with_capacity(casting.len()), Vec::with_capacity(casting.len()));
+    // Which casters `traced` holds (indices into `casting`).
+    let mut traced_casters = Vec::with_capacity(casting.len());
     let (mut traces, mut made) = (0, 0);
     for (view_entity, view, layers) in &views {
         let rays = ViewRays::of(view, None);
@@ -1439,20 +1439,14 @@ pub(crate) fn prepare_shadow_views(
         // only those across the view.
         traced.clear();
         traced_spheres.clear();
-        traced_placements.clear();
-        traced_tracers.clear();
+        traced_casters.clear();
         let layers = layers.cloned().unwrap_or_default();
         let frustum = rays.as_ref().map(|r| ViewFrustum::from_clip_from_world(&r.clip_from_world));
         for (k, (&(o, c), &sphere)) in casting.iter().zip(&spheres).enumerate() {
             if o.layers.intersects(&layers) && sphere.is_none_or(|b| frustum.is_none_or(|f| across_sides(&f, b))) {
                 traced.push((o, c));
                 traced_spheres.push(sphere);
-                traced_placements.push(&placements[k]);
-                let tracer = *caster_tracers[k].get_or_insert_with(|| {
-                    let program = specialise.then_some((&c.program, limit));
-                    pipelines.trace_for(method, c.kinds, program, &mut pipeline_cache)
-                });
-                traced_tracers.push(tracer);
+                traced_casters.push(k);
             }
         }
         let Some(mut rays) = rays.filter(|_| !traced.is_empty()) else {
@@ -1486,12 +1480,20 @@ pub(crate) fn prepare_shadow_views(
         }
         buffers.stamp = buffers.stamp.wrapping_add(1).max(1);
         entry.stamp = buffers.stamp;
-        let tracers = traced_tracers.clone();
+        let tracers: Vec<Tracer> = traced_casters
+            .iter()
+            .map(|&k| {
+                *caster_tracers[k].get_or_insert_with(|| {
+                    let program = specialise.then_some((&casting[k].1.program, limit));
+                    pipelines.trace_for(method, casting[k].1.kinds, program, &mut pipeline_cache)
+                })
+            })
+            .collect();
         let mut params = std::mem::take(&mut entry.params_words);
         params.clear();
         let template = rays.template(&settings, method, entry.stamp);
-        for (k, ((o, c), placement)) in traced.iter().zip(&traced_placements).enumerate() {
-            params.extend(placement.params(&template, o, c, k, false).to_words());
+        for (k, ((o, c), &caster)) in traced.iter().zip(&traced_casters).enumerate() {
+            params.extend(placements[caster].params(&template, o, c, k, false).to_words());
         }
         let shadow_depth = ShadowDepthUniform {
             clip_from_world: rays.clip_from_world,
