@@ -898,8 +898,6 @@ impl Placement {
         k: usize,
         rasterised: bool,
     ) -> GpuTraceParams {
-        // nlst::gpu::eye_in_object_space, with the inverse taken once.
-        let eye = nlst::glam::Vec3::from(template.eye).as_dvec3();
         GpuTraceParams {
             object_size: o.object_size,
             gradient_step: gpu_gradient_step(o.object_size as f64),
@@ -907,7 +905,7 @@ impl Placement {
             bounds_slot: c.bounds_slot,
             object_from_world: self.object_from_world,
             world_from_object: self.world_from_object,
-            eye_object: self.object_from_world_f64.transform_point3(eye).as_vec3().to_array(),
+            eye_object: nlst::gpu::eye_through(template.eye, &self.object_from_world_f64),
             raster_starts: rasterised as u32,
             // Entries are traced in their order (pass.rs `encode_traces`).
             first_in_view: (k == 0) as u32,

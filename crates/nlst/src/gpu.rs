@@ -790,8 +790,13 @@ crate::gpu_struct::gpu_struct! {
 /// `eye` in the space of an object placed by `world_from_object`, computed in
 /// f64 from the f32 positions the renderer holds.
 pub fn eye_in_object_space(eye: [f32; 3], world_from_object: &glam::DAffine3) -> [f32; 3] {
-    let eye = glam::Vec3::from(eye).as_dvec3();
-    world_from_object.inverse().transform_point3(eye).as_vec3().to_array()
+    eye_through(eye, &world_from_object.inverse())
+}
+
+/// [`eye_in_object_space`] with the placement's inverse, `object_from_world`,
+/// already taken (a renderer tracing one object from many views takes it once).
+pub fn eye_through(eye: [f32; 3], object_from_world: &glam::DAffine3) -> [f32; 3] {
+    object_from_world.transform_point3(glam::Vec3::from(eye).as_dvec3()).as_vec3().to_array()
 }
 
 /// Bytes of one [`GpuTraceParams`] entry: a multiple of 256, so one buffer of
