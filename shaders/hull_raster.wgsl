@@ -48,9 +48,16 @@ fn raster_vertex(@builtin(vertex_index) index: u32) -> RasterVertex {
     let c = deformed[words[base + 2u]];
     // hull.wgsl `triangle_crossing`: a ray meets the front (an entry) where
     // it runs against n = (b − a) × (c − a); every ray from the eye through
-    // the triangle's plane sees the same side.
+    // the triangle's plane sees the same side, and so does every ray of an
+    // orthographic view, all parallel.
     let n = cross(b.xyz - a.xyz, c.xyz - a.xyz);
-    let entry = dot(a.xyz - params.eye_object, n) < 0.0;
+    let orthographic = params.orthographic != 0u;
+    var toward = a.xyz - params.eye_object;
+    if (orthographic) {
+        let ray = view_space_ray(vec2<u32>(0u), params.size, params.view_from_clip, true);
+        toward = (params.object_from_world * vec4<f32>(view_to_world(ray.dir, params.right, params.up, params.forward), 0.0)).xyz;
+    }
+    let entry = dot(toward, n) < 0.0;
 #ifdef NLST_RASTER_NEXT
     let drawn = !entry;
 #else
@@ -69,9 +76,17 @@ fn raster_vertex(@builtin(vertex_index) index: u32) -> RasterVertex {
     // Depth only orders the crossings along each ray: reverse Z with a near
     // plane a millionth of the object from the eye and no far plane, so
     // nothing the walk would meet is clipped (a perspective view's clip w is
-    // the view depth, z/w = near / depth).
-    let scale = length(params.world_from_object[0].xyz);
-    clip.z = 1e-6 * params.object_size * scale;
+    // the view depth, z/w = near / depth). An orthographic view's w is 1:
+    // its depths, affine along the parallel rays, map the object's depths
+    // onto [1, 0.5] (`GpuTraceParams::raster_depth_near`), and what lies
+    // before the plane the rays start on goes past the near plane, clipped
+    // as the walk never meets it.
+    if (orthographic) {
+        clip.z = 1.0 - (-view.z - params.raster_depth_near) / params.raster_depth_span;
+    } else {
+        let scale = length(params.world_from_object[0].xyz);
+        clip.z = 1e-6 * params.object_size * scale;
+    }
     return RasterVertex(clip, (triangle + 1u) | select(0u, RASTER_ENTRY_BIT, entry));
 }
 

@@ -363,8 +363,9 @@ pub fn update_hulls(
     diagnostics.effector_update_ms = effector_times.kelvinlet + effector_times.warp + effector_times.lattice;
 }
 
-/// Where the object can be, in the shape's space, for Bevy's frustum culling
-/// and the shadow views': without layers the rest hull's box, with them the
+/// Where the object can be, in the shape's space, for Bevy's frustum culling,
+/// the shadow views' and whether its start points are worth rasterising
+/// (the render world's `estimated_pixels`): without layers the rest hull's box, with them the
 /// stack's image of the deformed hull's rest box (its bound holds for every
 /// pose the GPU deforms the hull to); `None` where nothing is drawn or the
 /// bound is not finite (the object is then not culled).

@@ -86,10 +86,10 @@ pub struct NlstSettings {
     /// from the camera (two depth-tested passes of its triangles) instead
     /// of walking its BVH per pixel: the same segments, about 40% less trace
     /// time on the test scenes (docs/design.md, "Start points"). Perspective
-    /// views; orthographic ones walk.
+    /// and orthographic views alike.
     pub rasterise_starts: bool,
-    /// Objects estimated to cover fewer pixels than this (their rest hull's
-    /// bounding sphere, doubled for the deformation, projected) walk the BVH
+    /// Objects estimated to cover fewer pixels than this (the screen
+    /// rectangle of their culling bounds, clipped to the view) walk the BVH
     /// even with [`Self::rasterise_starts`]: the raster's cost per object
     /// (two render passes and a trace pass of its own, about 0.04 ms of CPU)
     /// outweighs the walk over a few pixels. Only speed depends on it: both

@@ -328,10 +328,11 @@ pub fn deformation_motion_shader() -> String {
     resolve(&deformation_motion_shader_with_directives(), &[LAYERS_PREVIOUS_DEF.to_string()])
 }
 
-/// The hull raster shader for the plugin's pipelines (needs only the
-/// generated definitions; shader def `NLST_RASTER_NEXT` for the second pass).
+/// The hull raster shader for the plugin's pipelines: the generated
+/// definitions, `view_ray.wgsl` (an orthographic view's ray direction), then
+/// `hull_raster.wgsl`; shader def `NLST_RASTER_NEXT` for the second pass.
 pub fn hull_raster_shader_with_directives() -> String {
-    definitions_and(&[("hull_raster", HULL_RASTER)])
+    definitions_and(&[("view_ray", VIEW_RAY), ("hull_raster", HULL_RASTER)])
 }
 
 /// The generated definitions, then each `(name, source)` module under a

@@ -910,6 +910,66 @@ fn ortho_cameras_trace_sdf_objects_where_the_cpu_says() {
     assert!(perspective > 10 * wrong.max(5), "{perspective} pixels differ from the perspective mask");
 }
 
+/// A small sphere before a large one on the view's axis, slightly grabbed
+/// (so traced by NLST), seen down that axis by an orthographic camera 64
+/// pixels square whose rays start `start_ahead` before the eye's plane (its
+/// near plane), drawn as normals, traced with `settings`, once `rasterised`
+/// of its traces have rasterised starts.
+fn ortho_two_lobes(settings: NlstSettings, start_ahead: f32, rasterised: usize) -> (Image, NlstDiagnostics) {
+    let mut app = headless_app();
+    app.insert_resource(NlstSettings { debug_view: NlstDebugView::Normals, ..settings });
+    let lobes = SdfNode::sphere(0.3)
+        .translate(DVec3::new(0.0, 0.0, 0.6))
+        .union(SdfNode::sphere(0.55).translate(DVec3::new(0.0, 0.0, -0.6)));
+    let lobes = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(lobes).unwrap());
+    let shape = app.world_mut().spawn((SdfShape(lobes), unlit_sdf(Color::srgb(0.0, 1.0, 0.0)))).id();
+    let grab = Kelvinlet::grab(DVec3::new(0.0, 0.55, -0.6), 0.3, DVec3::new(0.0, 0.1, 0.0));
+    app.world_mut().spawn((SdfDeformer::new(Deformer::Kelvinlet(grab), 0), DeformerOf(shape)));
+    let (camera, image) =
+        spawn_camera(&mut app, 64, 64, Vec3::new(0.0, 0.0, 4.0), Vec3::ZERO, TextureFormat::Rgba8UnormSrgb);
+    app.world_mut().entity_mut(camera).insert(Projection::Orthographic(OrthographicProjection {
+        scaling_mode: bevy::camera::ScalingMode::FixedVertical { viewport_height: 1.6 },
+        near: start_ahead,
+        ..OrthographicProjection::default_3d()
+    }));
+    // Until the tracer without the walk has compiled.
+    for _ in 0..600 {
+        app.update();
+        if app.world().resource::<NlstDiagnostics>().rasterised_traces == rasterised {
+            break;
+        }
+    }
+    let shot = capture(&mut app, &image, 1);
+    (shot, app.world().resource::<NlstDiagnostics>().clone())
+}
+
+#[test]
+fn orthographic_views_rasterise_start_points_as_the_walk_finds_them() {
+    // An orthographic view's rays are parallel and start on its near plane:
+    // its raster orders fragments by their depth along them. Each ray
+    // through the small lobe crosses the hull four times, so the nearest
+    // entry must be told from the one behind it (with the order reversed the
+    // rays meet the large lobe first: its normals differ). The same image as
+    // the BVH walk with the near plane before the object, and through the
+    // small lobe (whose entries then lie before the plane, clipped: those
+    // pixels walk).
+    let always = NlstSettings { rasterise_starts_min_pixels: 0, ..default() };
+    let walk = NlstSettings { rasterise_starts: false, ..always.clone() };
+    for (name, start_ahead) in [("before", 0.0), ("through", 3.4)] {
+        let (walked, off) = ortho_two_lobes(walk.clone(), start_ahead, 0);
+        let (rasterised, on) = ortho_two_lobes(always.clone(), start_ahead, 1);
+        save(&rasterised, &format!("{}/plugin_ortho_rasterised_{name}.png", env!("CARGO_TARGET_TMPDIR")));
+        assert_eq!((off.traces, off.rasterised_traces), (1, 0), "{name}: the setting off: no raster");
+        assert_eq!((on.traces, on.rasterised_traces), (1, 1), "{name}: the lobes' starts are rasterised");
+        let background = pixel(&rasterised, 0, 0);
+        let drawn = (0..64 * 64).filter(|&i| pixel(&rasterised, i % 64, i / 64) != background).count();
+        assert!(drawn > 1000, "{name}: the lobes are drawn ({drawn} pixels)");
+        let differ =
+            (0..64 * 64).filter(|&i| pixel(&walked, i % 64, i / 64) != pixel(&rasterised, i % 64, i / 64)).count();
+        assert_eq!(differ, 0, "{name}: {differ} of 4096 pixels differ between rasterised and walked start points");
+    }
+}
+
 #[test]
 fn a_camera_sub_viewport_traces_inside_its_rectangle() {
     const N: u32 = 48;

@@ -1,6 +1,6 @@
 //! NLST's start points from the deformed hull rasterised from the camera
 //! (`hull_raster.wgsl`, docs/design.md "Start points"): per deformed object
-//! in a perspective view, two depth-tested passes of its triangles write, per
+//! in a camera's view, two depth-tested passes of its triangles write, per
 //! pixel, the triangle of the nearest entry (the first pass also keeping the
 //! depths of the nearest entry and of the next one behind it), and of the
 //! nearest exit, flagged where that next entry comes before it; the tracer (`raster_starts.wgsl`, its bind group 2)

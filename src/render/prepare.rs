@@ -717,26 +717,66 @@ impl ViewBuffers {
     }
 }
 
-/// The pixels a perspective view's object may cover: its rest hull's
-/// bounding sphere, the radius doubled for the deformation, projected (the
-/// whole view where the sphere reaches the eye's plane).
-fn estimated_pixels(
-    o: &super::extract::ExtractedObject,
-    (centre, radius): ([f32; 3], f32),
-    eye: Vec3,
-    forward: Vec3,
-    focal: f32,
-    size: UVec2,
-) -> f32 {
-    let (centre, r) = world_sphere(o, (centre, radius));
-    let depth = (centre - eye).dot(forward);
-    let pixels = (size.x as f32) * (size.y as f32);
-    // Reaching the eye's plane (or not finite): the whole view.
-    if depth.is_nan() || depth <= r {
-        return pixels;
+/// The pixels an object may cover in a view, to choose how its start points
+/// are found: the screen rectangle of its culling bounds (the box around
+/// every pose the GPU deforms its hull to), clipped to the view, and the
+/// whole view where that box reaches a perspective eye's plane. Without
+/// bounds (a deformation whose bound is not finite), its rest hull's
+/// bounding sphere with the radius doubled, projected.
+fn estimated_pixels(o: &super::extract::ExtractedObject, rest_sphere: ([f32; 3], f32), rays: &ViewRays) -> f32 {
+    let size = rays.size.as_vec2();
+    let pixels = size.x * size.y;
+    let Some((centre, half)) = o.bounds else {
+        let (centre, r) = world_sphere(o, (rest_sphere.0, rest_sphere.1));
+        let depth = if rays.orthographic { 1.0 } else { (centre - rays.eye).dot(rays.forward) };
+        // Reaching the eye's plane (or not finite): the whole view.
+        if depth.is_nan() || (!rays.orthographic && depth <= r) {
+            return pixels;
+        }
+        let r_px = r / depth * rays.projection.y_axis.y * 0.5 * size.y;
+        return (std::f32::consts::PI * r_px * r_px).min(pixels);
+    };
+    let (mut lo, mut hi) = (Vec2::splat(f32::INFINITY), Vec2::splat(f32::NEG_INFINITY));
+    for corner in 0..8u32 {
+        let sign = Vec3::new((corner & 1) as f32, (corner >> 1 & 1) as f32, (corner >> 2) as f32) * 2.0 - 1.0;
+        let world = o.world_from_object.transform_point3(centre + half * sign);
+        let clip = rays.clip_from_world * world.extend(1.0);
+        // Behind the eye's plane, or not finite.
+        if clip.w.is_nan() || clip.w <= 0.0 {
+            return pixels;
+        }
+        let ndc = clip.truncate().truncate() / clip.w;
+        (lo, hi) = (lo.min(ndc), hi.max(ndc));
     }
-    let r_px = r / depth * focal * 0.5 * size.y as f32;
-    (std::f32::consts::PI * r_px * r_px).min(pixels)
+    let extent = (hi.min(Vec2::ONE) - lo.max(Vec2::NEG_ONE)).max(Vec2::ZERO) * 0.5 * size;
+    let area = extent.x * extent.y;
+    if area.is_finite() { area } else { pixels }
+}
+
+/// Where an orthographic view's raster maps an object's depths
+/// ([`GpuTraceParams::raster_depth_near`] and `raster_depth_span`): the
+/// depths of its culling bounds' corners along the rays from the eye's
+/// plane, in f64 (the object may lie far from the world's origin), with a
+/// margin beyond f32's rounding of the same depths in `hull_raster.wgsl`,
+/// and never before the plane the rays start on (the near plane). `None`
+/// where it has no bounds or lies wholly before that plane: it is then not
+/// rasterised.
+fn orthographic_raster_depths(o: &super::extract::ExtractedObject, rays: &ViewRays) -> Option<[f32; 2]> {
+    let (centre, half) = o.bounds?;
+    let placement = nlst::glam::DAffine3::from_cols_array(&o.world_from_object.to_cols_array().map(f64::from));
+    let (eye, forward) = (rays.eye.as_dvec3(), rays.forward.as_dvec3());
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for corner in 0..8u32 {
+        let sign = nlst::glam::DVec3::new((corner & 1) as f64, (corner >> 1 & 1) as f64, (corner >> 2) as f64);
+        let point = centre.as_dvec3() + half.as_dvec3() * (sign * 2.0 - 1.0);
+        let depth = (placement.transform_point3(point) - eye).dot(forward);
+        (lo, hi) = (lo.min(depth), hi.max(depth));
+    }
+    let start = -f64::from((rays.view_from_clip * Vec4::new(0.0, 0.0, 1.0, 1.0)).z);
+    let margin = 1e-4 * (hi - lo) + 1e-6 * (lo.abs() + hi.abs());
+    let near = (lo - margin).max(start);
+    let span = 2.0 * (hi + margin - near);
+    (span.is_finite() && hi > start && (span as f32) > 0.0).then_some([near as f32, span as f32])
 }
 
 /// Whether a sphere (centre, radius) may reach inside `frustum`'s four side
@@ -862,6 +902,8 @@ impl ViewRays {
             write_rest: 0,
             clip_from_view: projection.to_cols_array(),
             first_in_view: 0,
+            raster_depth_near: 0.0,
+            raster_depth_span: 0.0,
         }
     }
 }
@@ -889,15 +931,18 @@ impl Placement {
     }
 
     /// The trace parameters of view entry `k`, object `o` placed so, from
-    /// the view's [`ViewRays::template`].
+    /// the view's [`ViewRays::template`]; `raster_depths` where its start
+    /// points are rasterised (`GpuTraceParams::raster_depth_near` and
+    /// `raster_depth_span`, zero in a perspective view).
     fn params(
         &self,
         template: &GpuTraceParams,
         o: &super::extract::ExtractedObject,
         c: &CachedObject,
         k: usize,
-        rasterised: bool,
+        raster_depths: Option<[f32; 2]>,
     ) -> GpuTraceParams {
+        let [raster_depth_near, raster_depth_span] = raster_depths.unwrap_or_default();
         GpuTraceParams {
             object_size: o.object_size,
             gradient_step: gpu_gradient_step(o.object_size as f64),
@@ -906,7 +951,9 @@ impl Placement {
             object_from_world: self.object_from_world,
             world_from_object: self.world_from_object,
             eye_object: nlst::gpu::eye_through(template.eye, &self.object_from_world_f64),
-            raster_starts: rasterised as u32,
+            raster_starts: raster_depths.is_some() as u32,
+            raster_depth_near,
+            raster_depth_span,
             // Entries are traced in their order (pass.rs `encode_traces`).
             first_in_view: (k == 0) as u32,
             ..*template
@@ -1161,30 +1208,35 @@ pub(crate) fn prepare_views(
                 pipelines.trace_for(method, c.kinds, program, &mut pipeline_cache)
             })
             .collect();
-        // NLST's start points rasterised: perspective views, once the raster's
-        // pipelines and the tracer without the walk (queued the first time one
-        // of its objects is large enough) have compiled; until then the tracer
-        // walks the hull.
+        // NLST's start points rasterised, once the raster's pipelines and the
+        // tracer without the walk (queued the first time one of its objects
+        // is large enough) have compiled; until then the tracer walks the
+        // hull. Per object, where its fragments' depths map to
+        // (`GpuTraceParams::raster_depth_near`; in an orthographic view only
+        // for an object with finite culling bounds in front of the rays' plane).
         let rasterise = objects.settings.rasterise_starts
-            && !rays.orthographic
             && method == trace_method::NLST
             && pipelines.raster.ready(&pipeline_cache).is_some();
         // Large enough on screen for the raster to pay (only speed depends on it).
         let min_pixels = objects.settings.rasterise_starts_min_pixels as f32;
-        let focal = rays.projection.y_axis.y;
-        let rasterised: Vec<bool> = traced
+        let raster_depths: Vec<Option<[f32; 2]>> = traced
             .iter()
             .zip(&mut tracers)
             .map(|((o, c), tracer)| {
-                let wanted = rasterise
-                    && c.kinds != 0
-                    && estimated_pixels(o, c.rest_sphere, rays.eye, rays.forward, focal, size) >= min_pixels;
+                let depths = match (rasterise && c.kinds != 0, rays.orthographic) {
+                    (false, _) => None,
+                    (true, false) => Some([0.0; 2]),
+                    (true, true) => orthographic_raster_depths(o, &rays),
+                };
+                let wanted = depths.is_some() && estimated_pixels(o, c.rest_sphere, &rays) >= min_pixels;
                 if wanted {
                     *tracer = pipelines.with_decided(*tracer, &pipeline_cache);
                 }
-                wanted && tracer.decided.is_some_and(|id| pipeline_cache.get_compute_pipeline(id).is_some())
+                let ready = tracer.decided.is_some_and(|id| pipeline_cache.get_compute_pipeline(id).is_some());
+                depths.filter(|_| wanted && ready)
             })
             .collect();
+        let rasterised: Vec<bool> = raster_depths.iter().map(Option::is_some).collect();
         // Lit as the view's meshes are: with their key (until Bevy has one, not drawn).
         let Some(view_key) = view_keys.get(&view.retained_view_entity) else {
             commands.entity(view_entity).remove::<NlstViewPasses>();
@@ -1210,7 +1262,7 @@ pub(crate) fn prepare_views(
         // one another, and an sRGB colour's conversion is three powers.
         let mut linear: Option<(Color, [f32; 4])> = None;
         for (k, (o, c)) in traced.iter().enumerate() {
-            let mut entry_params = Placement::of(o).params(&template, o, c, k, rasterised[k]);
+            let mut entry_params = Placement::of(o).params(&template, o, c, k, raster_depths[k]);
             entry_params.write_rest = deformation_motion[k].is_some() as u32;
             params.extend(entry_params.to_words());
             // `CompositeMaterial` of composite.wgsl: base colour, emissive,
@@ -1491,7 +1543,7 @@ pub(crate) fn prepare_shadow_views(
         params.clear();
         let template = rays.template(&settings, method, entry.stamp);
         for (k, ((o, c), &caster)) in traced.iter().zip(&traced_casters).enumerate() {
-            params.extend(placements[caster].params(&template, o, c, k, false).to_words());
+            params.extend(placements[caster].params(&template, o, c, k, None).to_words());
         }
         let shadow_depth = ShadowDepthUniform {
             clip_from_world: rays.clip_from_world,

@@ -784,6 +784,16 @@ crate::gpu_struct::gpu_struct! {
         /// on lavapipe costs its undeformed trace about a twentieth). 0:
         /// resolved against the earlier objects' pixels.
         pub first_in_view: u32,
+        /// An orthographic view's rasterised hull (`hull_raster.wgsl`): the
+        /// depth along the rays, from the plane they start on, where the
+        /// object's bounds begin (never before that plane). Fragments' depths
+        /// map `[near, near + span / 2]` onto `[1, 0.5]`, so the object's
+        /// depths keep f32's precision and every crossing the walk would meet
+        /// is kept. 0 in perspective views, whose clip `w` orders depths.
+        pub raster_depth_near: f32,
+        /// Twice the span of depths the object's bounds cover along the rays
+        /// (see [`Self::raster_depth_near`]); 0 in perspective views.
+        pub raster_depth_span: f32,
     }
 }
 
@@ -886,6 +896,8 @@ impl GpuTraceParams {
             clip_from_view: clip_from_view.as_mat4().to_cols_array(),
             // The one object of its view.
             first_in_view: 1,
+            raster_depth_near: 0.0,
+            raster_depth_span: 0.0,
         }
     }
 
