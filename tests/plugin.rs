@@ -546,13 +546,23 @@ fn two_objects_diagnostics(settings: NlstSettings, expected: usize) -> (Image, N
         spawn_camera(&mut app, 64, 64, Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, TextureFormat::Rgba8UnormSrgb);
     // Until both objects run their specialised tracers (they compile while
     // the interpreter draws).
+    capture_once(&mut app, &image, |d| d.specialised_traces == expected)
+}
+
+/// Updates `app` until its diagnostics are `ready` (at most 600 frames), then
+/// captures `image`: the frame and its diagnostics.
+fn capture_once(
+    app: &mut App,
+    image: &Handle<Image>,
+    ready: impl Fn(&NlstDiagnostics) -> bool,
+) -> (Image, NlstDiagnostics) {
     for _ in 0..600 {
         app.update();
-        if app.world().resource::<NlstDiagnostics>().specialised_traces == expected {
+        if ready(app.world().resource::<NlstDiagnostics>()) {
             break;
         }
     }
-    let shot = capture(&mut app, &image, 1);
+    let shot = capture(app, image, 1);
     (shot, app.world().resource::<NlstDiagnostics>().clone())
 }
 
@@ -933,14 +943,7 @@ fn ortho_two_lobes(settings: NlstSettings, start_ahead: f32, rasterised: usize) 
         ..OrthographicProjection::default_3d()
     }));
     // Until the tracer without the walk has compiled.
-    for _ in 0..600 {
-        app.update();
-        if app.world().resource::<NlstDiagnostics>().rasterised_traces == rasterised {
-            break;
-        }
-    }
-    let shot = capture(&mut app, &image, 1);
-    (shot, app.world().resource::<NlstDiagnostics>().clone())
+    capture_once(&mut app, &image, |d| d.rasterised_traces == rasterised)
 }
 
 #[test]
