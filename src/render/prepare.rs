@@ -727,7 +727,7 @@ fn estimated_pixels(o: &super::extract::ExtractedObject, rest_sphere: ([f32; 3],
     let size = rays.size.as_vec2();
     let pixels = size.x * size.y;
     let Some((centre, half)) = o.bounds else {
-        let (centre, r) = world_sphere(o, (rest_sphere.0, rest_sphere.1));
+        let (centre, r) = world_sphere(o, rest_sphere);
         let depth = if rays.orthographic { 1.0 } else { (centre - rays.eye).dot(rays.forward) };
         // Reaching the eye's plane (or not finite): the whole view.
         if depth.is_nan() || (!rays.orthographic && depth <= r) {
@@ -737,9 +737,8 @@ fn estimated_pixels(o: &super::extract::ExtractedObject, rest_sphere: ([f32; 3],
         return (std::f32::consts::PI * r_px * r_px).min(pixels);
     };
     let (mut lo, mut hi) = (Vec2::splat(f32::INFINITY), Vec2::splat(f32::NEG_INFINITY));
-    for corner in 0..8u32 {
-        let sign = Vec3::new((corner & 1) as f32, (corner >> 1 & 1) as f32, (corner >> 2) as f32) * 2.0 - 1.0;
-        let world = o.world_from_object.transform_point3(centre + half * sign);
+    for corner in bounds_box(centre, half).corners() {
+        let world = o.world_from_object.transform_point3(corner.as_vec3());
         let clip = rays.clip_from_world * world.extend(1.0);
         // Behind the eye's plane, or not finite.
         if clip.w.is_nan() || clip.w <= 0.0 {
@@ -751,6 +750,12 @@ fn estimated_pixels(o: &super::extract::ExtractedObject, rest_sphere: ([f32; 3],
     let extent = (hi.min(Vec2::ONE) - lo.max(Vec2::NEG_ONE)).max(Vec2::ZERO) * 0.5 * size;
     let area = extent.x * extent.y;
     if area.is_finite() { area } else { pixels }
+}
+
+/// Culling bounds (centre, half extents) as the core's box.
+fn bounds_box(centre: Vec3, half: Vec3) -> nlst::math::Aabb {
+    let (centre, half) = (centre.as_dvec3(), half.as_dvec3());
+    nlst::math::Aabb { min: centre - half, max: centre + half }
 }
 
 /// Where an orthographic view's raster maps an object's depths
@@ -766,10 +771,8 @@ fn orthographic_raster_depths(o: &super::extract::ExtractedObject, rays: &ViewRa
     let placement = nlst::glam::DAffine3::from_cols_array(&o.world_from_object.to_cols_array().map(f64::from));
     let (eye, forward) = (rays.eye.as_dvec3(), rays.forward.as_dvec3());
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for corner in 0..8u32 {
-        let sign = nlst::glam::DVec3::new((corner & 1) as f64, (corner >> 1 & 1) as f64, (corner >> 2) as f64);
-        let point = centre.as_dvec3() + half.as_dvec3() * (sign * 2.0 - 1.0);
-        let depth = (placement.transform_point3(point) - eye).dot(forward);
+    for corner in bounds_box(centre, half).corners() {
+        let depth = (placement.transform_point3(corner) - eye).dot(forward);
         (lo, hi) = (lo.min(depth), hi.max(depth));
     }
     let start = -f64::from((rays.view_from_clip * Vec4::new(0.0, 0.0, 1.0, 1.0)).z);
