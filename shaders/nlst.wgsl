@@ -122,6 +122,9 @@ fn trace_nlst(decided: bool) -> Result {
                     if (state == NEWTON_FOLD) {
                         return ended(OUTCOME_FOLD_OVER);
                     }
+                    if (state == NEWTON_STALLED) {
+                        return ended(OUTCOME_FAILED);
+                    }
                     if (state == NEWTON_EVALUATE) {
                         continue;
                     }

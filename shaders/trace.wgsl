@@ -215,6 +215,7 @@ struct Newton {
 const NEWTON_EVALUATE: u32 = 0u;   // evaluate D at `trial` next
 const NEWTON_CONVERGED: u32 = 1u;  // `x` is the answer (unless `residual` is not finite)
 const NEWTON_FOLD: u32 = 2u;       // J folds at `x`
+const NEWTON_STALLED: u32 = 3u;    // `iterations` steps and not within `tolerance` (inverse.rs `NotConverged`)
 
 fn newton_begin(guess: vec3<f32>) -> Newton {
     return Newton(guess, guess, vec3<f32>(0.0), 1.0, 0.0, true, 0u);
@@ -235,8 +236,11 @@ fn newton_update(n: ptr<function, Newton>, d: Deformed, cj: Cramer3, goal: vec3<
     (*n).first = false;
     (*n).x = (*n).trial;
     (*n).residual = rn;
-    if ((*n).done >= iterations || rn <= tolerance) {
+    if (rn <= tolerance) {
         return NEWTON_CONVERGED;
+    }
+    if ((*n).done >= iterations) {
+        return NEWTON_STALLED;
     }
     if (!(cj.det > params.fold_det)) {
         return NEWTON_FOLD;
@@ -269,6 +273,9 @@ fn invert(goal: vec3<f32>, guess: vec3<f32>, tolerance: f32, iterations: u32) ->
         let state = newton_update(&n, d, cramer3(d.j), goal, tolerance, iterations);
         if (state == NEWTON_FOLD) {
             return Start(n.x, OUTCOME_FOLD_OVER, d);
+        }
+        if (state == NEWTON_STALLED) {
+            return Start(n.x, OUTCOME_FAILED, d);
         }
         if (state == NEWTON_CONVERGED) {
             break;
@@ -359,6 +366,9 @@ fn segment_start(seg: Segment, decided: bool) -> Start {
         let state = newton_update(&n, d, cj, start_goal(seg, goal), inside_start_tolerance(), INSIDE_START_ITERATIONS);
         if (state == NEWTON_FOLD) {
             return Start(n.x, OUTCOME_FOLD_OVER, d);
+        }
+        if (state == NEWTON_STALLED) {
+            return Start(n.x, OUTCOME_FAILED, d);
         }
         if (state == NEWTON_CONVERGED) {
             if (!(n.residual < 3.0e38)) {
