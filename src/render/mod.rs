@@ -49,6 +49,18 @@ pub(crate) struct NlstShaders {
 /// Adds the render-world half of [`crate::NlstPlugin`].
 pub(crate) struct NlstRenderPlugin;
 
+/// A WGSL shader asset that Bevy's pipeline cache makes with wgpu's runtime
+/// checks (`ValidateShader::Enabled`: indices clamped into their buffers and
+/// arrays, every loop bounded), which Bevy leaves out by default. These
+/// shaders interpret data users give (SDF programs, deformer stacks, skin
+/// volumes) and loop for as long as it asks, so a malformed encoding that
+/// slipped past the CPU's checks reads nothing outside its buffers and never
+/// hangs the GPU. The tests and `frame_budget` run and time the same code
+/// (tests/support/device.rs `shader_module`).
+pub(crate) fn checked_wgsl(source: String, path: impl Into<String>) -> Shader {
+    Shader { validate_shader: bevy::shader::ValidateShader::Enabled, ..Shader::from_wgsl(source, path) }
+}
+
 impl Plugin for NlstRenderPlugin {
     fn build(&self, app: &mut App) {
         let Some(mut shaders) = app.world_mut().get_resource_mut::<Assets<Shader>>() else {
@@ -56,31 +68,25 @@ impl Plugin for NlstRenderPlugin {
             return;
         };
         let handles = NlstShaders {
-            trace: shaders
-                .add(Shader::from_wgsl(crate::shaders::trace_shader_with_directives(), "bevy_nlst/trace.wgsl")),
+            trace: shaders.add(checked_wgsl(crate::shaders::trace_shader_with_directives(), "bevy_nlst/trace.wgsl")),
             baseline_trace: shaders
-                .add(Shader::from_wgsl(crate::shaders::baseline_trace_shader(), "bevy_nlst/baseline_trace.wgsl")),
-            hull_update: shaders.add(Shader::from_wgsl(
-                crate::shaders::hull_update_shader_with_directives(),
-                "bevy_nlst/hull_update.wgsl",
-            )),
-            rects: shaders.add(Shader::from_wgsl(crate::shaders::rects_shader(), "bevy_nlst/rects.wgsl")),
+                .add(checked_wgsl(crate::shaders::baseline_trace_shader(), "bevy_nlst/baseline_trace.wgsl")),
+            hull_update: shaders
+                .add(checked_wgsl(crate::shaders::hull_update_shader_with_directives(), "bevy_nlst/hull_update.wgsl")),
+            rects: shaders.add(checked_wgsl(crate::shaders::rects_shader(), "bevy_nlst/rects.wgsl")),
             composite: shaders
-                .add(Shader::from_wgsl(crate::shaders::composite_shader_with_lighting(), "bevy_nlst/composite.wgsl")),
-            raster_list: shaders
-                .add(Shader::from_wgsl(crate::shaders::raster_list_shader(), "bevy_nlst/raster_list.wgsl")),
-            hull_raster: shaders.add(Shader::from_wgsl(
-                crate::shaders::hull_raster_shader_with_directives(),
-                "bevy_nlst/hull_raster.wgsl",
-            )),
+                .add(checked_wgsl(crate::shaders::composite_shader_with_lighting(), "bevy_nlst/composite.wgsl")),
+            raster_list: shaders.add(checked_wgsl(crate::shaders::raster_list_shader(), "bevy_nlst/raster_list.wgsl")),
+            hull_raster: shaders
+                .add(checked_wgsl(crate::shaders::hull_raster_shader_with_directives(), "bevy_nlst/hull_raster.wgsl")),
             shadow_depth: shaders
-                .add(Shader::from_wgsl(crate::shaders::shadow_depth_shader(), "bevy_nlst/shadow_depth.wgsl")),
-            deformation_motion: shaders.add(Shader::from_wgsl(
+                .add(checked_wgsl(crate::shaders::shadow_depth_shader(), "bevy_nlst/shadow_depth.wgsl")),
+            deformation_motion: shaders.add(checked_wgsl(
                 crate::shaders::deformation_motion_shader_with_directives(),
                 "bevy_nlst/deformation_motion.wgsl",
             )),
             object_stats: shaders
-                .add(Shader::from_wgsl(crate::shaders::object_stats_shader(), "bevy_nlst/object_stats.wgsl")),
+                .add(checked_wgsl(crate::shaders::object_stats_shader(), "bevy_nlst/object_stats.wgsl")),
         };
         let time = timing::RenderCpuTime::default();
         let object_stats = object_stats::ObjectStatsShared::default();

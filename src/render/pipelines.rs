@@ -308,7 +308,7 @@ impl NlstPipelines {
         let handle = Handle::<Shader>::from(bevy::asset::uuid::Uuid::from_u128(SPECIALISED_SHADER_IDS + n));
         let source = crate::shaders::specialised_trace_shader_from(module, Some(stack));
         let path = format!("bevy_nlst/trace_specialised_{n}.wgsl");
-        pipeline_cache.set_shader(handle.id(), Shader::from_wgsl(source, path));
+        pipeline_cache.set_shader(handle.id(), super::checked_wgsl(source, path));
         Some(self.queue_trace(kinds, handle, &format!("program{n}"), true, pipeline_cache))
     }
 }

@@ -52,3 +52,14 @@ pub fn uniform() -> wgpu::BindingType {
 pub fn compute_entry(binding: u32, ty: wgpu::BindingType) -> wgpu::BindGroupLayoutEntry {
     wgpu::BindGroupLayoutEntry { binding, visibility: wgpu::ShaderStages::COMPUTE, ty, count: None }
 }
+
+/// A WGSL module made as the plugin's shaders are (`src/render/mod.rs`
+/// `checked_wgsl`): with wgpu's runtime checks, the bounds clamps and loop
+/// bounds naga adds, so that the tests and benchmarks run the code the
+/// plugin runs.
+pub fn shader_module(device: &wgpu::Device, label: &str, source: String) -> wgpu::ShaderModule {
+    device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some(label),
+        source: wgpu::ShaderSource::Wgsl(source.into()),
+    })
+}

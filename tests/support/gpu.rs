@@ -536,10 +536,7 @@ impl Gpu {
     /// in 8×8 workgroups, bindings: the params uniform and one output buffer),
     /// timed as [`Self::time_trace`] times the tracer.
     pub fn time_shader(&self, source: &str, constants: &[(&str, f64)], params: &GpuTraceParams, repeats: usize) -> f64 {
-        let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("standalone"),
-            source: wgpu::ShaderSource::Wgsl(source.into()),
-        });
+        let module = device::shader_module(&self.device, "standalone", source.to_string());
         let pipeline = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some("standalone"),
             layout: None,
@@ -647,10 +644,7 @@ fn compile(
     adapter: &str,
 ) -> wgpu::ComputePipeline {
     let start = std::time::Instant::now();
-    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some(entry),
-        source: wgpu::ShaderSource::Wgsl(source.into()),
-    });
+    let module = device::shader_module(device, entry, source);
     let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
         label: Some(entry),
         layout: Some(layout),

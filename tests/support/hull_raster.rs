@@ -81,10 +81,7 @@ impl HullRaster {
             entry(3, compute, storage(false)),
             entry(4, compute, storage(false)),
         ]);
-        let list_module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("raster list"),
-            source: wgpu::ShaderSource::Wgsl(bevy_nlst::shaders::raster_list_shader().into()),
-        });
+        let list_module = super::device::shader_module(device, "raster list", bevy_nlst::shaders::raster_list_shader());
         let list_pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: None,
             bind_group_layouts: &[Some(&list_layout), Some(trace_view_layout)],
@@ -102,10 +99,7 @@ impl HullRaster {
         };
         let (list_covered, list_dispatch) = (list_pipeline("list_covered_pixels"), list_pipeline("list_dispatch"));
         let modules = [false, true].map(|next| {
-            device.create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some("hull raster"),
-                source: wgpu::ShaderSource::Wgsl(bevy_nlst::shaders::hull_raster_shader(next).into()),
-            })
+            super::device::shader_module(device, "hull raster", bevy_nlst::shaders::hull_raster_shader(next))
         });
         // Each pass keeps the nearest fragment (`Greater`: reverse Z); the
         // quad each starts with (`Always`) writes over whatever is there.

@@ -5,7 +5,7 @@
 use bevy_nlst::nlst::gpu::{GpuObject, f32_bytes, u32_bytes};
 use wgpu::util::DeviceExt;
 
-use super::gpu::device::{compute_entry, storage, uniform, vulkan_device};
+use super::gpu::device::{compute_entry, shader_module, storage, uniform, vulkan_device};
 
 pub struct GpuPoints {
     device: wgpu::Device,
@@ -59,10 +59,7 @@ impl GpuPoints {
             let mut source = bevy_nlst::shaders::compose_for(bevy_nlst::shaders::MODULES.len(), key);
             source.push_str(include_str!("sdf_points.wgsl"));
             source.push_str(include_str!("deform_points.wgsl"));
-            device.create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some("points"),
-                source: wgpu::ShaderSource::Wgsl(source.into()),
-            })
+            shader_module(&device, "points", source)
         };
         let (from_storage, from_uniform) = (module(false), module(true));
         let pipeline = |module: &wgpu::ShaderModule, entry: &str| {
@@ -160,10 +157,7 @@ impl GpuPoints {
         assert!(object.layers_in_uniform(), "the specialised tracers read these layers from the uniform");
         let mut source = bevy_nlst::shaders::specialised_trace_shader_for(object).expect("a valid object");
         source.push_str(include_str!("deform_points.wgsl"));
-        let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("points, stack written out"),
-            source: wgpu::ShaderSource::Wgsl(source.into()),
-        });
+        let module = shader_module(&self.device, "points, stack written out", source);
         let pipeline = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some("deform_points written out"),
             layout: Some(&self.pipeline_layout),
