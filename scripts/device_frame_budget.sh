@@ -15,7 +15,8 @@
 # `run` unpacks the loader (dpkg -x into /, as the device tool's README says),
 # points it at the NVIDIA driver's ICD where no ICD is installed, and runs the
 # GPU rows at 256² (the size of the lavapipe figures) and at 1024², each
-# timed by timestamp queries; ARGS, if given, replace those two runs' options.
+# timed by timestamp queries, then the CPU rows (`--quick`, at most 150 s);
+# ARGS, if given, replace those runs' options.
 # Logs and CSVs go to $OUT (the device tool brings them back), else
 # out/device.
 set -euo pipefail
@@ -69,6 +70,12 @@ run() {
         echo "device_frame_budget: the GPU rows at ${size}x${size} ..." >&2
         /tmp/frame_budget --out "$out/$size" --gpu-only --size "$size" --repeats 15 2>&1 | tee "$out/$size/frame_budget.log"
     done
+    # Then the CPU rows on that machine's CPU, beside a real GPU (the render
+    # world's encoding and uploads as a game there would pay them), cut
+    # short rather than lose the GPU rows' files to the call's time limit.
+    mkdir -p "$out/cpu"
+    echo "device_frame_budget: the CPU rows (--quick) ..." >&2
+    timeout 150 /tmp/frame_budget --out "$out/cpu" --cpu-only --quick 2>&1 | tee "$out/cpu/frame_budget.log" || true
 }
 
 case "${1:-}" in

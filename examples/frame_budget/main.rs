@@ -52,6 +52,9 @@
 //!   without it, as it draws them while they move (triangles chosen for any
 //!   pose, `ChosenFor::AnyPose`). Each deformed hull's triangle count and the
 //!   CPU time that chose them are printed beside the meshed hull's.
+//! - `trace_*_walked`: each deformed row's pass with every start walked
+//!   (the hull's BVH per pixel, as objects small on screen take it) instead
+//!   of rasterised: which of the two measures cheaper on the device.
 //! - `trace_nlst_lattice`: the `ffd_box` scene (a rounded box bent by a
 //!   2×4×2 lattice), and `trace_nlst_skin16_volume`: the 16-joint snake
 //!   with its weights baked into a volume (as `SdfSkinWeights::from_mesh`
@@ -444,6 +447,19 @@ fn interpreter_case(case: &'static str) -> &'static str {
     }
 }
 
+/// The trace row `case` with every start walked (the `*_walked` rows).
+fn walked_case(case: &'static str) -> &'static str {
+    match case {
+        "trace_nlst_twisted_bar" => "trace_nlst_twisted_bar_walked",
+        "trace_nlst_grabbed_sphere" => "trace_nlst_grabbed_sphere_walked",
+        "trace_nlst_twisted_bar_settled" => "trace_nlst_twisted_bar_settled_walked",
+        "trace_nlst_grabbed_sphere_settled" => "trace_nlst_grabbed_sphere_settled_walked",
+        "trace_nlst_lattice" => "trace_nlst_lattice_walked",
+        "trace_nlst_skin16_volume" => "trace_nlst_skin16_volume_walked",
+        _ => "trace_nlst_skin16_walked",
+    }
+}
+
 /// The minimal shader's rounded box (half extents, radius): the twisted
 /// bar's (scenes/twisted_bar.ron).
 const BAR: [f64; 4] = [0.45, 1.4, 0.2, 0.05];
@@ -471,7 +487,7 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
     let scene = |name: &str| {
         Scene::load(format!("{root}/crates/nlst/scenes/{name}.ron")).expect("scene").prepare().expect("prepared")
     };
-    let minimal = format!("{}{}", nlst::gpu::wgsl_definitions_all(), include_str!("minimal.wgsl"));
+    let minimal_source = format!("{}{}", nlst::gpu::wgsl_definitions_all(), include_str!("minimal.wgsl"));
     let mut rows = Vec::new();
     let mut time = |case: &'static str,
                     prepared: &nlst::scene::PreparedScene,
@@ -587,7 +603,7 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
         let started = Instant::now();
         while ours.len() < repeats || (started.elapsed().as_secs_f64() < ROW_SECONDS && ours.len() < MAX_ROUNDS) {
             ours.push(tracer.time_trace(&object, &params, 1));
-            baseline.push(gpu.time_shader(&minimal, &constants, &params, 1));
+            baseline.push(gpu.time_shader(&minimal_source, &constants, &params, 1));
         }
         let rounds = ours.len();
         // Each round's two dispatches run within milliseconds of each other,
@@ -625,7 +641,30 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
                 WIDE_VIEW[0], WIDE_VIEW[1]
             );
         }
-        for (case, ms) in [(case, ours), (interpreter_case(case), interpreted)] {
+        // The same pass with every start walked (the hull's BVH per pixel, as
+        // objects small on screen take it): which of the two measures cheaper
+        // on this device, for `NlstSettings::rasterise_starts`. In turn with
+        // the minimal shader, as above.
+        let mut timed = vec![(case, ours), (interpreter_case(case), interpreted)];
+        if object.deformer_kinds() != 0 {
+            tracer.raster_starts = false;
+            let (mut walked, mut minimal) = (Vec::new(), Vec::new());
+            while walked.len() < repeats.max(5) {
+                walked.push(tracer.time_trace(&object, &params, 1));
+                minimal.push(gpu.time_shader(&minimal_source, &constants, &params, 1));
+            }
+            tracer.raster_starts = true;
+            let walked_ratio = median(walked.iter().zip(&minimal).map(|(a, b)| a / b).collect());
+            let walked = median(walked);
+            // Against the rasterised pass by the rounds' own ratios, which
+            // this machine's swings move less than the times.
+            println!(
+                "  {case}: with walked starts {walked:.2} ms (the rounds' own ratios' median {walked_ratio:.2}): {:.2} times the rasterised pass",
+                walked_ratio / round_ratio
+            );
+            timed.push((walked_case(case), walked));
+        }
+        for (case, ms) in timed {
             rows.push(Row {
                 case,
                 objects: 1,
