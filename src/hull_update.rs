@@ -502,4 +502,10 @@ pub struct NlstDiagnostics {
     /// draw with the interpreter or not yet at all, and each compilation
     /// (seconds on a software driver) takes CPU from the frames it overlaps.
     pub pipelines_compiling: usize,
+    /// Times the program arena's buffers have been made since the renderer
+    /// started (the shapes drawn without layers share one set of buffers
+    /// of their programs, docs/design.md "Shared hulls"): a shape that joins
+    /// or leaves is written in place, so this grows with each doubling of
+    /// the shapes drawn, not with each new shape.
+    pub program_arena_builds: u64,
 }

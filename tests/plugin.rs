@@ -3013,9 +3013,10 @@ fn shapes_without_layers_share_the_program_arena_and_draw_where_the_cpu_says() {
     // Different shapes without layers are traced from one arena of their
     // programs, each at its own layout (program_arena.rs): a shape drawn
     // with another's program or box would differ from the CPU by its
-    // silhouette. A shape replaced by a new one rebuilds the arena, and its
-    // slots move. The interpreter draws: it reads each program from the
-    // arena (a specialised tracer has its program as code).
+    // silhouette. A shape replaced by a new one takes the slot it freed,
+    // its program written after the others'. The interpreter draws: it
+    // reads each program from the arena (a specialised tracer has its
+    // program as code).
     const N: u32 = 64;
     let camera = nlst::frame::Camera {
         eye: DVec3::new(0.0, 0.4, 5.0),
@@ -3059,4 +3060,33 @@ fn shapes_without_layers_share_the_program_arena_and_draw_where_the_cpu_says() {
             shapes.push((s, at));
         }
     }
+    // Then 14 more shapes (spheres of 14 sizes) join: past the arena's first
+    // room (16 slots), so its buffers are made anew once; then all but two
+    // leave, and their slots are no longer drawn.
+    let check = |app: &mut App, shapes: &[(SdfNode, Vec3)], phase: &str| {
+        let shot = capture(app, &image, 3);
+        save(&shot, &format!("{}/plugin_program_arena_{phase}.png", env!("CARGO_TARGET_TMPDIR")));
+        let mask = cpu_hit_mask_of_shapes(shapes, &camera, N);
+        let wrong = mask_differences(&shot, UVec2::ZERO, N, &mask);
+        println!("{phase}: {wrong} of {} pixels differ from the CPU", N * N);
+        assert!(wrong * 200 <= (N * N) as usize, "{phase}: {wrong} pixels differ from the CPU");
+        app.world().resource::<NlstDiagnostics>().program_arena_builds
+    };
+    assert_eq!(
+        check(&mut app, &shapes, "joined"),
+        1,
+        "shapes that join an arena with room are written into it, not gathered anew"
+    );
+    for k in 0..14 {
+        let s = SdfNode::sphere(0.13 + 0.003 * k as f64);
+        let at = Vec3::new(-1.65 + 0.55 * (k % 7) as f32, if k < 7 { 1.4 } else { -1.45 }, 0.0);
+        entities.push(spawn(&mut app, &s, at));
+        shapes.push((s, at));
+    }
+    assert_eq!(check(&mut app, &shapes, "grown"), 2, "19 shapes: the arena's buffers made anew once, twice as large");
+    for e in entities.drain(2..) {
+        app.world_mut().despawn(e);
+    }
+    shapes.truncate(2);
+    assert_eq!(check(&mut app, &shapes, "left"), 2, "shapes leaving free their slots in place");
 }

@@ -400,7 +400,7 @@ pub(crate) fn prepare_objects(
         }
         cache.shared_stale = true;
         // A shape already in the arena (a new instance of it); a new shape
-        // takes its offset when the arena is rebuilt below.
+        // takes its offset when it joins the arena below.
         let arena_offset = key.and_then(|k| cache.arena.offset(k));
         let bounds_slot = match cache.objects.remove(&o.entity) {
             Some(old) => old.bounds_slot,
@@ -433,8 +433,10 @@ pub(crate) fn prepare_objects(
         let cache = &mut *cache;
         let layout = pipeline_cache.get_bind_group_layout(&pipelines.object_layout);
         let shapes = cache.shared.iter().map(|(k, (gpu, b))| (*k, gpu, &b.deformed, &b.layer_uniform));
-        cache.arena.rebuild(&device, &layout, shapes);
-        for c in cache.objects.values_mut() {
+        // Slots move only where the arena's buffers were made anew; else
+        // only the shapes that joined have offsets to take.
+        let moved = cache.arena.sync(&device, &mut uploads, &layout, shapes);
+        for c in cache.objects.values_mut().filter(|c| moved || (c.shared.is_some() && c.arena_offset.is_none())) {
             c.arena_offset = c.shared.and_then(|k| cache.arena.offset(k));
         }
     }
@@ -1423,6 +1425,7 @@ pub(crate) fn prepare_views(
         .chain([shared, cache.arena.memory()])
         .fold((0, 0), |(n, b), (m, c)| (n + m, b + c));
     time.set_gpu_memory(count, bytes);
+    time.set_program_arena_builds(cache.arena.builds());
 }
 
 /// Every shadow view's trace of the objects that cast shadows into it: its

@@ -36,6 +36,8 @@ pub(crate) struct RenderFrame {
     pub bind_groups_made: usize,
     /// Render pipelines still compiling.
     pub pipelines_compiling: usize,
+    /// Times the program arena's buffers have been made.
+    pub program_arena_builds: u64,
 }
 
 /// Adds the time until it is dropped to the render frame's total.
@@ -90,6 +92,11 @@ impl RenderCpuTime {
         (t[0].gpu_buffers, t[0].gpu_bytes) = (buffers, bytes);
     }
 
+    /// Records how many times the program arena's buffers have been made.
+    pub fn set_program_arena_builds(&self, builds: u64) {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())[0].program_arena_builds = builds;
+    }
+
     /// Records the bytes written into the plugin's buffers this frame.
     pub fn set_uploaded_bytes(&self, bytes: u64) {
         self.0.lock().unwrap_or_else(|e| e.into_inner())[0].uploaded_bytes = bytes;
@@ -120,4 +127,5 @@ pub(crate) fn read_render_cpu_time(time: Res<RenderCpuTime>, mut diagnostics: Re
     diagnostics.uploaded_bytes = last.uploaded_bytes;
     diagnostics.bind_groups_made = last.bind_groups_made;
     diagnostics.pipelines_compiling = last.pipelines_compiling;
+    diagnostics.program_arena_builds = last.program_arena_builds;
 }
