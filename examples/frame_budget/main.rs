@@ -27,6 +27,10 @@
 //! - `rigid_move_shadows`: `rigid_move` with the directional light casting
 //!   shadows: each object also traced into each of Bevy's four cascades
 //!   that holds it (a row beyond the issue's).
+//! - `stream_shapes`: `rigid_move_shapes`' 1,000 shapes, each frame one
+//!   object despawned and one of a shape new to the scene spawned (a level
+//!   streaming in its props): its hulls meshed, its program joining the
+//!   render world's program arena.
 //! - `spawn_rigid`: the plugin's CPU to spawn 1,000 instances of a shape
 //!   already on screen in one frame: that frame's hull update and the render
 //!   world's frame that uploads them (they share the shape's hulls and GPU
@@ -237,25 +241,48 @@ fn rigid_move(objects: usize, frames: usize, shadows: bool) -> Row {
 /// Traced by the interpreter: more programs than
 /// `NlstSettings::max_specialised_programs` would be anyway, and 64
 /// specialised tracers would take minutes to compile on lavapipe.
-fn rigid_move_shapes(objects: usize, frames: usize) -> Row {
+///
+/// Then `stream_shapes`: the same scene, each frame one object despawned
+/// and one of a shape new to the scene spawned in its place (a level
+/// streaming in its props): the plugin's CPU per frame, the new shape's
+/// hulls meshed and its program joining the render world's arena.
+fn rigid_move_shapes(objects: usize, frames: usize) -> [Row; 2] {
     let mut app = app(64);
     app.insert_resource(NlstSettings { specialise_programs: false, ..default() });
     app.add_systems(Update, drift);
-    for i in 0..objects {
+    // Shape `i`: a rounded box or a sphere, each `i` of another size.
+    let shape = |i: usize| {
         let grow = 1.0 + 0.5 * i as f64 / objects as f64;
-        let shape = if i % 2 == 0 {
+        if i.is_multiple_of(2) {
             SdfNode::rounded_box(DVec3::new(0.04, 0.02, 0.03) * grow, 0.005)
         } else {
             SdfNode::sphere(0.025 * grow)
-        };
-        let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(shape).expect("valid"));
-        let at = grid_position(i, objects);
-        app.world_mut().spawn((SdfShape(sdf), Transform::from_translation(at), Drift(at)));
-    }
+        }
+    };
+    let spawn = |app: &mut App, i: usize| {
+        let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(shape(i)).expect("valid"));
+        let at = grid_position(i % objects, objects);
+        app.world_mut().spawn((SdfShape(sdf), Transform::from_translation(at), Drift(at))).id()
+    };
+    let mut spawned: std::collections::VecDeque<Entity> = (0..objects).map(|i| spawn(&mut app, i)).collect();
     let (cpu, _) = measure(&mut app, frames);
     let d = app.world().resource::<NlstDiagnostics>();
     println!("  rigid_move_shapes: {} rest hulls held, plugin CPU {cpu:.2} ms", d.shared_hulls);
-    cpu_row("rigid_move_shapes", objects, cpu)
+    let (mut stream, mut render) = (Vec::new(), Vec::new());
+    for i in objects..objects + frames {
+        let gone = spawned.pop_front().expect("objects");
+        app.world_mut().despawn(gone);
+        spawned.push_back(spawn(&mut app, i));
+        app.update();
+        let d = app.world().resource::<NlstDiagnostics>();
+        stream.push(d.cpu_ms());
+        render.push(d.render_cpu_ms);
+    }
+    let (stream, render) = (median(stream), median(render));
+    println!(
+        "  stream_shapes: one shape leaving and a new one joining each frame: plugin CPU {stream:.2} ms, of which the render world {render:.2} ms"
+    );
+    [cpu_row("rigid_move_shapes", objects, cpu), cpu_row("stream_shapes", objects, stream)]
 }
 
 /// The frame that spawns `objects` rigid instances of one shape into a
@@ -762,8 +789,10 @@ fn cpu_rows(frames: usize) -> Vec<Row> {
     rows.push(rigid_move(1000, frames, false));
     println!("rigid_move_shadows: the same, the light casting shadows (four cascades) ...");
     rows.push(rigid_move(1000, frames, true));
-    println!("rigid_move_shapes: 1000 objects of 1000 shapes, moving and turning every frame ...");
-    rows.push(rigid_move_shapes(1000, frames));
+    println!(
+        "rigid_move_shapes: 1000 objects of 1000 shapes, moving and turning every frame; then stream_shapes, one new a frame ..."
+    );
+    rows.extend(rigid_move_shapes(1000, frames));
     println!("spawn_rigid: 1000 instances of one shape spawned in one frame ...");
     rows.push(spawn_rigid(1000));
     println!("animated_kelvinlet: 64 objects, an effector moving on each ...");
