@@ -3089,4 +3089,19 @@ fn shapes_without_layers_share_the_program_arena_and_draw_where_the_cpu_says() {
     }
     shapes.truncate(2);
     assert_eq!(check(&mut app, &shapes, "left"), 2, "shapes leaving free their slots in place");
+    // 120 rounded boxes join (the buffers made anew, larger) and leave: the
+    // programs gone then outweigh those drawn, and the arena is packed anew.
+    let boxes: Vec<Entity> = (0..120)
+        .map(|k| {
+            let s = SdfNode::rounded_box(DVec3::splat(0.05 + 0.0005 * k as f64), 0.01);
+            let at = Vec3::new(-2.0 + 0.35 * (k % 12) as f32, -1.5 + 0.35 * (k / 12) as f32, -2.0);
+            spawn(&mut app, &s, at)
+        })
+        .collect();
+    capture(&mut app, &image, 3);
+    assert_eq!(app.world().resource::<NlstDiagnostics>().program_arena_builds, 3, "122 shapes: made anew once more");
+    for e in boxes {
+        app.world_mut().despawn(e);
+    }
+    assert_eq!(check(&mut app, &shapes, "packed"), 4, "the programs gone outweigh those drawn: packed anew");
 }
