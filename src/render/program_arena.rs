@@ -36,8 +36,10 @@ pub(crate) const LAYOUT_STRIDE: u64 = 256;
 /// Bytes of a root box: min and max as `vec4`s.
 const BOX_BYTES: u64 = 32;
 
-/// The least room the buffers are made with: slots, and words and floats.
+/// The least room the buffers are made with, in slots.
 const MIN_SLOTS: usize = 16;
+/// The least room in words and in floats; and the programs gone (words and
+/// floats together) the arena keeps before it is packed anew.
 const MIN_VALUES: usize = 1024;
 
 /// One shape's place in the arena.
@@ -76,7 +78,7 @@ pub(crate) struct ProgramArena {
     members: Vec<Option<Member>>,
     free: Vec<u32>,
     /// The programs' code and constants (with each hull's margin), as the
-    /// GPU holds them: appended to, never moved but when made anew.
+    /// GPU holds them: appended to, moved only when the arena is packed.
     words: Vec<u32>,
     floats: Vec<f32>,
     /// Of those, the words and floats of shapes that left.
