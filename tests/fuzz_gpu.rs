@@ -108,11 +108,18 @@ fn check(scene: nlst::scene::Scene) -> Result<(), TestCaseError> {
 /// or agrees with the CPU: none is a silent miss. Before that loop, only
 /// NLST's own loop noted being cut, and at 80 radians 1 to 17 of 256 pixels
 /// came back unflagged and unlike the CPU (a walk or a solve cut short).
+/// At 55 radians few groups are cut (8 pixels flagged) but many start
+/// Newtons stall short of their tolerance: until the GPU failed those rays
+/// as the CPU does (`NEWTON_STALLED`), 60 of 256 came back as hits at the
+/// eye; now 66 are flagged and none differs. Not listed:
+/// 60 and 75 radians, where one pixel each still differs, f32's limits
+/// (one the walk's side of a shell 1,000 units out, one a start the GPU
+/// finds where the CPU's f64 continuation spends its budget).
 #[test]
 fn fuzz_gpu_a_trace_past_the_drivers_loop_limit_is_flagged_not_a_silent_miss() {
     let gpu = Gpu::shared();
     let mut flagged_in_all = 0;
-    for rate in ["0.05", "0.08", "0.17"] {
+    for rate in ["0.05", "0.055", "0.08", "0.17"] {
         let text = r#"Scene(
             name: "camera_inside_a_hugely_twisted_sphere",
             shape: SmoothUnion(k: 0.01, children: [
