@@ -19,6 +19,7 @@ use nlst::sdf::SdfProgram;
 use crate::asset::Sdf;
 use crate::components::{ComputedSdfHull, DeformationHull, DeformerOf, SdfDeformer, SdfShape, ShapeDeformers};
 use crate::settings::{NlstMethod, NlstSettings};
+use crate::settling::SettlingHulls;
 use crate::shared_hulls::SharedHulls;
 
 /// Frames a deformed object's layers stay unchanged before its triangles
@@ -73,6 +74,9 @@ pub(crate) struct HullState {
     /// Whether the triangles were chosen for this pose alone (the object had
     /// settled: its layers unchanged for [`SETTLE_FRAMES`]).
     pub(crate) coarse: bool,
+    /// While `coarse`: the triangles it moved with, which its next pose
+    /// takes back at once instead of choosing them again.
+    any_pose: Option<KeptBuild>,
     /// The frame its stack last changed (a new pose or a new build).
     changed_frame: u32,
     pub(crate) generation: u64,
@@ -87,7 +91,53 @@ pub(crate) struct HullState {
     pub(crate) update_ms: f64,
 }
 
+/// The triangles a settled object moved with and their encoding, kept for
+/// its next move.
+#[derive(Clone, Debug)]
+struct KeptBuild {
+    gpu: Arc<GpuObject>,
+    hull: Arc<DeformedHull>,
+    hull_stack_generation: u64,
+    hull_rest_box: nlst::math::Aabb,
+    triangles: usize,
+}
+
 impl HullState {
+    /// Swaps in triangles chosen for the pose the object holds (`built`,
+    /// from its stack of now), keeping those it moved with.
+    fn take_settled(&mut self, entity: Entity, built: crate::settling::SettledBuild) {
+        warn_dropped(entity, &built.hull);
+        let (Some(gpu), Some(hull)) = (self.gpu.clone(), self.hull.clone()) else { return };
+        self.any_pose = Some(KeptBuild {
+            gpu,
+            hull,
+            hull_stack_generation: self.hull_stack_generation,
+            hull_rest_box: self.hull_rest_box,
+            triangles: self.triangles,
+        });
+        self.triangles = built.hull.triangles.len();
+        self.hull_rest_box = nlst::math::Aabb::from_points(built.hull.rest.iter().copied());
+        self.gpu = Some(Arc::new(built.gpu));
+        self.hull = Some(Arc::new(built.hull));
+        self.hull_stack_generation = self.stack_generation;
+        self.coarse = true;
+        self.generation += 1;
+    }
+
+    /// A settled object about to move: takes back the triangles it moved
+    /// with (chosen for any pose), if it kept them.
+    fn take_back_any_pose(&mut self) -> bool {
+        let Some(kept) = self.any_pose.take() else { return false };
+        self.gpu = Some(kept.gpu);
+        self.hull = Some(kept.hull);
+        self.hull_stack_generation = kept.hull_stack_generation;
+        self.hull_rest_box = kept.hull_rest_box;
+        self.triangles = kept.triangles;
+        self.coarse = false;
+        self.generation += 1;
+        true
+    }
+
     /// The origin the object is traced from in its shape's space (zero where
     /// it is not rebased).
     pub(crate) fn origin(&self) -> DVec3 {
@@ -183,6 +233,7 @@ pub fn update_hulls(
     mut diagnostics: ResMut<NlstDiagnostics>,
     effector_times: Res<EffectorTimes>,
     mut shared_hulls: ResMut<SharedHulls>,
+    mut settling: ResMut<SettlingHulls>,
     mut commands: Commands,
 ) {
     // This system's own frame count: an object settles after SETTLE_FRAMES
@@ -224,13 +275,29 @@ pub fn update_hulls(
         };
         let posed = moved.contains(&entity) || layers.as_ref().is_some_and(|l| l.is_changed());
         // A deformed object that has stopped moving gets coarse triangles
-        // chosen for its pose; one that moves again loses them at once.
-        let settled = !posed
-            && computed.state.as_ref().is_some_and(|s| {
-                !s.coarse && s.gpu.is_some() && s.layered && frame.wrapping_sub(s.changed_frame) >= SETTLE_FRAMES
-            });
-        let was_coarse = computed.state.as_ref().is_some_and(|s| s.coarse);
-        let stack_stale = rest_stale || method_changed || posed || settled;
+        // chosen for its pose, off the main thread (`crate::settling`); one
+        // that moves again gives them up at once.
+        if !posed
+            && !rest_stale
+            && !method_changed
+            && let Some(state) = computed.state.as_ref()
+            && !state.coarse
+            && state.layered
+            && frame.wrapping_sub(state.changed_frame) >= SETTLE_FRAMES
+            && !settling.contains(entity)
+        {
+            let id = shape.0.id();
+            if let (Some(sdf), Some(rest), Some(_)) = (sdfs.get(id), state.rest.clone(), state.gpu.as_ref()) {
+                let hull_settings = hull_settings(&hull, sdf, settings.hull_detail);
+                let decimated = shared_hulls.find(id, &hull_settings).and_then(|h| h.decimated_if_built());
+                let program = state.rebased.as_ref().map_or(sdf.program(), |(_, p)| &**p).clone();
+                let generations = (state.generation, state.stack_generation);
+                let stack = state.deformation.clone();
+                settling.start(entity, generations, id, hull_settings, program, rest, decimated, stack);
+            }
+            continue;
+        }
+        let stack_stale = rest_stale || method_changed || posed;
         if !stack_stale {
             continue;
         }
@@ -245,14 +312,14 @@ pub fn update_hulls(
             Some(o) => stack.moved_by_reusing(-o, &mut moved_volumes),
             None => stack,
         };
-        // The same layers in a new pose: only the parameters travel (not for
-        // coarse triangles, which were chosen for the settled pose alone).
+        // The same layers in a new pose: only the parameters travel (a
+        // settled object first takes back the triangles it moved with: its
+        // own were chosen for the settled pose alone).
         if !rest_stale
-            && !settled
-            && !was_coarse
             && let Some(state) = computed.state.as_mut()
             && state.gpu.is_some()
             && stack.validate_pose_of(&state.deformation).is_ok()
+            && (!state.coarse || state.take_back_any_pose())
             && let Some(encoded) = state.encode_pose(&stack)
         {
             state.stack = encoded;
@@ -299,7 +366,8 @@ pub fn update_hulls(
             object_size: sdf.program().size() as f32,
             triangles: 0,
             coarse: false,
-            changed_frame: if settled { previous.map_or(frame, |s| s.changed_frame) } else { frame },
+            any_pose: None,
+            changed_frame: frame,
             generation: generation + 1,
             stack_generation: stack_generation + 1,
             fixed_generation: previous.map_or(0, |s| s.fixed_generation) + 1,
@@ -320,28 +388,20 @@ pub fn update_hulls(
                     shared.undeformed(sdf, &rest)
                 } else {
                     // The decimated rest hull subdivided where this pose
-                    // bends it, and where an edge is long unless the object
-                    // has settled (its triangles then hold this pose alone);
-                    // the meshed one where that leaves an edge beyond its
-                    // bound, and for a skin that may move (which then leaves
-                    // the decimated hull unbuilt until it settles).
-                    let chosen_for = if settled { ChosenFor::ThisPose } else { ChosenFor::AnyPose };
+                    // bends it, and where an edge is long (so that it holds
+                    // the poses to come); the meshed one where that leaves
+                    // an edge beyond its bound, and for a skin that may move
+                    // (which then leaves the decimated hull unbuilt until it
+                    // settles).
+                    let chosen_for = ChosenFor::AnyPose;
                     let decimated =
                         DeformedHull::tries_decimated(&stack, chosen_for).then(|| shared.decimated(sdf, &rest));
-                    state.coarse = settled;
                     let deformed =
                         DeformedHull::on_fewest(&rest, decimated.as_deref(), &stack, &hull_settings, chosen_for);
                     let gpu = Arc::new(GpuObject::encode(shared.program(sdf), &stack, &deformed));
                     (Arc::new(deformed), gpu)
                 };
-                if deformed.stats.dropped_triangles > 0 {
-                    warn!(
-                        "SDF object {entity}: the deformation sent {} hull triangles beyond ±{:e} (where f32 cannot \
-                         hold their squares) or to NaN; drawing the rest",
-                        deformed.stats.dropped_triangles,
-                        nlst::math::MAX_COORDINATE
-                    );
-                }
+                warn_dropped(entity, &deformed);
                 state.triangles = deformed.triangles.len();
                 state.hull_rest_box = nlst::math::Aabb::from_points(deformed.rest.iter().copied());
                 state.gpu = Some(gpu);
@@ -353,14 +413,49 @@ pub fn update_hulls(
         computed.state = Some(state);
         rebuilt += 1;
     }
+    // Settling builds done for objects that have held still since.
+    let generations = |e: Entity| {
+        let state = shapes.get(e).ok()?.3.state.as_ref()?;
+        Some((state.generation, state.stack_generation))
+    };
+    let (mut settled, mut settle_ms) = (0, 0.0);
+    for (entity, built, asset, hull_settings) in settling.take_finished(generations) {
+        if let Some(decimated) = &built.decimated
+            && let Some(shared) = shared_hulls.find(asset, &hull_settings)
+        {
+            shared.keep_decimated(decimated.clone());
+        }
+        let Ok((_, _, _, mut computed, _, mut bounds)) = shapes.get_mut(entity) else { continue };
+        let Some(state) = computed.state.as_mut() else { continue };
+        settle_ms += built.ms;
+        state.take_settled(entity, *built);
+        set_culling_bounds(&mut commands, entity, bounds.as_deref_mut(), culling_bounds(state));
+        settled += 1;
+    }
     // Hulls whose last object went: dropped, so their memory goes with it.
     shared_hulls.drop_unused();
     diagnostics.rest_hulls_built = shared_hulls.built;
     diagnostics.shared_hulls = shared_hulls.len();
     diagnostics.hulls_rebuilt = rebuilt;
     diagnostics.stacks_updated = restacked;
+    diagnostics.hulls_settled = settled;
+    diagnostics.hulls_settling = settling.len();
+    diagnostics.settle_build_ms = settle_ms;
     diagnostics.hull_update_ms = ms_since(start);
     diagnostics.effector_update_ms = effector_times.kelvinlet + effector_times.warp + effector_times.lattice;
+}
+
+/// Warns where a deformation sent some of a hull's triangles out of f32's
+/// reach (they are not drawn).
+fn warn_dropped(entity: Entity, hull: &DeformedHull) {
+    if hull.stats.dropped_triangles > 0 {
+        warn!(
+            "SDF object {entity}: the deformation sent {} hull triangles beyond ±{:e} (where f32 cannot hold their \
+             squares) or to NaN; drawing the rest",
+            hull.stats.dropped_triangles,
+            nlst::math::MAX_COORDINATE
+        );
+    }
 }
 
 /// Where the object can be, in the shape's space, for Bevy's frustum culling,
@@ -452,6 +547,16 @@ pub struct NlstDiagnostics {
     pub shared_hulls: usize,
     /// Objects whose deformer parameters were re-encoded (a new pose).
     pub stacks_updated: usize,
+    /// Settled objects whose triangles chosen for the pose they hold were
+    /// swapped in (built off the main thread, [`crate::SETTLE_FRAMES`]).
+    pub hulls_settled: usize,
+    /// Settled objects whose triangles are still being chosen on Bevy's
+    /// async compute task pool (they draw with those they moved with).
+    pub hulls_settling: usize,
+    /// CPU time, on the async compute task pool, of the builds swapped in
+    /// this frame ([`Self::hulls_settled`]), milliseconds: not the main
+    /// world's, so not in [`Self::cpu_ms`].
+    pub settle_build_ms: f64,
     /// CPU time of the hull update system, milliseconds.
     pub hull_update_ms: f64,
     /// CPU time of posing the [`crate::skin::SdfSkin`] layers, milliseconds.
@@ -479,7 +584,9 @@ pub struct NlstDiagnostics {
     /// a point light's cube face, a spot light) whose render layers it shares.
     pub shadow_traces: usize,
     /// GPU buffers the plugin held in the last rendered frame (each object's
-    /// five, each camera's and shadow view's, the shadow views' shared
+    /// five, a deformed object's previous stack, a settled object's also
+    /// those of the triangles it moved with,
+    /// each camera's and shadow view's, the shadow views' shared
     /// per-pixel outputs, the shared bounds): steady while the scene is, so a
     /// leak shows here.
     pub gpu_buffers: usize,

@@ -41,6 +41,7 @@ pub mod ray_cast;
 pub use hull_update::{EffectorTimes, NlstDiagnostics, SETTLE_FRAMES};
 pub mod render;
 pub mod settings;
+mod settling;
 pub mod shaders;
 mod shared_hulls;
 pub mod skin;
@@ -105,6 +106,7 @@ impl Plugin for NlstPlugin {
             .init_resource::<NlstDiagnostics>()
             .init_resource::<hull_update::EffectorTimes>()
             .init_resource::<shared_hulls::SharedHulls>()
+            .init_resource::<settling::SettlingHulls>()
             .init_resource::<ray_cast::PosedHulls>()
             .register_type::<components::SdfShape>()
             .register_type::<components::SdfMaterial>()

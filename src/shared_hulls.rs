@@ -47,6 +47,17 @@ impl SharedHull {
         built
     }
 
+    /// The decimated rest hull, where an object has had it built.
+    pub(crate) fn decimated_if_built(&self) -> Option<Arc<RestHull>> {
+        self.decimated.clone()
+    }
+
+    /// Keeps `built` as the decimated rest hull unless one is kept already
+    /// (built elsewhere, off the main thread: `crate::settling`).
+    pub(crate) fn keep_decimated(&mut self, built: Arc<RestHull>) {
+        self.decimated.get_or_insert(built);
+    }
+
     /// The hull and encoding of the shape drawn without layers: `rest` (this
     /// shape's rest hull) decimated, nothing bends; built the first time an
     /// object asks.
@@ -97,6 +108,11 @@ impl SharedHulls {
             }
         };
         &mut hulls[index]
+    }
+
+    /// The hulls of `id` at `settings`, where some object has them.
+    pub(crate) fn find(&mut self, id: AssetId<Sdf>, settings: &HullSettings) -> Option<&mut SharedHull> {
+        self.shapes.get_mut(&id)?.iter_mut().find(|h| h.settings == *settings)
     }
 
     /// Forgets a shape's hulls (its asset changed or went away): objects

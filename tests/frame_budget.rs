@@ -208,19 +208,44 @@ fn green(image: &Image) -> usize {
 #[test]
 fn a_settled_object_takes_coarse_triangles_and_gives_them_up_when_it_moves() {
     // The twisted bar held still for SETTLE_FRAMES: its triangles are chosen
-    // again for that pose alone (no edge split for being long), and it still
-    // draws what the CPU draws; twisted further, it chooses them for any pose
-    // again in that frame, and draws the new pose.
+    // again for that pose alone (no edge split for being long), off the main
+    // thread, and it still draws what the CPU draws; twisted further, it
+    // takes back the triangles it moved with in that frame, and draws the
+    // new pose.
     let (scene, mut app, shape, deformer, image) = setup("twisted_bar");
     capture(&mut app, &image, 4);
     let moving = app.world().get::<ComputedSdfHull>(shape).unwrap().triangle_count();
     let built = generations(&app, shape);
+    let gpu_buffers = |app: &App| app.world().resource::<NlstDiagnostics>().gpu_buffers;
+    let moving_buffers = gpu_buffers(&app);
     assert!(!app.world().get::<ComputedSdfHull>(shape).unwrap().is_settled());
-    for _ in 0..SETTLE_FRAMES {
+    // Settling starts on the frame the object has held still for
+    // SETTLE_FRAMES, and the object draws its moving triangles until the
+    // build is done.
+    let mut frames = 0;
+    while app.world().resource::<NlstDiagnostics>().hulls_settling == 0 {
+        assert!(frames <= SETTLE_FRAMES + 1, "no settling build started after {frames} frames");
+        assert_eq!(generations(&app, shape), built, "nothing rebuilt on the main thread");
         app.update();
+        frames += 1;
     }
+    let mut waited = 0;
+    while !app.world().get::<ComputedSdfHull>(shape).unwrap().is_settled() {
+        assert!(waited < 1000, "the settling build never finished");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+        app.update();
+        waited += 1;
+    }
+    let d = app.world().resource::<NlstDiagnostics>();
+    println!(
+        "settling started after {frames} frames, swapped in {waited} frames later ({:.2} ms off the main thread)",
+        d.settle_build_ms
+    );
+    assert!(d.hulls_settled == 1 && d.hulls_settling == 0 && d.settle_build_ms > 0.0);
     let settled = capture(&mut app, &image, 4);
     save(&settled, concat!(env!("CARGO_TARGET_TMPDIR"), "/frame_budget_settled.png"));
+    // The buffers of the triangles it moved with are kept for its next move.
+    let settled_buffers = gpu_buffers(&app);
     let hull = app.world().get::<ComputedSdfHull>(shape).unwrap();
     let coarse = hull.triangle_count();
     println!("the twisted bar: {moving} triangles moving, {coarse} settled");
@@ -230,17 +255,64 @@ fn a_settled_object_takes_coarse_triangles_and_gives_them_up_when_it_moves() {
     let d = mask_difference(&settled, &cpu);
     println!("settled: GPU vs CPU masks differ on {d:.3}%");
     assert!(hits(&cpu) > 1000 && d <= 0.5, "{d}% differ");
-    // Twisted further: triangles for any pose again, in the frame of the change.
+    // Twisted further: the triangles it moved with again, in the frame of
+    // the change, without choosing them anew.
     let mut stack = scene.deformations.clone();
     let Deformer::Twist(t) = &mut stack.layers[0] else { panic!("a twist scene") };
     t.rate = -1.2;
     app.world_mut().get_mut::<SdfDeformer>(deformer).unwrap().deformer = stack.layers[0].clone();
     app.update();
     let hull = app.world().get::<ComputedSdfHull>(shape).unwrap();
-    assert!(!hull.is_settled() && hull.triangle_count() > coarse, "{} triangles", hull.triangle_count());
+    assert!(!hull.is_settled() && hull.triangle_count() == moving, "{} triangles", hull.triangle_count());
+    assert_eq!(hull.generation(), built.0 + 2);
+    assert_eq!(app.world().resource::<NlstDiagnostics>().hulls_rebuilt, 0, "taken back, not chosen again");
     let moved = capture(&mut app, &image, 4);
     let cpu_moved = cpu_frame(&scene, &stack, &Placement::IDENTITY);
     let (d, control) = (mask_difference(&moved, &cpu_moved), mask_difference(&moved, &cpu));
     println!("twisted further: GPU vs CPU masks differ on {d:.3}% (against the old pose {control:.3}%)");
     assert!(d <= 0.5 && control > 1.0);
+    // Those buffers (a deformed object's five and its previous stack, for
+    // motion vectors) taken back, the settled ones let go.
+    let buffers = [moving_buffers, settled_buffers, gpu_buffers(&app)];
+    println!("GPU buffers moving, settled, moving again: {buffers:?}");
+    assert!(buffers[1] == buffers[0] + 6 && buffers[2] == buffers[0], "{buffers:?}");
+}
+
+#[test]
+fn a_settling_build_is_dropped_when_the_object_moves_before_it_is_done() {
+    // The twisted bar held still until its settling build starts, then
+    // twisted in the next frame: the build is dropped in that frame, the
+    // object keeps the triangles it moved with, and it settles again only
+    // after holding still for SETTLE_FRAMES more.
+    let (scene, mut app, shape, deformer, image) = setup("twisted_bar");
+    capture(&mut app, &image, 4);
+    let moving = app.world().get::<ComputedSdfHull>(shape).unwrap().triangle_count();
+    let built = generations(&app, shape);
+    for _ in 0..=SETTLE_FRAMES + 1 {
+        if app.world().resource::<NlstDiagnostics>().hulls_settling > 0 {
+            break;
+        }
+        app.update();
+    }
+    assert_eq!(app.world().resource::<NlstDiagnostics>().hulls_settling, 1, "a settling build under way");
+    let mut stack = scene.deformations.clone();
+    let Deformer::Twist(t) = &mut stack.layers[0] else { panic!("a twist scene") };
+    t.rate = -1.2;
+    app.world_mut().get_mut::<SdfDeformer>(deformer).unwrap().deformer = stack.layers[0].clone();
+    app.update();
+    let d = app.world().resource::<NlstDiagnostics>();
+    assert!(d.hulls_settling == 0 && d.hulls_settled == 0, "the build for the old pose dropped");
+    let hull = app.world().get::<ComputedSdfHull>(shape).unwrap();
+    assert!(!hull.is_settled() && hull.triangle_count() == moving && hull.generation() == built.0);
+    // Still for most of SETTLE_FRAMES again: nothing settles.
+    for _ in 0..SETTLE_FRAMES - 2 {
+        app.update();
+        let d = app.world().resource::<NlstDiagnostics>();
+        assert!(d.hulls_settling == 0 && d.hulls_settled == 0);
+    }
+    let moved = capture(&mut app, &image, 4);
+    let cpu_moved = cpu_frame(&scene, &stack, &Placement::IDENTITY);
+    let d = mask_difference(&moved, &cpu_moved);
+    println!("twisted while settling: GPU vs CPU masks differ on {d:.3}%");
+    assert!(hits(&cpu_moved) > 1000 && d <= 0.5, "{d}% differ");
 }

@@ -7,6 +7,7 @@
 //! cargo run --release --example frame_budget -- --out out/frame_budget --quick  # fewer frames and rounds, about a minute on lavapipe
 //! cargo run --release --example frame_budget -- --out out/frame_budget --gpu-only  # the trace rows alone
 //! cargo run --release --example frame_budget -- --out out/frame_budget --cpu-only  # the CPU rows alone
+//! cargo run --release --example frame_budget -- --out out/frame_budget --cpu-only --cases settle_kelvinlet  # some of them
 //! cargo run --release --example frame_budget -- --out out/frame_budget --gpu-only --size 1024  # on a GPU
 //! ```
 //!
@@ -31,6 +32,10 @@
 //!   object despawned and one of a shape new to the scene spawned (a level
 //!   streaming in its props): its hulls meshed, its program joining the
 //!   render world's program arena.
+//! - `settle_kelvinlet` and `resume_kelvinlet`: `animated_kelvinlet`'s 64
+//!   objects, their effectors stopped until every object has settled
+//!   (triangles chosen again for the pose it holds), then moved again: the
+//!   plugin's CPU in the dearest frame of each (not a median).
 //! - `spawn_rigid`: the plugin's CPU to spawn 1,000 instances of a shape
 //!   already on screen in one frame: that frame's hull update and the render
 //!   world's frame that uploads them (they share the shape's hulls and GPU
@@ -351,6 +356,74 @@ fn animated_kelvinlet(objects: usize, frames: usize, behind: bool) -> Row {
         return cpu_row("animated_kelvinlet_off_screen", objects, cpu);
     }
     cpu_row("animated_kelvinlet", objects, cpu)
+}
+
+/// Whether `wobble` moves the effectors (`settle_kelvinlet` stops them).
+#[derive(Resource)]
+struct Wobbling(bool);
+
+/// `settle_kelvinlet` and `resume_kelvinlet`: `animated_kelvinlet`'s 64
+/// objects, all their effectors stopped in one frame and held still until
+/// every object has settled (its triangles chosen again for the pose it
+/// keeps, after `SETTLE_FRAMES`), then all moved again in one frame: the
+/// plugin's CPU in the dearest frame of each, ms (a game's characters
+/// stopping and starting together).
+fn settle_kelvinlet(objects: usize, frames: usize) -> [Row; 2] {
+    let mut app = app(64);
+    app.insert_resource(Wobbling(true));
+    app.add_systems(Update, wobble.run_if(|w: Res<Wobbling>| w.0));
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.25)).expect("valid"));
+    for i in 0..objects {
+        let at = Vec3::new((i % 8) as f32 * 0.6, (i / 8) as f32 * 0.6 - 2.0, 0.0);
+        let shape = app.world_mut().spawn((SdfShape(sdf.clone()), Transform::from_translation(at))).id();
+        let grab = Kelvinlet::grab(DVec3::new(0.0, 0.25, 0.0), 0.2, DVec3::new(0.0, 0.2, 0.0));
+        app.world_mut().spawn((SdfDeformer::new(Deformer::Kelvinlet(grab), 0), DeformerOf(shape), Wobble(i as f32)));
+    }
+    let (moving, _) = measure(&mut app, frames);
+    let settled = |app: &mut App| {
+        app.world_mut().query::<&ComputedSdfHull>().iter(app.world()).filter(|h| h.is_settled()).count()
+    };
+    // The dearest frame until `done` (each frame's render-world figures
+    // reach the main world a frame later: a few frames more than needed):
+    // its figures, the frames, and the CPU the settling builds took on
+    // Bevy's async compute pool, off the main thread.
+    let dearest = |app: &mut App, done: &dyn Fn(&mut App) -> bool| {
+        let (mut worst, mut updates, mut pool_ms) = (NlstDiagnostics::default(), 0, 0.0);
+        let mut left = 4;
+        while left > 0 && updates < 600 {
+            app.update();
+            updates += 1;
+            let d = app.world().resource::<NlstDiagnostics>();
+            pool_ms += d.settle_build_ms;
+            if d.cpu_ms() > worst.cpu_ms() {
+                worst = d.clone();
+            }
+            if done(app) {
+                left -= 1;
+            }
+        }
+        (worst, updates, pool_ms)
+    };
+    app.world_mut().resource_mut::<Wobbling>().0 = false;
+    let (settle, settle_updates, pool_ms) = dearest(&mut app, &|app| settled(app) == objects);
+    let held = settled(&mut app);
+    app.world_mut().resource_mut::<Wobbling>().0 = true;
+    let (resume, _, _) = dearest(&mut app, &|app| settled(app) == 0);
+    let parts = |d: &NlstDiagnostics| {
+        format!(
+            "{:.2} ms (the hull update {:.2}, the render world {:.2})",
+            d.cpu_ms(),
+            d.hull_update_ms,
+            d.render_cpu_ms
+        )
+    };
+    println!(
+        "  settle_kelvinlet: moving {moving:.2} ms a frame; {held} of {objects} settled after {settle_updates} frames, the dearest {}, their builds {pool_ms:.1} ms on the async compute pool; moving again, the dearest frame {}",
+        parts(&settle),
+        parts(&resume)
+    );
+    let (settle, resume) = (settle.cpu_ms(), resume.cpu_ms());
+    [cpu_row("settle_kelvinlet", objects, settle), cpu_row("resume_kelvinlet", objects, resume)]
 }
 
 /// An effector entity's rest position and phase: it circles about it.
@@ -780,48 +853,83 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
 }
 
 /// The CPU rows: rigid moves, animated effectors, skinned characters.
-fn cpu_rows(frames: usize) -> Vec<Row> {
+/// The CPU rows' groups, each one function: `--cases` picks some.
+const CPU_CASES: &[&str] = &[
+    "rigid_move",
+    "rigid_move_shadows",
+    "rigid_move_shapes",
+    "spawn_rigid",
+    "animated_kelvinlet",
+    "animated_kelvinlet_off_screen",
+    "settle_kelvinlet",
+    "animated_effector_entities",
+    "animated_skin16",
+];
+
+/// The CPU rows of the groups `cases` names (every group where `None`).
+fn cpu_rows(frames: usize, cases: Option<&[String]>) -> Vec<Row> {
+    let want = |case: &str| cases.is_none_or(|c| c.iter().any(|c| c == case));
     let mut rows = Vec::new();
     println!(
         "CPU: the plugin's systems per frame, median of {frames} frames (release builds give the figures that count)"
     );
-    println!("rigid_move: 1000 objects moving and turning every frame ...");
-    rows.push(rigid_move(1000, frames, false));
-    println!("rigid_move_shadows: the same, the light casting shadows (four cascades) ...");
-    rows.push(rigid_move(1000, frames, true));
-    println!(
-        "rigid_move_shapes: 1000 objects of 1000 shapes, moving and turning every frame; then stream_shapes, one new a frame ..."
-    );
-    rows.extend(rigid_move_shapes(1000, frames));
-    println!("spawn_rigid: 1000 instances of one shape spawned in one frame ...");
-    rows.push(spawn_rigid(1000));
-    println!("animated_kelvinlet: 64 objects, an effector moving on each ...");
-    rows.push(animated_kelvinlet(64, frames, false));
-    println!("animated_kelvinlet_off_screen: the same 64, behind the camera ...");
-    rows.push(animated_kelvinlet(64, frames, true));
-    println!(
-        "animated_effector_entities: 64 objects, a Kelvinlet and a twist effector and a lattice cage each, as entities, moving ..."
-    );
-    rows.push(animated_effector_entities(64, frames));
-    println!("animated_skin16: 64 snakes of 16 joints, as SDF objects and as Bevy skinned meshes ...");
-    let (_, joints_frame) = snakes(Snakes::JointsOnly, 64, frames);
-    let (sdf_cpu, sdf_frame) = snakes(Snakes::Sdf, 64, frames);
-    let (_, mesh_frame) = snakes(Snakes::Meshes, 64, frames);
-    let bevy_ms = (mesh_frame - joints_frame).max(1e-3);
-    let skin_row = |case, cpu| Row {
-        case,
-        objects: 64,
-        cpu_ms: Some(cpu),
-        gpu_ms: None,
-        baseline: "bevy_skinned_mesh",
-        baseline_ms: Some(bevy_ms),
-        device: "cpu".into(),
-    };
-    rows.push(skin_row("animated_skin16", sdf_cpu));
-    rows.push(skin_row("animated_skin16_frame", sdf_frame - joints_frame));
-    println!("animated_skin16_volume: the same SDF snakes, their weights baked into a volume ...");
-    let (volume_cpu, _) = snakes(Snakes::SdfVolume, 64, frames);
-    rows.push(skin_row("animated_skin16_volume", volume_cpu));
+    if want("rigid_move") {
+        println!("rigid_move: 1000 objects moving and turning every frame ...");
+        rows.push(rigid_move(1000, frames, false));
+    }
+    if want("rigid_move_shadows") {
+        println!("rigid_move_shadows: the same, the light casting shadows (four cascades) ...");
+        rows.push(rigid_move(1000, frames, true));
+    }
+    if want("rigid_move_shapes") {
+        println!(
+            "rigid_move_shapes: 1000 objects of 1000 shapes, moving and turning every frame; then stream_shapes, one new a frame ..."
+        );
+        rows.extend(rigid_move_shapes(1000, frames));
+    }
+    if want("spawn_rigid") {
+        println!("spawn_rigid: 1000 instances of one shape spawned in one frame ...");
+        rows.push(spawn_rigid(1000));
+    }
+    if want("animated_kelvinlet") {
+        println!("animated_kelvinlet: 64 objects, an effector moving on each ...");
+        rows.push(animated_kelvinlet(64, frames, false));
+    }
+    if want("animated_kelvinlet_off_screen") {
+        println!("animated_kelvinlet_off_screen: the same 64, behind the camera ...");
+        rows.push(animated_kelvinlet(64, frames, true));
+    }
+    if want("settle_kelvinlet") {
+        println!("settle_kelvinlet: the same 64 stopped until they settle, then moved again ...");
+        rows.extend(settle_kelvinlet(64, frames));
+    }
+    if want("animated_effector_entities") {
+        println!(
+            "animated_effector_entities: 64 objects, a Kelvinlet and a twist effector and a lattice cage each, as entities, moving ..."
+        );
+        rows.push(animated_effector_entities(64, frames));
+    }
+    if want("animated_skin16") {
+        println!("animated_skin16: 64 snakes of 16 joints, as SDF objects and as Bevy skinned meshes ...");
+        let (_, joints_frame) = snakes(Snakes::JointsOnly, 64, frames);
+        let (sdf_cpu, sdf_frame) = snakes(Snakes::Sdf, 64, frames);
+        let (_, mesh_frame) = snakes(Snakes::Meshes, 64, frames);
+        let bevy_ms = (mesh_frame - joints_frame).max(1e-3);
+        let skin_row = |case, cpu| Row {
+            case,
+            objects: 64,
+            cpu_ms: Some(cpu),
+            gpu_ms: None,
+            baseline: "bevy_skinned_mesh",
+            baseline_ms: Some(bevy_ms),
+            device: "cpu".into(),
+        };
+        rows.push(skin_row("animated_skin16", sdf_cpu));
+        rows.push(skin_row("animated_skin16_frame", sdf_frame - joints_frame));
+        println!("animated_skin16_volume: the same SDF snakes, their weights baked into a volume ...");
+        let (volume_cpu, _) = snakes(Snakes::SdfVolume, 64, frames);
+        rows.push(skin_row("animated_skin16_volume", volume_cpu));
+    }
     rows
 }
 
@@ -833,6 +941,8 @@ fn main() {
     let gpu_only = args::flag(&args, "--gpu-only");
     // `--cpu-only`: the CPU rows alone.
     let cpu_only = args::flag(&args, "--cpu-only");
+    // `--cases a,b`: only these groups of CPU rows (`CPU_CASES`).
+    let cases = args::names(&args, "--cases", CPU_CASES);
     let frames = if quick { 10 } else { 30 };
     // `--quick` measures what the full run does, less often: the trace
     // ratios depend on the image's size (each trace's fixed costs weigh more
@@ -853,7 +963,7 @@ fn main() {
     let size = size as u32;
     let mut rows = Vec::new();
     if !gpu_only {
-        rows.extend(cpu_rows(frames));
+        rows.extend(cpu_rows(frames, cases.as_deref()));
     }
     if !cpu_only {
         let gpu = gpu::Gpu::new();

@@ -60,6 +60,8 @@ struct ObjectBuffers {
 }
 
 pub(crate) struct CachedObject {
+    /// The main world's encoding these buffers hold.
+    encoding: Weak<GpuObject>,
     generation: u64,
     stack_generation: u64,
     /// The `fixed_generation` of the stack whose fixed floats it holds.
@@ -118,6 +120,13 @@ struct PreviousStack {
 }
 
 impl PreviousStack {
+    /// Forgets the stacks seen: the next frame starts without motion of its
+    /// own, as a new object's does.
+    fn restart(&mut self) {
+        self.current = None;
+        self.valid = false;
+    }
+
     fn new(buffer: Buffer, bind_group: BindGroup) -> Self {
         PreviousStack {
             buffer,
@@ -191,6 +200,23 @@ fn write_stack_floats(
     }
 }
 
+impl CachedObject {
+    /// Writes `o`'s stack, a new pose of the layers these buffers hold,
+    /// where the shaders read it (the same weight volumes are not written
+    /// again), for the GPU to re-deform the hull.
+    fn write_pose(&mut self, device: &RenderDevice, uploads: &mut FrameUploads, o: &super::extract::ExtractedObject) {
+        let (target, base) = if self.layers_in_uniform {
+            (&self.buffers.layer_uniform, 0)
+        } else {
+            (&self.buffers.floats, 4 * o.gpu.layout.deform_floats as u64)
+        };
+        write_stack_floats(device, uploads, target, base, &o.stack, self.fixed_generation == o.fixed_generation);
+        self.stack_generation = o.stack_generation;
+        self.fixed_generation = o.fixed_generation;
+        self.stale = true;
+    }
+}
+
 /// Buffers each object holds (words, floats, layout, deformed, layer uniform).
 const OBJECT_BUFFERS: usize = 5;
 
@@ -198,6 +224,11 @@ const OBJECT_BUFFERS: usize = 5;
 #[derive(Resource, Default)]
 pub(crate) struct GpuObjectCache {
     pub objects: EntityHashMap<CachedObject>,
+    /// Buffers an object's last encoding replaced while the main world still
+    /// holds that encoding: a settled object's of the triangles it moved
+    /// with, which its next move takes back (docs/design.md, "Settled
+    /// objects") without uploading them again.
+    parked: EntityHashMap<CachedObject>,
     /// The buffers of objects without layers, by their encoding (its
     /// address): every object that draws one shape without layers has the
     /// main world's one encoding of it (docs/design.md, "Shared hulls"),
@@ -312,6 +343,10 @@ pub(crate) fn prepare_objects(
         }
         keep
     });
+    // A parked entry's bounds slot is its object's live one: not freed here.
+    if !cache.parked.is_empty() {
+        cache.parked.retain(|e, c| live.contains(e) && c.encoding.strong_count() > 0);
+    }
     // Shared buffers whose encoding the main world dropped (every object
     // still using them holds them). Swept only when that may have happened:
     // each check follows an encoding's pointer, a cache miss a shape once
@@ -337,23 +372,25 @@ pub(crate) fn prepare_objects(
                 // A new pose: rewrite the parameters in place (where the
                 // shaders read them), re-deform on the GPU. The same weight
                 // volumes are not written again.
-                let (target, base) = if c.layers_in_uniform {
-                    (&c.buffers.layer_uniform, 0)
-                } else {
-                    (&c.buffers.floats, 4 * o.gpu.layout.deform_floats as u64)
-                };
-                write_stack_floats(
-                    &device,
-                    &mut uploads,
-                    target,
-                    base,
-                    &o.stack,
-                    c.fixed_generation == o.fixed_generation,
-                );
-                c.stack_generation = o.stack_generation;
-                c.fixed_generation = o.fixed_generation;
-                c.stale = true;
+                c.write_pose(&device, &mut uploads, o);
             }
+            continue;
+        }
+        // A settled object moving again, with the encoding it moved with:
+        // its parked buffers, in the current pose.
+        if let Some(mut c) =
+            cache.parked.remove(&o.entity).filter(|c| c.encoding.upgrade().is_some_and(|gpu| Arc::ptr_eq(&gpu, &o.gpu)))
+        {
+            if let Some(replaced) = cache.objects.remove(&o.entity) {
+                c.bounds_slot = replaced.bounds_slot;
+            }
+            c.generation = o.generation;
+            c.write_pose(&device, &mut uploads, o);
+            if let Some(previous) = &mut c.previous {
+                previous.restart();
+                previous.advance(&device, &mut uploads, &o.stack, o.fixed_generation, false, tracked);
+            }
+            cache.objects.insert(o.entity, c);
             continue;
         }
         // Without layers, the objects of one shape share its buffers.
@@ -403,12 +440,21 @@ pub(crate) fn prepare_objects(
         // takes its offset when it joins the arena below.
         let arena_offset = key.and_then(|k| cache.arena.offset(k));
         let bounds_slot = match cache.objects.remove(&o.entity) {
-            Some(old) => old.bounds_slot,
+            Some(old) => {
+                let slot = old.bounds_slot;
+                // Kept while the main world keeps its encoding (a settled
+                // object's of the triangles it moved with).
+                if old.shared.is_none() && old.encoding.strong_count() > 0 {
+                    cache.parked.insert(o.entity, old);
+                }
+                slot
+            }
             None => bounds.allocate(),
         };
         cache.objects.insert(
             o.entity,
             CachedObject {
+                encoding: Arc::downgrade(&o.gpu),
                 generation: o.generation,
                 stack_generation: o.stack_generation,
                 fixed_generation: o.fixed_generation,
@@ -1412,7 +1458,7 @@ pub(crate) fn prepare_views(
     let shadow_pixels = shadow_buffers.pixels.iter().map(|p| (4, p.bytes()));
     // Shared buffers once.
     let mut counted = HashSet::new();
-    let objects = cache.objects.values().map(|c| match (&c.previous, c.shared) {
+    let objects = cache.objects.values().chain(cache.parked.values()).map(|c| match (&c.previous, c.shared) {
         (Some(p), _) => (OBJECT_BUFFERS + 1, c.buffers.bytes + p.buffer.size()),
         (None, Some(k)) if !counted.insert(k) => (0, 0),
         (None, _) => (OBJECT_BUFFERS, c.buffers.bytes),

@@ -1,0 +1,121 @@
+//! Settling in the background. A deformed object that has held still for
+//! [`crate::SETTLE_FRAMES`] gets triangles chosen again for the pose it
+//! holds (fewer to rasterise and walk). That choice costs 1 to 5 ms of CPU
+//! an object, and objects tend to stop together (a crowd halting, a brush
+//! let go), so it runs on Bevy's async compute task pool while the object
+//! goes on drawing with the triangles it moved with. The hull update swaps
+//! the new ones in when they are done, unless the object has moved or been
+//! rebuilt since, which drops the task (docs/design.md, "Settled objects").
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use bevy::prelude::*;
+use bevy::tasks::{AsyncComputeTaskPool, Task, futures::check_ready};
+use nlst::deform::DeformStack;
+use nlst::gpu::GpuObject;
+use nlst::hull::{ChosenFor, DeformedHull, HullSettings, RestHull};
+use nlst::sdf::SdfProgram;
+
+use crate::asset::Sdf;
+
+/// Triangles chosen for one held pose, off the main thread.
+pub(crate) struct SettledBuild {
+    /// The shape's decimated rest hull where the task had to build it (the
+    /// shared hulls keep it for the shape's other objects).
+    pub(crate) decimated: Option<Arc<RestHull>>,
+    pub(crate) hull: DeformedHull,
+    pub(crate) gpu: GpuObject,
+    /// CPU time of the build, on the pool's thread, ms.
+    pub(crate) ms: f64,
+}
+
+/// An object's settling build under way, with what it was started from.
+struct Settling {
+    /// The object's hull and stack generations when it started: a build of
+    /// another hull or pose is dropped.
+    generation: u64,
+    stack_generation: u64,
+    asset: AssetId<Sdf>,
+    settings: HullSettings,
+    task: Task<SettledBuild>,
+}
+
+/// A finished build, with the shape and hull settings it was made for.
+pub(crate) type Settled = (Entity, Box<SettledBuild>, AssetId<Sdf>, HullSettings);
+
+/// The settling builds under way, by entity.
+#[derive(Resource, Default)]
+pub(crate) struct SettlingHulls(HashMap<Entity, Settling>);
+
+impl SettlingHulls {
+    /// Whether `entity` has a build under way.
+    pub(crate) fn contains(&self, entity: Entity) -> bool {
+        self.0.contains_key(&entity)
+    }
+
+    /// Builds under way.
+    pub(crate) fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    /// Starts choosing `entity`'s triangles for the pose `stack` holds, on
+    /// `rest` or, where its deformation allows, on the shape's decimated
+    /// rest hull (`decimated` where the shape has one built already, else
+    /// made by the task from `program`).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn start(
+        &mut self,
+        entity: Entity,
+        (generation, stack_generation): (u64, u64),
+        asset: AssetId<Sdf>,
+        settings: HullSettings,
+        program: SdfProgram,
+        rest: Arc<RestHull>,
+        decimated: Option<Arc<RestHull>>,
+        stack: Arc<DeformStack>,
+    ) {
+        let hull_settings = settings.clone();
+        let task = AsyncComputeTaskPool::get().spawn(async move {
+            let start = std::time::Instant::now();
+            let tries = DeformedHull::tries_decimated(&stack, ChosenFor::ThisPose);
+            let (decimated, built) = match decimated {
+                Some(d) => (tries.then_some(d), None),
+                None if tries => {
+                    let d = Arc::new(rest.simplified(&program, &hull_settings));
+                    (Some(d.clone()), Some(d))
+                }
+                None => (None, None),
+            };
+            let hull =
+                DeformedHull::on_fewest(&rest, decimated.as_deref(), &stack, &hull_settings, ChosenFor::ThisPose);
+            let gpu = GpuObject::encode(&program, &stack, &hull);
+            SettledBuild { decimated: built, hull, gpu, ms: start.elapsed().as_secs_f64() * 1e3 }
+        });
+        self.0.insert(entity, Settling { generation, stack_generation, asset, settings, task });
+    }
+
+    /// The builds that have finished for objects whose hull and stack
+    /// `generations` are still those they started from. The builds of objects
+    /// that moved, were rebuilt or went (`None`) are dropped, which cancels
+    /// them.
+    pub(crate) fn take_finished(&mut self, mut generations: impl FnMut(Entity) -> Option<(u64, u64)>) -> Vec<Settled> {
+        let mut done = Vec::new();
+        self.0.retain(|&entity, s| {
+            if generations(entity) != Some((s.generation, s.stack_generation)) {
+                return false;
+            }
+            if !s.task.is_finished() {
+                return true;
+            }
+            match check_ready(&mut s.task) {
+                Some(built) => {
+                    done.push((entity, Box::new(built), s.asset, s.settings.clone()));
+                    false
+                }
+                None => true,
+            }
+        });
+        done
+    }
+}
