@@ -100,18 +100,22 @@ impl ComputedSdfHull {
         self.state.as_ref().and_then(|s| s.error.as_deref())
     }
 
-    /// How often the hull's triangles have been chosen anew (the shape, its
-    /// detail or its set of deformer layers changed, or a deformed object
-    /// settled or moved again: [`Self::is_settled`]).
+    /// How often the hull's triangles have been chosen anew or swapped (the
+    /// shape, its detail or its set of deformer layers changed, or a
+    /// deformed object settled or moved again: [`Self::is_settled`]). 0
+    /// until the object's shape has been meshed (off the main thread for a
+    /// shape new to the scene).
     pub fn generation(&self) -> u64 {
         self.state.as_ref().map_or(0, |s| s.generation)
     }
 
     /// Whether the object's layers have stayed unchanged for
     /// [`crate::SETTLE_FRAMES`] frames, so its triangles were chosen again
-    /// for the pose it keeps (fewer triangles to rasterise and walk: no edge
-    /// split for being long). Its next change of pose chooses them again for
-    /// any pose, in that frame (docs/design.md, "Settled objects").
+    /// for the pose it keeps (fewer to rasterise and walk: no edge split for
+    /// being long), off the main thread, and swapped in when done. Its next
+    /// change of pose takes back the triangles it moved with (chosen for any
+    /// pose, kept meanwhile), in that frame (docs/design.md, "Settled
+    /// objects").
     pub fn is_settled(&self) -> bool {
         self.state.as_ref().is_some_and(|s| s.coarse)
     }

@@ -24,10 +24,37 @@ pub fn headless_default_plugins() -> PluginGroupBuilder {
     plugins
 }
 
-/// Takes a screenshot of the render target `image`: updates the app until it
-/// arrives (at most `max_updates` times; rendering is pipelined, so it comes a
-/// frame or two after the request). `None` if it did not.
+/// Updates `app` until no SDF object waits for its shape's hulls (shapes new
+/// to the scene are meshed off the main thread, see
+/// [`crate::settings::NlstSettings::build_hulls_in_background`]), for at
+/// most `timeout`, a millisecond's sleep between updates for the pool's
+/// threads. Whether none waits.
+pub fn wait_for_hulls(app: &mut App, timeout: std::time::Duration) -> bool {
+    let start = std::time::Instant::now();
+    let waiting = |app: &App| {
+        app.world()
+            .get_resource::<crate::NlstDiagnostics>()
+            .is_some_and(|d| d.objects_waiting > 0 || d.shapes_meshing > 0)
+    };
+    while waiting(app) {
+        if start.elapsed() > timeout {
+            return false;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(1));
+        app.update();
+    }
+    true
+}
+
+/// Takes a screenshot of the render target `image`: updates the app until no
+/// SDF object waits for its shape's hulls ([`wait_for_hulls`], at most a
+/// minute), then until the screenshot arrives (at most `max_updates` times;
+/// rendering is pipelined, so it comes a frame or two after the request).
+/// `None` if it did not.
 pub fn capture(app: &mut App, image: &Handle<Image>, max_updates: usize) -> Option<Image> {
+    if !wait_for_hulls(app, std::time::Duration::from_secs(60)) {
+        warn!("SDF objects still wait for their hulls after a minute; capturing without them");
+    }
     use bevy::render::view::screenshot::{Screenshot, ScreenshotCaptured};
     let slot: std::sync::Arc<std::sync::Mutex<Option<Image>>> = Default::default();
     let sink = slot.clone();

@@ -243,17 +243,27 @@ pub fn update_hulls(
     let start = std::time::Instant::now();
     let (mut rebuilt, mut restacked) = (0, 0);
     let mut modified: HashSet<AssetId<Sdf>> = HashSet::new();
+    // Shapes drawn that changed (a sculpt, a reload): meshed again in this
+    // frame, so that the change shows in it.
+    let mut redrawn: HashSet<AssetId<Sdf>> = HashSet::new();
     for event in asset_events.read() {
         match event {
             AssetEvent::Modified { id } | AssetEvent::LoadedWithDependencies { id } => {
                 modified.insert(*id);
+                if shared_hulls.forget(*id) {
+                    redrawn.insert(*id);
+                }
+            }
+            AssetEvent::Removed { id } | AssetEvent::Unused { id } => {
                 shared_hulls.forget(*id);
             }
-            AssetEvent::Removed { id } | AssetEvent::Unused { id } => shared_hulls.forget(*id),
             AssetEvent::Added { .. } => {}
         }
     }
     shared_hulls.built = 0;
+    // Shapes meshed off the main thread since the last frame: their objects
+    // are built now.
+    let meshed_ms = shared_hulls.take_finished();
     let mut moved: HashSet<Entity> = changed_deformers.iter().map(|d| d.0).collect();
     moved.extend(detached.read());
     for (entity, shape, hull, mut computed, layers, mut bounds) in &mut shapes {
@@ -269,7 +279,8 @@ pub fn update_hulls(
                 asset_changed
                     || id.is_some_and(|id| s.asset != id)
                     || s.hull_detail != settings.hull_detail
-                    || hull.is_changed(),
+                    || hull.is_changed()
+                    || shared_hulls.is_waiting(entity),
                 s.method != settings.method,
             ),
         };
@@ -333,13 +344,22 @@ pub fn update_hulls(
             restacked += 1;
             continue;
         }
-        let encoded = GpuStack::encode(&stack);
         let hull_settings = hull_settings(&hull, sdf, settings.hull_detail);
+        // The rest hull depends on the shape and the detail only: shared by
+        // every object of the shape, meshed once; off the main thread for a
+        // shape new to the scene, the object drawn as it was (or not yet)
+        // until it is done.
+        let background = settings.build_hulls_in_background && !redrawn.contains(&id);
+        let undeformed = stack.layers.is_empty();
+        let Some(shared) = shared_hulls.get(entity, id, sdf, &hull_settings, background, undeformed) else {
+            if let Some(state) = computed.state.as_mut() {
+                state.moved_volumes = moved_volumes;
+            }
+            continue;
+        };
+        let encoded = GpuStack::encode(&stack);
         let previous = computed.state.as_ref();
         let (generation, stack_generation) = previous.map_or((0, 0), |s| (s.generation, s.stack_generation));
-        // The rest hull depends on the shape and the detail only: shared by
-        // every object of the shape, meshed once.
-        let shared = shared_hulls.get(id, sdf, &hull_settings);
         let rest = match &shared.rest {
             Ok(r) => Some(r.clone()),
             Err(e) => {
@@ -419,7 +439,9 @@ pub fn update_hulls(
         Some((state.generation, state.stack_generation))
     };
     let (mut settled, mut settle_ms) = (0, 0.0);
-    for (entity, built, asset, hull_settings) in settling.take_finished(generations) {
+    for (entity, built, asset, hull_settings) in
+        settling.take_finished(!settings.build_hulls_in_background, generations)
+    {
         if let Some(decimated) = &built.decimated
             && let Some(shared) = shared_hulls.find(asset, &hull_settings)
         {
@@ -433,14 +455,17 @@ pub fn update_hulls(
         settled += 1;
     }
     // Hulls whose last object went: dropped, so their memory goes with it.
+    shared_hulls.retain_waiting(|e| shapes.contains(e));
     shared_hulls.drop_unused();
     diagnostics.rest_hulls_built = shared_hulls.built;
     diagnostics.shared_hulls = shared_hulls.len();
+    diagnostics.shapes_meshing = shared_hulls.building();
+    diagnostics.objects_waiting = shared_hulls.waiting();
     diagnostics.hulls_rebuilt = rebuilt;
     diagnostics.stacks_updated = restacked;
     diagnostics.hulls_settled = settled;
     diagnostics.hulls_settling = settling.len();
-    diagnostics.settle_build_ms = settle_ms;
+    diagnostics.background_build_ms = meshed_ms + settle_ms;
     diagnostics.hull_update_ms = ms_since(start);
     diagnostics.effector_update_ms = effector_times.kelvinlet + effector_times.warp + effector_times.lattice;
 }
@@ -545,6 +570,13 @@ pub struct NlstDiagnostics {
     /// Rest hulls held for the objects of the scene: one per shape and hull
     /// setting in use.
     pub shared_hulls: usize,
+    /// Shapes new to the scene being meshed on Bevy's async compute task
+    /// pool ([`crate::settings::NlstSettings::build_hulls_in_background`]).
+    pub shapes_meshing: usize,
+    /// Objects waiting for their shape's hulls ([`Self::shapes_meshing`]):
+    /// not drawn yet, or drawn as they were before their shape or hull
+    /// settings changed.
+    pub objects_waiting: usize,
     /// Objects whose deformer parameters were re-encoded (a new pose).
     pub stacks_updated: usize,
     /// Settled objects whose triangles chosen for the pose they hold were
@@ -553,10 +585,10 @@ pub struct NlstDiagnostics {
     /// Settled objects whose triangles are still being chosen on Bevy's
     /// async compute task pool (they draw with those they moved with).
     pub hulls_settling: usize,
-    /// CPU time, on the async compute task pool, of the builds swapped in
-    /// this frame ([`Self::hulls_settled`]), milliseconds: not the main
-    /// world's, so not in [`Self::cpu_ms`].
-    pub settle_build_ms: f64,
+    /// CPU time, on Bevy's async compute task pool, of the builds taken in
+    /// this frame (shapes meshed, [`Self::hulls_settled`]), milliseconds:
+    /// not the main world's, so not in [`Self::cpu_ms`].
+    pub background_build_ms: f64,
     /// CPU time of the hull update system, milliseconds.
     pub hull_update_ms: f64,
     /// CPU time of posing the [`crate::skin::SdfSkin`] layers, milliseconds.

@@ -6,12 +6,14 @@
 //! goes on drawing with the triangles it moved with. The hull update swaps
 //! the new ones in when they are done, unless the object has moved or been
 //! rebuilt since, which drops the task (docs/design.md, "Settled objects").
+//! Without [`crate::settings::NlstSettings::build_hulls_in_background`] the
+//! build is waited for in the frame it starts.
 
 use std::collections::HashMap;
 use std::sync::Arc;
 
 use bevy::prelude::*;
-use bevy::tasks::{AsyncComputeTaskPool, Task, futures::check_ready};
+use bevy::tasks::{AsyncComputeTaskPool, Task, block_on, futures::check_ready};
 use nlst::deform::DeformStack;
 use nlst::gpu::GpuObject;
 use nlst::hull::{ChosenFor, DeformedHull, HullSettings, RestHull};
@@ -95,14 +97,22 @@ impl SettlingHulls {
         self.0.insert(entity, Settling { generation, stack_generation, asset, settings, task });
     }
 
-    /// The builds that have finished for objects whose hull and stack
-    /// `generations` are still those they started from. The builds of objects
-    /// that moved, were rebuilt or went (`None`) are dropped, which cancels
-    /// them.
-    pub(crate) fn take_finished(&mut self, mut generations: impl FnMut(Entity) -> Option<(u64, u64)>) -> Vec<Settled> {
+    /// The builds that have finished (all of them, waited for, where
+    /// `wait`) for objects whose hull and stack `generations` are still
+    /// those they started from. The builds of objects that moved, were
+    /// rebuilt or went (`None`) are dropped, which cancels them.
+    pub(crate) fn take_finished(
+        &mut self,
+        wait: bool,
+        mut generations: impl FnMut(Entity) -> Option<(u64, u64)>,
+    ) -> Vec<Settled> {
         let mut done = Vec::new();
         self.0.retain(|&entity, s| {
             if generations(entity) != Some((s.generation, s.stack_generation)) {
+                return false;
+            }
+            if wait {
+                done.push((entity, Box::new(block_on(&mut s.task)), s.asset, s.settings.clone()));
                 return false;
             }
             if !s.task.is_finished() {

@@ -13,7 +13,7 @@ use nlst::frame::{Camera as CoreCamera, Frame};
 use nlst::glam::{DAffine3, DVec3};
 use nlst::hull::{DeformedHull, RestHull};
 use nlst::trace::{Method, Outcome, Placement, TraceTarget};
-use support::app::{capture, headless_app, pixel, save, spawn_camera};
+use support::app::{capture, headless_app, pixel, save, spawn_camera, update_until_meshed};
 
 const N: u32 = 96;
 const EYE: Vec3 = Vec3::new(0.5, 1.0, 4.5);
@@ -160,12 +160,12 @@ fn instances_of_one_shape_mesh_it_once_and_draw_what_separate_assets_draw() {
         let (_, image) = spawn_camera(&mut app, N, N, EYE, TARGET, TextureFormat::Rgba8UnormSrgb);
         app.update();
         let shapes = spawn_instances(&mut app, &scene, shared);
-        app.update();
+        let (rebuilt, rest_hulls_built) = update_until_meshed(&mut app);
         let d = diagnostics(&app);
-        assert_eq!(d.hulls_rebuilt, 4, "every object gets its hull");
+        assert_eq!(rebuilt, 4, "every object gets its hull");
         // Shared: one rest hull for the four; each asset of its own: four.
         let meshed = if shared { 1 } else { 4 };
-        assert_eq!((d.rest_hulls_built, d.shared_hulls), (meshed, meshed), "shared: {shared}");
+        assert_eq!((rest_hulls_built, d.shared_hulls), (meshed, meshed), "shared: {shared}");
         let rigid: Vec<usize> =
             shapes[..3].iter().map(|&e| app.world().get::<ComputedSdfHull>(e).unwrap().triangle_count()).collect();
         assert!(rigid.iter().all(|&t| t > 0 && t == rigid[0]), "the same decimated hull: {rigid:?}");
@@ -239,9 +239,9 @@ fn a_settled_object_takes_coarse_triangles_and_gives_them_up_when_it_moves() {
     let d = app.world().resource::<NlstDiagnostics>();
     println!(
         "settling started after {frames} frames, swapped in {waited} frames later ({:.2} ms off the main thread)",
-        d.settle_build_ms
+        d.background_build_ms
     );
-    assert!(d.hulls_settled == 1 && d.hulls_settling == 0 && d.settle_build_ms > 0.0);
+    assert!(d.hulls_settled == 1 && d.hulls_settling == 0 && d.background_build_ms > 0.0);
     let settled = capture(&mut app, &image, 4);
     save(&settled, concat!(env!("CARGO_TARGET_TMPDIR"), "/frame_budget_settled.png"));
     // The buffers of the triangles it moved with are kept for its next move.

@@ -8,7 +8,7 @@ use bevy::prelude::*;
 use bevy::render::render_resource::TextureFormat;
 use bevy_nlst::prelude::*;
 use nlst::glam::DVec3;
-use support::app::{capture, headless_app, pixel, save, spawn_camera};
+use support::app::{capture, headless_app, pixel, save, spawn_camera, update_until_meshed};
 use support::prepass_readback;
 
 fn unlit_sdf(color: Color) -> SdfMaterial {
@@ -281,6 +281,48 @@ fn a_changed_asset_rebuilds_the_hull_and_the_image() {
 }
 
 #[test]
+fn a_new_shape_is_meshed_off_the_main_thread_and_a_changed_one_in_its_frame() {
+    let mut app = headless_app();
+    let add = |app: &mut App, radius: f64| {
+        app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(radius)).unwrap())
+    };
+    let diagnostics = |app: &App| app.world().resource::<NlstDiagnostics>().clone();
+    let generation = |app: &App, e: Entity| app.world().get::<ComputedSdfHull>(e).unwrap().generation();
+    let sdf = add(&mut app, 0.3);
+    let first = app.world_mut().spawn(SdfShape(sdf.clone())).id();
+    // Its first frame meshes nothing on the main thread: the object waits.
+    app.update();
+    let d = diagnostics(&app);
+    assert_eq!((d.shapes_meshing, d.objects_waiting, d.hulls_rebuilt, d.rest_hulls_built), (1, 1, 0, 0));
+    assert_eq!(generation(&app, first), 0, "not built before its shape is meshed");
+    assert_eq!(update_until_meshed(&mut app), (1, 1), "built once its shape is meshed, which happens once");
+    assert_eq!(generation(&app, first), 1);
+    // Another object of the shape takes its hulls in its first frame.
+    let second = app.world_mut().spawn(SdfShape(sdf.clone())).id();
+    app.update();
+    let d = diagnostics(&app);
+    assert_eq!((generation(&app, second), d.objects_waiting, d.rest_hulls_built), (1, 0, 0));
+    // A shape drawn that changes (a sculpt, a reload) is meshed again in the
+    // frame that sees the change: its objects never wait.
+    let triangles = app.world().get::<ComputedSdfHull>(first).unwrap().triangle_count();
+    let _ = app.world_mut().resource_mut::<Assets<Sdf>>().insert(sdf.id(), Sdf::new(SdfNode::sphere(0.9)).unwrap());
+    for _ in 0..3 {
+        app.update();
+        assert_eq!(diagnostics(&app).objects_waiting, 0, "a changed shape is meshed in its frame");
+    }
+    assert!([first, second].iter().all(|&e| generation(&app, e) == 2), "both rebuilt once");
+    let grown = app.world().get::<ComputedSdfHull>(first).unwrap().triangle_count();
+    assert_ne!(grown, triangles, "the new shape's hull");
+    // Off: a new shape's objects are built in their first frame.
+    app.world_mut().resource_mut::<NlstSettings>().build_hulls_in_background = false;
+    let sdf = add(&mut app, 0.5);
+    let third = app.world_mut().spawn(SdfShape(sdf)).id();
+    app.update();
+    let d = diagnostics(&app);
+    assert_eq!((generation(&app, third), d.shapes_meshing, d.objects_waiting, d.rest_hulls_built), (1, 0, 0, 1));
+}
+
+#[test]
 fn sdf_files_load_and_bad_ones_fail_with_the_field_named() {
     let mut app = headless_app();
     let server = app.world().resource::<AssetServer>().clone();
@@ -457,12 +499,16 @@ fn the_hull_detail_setting_refines_every_hull() {
     let twist = TwistWarp { origin: DVec3::ZERO, axis: DVec3::Y, rate: 0.3 };
     app.world_mut().spawn((SdfDeformer::new(Deformer::Twist(twist), 0), DeformerOf(twisted)));
     let plain = app.world_mut().spawn(SdfShape(sdf)).id();
-    app.update();
+    update_until_meshed(&mut app);
     let triangles =
         |app: &App| [twisted, plain].map(|e| app.world().get::<ComputedSdfHull>(e).unwrap().triangle_count());
     let coarse = triangles(&app);
     app.world_mut().resource_mut::<NlstSettings>().hull_detail = 2.0;
+    // Hulls at another detail are meshed off the main thread, the objects
+    // drawn with their coarse ones meanwhile.
     app.update();
+    assert_eq!(triangles(&app), coarse, "drawn as they were until the finer hulls are meshed");
+    update_until_meshed(&mut app);
     let fine = triangles(&app);
     println!("twisted: {} → {} triangles; without layers: {} → {}", coarse[0], fine[0], coarse[1], fine[1]);
     // Half the cell: four times the surface-nets triangles.
@@ -3016,7 +3062,10 @@ fn shapes_without_layers_share_the_program_arena_and_draw_where_the_cpu_says() {
     // silhouette. A shape replaced by a new one takes the slot it freed,
     // its program written after the others'. The interpreter draws: it
     // reads each program from the arena (a specialised tracer has its
-    // program as code).
+    // program as code). Each shape is meshed in the frame it is spawned, so
+    // that a batch joins the arena in one frame, as the counts of its builds
+    // below assume (meshed in the background they join as they are done,
+    // and the arena grows in more steps).
     const N: u32 = 64;
     let camera = nlst::frame::Camera {
         eye: DVec3::new(0.0, 0.4, 5.0),
@@ -3025,7 +3074,7 @@ fn shapes_without_layers_share_the_program_arena_and_draw_where_the_cpu_says() {
         ..load_scene("grabbed_sphere").camera
     };
     let mut app = headless_app();
-    app.insert_resource(NlstSettings { specialise_programs: false, ..default() });
+    app.insert_resource(NlstSettings { specialise_programs: false, build_hulls_in_background: false, ..default() });
     let (_, image) =
         spawn_camera(&mut app, N, N, camera.eye.as_vec3(), camera.target.as_vec3(), TextureFormat::Rgba8UnormSrgb);
     let spawn = |app: &mut App, shape: &SdfNode, at: Vec3| {

@@ -273,7 +273,7 @@ fn rigid_move_shapes(objects: usize, frames: usize) -> [Row; 2] {
     let (cpu, _) = measure(&mut app, frames);
     let d = app.world().resource::<NlstDiagnostics>();
     println!("  rigid_move_shapes: {} rest hulls held, plugin CPU {cpu:.2} ms", d.shared_hulls);
-    let (mut stream, mut render) = (Vec::new(), Vec::new());
+    let (mut stream, mut render, mut pool, mut waiting) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for i in objects..objects + frames {
         let gone = spawned.pop_front().expect("objects");
         app.world_mut().despawn(gone);
@@ -282,10 +282,12 @@ fn rigid_move_shapes(objects: usize, frames: usize) -> [Row; 2] {
         let d = app.world().resource::<NlstDiagnostics>();
         stream.push(d.cpu_ms());
         render.push(d.render_cpu_ms);
+        pool.push(d.background_build_ms);
+        waiting.push(d.objects_waiting as f64);
     }
-    let (stream, render) = (median(stream), median(render));
+    let (stream, render, pool, waiting) = (median(stream), median(render), median(pool), median(waiting));
     println!(
-        "  stream_shapes: one shape leaving and a new one joining each frame: plugin CPU {stream:.2} ms, of which the render world {render:.2} ms"
+        "  stream_shapes: one shape leaving and a new one joining each frame: plugin CPU {stream:.2} ms, of which the render world {render:.2} ms; new shapes meshed on the async compute pool {pool:.2} ms a frame, {waiting:.0} objects waiting for theirs"
     );
     [cpu_row("rigid_move_shapes", objects, cpu), cpu_row("stream_shapes", objects, stream)]
 }
@@ -394,7 +396,7 @@ fn settle_kelvinlet(objects: usize, frames: usize) -> [Row; 2] {
             app.update();
             updates += 1;
             let d = app.world().resource::<NlstDiagnostics>();
-            pool_ms += d.settle_build_ms;
+            pool_ms += d.background_build_ms;
             if d.cpu_ms() > worst.cpu_ms() {
                 worst = d.clone();
             }

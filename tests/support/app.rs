@@ -51,10 +51,32 @@ pub fn spawn_camera(
     (camera, handle)
 }
 
+/// Updates until no SDF object waits for its shape's hulls (meshed off the
+/// main thread), at least once: the hulls rebuilt and the rest hulls meshed
+/// over those updates.
+pub fn update_until_meshed(app: &mut App) -> (usize, usize) {
+    let (mut rebuilt, mut meshed) = (0, 0);
+    let start = std::time::Instant::now();
+    loop {
+        app.update();
+        let d = app.world().resource::<NlstDiagnostics>();
+        rebuilt += d.hulls_rebuilt;
+        meshed += d.rest_hulls_built;
+        if d.objects_waiting == 0 && d.shapes_meshing == 0 {
+            return (rebuilt, meshed);
+        }
+        assert!(start.elapsed().as_secs() < 120, "SDF objects still wait for their hulls after two minutes");
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+}
+
 /// Renders `warmup` frames (at least 4: rendering is pipelined one frame behind
 /// and pipelines specialised in a frame are ready in the next), then until a
 /// screenshot of `image` arrives.
 pub fn capture(app: &mut App, image: &Handle<Image>, warmup: usize) -> Image {
+    // Shapes new to the scene are meshed off the main thread: their objects
+    // are drawn from the frame after they are done.
+    update_until_meshed(app);
     for _ in 0..warmup.max(4) {
         app.update();
     }
