@@ -129,14 +129,19 @@ pub fn headless_camera(app: &mut App, size: u32) -> Handle<Image> {
     image
 }
 
-/// Updates until the blob has loaded and all three hulls are built (each
-/// update renders a frame), at most 50 times.
+/// Updates until the blob has loaded, all three hulls are built (new
+/// shapes are meshed off the main thread), and a rendered frame has traced
+/// all three with no pipeline left compiling (each update renders a frame),
+/// at most 200 times.
 pub fn wait_for_hulls(app: &mut App) {
-    for _ in 0..50 {
+    for _ in 0..200 {
         app.update();
         let mut hulls = app.world_mut().query::<&ComputedSdfHull>();
-        if hulls.iter(app.world()).count() == 3 && hulls.iter(app.world()).all(|h| h.generation() > 0) {
+        let built = hulls.iter(app.world()).count() == 3 && hulls.iter(app.world()).all(|h| h.generation() > 0);
+        let d = app.world().resource::<NlstDiagnostics>();
+        if built && d.traces >= 3 && d.pipelines_compiling == 0 {
             break;
         }
+        std::thread::sleep(std::time::Duration::from_millis(1));
     }
 }

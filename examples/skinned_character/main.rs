@@ -55,16 +55,20 @@ fn run_headless(mut app: App) {
     let target = Image::new_target_texture(SIZE, SIZE, TextureFormat::Rgba8UnormSrgb, None);
     let image = app.world_mut().resource_mut::<Assets<Image>>().add(target);
     app.world_mut().spawn((camera(), RenderTarget::Image(image.clone().into())));
-    // Until the glTF scene and the SDF asset have loaded and the skin is bound.
+    // Until the glTF scene and the SDF asset have loaded, the skin is bound,
+    // the hull built (a new shape is meshed off the main thread) and a
+    // rendered frame has traced it with no pipeline left compiling.
     let mut ready = false;
-    for _ in 0..200 {
+    for _ in 0..400 {
         app.update();
         let bound = app.world_mut().query::<&SdfSkin>().iter(app.world()).count() > 0;
         let built = app.world_mut().query::<&ComputedSdfHull>().iter(app.world()).any(|h| h.generation() > 0);
-        if bound && built {
+        let d = app.world().resource::<NlstDiagnostics>();
+        if bound && built && d.traces > 0 && d.pipelines_compiling == 0 {
             ready = true;
             break;
         }
+        std::thread::sleep(std::time::Duration::from_millis(1));
     }
     if !ready {
         eprintln!("skinned_character: the character did not load (run it with `cargo run`, from the repository)");
