@@ -43,6 +43,11 @@ struct Settling {
     task: Task<SettledBuild>,
 }
 
+/// Settled builds swapped in per frame, at most: each is a new upload of the
+/// object's hull in the render world (40 to 70 µs of CPU on lavapipe), and
+/// a crowd that stops together would pay them all in one frame.
+pub(crate) const SWAPS_PER_FRAME: usize = 16;
+
 /// A finished build, with the shape and hull settings it was made for.
 pub(crate) type Settled = (Entity, Box<SettledBuild>, AssetId<Sdf>, HullSettings);
 
@@ -97,9 +102,9 @@ impl SettlingHulls {
         self.0.insert(entity, Settling { generation, stack_generation, asset, settings, task });
     }
 
-    /// The builds that have finished (all of them, waited for, where
-    /// `wait`) for objects whose hull and stack `generations` are still
-    /// those they started from. The builds of objects that moved, were
+    /// The builds that have finished (at most [`SWAPS_PER_FRAME`]; all of
+    /// them, waited for, where `wait`) for objects whose hull and stack
+    /// `generations` are still those they started from. The builds of objects that moved, were
     /// rebuilt or went (`None`) are dropped, which cancels them.
     pub(crate) fn take_finished(
         &mut self,
@@ -115,7 +120,8 @@ impl SettlingHulls {
                 done.push((entity, Box::new(block_on(&mut s.task)), s.asset, s.settings.clone()));
                 return false;
             }
-            if !s.task.is_finished() {
+            // The rest wait for a later frame: each swap is an upload.
+            if done.len() >= SWAPS_PER_FRAME || !s.task.is_finished() {
                 return true;
             }
             match check_ready(&mut s.task) {

@@ -279,6 +279,45 @@ fn a_settled_object_takes_coarse_triangles_and_gives_them_up_when_it_moves() {
 }
 
 #[test]
+fn settled_builds_are_swapped_in_a_few_a_frame() {
+    // Twenty twisted bars of one shape settle in one frame; their builds all
+    // done, at most sixteen are swapped in a frame (each is an upload in the
+    // render world), the rest in the next.
+    let scene = load_scene("twisted_bar");
+    let mut app = headless_app();
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(scene.shape.clone()).unwrap());
+    let shapes: Vec<Entity> = (0..20)
+        .map(|_| {
+            let shape = app.world_mut().spawn(SdfShape(sdf.clone())).id();
+            let layer = SdfDeformer::new(scene.deformations.layers[0].clone(), 0);
+            app.world_mut().spawn((layer, DeformerOf(shape)));
+            shape
+        })
+        .collect();
+    update_until_meshed(&mut app);
+    let diagnostics = |app: &App| app.world().resource::<NlstDiagnostics>().clone();
+    for _ in 0..=SETTLE_FRAMES + 1 {
+        if diagnostics(&app).hulls_settling > 0 {
+            break;
+        }
+        app.update();
+    }
+    assert_eq!(diagnostics(&app).hulls_settling, 20, "all twenty start settling in one frame");
+    // Time for the pool to finish all twenty (about 0.1 to 0.5 s here).
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    let mut swapped = Vec::new();
+    while swapped.iter().sum::<usize>() < 20 {
+        assert!(swapped.len() < 1000, "settling never finished: {swapped:?}");
+        app.update();
+        swapped.push(diagnostics(&app).hulls_settled);
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    println!("settled builds swapped in, frame by frame: {swapped:?}");
+    assert!(swapped.iter().all(|&n| n <= 16), "{swapped:?}");
+    assert!(shapes.iter().all(|&e| app.world().get::<ComputedSdfHull>(e).unwrap().is_settled()));
+}
+
+#[test]
 fn a_settling_build_is_dropped_when_the_object_moves_before_it_is_done() {
     // The twisted bar held still until its settling build starts, then
     // twisted in the next frame: the build is dropped in that frame, the
