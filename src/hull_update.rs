@@ -10,6 +10,7 @@ use std::sync::Arc;
 
 use bevy::camera::primitives::Aabb;
 use bevy::prelude::*;
+use bevy::tasks::ComputeTaskPool;
 use nlst::deform::{DeformStack, Deformer, MovedVolumes};
 use nlst::glam::DVec3;
 use nlst::gpu::{GpuObject, GpuStack};
@@ -91,6 +92,36 @@ pub(crate) struct HullState {
     pub(crate) update_ms: f64,
 }
 
+/// A layered object's new state, waiting for its triangles to be chosen for
+/// its layers (after the loop over the objects, in parallel with others').
+struct LayeredBuild {
+    entity: Entity,
+    state: HullState,
+    rest: Arc<RestHull>,
+    decimated: Option<Arc<RestHull>>,
+    settings: HullSettings,
+    /// The program the hulls are built from (the rebased one where there is one).
+    program: SdfProgram,
+    /// CPU time of the object's update before the choice, ms.
+    prepared_ms: f64,
+}
+
+impl LayeredBuild {
+    /// The decimated rest hull subdivided where the pose bends it, and where
+    /// an edge is long (so that it holds the poses to come); the meshed one
+    /// where that leaves an edge beyond its bound, and for a skin that may
+    /// move (which then leaves the decimated hull unbuilt until it settles).
+    /// With its encoding, and the CPU time of both, ms.
+    fn choose(&self) -> (DeformedHull, GpuObject, f64) {
+        let start = std::time::Instant::now();
+        let stack = &*self.state.deformation;
+        let decimated = self.decimated.as_deref();
+        let hull = DeformedHull::on_fewest(&self.rest, decimated, stack, &self.settings, ChosenFor::AnyPose);
+        let gpu = GpuObject::encode(&self.program, stack, &hull);
+        (hull, gpu, ms_since(start))
+    }
+}
+
 /// The triangles a settled object moved with and their encoding, kept for
 /// its next move.
 #[derive(Clone, Debug)]
@@ -103,6 +134,15 @@ struct KeptBuild {
 }
 
 impl HullState {
+    /// Takes a topology build's hull and encoding (of its stack now).
+    fn take_build(&mut self, entity: Entity, (hull, gpu): (Arc<DeformedHull>, Arc<GpuObject>)) {
+        warn_dropped(entity, &hull);
+        self.triangles = hull.triangles.len();
+        self.hull_rest_box = nlst::math::Aabb::from_points(hull.rest.iter().copied());
+        self.gpu = Some(gpu);
+        self.hull = Some(hull);
+    }
+
     /// Swaps in triangles chosen for the pose the object holds (`built`,
     /// from its stack of now), keeping those it moved with.
     fn take_settled(&mut self, entity: Entity, built: crate::settling::SettledBuild) {
@@ -264,6 +304,7 @@ pub fn update_hulls(
     // Shapes meshed off the main thread since the last frame: their objects
     // are built now.
     let meshed_ms = shared_hulls.take_finished();
+    let mut layered: Vec<LayeredBuild> = Vec::new();
     let mut moved: HashSet<Entity> = changed_deformers.iter().map(|d| d.0).collect();
     moved.extend(detached.read());
     for (entity, shape, hull, mut computed, layers, mut bounds) in &mut shapes {
@@ -404,32 +445,50 @@ pub fn update_hulls(
                 // layers nothing bends: the decimated hull draws the same
                 // shape with a fraction of the triangles, and is the same for
                 // every object of the shape.
-                let (deformed, gpu) = if stack.layers.is_empty() {
-                    shared.undeformed(sdf, &rest)
+                if stack.layers.is_empty() {
+                    state.take_build(entity, shared.undeformed(sdf, &rest));
                 } else {
-                    // The decimated rest hull subdivided where this pose
-                    // bends it, and where an edge is long (so that it holds
-                    // the poses to come); the meshed one where that leaves
-                    // an edge beyond its bound, and for a skin that may move
-                    // (which then leaves the decimated hull unbuilt until it
-                    // settles).
-                    let chosen_for = ChosenFor::AnyPose;
+                    // Chosen after the loop, with the other objects' whose
+                    // layers changed, in parallel.
                     let decimated =
-                        DeformedHull::tries_decimated(&stack, chosen_for).then(|| shared.decimated(sdf, &rest));
-                    let deformed =
-                        DeformedHull::on_fewest(&rest, decimated.as_deref(), &stack, &hull_settings, chosen_for);
-                    let gpu = Arc::new(GpuObject::encode(shared.program(sdf), &stack, &deformed));
-                    (Arc::new(deformed), gpu)
-                };
-                warn_dropped(entity, &deformed);
-                state.triangles = deformed.triangles.len();
-                state.hull_rest_box = nlst::math::Aabb::from_points(deformed.rest.iter().copied());
-                state.gpu = Some(gpu);
-                state.hull = Some(deformed);
+                        DeformedHull::tries_decimated(&stack, ChosenFor::AnyPose).then(|| shared.decimated(sdf, &rest));
+                    let program = shared.program(sdf).clone();
+                    let prepared_ms = ms_since(object_start);
+                    layered.push(LayeredBuild {
+                        entity,
+                        state,
+                        rest,
+                        decimated,
+                        settings: hull_settings,
+                        program,
+                        prepared_ms,
+                    });
+                    continue;
+                }
             }
         }
         set_culling_bounds(&mut commands, entity, bounds.as_deref_mut(), culling_bounds(&state));
         state.update_ms = ms_since(object_start);
+        computed.state = Some(state);
+        rebuilt += 1;
+    }
+    // The layered objects' triangles, 1 to 5 ms each, on Bevy's compute
+    // task pool (in this frame: their new layers show in it).
+    let chosen: Vec<(DeformedHull, GpuObject, f64)> = if layered.len() > 1 {
+        ComputeTaskPool::get().scope(|scope| {
+            for build in &layered {
+                scope.spawn(async move { build.choose() });
+            }
+        })
+    } else {
+        layered.iter().map(LayeredBuild::choose).collect()
+    };
+    for (build, (deformed, gpu, chosen_ms)) in layered.into_iter().zip(chosen) {
+        let LayeredBuild { entity, mut state, prepared_ms, .. } = build;
+        let Ok((_, _, _, mut computed, _, mut bounds)) = shapes.get_mut(entity) else { continue };
+        state.take_build(entity, (Arc::new(deformed), Arc::new(gpu)));
+        set_culling_bounds(&mut commands, entity, bounds.as_deref_mut(), culling_bounds(&state));
+        state.update_ms = prepared_ms + chosen_ms;
         computed.state = Some(state);
         rebuilt += 1;
     }

@@ -279,6 +279,38 @@ fn a_settled_object_takes_coarse_triangles_and_gives_them_up_when_it_moves() {
 }
 
 #[test]
+fn objects_whose_layers_change_in_one_frame_each_get_their_own_triangles() {
+    // Layered objects rebuilt in one frame choose their triangles in
+    // parallel on the compute task pool: each must get the hull it gets
+    // alone, however the pool orders the work.
+    let names = ["twisted_bar", "grabbed_sphere", "pinched_torus", "twisted_bar"];
+    let scenes: Vec<_> = names.iter().map(|n| load_scene(n)).collect();
+    let built = |app: &mut App, shapes: &[Entity]| {
+        update_until_meshed(app);
+        shapes.iter().map(|&e| app.world().get::<ComputedSdfHull>(e).unwrap().triangle_count()).collect::<Vec<_>>()
+    };
+    let alone: Vec<usize> = scenes
+        .iter()
+        .map(|scene| {
+            let mut app = headless_app();
+            let (shape, _) = spawn(&mut app, scene);
+            built(&mut app, &[shape])[0]
+        })
+        .collect();
+    // Meshed in the frame they are spawned, so that all four choose their
+    // triangles in that frame.
+    let mut app = headless_app();
+    app.world_mut().resource_mut::<NlstSettings>().build_hulls_in_background = false;
+    let shapes: Vec<Entity> = scenes.iter().map(|scene| spawn(&mut app, scene).0).collect();
+    app.update();
+    assert_eq!(app.world().resource::<NlstDiagnostics>().hulls_rebuilt, 4, "all four in one frame");
+    let together = built(&mut app, &shapes);
+    println!("triangles alone {alone:?}, spawned together {together:?}");
+    assert!(alone[0] != alone[1] && alone[1] != alone[2], "scenes whose hulls differ: {alone:?}");
+    assert_eq!(together, alone);
+}
+
+#[test]
 fn settled_builds_are_swapped_in_a_few_a_frame() {
     // Twenty twisted bars of one shape settle in one frame; their builds all
     // done, at most sixteen are swapped in a frame (each is an upload in the

@@ -36,6 +36,10 @@
 //!   objects, their effectors stopped until every object has settled
 //!   (triangles chosen again for the pose it holds), then moved again: the
 //!   plugin's CPU in the dearest frame of each (not a median).
+//! - `spawn_kelvinlet`: 63 grabbed spheres of a shape already drawn, each
+//!   with a Kelvinlet layer of its own, spawned in one frame: that frame's
+//!   plugin CPU (each object's triangles chosen for its layers) and the
+//!   render world's upload.
 //! - `spawn_rigid`: the plugin's CPU to spawn 1,000 instances of a shape
 //!   already on screen in one frame: that frame's hull update and the render
 //!   world's frame that uploads them (they share the shape's hulls and GPU
@@ -323,6 +327,42 @@ fn spawn_rigid(objects: usize) -> Row {
         d.hulls_rebuilt, d.rest_hulls_built, d.hull_update_ms
     );
     cpu_row("spawn_rigid", objects, cpu)
+}
+
+/// `spawn_kelvinlet`: the frame that spawns `objects` grabbed spheres of a
+/// shape already drawn, each with a Kelvinlet layer of its own: the plugin's
+/// CPU in that frame (each object's triangles chosen for its layers) and the
+/// render world's dearest of the next frames, ms.
+fn spawn_kelvinlet(objects: usize) -> Row {
+    let mut app = app(64);
+    let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.25)).expect("valid"));
+    let spawn = |app: &mut App, i: usize| {
+        let at = Vec3::new((i % 8) as f32 * 0.6, (i / 8) as f32 * 0.6 - 2.0, 0.0);
+        let shape = app.world_mut().spawn((SdfShape(sdf.clone()), Transform::from_translation(at))).id();
+        let pull = DVec3::new(0.1 * (i as f64).sin(), 0.2, 0.1 * (i as f64).cos());
+        let grab = Kelvinlet::grab(DVec3::new(0.0, 0.25, 0.0), 0.2, pull);
+        app.world_mut().spawn((SdfDeformer::new(Deformer::Kelvinlet(grab), 0), DeformerOf(shape)));
+    };
+    // One first, drawn until its pipelines have compiled.
+    spawn(&mut app, 0);
+    measure(&mut app, 1);
+    for i in 1..objects {
+        spawn(&mut app, i);
+    }
+    app.update();
+    let d = app.world().resource::<NlstDiagnostics>().clone();
+    let render_ms = (0..4)
+        .map(|_| {
+            app.update();
+            app.world().resource::<NlstDiagnostics>().render_cpu_ms
+        })
+        .fold(0.0, f64::max);
+    let cpu = d.hull_update_ms + d.effector_update_ms + render_ms;
+    println!(
+        "  spawn_kelvinlet: {} hulls built; plugin CPU {cpu:.2} ms: the hull update {:.2} ms, the render world's upload {render_ms:.2} ms",
+        d.hulls_rebuilt, d.hull_update_ms
+    );
+    cpu_row("spawn_kelvinlet", objects - 1, cpu)
 }
 
 #[derive(Component)]
@@ -864,6 +904,7 @@ const CPU_CASES: &[&str] = &[
     "animated_kelvinlet",
     "animated_kelvinlet_off_screen",
     "settle_kelvinlet",
+    "spawn_kelvinlet",
     "animated_effector_entities",
     "animated_skin16",
 ];
@@ -904,6 +945,10 @@ fn cpu_rows(frames: usize, cases: Option<&[String]>) -> Vec<Row> {
     if want("settle_kelvinlet") {
         println!("settle_kelvinlet: the same 64 stopped until they settle, then moved again ...");
         rows.extend(settle_kelvinlet(64, frames));
+    }
+    if want("spawn_kelvinlet") {
+        println!("spawn_kelvinlet: 63 grabbed spheres, each with a Kelvinlet layer, spawned in one frame ...");
+        rows.push(spawn_kelvinlet(64));
     }
     if want("animated_effector_entities") {
         println!(
