@@ -5,12 +5,12 @@
 //! of layers changed). A transform is not an input: rays are moved into the
 //! object's space on the GPU, so a rigid move costs nothing here.
 
-use std::collections::HashSet;
+use std::collections::{HashMap, HashSet};
 use std::sync::Arc;
 
 use bevy::camera::primitives::Aabb;
 use bevy::prelude::*;
-use bevy::tasks::ComputeTaskPool;
+use bevy::tasks::{AsyncComputeTaskPool, ComputeTaskPool, Task, futures::check_ready};
 use nlst::deform::{DeformStack, Deformer, MovedVolumes};
 use nlst::glam::DVec3;
 use nlst::gpu::{GpuObject, GpuStack};
@@ -119,6 +119,52 @@ impl LayeredBuild {
         let hull = DeformedHull::on_fewest(&self.rest, decimated, stack, &self.settings, ChosenFor::AnyPose);
         let gpu = GpuObject::encode(&self.program, stack, &hull);
         (hull, gpu, ms_since(start))
+    }
+}
+
+/// A layered build done: the build, its triangles and encoding, and their
+/// CPU time, ms.
+type ChosenBuild = (LayeredBuild, DeformedHull, GpuObject, f64);
+
+/// New objects with layers whose first triangles are being chosen on Bevy's
+/// async compute task pool (each is drawn once they are done, as a new
+/// shape's objects are once it is meshed), and those whose first build was
+/// just taken, posed anew in the next frame (they may have moved meanwhile).
+#[derive(Resource, Default)]
+pub(crate) struct FirstBuilds {
+    building: HashMap<Entity, Task<ChosenBuild>>,
+    taken: HashSet<Entity>,
+}
+
+impl FirstBuilds {
+    fn is_building(&self, entity: Entity) -> bool {
+        !self.building.is_empty() && self.building.contains_key(&entity)
+    }
+
+    fn was_taken(&self, entity: Entity) -> bool {
+        !self.taken.is_empty() && self.taken.contains(&entity)
+    }
+
+    fn start(&mut self, build: LayeredBuild) {
+        let entity = build.entity;
+        let task = AsyncComputeTaskPool::get().spawn(async move {
+            let (hull, gpu, ms) = build.choose();
+            (build, hull, gpu, ms)
+        });
+        self.building.insert(entity, task);
+    }
+
+    /// The builds done (dropped where `keep` says their object went).
+    fn take_finished(&mut self) -> Vec<ChosenBuild> {
+        let mut done = Vec::new();
+        self.building.retain(|_, task| match task.is_finished().then(|| check_ready(task)).flatten() {
+            Some(built) => {
+                done.push(built);
+                false
+            }
+            None => true,
+        });
+        done
     }
 }
 
@@ -274,6 +320,7 @@ pub fn update_hulls(
     effector_times: Res<EffectorTimes>,
     mut shared_hulls: ResMut<SharedHulls>,
     mut settling: ResMut<SettlingHulls>,
+    mut first_builds: ResMut<FirstBuilds>,
     mut commands: Commands,
 ) {
     // This system's own frame count: an object settles after SETTLE_FRAMES
@@ -308,6 +355,10 @@ pub fn update_hulls(
     let mut moved: HashSet<Entity> = changed_deformers.iter().map(|d| d.0).collect();
     moved.extend(detached.read());
     for (entity, shape, hull, mut computed, layers, mut bounds) in &mut shapes {
+        // A new object's first build under way: drawn once it is done.
+        if computed.state.is_none() && first_builds.is_building(entity) {
+            continue;
+        }
         // The handle's id lies behind its `Arc` (a cache miss an object once
         // many shapes are drawn): read only where it may differ from the
         // state's, or its asset may have changed.
@@ -325,7 +376,9 @@ pub fn update_hulls(
                 s.method != settings.method,
             ),
         };
-        let posed = moved.contains(&entity) || layers.as_ref().is_some_and(|l| l.is_changed());
+        let posed = moved.contains(&entity)
+            || layers.as_ref().is_some_and(|l| l.is_changed())
+            || first_builds.was_taken(entity);
         // A deformed object that has stopped moving gets coarse triangles
         // chosen for its pose, off the main thread (`crate::settling`); one
         // that moves again gives them up at once.
@@ -454,15 +507,15 @@ pub fn update_hulls(
                         DeformedHull::tries_decimated(&stack, ChosenFor::AnyPose).then(|| shared.decimated(sdf, &rest));
                     let program = shared.program(sdf).clone();
                     let prepared_ms = ms_since(object_start);
-                    layered.push(LayeredBuild {
-                        entity,
-                        state,
-                        rest,
-                        decimated,
-                        settings: hull_settings,
-                        program,
-                        prepared_ms,
-                    });
+                    let build =
+                        LayeredBuild { entity, state, rest, decimated, settings: hull_settings, program, prepared_ms };
+                    // A new object's first build (nothing drawn yet to keep
+                    // up with) off the main thread, as a new shape's meshing.
+                    if computed.state.is_none() && settings.build_hulls_in_background {
+                        first_builds.start(build);
+                    } else {
+                        layered.push(build);
+                    }
                     continue;
                 }
             }
@@ -483,7 +536,26 @@ pub fn update_hulls(
     } else {
         layered.iter().map(LayeredBuild::choose).collect()
     };
-    for (build, (deformed, gpu, chosen_ms)) in layered.into_iter().zip(chosen) {
+    // With the new objects' first builds done off the main thread, unless
+    // the object went or took another shape or hull setting meanwhile
+    // (then it starts again); each is posed anew in the next frame.
+    first_builds.taken.clear();
+    let first: Vec<_> = first_builds
+        .take_finished()
+        .into_iter()
+        .filter(|(build, ..)| {
+            let Ok((_, shape, hull, computed, ..)) = shapes.get(build.entity) else { return false };
+            let same_shape = shape.0.id() == build.state.asset
+                && sdfs
+                    .get(build.state.asset)
+                    .is_some_and(|sdf| hull_settings(&hull, sdf, settings.hull_detail) == build.settings);
+            computed.state.is_none() && same_shape
+        })
+        .collect();
+    first_builds.taken.extend(first.iter().map(|(build, ..)| build.entity));
+    let first_ms: f64 = first.iter().map(|(.., ms)| ms).sum();
+    let done = layered.into_iter().zip(chosen).map(|(b, (h, g, ms))| (b, h, g, ms)).chain(first);
+    for (build, deformed, gpu, chosen_ms) in done {
         let LayeredBuild { entity, mut state, prepared_ms, .. } = build;
         let Ok((_, _, _, mut computed, _, mut bounds)) = shapes.get_mut(entity) else { continue };
         state.take_build(entity, (Arc::new(deformed), Arc::new(gpu)));
@@ -519,12 +591,12 @@ pub fn update_hulls(
     diagnostics.rest_hulls_built = shared_hulls.built;
     diagnostics.shared_hulls = shared_hulls.len();
     diagnostics.shapes_meshing = shared_hulls.building();
-    diagnostics.objects_waiting = shared_hulls.waiting();
+    diagnostics.objects_waiting = shared_hulls.waiting() + first_builds.building.len();
     diagnostics.hulls_rebuilt = rebuilt;
     diagnostics.stacks_updated = restacked;
     diagnostics.hulls_settled = settled;
     diagnostics.hulls_settling = settling.len();
-    diagnostics.background_build_ms = meshed_ms + settle_ms;
+    diagnostics.background_build_ms = meshed_ms + first_ms + settle_ms;
     diagnostics.hull_update_ms = ms_since(start);
     diagnostics.effector_update_ms = effector_times.kelvinlet + effector_times.warp + effector_times.lattice;
 }
@@ -632,9 +704,10 @@ pub struct NlstDiagnostics {
     /// Shapes new to the scene being meshed on Bevy's async compute task
     /// pool ([`crate::settings::NlstSettings::build_hulls_in_background`]).
     pub shapes_meshing: usize,
-    /// Objects waiting for their shape's hulls ([`Self::shapes_meshing`]):
-    /// not drawn yet, or drawn as they were before their shape or hull
-    /// settings changed.
+    /// Objects waiting for their shape's hulls ([`Self::shapes_meshing`]) or,
+    /// new with layers, for their first triangles (both built on Bevy's
+    /// async compute task pool): not drawn yet, or drawn as they were before
+    /// their shape or hull settings changed.
     pub objects_waiting: usize,
     /// Objects whose deformer parameters were re-encoded (a new pose).
     pub stacks_updated: usize,
@@ -645,7 +718,8 @@ pub struct NlstDiagnostics {
     /// async compute task pool (they draw with those they moved with).
     pub hulls_settling: usize,
     /// CPU time, on Bevy's async compute task pool, of the builds taken in
-    /// this frame (shapes meshed, [`Self::hulls_settled`]), milliseconds:
+    /// this frame (shapes meshed, new objects' first triangles,
+    /// [`Self::hulls_settled`]), milliseconds:
     /// not the main world's, so not in [`Self::cpu_ms`].
     pub background_build_ms: f64,
     /// CPU time of the hull update system, milliseconds.

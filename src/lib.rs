@@ -107,6 +107,7 @@ impl Plugin for NlstPlugin {
             .init_resource::<hull_update::EffectorTimes>()
             .init_resource::<shared_hulls::SharedHulls>()
             .init_resource::<settling::SettlingHulls>()
+            .init_resource::<hull_update::FirstBuilds>()
             .init_resource::<ray_cast::PosedHulls>()
             .register_type::<components::SdfShape>()
             .register_type::<components::SdfMaterial>()

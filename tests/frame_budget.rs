@@ -311,6 +311,45 @@ fn objects_whose_layers_change_in_one_frame_each_get_their_own_triangles() {
 }
 
 #[test]
+fn a_new_layered_object_is_built_off_the_main_thread_and_drawn_in_its_latest_pose() {
+    // A twisted bar spawned into a scene that already draws its shape: its
+    // first triangles are chosen on the async compute pool, and twisted
+    // further before they are done, it is drawn in the new pose from the
+    // frame after they are taken.
+    let (scene, mut app, first, _, image) = setup("twisted_bar");
+    capture(&mut app, &image, 4);
+    // The first one goes in the frame the new one comes: its shape's hulls
+    // are still held then.
+    let sdf = app.world().get::<SdfShape>(first).unwrap().0.clone();
+    app.world_mut().despawn(first);
+    let material = SdfMaterial { base_color: Color::srgb(0.0, 1.0, 0.0), unlit: true, ..default() };
+    let shape = app.world_mut().spawn((SdfShape(sdf), material)).id();
+    let layer =
+        app.world_mut().spawn((SdfDeformer::new(scene.deformations.layers[0].clone(), 0), DeformerOf(shape))).id();
+    app.update();
+    let d = app.world().resource::<NlstDiagnostics>().clone();
+    assert_eq!((d.objects_waiting, d.hulls_rebuilt, d.rest_hulls_built), (1, 0, 0), "its first build under way");
+    assert_eq!(app.world().get::<ComputedSdfHull>(shape).unwrap().generation(), 0);
+    let mut stack = scene.deformations.clone();
+    let Deformer::Twist(t) = &mut stack.layers[0] else { panic!("a twist scene") };
+    t.rate = -1.2;
+    app.world_mut().get_mut::<SdfDeformer>(layer).unwrap().deformer = stack.layers[0].clone();
+    update_until_meshed(&mut app);
+    let built = generations(&app, shape);
+    assert_eq!(built.0, 1, "built once");
+    app.update();
+    assert_eq!(generations(&app, shape), (1, built.1 + 1), "posed anew the frame after, not rebuilt");
+    let shot = capture(&mut app, &image, 4);
+    let now = cpu_frame(&scene, &stack, &Placement::IDENTITY);
+    let before = cpu_frame(&scene, &scene.deformations, &Placement::IDENTITY);
+    let (d, control) = (mask_difference(&shot, &now), mask_difference(&shot, &before));
+    println!(
+        "a new object twisted while it was built: GPU vs CPU masks differ on {d:.3}% (against the first pose {control:.3}%)"
+    );
+    assert!(hits(&now) > 1000 && d <= 0.5 && control > 1.0, "{d}% and {control}%");
+}
+
+#[test]
 fn settled_builds_are_swapped_in_a_few_a_frame() {
     // Twenty twisted bars of one shape settle in one frame; their builds all
     // done, at most sixteen are swapped in a frame (each is an upload in the

@@ -37,9 +37,8 @@
 //!   (triangles chosen again for the pose it holds), then moved again: the
 //!   plugin's CPU in the dearest frame of each (not a median).
 //! - `spawn_kelvinlet`: 63 grabbed spheres of a shape already drawn, each
-//!   with a Kelvinlet layer of its own, spawned in one frame: that frame's
-//!   plugin CPU (each object's triangles chosen for its layers) and the
-//!   render world's upload.
+//!   with a Kelvinlet layer of its own, spawned in one frame: the plugin's
+//!   CPU in the dearest frame until all are built and uploaded.
 //! - `spawn_rigid`: the plugin's CPU to spawn 1,000 instances of a shape
 //!   already on screen in one frame: that frame's hull update and the render
 //!   world's frame that uploads them (they share the shape's hulls and GPU
@@ -329,10 +328,11 @@ fn spawn_rigid(objects: usize) -> Row {
     cpu_row("spawn_rigid", objects, cpu)
 }
 
-/// `spawn_kelvinlet`: the frame that spawns `objects` grabbed spheres of a
-/// shape already drawn, each with a Kelvinlet layer of its own: the plugin's
-/// CPU in that frame (each object's triangles chosen for its layers) and the
-/// render world's dearest of the next frames, ms.
+/// `spawn_kelvinlet`: `objects - 1` grabbed spheres of a shape already
+/// drawn, each with a Kelvinlet layer of its own, spawned in one frame: the
+/// plugin's CPU in the dearest frame until all are built and uploaded, ms
+/// (each object's first triangles are chosen for its layers, on Bevy's async
+/// compute pool).
 fn spawn_kelvinlet(objects: usize) -> Row {
     let mut app = app(64);
     let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(SdfNode::sphere(0.25)).expect("valid"));
@@ -349,20 +349,30 @@ fn spawn_kelvinlet(objects: usize) -> Row {
     for i in 1..objects {
         spawn(&mut app, i);
     }
-    app.update();
-    let d = app.world().resource::<NlstDiagnostics>().clone();
-    let render_ms = (0..4)
-        .map(|_| {
-            app.update();
-            app.world().resource::<NlstDiagnostics>().render_cpu_ms
-        })
-        .fold(0.0, f64::max);
-    let cpu = d.hull_update_ms + d.effector_update_ms + render_ms;
+    // Until none waits, then four frames more (the render world's figures
+    // reach the main world a frame later).
+    let (mut worst, mut pool_ms, mut frames, mut left) = (NlstDiagnostics::default(), 0.0, 0, 4);
+    while left > 0 && frames < 2000 {
+        app.update();
+        frames += 1;
+        let d = app.world().resource::<NlstDiagnostics>();
+        pool_ms += d.background_build_ms;
+        if d.cpu_ms() > worst.cpu_ms() {
+            worst = d.clone();
+        }
+        if d.objects_waiting == 0 {
+            left -= 1;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
     println!(
-        "  spawn_kelvinlet: {} hulls built; plugin CPU {cpu:.2} ms: the hull update {:.2} ms, the render world's upload {render_ms:.2} ms",
-        d.hulls_rebuilt, d.hull_update_ms
+        "  spawn_kelvinlet: {} objects drawn after {frames} frames; the dearest {:.2} ms (the hull update {:.2}, the render world {:.2}), their first builds {pool_ms:.1} ms on the async compute pool",
+        objects - 1,
+        worst.cpu_ms(),
+        worst.hull_update_ms,
+        worst.render_cpu_ms
     );
-    cpu_row("spawn_kelvinlet", objects - 1, cpu)
+    cpu_row("spawn_kelvinlet", objects - 1, worst.cpu_ms())
 }
 
 #[derive(Component)]
