@@ -73,6 +73,15 @@ fn setup(name: &str) -> (nlst::scene::Scene, App, Entity, Entity, Handle<Image>)
     (scene, app, shape, deformer, image)
 }
 
+/// Twists the twist scene's layer `deformer` further (rate -1.2): the new stack.
+fn twist_further(app: &mut App, scene: &nlst::scene::Scene, deformer: Entity) -> nlst::deform::DeformStack {
+    let mut stack = scene.deformations.clone();
+    let Deformer::Twist(t) = &mut stack.layers[0] else { panic!("a twist scene") };
+    t.rate = -1.2;
+    app.world_mut().get_mut::<SdfDeformer>(deformer).unwrap().deformer = stack.layers[0].clone();
+    stack
+}
+
 fn generations(app: &App, shape: Entity) -> (u64, u64) {
     let hull = app.world().get::<ComputedSdfHull>(shape).unwrap();
     (hull.generation(), hull.stack_generation())
@@ -257,10 +266,7 @@ fn a_settled_object_takes_coarse_triangles_and_gives_them_up_when_it_moves() {
     assert!(hits(&cpu) > 1000 && d <= 0.5, "{d}% differ");
     // Twisted further: the triangles it moved with again, in the frame of
     // the change, without choosing them anew.
-    let mut stack = scene.deformations.clone();
-    let Deformer::Twist(t) = &mut stack.layers[0] else { panic!("a twist scene") };
-    t.rate = -1.2;
-    app.world_mut().get_mut::<SdfDeformer>(deformer).unwrap().deformer = stack.layers[0].clone();
+    let stack = twist_further(&mut app, &scene, deformer);
     app.update();
     let hull = app.world().get::<ComputedSdfHull>(shape).unwrap();
     assert!(!hull.is_settled() && hull.triangle_count() == moving, "{} triangles", hull.triangle_count());
@@ -330,10 +336,7 @@ fn a_new_layered_object_is_built_off_the_main_thread_and_drawn_in_its_latest_pos
     let d = app.world().resource::<NlstDiagnostics>().clone();
     assert_eq!((d.objects_waiting, d.hulls_rebuilt, d.rest_hulls_built), (1, 0, 0), "its first build under way");
     assert_eq!(app.world().get::<ComputedSdfHull>(shape).unwrap().generation(), 0);
-    let mut stack = scene.deformations.clone();
-    let Deformer::Twist(t) = &mut stack.layers[0] else { panic!("a twist scene") };
-    t.rate = -1.2;
-    app.world_mut().get_mut::<SdfDeformer>(layer).unwrap().deformer = stack.layers[0].clone();
+    let stack = twist_further(&mut app, &scene, layer);
     update_until_meshed(&mut app);
     let built = generations(&app, shape);
     assert_eq!(built.0, 1, "built once");
@@ -405,10 +408,7 @@ fn a_settling_build_is_dropped_when_the_object_moves_before_it_is_done() {
         app.update();
     }
     assert_eq!(app.world().resource::<NlstDiagnostics>().hulls_settling, 1, "a settling build under way");
-    let mut stack = scene.deformations.clone();
-    let Deformer::Twist(t) = &mut stack.layers[0] else { panic!("a twist scene") };
-    t.rate = -1.2;
-    app.world_mut().get_mut::<SdfDeformer>(deformer).unwrap().deformer = stack.layers[0].clone();
+    let stack = twist_further(&mut app, &scene, deformer);
     app.update();
     let d = app.world().resource::<NlstDiagnostics>();
     assert!(d.hulls_settling == 0 && d.hulls_settled == 0, "the build for the old pose dropped");
