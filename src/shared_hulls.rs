@@ -72,6 +72,9 @@ impl SharedHull {
     /// `rest` (this shape's rest hull) decimated (`RestHull::simplified`),
     /// built the first time an object asks.
     pub(crate) fn decimated(&mut self, sdf: &Sdf, rest: &RestHull) -> Arc<RestHull> {
+        if let Some(built) = &self.decimated {
+            return built.clone();
+        }
         let program = self.program(sdf).clone();
         self.decimated_of(&program, rest)
     }
@@ -101,6 +104,11 @@ impl SharedHull {
     /// shape's rest hull) decimated, nothing bends; built the first time an
     /// object asks.
     pub(crate) fn undeformed(&mut self, sdf: &Sdf, rest: &RestHull) -> (Arc<DeformedHull>, Arc<GpuObject>) {
+        // Asked for by every object of the shape: the program is cloned
+        // only to build.
+        if let Some(built) = &self.undeformed {
+            return built.clone();
+        }
         let program = self.program(sdf).clone();
         self.undeformed_of(&program, rest)
     }

@@ -169,15 +169,17 @@ fn app_lit(size: u32, shadows: bool) -> App {
     app
 }
 
-/// Updates until every SDF object has been traced once (bounded), then
+/// Updates until every SDF object has been built (new shapes and objects
+/// are built on the async compute pool) and traced once (bounded), then
 /// `frames` more: the median plugin CPU and whole-frame times, ms.
 fn measure(app: &mut App, frames: usize) -> (f64, f64) {
-    for _ in 0..600 {
+    for _ in 0..2000 {
         app.update();
         let ready = app.world_mut().query::<&ComputedSdfHull>().iter(app.world()).all(|h| h.generation() > 0);
         if ready && app.world().resource::<NlstDiagnostics>().render_cpu_ms > 0.0 {
             break;
         }
+        std::thread::sleep(Duration::from_millis(1));
     }
     // Every pipeline compiled: one compiling in the background (seconds on
     // lavapipe, for each new specialised tracer) takes CPU from the frames
