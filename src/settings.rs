@@ -109,14 +109,15 @@ pub struct NlstSettings {
     /// [`crate::render::NlstObjectStats`]: one small pass per camera view and
     /// a read back. The inspector turns it on.
     pub object_stats: bool,
-    /// Mesh shapes new to the scene, and choose a settled object's
-    /// triangles for its pose ([`crate::SETTLE_FRAMES`]), on Bevy's async
-    /// compute task pool: 1 to 5 ms of CPU each that would otherwise fall in
-    /// one frame. A new shape's objects are drawn once it is meshed, a frame
-    /// or a few later; a shape already drawn that changes (a sculpt, a
-    /// reload) is meshed again in that frame. Off: everything in the frame
-    /// that needs it, so that every frame is the same from run to run (tests,
-    /// offline renders).
+    /// Mesh shapes new to the scene, choose a new object's first triangles
+    /// for its layers, and choose a settled object's triangles for its pose
+    /// ([`crate::SETTLE_FRAMES`]), on Bevy's async compute task pool: 1 to 5
+    /// ms of CPU each that would otherwise fall in one frame. A new shape's
+    /// or new object's objects are drawn once built, a frame or a few later;
+    /// a shape already drawn that changes (a sculpt, a reload), and an
+    /// object drawn whose set of layers changes, are built again in that
+    /// frame. Off: everything in the frame that needs it, so that every
+    /// frame is the same from run to run (tests, offline renders).
     pub build_hulls_in_background: bool,
 }
 
