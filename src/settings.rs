@@ -113,7 +113,7 @@ pub struct NlstSettings {
     /// for its layers, and choose a settled object's triangles for its pose
     /// ([`crate::SETTLE_FRAMES`]), on Bevy's async compute task pool: 1 to 5
     /// ms of CPU each that would otherwise fall in one frame. A new shape's
-    /// or new object's objects are drawn once built, a frame or a few later;
+    /// objects, and a new object, are drawn once built, a frame or a few later;
     /// a shape already drawn that changes (a sculpt, a reload), and an
     /// object drawn whose set of layers changes, are built again in that
     /// frame. Off: everything in the frame that needs it, so that every
