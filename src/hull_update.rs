@@ -110,7 +110,7 @@ impl LayeredBuild {
     /// The decimated rest hull subdivided where the pose bends it, and where
     /// an edge is long (so that it holds the poses to come); the meshed one
     /// where that leaves an edge beyond its bound, and for a skin that may
-    /// move (which then leaves the decimated hull unbuilt until it settles).
+    /// move (the decimated one only once it settles).
     /// With its encoding, and the CPU time of both, ms.
     fn choose(&self) -> (DeformedHull, GpuObject, f64) {
         let start = std::time::Instant::now();
@@ -154,7 +154,7 @@ impl FirstBuilds {
         self.building.insert(entity, task);
     }
 
-    /// The builds done (dropped where `keep` says their object went).
+    /// The builds done (the caller drops those whose object went or changed).
     fn take_finished(&mut self) -> Vec<ChosenBuild> {
         let mut done = Vec::new();
         self.building.retain(|_, task| match task.is_finished().then(|| check_ready(task)).flatten() {
@@ -394,11 +394,14 @@ pub fn update_hulls(
             let id = shape.0.id();
             if let (Some(sdf), Some(rest), Some(_)) = (sdfs.get(id), state.rest.clone(), state.gpu.as_ref()) {
                 let hull_settings = hull_settings(&hull, sdf, settings.hull_detail);
-                let decimated = shared_hulls.find(id, &hull_settings).and_then(|h| h.decimated_if_built());
+                // Without its shape's decimated hull (its asset changed,
+                // and the rebuild that follows drops this build) it settles
+                // on the meshed one.
+                let decimated = shared_hulls.find(id, &hull_settings).and_then(|h| h.decimated());
                 let program = state.rebased.as_ref().map_or(sdf.program(), |(_, p)| &**p).clone();
                 let generations = (state.generation, state.stack_generation);
                 let stack = state.deformation.clone();
-                settling.start(entity, generations, id, hull_settings, program, rest, decimated, stack);
+                settling.start(entity, generations, hull_settings, program, rest, decimated, stack);
             }
             continue;
         }
@@ -499,12 +502,15 @@ pub fn update_hulls(
                 // shape with a fraction of the triangles, and is the same for
                 // every object of the shape.
                 if stack.layers.is_empty() {
-                    state.take_build(entity, shared.undeformed(sdf, &rest));
+                    // There is one wherever there is a rest hull.
+                    if let Some(built) = shared.undeformed(sdf) {
+                        state.take_build(entity, built);
+                    }
                 } else {
                     // Chosen after the loop, with the other objects' whose
                     // layers changed, in parallel.
                     let decimated =
-                        DeformedHull::tries_decimated(&stack, ChosenFor::AnyPose).then(|| shared.decimated(sdf, &rest));
+                        DeformedHull::tries_decimated(&stack, ChosenFor::AnyPose).then(|| shared.decimated()).flatten();
                     let program = shared.program(sdf).clone();
                     let prepared_ms = ms_since(object_start);
                     let build =
@@ -570,14 +576,7 @@ pub fn update_hulls(
         Some((state.generation, state.stack_generation))
     };
     let (mut settled, mut settle_ms) = (0, 0.0);
-    for (entity, built, asset, hull_settings) in
-        settling.take_finished(!settings.build_hulls_in_background, generations)
-    {
-        if let Some(decimated) = &built.decimated
-            && let Some(shared) = shared_hulls.find(asset, &hull_settings)
-        {
-            shared.keep_decimated(decimated.clone());
-        }
+    for (entity, built) in settling.take_finished(!settings.build_hulls_in_background, generations) {
         let Ok((_, _, _, mut computed, _, mut bounds)) = shapes.get_mut(entity) else { continue };
         let Some(state) = computed.state.as_mut() else { continue };
         settle_ms += built.ms;

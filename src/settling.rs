@@ -19,13 +19,8 @@ use nlst::gpu::GpuObject;
 use nlst::hull::{ChosenFor, DeformedHull, HullSettings, RestHull};
 use nlst::sdf::SdfProgram;
 
-use crate::asset::Sdf;
-
 /// Triangles chosen for one held pose, off the main thread.
 pub(crate) struct SettledBuild {
-    /// The shape's decimated rest hull where the task had to build it (the
-    /// shared hulls keep it for the shape's other objects).
-    pub(crate) decimated: Option<Arc<RestHull>>,
     pub(crate) hull: DeformedHull,
     pub(crate) gpu: GpuObject,
     /// CPU time of the build, on the pool's thread, ms.
@@ -38,8 +33,6 @@ struct Settling {
     /// another hull or pose is dropped.
     generation: u64,
     stack_generation: u64,
-    asset: AssetId<Sdf>,
-    settings: HullSettings,
     task: Task<SettledBuild>,
 }
 
@@ -48,8 +41,8 @@ struct Settling {
 /// a crowd that stops together would pay them all in one frame.
 pub(crate) const SWAPS_PER_FRAME: usize = 16;
 
-/// A finished build, with the shape and hull settings it was made for.
-pub(crate) type Settled = (Entity, Box<SettledBuild>, AssetId<Sdf>, HullSettings);
+/// A finished build, with its object.
+pub(crate) type Settled = (Entity, Box<SettledBuild>);
 
 /// The settling builds under way, by entity.
 #[derive(Resource, Default)]
@@ -67,45 +60,34 @@ impl SettlingHulls {
     }
 
     /// Starts choosing `entity`'s triangles for the pose `stack` holds, on
-    /// `rest` or, where its deformation allows, on the shape's decimated
-    /// rest hull (`decimated` where the shape has one built already, else
-    /// made by the task from `program`).
+    /// `rest` or, where its deformation allows, on the shape's `decimated`
+    /// rest hull; encoded with `program`.
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn start(
         &mut self,
         entity: Entity,
         (generation, stack_generation): (u64, u64),
-        asset: AssetId<Sdf>,
         settings: HullSettings,
         program: SdfProgram,
         rest: Arc<RestHull>,
         decimated: Option<Arc<RestHull>>,
         stack: Arc<DeformStack>,
     ) {
-        let hull_settings = settings.clone();
         let task = AsyncComputeTaskPool::get().spawn(async move {
             let start = std::time::Instant::now();
-            let tries = DeformedHull::tries_decimated(&stack, ChosenFor::ThisPose);
-            let (decimated, built) = match decimated {
-                Some(d) => (tries.then_some(d), None),
-                None if tries => {
-                    let d = Arc::new(rest.simplified(&program, &hull_settings));
-                    (Some(d.clone()), Some(d))
-                }
-                None => (None, None),
-            };
-            let hull =
-                DeformedHull::on_fewest(&rest, decimated.as_deref(), &stack, &hull_settings, ChosenFor::ThisPose);
+            let decimated = decimated.filter(|_| DeformedHull::tries_decimated(&stack, ChosenFor::ThisPose));
+            let hull = DeformedHull::on_fewest(&rest, decimated.as_deref(), &stack, &settings, ChosenFor::ThisPose);
             let gpu = GpuObject::encode(&program, &stack, &hull);
-            SettledBuild { decimated: built, hull, gpu, ms: start.elapsed().as_secs_f64() * 1e3 }
+            SettledBuild { hull, gpu, ms: start.elapsed().as_secs_f64() * 1e3 }
         });
-        self.0.insert(entity, Settling { generation, stack_generation, asset, settings, task });
+        self.0.insert(entity, Settling { generation, stack_generation, task });
     }
 
     /// The builds that have finished (at most [`SWAPS_PER_FRAME`]; all of
     /// them, waited for, where `wait`) for objects whose hull and stack
-    /// `generations` are still those they started from. The builds of objects that moved, were
-    /// rebuilt or went (`None`) are dropped, which cancels them.
+    /// `generations` are still those they started from. The builds of
+    /// objects that moved, were rebuilt or went (`None`) are dropped, which
+    /// cancels them.
     pub(crate) fn take_finished(
         &mut self,
         wait: bool,
@@ -117,7 +99,7 @@ impl SettlingHulls {
                 return false;
             }
             if wait {
-                done.push((entity, Box::new(block_on(&mut s.task)), s.asset, s.settings.clone()));
+                done.push((entity, Box::new(block_on(&mut s.task))));
                 return false;
             }
             // The rest wait for a later frame: each swap is an upload.
@@ -126,7 +108,7 @@ impl SettlingHulls {
             }
             match check_ready(&mut s.task) {
                 Some(built) => {
-                    done.push((entity, Box::new(built), s.asset, s.settings.clone()));
+                    done.push((entity, Box::new(built)));
                     false
                 }
                 None => true,

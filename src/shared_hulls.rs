@@ -32,7 +32,8 @@ pub(crate) struct SharedHull {
     pub(crate) rebased: Option<(DVec3, Arc<SdfProgram>)>,
     /// The rest hull, or why it could not be built.
     pub(crate) rest: Result<Arc<RestHull>, String>,
-    /// The decimated rest hull, on first use.
+    /// The decimated rest hull, built with the rest hull (none where that
+    /// could not be built).
     decimated: Option<Arc<RestHull>>,
     /// Without layers: the decimated hull and its encoding, on first use.
     undeformed: Option<(Arc<DeformedHull>, Arc<GpuObject>)>,
@@ -53,12 +54,11 @@ impl SharedHull {
         };
         let program = hull.rebased.as_ref().map_or(sdf, |(_, p)| &**p);
         hull.rest = RestHull::build(program, settings).map(Arc::new).map_err(|e| e.to_string());
-        if let Ok(rest) = hull.rest.clone() {
-            let program = program.clone();
+        if let Ok(rest) = &hull.rest {
+            hull.decimated = Some(Arc::new(rest.simplified(program, settings)));
             if undeformed {
-                hull.undeformed_of(&program, &rest);
-            } else {
-                hull.decimated_of(&program, &rest);
+                let program = program.clone();
+                hull.undeformed_of(&program);
             }
         }
         hull
@@ -69,62 +69,38 @@ impl SharedHull {
         self.rebased.as_ref().map_or(sdf.program(), |(_, p)| &**p)
     }
 
-    /// `rest` (this shape's rest hull) decimated (`RestHull::simplified`),
-    /// built the first time an object asks.
-    pub(crate) fn decimated(&mut self, sdf: &Sdf, rest: &RestHull) -> Arc<RestHull> {
-        if let Some(built) = &self.decimated {
-            return built.clone();
-        }
-        let program = self.program(sdf).clone();
-        self.decimated_of(&program, rest)
-    }
-
-    /// [`Self::decimated`] of `program`, the one the hulls are built from.
-    fn decimated_of(&mut self, program: &SdfProgram, rest: &RestHull) -> Arc<RestHull> {
-        if let Some(built) = &self.decimated {
-            return built.clone();
-        }
-        let built = Arc::new(rest.simplified(program, &self.settings));
-        self.decimated = Some(built.clone());
-        built
-    }
-
-    /// The decimated rest hull, where an object has had it built.
-    pub(crate) fn decimated_if_built(&self) -> Option<Arc<RestHull>> {
+    /// The rest hull decimated (`RestHull::simplified`), where there is a
+    /// rest hull.
+    pub(crate) fn decimated(&self) -> Option<Arc<RestHull>> {
         self.decimated.clone()
     }
 
-    /// Keeps `built` as the decimated rest hull unless one is kept already
-    /// (built elsewhere, off the main thread: `crate::settling`).
-    pub(crate) fn keep_decimated(&mut self, built: Arc<RestHull>) {
-        self.decimated.get_or_insert(built);
-    }
-
-    /// The hull and encoding of the shape drawn without layers: `rest` (this
-    /// shape's rest hull) decimated, nothing bends; built the first time an
-    /// object asks.
-    pub(crate) fn undeformed(&mut self, sdf: &Sdf, rest: &RestHull) -> (Arc<DeformedHull>, Arc<GpuObject>) {
+    /// The hull and encoding of the shape drawn without layers: its
+    /// decimated rest hull, nothing bends; built the first time an object
+    /// asks where the shape's first build was for objects with layers.
+    /// `None` where there is no rest hull.
+    pub(crate) fn undeformed(&mut self, sdf: &Sdf) -> Option<(Arc<DeformedHull>, Arc<GpuObject>)> {
         // Asked for by every object of the shape: the program is cloned
         // only to build.
         if let Some(built) = &self.undeformed {
-            return built.clone();
+            return Some(built.clone());
         }
         let program = self.program(sdf).clone();
-        self.undeformed_of(&program, rest)
+        self.undeformed_of(&program)
     }
 
     /// [`Self::undeformed`] of `program`, the one the hulls are built from.
-    fn undeformed_of(&mut self, program: &SdfProgram, rest: &RestHull) -> (Arc<DeformedHull>, Arc<GpuObject>) {
+    fn undeformed_of(&mut self, program: &SdfProgram) -> Option<(Arc<DeformedHull>, Arc<GpuObject>)> {
         if let Some(built) = &self.undeformed {
-            return built.clone();
+            return Some(built.clone());
         }
-        let decimated = self.decimated_of(program, rest);
+        let decimated = self.decimated.clone()?;
         let stack = DeformStack::default();
         let hull = DeformedHull::new(&decimated, &stack, &self.settings);
         let gpu = Arc::new(GpuObject::encode(program, &stack, &hull));
         let built = (Arc::new(hull), gpu);
         self.undeformed = Some(built.clone());
-        built
+        Some(built)
     }
 }
 
