@@ -360,15 +360,20 @@ fn settled_builds_are_swapped_in_a_few_a_frame() {
     let scene = load_scene("twisted_bar");
     let mut app = headless_app();
     let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(scene.shape.clone()).unwrap());
-    let shapes: Vec<Entity> = (0..20)
+    let (shapes, layers): (Vec<Entity>, Vec<Entity>) = (0..20)
         .map(|_| {
             let shape = app.world_mut().spawn(SdfShape(sdf.clone())).id();
             let layer = SdfDeformer::new(scene.deformations.layers[0].clone(), 0);
-            app.world_mut().spawn((layer, DeformerOf(shape)));
-            shape
+            (shape, app.world_mut().spawn((layer, DeformerOf(shape))).id())
         })
-        .collect();
+        .unzip();
     update_until_meshed(&mut app);
+    // Their first builds finish on the pool in different frames: twisted
+    // again together, they all hold still from the same frame on.
+    for &layer in &layers {
+        twist_further(&mut app, &scene, layer);
+    }
+    app.update();
     let diagnostics = |app: &App| app.world().resource::<NlstDiagnostics>().clone();
     for _ in 0..=SETTLE_FRAMES + 1 {
         if diagnostics(&app).hulls_settling > 0 {
