@@ -132,7 +132,8 @@ type ChosenBuild = (LayeredBuild, DeformedHull, GpuObject, f64);
 /// just taken, posed anew in the next frame (they may have moved meanwhile).
 #[derive(Resource, Default)]
 pub(crate) struct FirstBuilds {
-    building: HashMap<Entity, Task<ChosenBuild>>,
+    /// The builds under way, with the shape each was started from.
+    building: HashMap<Entity, (AssetId<Sdf>, Task<ChosenBuild>)>,
     taken: HashSet<Entity>,
 }
 
@@ -146,18 +147,26 @@ impl FirstBuilds {
     }
 
     fn start(&mut self, build: LayeredBuild) {
-        let entity = build.entity;
+        let (entity, asset) = (build.entity, build.state.asset);
         let task = AsyncComputeTaskPool::get().spawn(async move {
             let (hull, gpu, ms) = build.choose();
             (build, hull, gpu, ms)
         });
-        self.building.insert(entity, task);
+        self.building.insert(entity, (asset, task));
+    }
+
+    /// Drops (cancels) the builds started from shape `id`, which changed or
+    /// went: their objects start again from what it is now.
+    fn forget(&mut self, id: AssetId<Sdf>) {
+        if !self.building.is_empty() {
+            self.building.retain(|_, (asset, _)| *asset != id);
+        }
     }
 
     /// The builds done (the caller drops those whose object went or changed).
     fn take_finished(&mut self) -> Vec<ChosenBuild> {
         let mut done = Vec::new();
-        self.building.retain(|_, task| match task.is_finished().then(|| check_ready(task)).flatten() {
+        self.building.retain(|_, (_, task)| match task.is_finished().then(|| check_ready(task)).flatten() {
             Some(built) => {
                 done.push(built);
                 false
@@ -340,9 +349,11 @@ pub fn update_hulls(
                 if shared_hulls.forget(*id) {
                     redrawn.insert(*id);
                 }
+                first_builds.forget(*id);
             }
             AssetEvent::Removed { id } | AssetEvent::Unused { id } => {
                 shared_hulls.forget(*id);
+                first_builds.forget(*id);
             }
             AssetEvent::Added { .. } => {}
         }
@@ -546,6 +557,7 @@ pub fn update_hulls(
     // the object went or took another shape or hull setting meanwhile
     // (then it starts again); each is posed anew in the next frame.
     first_builds.taken.clear();
+    let mut restarting = 0;
     let first: Vec<_> = first_builds
         .take_finished()
         .into_iter()
@@ -555,7 +567,10 @@ pub fn update_hulls(
                 && sdfs
                     .get(build.state.asset)
                     .is_some_and(|sdf| hull_settings(&hull, sdf, settings.hull_detail) == build.settings);
-            computed.state.is_none() && same_shape
+            let taken = computed.state.is_none() && same_shape;
+            // Not drawn yet, and started again next frame: still waiting.
+            restarting += usize::from(!taken && computed.state.is_none());
+            taken
         })
         .collect();
     first_builds.taken.extend(first.iter().map(|(build, ..)| build.entity));
@@ -590,7 +605,7 @@ pub fn update_hulls(
     diagnostics.rest_hulls_built = shared_hulls.built;
     diagnostics.shared_hulls = shared_hulls.len();
     diagnostics.shapes_meshing = shared_hulls.building();
-    diagnostics.objects_waiting = shared_hulls.waiting() + first_builds.building.len();
+    diagnostics.objects_waiting = shared_hulls.waiting() + first_builds.building.len() + restarting;
     diagnostics.hulls_rebuilt = rebuilt;
     diagnostics.stacks_updated = restacked;
     diagnostics.hulls_settled = settled;
