@@ -5,6 +5,8 @@
 
 mod support;
 
+use std::collections::HashSet;
+
 use bevy::prelude::*;
 use bevy::render::render_resource::TextureFormat;
 use bevy_nlst::SETTLE_FRAMES;
@@ -430,4 +432,320 @@ fn a_settling_build_is_dropped_when_the_object_moves_before_it_is_done() {
     let d = mask_difference(&moved, &cpu_moved);
     println!("twisted while settling: GPU vs CPU masks differ on {d:.3}%");
     assert!(hits(&cpu_moved) > 1000 && d <= 0.5, "{d}% differ");
+}
+
+/// An object of the churn test: which shape slot it draws, and its twist
+/// layer's entity and rate, if it has one.
+struct Churned {
+    shape: Entity,
+    slot: usize,
+    twist: Option<(Entity, f64)>,
+}
+
+/// A twist about the y axis through the origin, as a layer of order 0.
+fn twist(rate: f64) -> SdfDeformer {
+    SdfDeformer::new(Deformer::Twist(nlst::deform::TwistWarp { origin: DVec3::ZERO, axis: DVec3::Y, rate }), 0)
+}
+
+/// Updates until nothing waits and every layered object has settled: each
+/// object's triangle count and whether it settled, in `objects`' order.
+fn built_and_settled(app: &mut App, objects: &[Churned]) -> Vec<(usize, bool)> {
+    update_until_meshed(app);
+    let hulls = |app: &App| -> Vec<(usize, bool)> {
+        let hull = |o: &Churned| app.world().get::<ComputedSdfHull>(o.shape).unwrap();
+        objects.iter().map(|o| (hull(o).triangle_count(), hull(o).is_settled())).collect()
+    };
+    for _ in 0..2000 {
+        let d = app.world().resource::<NlstDiagnostics>().clone();
+        let settled = hulls(app).iter().zip(objects).all(|((_, s), o)| *s == o.twist.is_some());
+        if settled && d.hulls_settling == 0 && d.objects_waiting == 0 {
+            return hulls(app);
+        }
+        app.update();
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    panic!("the churned objects never settled: {:?}", hulls(app));
+}
+
+/// The churn test's shapes, in three slots, each one of two variants: of
+/// the same bounds (so the same hull settings) in the first and last slot,
+/// a larger one in the middle slot.
+fn churn_shapes(other: [bool; 3]) -> [SdfNode; 3] {
+    let column = DVec3::new(0.3, 0.7, 0.3);
+    [
+        if other[0] { SdfNode::cuboid(DVec3::splat(0.5)) } else { SdfNode::sphere(0.5) },
+        if other[1] { SdfNode::torus(0.78, 0.26) } else { SdfNode::torus(0.6, 0.2) },
+        if other[2] { SdfNode::cuboid(column) } else { SdfNode::rounded_box(column, 0.05) },
+    ]
+}
+
+/// What the churn test's world holds besides its objects.
+struct Churn {
+    rng: rand::rngs::SmallRng,
+    handles: Vec<Handle<Sdf>>,
+    /// Which variant each slot holds.
+    other: [bool; 3],
+    detail: f32,
+    objects: Vec<Churned>,
+    /// How often each kind of change was made.
+    counts: [usize; 8],
+    image: Handle<Image>,
+}
+
+impl Churn {
+    /// One to three random changes, then a frame.
+    fn frame(&mut self, app: &mut App) {
+        use rand::Rng;
+        for _ in 0..self.rng.random_range(1..=3) {
+            let world = app.world_mut();
+            let action = if self.objects.len() < 4 { 0 } else { self.rng.random_range(0..8) };
+            self.counts[action] += 1;
+            let (rng, objects) = (&mut self.rng, &mut self.objects);
+            let pick = rng.random_range(0..objects.len().max(1));
+            match action {
+                // A new object, twisted or not.
+                0 => {
+                    let slot = rng.random_range(0..3);
+                    let at = Vec3::new(rng.random_range(-1.5..1.5), rng.random_range(-1.0..1.0), 0.0);
+                    let shape =
+                        world.spawn((SdfShape(self.handles[slot].clone()), Transform::from_translation(at))).id();
+                    let twist = rng.random_bool(0.6).then(|| {
+                        let rate = rng.random_range(-1.5..1.5);
+                        (world.spawn((twist(rate), DeformerOf(shape))).id(), rate)
+                    });
+                    objects.push(Churned { shape, slot, twist });
+                }
+                1 => {
+                    let gone = objects.swap_remove(pick);
+                    if let Some((layer, _)) = gone.twist {
+                        world.despawn(layer);
+                    }
+                    world.despawn(gone.shape);
+                }
+                2 => {
+                    let o = &mut objects[pick];
+                    o.slot = (o.slot + 1) % 3;
+                    world.entity_mut(o.shape).insert(SdfShape(self.handles[o.slot].clone()));
+                }
+                // Twisted further, or given a twist.
+                3 => {
+                    let o = &mut objects[pick];
+                    let rate = rng.random_range(-1.5..1.5);
+                    match o.twist {
+                        Some((layer, _)) => {
+                            world.get_mut::<SdfDeformer>(layer).unwrap().deformer = twist(rate).deformer
+                        }
+                        None => o.twist = Some((world.spawn((twist(rate), DeformerOf(o.shape))).id(), 0.0)),
+                    }
+                    o.twist.as_mut().unwrap().1 = rate;
+                }
+                4 => {
+                    if let Some((layer, _)) = objects[pick].twist.take() {
+                        world.despawn(layer);
+                    }
+                }
+                // A shape replaced in place (a sculpt, a reload).
+                5 => {
+                    let slot = rng.random_range(0..3);
+                    self.other[slot] = !self.other[slot];
+                    let node = churn_shapes(self.other)[slot].clone();
+                    let id = self.handles[slot].id();
+                    let _ = world.resource_mut::<Assets<Sdf>>().insert(id, Sdf::new(node).unwrap());
+                }
+                // Every shape meshed again at the other detail.
+                6 => {
+                    self.detail = if self.detail == 1.0 { 1.5 } else { 1.0 };
+                    world.resource_mut::<NlstSettings>().hull_detail = self.detail;
+                }
+                _ => {
+                    let mut transform = world.get_mut::<Transform>(objects[pick].shape).unwrap();
+                    transform.rotate_y(0.4);
+                }
+            }
+        }
+        app.update();
+        // The pool's builds finish in other frames from run to run.
+        std::thread::sleep(std::time::Duration::from_micros(self.rng.random_range(0..3000)));
+    }
+
+    /// Twists about half the twisted objects further, in one frame.
+    fn twist_some(&mut self, app: &mut App) {
+        use rand::Rng;
+        for o in &mut self.objects {
+            if let Some((layer, rate)) = &mut o.twist
+                && self.rng.random_bool(0.5)
+            {
+                *rate = self.rng.random_range(-1.5..1.5);
+                app.world_mut().get_mut::<SdfDeformer>(*layer).unwrap().deformer = twist(*rate).deformer;
+            }
+        }
+        app.update();
+    }
+
+    /// The triangles and the image of the same objects spawned at once in a
+    /// fresh app, with the shapes and hull detail as they are now.
+    fn fresh(&self, app: &App) -> (Vec<(usize, bool)>, Image) {
+        let mut fresh = churn_app();
+        fresh.world_mut().resource_mut::<NlstSettings>().hull_detail = self.detail;
+        let (_, image) = spawn_camera(&mut fresh, N, N, EYE, TARGET, TextureFormat::Rgba8UnormSrgb);
+        let nodes = churn_shapes(self.other);
+        let handles: Vec<Handle<Sdf>> = nodes
+            .into_iter()
+            .map(|n| fresh.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(n).unwrap()))
+            .collect();
+        let again: Vec<Churned> = self
+            .objects
+            .iter()
+            .map(|o| {
+                let transform = *app.world().get::<Transform>(o.shape).unwrap();
+                let shape = fresh.world_mut().spawn((SdfShape(handles[o.slot].clone()), transform)).id();
+                let twist =
+                    o.twist.map(|(_, rate)| (fresh.world_mut().spawn((twist(rate), DeformerOf(shape))).id(), rate));
+                Churned { shape, slot: o.slot, twist }
+            })
+            .collect();
+        (built_and_settled(&mut fresh, &again), capture(&mut fresh, &image, 4))
+    }
+}
+
+/// A headless app that draws every object with the interpreter, so that two
+/// apps' images compare bit for bit whichever specialised tracers each has
+/// compiled.
+fn churn_app() -> App {
+    let mut app = headless_app();
+    app.world_mut().resource_mut::<NlstSettings>().specialise_programs = false;
+    app
+}
+
+#[test]
+fn objects_churned_while_their_hulls_are_built_end_with_the_hulls_a_fresh_scene_gets() {
+    // Objects spawned, despawned, given another shape, twisted, untwisted
+    // and their shapes replaced, and the hull detail changed, while shapes
+    // are meshed, first triangles chosen and settled ones built on the pool:
+    // each time the churn stops and all is done, each object has the
+    // triangles the same scene gets when spawned at once in a fresh app.
+    use rand::SeedableRng;
+    let mut app = churn_app();
+    let (_, image) = spawn_camera(&mut app, N, N, EYE, TARGET, TextureFormat::Rgba8UnormSrgb);
+    let handles = churn_shapes([false; 3])
+        .into_iter()
+        .map(|n| app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(n).unwrap()))
+        .collect();
+    let rng = rand::rngs::SmallRng::seed_from_u64(9);
+    let mut churn = Churn { rng, handles, other: [false; 3], detail: 1.0, objects: Vec::new(), counts: [0; 8], image };
+    for round in 0..3 {
+        for _ in 0..25 {
+            churn.frame(&mut app);
+        }
+        // Held still until settling builds are under way, then changed
+        // again while they are.
+        for _ in 0..=SETTLE_FRAMES + 1 {
+            if app.world().resource::<NlstDiagnostics>().hulls_settling > 0 {
+                break;
+            }
+            app.update();
+        }
+        churn.twist_some(&mut app);
+        for _ in 0..10 {
+            churn.frame(&mut app);
+        }
+        let churned = built_and_settled(&mut app, &churn.objects);
+        let drawn = capture(&mut app, &churn.image, 4);
+        let (fresh, fresh_drawn) = churn.fresh(&app);
+        let differ = (0..N * N).filter(|&i| pixel(&drawn, i % N, i / N) != pixel(&fresh_drawn, i % N, i / N)).count();
+        let background = pixel(&drawn, 0, 0);
+        let covered = (0..N * N).filter(|&i| pixel(&drawn, i % N, i / N) != background).count();
+        println!(
+            "round {round}: {} objects on {covered} pixels, {differ} pixels unlike the fresh scene's; triangles (settled): {churned:?}",
+            churn.objects.len()
+        );
+        assert_eq!(churned, fresh, "round {round}");
+        assert!(covered > 500 && differ == 0, "round {round}: {differ} of {covered} pixels differ");
+        let shared = app.world().resource::<NlstDiagnostics>().shared_hulls;
+        let slots: HashSet<usize> = churn.objects.iter().map(|o| o.slot).collect();
+        assert!(shared <= 2 * slots.len(), "{shared} shared hulls for {} shapes in use", slots.len());
+    }
+    let counts = churn.counts;
+    println!("changes (spawn, despawn, reshape, twist, untwist, replace, detail, turn): {counts:?}");
+    assert!(counts.iter().all(|&n| n > 5), "{counts:?}");
+}
+
+#[test]
+fn a_shape_replaced_while_a_new_objects_first_triangles_are_chosen_is_built_anew() {
+    // A twisted object spawned beside one of its shape already drawn: its
+    // first triangles are chosen on the pool, from the shape's hulls. The
+    // shape replaced before they are done (by one of the same bounds, so
+    // the same hull settings), the build is dropped and the object built
+    // from the new shape: the hulls a fresh app gives the new shape.
+    let (sphere, cube) = (SdfNode::sphere(0.5), SdfNode::cuboid(DVec3::splat(0.5)));
+    let objects = |app: &mut App, node: SdfNode| {
+        let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(node).unwrap());
+        let plain = app.world_mut().spawn(SdfShape(sdf.clone())).id();
+        (sdf, plain)
+    };
+    let twisted = |app: &mut App, sdf: &Handle<Sdf>| {
+        let shape = app.world_mut().spawn(SdfShape(sdf.clone())).id();
+        app.world_mut().spawn((twist(0.5), DeformerOf(shape)));
+        shape
+    };
+    let triangles = |app: &App, e: Entity| app.world().get::<ComputedSdfHull>(e).unwrap().triangle_count();
+    let mut app = headless_app();
+    let (sdf, plain) = objects(&mut app, sphere);
+    update_until_meshed(&mut app);
+    let shape = twisted(&mut app, &sdf);
+    app.update();
+    assert_eq!(app.world().resource::<NlstDiagnostics>().objects_waiting, 1, "its first build under way");
+    let _ = app.world_mut().resource_mut::<Assets<Sdf>>().insert(sdf.id(), Sdf::new(cube.clone()).unwrap());
+    // Every frame until it is drawn counts it as waiting.
+    for frame in 0.. {
+        app.update();
+        if app.world().get::<ComputedSdfHull>(shape).unwrap().generation() > 0 {
+            break;
+        }
+        assert!(frame < 1000, "never built");
+        assert_eq!(app.world().resource::<NlstDiagnostics>().objects_waiting, 1, "frame {frame}");
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    app.update();
+    let mut fresh = headless_app();
+    let (sdf, fresh_plain) = objects(&mut fresh, cube);
+    let fresh_twisted = twisted(&mut fresh, &sdf);
+    update_until_meshed(&mut fresh);
+    fresh.update();
+    let (now, expected) = (
+        [triangles(&app, plain), triangles(&app, shape)],
+        [triangles(&fresh, fresh_plain), triangles(&fresh, fresh_twisted)],
+    );
+    println!("after the replacement: {now:?} triangles, a fresh app's {expected:?}");
+    assert_eq!(now, expected);
+}
+
+#[test]
+fn an_object_given_another_shape_while_its_first_triangles_are_chosen_waits_until_it_is_drawn() {
+    // Its build for the old shape is dropped when done, and one for the new
+    // shape starts the frame after: in between, the object is still counted
+    // as waiting, so that a headless capture does not go ahead without it.
+    let mut app = headless_app();
+    let add = |app: &mut App, node: SdfNode| app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(node).unwrap());
+    let (sphere, torus) = (add(&mut app, SdfNode::sphere(0.5)), add(&mut app, SdfNode::torus(0.6, 0.2)));
+    for sdf in [&sphere, &torus] {
+        app.world_mut().spawn(SdfShape(sdf.clone()));
+    }
+    update_until_meshed(&mut app);
+    let shape = app.world_mut().spawn(SdfShape(sphere)).id();
+    app.world_mut().spawn((twist(0.5), DeformerOf(shape)));
+    app.update();
+    assert_eq!(app.world().resource::<NlstDiagnostics>().objects_waiting, 1, "its first build under way");
+    app.world_mut().entity_mut(shape).insert(SdfShape(torus.clone()));
+    let mut frames = 0;
+    while app.world().get::<ComputedSdfHull>(shape).unwrap().generation() == 0 {
+        assert!(frames < 1000, "never built");
+        assert_eq!(app.world().resource::<NlstDiagnostics>().objects_waiting, 1, "frame {frames}");
+        std::thread::sleep(std::time::Duration::from_millis(2));
+        app.update();
+        frames += 1;
+    }
+    let hull = app.world().get::<ComputedSdfHull>(shape).unwrap();
+    println!("drawn {frames} frames after it took the torus, with {} triangles", hull.triangle_count());
+    assert!(hull.triangle_count() > 0);
 }
