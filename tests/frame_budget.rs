@@ -5,8 +5,6 @@
 
 mod support;
 
-use std::collections::HashSet;
-
 use bevy::prelude::*;
 use bevy::render::render_resource::TextureFormat;
 use bevy_nlst::SETTLE_FRAMES;
@@ -582,9 +580,10 @@ impl Churn {
         app.update();
     }
 
-    /// The triangles and the image of the same objects spawned at once in a
-    /// fresh app, with the shapes and hull detail as they are now.
-    fn fresh(&self, app: &App) -> (Vec<(usize, bool)>, Image) {
+    /// The triangles, the image and the count of shared hulls of the same
+    /// objects spawned at once in a fresh app, with the shapes and hull
+    /// detail as they are now.
+    fn fresh(&self, app: &App) -> (Vec<(usize, bool)>, Image, usize) {
         let mut fresh = churn_app();
         fresh.world_mut().resource_mut::<NlstSettings>().hull_detail = self.detail;
         let (_, image) = spawn_camera(&mut fresh, N, N, EYE, TARGET, TextureFormat::Rgba8UnormSrgb);
@@ -604,16 +603,20 @@ impl Churn {
                 Churned { shape, slot: o.slot, twist }
             })
             .collect();
-        (built_and_settled(&mut fresh, &again), capture(&mut fresh, &image, 4))
+        let (hulls, drawn) = (built_and_settled(&mut fresh, &again), capture(&mut fresh, &image, 4));
+        (hulls, drawn, fresh.world().resource::<NlstDiagnostics>().shared_hulls)
     }
 }
 
-/// A headless app that draws every object with the interpreter, so that two
-/// apps' images compare bit for bit whichever specialised tracers each has
-/// compiled.
+/// A headless app with a light that draws every object with the
+/// interpreter, so that two apps' images compare bit for bit whichever
+/// specialised tracers each has compiled.
 fn churn_app() -> App {
     let mut app = headless_app();
     app.world_mut().resource_mut::<NlstSettings>().specialise_programs = false;
+    // Lit, so that a wrong normal shows as well as a wrong outline.
+    let sun = Transform::from_xyz(1.0, 2.0, 3.0).looking_at(Vec3::ZERO, Vec3::Y);
+    app.world_mut().spawn((DirectionalLight { illuminance: 3000.0, ..default() }, sun));
     app
 }
 
@@ -651,7 +654,8 @@ fn objects_churned_while_their_hulls_are_built_end_with_the_hulls_a_fresh_scene_
         }
         let churned = built_and_settled(&mut app, &churn.objects);
         let drawn = capture(&mut app, &churn.image, 4);
-        let (fresh, fresh_drawn) = churn.fresh(&app);
+        save(&drawn, concat!(env!("CARGO_TARGET_TMPDIR"), "/frame_budget_churn.png"));
+        let (fresh, fresh_drawn, fresh_shared) = churn.fresh(&app);
         let differ = (0..N * N).filter(|&i| pixel(&drawn, i % N, i / N) != pixel(&fresh_drawn, i % N, i / N)).count();
         let background = pixel(&drawn, 0, 0);
         let covered = (0..N * N).filter(|&i| pixel(&drawn, i % N, i / N) != background).count();
@@ -662,8 +666,7 @@ fn objects_churned_while_their_hulls_are_built_end_with_the_hulls_a_fresh_scene_
         assert_eq!(churned, fresh, "round {round}");
         assert!(covered > 500 && differ == 0, "round {round}: {differ} of {covered} pixels differ");
         let shared = app.world().resource::<NlstDiagnostics>().shared_hulls;
-        let slots: HashSet<usize> = churn.objects.iter().map(|o| o.slot).collect();
-        assert!(shared <= 2 * slots.len(), "{shared} shared hulls for {} shapes in use", slots.len());
+        assert_eq!(shared, fresh_shared, "round {round}: shared hulls held, none left over");
     }
     let counts = churn.counts;
     println!("changes (spawn, despawn, reshape, twist, untwist, replace, detail, turn): {counts:?}");
