@@ -752,3 +752,36 @@ fn an_object_given_another_shape_while_its_first_triangles_are_chosen_waits_unti
     println!("drawn {frames} frames after it took the torus, with {} triangles", hull.triangle_count());
     assert!(hull.triangle_count() > 0);
 }
+
+#[test]
+fn a_shape_replaced_while_it_is_meshed_is_meshed_anew() {
+    // A new shape's hulls are meshed on the pool; the shape replaced before
+    // its objects take them (by one of the same bounds, so the same hull
+    // settings), that build is dropped and the new shape meshed: both its
+    // objects get the hulls a fresh app gives the new shape.
+    let (sphere, cube) = (SdfNode::sphere(0.5), SdfNode::cuboid(DVec3::splat(0.5)));
+    let objects = |app: &mut App, node: SdfNode| {
+        let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(node).unwrap());
+        let plain = app.world_mut().spawn(SdfShape(sdf.clone())).id();
+        let twisted = app.world_mut().spawn(SdfShape(sdf.clone())).id();
+        app.world_mut().spawn((twist(0.5), DeformerOf(twisted)));
+        (sdf, [plain, twisted])
+    };
+    let triangles = |app: &App, objects: [Entity; 2]| {
+        objects.map(|e| app.world().get::<ComputedSdfHull>(e).unwrap().triangle_count())
+    };
+    let mut app = headless_app();
+    let (sdf, drawn) = objects(&mut app, sphere);
+    app.update();
+    assert_eq!(app.world().resource::<NlstDiagnostics>().shapes_meshing, 1, "meshed on the pool");
+    let _ = app.world_mut().resource_mut::<Assets<Sdf>>().insert(sdf.id(), Sdf::new(cube.clone()).unwrap());
+    update_until_meshed(&mut app);
+    app.update();
+    let mut fresh = headless_app();
+    let (_, expected) = objects(&mut fresh, cube);
+    update_until_meshed(&mut fresh);
+    fresh.update();
+    let (now, expected) = (triangles(&app, drawn), triangles(&fresh, expected));
+    println!("after the replacement: {now:?} triangles, a fresh app's {expected:?}");
+    assert_eq!(now, expected);
+}
