@@ -132,6 +132,10 @@ impl Plugin for NlstPlugin {
                     // whose visibility they decide.
                     .before(bevy::camera::visibility::VisibilitySystems::CheckVisibility),
             )
+            // A shape's asset changed this frame (a sculpt, a reload) is seen
+            // in this frame's hull update, not the next one's: Bevy sends
+            // the frame's asset events in `PostUpdate` too.
+            .configure_sets(PostUpdate, NlstSystems::UpdateHulls.after(bevy::asset::AssetEventSystems))
             .add_systems(PostUpdate, skin::update_skins.in_set(NlstSystems::UpdateSkins))
             .add_systems(
                 PostUpdate,

@@ -306,11 +306,13 @@ fn a_new_shape_is_meshed_off_the_main_thread_and_a_changed_one_in_its_frame() {
     // frame that sees the change: its objects never wait.
     let triangles = app.world().get::<ComputedSdfHull>(first).unwrap().triangle_count();
     let _ = app.world_mut().resource_mut::<Assets<Sdf>>().insert(sdf.id(), Sdf::new(SdfNode::sphere(0.9)).unwrap());
-    for _ in 0..3 {
+    for frame in 0..3 {
         app.update();
         assert_eq!(diagnostics(&app).objects_waiting, 0, "a changed shape is meshed in its frame");
+        // Rebuilt in the frame of the change (the hull update runs after
+        // Bevy sends the frame's asset events), and once.
+        assert!([first, second].iter().all(|&e| generation(&app, e) == 2), "frame {frame}: both rebuilt once");
     }
-    assert!([first, second].iter().all(|&e| generation(&app, e) == 2), "both rebuilt once");
     let grown = app.world().get::<ComputedSdfHull>(first).unwrap().triangle_count();
     assert_ne!(grown, triangles, "the new shape's hull");
     // Off: a new shape's objects are built in their first frame.
