@@ -45,23 +45,11 @@ impl SharedHull {
     /// `undeformed`, the hull and encoding of the shape without layers.
     fn build(sdf: &SdfProgram, settings: &HullSettings, undeformed: bool) -> SharedHull {
         let rebased = sdf.rebase_origin().map(|o| (o, Arc::new(sdf.rebased(o))));
-        let mut hull = SharedHull {
-            settings: settings.clone(),
-            rebased,
-            rest: Err(String::new()),
-            decimated: None,
-            undeformed: None,
-        };
-        let program = hull.rebased.as_ref().map_or(sdf, |(_, p)| &**p);
-        hull.rest = RestHull::build(program, settings).map(Arc::new).map_err(|e| e.to_string());
-        if let Ok(rest) = &hull.rest {
-            hull.decimated = Some(Arc::new(rest.simplified(program, settings)));
-            if undeformed {
-                let program = program.clone();
-                hull.undeformed_of(&program);
-            }
-        }
-        hull
+        let program = rebased.as_ref().map_or(sdf, |(_, p)| &**p);
+        let rest = RestHull::build(program, settings).map(Arc::new).map_err(|e| e.to_string());
+        let decimated = rest.as_ref().ok().map(|r| Arc::new(r.simplified(program, settings)));
+        let undeformed = decimated.as_ref().filter(|_| undeformed).map(|d| undeformed_hull(d, settings, program));
+        SharedHull { settings: settings.clone(), rebased, rest, decimated, undeformed }
     }
 
     /// The program the hulls are built from: the rebased one where there is one.
@@ -80,28 +68,25 @@ impl SharedHull {
     /// asks where the shape's first build was for objects with layers.
     /// `None` where there is no rest hull.
     pub(crate) fn undeformed(&mut self, sdf: &Sdf) -> Option<(Arc<DeformedHull>, Arc<GpuObject>)> {
-        // Asked for by every object of the shape: the program is cloned
-        // only to build.
-        if let Some(built) = &self.undeformed {
-            return Some(built.clone());
+        if self.undeformed.is_none() {
+            let decimated = self.decimated.as_ref()?;
+            self.undeformed = Some(undeformed_hull(decimated, &self.settings, self.program(sdf)));
         }
-        let program = self.program(sdf).clone();
-        self.undeformed_of(&program)
+        self.undeformed.clone()
     }
+}
 
-    /// [`Self::undeformed`] of `program`, the one the hulls are built from.
-    fn undeformed_of(&mut self, program: &SdfProgram) -> Option<(Arc<DeformedHull>, Arc<GpuObject>)> {
-        if let Some(built) = &self.undeformed {
-            return Some(built.clone());
-        }
-        let decimated = self.decimated.clone()?;
-        let stack = DeformStack::default();
-        let hull = DeformedHull::new(&decimated, &stack, &self.settings);
-        let gpu = Arc::new(GpuObject::encode(program, &stack, &hull));
-        let built = (Arc::new(hull), gpu);
-        self.undeformed = Some(built.clone());
-        Some(built)
-    }
+/// `decimated` drawn without layers (nothing bends) and its encoding with
+/// `program`, the one the hulls are built from.
+fn undeformed_hull(
+    decimated: &RestHull,
+    settings: &HullSettings,
+    program: &SdfProgram,
+) -> (Arc<DeformedHull>, Arc<GpuObject>) {
+    let stack = DeformStack::default();
+    let hull = DeformedHull::new(decimated, &stack, settings);
+    let gpu = Arc::new(GpuObject::encode(program, &stack, &hull));
+    (Arc::new(hull), gpu)
 }
 
 /// A shape's hulls being built on the async compute task pool.

@@ -673,6 +673,34 @@ fn objects_churned_while_their_hulls_are_built_end_with_the_hulls_a_fresh_scene_
     assert!(counts.iter().all(|&n| n > 5), "{counts:?}");
 }
 
+/// Spawns an object of `sdf` twisted about the y axis.
+fn spawn_twisted(app: &mut App, sdf: &Handle<Sdf>) -> Entity {
+    let shape = app.world_mut().spawn(SdfShape(sdf.clone())).id();
+    app.world_mut().spawn((twist(0.5), DeformerOf(shape)));
+    shape
+}
+
+/// `node` as an asset of `app`.
+fn add_shape(app: &mut App, node: SdfNode) -> Handle<Sdf> {
+    app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(node).unwrap())
+}
+
+/// Each object's triangle count.
+fn triangle_counts<const K: usize>(app: &App, objects: [Entity; K]) -> [usize; K] {
+    objects.map(|e| app.world().get::<ComputedSdfHull>(e).unwrap().triangle_count())
+}
+
+/// The triangles a fresh app gives an object of `node` and one of it
+/// twisted ([`spawn_twisted`]).
+fn fresh_plain_and_twisted(node: SdfNode) -> [usize; 2] {
+    let mut fresh = headless_app();
+    let sdf = add_shape(&mut fresh, node);
+    let objects = [fresh.world_mut().spawn(SdfShape(sdf.clone())).id(), spawn_twisted(&mut fresh, &sdf)];
+    update_until_meshed(&mut fresh);
+    fresh.update();
+    triangle_counts(&fresh, objects)
+}
+
 #[test]
 fn a_shape_replaced_while_a_new_objects_first_triangles_are_chosen_is_built_anew() {
     // A twisted object spawned beside one of its shape already drawn: its
@@ -680,22 +708,12 @@ fn a_shape_replaced_while_a_new_objects_first_triangles_are_chosen_is_built_anew
     // shape replaced before they are done (by one of the same bounds, so
     // the same hull settings), the build is dropped and the object built
     // from the new shape: the hulls a fresh app gives the new shape.
-    let (sphere, cube) = (SdfNode::sphere(0.5), SdfNode::cuboid(DVec3::splat(0.5)));
-    let objects = |app: &mut App, node: SdfNode| {
-        let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(node).unwrap());
-        let plain = app.world_mut().spawn(SdfShape(sdf.clone())).id();
-        (sdf, plain)
-    };
-    let twisted = |app: &mut App, sdf: &Handle<Sdf>| {
-        let shape = app.world_mut().spawn(SdfShape(sdf.clone())).id();
-        app.world_mut().spawn((twist(0.5), DeformerOf(shape)));
-        shape
-    };
-    let triangles = |app: &App, e: Entity| app.world().get::<ComputedSdfHull>(e).unwrap().triangle_count();
+    let cube = SdfNode::cuboid(DVec3::splat(0.5));
     let mut app = headless_app();
-    let (sdf, plain) = objects(&mut app, sphere);
+    let sdf = add_shape(&mut app, SdfNode::sphere(0.5));
+    let plain = app.world_mut().spawn(SdfShape(sdf.clone())).id();
     update_until_meshed(&mut app);
-    let shape = twisted(&mut app, &sdf);
+    let shape = spawn_twisted(&mut app, &sdf);
     app.update();
     assert_eq!(app.world().resource::<NlstDiagnostics>().objects_waiting, 1, "its first build under way");
     let _ = app.world_mut().resource_mut::<Assets<Sdf>>().insert(sdf.id(), Sdf::new(cube.clone()).unwrap());
@@ -710,15 +728,7 @@ fn a_shape_replaced_while_a_new_objects_first_triangles_are_chosen_is_built_anew
         std::thread::sleep(std::time::Duration::from_millis(1));
     }
     app.update();
-    let mut fresh = headless_app();
-    let (sdf, fresh_plain) = objects(&mut fresh, cube);
-    let fresh_twisted = twisted(&mut fresh, &sdf);
-    update_until_meshed(&mut fresh);
-    fresh.update();
-    let (now, expected) = (
-        [triangles(&app, plain), triangles(&app, shape)],
-        [triangles(&fresh, fresh_plain), triangles(&fresh, fresh_twisted)],
-    );
+    let (now, expected) = (triangle_counts(&app, [plain, shape]), fresh_plain_and_twisted(cube));
     println!("after the replacement: {now:?} triangles, a fresh app's {expected:?}");
     assert_eq!(now, expected);
 }
@@ -729,14 +739,12 @@ fn an_object_given_another_shape_while_its_first_triangles_are_chosen_waits_unti
     // shape starts the frame after: in between, the object is still counted
     // as waiting, so that a headless capture does not go ahead without it.
     let mut app = headless_app();
-    let add = |app: &mut App, node: SdfNode| app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(node).unwrap());
-    let (sphere, torus) = (add(&mut app, SdfNode::sphere(0.5)), add(&mut app, SdfNode::torus(0.6, 0.2)));
+    let (sphere, torus) = (add_shape(&mut app, SdfNode::sphere(0.5)), add_shape(&mut app, SdfNode::torus(0.6, 0.2)));
     for sdf in [&sphere, &torus] {
         app.world_mut().spawn(SdfShape(sdf.clone()));
     }
     update_until_meshed(&mut app);
-    let shape = app.world_mut().spawn(SdfShape(sphere)).id();
-    app.world_mut().spawn((twist(0.5), DeformerOf(shape)));
+    let shape = spawn_twisted(&mut app, &sphere);
     app.update();
     assert_eq!(app.world().resource::<NlstDiagnostics>().objects_waiting, 1, "its first build under way");
     app.world_mut().entity_mut(shape).insert(SdfShape(torus.clone()));
@@ -759,29 +767,16 @@ fn a_shape_replaced_while_it_is_meshed_is_meshed_anew() {
     // its objects take them (by one of the same bounds, so the same hull
     // settings), that build is dropped and the new shape meshed: both its
     // objects get the hulls a fresh app gives the new shape.
-    let (sphere, cube) = (SdfNode::sphere(0.5), SdfNode::cuboid(DVec3::splat(0.5)));
-    let objects = |app: &mut App, node: SdfNode| {
-        let sdf = app.world_mut().resource_mut::<Assets<Sdf>>().add(Sdf::new(node).unwrap());
-        let plain = app.world_mut().spawn(SdfShape(sdf.clone())).id();
-        let twisted = app.world_mut().spawn(SdfShape(sdf.clone())).id();
-        app.world_mut().spawn((twist(0.5), DeformerOf(twisted)));
-        (sdf, [plain, twisted])
-    };
-    let triangles = |app: &App, objects: [Entity; 2]| {
-        objects.map(|e| app.world().get::<ComputedSdfHull>(e).unwrap().triangle_count())
-    };
+    let cube = SdfNode::cuboid(DVec3::splat(0.5));
     let mut app = headless_app();
-    let (sdf, drawn) = objects(&mut app, sphere);
+    let sdf = add_shape(&mut app, SdfNode::sphere(0.5));
+    let objects = [app.world_mut().spawn(SdfShape(sdf.clone())).id(), spawn_twisted(&mut app, &sdf)];
     app.update();
     assert_eq!(app.world().resource::<NlstDiagnostics>().shapes_meshing, 1, "meshed on the pool");
     let _ = app.world_mut().resource_mut::<Assets<Sdf>>().insert(sdf.id(), Sdf::new(cube.clone()).unwrap());
     update_until_meshed(&mut app);
     app.update();
-    let mut fresh = headless_app();
-    let (_, expected) = objects(&mut fresh, cube);
-    update_until_meshed(&mut fresh);
-    fresh.update();
-    let (now, expected) = (triangles(&app, drawn), triangles(&fresh, expected));
+    let (now, expected) = (triangle_counts(&app, objects), fresh_plain_and_twisted(cube));
     println!("after the replacement: {now:?} triangles, a fresh app's {expected:?}");
     assert_eq!(now, expected);
 }

@@ -906,8 +906,8 @@ fn trace_rows(gpu: &gpu::Gpu, size: u32, repeats: usize) -> Vec<Row> {
     rows
 }
 
-/// The CPU rows: rigid moves, animated effectors, skinned characters.
-/// The CPU rows' groups, each one function: `--cases` picks some.
+/// The CPU rows' groups (rigid moves, animated effectors, skinned
+/// characters), each one function: `--cases` picks some.
 const CPU_CASES: &[&str] = &[
     "rigid_move",
     "rigid_move_shadows",
